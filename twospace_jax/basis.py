@@ -1,0 +1,65 @@
+"""Normalised Gaussian basis over the phase, and the equivalent LWR / iLWR features.
+
+A basis is per joint: ``centres``, ``widths`` and ``log_priors`` are ``[D, K]``. The activations
+(the paper's Eq. 3, with log-priors added for bases that come from a mixture refit) are
+
+    gamma_i(s) = exp(l_i - (s - c_i)^2 / (2 sigma_i^2)) / sum_j exp(l_j - (s - c_j)^2 / (2 sigma_j^2)),
+
+computed in log space so that narrow widths never underflow to 0/0. The equivalent basis B̄(s)
+(the paper's Eq. 2 and 4) is ``[gamma * s]`` for LWR (K features) and ``[gamma * s, gamma]`` for
+iLWR (2K features: slopes then offsets).
+"""
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+FORCINGS = ("lwr", "ilwr")
+
+
+class Basis(NamedTuple):
+    """Per-joint Gaussian basis over the phase s in [0, 1]."""
+
+    centres: Float[Array, "dofs basis"]
+    widths: Float[Array, "dofs basis"]
+    log_priors: Float[Array, "dofs basis"]
+
+
+def init(n_dofs: int, n_basis: int, width_scale: float = 1.0) -> Basis:
+    """Maximum-entropy start: K centres evenly spaced over [0, 1], one shared width.
+
+    The width is ``width_scale`` times the spacing 1/(K-1) (1 for K = 1); log-priors are 0.
+    """
+    spacing = 1.0 / max(n_basis - 1, 1)
+    centres = jnp.broadcast_to(jnp.linspace(0.0, 1.0, n_basis), (n_dofs, n_basis))
+    widths = jnp.full((n_dofs, n_basis), width_scale * spacing)
+    return Basis(centres, widths, jnp.zeros((n_dofs, n_basis)))
+
+
+def n_weights(forcing: str, n_basis: int) -> int:
+    """M, the number of weights per joint: K for LWR, 2K for iLWR."""
+    if forcing not in FORCINGS:
+        raise ValueError(f"forcing must be one of {FORCINGS}, got {forcing!r}")
+    return n_basis if forcing == "lwr" else 2 * n_basis
+
+
+def activations(basis: Basis, s: Float[Array, "steps"]) -> Float[Array, "steps dofs basis"]:
+    """Normalised activations gamma_i(s) (Eq. 3), computed with a log-sum-exp."""
+    s = s[:, None, None]
+    logits = basis.log_priors - 0.5 * ((s - basis.centres) / basis.widths) ** 2
+    return jax.nn.softmax(logits, axis=-1)
+
+
+def features(
+    basis: Basis, s: Float[Array, "steps"], forcing: str
+) -> Float[Array, "steps dofs weights"]:
+    """Equivalent basis B̄(s): ``[gamma*s]`` (LWR) or ``[gamma*s, gamma]`` (iLWR, Eq. 4)."""
+    gamma = activations(basis, s)
+    slopes = gamma * s[:, None, None]
+    if forcing == "lwr":
+        return slopes
+    if forcing == "ilwr":
+        return jnp.concatenate([slopes, gamma], axis=-1)
+    raise ValueError(f"forcing must be one of {FORCINGS}, got {forcing!r}")

@@ -1,0 +1,109 @@
+"""The ``tsjax`` command line. Host code only: parse, validate, call the library, report.
+
+Bad input of any kind (config, override, demonstration, output folder) ends with one line on
+stderr naming what is wrong and exit code 2, before anything is written.
+"""
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from twospace_jax.errors import ConfigError
+
+EXIT_BAD_INPUT = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own usage errors: one line, exit 2
+        self.exit(EXIT_BAD_INPUT, f"tsjax: error: {message}\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="tsjax", description="Robot motor-skill learning in two spaces (DMP + PI² + GMM).")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    run = sub.add_parser("run", help="learn a movement from a config")
+    run.add_argument("config", help="YAML config (e.g. configs/scara.yaml)")
+    run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a config value, e.g. --set pi2.noise=10 (repeatable)")
+    run.add_argument("--out", help="run directory to write (default: runs/<config>-<time>)")
+    run.add_argument("--overwrite", action="store_true", help="replace an existing --out directory")
+    run.add_argument("--quiet", action="store_true", help="no progress output")
+    run.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+
+    sub.add_parser("info", help="devices, versions and the compilation cache")
+    return parser
+
+
+def _cache_dir() -> Path:
+    return Path(os.environ.get("TSJAX_CACHE_DIR", Path.home() / ".cache" / "twospace_jax" / "xla"))
+
+
+def _setup_jax() -> None:
+    """Persistent compilation cache, so a repeated run starts warm (DESIGN §5)."""
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", str(_cache_dir()))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def _default_out(config_path: str) -> Path:
+    return Path("runs") / f"{Path(config_path).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def cmd_run(args) -> int:
+    from twospace_jax import config as config_lib
+    from twospace_jax import rundir, runner
+
+    cfg = config_lib.load_config(args.config, args.overrides)
+    out = Path(args.out) if args.out else _default_out(args.config)
+    rundir.check_writable(out, args.overwrite)
+    problem = runner.prepare(cfg)  # demo and robot errors surface here, before any file exists
+    say = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    say(f"tsjax run {args.config}: {runner.method_name(cfg)} on {cfg.robot} ({cfg.sim.backend}), "
+        f"imitation RMSE {problem.lfd_rmse:.4g} rad")
+    _setup_jax()
+    result = runner.run(cfg, problem=problem, progress=say)
+    rundir.write(out, result, overwrite=args.overwrite)
+    s = result.summary
+    if args.json:
+        print(json.dumps(rundir.jsonable(s)))
+    elif not args.quiet:
+        print(
+            f"final cost {s['final_cost']:.4g} (imitated {result.metrics['cost'][0]:.4g}), "
+            f"via error {max(s['via_error']) if s['via_error'] else 0:.3g}, "
+            f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {out}"
+        )
+    return 0
+
+
+def cmd_info(args) -> int:
+    import jax
+
+    from twospace_jax import runner
+
+    print(f"devices: {', '.join(str(d) for d in jax.devices())}")
+    print(f"default backend: {jax.default_backend()}")
+    for name, version in runner.versions().items():
+        print(f"{name}: {version}")
+    print(f"compilation cache: {_cache_dir()}")
+    return 0
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return {"run": cmd_run, "info": cmd_info}[args.command](args)
+    except ConfigError as err:
+        print(f"tsjax: error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("tsjax: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,363 @@
+"""Configs are data: YAML -> frozen dataclasses, validated at construction.
+
+Unknown keys, wrong types and impossible values raise :class:`ConfigError` with the dotted key
+and what was expected. ``--set a.b=value`` overrides are parsed as YAML scalars and applied to
+the raw mapping before validation, so an override is checked exactly like a file value.
+"""
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import yaml
+
+from twospace_jax import robot as robot_lib
+from twospace_jax.errors import ConfigError
+
+
+def _fail(key: str, expected: str, got: Any) -> None:
+    raise ConfigError(f"{key}: expected {expected}, got {got!r}")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    backend: str = "kinematic"  # kinematic | mjx
+    n_substeps: int = 5  # physics steps per DMP step (mjx)
+    kp: tuple[float, ...] | None = None  # PD gains: one value, one per robot joint, or None (the robot's)
+    kd: tuple[float, ...] | None = None
+    solver_iterations: int = 1
+
+    def validate(self) -> None:
+        _choice("sim.backend", self.backend, ("kinematic", "mjx"))
+        _at_least("sim.n_substeps", self.n_substeps, 1)
+        _at_least("sim.solver_iterations", self.solver_iterations, 1)
+        for name in ("kp", "kd"):
+            value = getattr(self, name)
+            if value is not None and not all(math.isfinite(v) and v >= 0 for v in value):
+                _fail(f"sim.{name}", "non-negative gains (one number, or one per robot joint)", list(value))
+
+
+@dataclass(frozen=True)
+class DMPConfig:
+    forcing: str = "ilwr"  # lwr | ilwr
+    n_basis: int = 10
+    n_steps: int = 100
+    dt: float = 0.05
+    alpha_x: float = 25.0
+    phase: str = "linear"  # linear | exponential
+    alpha_s: float = 4.0
+    gating: str = "sigmoid"  # sigmoid | phase | none
+    alpha_h: float = 20.0
+    width_scale: float = 1.0
+    n_substeps: int = 1  # Euler sub-steps per DMP step
+    ridge: float = 1e-6
+
+    def validate(self) -> None:
+        _choice("dmp.forcing", self.forcing, ("lwr", "ilwr"))
+        _choice("dmp.phase", self.phase, ("linear", "exponential"))
+        _choice("dmp.gating", self.gating, ("sigmoid", "phase", "none"))
+        _at_least("dmp.n_basis", self.n_basis, 1)
+        _at_least("dmp.n_steps", self.n_steps, 2)
+        _at_least("dmp.n_substeps", self.n_substeps, 1)
+        for name in ("dt", "alpha_x", "alpha_s", "width_scale"):
+            _positive(f"dmp.{name}", getattr(self, name))
+        _non_negative("dmp.alpha_h", self.alpha_h)
+        _non_negative("dmp.ridge", self.ridge)
+
+    @property
+    def duration(self) -> float:
+        return self.n_steps * self.dt
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    kind: str = "file"  # file | minimum_jerk
+    file: str | None = None  # CSV/NPY: time column + one column per joint
+
+    def validate(self) -> None:
+        _choice("demo.kind", self.kind, ("file", "minimum_jerk"))
+        if self.kind == "file" and not self.file:
+            _fail("demo.file", "a CSV or NPY file when demo.kind is 'file'", self.file)
+
+
+@dataclass(frozen=True)
+class ViaConfig:
+    point: tuple[float, ...] = ()  # joint values (space: joint) or an xyz site position (space: task)
+    time: float = 2.5  # seconds, in (0, T]
+    space: str = "joint"  # joint | task
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    joints: tuple[str, ...] = ()  # the learned joints, in the order of start/goal/via
+    start: tuple[float, ...] = ()
+    goal: tuple[float, ...] = ()
+    via: ViaConfig = field(default_factory=ViaConfig)
+
+
+@dataclass(frozen=True)
+class CostConfig:
+    """Weights of the paper's Eq. 9; the printed acceleration weight is illegible, 1e3 is ours."""
+
+    acc: float = 1e3
+    force: float = 1.0
+    via: float = 1e10
+    terminal: float = 1e3
+    control: float = 0.0
+
+    def validate(self) -> None:
+        for f in dataclasses.fields(self):
+            _non_negative(f"cost.{f.name}", getattr(self, f.name))
+
+
+@dataclass(frozen=True)
+class PI2Config:
+    method: str = "pi2"  # pi2 (per time step) | pibb (episodic)
+    n_rollouts: int = 10
+    n_updates: int = 100
+    noise: float = 20.0  # initial exploration standard deviation of the weights
+    noise_min: float = 0.0
+    schedule: str = "exponential"  # constant | exponential | linear | anneal
+    decay: float = 0.99
+    temperature: float = 10.0  # h of the softmax over normalised costs
+    projection: bool = True
+    n_reuse: int = 0
+    covariance: str = "fixed"  # fixed (schedule) | adapt (PI2-CMA)
+    step_size: float = 1.0
+
+    def validate(self) -> None:
+        _choice("pi2.method", self.method, ("pi2", "pibb"))
+        _choice("pi2.schedule", self.schedule, ("constant", "exponential", "linear", "anneal"))
+        _choice("pi2.covariance", self.covariance, ("fixed", "adapt"))
+        _at_least("pi2.n_rollouts", self.n_rollouts, 2)
+        _at_least("pi2.n_updates", self.n_updates, 1)
+        _non_negative("pi2.noise", self.noise)
+        _non_negative("pi2.noise_min", self.noise_min)
+        _positive("pi2.temperature", self.temperature)
+        _positive("pi2.step_size", self.step_size)
+        if not 0 < self.decay <= 1:
+            _fail("pi2.decay", "a number in (0, 1]", self.decay)
+        if not 0 <= self.n_reuse < self.n_rollouts:
+            _fail("pi2.n_reuse", f"an integer in [0, pi2.n_rollouts = {self.n_rollouts})", self.n_reuse)
+
+
+@dataclass(frozen=True)
+class Config:
+    seed: int = 0
+    robot: str = "nao"
+    sim: SimConfig = field(default_factory=SimConfig)
+    dmp: DMPConfig = field(default_factory=DMPConfig)
+    demo: DemoConfig = field(default_factory=DemoConfig)
+    task: TaskConfig = field(default_factory=TaskConfig)
+    cost: CostConfig = field(default_factory=CostConfig)
+    pi2: PI2Config = field(default_factory=PI2Config)
+    base_dir: str = field(default=".", compare=False, repr=False)  # where relative files resolve
+
+    def __post_init__(self):
+        self.sim.validate()
+        self.dmp.validate()
+        self.demo.validate()
+        self.cost.validate()
+        self.pi2.validate()
+        _validate_task(self)
+
+
+def _validate_task(cfg: Config) -> None:
+    if cfg.robot not in robot_lib.ROBOTS:
+        _fail("robot", f"one of {sorted(robot_lib.ROBOTS)}", cfg.robot)
+    spec = robot_lib.spec(cfg.robot)
+    for name in ("kp", "kd"):
+        value = getattr(cfg.sim, name)
+        if value is not None and len(value) not in (1, len(spec.joints)):
+            _fail(f"sim.{name}", f"one gain or {len(spec.joints)} (one per joint of {cfg.robot})", list(value))
+    task = cfg.task
+    if not task.joints:
+        _fail("task.joints", f"a non-empty list of joints of {cfg.robot} {list(spec.joints)}", task.joints)
+    unknown = [j for j in task.joints if j not in spec.joints]
+    if unknown or len(set(task.joints)) != len(task.joints):
+        _fail("task.joints", f"distinct joints of {cfg.robot} {list(spec.joints)}", list(task.joints))
+    ranges = {name: r for name, r in zip(spec.joints, spec.ranges)}
+    for key in ("start", "goal"):
+        _joint_values(f"task.{key}", getattr(task, key), task.joints, ranges)
+    via = task.via
+    _choice("task.via.space", via.space, ("joint", "task"))
+    if via.space == "joint":
+        _joint_values("task.via.point", via.point, task.joints, ranges)
+    elif len(via.point) != 3 or not all(math.isfinite(v) for v in via.point):
+        _fail("task.via.point", "3 finite coordinates (x, y, z) in metres for a task-space via-point", via.point)
+    if not 0 < via.time <= cfg.dmp.duration:
+        _fail("task.via.time", f"a time in (0, T = {cfg.dmp.duration:g}] s", via.time)
+
+
+def _joint_values(key, values, joints, ranges) -> None:
+    if len(values) != len(joints):
+        _fail(key, f"{len(joints)} values, one per joint of task.joints {list(joints)}", list(values))
+    for name, value in zip(joints, values):
+        lo, hi = ranges[name]
+        if not (math.isfinite(value) and lo <= value <= hi):
+            _fail(key, f"{name} within its range [{lo:g}, {hi:g}]", value)
+
+
+def _choice(key, value, choices) -> None:
+    if value not in choices:
+        _fail(key, f"one of {list(choices)}", value)
+
+
+def _at_least(key, value, low) -> None:
+    if value < low:
+        _fail(key, f"an integer >= {low}", value)
+
+
+def _positive(key, value) -> None:
+    if not value > 0:
+        _fail(key, "a positive number", value)
+
+
+def _non_negative(key, value) -> None:
+    if not value >= 0:
+        _fail(key, "a non-negative number", value)
+
+
+# --------------------------------------------------------------------------------------------
+# Mapping -> dataclass conversion with type checks.
+
+
+def from_dict(raw: dict, base_dir: str = ".") -> Config:
+    """Build a validated :class:`Config` from a plain mapping (e.g. parsed YAML)."""
+    values = _build(Config, raw, "")
+    return Config(**values, base_dir=base_dir)
+
+
+def _build(cls, raw, prefix: str) -> dict:
+    if not isinstance(raw, dict):
+        _fail(prefix.rstrip(".") or "config", "a mapping of keys", raw)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.name != "base_dir"}
+    unknown = sorted(set(raw) - set(fields))
+    if unknown:
+        key = f"{prefix}{unknown[0]}"
+        raise ConfigError(f"{key}: unknown key; expected one of {sorted(fields)}")
+    hints = typing.get_type_hints(cls)
+    out = {}
+    for name, value in raw.items():
+        out[name] = _coerce(hints[name], value, f"{prefix}{name}")
+    return out
+
+
+def _coerce(tp, value, key: str):
+    if dataclasses.is_dataclass(tp):
+        return tp(**_build(tp, value if value is not None else {}, f"{key}."))
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        return _coerce(inner, value, key)
+    if origin is tuple:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            value = [value]
+        if not isinstance(value, (list, tuple)):
+            _fail(key, f"a list of {args[0].__name__}", value)
+        return tuple(_coerce(args[0], v, key) for v in value)
+    if tp is bool:
+        if not isinstance(value, bool):
+            _fail(key, "true or false", value)
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            _fail(key, "an integer", value)
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            _fail(key, "a number", value)
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            _fail(key, "a string", value)
+        return value
+    raise TypeError(f"unsupported config type {tp} for {key}")
+
+
+def to_dict(cfg: Config) -> dict:
+    """The resolved config as a plain mapping (what ``config.yaml`` of a run holds)."""
+
+    def plain(value):
+        if dataclasses.is_dataclass(value):
+            return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value) if f.name != "base_dir"}
+        if isinstance(value, tuple):
+            return [plain(v) for v in value]
+        return value
+
+    return plain(cfg)
+
+
+# --------------------------------------------------------------------------------------------
+# Files and overrides.
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """``a.b=value`` -> (["a", "b"], value), the value parsed as a YAML scalar or list."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected KEY=VALUE, e.g. pi2.noise=0.2")
+    key, _, raw_value = text.partition("=")
+    key = key.strip()
+    if not key or any(not part for part in key.split(".")):
+        raise ConfigError(f"--set {text!r}: expected a dotted key before '=', e.g. pi2.noise=0.2")
+    try:
+        value = yaml.safe_load(raw_value) if raw_value.strip() else None
+    except yaml.YAMLError as err:
+        raise ConfigError(f"--set {key}: value {raw_value!r} is not valid YAML ({err.problem})") from None
+    return key.split("."), value
+
+
+def apply_overrides(raw: dict, overrides: Sequence[str]) -> dict:
+    """Return a copy of ``raw`` with every dotted override set (missing sections are created)."""
+    raw = _deep_copy(raw)
+    for text in overrides:
+        path, value = parse_override(text)
+        node = raw
+        for i, part in enumerate(path[:-1]):
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"--set {'.'.join(path)}: {'.'.join(path[: i + 1])} is not a section")
+            node = child
+        node[path[-1]] = value
+    return raw
+
+
+def _deep_copy(raw):
+    if isinstance(raw, dict):
+        return {k: _deep_copy(v) for k, v in raw.items()}
+    if isinstance(raw, list):
+        return [_deep_copy(v) for v in raw]
+    return raw
+
+
+def read_yaml(path: str | Path) -> dict:
+    """Parse a YAML config file into a mapping; errors name the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: config file not found")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" (line {mark.line + 1})" if mark else ""
+        raise ConfigError(f"{path}: not valid YAML{where}: {getattr(err, 'problem', err)}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not a text file") from None
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: expected a mapping of config sections at the top level")
+    return raw
+
+
+def load_config(path: str | Path, overrides: Sequence[str] = ()) -> Config:
+    """Read, override and validate a config. Relative data files resolve against its folder."""
+    raw = apply_overrides(read_yaml(path), overrides)
+    return from_dict(raw, base_dir=str(Path(path).resolve().parent))

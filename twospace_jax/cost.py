@@ -1,0 +1,71 @@
+"""The task cost of the paper's Eq. 9, per time step and per component.
+
+    q_t = 1/2 sum_j (w_acc x_j''(t)^2 + w_force a_f,j(t)^2)                 every step
+        + w_via   sum_j (x_j(m) - x_v,j)^2   or   w_via ||p(m) - p_v||^2      at a via step m
+        + w_term  sum_j (x_j'(N)^2 + (x_j(N) - g_j)^2)                       at the last step
+        + 1/2 (w + M_t eps)^T R_c (w + M_t eps)                              (optional control cost)
+
+Components are kept apart (``COMPONENTS`` order) so every one can be logged; PI² uses their sum.
+"""
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from twospace_jax.sim import Motion
+
+COMPONENTS = ("acc", "force", "via", "terminal", "control")
+
+
+class CostWeights(NamedTuple):
+    """Traced weights of Eq. 9 (arrays, so a sweep over them never recompiles)."""
+
+    acc: Float[Array, ""]
+    force: Float[Array, ""]
+    via: Float[Array, ""]
+    terminal: Float[Array, ""]
+    control: Float[Array, ""]
+
+
+class Targets(NamedTuple):
+    """Where the movement should go: goal [D], via-points [V, P] and their one-hot steps [V, N].
+
+    P is D for joint-space via-points and 3 for task-space (end-effector site) via-points.
+    """
+
+    goal: Float[Array, "dofs"]
+    via_points: Float[Array, "vias coords"]
+    via_steps: Float[Array, "vias steps"]
+
+
+def step_costs(
+    motion: Motion,
+    forcing: Float[Array, "steps dofs"],
+    targets: Targets,
+    weights: CostWeights,
+    task_space: bool,
+    control: Float[Array, "steps"],
+) -> Float[Array, "steps components"]:
+    """Per-step cost components [N, 5] (Eq. 9) in the order of ``COMPONENTS``.
+
+    ``control`` is the per-step control cost 1/2 (w + M_t eps)^T (w + M_t eps) before weighting.
+    """
+    acc = 0.5 * weights.acc * jnp.sum(motion.qdd**2, axis=-1)
+    force = 0.5 * weights.force * jnp.sum(forcing**2, axis=-1)
+    position = motion.site if task_space else motion.q  # [N, P]
+    miss = jnp.sum((position[None] - targets.via_points[:, None]) ** 2, axis=-1)  # [V, N]
+    via = weights.via * jnp.sum(targets.via_steps * miss, axis=0)
+    last = weights.terminal * (jnp.sum(motion.qd[-1] ** 2) + jnp.sum((motion.q[-1] - targets.goal) ** 2))
+    terminal = jnp.zeros_like(acc).at[-1].set(last)
+    return jnp.stack([acc, force, via, terminal, weights.control * control], axis=-1)
+
+
+def control_cost(theta: Float[Array, "steps dofs weights"]) -> Float[Array, "steps"]:
+    """1/2 theta_t^T theta_t per step, summed over joints, with theta_t = w + M_t eps (R_c = I)."""
+    return 0.5 * jnp.sum(theta**2, axis=(-2, -1))
+
+
+def totals(components: Float[Array, "... steps components"]) -> Float[Array, "... components"]:
+    """Each component summed over the movement."""
+    return jnp.sum(components, axis=-2)

@@ -1,0 +1,147 @@
+"""Dynamic Movement Primitives: canonical phase, gating and the transformation system.
+
+One DMP per joint, all sharing one phase (the paper's Eq. 2). First-order form, per joint,
+
+    tau v' = alpha_x (beta_x (g - x) - v) + a_f(t),    tau x' = v,    beta_x = alpha_x / 4,
+
+with the forcing term ``a_f(t) = h(t) (g - x0) B̄(s_t)^T w`` (Eq. 4). Where g = x0 for a joint the
+factor (g - x0) would switch its forcing off; it is replaced by 1 so the joint can still learn.
+
+Time grid: the movement lasts T = N dt. The forcing and phase of step n (n = 0..N-1) are evaluated
+at t_n = n dt; the recorded state of step n is the state *after* it, at t_{n+1}. So ``s[0] = 0``
+(for LWR the features vanish there) and ``x[N-1]`` is the state at T.
+"""
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from twospace_jax import basis as basis_lib
+
+PHASES = ("linear", "exponential")
+GATINGS = ("sigmoid", "phase", "none")
+
+
+@dataclass(frozen=True)
+class DMPSpec:
+    """Static description of the primitive: everything that fixes shapes or code paths."""
+
+    n_steps: int = 100
+    dt: float = 0.05
+    forcing: str = "ilwr"
+    n_basis: int = 10
+    alpha_x: float = 25.0
+    phase: str = "linear"
+    alpha_s: float = 4.0
+    gating: str = "sigmoid"
+    alpha_h: float = 20.0
+    width_scale: float = 1.0
+    n_substeps: int = 1
+
+    @property
+    def duration(self) -> float:
+        return self.n_steps * self.dt
+
+    @property
+    def n_weights(self) -> int:
+        return basis_lib.n_weights(self.forcing, self.n_basis)
+
+
+class Trajectory(NamedTuple):
+    """A DMP roll-out: positions x, velocities x' = v / tau, accelerations x'' and forcing a_f."""
+
+    x: Float[Array, "steps dofs"]
+    xd: Float[Array, "steps dofs"]
+    xdd: Float[Array, "steps dofs"]
+    forcing: Float[Array, "steps dofs"]
+
+
+def times(spec: DMPSpec) -> Float[Array, "steps"]:
+    """t_n = n dt, n = 0..N-1: the times at which forcing and phase of each step are evaluated."""
+    return jnp.arange(spec.n_steps) * spec.dt
+
+
+def phase(spec: DMPSpec, t: Float[Array, "steps"]) -> Float[Array, "steps"]:
+    """Canonical system: ``linear`` s = min(t/T, 1) (the paper's) or ``exponential`` exp(-alpha_s t/tau)."""
+    if spec.phase == "linear":
+        return jnp.minimum(t / spec.duration, 1.0)
+    if spec.phase == "exponential":
+        return jnp.exp(-spec.alpha_s * t / spec.duration)
+    raise ValueError(f"dmp.phase must be one of {PHASES}, got {spec.phase!r}")
+
+
+def gating(spec: DMPSpec, t: Float[Array, "steps"]) -> Float[Array, "steps"]:
+    """Gate h(t): ``sigmoid`` 1/(1 + exp(alpha_h (t - T)/T)) (Eq. 2), ``phase`` h = s, or ``none``."""
+    if spec.gating == "sigmoid":
+        return jax.nn.sigmoid(-spec.alpha_h * (t - spec.duration) / spec.duration)
+    if spec.gating == "phase":
+        return phase(spec, t)
+    if spec.gating == "none":
+        return jnp.ones_like(t)
+    raise ValueError(f"dmp.gating must be one of {GATINGS}, got {spec.gating!r}")
+
+
+def amplitude(start: Float[Array, "dofs"], goal: Float[Array, "dofs"]) -> Float[Array, "dofs"]:
+    """The scaling (g - x0), with 1 where g = x0 so that such a joint keeps a forcing term."""
+    span = goal - start
+    return jnp.where(span == 0.0, 1.0, span)
+
+
+def features(spec: DMPSpec, basis: basis_lib.Basis) -> Float[Array, "steps dofs weights"]:
+    """B̄(s_t) on the step grid."""
+    return basis_lib.features(basis, phase(spec, times(spec)), spec.forcing)
+
+
+def forcing(
+    spec: DMPSpec,
+    basis: basis_lib.Basis,
+    weights: Float[Array, "dofs weights"],
+    start: Float[Array, "dofs"],
+    goal: Float[Array, "dofs"],
+) -> Float[Array, "steps dofs"]:
+    """a_f(t_n) = h(t_n) (g - x0) B̄(s_n)^T w for every step (Eq. 4)."""
+    t = times(spec)
+    profile = jnp.einsum("ndm,dm->nd", features(spec, basis), weights)
+    return gating(spec, t)[:, None] * amplitude(start, goal) * profile
+
+
+def integrate(
+    spec: DMPSpec,
+    forcing_term: Float[Array, "steps dofs"],
+    start: Float[Array, "dofs"],
+    goal: Float[Array, "dofs"],
+) -> Trajectory:
+    """Semi-implicit Euler of the transformation system from rest at ``start``.
+
+    Each DMP step is split into ``spec.n_substeps`` equal Euler steps with the forcing held.
+    x'' is the mean acceleration over the step, (x'_{n+1} - x'_n) / dt.
+    """
+    tau = spec.duration
+    beta_x = spec.alpha_x / 4.0
+    h = spec.dt / spec.n_substeps
+
+    def step(carry, f):
+        x, v = carry
+        v_before = v
+        for _ in range(spec.n_substeps):  # static and small: unrolled
+            v = v + h / tau * (spec.alpha_x * (beta_x * (goal - x) - v) + f)
+            x = x + h / tau * v
+        xdd = (v - v_before) / (tau * spec.dt)
+        return (x, v), (x, v / tau, xdd)
+
+    _, (x, xd, xdd) = jax.lax.scan(step, (start, jnp.zeros_like(start)), forcing_term)
+    return Trajectory(x, xd, xdd, forcing_term)
+
+
+def rollout(
+    spec: DMPSpec,
+    basis: basis_lib.Basis,
+    weights: Float[Array, "dofs weights"],
+    start: Float[Array, "dofs"],
+    goal: Float[Array, "dofs"],
+) -> Trajectory:
+    """One DMP roll-out of all joints: forcing (Eq. 4) then the transformation system (Eq. 2)."""
+    return integrate(spec, forcing(spec, basis, weights, start, goal), start, goal)

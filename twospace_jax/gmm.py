@@ -1,0 +1,395 @@
+"""Gaussian mixtures with full covariances: K-means++ seeding, EM, GMR and the basis refit.
+
+Everything here is a pure function of arrays with static sizes (``n_components``, ``n_iter``), so it
+jits and vmaps: one ``jax.vmap`` fits one mixture per joint, another one per seed.
+
+EM for a weighted sample {(x_i, w_i)} (Dempster, Laird & Rubin 1977; Bishop, PRML §9.2.2), with
+w_i >= 0 normalised to sum to 1:
+
+* E-step, in log space:
+  ``log r_ik = log pi_k + log N(x_i; mu_k, Sigma_k) - logsumexp_j(log pi_j + log N(x_i; mu_j, Sigma_j))``
+* M-step, with ``N_k = sum_i w_i r_ik``:
+  ``pi_k = N_k``,  ``mu_k = sum_i w_i r_ik x_i / N_k``,
+  ``Sigma_k = sum_i w_i r_ik (x_i - mu_k)(x_i - mu_k)^T / N_k + cov_floor * I``.
+
+Per-point weights multiply the responsibilities, so a point of weight 0 has no influence at all
+(it is never a K-means++ seed either), and a weight of 2 counts like a duplicated point.
+
+Failures are values, never NaN:
+
+* Non-finite points or weights, and negative weights, are given weight 0. If no weight is left, every
+  point gets the same weight and ``FitInfo.degenerate`` is set.
+* An *empty* component (``N_k`` below 10 machine epsilons of the total weight, e.g. one seeded far
+  from the data, or a duplicate seed at initialisation) is **re-seeded**: its mean moves to the
+  worst-explained positive-weight point (lowest log-density under the current mixture; the j-th empty
+  component takes the j-th worst point), its covariance becomes the weight-averaged covariance of the
+  non-empty components, its weight 1/C (then all weights are renormalised). Re-seeding lets a
+  component that would otherwise be dead explain something; the iterations where it happens may lower
+  the log-likelihood (ordinary EM iterations never do). ``FitInfo.n_empty`` counts the components that
+  were re-seeded at least once.
+* Covariances are symmetrised and floored (``+ cov_floor * I``); should rounding still leave one that
+  is not positive definite (Cholesky fails), its off-diagonal part is dropped, which is always positive
+  definite because the diagonal is at least the floor.
+* ``FitInfo.degenerate`` flags data with fewer distinct positive-weight points than components, all
+  points equal (also for one component), or no positive weight. The fit is still finite: coincident
+  components sit on the distinct points with floor-sized covariances.
+
+GMR (Calinon 2007; the paper's Sec. 3.3), input dimension 0 (phase s), output dimension 1 (forcing f):
+``E[f | s] = sum_k h_k(s) (mu_k^f + Sigma_k^fs / Sigma_k^ss (s - mu_k^s))`` with
+``h_k(s) ∝ pi_k N(s; mu_k^s, Sigma_k^ss)``. ``to_basis`` turns a mixture into the normalised-Gaussian
+iLWR basis whose forcing equals that regression.
+"""
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+from jaxtyping import Array, Bool, Float, Int, Key
+
+
+class GMM(NamedTuple):
+    """A Gaussian mixture with full covariances (a pytree; vmap adds leading axes)."""
+
+    weights: Float[Array, "components"]  # mixing proportions, sum 1
+    means: Float[Array, "components dim"]
+    covariances: Float[Array, "components dim dim"]  # symmetric positive definite
+
+
+class FitInfo(NamedTuple):
+    """Diagnostics of one EM run."""
+
+    log_likelihood: Float[Array, "iterations"]  # weighted mean log-density after each iteration
+    n_empty: Int[Array, ""]  # components re-seeded (empty) at least once, initialisation included
+    degenerate: Bool[Array, ""]  # fewer distinct points than components, all equal, or no weight
+
+
+class GMRBasis(NamedTuple):
+    """A mixture as an iLWR basis (``to_basis``), components sorted by centre. Unpacks as a tuple."""
+
+    centres: Float[Array, "components"]
+    widths: Float[Array, "components"]
+    log_priors: Float[Array, "components"]
+    slopes: Float[Array, "components"]
+    offsets: Float[Array, "components"]
+
+
+def _float_dtype(x) -> jnp.dtype:
+    # float32 stays float32 and float64 stays float64; integers become the default float.
+    return jnp.result_type(float, jnp.asarray(x).dtype)
+
+
+def _prepare(
+    x: Float[Array, "points dim"], weights: Float[Array, "points"] | None
+) -> tuple[Float[Array, "points dim"], Float[Array, "points"], Bool[Array, ""]]:
+    """Sanitised data, weights normalised to sum 1, and whether no positive weight was left."""
+    dtype = _float_dtype(x)
+    x = jnp.asarray(x, dtype)
+    n_points = x.shape[0]
+    w = jnp.ones(n_points, dtype) if weights is None else jnp.asarray(weights, dtype)
+    finite_x = jnp.all(jnp.isfinite(x), axis=-1)
+    w = jnp.where(finite_x & jnp.isfinite(w) & (w > 0), w, 0.0)
+    # Zeros instead of inf/NaN so that 0 * x stays 0 in every weighted sum.
+    x = jnp.where(finite_x[:, None], x, 0.0)
+    # Scale by the largest weight first so that huge weights cannot overflow the sum.
+    w = w / jnp.maximum(jnp.max(w), jnp.finfo(dtype).tiny)
+    total = jnp.sum(w)
+    no_weight = total <= 0
+    w = jnp.where(no_weight, 1.0 / n_points, w / jnp.where(no_weight, 1.0, total))
+    return x, w, no_weight
+
+
+def _sq_dist(x: Float[Array, "points dim"], c: Float[Array, "dim"]) -> Float[Array, "points"]:
+    return jnp.sum((x - c) ** 2, axis=-1)
+
+
+def _n_distinct(x: Float[Array, "points dim"], w: Float[Array, "points"], cap: int) -> Int[Array, ""]:
+    """Number of distinct positive-weight points, counted up to ``cap`` (farthest-point traversal).
+
+    O(P cap d) instead of the O(P²) pairwise comparison: each step visits the point farthest from
+    those visited; it is new exactly when some positive-weight point is not yet covered.
+    """
+    positive = w > 0
+    d2 = jnp.where(positive, _sq_dist(x, x[jnp.argmax(w)]), 0.0)
+
+    def body(_, carry):
+        count, d2 = carry
+        far = jnp.argmax(d2)
+        count = count + (d2[far] > 0).astype(count.dtype)
+        return count, jnp.minimum(d2, jnp.where(positive, _sq_dist(x, x[far]), 0.0))
+
+    count, _ = lax.fori_loop(1, cap, body, (jnp.asarray(1, jnp.int32), d2))
+    return count
+
+
+def kmeans_plus_plus(
+    key: Key[Array, ""],
+    x: Float[Array, "points dim"],
+    n_components: int,
+    weights: Float[Array, "points"] | None = None,
+    *,
+    n_local_trials: int | None = None,
+) -> Float[Array, "components dim"]:
+    """Greedy K-means++ seeds (Arthur & Vassilvitskii 2007): weighted D² sampling.
+
+    The first centre is drawn with probability ∝ w_i; for each next one, ``n_local_trials`` (static;
+    default 2 + floor(log C), as scikit-learn) candidates are drawn ∝ w_i D_i² (D_i: distance to the
+    nearest centre so far) and the one that most lowers the weighted potential sum_i w_i D_i² is
+    kept. Greedy trials make a seed inside an already covered cluster much less likely, which a fixed
+    EM budget cannot always repair. A weight-0 point is never chosen. When every positive-weight point
+    is already a centre (fewer distinct points than components) the remaining centres are drawn ∝ w_i,
+    i.e. they duplicate existing ones. Returns ``[C, d]`` centres, all of them data points.
+    """
+    if n_local_trials is None:
+        n_local_trials = 2 + int(math.log(n_components))
+    x, w, _ = _prepare(x, weights)
+    keys = jax.random.split(key, n_components)
+    log_w = jnp.log(w)  # -inf for weight 0: never drawn
+    first = x[jax.random.categorical(keys[0], log_w)]
+    centres = jnp.zeros((n_components, x.shape[1]), x.dtype).at[0].set(first)
+
+    def body(i, carry):
+        centres, d2 = carry
+        # log w + log D² rather than log(w D²): the product can underflow for tiny weights.
+        uncovered = (w > 0) & (d2 > 0)
+        logits = jnp.where(jnp.any(uncovered), log_w + jnp.log(d2), log_w)
+        trials = jax.random.categorical(keys[i], logits, shape=(n_local_trials,))
+        d2_trials = jnp.minimum(d2, jnp.sum((x[None] - x[trials][:, None]) ** 2, axis=-1))  # [T, P]
+        best = jnp.argmin(d2_trials @ w)
+        return centres.at[i].set(x[trials[best]]), d2_trials[best]
+
+    centres, _ = lax.fori_loop(1, n_components, body, (centres, _sq_dist(x, first)))
+    return centres
+
+
+def _component_log_prob(gmm: GMM, x: Float[Array, "points dim"]) -> Float[Array, "points components"]:
+    """log N(x_i; mu_k, Sigma_k) via a Cholesky factor (no explicit inverse or determinant)."""
+    dim = x.shape[-1]
+    chol = jnp.linalg.cholesky(gmm.covariances)  # [C, d, d]
+    diff = x[None, :, :] - gmm.means[:, None, :]  # [C, P, d]
+    z = jax.scipy.linalg.solve_triangular(chol, jnp.swapaxes(diff, -1, -2), lower=True)  # [C, d, P]
+    maha = jnp.sum(z**2, axis=-2)  # [C, P]
+    log_det = 2.0 * jnp.sum(jnp.log(jnp.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)  # [C]
+    log_n = -0.5 * (dim * jnp.log(2.0 * jnp.pi) + log_det[:, None] + maha)
+    return log_n.T
+
+
+def _log_weights(weights: Float[Array, "components"]) -> Float[Array, "components"]:
+    # A component of weight 0 gets a very negative but finite log-weight: -inf would give NaN
+    # responsibilities for a point that every component rejects.
+    return jnp.log(jnp.maximum(weights, jnp.finfo(weights.dtype).tiny))
+
+
+def _e_step(
+    gmm: GMM, x: Float[Array, "points dim"]
+) -> tuple[Float[Array, "points components"], Float[Array, "points"]]:
+    """Responsibilities r_ik and per-point log-densities log p(x_i), in log space."""
+    big = jnp.sqrt(jnp.finfo(x.dtype).max)
+    log_joint = _component_log_prob(gmm, x) + _log_weights(gmm.weights)
+    # A point so far away that its Mahalanobis distance overflows is "very unlikely", not NaN.
+    log_joint = jnp.nan_to_num(log_joint, nan=-big, neginf=-big, posinf=big)
+    log_p = jax.nn.logsumexp(log_joint, axis=-1)
+    return jnp.exp(log_joint - log_p[:, None]), log_p
+
+
+def _m_step(
+    resp: Float[Array, "points components"],
+    x: Float[Array, "points dim"],
+    w: Float[Array, "points"],
+    badness: Float[Array, "points"],
+    cov_floor: Float[Array, ""],
+) -> tuple[GMM, Bool[Array, "components"]]:
+    """Weighted M-step with floored covariances and re-seeding of empty components.
+
+    ``badness`` ranks the points for re-seeding (higher = worse explained); ``w`` sums to 1.
+    """
+    n_points, dim = x.shape
+    n_components = resp.shape[1]
+    dtype = x.dtype
+    eye = jnp.eye(dim, dtype=dtype)
+
+    r = resp * w[:, None]  # [P, C]
+    nk = jnp.sum(r, axis=0)  # [C], sums to 1
+    empty = nk < 10.0 * jnp.finfo(dtype).eps
+    # r / N_k is a convex combination, so it stays bounded even for a nearly empty component.
+    r_norm = r / jnp.maximum(nk, jnp.finfo(dtype).tiny)
+    means = r_norm.T @ x  # [C, d]
+    diff = x[None, :, :] - means[:, None, :]  # [C, P, d]; two-pass form avoids cancellation
+    cov = jnp.einsum("pc,cpi,cpj->cij", r_norm, diff, diff)
+    cov = 0.5 * (cov + jnp.swapaxes(cov, -1, -2)) + cov_floor * eye
+
+    # Re-seed empty components: the j-th empty one at the j-th worst-explained positive-weight point.
+    n_worst = min(n_components, n_points)
+    worst = lax.top_k(jnp.where(w > 0, badness, -jnp.inf), n_worst)[1]
+    rank = jnp.clip(jnp.cumsum(empty) - 1, 0, n_worst - 1)
+    seed = worst[rank]
+    seed = jnp.where(w[seed] > 0, seed, worst[0])  # fewer positive points than components
+    keep = jnp.where(empty, 0.0, nk)
+    pooled = jnp.einsum("c,cij->ij", keep, cov) / jnp.maximum(jnp.sum(keep), jnp.finfo(dtype).tiny)
+    means = jnp.where(empty[:, None], x[seed], means)
+    cov = jnp.where(empty[:, None, None], pooled, cov)
+    weights = jnp.where(empty, 1.0 / n_components, nk)
+    weights = weights / jnp.sum(weights)
+
+    # Rounding can still make a near-singular covariance indefinite: fall back to its diagonal,
+    # which is positive definite because every diagonal entry is at least the floor.
+    chol_ok = jnp.all(jnp.isfinite(jnp.linalg.cholesky(cov)), axis=(-2, -1))
+    diagonal = jnp.diagonal(cov, axis1=-2, axis2=-1)[:, :, None] * eye
+    cov = jnp.where(chol_ok[:, None, None], cov, diagonal)
+    return GMM(weights, means, cov), empty
+
+
+def _effective_floor(cov_floor, dtype) -> Float[Array, ""]:
+    # A zero floor would let all-equal data give a singular covariance (log det = -inf).
+    return jnp.maximum(jnp.asarray(cov_floor, dtype), jnp.sqrt(jnp.finfo(dtype).tiny))
+
+
+def _run_em(
+    gmm: GMM,
+    x: Float[Array, "points dim"],
+    w: Float[Array, "points"],
+    n_iter: int,
+    cov_floor: Float[Array, ""],
+    ever_empty: Bool[Array, "components"],
+    no_weight: Bool[Array, ""],
+) -> tuple[GMM, FitInfo]:
+    """n_iter EM iterations from ``gmm`` on prepared data (``_prepare``)."""
+    resp, log_p = _e_step(gmm, x)
+
+    def step(carry, _):
+        gmm, resp, log_p, ever_empty = carry
+        gmm, empty = _m_step(resp, x, w, -log_p, cov_floor)
+        resp, log_p = _e_step(gmm, x)
+        return (gmm, resp, log_p, ever_empty | empty), jnp.sum(w * log_p)
+
+    (gmm, _, _, ever_empty), trace = lax.scan(
+        step, (gmm, resp, log_p, ever_empty), None, length=n_iter
+    )
+    n_components = gmm.weights.shape[0]
+    degenerate = no_weight | (_n_distinct(x, w, max(n_components, 2)) < max(n_components, 2))
+    return gmm, FitInfo(trace, jnp.sum(ever_empty).astype(jnp.int32), degenerate)
+
+
+def em(
+    gmm: GMM,
+    x: Float[Array, "points dim"],
+    n_iter: int,
+    weights: Float[Array, "points"] | None = None,
+    *,
+    cov_floor: float = 1e-6,
+) -> tuple[GMM, FitInfo]:
+    """``n_iter`` (static) weighted EM iterations starting from ``gmm`` (e.g. a warm start).
+
+    Returns the mixture after the last iteration and its ``FitInfo``;
+    ``info.log_likelihood[-1] == log_likelihood(result, x, weights)``.
+    """
+    x, w, no_weight = _prepare(x, weights)
+    gmm = GMM(*(jnp.asarray(a, x.dtype) for a in gmm))
+    ever_empty = jnp.zeros(gmm.weights.shape, bool)
+    return _run_em(gmm, x, w, n_iter, _effective_floor(cov_floor, x.dtype), ever_empty, no_weight)
+
+
+def fit_with_info(
+    key: Key[Array, ""],
+    x: Float[Array, "points dim"],
+    n_components: int,
+    n_iter: int,
+    weights: Float[Array, "points"] | None = None,
+    *,
+    cov_floor: float = 1e-6,
+) -> tuple[GMM, FitInfo]:
+    """Fit a C-component mixture: K-means++ seeds, then ``n_iter`` EM iterations (both static).
+
+    Initialisation (as scikit-learn's ``init_params="k-means++"``): each point is assigned to its
+    nearest seed and one M-step gives the starting mixture; a seed left without points (a duplicate,
+    only possible for degenerate data) is re-seeded like any empty component and counted in
+    ``n_empty``. Returns the mixture and its ``FitInfo``.
+    """
+    x_p, w, no_weight = _prepare(x, weights)
+    floor = _effective_floor(cov_floor, x_p.dtype)
+    centres = kmeans_plus_plus(key, x_p, n_components, w)
+    d2 = jnp.sum((x_p[:, None, :] - centres[None, :, :]) ** 2, axis=-1)  # [P, C]
+    resp = jax.nn.one_hot(jnp.argmin(d2, axis=-1), n_components, dtype=x_p.dtype)
+    init, empty = _m_step(resp, x_p, w, jnp.min(d2, axis=-1), floor)
+    return _run_em(init, x_p, w, n_iter, floor, empty, no_weight)
+
+
+def fit(
+    key: Key[Array, ""],
+    x: Float[Array, "points dim"],
+    n_components: int,
+    n_iter: int,
+    weights: Float[Array, "points"] | None = None,
+    *,
+    cov_floor: float = 1e-6,
+) -> GMM:
+    """``fit_with_info`` without the diagnostics: the ``GMM(weights, means, covariances)`` pytree.
+
+    x: ``[P, d]``; weights: ``[P]`` (>= 0, need not sum to 1) or None. ``n_components`` and
+    ``n_iter`` are static (``jax.jit(fit, static_argnums=(2, 3))``).
+    """
+    return fit_with_info(key, x, n_components, n_iter, weights, cov_floor=cov_floor)[0]
+
+
+def log_prob(gmm: GMM, x: Float[Array, "points dim"]) -> Float[Array, "points"]:
+    """Mixture log-density log p(x_i) = logsumexp_k(log pi_k + log N(x_i; mu_k, Sigma_k))."""
+    x = jnp.asarray(x, _float_dtype(x))
+    return jax.nn.logsumexp(_component_log_prob(gmm, x) + _log_weights(gmm.weights), axis=-1)
+
+
+def log_likelihood(
+    gmm: GMM, x: Float[Array, "points dim"], weights: Float[Array, "points"] | None = None
+) -> Float[Array, ""]:
+    """Mean per-point log-likelihood, ``sum_i w_i log p(x_i) / sum_i w_i`` (plain mean if no weights).
+
+    Weight-0 points do not count; with no positive weight the result is -inf (a value, not NaN).
+    """
+    lp = log_prob(gmm, x)
+    if weights is None:
+        return jnp.mean(lp)
+    w = jnp.asarray(weights, lp.dtype)
+    total = jnp.sum(w)
+    mean = jnp.sum(jnp.where(w > 0, w * lp, 0.0)) / jnp.where(total > 0, total, 1.0)
+    return jnp.where(total > 0, mean, -jnp.inf)
+
+
+def _conditional(gmm: GMM):
+    """Per-component pieces of GMR from input dim 0 to output dim 1: mu^s, Sigma^ss, slope, offset."""
+    mu_s, mu_f = gmm.means[:, 0], gmm.means[:, 1]
+    var_s = gmm.covariances[:, 0, 0]
+    slopes = gmm.covariances[:, 1, 0] / var_s
+    return mu_s, var_s, slopes, mu_f - slopes * mu_s
+
+
+def gmr(gmm: GMM, s: Float[Array, "steps"]) -> Float[Array, "steps"]:
+    """Gaussian mixture regression E[f | s], input dimension 0, output dimension 1.
+
+    ``sum_k h_k(s) (A_k s + B_k)`` with ``A_k = Sigma_k^fs / Sigma_k^ss``,
+    ``B_k = mu_k^f - A_k mu_k^s`` and ``h_k(s) = softmax_k(log pi_k + log N(s; mu_k^s, Sigma_k^ss))``
+    (log space, so distant inputs never give 0/0). s: ``[T]`` -> ``[T]``.
+    """
+    mu_s, var_s, slopes, offsets = _conditional(gmm)
+    s = jnp.asarray(s, mu_s.dtype)[:, None]
+    logits = _log_weights(gmm.weights) - 0.5 * jnp.log(var_s) - 0.5 * (s - mu_s) ** 2 / var_s
+    h = jax.nn.softmax(logits, axis=-1)
+    return jnp.sum(h * (slopes * s + offsets), axis=-1)
+
+
+def to_basis(gmm: GMM, width_min: float) -> GMRBasis:
+    """The mixture as a normalised-Gaussian iLWR basis, sorted by centre (DESIGN §2, refit step 4).
+
+    ``c_k = mu_k^s``, ``sigma_k = max(width_min, sqrt(Sigma_k^ss))``, ``A_k = Sigma_k^fs / Sigma_k^ss``,
+    ``B_k = mu_k^f - A_k mu_k^s`` and ``l_k = log pi_k - log sigma_k``.
+
+    The log-prior carries the Gaussian's normaliser 1/sigma_k on top of DESIGN's ``log pi_k``: only
+    then is the basis forcing ``sum_k softmax_k(l_k - (s - c_k)^2 / (2 sigma_k^2)) (A_k s + B_k)``
+    exactly ``gmr(gmm, s)`` (when no width is floored; with floored widths it is the GMR of the
+    mixture whose input variances are the floored ones). Each output is ``[C]``; vmapped over joints
+    they are the ``[D, K]`` fields of ``basis.Basis`` plus the iLWR weights ``[slopes, offsets]``.
+    """
+    mu_s, var_s, slopes, offsets = _conditional(gmm)
+    widths = jnp.maximum(jnp.asarray(width_min, mu_s.dtype), jnp.sqrt(var_s))
+    log_priors = _log_weights(gmm.weights) - jnp.log(widths)
+    order = jnp.argsort(mu_s)
+    return GMRBasis(*(a[order] for a in (mu_s, widths, log_priors, slopes, offsets)))

@@ -1,0 +1,116 @@
+"""MJX roll-out: the robot's PD actuators track a joint reference in MuJoCo MJX.
+
+One roll-out is written for one reference and ``vmap``-ped by the caller::
+
+    batched = jax.vmap(rollout, in_axes=(None, None, 0, 0, None, None, None))
+
+The model is an argument (never a closure) and the PD gains are traced arrays, so neither a new
+model nor a gain sweep recompiles; only ``n_substeps`` and the shapes are static.
+
+Timing: reference step n (n = 0..N-1) is held for ``n_substeps`` physics steps of
+``model.opt.timestep``, so the DMP step is ``dt = n_substeps * model.opt.timestep``; state n is
+recorded after them (t_{n+1} in DMP time, the state the DMP's own integrator reports at step n).
+"""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+from jaxtyping import Array, Float
+from mujoco import mjx
+
+from twospace_jax.sim import Motion
+
+
+def make_model(mj_model: mujoco.MjModel) -> mjx.Model:
+    """Put a model built by :func:`twospace_jax.robot.mj_model` on the default device.
+
+    The JAX implementation is chosen explicitly: it is the one that ``vmap``s over roll-outs with
+    traced gains, on CPU and GPU alike (MJX-Warp batches differently and is not differentiable).
+    """
+    return mjx.put_model(mj_model, impl="jax")
+
+
+def _site_id(model: mjx.Model, name: str = "ee") -> int:
+    site = mjx.name2id(model, mujoco.mjtObj.mjOBJ_SITE, name)
+    if site is None or site < 0:
+        raise ValueError(f"model has no site named {name!r}")
+    return int(site)
+
+
+def _with_gains(model: mjx.Model, kp: Array, kd: Array) -> mjx.Model:
+    """The model with actuator bias (0, -kp, -kd): force = ctrl - kp q - kd qd.
+
+    The bias (not a force computed by hand) carries kd, so the implicitfast integrator treats the
+    damping implicitly: that is what keeps stiff gains stable at a coarse physics step.
+    """
+    bias = model.actuator_biasprm
+    bias = bias.at[:, 1].set(-kp).at[:, 2].set(-kd)
+    return model.replace(actuator_biasprm=bias)
+
+
+def rollout(
+    model: mjx.Model,
+    q0: Float[Array, "joints"],
+    q_ref: Float[Array, "steps joints"],
+    qd_ref: Float[Array, "steps joints"],
+    kp: Float[Array, "*joints"],
+    kd: Float[Array, "*joints"],
+    n_substeps: int,
+) -> Motion:
+    """Track (q_ref, qd_ref) from rest at q0 with PD actuators; return the simulated motion.
+
+    Args:
+      model: from :func:`make_model`; all J joints are actuated, actuator i drives joint i.
+      q0: [J] initial joint positions (velocities start at 0).
+      q_ref, qd_ref: [N, J] position and velocity references, already clipped to the joint
+        ranges by the caller (the model has no joint-limit constraints).
+      kp, kd: scalar or [J] PD gains (traced: a gain sweep does not recompile).
+      n_substeps: physics steps per reference step (static).
+
+    Returns:
+      Motion with q, qd, qdd: [N, J] for all J joints and site: [N, 3], the world position of
+      the ``ee`` site. ``qdd_n = (qd_n - qd_{n-1}) / dt`` with ``qd_{-1} = 0``. A diverging
+      simulation is not an error: it shows up as huge or non-finite values for the cost to reject.
+    """
+    if n_substeps < 1:
+        raise ValueError(f"n_substeps must be >= 1, got {n_substeps}")
+    data = mjx.make_data(model)
+    dtype = data.qpos.dtype  # float64 under jax_enable_x64, else float32
+    n_joints = model.nu
+    kp = jnp.broadcast_to(jnp.asarray(kp, dtype), (n_joints,))
+    kd = jnp.broadcast_to(jnp.asarray(kd, dtype), (n_joints,))
+    model = _with_gains(model, kp, kd)
+    ctrl = kp * jnp.asarray(q_ref, dtype) + kd * jnp.asarray(qd_ref, dtype)  # [N, J]
+    data = data.replace(qpos=jnp.asarray(q0, dtype), qvel=jnp.zeros_like(data.qvel))
+
+    def substep(d, _):
+        return mjx.step(model, d), None
+
+    def ref_step(d, u):
+        d = d.replace(ctrl=u)
+        d, _ = jax.lax.scan(substep, d, None, length=n_substeps)
+        # Keep only what the cost needs, never the whole Data per step.
+        return d, (d.qpos, d.qvel)
+
+    _, (q, qd) = jax.lax.scan(ref_step, data, ctrl)
+    dt = model.opt.timestep * n_substeps
+    qd_prev = jnp.concatenate([jnp.zeros_like(qd[:1]), qd[:-1]], axis=0)
+    qdd = (qd - qd_prev) / dt
+    # d.site_xpos after a step belongs to the state *before* it, so recompute at the recorded q:
+    # one batched kinematics pass over N, cheap next to N * n_substeps dynamics steps.
+    site = site_positions(model, q)
+    return Motion(q=q, qd=qd, qdd=qdd, site=site)
+
+
+def site_positions(
+    model: mjx.Model, q: Float[Array, "steps joints"], site: str = "ee"
+) -> Float[Array, "steps 3"]:
+    """World position of ``site`` at each joint configuration (forward kinematics only)."""
+    site_id = _site_id(model, site)
+    data = mjx.make_data(model)
+    q = jnp.asarray(q, data.qpos.dtype)
+
+    def one(qpos):
+        return mjx.kinematics(model, data.replace(qpos=qpos)).site_xpos[site_id]
+
+    return jax.vmap(one)(q)
