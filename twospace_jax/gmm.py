@@ -144,23 +144,37 @@ def kmeans_plus_plus(
     if n_local_trials is None:
         n_local_trials = 2 + int(math.log(n_components))
     x, w, _ = _prepare(x, weights)
-    keys = jax.random.split(key, n_components)
-    log_w = jnp.log(w)  # -inf for weight 0: never drawn
-    first = x[jax.random.categorical(keys[0], log_w)]
+    # All uniforms up front, then inverse-CDF draws: one random call instead of one per seed.
+    u = jax.random.uniform(key, (n_components, n_local_trials), x.dtype)
+    first = x[_draw(w, u[0, :1])[0]]
     centres = jnp.zeros((n_components, x.shape[1]), x.dtype).at[0].set(first)
 
     def body(i, carry):
         centres, d2 = carry
-        # log w + log D² rather than log(w D²): the product can underflow for tiny weights.
-        uncovered = (w > 0) & (d2 > 0)
-        logits = jnp.where(jnp.any(uncovered), log_w + jnp.log(d2), log_w)
-        trials = jax.random.categorical(keys[i], logits, shape=(n_local_trials,))
+        # Scaled to [0, 1] before multiplying so that w D² cannot underflow for small weights.
+        # The scale comes from positive-weight points only, so that far-away weight-0 points do
+        # not even change the rounding of the draw.
+        d2_max = jnp.max(jnp.where(w > 0, d2, 0.0))
+        p = w * (d2 / jnp.maximum(d2_max, jnp.finfo(x.dtype).tiny))
+        trials = _draw(jnp.where(jnp.any(p > 0), p, w), u[i])
         d2_trials = jnp.minimum(d2, jnp.sum((x[None] - x[trials][:, None]) ** 2, axis=-1))  # [T, P]
         best = jnp.argmin(d2_trials @ w)
         return centres.at[i].set(x[trials[best]]), d2_trials[best]
 
     centres, _ = lax.fori_loop(1, n_components, body, (centres, _sq_dist(x, first)))
     return centres
+
+
+def _draw(p: Float[Array, "points"], u: Float[Array, "draws"]) -> Int[Array, "draws"]:
+    """Indices drawn ∝ p (p >= 0, some p > 0) by inverting the CDF at uniforms u in [0, 1).
+
+    A point with p = 0 adds nothing to the CDF, so it can never be drawn, not even by rounding:
+    should u * total round up to the total, the last point with p > 0 is taken.
+    """
+    cdf = jnp.cumsum(p)
+    idx = jnp.searchsorted(cdf, u * cdf[-1], side="right")
+    last_positive = p.shape[0] - 1 - jnp.argmax((p > 0)[::-1])
+    return jnp.minimum(idx, last_positive)
 
 
 def _component_log_prob(gmm: GMM, x: Float[Array, "points dim"]) -> Float[Array, "points components"]:

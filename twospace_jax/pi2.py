@@ -160,8 +160,10 @@ def update(
     n_fresh = eps.shape[0]
     if valid is None:
         valid = jnp.ones((n_fresh,), bool)
-    n_failed = jnp.sum(valid & ~jnp.all(jnp.isfinite(step_costs), axis=-1))
-    step_costs = jnp.where(jnp.isfinite(step_costs), step_costs, jnp.inf)
+    failed = ~jnp.all(jnp.isfinite(step_costs), axis=-1)
+    n_failed = jnp.sum(valid & failed)
+    # A roll-out that diverged anywhere has failed as a whole: no step of it gets probability.
+    step_costs = jnp.where(failed[:, None], jnp.inf, step_costs)
 
     # Importance re-use: old samples enter relative to the current mean, with their old costs.
     all_eps = jnp.concatenate([eps, state.reuse_params - state.mean], axis=0)

@@ -62,7 +62,7 @@ def prepare(cfg: Config) -> Problem:
         t, x = demo_lib.minimum_jerk(cfg.task.start, cfg.task.goal, dmp_spec.duration, dmp_spec.n_steps + 1)
     demo = demo_lib.on_grid(t, x, dmp_spec.duration, dmp_spec.n_steps)
     basis = basis_lib.init(spec.n_dofs, dmp_spec.n_basis, dmp_spec.width_scale)
-    weights, rmse = imitation.imitate(dmp_spec, basis, jnp.asarray(demo, jnp.float32), cfg.dmp.ridge)
+    weights, rmse = imitation.imitate(dmp_spec, basis, jnp.asarray(demo, task_lib.float_dtype()), cfg.dmp.ridge)
     return Problem(cfg, spec, hyper, make_model(cfg, spec), basis, weights, float(rmse), demo)
 
 

@@ -9,6 +9,7 @@ policy is scored (:func:`evaluate`).
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
@@ -85,7 +86,9 @@ def spec_from_config(cfg: Config) -> Spec:
     )
 
 
-def hyper_from_config(cfg: Config, dtype=jnp.float32) -> Hyper:
+def hyper_from_config(cfg: Config, dtype=None) -> Hyper:
+    """Traced values of a config; ``dtype`` defaults to JAX's float (float64 under x64)."""
+    dtype = dtype or float_dtype()
     robot = robot_lib.spec(cfg.robot)
     p, task, c = cfg.pi2, cfg.task, cfg.cost
     n_steps = cfg.dmp.n_steps
@@ -108,6 +111,11 @@ def hyper_from_config(cfg: Config, dtype=jnp.float32) -> Hyper:
         kp=jnp.asarray(robot_lib.gains(robot, gain(robot, cfg, "kp"), "sim.kp"), dtype),
         kd=jnp.asarray(robot_lib.gains(robot, gain(robot, cfg, "kd"), "sim.kd"), dtype),
     )
+
+
+def float_dtype():
+    """JAX's default float: float32, or float64 when x64 is enabled."""
+    return jax.dtypes.canonicalize_dtype(jnp.float64)
 
 
 def gain(robot: robot_lib.RobotSpec, cfg: Config, name: str):

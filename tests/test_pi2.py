@@ -1,0 +1,214 @@
+"""PI²: against the NumPy reference, scan = loop, determinism, learning, failures and masks."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+from conftest import nao_config
+
+from twospace_jax import basis as basis_lib
+from twospace_jax import learner, pi2, reference, runner
+from twospace_jax import task as task_lib
+
+
+def _problem(*overrides):
+    cfg = nao_config(*overrides)
+    return runner.prepare(cfg)
+
+
+def test_one_update_equals_numpy_reference():
+    with jax.enable_x64(True):
+        rng = np.random.default_rng(0)
+        n_steps, dofs, k = 30, 2, 5
+        basis = basis_lib.init(dofs, k, 0.5)
+        s = np.arange(n_steps) / n_steps
+        for forcing in ("lwr", "ilwr"):
+            feats = np.asarray(basis_lib.features(basis, jnp.asarray(s), forcing))
+            ref_feats = reference.features(*(np.asarray(a) for a in basis), s, forcing)
+            np.testing.assert_allclose(feats, ref_feats, rtol=1e-12, atol=1e-14)
+            m = feats.shape[-1]
+            mean = rng.normal(size=(dofs, m))
+            eps = 3.0 * rng.normal(size=(7, dofs, m))
+            costs = rng.exponential(size=(7, n_steps)) * 1e9  # raw costs as large as Eq. 9's
+            state = pi2.init(jnp.asarray(mean), jnp.asarray(3.0), 0, n_steps, optax.scale(1.0))
+            new, _ = pi2.update(
+                state, jnp.asarray(eps), jnp.asarray(costs), jnp.asarray(feats), temperature=10.0,
+                noise_schedule=optax.constant_schedule(3.0), optimizer=optax.scale(1.0),
+            )
+            expected = reference.pi2_update(mean, eps, costs, feats, h=10.0)
+            np.testing.assert_allclose(np.asarray(new.mean), expected, rtol=0, atol=1e-10)
+
+
+def test_kinematic_rollout_and_cost_equal_numpy_reference():
+    with jax.enable_x64(True):
+        problem = _problem("pi2.n_updates=1")
+        spec, hyper, basis = problem.spec, problem.hyper, problem.basis
+        assert problem.weights.dtype == hyper.start.dtype == jnp.float64
+        weights = problem.weights + 5.0
+        components, traj, _ = learner.evaluate_mean(spec, hyper, None, basis, weights)
+        s = np.arange(spec.dmp.n_steps) / spec.dmp.n_steps
+        feats = reference.features(*(np.asarray(a) for a in basis), s, "ilwr")
+        ref = reference.rollout(feats, np.asarray(weights), np.asarray(hyper.start),
+                                np.asarray(hyper.targets.goal), dt=spec.dmp.dt)
+        np.testing.assert_allclose(np.asarray(traj.x), ref["x"], atol=1e-10)
+        via_step = int(np.argmax(hyper.targets.via_steps[0]))
+        w = {k: float(getattr(hyper.weights, k)) for k in ("acc", "force", "via", "terminal")}
+        q = reference.step_costs(ref, np.asarray(hyper.targets.goal), np.asarray(hyper.targets.via_points[0]),
+                                 via_step, w)
+        np.testing.assert_allclose(np.asarray(components.sum(-1)), q, rtol=1e-10)
+
+
+@pytest.fixture(scope="module")
+def short_run():
+    """A jitted 6-update scan and its problem (reused by several tests)."""
+    problem = _problem("pi2.n_updates=6")
+    step = runner.batched_updates(problem.spec, 6)
+    state = jax.vmap(lambda k: learner.init(problem.spec, problem.hyper, k, problem.basis, problem.weights))(
+        jax.random.key(3)[None]
+    )
+    hyper = runner._stack(problem.hyper, 1)
+    return problem, step, hyper, state
+
+
+def test_scan_equals_python_loop_of_single_updates(short_run):
+    problem, step, hyper, state = short_run
+    scanned, metrics = step(hyper, problem.model, state)
+    single = jax.jit(jax.vmap(lambda h, s: learner.pi2_step(problem.spec, h, None, s)))
+    looped, costs = state, []
+    for _ in range(6):
+        looped, m = single(hyper, looped)
+        costs.append(m.cost)
+    np.testing.assert_allclose(scanned.pi2.mean, looped.pi2.mean, rtol=1e-5, atol=1e-3)
+    np.testing.assert_allclose(metrics.cost[0], np.stack(costs)[:, 0], rtol=1e-5)
+
+
+def test_same_seed_gives_identical_results(short_run):
+    problem, step, hyper, state = short_run
+    a, ma = step(hyper, problem.model, state)
+    b, mb = step(hyper, problem.model, state)
+    np.testing.assert_array_equal(a.pi2.mean, b.pi2.mean)
+    np.testing.assert_array_equal(ma.cost, mb.cost)
+    other = jax.vmap(lambda k: learner.init(problem.spec, problem.hyper, k, problem.basis, problem.weights))(
+        jax.random.key(4)[None]
+    )
+    c, _ = step(hyper, problem.model, other)
+    assert not np.array_equal(a.pi2.mean, c.pi2.mean)
+
+
+def test_changing_noise_does_not_recompile(short_run):
+    problem, step, hyper, state = short_run
+    step(hyper, problem.model, state)
+    before = step._cache_size()
+    for noise in (1.0, 5.0, 40.0):
+        louder = hyper._replace(noise=jnp.full_like(hyper.noise, noise), temperature=hyper.temperature * 2)
+        out, metrics = step(louder, problem.model, state._replace(pi2=state.pi2._replace(
+            cov=state.pi2.cov * (noise / 20.0) ** 2)))
+        assert np.isclose(metrics.sigma[0, 0], noise, rtol=1e-4)
+    assert step._cache_size() == before == 1
+
+
+@pytest.fixture(scope="module")
+def nao_runs():
+    return {
+        method: runner.run(nao_config(f"pi2.method={method}", "pi2.decay=0.98"))
+        for method in ("pi2", "pibb")
+    }
+
+
+def test_pi2_solves_the_nao_via_point_task(nao_runs):
+    result = nao_runs["pi2"]
+    initial, final = result.metrics["cost"][0], result.summary["final_cost"]
+    assert final < initial / 100
+    assert max(result.summary["via_error"]) < 0.01  # rad, every joint
+    assert result.summary["n_rollouts_total"] == 100 * 10
+    assert np.all(result.metrics["n_failed"] == 0)
+
+
+def test_pibb_also_improves(nao_runs):
+    result = nao_runs["pibb"]
+    assert result.summary["final_cost"] < result.metrics["cost"][0] / 10
+    assert result.summary["method"] == "iLWR-PI^BB"
+
+
+def _toy_state(n_reuse=0, noise=1.0):
+    return pi2.init(jnp.zeros((2, 4)), jnp.asarray(noise), n_reuse, 5, optax.scale(1.0))
+
+
+def _toy_update(state, eps, costs, **kw):
+    feats = jnp.ones((5, 2, 4))
+    kw.setdefault("noise_schedule", optax.constant_schedule(1.0))
+    return pi2.update(state, eps, costs, feats, temperature=10.0, optimizer=optax.scale(1.0), **kw)
+
+
+def test_failed_rollouts_get_zero_probability_and_are_counted():
+    eps = jnp.stack([jnp.full((2, 4), v) for v in (1.0, -1.0, 100.0)])
+    costs = jnp.array([[1.0] * 5, [2.0] * 5, [0.0, 0.0, jnp.nan, 0.0, 0.0]])
+    state, info = _toy_update(_toy_state(), eps, costs)
+    assert int(info.n_failed) == 1
+    np.testing.assert_array_equal(info.probabilities[2], 0.0)
+    assert np.all(np.isfinite(state.mean)) and np.all(state.mean > 0)  # pulled towards roll-out 0
+
+
+def test_all_rollouts_failing_leaves_the_mean_unchanged():
+    eps = jnp.ones((3, 2, 4))
+    state, info = _toy_update(_toy_state(), eps, jnp.full((3, 5), jnp.inf))
+    assert int(info.n_failed) == 3
+    np.testing.assert_array_equal(state.mean, 0.0)
+
+
+def test_masked_rollouts_change_nothing():
+    eps = jnp.stack([jnp.full((2, 4), v) for v in (1.0, -1.0, 7.0)])
+    costs = jnp.array([[1.0] * 5, [2.0] * 5, [-50.0] * 5])  # the padded one would win
+    masked, _ = _toy_update(_toy_state(), eps, costs, valid=jnp.array([True, True, False]))
+    plain, _ = _toy_update(_toy_state(), eps[:2], costs[:2])
+    np.testing.assert_allclose(masked.mean, plain.mean, rtol=1e-6)
+
+
+def test_reuse_keeps_the_best_rollouts_relative_to_the_new_mean():
+    eps = jnp.stack([jnp.full((2, 4), v) for v in (1.0, -1.0, 3.0)])
+    costs = jnp.array([[2.0] * 5, [1.0] * 5, [3.0] * 5])
+    state, _ = _toy_update(_toy_state(n_reuse=2), eps, costs)
+    np.testing.assert_allclose(state.reuse_params[:, 0, 0], [-1.0, 1.0])  # best two, absolute
+    np.testing.assert_allclose(state.reuse_costs[:, 0], [1.0, 2.0])
+    # Next update: every fresh roll-out is worse, so the kept ones decide: the new mean is their
+    # probability-weighted average (features are all ones, so projection is the identity).
+    after, _ = _toy_update(state, eps, jnp.full((3, 5), 10.0))
+    p = np.exp(-10.0 * (np.array([10.0, 10.0, 10.0, 1.0, 2.0]) - 1.0) / 9.0)
+    p /= p.sum()
+    theta = np.array([1.0, -1.0, 3.0]) + float(state.mean[0, 0])
+    expected = p @ np.concatenate([theta, [-1.0, 1.0]])
+    np.testing.assert_allclose(after.mean[0, 0], expected, rtol=1e-5)
+
+
+def test_covariance_adaptation_stays_within_bounds():
+    key = jax.random.key(0)
+    state = _toy_state(noise=2.0)
+    for i in range(5):
+        eps = pi2.sample(jax.random.fold_in(key, i), state, 8)
+        costs = jnp.sum(eps**2, axis=(1, 2))[:, None] * jnp.ones((1, 5))
+        state, _ = _toy_update(state, eps, costs, covariance="adapt", cov_bounds=(0.25, 4.0))
+        values = np.linalg.eigvalsh(np.asarray(state.cov))
+        assert values.min() >= 0.25 - 1e-5 and values.max() <= 4.0 + 1e-5
+    assert np.all(np.isfinite(state.mean))
+
+
+@pytest.mark.parametrize("kind", ["constant", "exponential", "linear", "anneal"])
+def test_noise_schedules(kind):
+    sched = pi2.schedule(kind, jnp.asarray(10.0), jnp.asarray(1.0), jnp.asarray(0.9), 50)
+    values = np.array([float(sched(jnp.asarray(u))) for u in (0, 10, 25, 50)])
+    assert values[0] == pytest.approx(10.0)
+    expected = {
+        "constant": [10, 10, 10, 10],
+        "exponential": [10, 10 * 0.9**10, max(1.0, 10 * 0.9**25), 1.0],
+        "linear": [10, 8.2, 5.5, 1.0],
+        "anneal": [10, 8, 5, 1.0],
+    }[kind]
+    np.testing.assert_allclose(values, expected, rtol=1e-5)
+
+
+def test_spec_and_hyper_split_static_from_traced(nao_kinematic):
+    spec = task_lib.spec_from_config(nao_kinematic)
+    hash(spec)  # a static jit argument
+    hyper = task_lib.hyper_from_config(nao_kinematic)
+    assert all(isinstance(x, jax.Array) for x in jax.tree.leaves(hyper))
