@@ -40,7 +40,8 @@ def test_run_writes_the_run_directory(tmp_path, capsys):
     resolved = yaml.safe_load((out / "config.yaml").read_text())
     assert resolved["pi2"]["n_updates"] == 4 and resolved["sim"]["backend"] == "kinematic"
     traj = np.load(out / "trajectories.npz")
-    assert traj["final"].shape == (101, 3) and traj["demo"].shape == (101, 3)
+    assert traj["final"].shape == (1, 101, 3) and traj["demo"].shape == (101, 3)  # final: per seed
+    assert np.load(out / "policy.npz")["weights"].shape == (1, 3, 20)
     assert "phase0_centres" in np.load(out / "basis.npz")
 
 
@@ -195,9 +196,8 @@ def test_unknown_command_and_missing_argument_exit_2(capsys):
     with pytest.raises(SystemExit) as err:
         cli.main(["fly"])
     assert err.value.code == 2
-    with pytest.raises(SystemExit) as err:
-        cli.main(["run"])
-    assert err.value.code == 2
+    code, _, stderr = run_cli(capsys, "run")
+    assert code == 2 and "CONFIG" in stderr
 
 
 def test_info_lists_devices_and_versions(capsys):

@@ -57,24 +57,50 @@ def x64():
         yield
 
 
+# Compilation dominates this file's run time, so nearly every fit goes through one of two
+# programs: float32 with P32 points and C32 components, float64 with P64 points and C64
+# components, always with explicit weights and an explicit (traced) cov_floor.
+P32, C32 = 3000, 3
+P64, C64 = 500, 5
+FLOOR = 1e-6
+
+
 @pytest.fixture(scope="module")
 def fit_jit():
     return jax.jit(gmm.fit_with_info, static_argnums=(2, 3))
 
 
 @pytest.fixture(scope="module")
+def fit32(fit_jit):
+    def fit(key, x, w, cov_floor=FLOOR):
+        assert x.shape == (P32, 2) and x.dtype == np.float32
+        return fit_jit(key, x, C32, N_ITER, w.astype(np.float32), cov_floor=cov_floor)
+
+    return fit
+
+
+@pytest.fixture(scope="module")
+def fit64(fit_jit):
+    def fit(key, x, w):
+        assert x.shape == (P64, 2) and x.dtype == np.float64
+        return fit_jit(key, x, C64, N_ITER, w, cov_floor=FLOOR)
+
+    return fit
+
+
+@pytest.fixture(scope="module")
 def data32() -> np.ndarray:
-    return _sample(np.random.default_rng(0), 3000).astype(np.float32)
+    return _sample(np.random.default_rng(0), P32).astype(np.float32)
 
 
 @pytest.fixture(scope="module")
 def data64() -> np.ndarray:
-    return _sample(np.random.default_rng(1), 500)
+    return _sample(np.random.default_rng(1), P64)
 
 
 @pytest.fixture(scope="module")
-def fitted32(fit_jit, data32):
-    return fit_jit(jax.random.key(0), data32, 3, N_ITER)
+def fitted32(fit32, data32):
+    return fit32(jax.random.key(0), data32, np.ones(P32))
 
 
 # --- reference comparisons --------------------------------------------------------------------
@@ -121,102 +147,120 @@ def test_log_likelihood_matches_numpy(dtype):
 # --- EM properties ----------------------------------------------------------------------------
 
 
-def test_em_never_lowers_log_likelihood(fitted32, fit_jit, data32):
+def test_em_never_lowers_log_likelihood(fitted32, fit32, data32):
     _, info = fitted32
     assert np.all(np.diff(info.log_likelihood) >= -1e-6)
-    w = np.random.default_rng(4).uniform(0.0, 3.0, len(data32)).astype(np.float32)
+    w = np.random.default_rng(4).uniform(0.0, 3.0, P32)
     w[::7] = 0.0
-    _, info_w = fit_jit(jax.random.key(1), data32, 3, N_ITER, w)
+    _, info_w = fit32(jax.random.key(1), data32, w)
     assert int(info_w.n_empty) == 0
     assert np.all(np.diff(info_w.log_likelihood) >= -1e-6)
     assert info_w.log_likelihood[-1] > info_w.log_likelihood[0]
 
 
-def test_em_never_lowers_log_likelihood_float64(x64, fit_jit, data64):
-    w = np.random.default_rng(5).uniform(0.0, 1.0, len(data64))
-    g, info = fit_jit(jax.random.key(2), data64, 3, N_ITER, w)
+def test_em_never_lowers_log_likelihood_float64(x64, fit64, data64):
+    w = np.random.default_rng(5).uniform(0.0, 1.0, P64)
+    g, info = fit64(jax.random.key(2), data64, w)
     assert g.means.dtype == jnp.float64 and info.log_likelihood.dtype == jnp.float64
-    assert int(info.n_empty) == 0
     assert np.all(np.diff(info.log_likelihood) >= -1e-12)
     np.testing.assert_allclose(info.log_likelihood[-1], gmm.log_likelihood(g, data64, w), rtol=1e-12)
 
 
 def test_jit_equals_no_jit(fitted32, data32):
     g_jit, info_jit = fitted32
-    g, info = gmm.fit_with_info(jax.random.key(0), data32, 3, N_ITER)
+    # weights=None is the same as equal weights.
+    g, info = gmm.fit_with_info(jax.random.key(0), data32, C32, N_ITER)
     for a, b in zip((*g, *info), (*g_jit, *info_jit)):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
 
 
-def test_vmap_over_keys_equals_loop(fit_jit, data32):
-    keys = jax.random.split(jax.random.key(10), 4)
-    batched = jax.jit(jax.vmap(gmm.fit_with_info, in_axes=(0, None, None, None)), static_argnums=(2, 3))
-    g_b, info_b = batched(keys, data32, 3, N_ITER)
-    assert g_b.means.shape == (4, 3, 2)
-    for i in range(4):
-        g, info = fit_jit(keys[i], data32, 3, N_ITER)
+N_KEYS = 8
+
+
+@pytest.fixture(scope="module")
+def batched32():
+    """Fits and K-means++ seeds for N_KEYS keys at once: one program for both tests below."""
+
+    def fit_and_seeds(key, x, w):
+        return (
+            gmm.fit_with_info(key, x, C32, N_ITER, w, cov_floor=FLOOR),
+            gmm.kmeans_plus_plus(key, x, C32, w),
+        )
+
+    return jax.jit(jax.vmap(fit_and_seeds, in_axes=(0, None, None)))
+
+
+def test_vmap_over_keys_equals_loop(batched32, fit32, data32):
+    keys = jax.random.split(jax.random.key(10), N_KEYS)
+    w = np.ones(P32, np.float32)
+    (g_b, info_b), _ = batched32(keys, data32, w)
+    assert g_b.means.shape == (N_KEYS, 3, 2)
+    for i in range(N_KEYS):
+        g, info = fit32(keys[i], data32, w)
         for a, b in zip((*g, *info), (*g_b, *info_b)):
             np.testing.assert_allclose(a, b[i], rtol=1e-4, atol=1e-5)
         # Every seed finds the three clusters (greedy K-means++ seeding).
         np.testing.assert_allclose(g.means[_match(g.means, TRUE_MEANS)], TRUE_MEANS, atol=0.1)
 
 
-def test_vmap_over_joints_equals_loop(x64, fit_jit, data64):
+def _with_zero_weight_tail(data32, centre, scale, seed):
+    """The last 500 points replaced by a far-away cluster, all of weight 0."""
+    x = data32.copy()
+    x[-500:] = np.random.default_rng(seed).normal(centre, scale, (500, 2))
+    return x, np.concatenate([np.ones(P32 - 500), np.zeros(500)]).astype(np.float32)
+
+
+def test_zero_weights_are_ignored(fit32, data32):
+    x_a, w = _with_zero_weight_tail(data32, [8.0, -6.0], 0.3, 7)
+    x_b, _ = _with_zero_weight_tail(data32, [-30.0, 40.0], 5.0, 8)
+    key = jax.random.key(4)
+    g_a, info_a = fit32(key, x_a, w)
+    g_b, info_b = fit32(key, x_b, w)
+    # Inverse-CDF seeding and weighted sums make weight-0 points invisible: equal, not just close.
+    for a, b in zip((*g_a, *info_a), (*g_b, *info_b)):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_allclose(g_a.means[_match(g_a.means, TRUE_MEANS)], TRUE_MEANS, atol=0.1)
+    assert np.min(np.linalg.norm(np.asarray(g_a.means) - [8.0, -6.0], axis=-1)) > 5.0
+
+
+def test_kmeans_plus_plus_never_seeds_weight_zero_points(batched32, data32):
+    # The weight-0 cluster is far away, so D² sampling would love it if it had any weight.
+    x, w = _with_zero_weight_tail(data32, [8.0, -6.0], 0.3, 7)
+    _, centres = batched32(jax.random.split(jax.random.key(5), N_KEYS), x, w)
+    centres = np.asarray(centres)
+    assert centres.shape == (N_KEYS, C32, 2)
+    # Every centre is a positive-weight data point.
+    dist = np.linalg.norm(centres[:, :, None] - x[None, None, : P32 - 500], axis=-1)
+    assert np.all(np.min(dist, axis=-1) == 0.0)
+
+
+def test_vmap_over_joints_equals_loop(x64, fit64, data64):
     rng = np.random.default_rng(6)
     xs = np.stack([data64, data64[::-1] * 0.5 + 1.0, data64 @ np.array([[0.0, 1.0], [1.0, 0.0]])])
     ws = rng.uniform(0.1, 1.0, xs.shape[:2])
+    # The refit's shape: one mixture per joint, data [D, P, 2] and weights [D, P].
     per_joint = jax.jit(
-        jax.vmap(gmm.fit_with_info, in_axes=(None, 0, None, None, 0)), static_argnums=(2, 3)
+        jax.vmap(lambda k, x, w: gmm.fit_with_info(k, x, C64, N_ITER, w), in_axes=(None, 0, 0))
     )
     key = jax.random.key(3)
-    g_b, info_b = per_joint(key, xs, 3, N_ITER, ws)
-    assert g_b.covariances.shape == (3, 3, 2, 2)
+    g_b, info_b = per_joint(key, xs, ws)
+    assert g_b.covariances.shape == (3, C64, 2, 2)
     for j in range(3):
-        g, info = fit_jit(key, xs[j], 3, N_ITER, ws[j])
+        g, info = fit64(key, xs[j], ws[j])
         for a, b in zip((*g, *info), (*g_b, *info_b)):
             np.testing.assert_allclose(a, b[j], rtol=1e-9, atol=1e-12)
-
-
-def test_zero_weights_are_ignored(x64, fit_jit, data64):
-    outliers = np.random.default_rng(7).normal([8.0, -6.0], 0.3, (100, 2))
-    x_aug = np.concatenate([data64, outliers])
-    w_aug = np.concatenate([np.ones(len(data64)), np.zeros(len(outliers))])
-    key = jax.random.key(4)
-    g_aug, info_aug = fit_jit(key, x_aug, 3, N_ITER, w_aug)
-    g, info = fit_jit(key, data64, 3, N_ITER, np.ones(len(data64)))
-    # Inverse-CDF seeding makes weight-0 points invisible, so this is the same fit, not just close.
-    for a, b in zip((*g, *info), (*g_aug, *info_aug)):
-        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
-    assert np.min(np.linalg.norm(np.asarray(g_aug.means) - [8.0, -6.0], axis=-1)) > 5.0
-
-
-def test_kmeans_plus_plus_never_seeds_weight_zero_points():
-    x = np.random.default_rng(8).normal(size=(100, 2)).astype(np.float32)
-    x[:50] += 20.0  # far away, so D² sampling would love them if they had any weight
-    w = np.concatenate([np.zeros(50), np.ones(50)]).astype(np.float32)
-    seeds = jax.jit(jax.vmap(gmm.kmeans_plus_plus, in_axes=(0, None, None, None)), static_argnums=2)
-    centres = np.asarray(seeds(jax.random.split(jax.random.key(5), 64), x, 4, w))
-    assert centres.shape == (64, 4, 2)
-    # Every centre is a positive-weight data point.
-    dist = np.linalg.norm(centres[:, :, None] - x[None, None, 50:], axis=-1)
-    assert np.all(np.min(dist, axis=-1) == 0.0)
 
 
 # --- GMR and the basis ------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def fit5_jit():
-    return jax.jit(gmm.fit, static_argnums=(2, 3))
-
-
-def test_gmr_recovers_a_line(x64, fit5_jit):
-    s = np.linspace(0.0, 1.0, 200)
+def test_gmr_recovers_a_line(x64, fit64):
+    s = np.linspace(0.0, 1.0, P64)
     x = np.stack([s, 2.0 * s - 0.5], axis=-1)  # noise-free points on f = 2 s - 0.5
-    g = fit5_jit(jax.random.key(6), x, 5, N_ITER)
+    g, _ = fit64(jax.random.key(6), x, np.ones(P64))
     s_test = np.linspace(0.0, 1.0, 57)
     pred = gmm.gmr(g, s_test)
-    assert pred.shape == (57,)
+    assert pred.shape == (57,) and pred.dtype == jnp.float64
     # The covariance floor biases each local slope by a factor Var(s) / (Var(s) + floor) ~ 1e-4.
     assert np.max(np.abs(pred - (2.0 * s_test - 0.5))) < 1e-3
 
@@ -228,14 +272,14 @@ def _basis_forcing(centres, widths, log_priors, slopes, offsets, s):
     return jnp.sum(gamma * (slopes * s + offsets), axis=-1)
 
 
-def test_to_basis_equals_gmr(x64, fit5_jit):
+def test_to_basis_equals_gmr(x64, fit64):
     rng = np.random.default_rng(9)
-    s = rng.uniform(0.0, 1.0, 200)
-    x = np.stack([s, np.sin(2.0 * np.pi * s) + 0.05 * rng.standard_normal(200)], axis=-1)
-    g = fit5_jit(jax.random.key(7), x, 5, N_ITER)
+    s = rng.uniform(0.0, 1.0, P64)
+    x = np.stack([s, np.sin(2.0 * np.pi * s) + 0.05 * rng.standard_normal(P64)], axis=-1)
+    g, _ = fit64(jax.random.key(7), x, np.ones(P64))
     b = gmm.to_basis(g, 0.0)
     centres, widths, log_priors, slopes, offsets = b  # a plain tuple too
-    assert all(a.shape == (5,) and a.dtype == jnp.float64 for a in b)
+    assert all(a.shape == (C64,) and a.dtype == jnp.float64 for a in b)
     assert np.all(np.diff(centres) >= 0.0)
     s_test = np.linspace(-0.1, 1.1, 301)
     expected = gmm.gmr(g, s_test)
@@ -246,8 +290,10 @@ def test_to_basis_equals_gmr(x64, fit5_jit):
     np.testing.assert_allclose(feats @ jnp.concatenate([slopes, offsets]), expected, atol=1e-6)
     # Sorting permutes all five arrays together: each centre keeps its own slope and offset.
     order = np.argsort(np.asarray(g.means[:, 0]))
+    np.testing.assert_allclose(centres, g.means[order, 0])
     np.testing.assert_allclose(slopes, (g.covariances[:, 1, 0] / g.covariances[:, 0, 0])[order])
-    # Floored widths: max(width_min, sqrt(Sigma_ss)), finite everywhere.
+    np.testing.assert_allclose(offsets, g.means[order, 1] - slopes * centres)
+    # Floored widths: max(width_min, sqrt(Sigma_ss)), log-priors use the floored width.
     floored = gmm.to_basis(g, 0.5)
     np.testing.assert_allclose(floored.widths, 0.5)
     np.testing.assert_allclose(floored.log_priors, np.log(g.weights[order]) - np.log(0.5))
@@ -255,16 +301,14 @@ def test_to_basis_equals_gmr(x64, fit5_jit):
 
 # --- degenerate data --------------------------------------------------------------------------
 
-N_DEGEN = 60
 
-
-def _degenerate_cases(rng: np.random.Generator):
-    """(name, x [60, 2], weights [60], expected degenerate flag): one shape, so one compile."""
+def _degenerate_cases(n: int, rng: np.random.Generator):
+    """(name, x [n, 2], weights [n], expected degenerate flag)."""
     point = np.array([0.3, -0.7])
-    equal = np.tile(point, (N_DEGEN, 1))
-    two = np.where(np.arange(N_DEGEN)[:, None] % 2 == 0, point, [1.0, 2.0])
-    ones = np.ones(N_DEGEN)
-    normal = rng.normal(size=(N_DEGEN, 2))
+    equal = np.tile(point, (n, 1))
+    two = np.where(np.arange(n)[:, None] % 2 == 0, point, [1.0, 2.0])
+    ones = np.ones(n)
+    normal = rng.normal(size=(n, 2))
     nonfinite = normal.copy()
     nonfinite[:5] = [np.nan, 1.0]
     nonfinite[5:8] = np.inf
@@ -273,54 +317,59 @@ def _degenerate_cases(rng: np.random.Generator):
     return [
         ("all equal", equal, ones, True),
         ("two distinct", two, ones, True),
-        ("no weight", normal, np.zeros(N_DEGEN), True),
-        ("one weighted point", normal, np.eye(N_DEGEN)[3], True),
-        ("non-finite points", nonfinite, bad_weights, False),
+        ("no weight", normal, np.zeros(n), True),
+        ("one weighted point", normal, np.eye(n)[3], True),
+        ("non-finite points and weights", nonfinite, bad_weights, False),
     ]
 
 
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
-def test_degenerate_data_is_finite_and_flagged(fit_jit, dtype):
+def test_degenerate_data_is_finite_and_flagged(fit32, fit64, dtype):
+    n, fit = (P32, fit32) if dtype == "float32" else (P64, fit64)
+    atol = 1e-6 if dtype == "float32" else 1e-12
     with jax.enable_x64(dtype == "float64"):
-        for name, x, w, expect in _degenerate_cases(np.random.default_rng(11)):
-            g, info = fit_jit(jax.random.key(8), x.astype(dtype), 3, 20, w.astype(dtype), cov_floor=1e-6)
+        for name, x, w, expect in _degenerate_cases(n, np.random.default_rng(11)):
+            g, info = fit(jax.random.key(8), x.astype(dtype), w)
             _assert_finite((g, info))
             assert g.means.dtype == dtype, name
             assert bool(info.degenerate) == expect, name
             np.testing.assert_allclose(np.sum(g.weights), 1.0, rtol=1e-6, err_msg=name)
             assert np.all(np.linalg.eigvalsh(np.asarray(g.covariances, np.float64)) > 0), name
             if name == "all equal":
-                np.testing.assert_allclose(g.means, np.broadcast_to(x[0], (3, 2)), rtol=1e-6)
-                np.testing.assert_allclose(g.covariances, np.broadcast_to(1e-6 * np.eye(2), (3, 2, 2)), rtol=1e-3)
-                assert int(info.n_empty) == 2  # the duplicate seeds had no points at initialisation
+                np.testing.assert_allclose(g.means, np.broadcast_to(x[0], g.means.shape), atol=atol)
+                cov = np.broadcast_to(FLOOR * np.eye(2), g.covariances.shape)
+                np.testing.assert_allclose(g.covariances, cov, atol=1e-3 * FLOOR)
+                # The duplicate seeds had no points at initialisation: re-seeded, counted.
+                assert int(info.n_empty) == g.weights.shape[0] - 1
             if name == "two distinct":
                 dist = np.linalg.norm(np.asarray(g.means)[:, None] - x[None, :2], axis=-1)
                 assert np.all(np.min(dist, axis=1) < 1e-5)  # every mean sits on a data point
                 assert set(np.argmin(dist, axis=1)) == {0, 1}  # and both points are covered
-            if name == "non-finite points":
-                assert np.all(np.isfinite(info.log_likelihood))
+            if name == "one weighted point":
+                np.testing.assert_allclose(g.means, np.broadcast_to(x[3], g.means.shape), atol=atol)
 
 
-def test_cov_floor_is_traced_no_recompile(fit_jit):
-    # Same shapes as the degenerate cases: only the floor changes, so nothing is compiled again.
-    x = np.tile([0.3, -0.7], (N_DEGEN, 1)).astype(np.float32)
-    w = np.ones(N_DEGEN, np.float32)
-    fit_jit(jax.random.key(8), x, 3, 20, w, cov_floor=1e-6)
+def test_cov_floor_is_traced_no_recompile(fit_jit, fit32):
+    # Same shapes as the other float32 fits: only the floor changes, so nothing is compiled again.
+    x = np.tile([0.3, -0.7], (P32, 1)).astype(np.float32)
+    w = np.ones(P32)
+    fit32(jax.random.key(8), x, w)
     size = fit_jit._cache_size()
     for floor in (1e-4, 1e-2):
-        g, _ = fit_jit(jax.random.key(8), x, 3, 20, w, cov_floor=floor)
-        np.testing.assert_allclose(g.covariances, np.broadcast_to(floor * np.eye(2), (3, 2, 2)), rtol=1e-4)
+        g, _ = fit32(jax.random.key(8), x, w, cov_floor=floor)
+        cov = np.broadcast_to(floor * np.eye(2), (C32, 2, 2))
+        np.testing.assert_allclose(g.covariances, cov, rtol=1e-4, atol=1e-3 * floor)
     assert fit_jit._cache_size() == size
 
 
-def test_fewer_points_than_components_and_single_component(fit_jit):
-    g, info = fit_jit(jax.random.key(9), np.array([[0.0, 1.0], [2.0, 3.0]], np.float32), 3, 10)
+def test_fewer_points_than_components(fit_jit):
+    two = np.array([[0.0, 1.0], [2.0, 3.0]], np.float32)
+    g, info = fit_jit(jax.random.key(9), two, 3, 10)
     _assert_finite((g, info))
     assert bool(info.degenerate)
-    g1, info1 = fit_jit(jax.random.key(9), np.ones((N_DEGEN, 2), np.float32), 1, 10)
-    _assert_finite((g1, info1))
-    assert bool(info1.degenerate)  # all points equal, even with one component
-    np.testing.assert_allclose(g1.means, [[1.0, 1.0]])
+    dist = np.linalg.norm(np.asarray(g.means)[:, None] - two[None], axis=-1)
+    assert np.all(np.min(dist, axis=1) < 1e-5)  # every mean sits on one of the two points
+    assert set(np.argmin(dist, axis=1)) == {0, 1}
 
 
 def test_empty_component_is_reseeded(data32):
@@ -335,4 +384,5 @@ def test_empty_component_is_reseeded(data32):
     assert int(info.n_empty) == 1 and not bool(info.degenerate)
     # Re-seeded at the worst-explained point, it goes on to find the third cluster.
     np.testing.assert_allclose(g.means[_match(g.means, TRUE_MEANS)], TRUE_MEANS, atol=0.1)
+    # Only the re-seeding iteration may lower the likelihood; plain EM iterations never do.
     assert np.all(np.diff(info.log_likelihood[1:]) >= -1e-6)

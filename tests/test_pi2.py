@@ -63,17 +63,21 @@ def test_kinematic_rollout_and_cost_equal_numpy_reference():
 def short_run():
     """A jitted 6-update scan and its problem (reused by several tests)."""
     problem = _problem("pi2.n_updates=6")
-    step = runner.batched_updates(problem.spec, 6)
-    state = jax.vmap(lambda k: learner.init(problem.spec, problem.hyper, k, problem.basis, problem.weights))(
-        jax.random.key(3)[None]
-    )
-    hyper = runner._stack(problem.hyper, 1)
-    return problem, step, hyper, state
+    iteration = runner.batched_iteration(problem.spec, None, 6)
+    state = runner.initial_state(problem, runner.seed_keys(3, 1))
+    hyper = runner.stack(problem.hyper, 1)
+    return problem, iteration, hyper, state
+
+
+def _updates(iteration, hyper, model, state):
+    state, (metrics, refit_info) = iteration(hyper, model, state, True)
+    assert refit_info is None  # plain PI²
+    return state, metrics
 
 
 def test_scan_equals_python_loop_of_single_updates(short_run):
     problem, step, hyper, state = short_run
-    scanned, metrics = step(hyper, problem.model, state)
+    scanned, metrics = _updates(step, hyper, problem.model, state)
     single = jax.jit(jax.vmap(lambda h, s: learner.pi2_step(problem.spec, h, None, s)))
     looped, costs = state, []
     for _ in range(6):
@@ -85,24 +89,21 @@ def test_scan_equals_python_loop_of_single_updates(short_run):
 
 def test_same_seed_gives_identical_results(short_run):
     problem, step, hyper, state = short_run
-    a, ma = step(hyper, problem.model, state)
-    b, mb = step(hyper, problem.model, state)
+    a, ma = _updates(step, hyper, problem.model, state)
+    b, mb = _updates(step, hyper, problem.model, state)
     np.testing.assert_array_equal(a.pi2.mean, b.pi2.mean)
     np.testing.assert_array_equal(ma.cost, mb.cost)
-    other = jax.vmap(lambda k: learner.init(problem.spec, problem.hyper, k, problem.basis, problem.weights))(
-        jax.random.key(4)[None]
-    )
-    c, _ = step(hyper, problem.model, other)
+    c, _ = _updates(step, hyper, problem.model, runner.initial_state(problem, runner.seed_keys(4, 1)))
     assert not np.array_equal(a.pi2.mean, c.pi2.mean)
 
 
 def test_changing_noise_does_not_recompile(short_run):
     problem, step, hyper, state = short_run
-    step(hyper, problem.model, state)
+    _updates(step, hyper, problem.model, state)
     before = step._cache_size()
     for noise in (1.0, 5.0, 40.0):
         louder = hyper._replace(noise=jnp.full_like(hyper.noise, noise), temperature=hyper.temperature * 2)
-        out, metrics = step(louder, problem.model, state._replace(pi2=state.pi2._replace(
+        out, metrics = _updates(step, louder, problem.model, state._replace(pi2=state.pi2._replace(
             cov=state.pi2.cov * (noise / 20.0) ** 2)))
         assert np.isclose(metrics.sigma[0, 0], noise, rtol=1e-4)
     assert step._cache_size() == before == 1
@@ -118,16 +119,17 @@ def nao_runs():
 
 def test_pi2_solves_the_nao_via_point_task(nao_runs):
     result = nao_runs["pi2"]
-    initial, final = result.metrics["cost"][0], result.summary["final_cost"]
+    initial, final = result.summary["initial_cost"], result.summary["final_cost"]
     assert final < initial / 100
     assert max(result.summary["via_error"]) < 0.01  # rad, every joint
     assert result.summary["n_rollouts_total"] == 100 * 10
     assert np.all(result.metrics["n_failed"] == 0)
+    assert result.metrics["cost"].shape == (1, 100)
 
 
 def test_pibb_also_improves(nao_runs):
     result = nao_runs["pibb"]
-    assert result.summary["final_cost"] < result.metrics["cost"][0] / 10
+    assert result.summary["final_cost"] < result.summary["initial_cost"] / 10
     assert result.summary["method"] == "iLWR-PI^BB"
 
 

@@ -26,11 +26,13 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     run = sub.add_parser("run", help="learn a movement from a config")
-    run.add_argument("config", help="YAML config (e.g. configs/scara.yaml)")
+    run.add_argument("config", nargs="?", help="YAML config (e.g. configs/scara.yaml)")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a config value, e.g. --set pi2.noise=10 (repeatable)")
     run.add_argument("--out", help="run directory to write (default: runs/<config>-<time>)")
     run.add_argument("--overwrite", action="store_true", help="replace an existing --out directory")
+    run.add_argument("--seeds", type=int, default=1, help="independent seeds, batched into one program")
+    run.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
     run.add_argument("--quiet", action="store_true", help="no progress output")
     run.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
 
@@ -55,28 +57,42 @@ def _default_out(config_path: str) -> Path:
 
 
 def cmd_run(args) -> int:
+    from twospace_jax import checkpoint, rundir, runner
     from twospace_jax import config as config_lib
-    from twospace_jax import rundir, runner
 
-    cfg = config_lib.load_config(args.config, args.overrides)
-    out = Path(args.out) if args.out else _default_out(args.config)
-    rundir.check_writable(out, args.overwrite)
+    if args.resume:
+        out = Path(args.resume)
+        if args.config or args.overrides or args.out:
+            raise ConfigError("--resume RUN_DIR takes no CONFIG, --set or --out: the run directory has them")
+        if not rundir.is_run(out):
+            raise ConfigError(f"--resume {out}: not a run directory (no {rundir.CONFIG})")
+        cfg = config_lib.load_config(out / rundir.CONFIG)
+        seeds = checkpoint.read_meta(out / rundir.CHECKPOINTS).get("seeds", 1)
+    else:
+        if not args.config:
+            raise ConfigError("tsjax run: a CONFIG file (or --resume RUN_DIR) is required")
+        if args.seeds < 1:
+            raise ConfigError(f"--seeds: expected a positive integer, got {args.seeds}")
+        cfg = config_lib.load_config(args.config, args.overrides)
+        seeds = args.seeds
+        out = Path(args.out) if args.out else _default_out(args.config)
+        rundir.check_writable(out, args.overwrite)
     problem = runner.prepare(cfg)  # demo and robot errors surface here, before any file exists
     say = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
-    say(f"tsjax run {args.config}: {runner.method_name(cfg)} on {cfg.robot} ({cfg.sim.backend}), "
-        f"imitation RMSE {problem.lfd_rmse:.4g} rad")
+    say(f"tsjax run: {runner.method_name(cfg)} on {cfg.robot} ({cfg.sim.backend}), "
+        f"imitation RMSE {problem.lfd_rmse:.4g} rad -> {out}")
     _setup_jax()
-    result = runner.run(cfg, problem=problem, progress=say)
-    rundir.write(out, result, overwrite=args.overwrite)
+    if not args.resume:
+        rundir.create(out, cfg, overwrite=args.overwrite)
+    result = runner.run(cfg, seeds=seeds, problem=problem, progress=say,
+                        checkpoint_dir=out / rundir.CHECKPOINTS, resume=bool(args.resume))
+    rundir.finish(out, result)
     s = result.summary
     if args.json:
         print(json.dumps(rundir.jsonable(s)))
     elif not args.quiet:
-        print(
-            f"final cost {s['final_cost']:.4g} (imitated {result.metrics['cost'][0]:.4g}), "
-            f"via error {max(s['via_error']) if s['via_error'] else 0:.3g}, "
-            f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {out}"
-        )
+        print(f"{s['method']}: final cost {s['final_cost']:.4g} (imitated {s['initial_cost']:.4g}), "
+              f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {out}")
     return 0
 
 

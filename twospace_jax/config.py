@@ -146,6 +146,39 @@ class PI2Config:
 
 
 @dataclass(frozen=True)
+class TwoSpaceConfig:
+    """Alternation of weight space (PI²) and basis space (mixture refit), DESIGN §2."""
+
+    n_phases: int = 1  # 1: plain PI², no refit
+    n_updates: int | None = None  # PI² updates per phase; None: pi2.n_updates / n_phases
+    n_elites: int = 20
+    em_iters: int = 30
+    mode: str = "function"  # function | trajectory
+    weights: str = "refit"  # refit | gmr
+    weighted: bool = True  # weight elite points by their PI² probability
+    width_min: float = 0.01
+    tolerance: float = 0.01
+    reset_noise: bool = False
+
+    def validate(self, pi2: "PI2Config") -> None:
+        _at_least("twospace.n_phases", self.n_phases, 1)
+        _at_least("twospace.n_elites", self.n_elites, 1)
+        _at_least("twospace.em_iters", self.em_iters, 1)
+        _choice("twospace.mode", self.mode, ("function", "trajectory"))
+        _choice("twospace.weights", self.weights, ("refit", "gmr"))
+        _positive("twospace.width_min", self.width_min)
+        _non_negative("twospace.tolerance", self.tolerance)
+        if self.n_updates is not None:
+            _at_least("twospace.n_updates", self.n_updates, 1)
+        elif pi2.n_updates % self.n_phases:
+            _fail("twospace.n_phases", f"a divisor of pi2.n_updates = {pi2.n_updates} (or set twospace.n_updates)",
+                  self.n_phases)
+
+    def updates_per_phase(self, pi2: "PI2Config") -> int:
+        return self.n_updates if self.n_updates is not None else pi2.n_updates // self.n_phases
+
+
+@dataclass(frozen=True)
 class Config:
     seed: int = 0
     robot: str = "nao"
@@ -155,6 +188,7 @@ class Config:
     task: TaskConfig = field(default_factory=TaskConfig)
     cost: CostConfig = field(default_factory=CostConfig)
     pi2: PI2Config = field(default_factory=PI2Config)
+    twospace: TwoSpaceConfig = field(default_factory=TwoSpaceConfig)
     base_dir: str = field(default=".", compare=False, repr=False)  # where relative files resolve
 
     def __post_init__(self):
@@ -163,7 +197,13 @@ class Config:
         self.demo.validate()
         self.cost.validate()
         self.pi2.validate()
+        self.twospace.validate(self.pi2)
         _validate_task(self)
+
+    @property
+    def n_updates(self) -> int:
+        """PI² updates of the whole run: phases x updates per phase."""
+        return self.twospace.n_phases * self.twospace.updates_per_phase(self.pi2)
 
 
 def _validate_task(cfg: Config) -> None:
@@ -360,4 +400,10 @@ def read_yaml(path: str | Path) -> dict:
 def load_config(path: str | Path, overrides: Sequence[str] = ()) -> Config:
     """Read, override and validate a config. Relative data files resolve against its folder."""
     raw = apply_overrides(read_yaml(path), overrides)
-    return from_dict(raw, base_dir=str(Path(path).resolve().parent))
+    base_dir = Path(path).resolve().parent
+    cfg = from_dict(raw, base_dir=str(base_dir))
+    demo_file = cfg.demo.file
+    if demo_file and not Path(demo_file).is_absolute() and (base_dir / demo_file).exists():
+        # Keep the resolved config of a run usable from anywhere (resume, re-run).
+        cfg = dataclasses.replace(cfg, demo=dataclasses.replace(cfg.demo, file=str(base_dir / demo_file)))
+    return cfg

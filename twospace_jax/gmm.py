@@ -133,27 +133,37 @@ def kmeans_plus_plus(
 ) -> Float[Array, "components dim"]:
     """Greedy K-means++ seeds (Arthur & Vassilvitskii 2007): weighted D² sampling.
 
-    The first centre is drawn with probability ∝ w_i; for each next one, ``n_local_trials`` (static;
-    default 2 + floor(log C), as scikit-learn) candidates are drawn ∝ w_i D_i² (D_i: distance to the
-    nearest centre so far) and the one that most lowers the weighted potential sum_i w_i D_i² is
-    kept. Greedy trials make a seed inside an already covered cluster much less likely, which a fixed
+    For each centre, ``n_local_trials`` (static; default 2 + floor(log C), as scikit-learn)
+    candidates are drawn ∝ w_i D_i² (D_i: distance to the nearest centre so far; for the first
+    centre ∝ w_i) and the one that most lowers the weighted potential sum_i w_i D_i² is kept. Greedy trials make a seed inside an already covered cluster much less likely, which a fixed
     EM budget cannot always repair. A weight-0 point is never chosen. When every positive-weight point
     is already a centre (fewer distinct points than components) the remaining centres are drawn ∝ w_i,
     i.e. they duplicate existing ones. Returns ``[C, d]`` centres, all of them data points.
     """
+    x, w, _ = _prepare(x, weights)
+    return _kmeans_plus_plus(key, x, w, n_components, n_local_trials)
+
+
+def _kmeans_plus_plus(
+    key: Key[Array, ""],
+    x: Float[Array, "points dim"],
+    w: Float[Array, "points"],
+    n_components: int,
+    n_local_trials: int | None,
+) -> Float[Array, "components dim"]:
+    """``kmeans_plus_plus`` on prepared data (``_prepare``)."""
     if n_local_trials is None:
         n_local_trials = 2 + int(math.log(n_components))
-    x, w, _ = _prepare(x, weights)
     # All uniforms up front, then inverse-CDF draws: one random call instead of one per seed.
     u = jax.random.uniform(key, (n_components, n_local_trials), x.dtype)
-    first = x[_draw(w, u[0, :1])[0]]
-    centres = jnp.zeros((n_components, x.shape[1]), x.dtype).at[0].set(first)
+    big = jnp.finfo(x.dtype).max
 
     def body(i, carry):
         centres, d2 = carry
         # Scaled to [0, 1] before multiplying so that w D² cannot underflow for small weights.
         # The scale comes from positive-weight points only, so that far-away weight-0 points do
-        # not even change the rounding of the draw.
+        # not even change the rounding of the draw. Before the first centre D² = big everywhere,
+        # so the first draw is ∝ w.
         d2_max = jnp.max(jnp.where(w > 0, d2, 0.0))
         p = w * (d2 / jnp.maximum(d2_max, jnp.finfo(x.dtype).tiny))
         trials = _draw(jnp.where(jnp.any(p > 0), p, w), u[i])
@@ -161,7 +171,8 @@ def kmeans_plus_plus(
         best = jnp.argmin(d2_trials @ w)
         return centres.at[i].set(x[trials[best]]), d2_trials[best]
 
-    centres, _ = lax.fori_loop(1, n_components, body, (centres, _sq_dist(x, first)))
+    init = (jnp.zeros((n_components, x.shape[1]), x.dtype), jnp.full(x.shape[0], big))
+    centres, _ = lax.fori_loop(0, n_components, body, init)
     return centres
 
 
@@ -172,7 +183,8 @@ def _draw(p: Float[Array, "points"], u: Float[Array, "draws"]) -> Int[Array, "dr
     should u * total round up to the total, the last point with p > 0 is taken.
     """
     cdf = jnp.cumsum(p)
-    idx = jnp.searchsorted(cdf, u * cdf[-1], side="right")
+    # compare_all: one [draws, P] comparison, no sequential binary search (cheaper to compile).
+    idx = jnp.searchsorted(cdf, u * cdf[-1], side="right", method="compare_all")
     last_positive = p.shape[0] - 1 - jnp.argmax((p > 0)[::-1])
     return jnp.minimum(idx, last_positive)
 
@@ -236,7 +248,9 @@ def _m_step(
     # Re-seed empty components: the j-th empty one at the j-th worst-explained positive-weight point.
     n_worst = min(n_components, n_points)
     worst = lax.top_k(jnp.where(w > 0, badness, -jnp.inf), n_worst)[1]
-    rank = jnp.clip(jnp.cumsum(empty) - 1, 0, n_worst - 1)
+    # rank_k = number of empty components before k (a tiny matmul compiles faster than cumsum).
+    before = jnp.tril(jnp.ones((n_components, n_components), jnp.int32), -1)
+    rank = jnp.minimum(before @ empty.astype(jnp.int32), n_worst - 1)
     seed = worst[rank]
     seed = jnp.where(w[seed] > 0, seed, worst[0])  # fewer positive points than components
     keep = jnp.where(empty, 0.0, nk)
@@ -260,29 +274,58 @@ def _effective_floor(cov_floor, dtype) -> Float[Array, ""]:
 
 
 def _run_em(
-    gmm: GMM,
+    resp: Float[Array, "points components"],
+    badness: Float[Array, "points"],
     x: Float[Array, "points dim"],
     w: Float[Array, "points"],
-    n_iter: int,
+    n_steps: int,
     cov_floor: Float[Array, ""],
-    ever_empty: Bool[Array, "components"],
-    no_weight: Bool[Array, ""],
-) -> tuple[GMM, FitInfo]:
-    """n_iter EM iterations from ``gmm`` on prepared data (``_prepare``)."""
-    resp, log_p = _e_step(gmm, x)
+) -> tuple[GMM, Float[Array, "steps"], Bool[Array, "components"]]:
+    """``n_steps`` rounds of M-step then E-step, starting from responsibilities ``resp``.
+
+    Returns the mixture of the last M-step, the weighted mean log-likelihood after each round and
+    which components were ever empty. Data are prepared (``_prepare``) and centred.
+    """
+    n_points, dim = x.shape
+    n_components = resp.shape[1]
 
     def step(carry, _):
-        gmm, resp, log_p, ever_empty = carry
-        gmm, empty = _m_step(resp, x, w, -log_p, cov_floor)
+        _, resp, badness, ever_empty = carry
+        gmm, empty = _m_step(resp, x, w, badness, cov_floor)
         resp, log_p = _e_step(gmm, x)
-        return (gmm, resp, log_p, ever_empty | empty), jnp.sum(w * log_p)
+        return (gmm, resp, -log_p, ever_empty | empty), jnp.sum(w * log_p)
 
-    (gmm, _, _, ever_empty), trace = lax.scan(
-        step, (gmm, resp, log_p, ever_empty), None, length=n_iter
+    placeholder = GMM(
+        jnp.zeros(n_components, x.dtype),
+        jnp.zeros((n_components, dim), x.dtype),
+        jnp.zeros((n_components, dim, dim), x.dtype),
     )
-    n_components = gmm.weights.shape[0]
-    degenerate = no_weight | (_n_distinct(x, w, max(n_components, 2)) < max(n_components, 2))
-    return gmm, FitInfo(trace, jnp.sum(ever_empty).astype(jnp.int32), degenerate)
+    ever_empty = jnp.zeros(n_components, bool)
+    (gmm, _, _, ever_empty), trace = lax.scan(
+        step, (placeholder, resp, badness, ever_empty), None, length=n_steps
+    )
+    return gmm, trace, ever_empty
+
+
+def _centre(x: Float[Array, "points dim"], w: Float[Array, "points"]) -> Float[Array, "dim"]:
+    """A positive-weight data point to work relative to.
+
+    EM runs on x - x_ref: sums of weighted points then lose no precision to a large offset from the
+    origin, and data that are all equal stay exactly equal (the fitted means are exact).
+    """
+    return x[jnp.argmax(w)]
+
+
+def _info(
+    trace: Float[Array, "iterations"],
+    ever_empty: Bool[Array, "components"],
+    x: Float[Array, "points dim"],
+    w: Float[Array, "points"],
+    no_weight: Bool[Array, ""],
+) -> FitInfo:
+    cap = max(ever_empty.shape[0], 2)  # "all points equal" is degenerate even for one component
+    degenerate = no_weight | (_n_distinct(x, w, cap) < cap)
+    return FitInfo(trace, jnp.sum(ever_empty).astype(jnp.int32), degenerate)
 
 
 def em(
@@ -295,13 +338,17 @@ def em(
 ) -> tuple[GMM, FitInfo]:
     """``n_iter`` (static) weighted EM iterations starting from ``gmm`` (e.g. a warm start).
 
-    Returns the mixture after the last iteration and its ``FitInfo``;
-    ``info.log_likelihood[-1] == log_likelihood(result, x, weights)``.
+    x: ``[P, d]``; weights: ``[P]`` or None. Returns the mixture after the last iteration and its
+    ``FitInfo``; ``info.log_likelihood[-1] == log_likelihood(result, x, weights)``.
     """
     x, w, no_weight = _prepare(x, weights)
+    ref = _centre(x, w)
+    x_c = x - ref
     gmm = GMM(*(jnp.asarray(a, x.dtype) for a in gmm))
-    ever_empty = jnp.zeros(gmm.weights.shape, bool)
-    return _run_em(gmm, x, w, n_iter, _effective_floor(cov_floor, x.dtype), ever_empty, no_weight)
+    resp, log_p = _e_step(gmm._replace(means=gmm.means - ref), x_c)
+    floor = _effective_floor(cov_floor, x.dtype)
+    out, trace, ever_empty = _run_em(resp, -log_p, x_c, w, n_iter, floor)
+    return out._replace(means=out.means + ref), _info(trace, ever_empty, x_c, w, no_weight)
 
 
 def fit_with_info(
@@ -315,18 +362,23 @@ def fit_with_info(
 ) -> tuple[GMM, FitInfo]:
     """Fit a C-component mixture: K-means++ seeds, then ``n_iter`` EM iterations (both static).
 
+    x: ``[P, d]``; weights: ``[P]`` (>= 0, need not sum to 1) or None (all equal).
     Initialisation (as scikit-learn's ``init_params="k-means++"``): each point is assigned to its
     nearest seed and one M-step gives the starting mixture; a seed left without points (a duplicate,
     only possible for degenerate data) is re-seeded like any empty component and counted in
-    ``n_empty``. Returns the mixture and its ``FitInfo``.
+    ``n_empty``. Returns the mixture after the last iteration and its ``FitInfo``.
     """
-    x_p, w, no_weight = _prepare(x, weights)
-    floor = _effective_floor(cov_floor, x_p.dtype)
-    centres = kmeans_plus_plus(key, x_p, n_components, w)
-    d2 = jnp.sum((x_p[:, None, :] - centres[None, :, :]) ** 2, axis=-1)  # [P, C]
-    resp = jax.nn.one_hot(jnp.argmin(d2, axis=-1), n_components, dtype=x_p.dtype)
-    init, empty = _m_step(resp, x_p, w, jnp.min(d2, axis=-1), floor)
-    return _run_em(init, x_p, w, n_iter, floor, empty, no_weight)
+    x, w, no_weight = _prepare(x, weights)
+    ref = _centre(x, w)
+    x_c = x - ref
+    centres = _kmeans_plus_plus(key, x_c, w, n_components, None)
+    d2 = jnp.sum((x_c[:, None, :] - centres[None, :, :]) ** 2, axis=-1)  # [P, C]
+    resp = jax.nn.one_hot(jnp.argmin(d2, axis=-1), n_components, dtype=x.dtype)
+    floor = _effective_floor(cov_floor, x.dtype)
+    # The initial M-step is the first round of the same scan (one copy of the M-step to compile);
+    # its log-likelihood, that of the initial mixture, is not an EM iteration and is dropped.
+    out, trace, ever_empty = _run_em(resp, jnp.min(d2, axis=-1), x_c, w, n_iter + 1, floor)
+    return out._replace(means=out.means + ref), _info(trace[1:], ever_empty, x_c, w, no_weight)
 
 
 def fit(

@@ -20,13 +20,16 @@ _MIN_GATE = 1e-3
 
 
 def target_forcing(
-    spec: dmp_lib.DMPSpec, demo: Float[Array, "steps_plus_1 dofs"]
+    spec: dmp_lib.DMPSpec, demo: Float[Array, "steps_plus_1 dofs"], goal: Float[Array, "dofs"] | None = None
 ) -> Float[Array, "steps dofs"]:
-    """a_f*(t_n) for n = 0..N-1 from a demonstration on the grid (central differences)."""
+    """a_f*(t_n) for n = 0..N-1 from a trajectory on the grid (central differences).
+
+    ``goal`` defaults to the trajectory's last sample (a demonstration ends at its goal).
+    """
     tau = spec.duration
     xd = jnp.gradient(demo, spec.dt, axis=0)
     xdd = jnp.gradient(xd, spec.dt, axis=0)
-    goal = demo[-1]
+    goal = demo[-1] if goal is None else goal
     beta_x = spec.alpha_x / 4.0
     a_f = tau**2 * xdd - spec.alpha_x * (beta_x * (goal - demo) - tau * xd)
     return a_f[:-1]

@@ -18,12 +18,20 @@ from twospace_jax import pi2 as pi2_lib
 from twospace_jax import task as task_lib
 
 
+class Elites(NamedTuple):
+    """The E lowest-total-cost roll-outs since the last refit (inf cost: an empty slot)."""
+
+    params: Float[Array, "elites dofs weights"]  # absolute weights mean + eps
+    costs: Float[Array, "elites"]
+
+
 class RunState(NamedTuple):
     pi2: pi2_lib.PI2State
     basis: basis_lib.Basis
     key: jax.Array
-    best_cost: Float[Array, ""]  # lowest total cost of any policy evaluated so far
+    best_cost: Float[Array, ""]  # lowest total cost of any policy evaluated in the current basis
     best_weights: Float[Array, "dofs weights"]
+    elites: Elites
 
 
 class Metrics(NamedTuple):
@@ -51,7 +59,20 @@ def init(
     """Start from imitated weights with exploration Σ = noise² I."""
     state = pi2_lib.init(weights, hyper.noise, spec.n_reuse, spec.dmp.n_steps, optimizer(hyper))
     inf = jnp.asarray(jnp.inf, weights.dtype)
-    return RunState(state, basis, key, inf, weights)
+    elites = Elites(jnp.zeros((spec.n_elites,) + weights.shape, weights.dtype), jnp.full((spec.n_elites,), inf))
+    return RunState(state, basis, key, inf, weights, elites)
+
+
+def empty_elites(elites: Elites) -> Elites:
+    return Elites(jnp.zeros_like(elites.params), jnp.full_like(elites.costs, jnp.inf))
+
+
+def keep_elites(elites: Elites, params, costs) -> Elites:
+    """Merge new roll-outs (params [R, D, M], total costs [R], inf = unusable) into the buffer."""
+    all_params = jnp.concatenate([elites.params, params], axis=0)
+    all_costs = jnp.concatenate([elites.costs, costs], axis=0)
+    order = jnp.argsort(all_costs)[: elites.costs.shape[0]]
+    return Elites(all_params[order], all_costs[order])
 
 
 def _evaluate_many(spec, hyper, model, basis, mean, eps):
@@ -83,6 +104,7 @@ def pi2_step(spec: task_lib.Spec, hyper: task_lib.Hyper, model: Any, state: RunS
     improved = totals[best] < state.best_cost
     best_cost = jnp.where(improved, totals[best], state.best_cost)
     best_weights = jnp.where(improved, mean + with_mean[best], state.best_weights)
+    elites = keep_elites(state.elites, mean + with_mean, totals)
     metrics = Metrics(
         cost=totals[0],
         components=cost_lib.totals(components[0]),
@@ -90,7 +112,7 @@ def pi2_step(spec: task_lib.Spec, hyper: task_lib.Hyper, model: Any, state: RunS
         sigma=jnp.sqrt(jnp.mean(jnp.diagonal(state.pi2.cov, axis1=-2, axis2=-1))),
         n_failed=info.n_failed,
     )
-    return RunState(pi2_state, state.basis, key, best_cost, best_weights), metrics
+    return RunState(pi2_state, state.basis, key, best_cost, best_weights, elites), metrics
 
 
 def run_updates(

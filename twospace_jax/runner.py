@@ -1,15 +1,16 @@
-"""Entry point of a run: host code that prepares a problem, jits the scanned updates and reports.
+"""Entry point of a run: host code that prepares a problem, jits one program and reports.
 
 Everything that can fail on bad input (config, demonstration, robot) happens in :func:`prepare`,
-before anything is compiled or written. :func:`run` then compiles ONE program — the vmapped scan of
-``chunk`` PI² updates over a batch of runs — times its compilation apart, and calls it repeatedly,
-showing progress between calls.
+before anything is compiled or written. :func:`run` then compiles ONE program — a vmapped
+two-space iteration (a ``lax.scan`` of PI² updates plus the basis refit) over a batch of runs
+(seeds) — times its compilation apart, and calls it once per phase (plain PI²: once per chunk of
+updates, so progress can be shown), checkpointing after every call.
 """
 
 import dataclasses
 import platform
-import sys
 import time
+from pathlib import Path
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -17,10 +18,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from twospace_jax import basis as basis_lib
+from twospace_jax import checkpoint as checkpoint_lib
+from twospace_jax import config as config_lib
 from twospace_jax import cost as cost_lib
 from twospace_jax import demo as demo_lib
-from twospace_jax import imitation
-from twospace_jax import learner
+from twospace_jax import imitation, learner, sharding, twospace
+from twospace_jax import robot as robot_lib
 from twospace_jax import task as task_lib
 from twospace_jax.config import Config
 
@@ -30,6 +33,7 @@ class Problem(NamedTuple):
 
     config: Config
     spec: task_lib.Spec
+    refit: twospace.RefitSpec | None  # None: plain PI² (one phase)
     hyper: task_lib.Hyper
     model: Any  # MJX model, or None for a kinematic joint-space task
     basis: basis_lib.Basis
@@ -38,16 +42,26 @@ class Problem(NamedTuple):
     demo: np.ndarray  # demonstration on the DMP grid [N + 1, D]
 
 
+class Plan(NamedTuple):
+    """How the updates are cut into compiled calls."""
+
+    n_calls: int
+    length: int  # PI² updates per call
+    refit_after: tuple[bool, ...]  # per call: is a refit accepted after it?
+    phase_of_call: tuple[int, ...]
+
+
 @dataclasses.dataclass
 class Result:
     """What a run produced (host arrays), as written to the run directory."""
 
     config: Config
-    metrics: dict[str, np.ndarray]  # per update: cost, components [U, 5], best_cost, sigma, n_failed, wall_time
+    metrics: dict[str, np.ndarray]  # per seed and update: [S, U] (components [S, U, 5]), phase [U]
     summary: dict
     trajectories: dict[str, np.ndarray]
     bases: dict[str, np.ndarray]
-    state: learner.RunState
+    policy: dict[str, np.ndarray]  # final weights and basis of every seed
+    state: learner.RunState  # batched over seeds
 
 
 def prepare(cfg: Config) -> Problem:
@@ -63,14 +77,23 @@ def prepare(cfg: Config) -> Problem:
     demo = demo_lib.on_grid(t, x, dmp_spec.duration, dmp_spec.n_steps)
     basis = basis_lib.init(spec.n_dofs, dmp_spec.n_basis, dmp_spec.width_scale)
     weights, rmse = imitation.imitate(dmp_spec, basis, jnp.asarray(demo, task_lib.float_dtype()), cfg.dmp.ridge)
-    return Problem(cfg, spec, hyper, make_model(cfg, spec), basis, weights, float(rmse), demo)
+    return Problem(cfg, spec, refit_spec(cfg), hyper, make_model(cfg, spec), basis, weights, float(rmse), demo)
+
+
+def refit_spec(cfg: Config) -> twospace.RefitSpec | None:
+    t = cfg.twospace
+    if t.n_phases == 1:
+        return None
+    return twospace.RefitSpec(
+        n_iter=t.em_iters, mode=t.mode, weights=t.weights, weighted=t.weighted, width_min=t.width_min,
+        ridge=cfg.dmp.ridge, reset_noise=t.reset_noise,
+    )
 
 
 def make_model(cfg: Config, spec: task_lib.Spec):
     """The MJX model when the problem needs one (MJX backend or task-space via-points)."""
     if spec.backend == "kinematic" and not spec.task_space:
         return None
-    from twospace_jax import robot as robot_lib
     from twospace_jax.sim import mjx as mjx_sim
 
     robot = robot_lib.spec(cfg.robot)
@@ -91,135 +114,270 @@ def chunk_length(n_updates: int, target_chunks: int = 20) -> int:
     return max(d for d in range(1, want + 1) if n_updates % d == 0)
 
 
-def batched_updates(spec: task_lib.Spec, n_updates: int) -> Callable:
-    """jit(vmap(scan of n_updates PI² updates)) over a leading batch axis of (hyper, state)."""
-    step = jax.vmap(
-        lambda hyper, model, state: learner.run_updates(spec, n_updates, hyper, model, state),
-        in_axes=(0, None, 0),
-    )
-    return jax.jit(step)
+def plan(cfg: Config) -> Plan:
+    n_phases = cfg.twospace.n_phases
+    per_phase = cfg.twospace.updates_per_phase(cfg.pi2)
+    if n_phases == 1:
+        length = chunk_length(per_phase)
+        n_calls = per_phase // length
+        return Plan(n_calls, length, (False,) * n_calls, (0,) * n_calls)
+    return Plan(n_phases, per_phase, tuple(p < n_phases - 1 for p in range(n_phases)), tuple(range(n_phases)))
 
 
-def _stack(tree, n: int):
+def batched_iteration(spec: task_lib.Spec, refit: twospace.RefitSpec | None, n_updates: int) -> Callable:
+    """jit(vmap(two-space iteration)) over a leading batch axis of (hyper, state)."""
+
+    def one(hyper, model, state, refit_enabled):
+        return twospace.iteration(spec, refit, n_updates, hyper, model, state, refit_enabled)
+
+    return jax.jit(jax.vmap(one, in_axes=(0, None, 0, None)))
+
+
+def stack(tree, n: int):
+    """Repeat a pytree along a new leading batch axis."""
     return jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), tree)
+
+
+def initial_state(problem: Problem, keys: jax.Array) -> learner.RunState:
+    return jax.vmap(lambda k: learner.init(problem.spec, problem.hyper, k, problem.basis, problem.weights))(keys)
+
+
+def seed_keys(seed: int, n_seeds: int) -> jax.Array:
+    """Seeds seed, seed + 1, ..., each its own typed key (seed alone reproduces the single run)."""
+    return jax.vmap(jax.random.key)(jnp.arange(seed, seed + n_seeds))
+
+
+def _empty_metrics(n_seeds: int, n_updates: int, dtype) -> dict[str, np.ndarray]:
+    shape = (n_seeds, n_updates)
+    return {
+        "cost": np.full(shape, np.nan, dtype),
+        "components": np.full(shape + (len(cost_lib.COMPONENTS),), np.nan, dtype),
+        "best_cost": np.full(shape, np.nan, dtype),
+        "sigma": np.full(shape, np.nan, dtype),
+        "n_failed": np.zeros(shape, np.int32),
+        "wall_time": np.full(shape, np.nan, np.float64),
+        "refit_accepted": np.zeros((n_seeds, n_updates), bool),  # set on the last update of a phase
+        "refit_cost": np.full(shape, np.nan, dtype),
+    }
 
 
 def run(
     cfg: Config,
     *,
+    seeds: int = 1,
     problem: Problem | None = None,
     progress: Callable[[str], None] | None = None,
+    checkpoint_dir: Path | None = None,
+    resume: bool = False,
+    stop_after: int | None = None,
+    checkpoint_every: float = 30.0,
 ) -> Result:
-    """Run the config's PI² learning; ``progress`` receives one-line status messages."""
+    """Run the config's learning for ``seeds`` seeds batched into one program.
+
+    ``progress`` receives one-line status messages. With ``checkpoint_dir`` a checkpoint is saved
+    after every phase (plain PI²: every ``checkpoint_every`` seconds and at the end); ``resume``
+    continues from the latest one there. ``stop_after`` ends after that many calls (tests).
+    """
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
     problem = problem or prepare(cfg)
     spec, model = problem.spec, problem.model
-    hyper = _stack(problem.hyper, 1)
-    key = jax.random.key(cfg.seed)
-    state = jax.vmap(lambda k: learner.init(spec, problem.hyper, k, problem.basis, problem.weights))(key[None])
+    schedule = plan(cfg)
+    n_updates = schedule.n_calls * schedule.length
+    hyper = stack(problem.hyper, seeds)
+    state = initial_state(problem, seed_keys(cfg.seed, seeds))
+    metrics = _empty_metrics(seeds, n_updates, np.asarray(problem.weights).dtype)
+    fingerprint = checkpoint_lib.fingerprint({**config_lib.to_dict(cfg), "seeds": seeds})
+    first_call = 0
+    if resume:
+        state, metrics, meta = checkpoint_lib.restore(checkpoint_dir, state, metrics, fingerprint)
+        first_call = int(meta["step"])
+        say(f"resumed after call {first_call}/{schedule.n_calls}")
 
-    n_updates = spec.n_updates
-    length = chunk_length(n_updates)
-    say(f"compiling {length} updates of {spec.n_rollouts} roll-outs ({spec.backend}) ...")
+    mesh = sharding.mesh()
+    hyper, state, model = sharding.place(mesh, hyper, state, model)
+    what = f"{schedule.length} updates x {spec.n_rollouts} roll-outs x {seeds} seed(s) ({spec.backend})"
+    say(f"compiling {what}{' + basis refit' if problem.refit else ''} on {device_name()} ...")
     t0 = time.perf_counter()
-    compiled = batched_updates(spec, length).lower(hyper, model, state).compile()
+    step = batched_iteration(spec, problem.refit, schedule.length)
+    compiled = step.lower(hyper, model, state, jnp.asarray(True)).compile()
     compile_time = time.perf_counter() - t0
+    say(f"compiled in {compile_time:.1f} s")
 
-    chunks, wall = [], []
-    t0 = time.perf_counter()
-    for done in range(0, n_updates, length):
-        state, metrics = compiled(hyper, model, state)
-        metrics = jax.tree.map(lambda x: np.asarray(x[0]), metrics)  # host: one run of the batch
-        chunks.append(metrics)
-        wall.append(np.full(length, time.perf_counter() - t0))
-        say(
-            f"update {done + length}/{n_updates}  cost {metrics.cost[-1]:.4g}  "
-            f"best {metrics.best_cost[-1]:.4g}  sigma {metrics.sigma[-1]:.3g}"
-        )
-    run_time = time.perf_counter() - t0
+    t0 = last_save = time.perf_counter()
+    save_time = 0.0
+    for call in range(first_call, schedule.n_calls):
+        if stop_after is not None and call >= stop_after:
+            break
+        state, (m, info) = compiled(hyper, model, state, jnp.asarray(schedule.refit_after[call]))
+        rows = slice(call * schedule.length, (call + 1) * schedule.length)
+        for name in learner.Metrics._fields:
+            metrics[name][:, rows] = np.asarray(getattr(m, name))[:seeds]
+        metrics["wall_time"][:, rows] = time.perf_counter() - t0
+        if info is not None:
+            metrics["refit_accepted"][:, rows.stop - 1] = np.asarray(info.accepted)[:seeds]
+            metrics["refit_cost"][:, rows.stop - 1] = np.asarray(info.cost_after)[:seeds]
+        say(_progress_line(cfg, schedule, call, metrics, rows, info))
+        # Two-space runs save after every phase; plain PI² (one phase, many small calls) at most
+        # every checkpoint_every seconds, and at its end.
+        due = (problem.refit is not None or call + 1 == schedule.n_calls
+               or time.perf_counter() - last_save > checkpoint_every)
+        if checkpoint_dir is not None and due:
+            t_save = time.perf_counter()
+            checkpoint_lib.save(checkpoint_dir, call + 1, sharding.unpad(state, seeds), metrics,
+                                {"fingerprint": fingerprint, "n_calls": schedule.n_calls, "seeds": seeds})
+            last_save = time.perf_counter()
+            save_time += last_save - t_save
+    run_time = time.perf_counter() - t0 - save_time
 
-    final_state = jax.tree.map(lambda x: x[0], state)
-    metrics = {name: np.concatenate([getattr(c, name) for c in chunks]) for name in learner.Metrics._fields}
-    metrics["wall_time"] = np.concatenate(wall)
-    final = _final_report(problem, final_state)
-    summary = {
-        **final.pop("summary"),
+    state = sharding.unpad(jax.device_get(state), seeds)
+    return _result(cfg, problem, schedule, state, metrics, seeds,
+                   {"compile_time_s": compile_time, "run_time_s": run_time,
+                    "wall_time_s": time.perf_counter() - started})
+
+
+def _progress_line(cfg, schedule, call, metrics, rows, info) -> str:
+    last = rows.stop - 1
+    line = (f"phase {schedule.phase_of_call[call] + 1}/{cfg.twospace.n_phases}  "
+            f"update {rows.stop}/{schedule.n_calls * schedule.length}  "
+            f"cost {np.nanmean(metrics['cost'][:, last]):.4g}  best {np.nanmin(metrics['best_cost'][:, last]):.4g}  "
+            f"sigma {np.nanmean(metrics['sigma'][:, last]):.3g}")
+    if info is not None and schedule.refit_after[call]:
+        line += f"  refit accepted {int(np.sum(metrics['refit_accepted'][:, last]))}/{metrics['cost'].shape[0]}"
+    if np.any(metrics["n_failed"][:, rows]):
+        line += f"  failed roll-outs {int(metrics['n_failed'][:, rows].sum())}"
+    return line
+
+
+def _result(cfg, problem, schedule, state, metrics, seeds, timing) -> Result:
+    evaluate = jax.jit(jax.vmap(learner.evaluate_mean, in_axes=(None, None, None, 0, 0)), static_argnums=0)
+    final = evaluate(problem.spec, problem.hyper, problem.model, state.basis, state.pi2.mean)
+    initial = learner.evaluate_mean(problem.spec, problem.hyper, problem.model, problem.basis, problem.weights)
+    per_seed = [_seed_summary(problem, jax.tree.map(lambda x: x[i], final), metrics, i) for i in range(seeds)]
+    for i, s in enumerate(per_seed):
+        s["seed"] = cfg.seed + i
+    phases = np.repeat(np.asarray(schedule.phase_of_call), schedule.length)
+    common = {
         "lfd_rmse": problem.lfd_rmse,
+        "initial_cost": float(jnp.sum(initial[0])),
         "method": method_name(cfg),
-        "n_updates": n_updates,
-        "n_phases": 1,
-        "n_rollouts_total": n_updates * spec.n_rollouts,
-        "best_cost": float(min(final_state.best_cost, final["final_cost"])),
-        "compile_time_s": compile_time,
-        "run_time_s": run_time,
-        "wall_time_s": time.perf_counter() - started,
+        "n_updates": int(phases.size),
+        "n_phases": cfg.twospace.n_phases,
+        "n_rollouts_total": int(phases.size) * problem.spec.n_rollouts,
+        **timing,
         "device": device_name(),
         "versions": versions(),
-        "seed": cfg.seed,
     }
-    summary["final_cost"] = final.pop("final_cost")
-    bases = {f"phase0_{k}": np.asarray(v) for k, v in problem.basis._asdict().items()}
-    return Result(cfg, metrics, summary, final.pop("trajectories"), bases, final_state)
+    if seeds == 1:
+        summary = {**per_seed[0], **common}
+    else:
+        summary = {**common, "seed": cfg.seed, "n_seeds": seeds, "seeds": per_seed}
+        for key in ("final_cost", "best_cost"):
+            values = np.array([s[key] for s in per_seed])
+            summary[key] = float(values.mean())
+            summary[f"{key}_stats"] = {"mean": float(values.mean()), "min": float(values.min()),
+                                       "max": float(values.max())}
+        summary["cost_components"] = {
+            name: float(np.mean([s["cost_components"][name] for s in per_seed])) for name in cost_lib.COMPONENTS
+        }
+    metrics = {**metrics, "phase": phases}
+    return Result(cfg, metrics, summary, _trajectories(problem, initial, final),
+                  _bases(problem, state, metrics), _policy(problem, state), state)
 
 
-def _final_report(problem: Problem, state: learner.RunState) -> dict:
-    """Evaluate the imitated and the final policy; errors at via-point and goal."""
-    spec, hyper, model = problem.spec, problem.hyper, problem.model
-    evaluate = jax.jit(learner.evaluate_mean, static_argnums=0)
-    final_components, final_traj, final_motion = evaluate(spec, hyper, model, state.basis, state.pi2.mean)
-    _, init_traj, init_motion = evaluate(spec, hyper, model, problem.basis, problem.weights)
-    totals = np.asarray(cost_lib.totals(final_components))
+def _seed_summary(problem: Problem, final, metrics, i: int) -> dict:
+    spec, hyper = problem.spec, problem.hyper
+    components, _, motion = final
+    totals = np.asarray(cost_lib.totals(components))
     via_steps = np.asarray(hyper.targets.via_steps).argmax(axis=-1)
-    reached = np.asarray(final_motion.site if spec.task_space else final_motion.q)[via_steps]
+    reached = np.asarray(motion.site if spec.task_space else motion.q)[via_steps]
     via_error = np.abs(reached - np.asarray(hyper.targets.via_points))
-    q = np.asarray(final_motion.q)
-    summary = {
+    q = np.asarray(motion.q)
+    final_cost = float(totals.sum())
+    phase_end = [float(c) for c in metrics["cost"][i, _phase_ends(problem, metrics)]]
+    return {
+        "final_cost": final_cost,
+        "best_cost": float(np.nanmin(np.append(metrics["best_cost"][i], final_cost))),
         "cost_components": {name: float(v) for name, v in zip(cost_lib.COMPONENTS, totals)},
         "via_error": via_error[0].tolist() if via_error.shape[0] == 1 else via_error.tolist(),
         "terminal_error": np.abs(q[-1] - np.asarray(hyper.targets.goal)).tolist(),
-        "terminal_velocity": np.abs(np.asarray(final_motion.qd)[-1]).tolist(),
+        "terminal_velocity": np.abs(np.asarray(motion.qd)[-1]).tolist(),
+        "phase_costs": phase_end,
+        "refits_accepted": int(metrics["refit_accepted"][i].sum()),
     }
-    times = np.arange(1, spec.dmp.n_steps + 1) * spec.dmp.dt
-    trajectories = {
-        "time": np.concatenate([[0.0], times]),
-        "demo": problem.demo,
-        "initial": _with_start(hyper, init_motion.q),
-        "initial_reference": _with_start(hyper, init_traj.x),
-        "final": _with_start(hyper, final_motion.q),
-        "final_reference": _with_start(hyper, final_traj.x),
-        "final_site": np.asarray(final_motion.site),
-        "initial_site": np.asarray(init_motion.site),
-    }
-    return {"summary": summary, "final_cost": float(totals.sum()), "trajectories": trajectories}
+
+
+def _phase_ends(problem: Problem, metrics) -> list[int]:
+    n_updates = metrics["cost"].shape[1]
+    n_phases = problem.config.twospace.n_phases
+    per_phase = n_updates // n_phases
+    return [(p + 1) * per_phase - 1 for p in range(n_phases)]
 
 
 def _with_start(hyper, x) -> np.ndarray:
-    """Prepend the start state (t = 0) to a recorded trajectory (t_1..t_N)."""
-    return np.concatenate([np.asarray(hyper.start)[None], np.asarray(x)], axis=0)
+    """Prepend the start state (t = 0) to recorded trajectories (t_1..t_N): [..., N + 1, D]."""
+    x = np.asarray(x)
+    start = np.broadcast_to(np.asarray(hyper.start), x.shape[:-2] + (1, x.shape[-1]))
+    return np.concatenate([start, x], axis=-2)
+
+
+def _trajectories(problem: Problem, initial, final) -> dict[str, np.ndarray]:
+    """Demo, imitated and final movements (final: per seed [S, N + 1, D]), with time and sites."""
+    hyper = problem.hyper
+    n_steps, dt = problem.spec.dmp.n_steps, problem.spec.dmp.dt
+    _, init_traj, init_motion = initial
+    _, final_traj, final_motion = final
+    return {
+        "time": np.arange(n_steps + 1) * dt,
+        "demo": problem.demo,
+        "initial": _with_start(hyper, init_motion.q),
+        "initial_reference": _with_start(hyper, init_traj.x),
+        "initial_site": np.asarray(init_motion.site),
+        "final": _with_start(hyper, final_motion.q),
+        "final_reference": _with_start(hyper, final_traj.x),
+        "final_site": np.asarray(final_motion.site),
+        "via_points": np.asarray(hyper.targets.via_points),
+        "via_times": (np.asarray(hyper.targets.via_steps).argmax(-1) + 1) * dt,
+        "goal": np.asarray(hyper.targets.goal),
+    }
+
+
+def _bases(problem: Problem, state, metrics) -> dict[str, np.ndarray]:
+    """The initial basis and the final one of every seed (each accepted refit changes it)."""
+    out = {f"initial_{k}": np.asarray(v) for k, v in problem.basis._asdict().items()}
+    out.update({f"final_{k}": np.asarray(v) for k, v in state.basis._asdict().items()})
+    out["refit_accepted"] = metrics["refit_accepted"]
+    return out
+
+
+def _policy(problem: Problem, state) -> dict[str, np.ndarray]:
+    return {"weights": np.asarray(state.pi2.mean), **{k: np.asarray(v) for k, v in state.basis._asdict().items()}}
 
 
 def method_name(cfg: Config) -> str:
     forcing = {"lwr": "LWR", "ilwr": "iLWR"}[cfg.dmp.forcing]
     algorithm = {"pi2": "PI²", "pibb": "PI^BB"}[cfg.pi2.method]
     suffix = "-CMA" if cfg.pi2.covariance == "adapt" else ""
-    return f"{forcing}-{algorithm}{suffix}"
+    two = f" + {cfg.twospace.n_phases - 1} refits" if cfg.twospace.n_phases > 1 else ""
+    return f"{forcing}-{algorithm}{suffix}{two}"
 
 
 def device_name() -> str:
     device = jax.devices()[0]
-    return f"{device.platform}:{getattr(device, 'device_kind', '')}".rstrip(":")
+    kind = getattr(device, "device_kind", "")
+    return f"{device.platform}:{kind} x{jax.device_count()}"
 
 
 def versions() -> dict:
     import mujoco
     import optax
+    import orbax.checkpoint
 
     return {
         "python": platform.python_version(),
         "jax": jax.__version__,
-        "jaxlib": jax.lib.__version__ if hasattr(jax.lib, "__version__") else jax.__version__,
         "mujoco": mujoco.__version__,
         "optax": optax.__version__,
+        "orbax": getattr(orbax.checkpoint, "__version__", "?"),
         "numpy": np.__version__,
     }

@@ -41,7 +41,8 @@ class Spec:
     projection: bool = True
     covariance: str = "fixed"
     schedule: str = "exponential"
-    n_updates: int = 100
+    n_updates: int = 100  # of the whole run (the noise schedules' horizon)
+    n_elites: int = 0  # elite buffer of the basis refit (0: no two-space learning)
 
 
 class Hyper(NamedTuple):
@@ -53,6 +54,7 @@ class Hyper(NamedTuple):
     temperature: Float[Array, ""]
     step_size: Float[Array, ""]
     n_valid: Int[Array, ""]  # roll-outs that count (the rest are padding of a sweep)
+    tolerance: Float[Array, ""]  # a refit is kept if its cost <= (1 + tolerance) x the best cost
     start: Float[Array, "dofs"]
     targets: cost_lib.Targets
     weights: cost_lib.CostWeights
@@ -82,7 +84,8 @@ def spec_from_config(cfg: Config) -> Spec:
         projection=cfg.pi2.projection,
         covariance=cfg.pi2.covariance,
         schedule=cfg.pi2.schedule,
-        n_updates=cfg.pi2.n_updates,
+        n_updates=cfg.n_updates,
+        n_elites=cfg.twospace.n_elites if cfg.twospace.n_phases > 1 else 0,
     )
 
 
@@ -101,6 +104,7 @@ def hyper_from_config(cfg: Config, dtype=None) -> Hyper:
         temperature=scalar(p.temperature),
         step_size=scalar(p.step_size),
         n_valid=jnp.asarray(p.n_rollouts, jnp.int32),
+        tolerance=scalar(cfg.twospace.tolerance),
         start=jnp.asarray(task.start, dtype),
         targets=cost_lib.Targets(
             goal=jnp.asarray(task.goal, dtype),

@@ -48,6 +48,33 @@ def _with_gains(model: mjx.Model, kp: Array, kd: Array) -> mjx.Model:
     return model.replace(actuator_biasprm=bias)
 
 
+def controls(
+    q0: Float[Array, "joints"],
+    q_ref: Float[Array, "steps joints"],
+    qd_ref: Float[Array, "steps joints"],
+    kp: Float[Array, "*joints"],
+    kd: Float[Array, "*joints"],
+    n_substeps: int,
+    interpolate: bool = True,
+) -> Float[Array, "steps substeps joints"]:
+    """Actuator controls ``u = kp q_ref + kd qd_ref`` for every physics step: [N, n_substeps, J].
+
+    ``interpolate=True`` (first-order hold): the reference is a piecewise-linear signal through
+    (t_0, q0 at rest), (t_1, reference 0), ..., and physics step k of DMP step n uses its value at
+    the step's start time t_n + k h, the time of the state the PD law sees (MuJoCo computes the
+    force from the state at the start of the step). ``interpolate=False`` (zero-order hold):
+    reference n is held for all substeps of DMP step n; the setpoint is then up to one DMP step
+    ahead of the robot, which leads by about dt/2 times the joint speed.
+    """
+    q_ref = jnp.asarray(q_ref)
+    u = kp * q_ref + kd * jnp.asarray(qd_ref, q_ref.dtype)  # [N, J]
+    if not interpolate:
+        return jnp.broadcast_to(u[:, None], (u.shape[0], n_substeps, u.shape[1]))
+    u_prev = jnp.concatenate([(kp * jnp.asarray(q0, q_ref.dtype))[None], u[:-1]], axis=0)
+    frac = jnp.arange(n_substeps, dtype=q_ref.dtype) / n_substeps
+    return u_prev[:, None] + frac[None, :, None] * (u - u_prev)[:, None]
+
+
 def rollout(
     model: mjx.Model,
     q0: Float[Array, "joints"],
@@ -56,21 +83,25 @@ def rollout(
     kp: Float[Array, "*joints"],
     kd: Float[Array, "*joints"],
     n_substeps: int,
+    interpolate: bool = True,
 ) -> Motion:
     """Track (q_ref, qd_ref) from rest at q0 with PD actuators; return the simulated motion.
 
     Args:
       model: from :func:`make_model`; all J joints are actuated, actuator i drives joint i.
       q0: [J] initial joint positions (velocities start at 0).
-      q_ref, qd_ref: [N, J] position and velocity references, already clipped to the joint
-        ranges by the caller (the model has no joint-limit constraints).
+      q_ref, qd_ref: [N, J] position and velocity references at t_1..t_N, already clipped to
+        the joint ranges by the caller (the model has no joint-limit constraints).
       kp, kd: scalar or [J] PD gains (traced: a gain sweep does not recompile).
       n_substeps: physics steps per reference step (static).
+      interpolate: first-order (default) or zero-order hold of the reference over the
+        substeps (static), see :func:`controls`.
 
     Returns:
       Motion with q, qd, qdd: [N, J] for all J joints and site: [N, 3], the world position of
-      the ``ee`` site. ``qdd_n = (qd_n - qd_{n-1}) / dt`` with ``qd_{-1} = 0``. A diverging
-      simulation is not an error: it shows up as huge or non-finite values for the cost to reject.
+      the ``ee`` site, recorded after the n_substeps physics steps of DMP step n.
+      ``qdd_n = (qd_n - qd_{n-1}) / dt`` with ``qd_{-1} = 0``. A diverging simulation is not an
+      error: it shows up as huge or non-finite values for the cost to reject.
     """
     if n_substeps < 1:
         raise ValueError(f"n_substeps must be >= 1, got {n_substeps}")
@@ -80,19 +111,19 @@ def rollout(
     kp = jnp.broadcast_to(jnp.asarray(kp, dtype), (n_joints,))
     kd = jnp.broadcast_to(jnp.asarray(kd, dtype), (n_joints,))
     model = _with_gains(model, kp, kd)
-    ctrl = kp * jnp.asarray(q_ref, dtype) + kd * jnp.asarray(qd_ref, dtype)  # [N, J]
-    data = data.replace(qpos=jnp.asarray(q0, dtype), qvel=jnp.zeros_like(data.qvel))
+    q0 = jnp.asarray(q0, dtype)
+    u = controls(q0, jnp.asarray(q_ref, dtype), qd_ref, kp, kd, n_substeps, interpolate)
+    data = data.replace(qpos=q0, qvel=jnp.zeros_like(data.qvel))
 
-    def substep(d, _):
-        return mjx.step(model, d), None
+    def substep(d, u_k):
+        return mjx.step(model, d.replace(ctrl=u_k)), None
 
-    def ref_step(d, u):
-        d = d.replace(ctrl=u)
-        d, _ = jax.lax.scan(substep, d, None, length=n_substeps)
+    def ref_step(d, u_n):
+        d, _ = jax.lax.scan(substep, d, u_n)
         # Keep only what the cost needs, never the whole Data per step.
         return d, (d.qpos, d.qvel)
 
-    _, (q, qd) = jax.lax.scan(ref_step, data, ctrl)
+    _, (q, qd) = jax.lax.scan(ref_step, data, u)
     dt = model.opt.timestep * n_substeps
     qd_prev = jnp.concatenate([jnp.zeros_like(qd[:1]), qd[:-1]], axis=0)
     qdd = (qd - qd_prev) / dt

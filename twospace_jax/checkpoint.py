@@ -1,0 +1,103 @@
+"""Checkpoints of a run with orbax: the batched run state, the metrics so far and what produced them.
+
+A checkpoint is written after every compiled call (every phase of a two-space run). Orbax writes
+into a temporary folder and renames it when complete, and the previous checkpoint is kept until
+the next one is finished, so a crash during a save never leaves the last good one unusable.
+PRNG keys are stored as their raw key data.
+"""
+
+import hashlib
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import orbax.checkpoint as ocp
+import yaml
+
+from twospace_jax.errors import ConfigError
+
+
+def fingerprint(config_dict: dict) -> str:
+    """A hash of the resolved config: a checkpoint only resumes the run it came from."""
+    return hashlib.sha256(yaml.safe_dump(config_dict, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _manager(directory: Path) -> ocp.CheckpointManager:
+    options = ocp.CheckpointManagerOptions(max_to_keep=2, create=True)
+    return ocp.CheckpointManager(Path(directory).resolve(), options=options)
+
+
+def _to_disk(state) -> dict[str, np.ndarray]:
+    """The state as a flat dict of host arrays: raw key data, and no zero-size leaves (orbax
+    refuses them; they hold nothing, e.g. an empty re-use buffer)."""
+    leaves = jax.tree.leaves(state._replace(key=jax.random.key_data(state.key)))
+    return {f"leaf{i:03d}": np.asarray(x) for i, x in enumerate(leaves) if np.size(x)}
+
+
+def _from_disk(flat: dict, like_state):
+    like = like_state._replace(key=jax.random.key_data(like_state.key))
+    leaves, treedef = jax.tree.flatten(like)
+    leaves = [flat.get(f"leaf{i:03d}", x) for i, x in enumerate(leaves)]
+    state = jax.tree.unflatten(treedef, [jnp.asarray(x) for x in leaves])
+    return state._replace(key=jax.random.wrap_key_data(state.key))
+
+
+def save(directory: Path, step: int, state, metrics: dict[str, np.ndarray], meta: dict) -> None:
+    """Save after ``step`` compiled calls; blocks until the checkpoint is complete on disk."""
+    with _manager(directory) as manager:
+        manager.save(
+            step,
+            args=ocp.args.Composite(
+                state=ocp.args.StandardSave(_to_disk(state)),
+                history=ocp.args.StandardSave(metrics),
+                meta=ocp.args.JsonSave({**meta, "step": step}),
+            ),
+        )
+        manager.wait_until_finished()
+
+
+def read_meta(directory: Path) -> dict:
+    """The metadata of the latest checkpoint (ConfigError if there is none)."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise ConfigError(f"--resume: {directory} holds no checkpoints (expected a run directory of tsjax run)")
+    with _manager(directory) as manager:
+        step = manager.latest_step()
+        if step is None:
+            raise ConfigError(f"--resume: {directory} holds no complete checkpoint")
+        try:
+            return manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+        except Exception as err:  # noqa: BLE001
+            raise ConfigError(f"--resume: checkpoint {step} in {directory} is unreadable ({type(err).__name__})") from None
+
+
+def restore(directory: Path, like_state, like_metrics: dict, expected_fingerprint: str):
+    """The latest complete checkpoint: (state, metrics, meta). ConfigError if there is none usable."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise ConfigError(f"--resume: {directory} holds no checkpoints (expected a run directory of tsjax run)")
+    with _manager(directory) as manager:
+        steps = sorted(manager.all_steps(), reverse=True)
+        if not steps:
+            raise ConfigError(f"--resume: {directory} holds no complete checkpoint")
+        last_error = None
+        for step in steps:  # newest first; fall back if the newest one is damaged
+            try:
+                meta = manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+                if meta.get("fingerprint") != expected_fingerprint:
+                    raise ConfigError(f"--resume: checkpoint {step} in {directory} belongs to another config")
+                restored = manager.restore(
+                    step,
+                    args=ocp.args.Composite(
+                        state=ocp.args.StandardRestore(_to_disk(like_state)),
+                        history=ocp.args.StandardRestore(like_metrics),
+                    ),
+                )
+            except ConfigError:
+                raise
+            except Exception as err:  # noqa: BLE001 - a damaged checkpoint: try the previous one
+                last_error = err
+                continue
+            return _from_disk(restored["state"], like_state), dict(restored["history"]), meta
+    raise ConfigError(f"--resume: no readable checkpoint in {directory} ({type(last_error).__name__})")

@@ -1,0 +1,182 @@
+"""Learning in two spaces (the paper's Sect. 4): the basis refit and one whole two-space iteration.
+
+When PI² stalls in weight space, the elite roll-outs become data points (phase s, forcing value y)
+per joint; K-means++ seeds an EM fit of a Gaussian mixture to them; its components become the new
+basis (centres, widths, log-priors) and its regression (GMR) the new iLWR slopes/offsets; then the
+weights are refit to the best policy so far under the new basis. The refit is kept only if that
+policy is not worse than (1 + tolerance) x the best cost — a traced decision (``jnp.where``).
+
+:func:`iteration` = ``n_updates`` PI² updates (a ``lax.scan``) followed by one :func:`refit`: pure,
+unjitted, and compiled once by the entry point for every phase of a run.
+"""
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float
+
+from twospace_jax import basis as basis_lib
+from twospace_jax import cost as cost_lib
+from twospace_jax import dmp as dmp_lib
+from twospace_jax import gmm as gmm_lib
+from twospace_jax import imitation
+from twospace_jax import learner
+from twospace_jax import pi2 as pi2_lib
+from twospace_jax import task as task_lib
+
+MODES = ("function", "trajectory")
+WEIGHTS = ("refit", "gmr")
+
+
+@dataclass(frozen=True)
+class RefitSpec:
+    """Static settings of the basis refit."""
+
+    n_iter: int = 30  # EM iterations
+    mode: str = "function"  # function: project the best forcing profile; trajectory: the paper's LfD
+    weights: str = "refit"  # refit: fit to the best policy; gmr: take the GMR slopes/offsets
+    weighted: bool = True  # weight elite points by their PI² probability
+    width_min: float = 0.01  # floor of the new widths (phase units)
+    cov_floor: float = 1e-6
+    ridge: float = 1e-6
+    reset_noise: bool = False
+
+
+class RefitInfo(NamedTuple):
+    accepted: Bool[Array, ""]
+    cost_before: Float[Array, ""]  # best cost in the old basis
+    cost_after: Float[Array, ""]  # cost of the refit policy in the new basis
+    degenerate: Bool[Array, ""]  # some joint's mixture fit met degenerate data
+
+
+def elite_data(
+    spec: dmp_lib.DMPSpec, basis: basis_lib.Basis, elites: learner.Elites, temperature, weighted: bool
+) -> tuple[Float[Array, "dofs points 2"], Float[Array, "dofs points"]]:
+    """Points (s_t, y_t = B̄(s_t)^T w_elite) per joint, and their weights (elite probabilities).
+
+    Empty elite slots (infinite cost) get weight 0, so they have no influence on the mixture.
+    """
+    s = dmp_lib.phase(spec, dmp_lib.times(spec))  # [N]
+    feats = dmp_lib.features(spec, basis)  # [N, D, M]
+    y = jnp.einsum("ndm,edm->den", feats, elites.params)  # [D, E, N]
+    n_dofs, n_elites, n_steps = y.shape
+    if weighted:
+        p, _ = pi2_lib.probabilities(elites.costs, temperature, jnp.isfinite(elites.costs))
+    else:
+        p = jnp.isfinite(elites.costs).astype(y.dtype)
+    points = jnp.stack([jnp.broadcast_to(s, y.shape), y], axis=-1).reshape(n_dofs, n_elites * n_steps, 2)
+    weights = jnp.broadcast_to(p[None, :, None], y.shape).reshape(n_dofs, n_elites * n_steps)
+    return points, weights
+
+
+def project_profile(
+    old_features: Float[Array, "steps dofs weights"],
+    weights: Float[Array, "dofs weights"],
+    new_features: Float[Array, "steps dofs new_weights"],
+    ridge: float,
+) -> Float[Array, "dofs new_weights"]:
+    """``function`` mode: ridge least squares of the new B̄ against the profile B̄_old(s_t)^T w.
+
+    A projection in function space; gating and (g - x0) are common to both bases, so matching the
+    profile matches the forcing term. The ridge is relative to the mean diagonal of the Gram matrix.
+    """
+    target = jnp.einsum("ndm,dm->dn", old_features, weights)  # [D, N]
+    phi = jnp.moveaxis(new_features, 0, 1)  # [D, N, M']
+    gram = jnp.einsum("dnm,dnk->dmk", phi, phi)
+    scale = jnp.mean(jnp.diagonal(gram, axis1=-2, axis2=-1), axis=-1)[:, None, None]
+    eye = jnp.eye(gram.shape[-1], dtype=gram.dtype)
+    rhs = jnp.einsum("dnm,dn->dm", phi, target)
+    return jnp.linalg.solve(gram + ridge * scale * eye, rhs[..., None])[..., 0]
+
+
+def propose(
+    key: jax.Array,
+    spec: task_lib.Spec,
+    refit_spec: RefitSpec,
+    hyper: task_lib.Hyper,
+    model: Any,
+    state: learner.RunState,
+) -> tuple[basis_lib.Basis, Float[Array, "dofs weights"], Bool[Array, ""]]:
+    """New basis from a mixture fit to the elites, and the best policy's weights in it."""
+    d = spec.dmp
+    points, point_weights = elite_data(d, state.basis, state.elites, hyper.temperature, refit_spec.weighted)
+    keys = jax.random.split(key, spec.n_dofs)
+    fit = jax.vmap(lambda k, x, w: gmm_lib.fit_with_info(k, x, d.n_basis, refit_spec.n_iter, w,
+                                                          cov_floor=refit_spec.cov_floor))
+    mixtures, info = fit(keys, points, point_weights)
+    gmr = jax.vmap(lambda g: gmm_lib.to_basis(g, refit_spec.width_min))(mixtures)
+    new_basis = basis_lib.Basis(gmr.centres, gmr.widths, gmr.log_priors)
+    new_features = dmp_lib.features(d, new_basis)
+
+    if refit_spec.weights == "gmr" and d.forcing == "ilwr":
+        weights = jnp.concatenate([gmr.slopes, gmr.offsets], axis=-1)
+    elif refit_spec.mode == "function":
+        weights = project_profile(dmp_lib.features(d, state.basis), state.best_weights, new_features,
+                                  refit_spec.ridge)
+    else:  # trajectory: the paper's literal LfD on the best trajectory so far
+        _, best, _ = learner.evaluate_mean(spec, hyper, model, state.basis, state.best_weights)
+        grid = jnp.concatenate([hyper.start[None], best.x], axis=0)
+        target = imitation.target_forcing(d, grid, goal=hyper.targets.goal)
+        weights = imitation.fit(d, new_basis, target, hyper.start, hyper.targets.goal, refit_spec.ridge)
+    return new_basis, weights, jnp.any(info.degenerate)
+
+
+def refit(
+    spec: task_lib.Spec,
+    refit_spec: RefitSpec,
+    hyper: task_lib.Hyper,
+    model: Any,
+    state: learner.RunState,
+    enabled: Bool[Array, ""] = True,
+) -> tuple[learner.RunState, RefitInfo]:
+    """The basis-space step: propose, evaluate, accept if cost <= (1 + tolerance) best cost.
+
+    ``enabled`` (traced) switches the refit off without another program: the last phase of a run
+    computes it but never accepts it.
+    """
+    key, fit_key = jax.random.split(state.key)
+    new_basis, weights, degenerate = propose(fit_key, spec, refit_spec, hyper, model, state)
+    components, _, _ = learner.evaluate_mean(spec, hyper, model, new_basis, weights)
+    cost = jnp.sum(components)
+    accept = enabled & jnp.isfinite(cost) & (cost <= (1.0 + hyper.tolerance) * state.best_cost)
+    choose = lambda new, old: jax.tree.map(lambda a, b: jnp.where(accept, a, b), new, old)  # noqa: E731
+
+    pi2_state = state.pi2
+    moved = pi2_state._replace(
+        mean=weights,
+        # Re-used roll-outs were scored in the old basis: they no longer apply.
+        reuse_costs=jnp.full_like(pi2_state.reuse_costs, jnp.inf),
+    )
+    if refit_spec.reset_noise:
+        eye = jnp.eye(weights.shape[-1], dtype=weights.dtype)
+        moved = moved._replace(cov=jnp.broadcast_to(hyper.noise**2 * eye, moved.cov.shape),
+                               count=jnp.zeros_like(moved.count))
+    new_state = state._replace(
+        pi2=choose(moved, pi2_state),
+        basis=choose(new_basis, state.basis),
+        key=key,
+        best_cost=jnp.where(accept, cost, state.best_cost),
+        best_weights=choose(weights, state.best_weights),
+        # Elites are collected anew after every accepted refit (old ones live in the old basis).
+        elites=choose(learner.empty_elites(state.elites), state.elites),
+    )
+    return new_state, RefitInfo(accept, state.best_cost, cost, degenerate)
+
+
+def iteration(
+    spec: task_lib.Spec,
+    refit_spec: RefitSpec | None,
+    n_updates: int,
+    hyper: task_lib.Hyper,
+    model: Any,
+    state: learner.RunState,
+    refit_enabled: Bool[Array, ""] = True,
+) -> tuple[learner.RunState, tuple[learner.Metrics, RefitInfo | None]]:
+    """One phase: ``n_updates`` PI² updates, then (unless ``refit_spec`` is None) one basis refit."""
+    state, metrics = learner.run_updates(spec, n_updates, hyper, model, state)
+    if refit_spec is None:
+        return state, (metrics, None)
+    state, info = refit(spec, refit_spec, hyper, model, state, refit_enabled)
+    return state, (metrics, info)
