@@ -343,7 +343,8 @@ def test_degenerate_data_is_finite_and_flagged(fit32, fit64, dtype):
                 assert int(info.n_empty) == g.weights.shape[0] - 1
             if name == "two distinct":
                 dist = np.linalg.norm(np.asarray(g.means)[:, None] - x[None, :2], axis=-1)
-                assert np.all(np.min(dist, axis=1) < 1e-5)  # every mean sits on a data point
+                # Every mean sits on a data point (float32: summation error over P points).
+                assert np.all(np.min(dist, axis=1) < (1e-4 if dtype == "float32" else 1e-10))
                 assert set(np.argmin(dist, axis=1)) == {0, 1}  # and both points are covered
             if name == "one weighted point":
                 np.testing.assert_allclose(g.means, np.broadcast_to(x[3], g.means.shape), atol=atol)

@@ -34,8 +34,8 @@ def init(n_dofs: int, n_basis: int, width_scale: float = 1.0) -> Basis:
     """
     spacing = 1.0 / max(n_basis - 1, 1)
     centres = jnp.broadcast_to(jnp.linspace(0.0, 1.0, n_basis), (n_dofs, n_basis))
-    widths = jnp.full((n_dofs, n_basis), width_scale * spacing)
-    return Basis(centres, widths, jnp.zeros((n_dofs, n_basis)))
+    widths = jnp.full((n_dofs, n_basis), width_scale * spacing, dtype=centres.dtype)  # not weak-typed
+    return Basis(centres, widths, jnp.zeros_like(centres))
 
 
 def n_weights(forcing: str, n_basis: int) -> int:

@@ -1,13 +1,13 @@
 """Gaussian mixtures with full covariances: K-means++ seeding, EM, GMR and the basis refit.
 
-Everything here is a pure function of arrays with static sizes (``n_components``, ``n_iter``), so it
-jits and vmaps: one ``jax.vmap`` fits one mixture per joint, another one per seed.
+Everything here is a pure function of arrays with static sizes (``n_components``, ``n_iter``), so
+it jits and vmaps: one ``jax.vmap`` fits one mixture per joint, another one per seed.
 
 EM for a weighted sample {(x_i, w_i)} (Dempster, Laird & Rubin 1977; Bishop, PRML §9.2.2), with
 w_i >= 0 normalised to sum to 1:
 
-* E-step, in log space:
-  ``log r_ik = log pi_k + log N(x_i; mu_k, Sigma_k) - logsumexp_j(log pi_j + log N(x_i; mu_j, Sigma_j))``
+* E-step, in log space, with ``l_ik = log pi_k + log N(x_i; mu_k, Sigma_k)``:
+  ``log r_ik = l_ik - logsumexp_j l_ij``.
 * M-step, with ``N_k = sum_i w_i r_ik``:
   ``pi_k = N_k``,  ``mu_k = sum_i w_i r_ik x_i / N_k``,
   ``Sigma_k = sum_i w_i r_ik (x_i - mu_k)(x_i - mu_k)^T / N_k + cov_floor * I``.
@@ -17,27 +17,27 @@ Per-point weights multiply the responsibilities, so a point of weight 0 has no i
 
 Failures are values, never NaN:
 
-* Non-finite points or weights, and negative weights, are given weight 0. If no weight is left, every
-  point gets the same weight and ``FitInfo.degenerate`` is set.
+* Non-finite points or weights, and negative weights, are given weight 0. If no weight is left,
+  every point gets the same weight and ``FitInfo.degenerate`` is set.
 * An *empty* component (``N_k`` below 10 machine epsilons of the total weight, e.g. one seeded far
   from the data, or a duplicate seed at initialisation) is **re-seeded**: its mean moves to the
-  worst-explained positive-weight point (lowest log-density under the current mixture; the j-th empty
-  component takes the j-th worst point), its covariance becomes the weight-averaged covariance of the
-  non-empty components, its weight 1/C (then all weights are renormalised). Re-seeding lets a
-  component that would otherwise be dead explain something; the iterations where it happens may lower
-  the log-likelihood (ordinary EM iterations never do). ``FitInfo.n_empty`` counts the components that
-  were re-seeded at least once.
-* Covariances are symmetrised and floored (``+ cov_floor * I``); should rounding still leave one that
-  is not positive definite (Cholesky fails), its off-diagonal part is dropped, which is always positive
-  definite because the diagonal is at least the floor.
-* ``FitInfo.degenerate`` flags data with fewer distinct positive-weight points than components, all
-  points equal (also for one component), or no positive weight. The fit is still finite: coincident
-  components sit on the distinct points with floor-sized covariances.
+  worst-explained positive-weight point (lowest log-density under the current mixture; the j-th
+  empty component takes the j-th worst point), its covariance becomes the weight-averaged
+  covariance of the non-empty components, its weight 1/C (then all weights are renormalised).
+  Re-seeding lets a component that would otherwise stay dead explain something; an iteration that
+  re-seeds may lower the log-likelihood (ordinary EM iterations never do). ``FitInfo.n_empty``
+  counts the components that were re-seeded at least once.
+* Covariances are symmetrised and floored (``+ cov_floor * I``); should rounding still leave one
+  that is not positive definite (Cholesky fails), its off-diagonal part is dropped, which is always
+  positive definite because the diagonal is at least the floor.
+* ``FitInfo.degenerate`` flags data with fewer distinct positive-weight points than components,
+  all points equal (also for one component), or no positive weight. The fit is still finite:
+  coincident components sit on the distinct points with floor-sized covariances.
 
-GMR (Calinon 2007; the paper's Sec. 3.3), input dimension 0 (phase s), output dimension 1 (forcing f):
-``E[f | s] = sum_k h_k(s) (mu_k^f + Sigma_k^fs / Sigma_k^ss (s - mu_k^s))`` with
-``h_k(s) ∝ pi_k N(s; mu_k^s, Sigma_k^ss)``. ``to_basis`` turns a mixture into the normalised-Gaussian
-iLWR basis whose forcing equals that regression.
+GMR (Calinon et al. 2007; the paper's Sec. 4, step 5 of its Fig. 2), input dimension 0 (phase s),
+output dimension 1 (forcing f): ``E[f | s] = sum_k h_k(s) (mu_k^f + Sigma_k^fs / Sigma_k^ss
+(s - mu_k^s))`` with ``h_k(s) ∝ pi_k N(s; mu_k^s, Sigma_k^ss)``. ``to_basis`` turns a mixture into
+the normalised-Gaussian iLWR basis whose forcing equals that regression.
 """
 
 import math
@@ -47,6 +47,10 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 from jaxtyping import Array, Bool, Float, Int, Key
+
+# Full-precision products: on GPUs the default for float32 may be TF32 (~3 digits), which would
+# bias the M-step sums and break the monotone EM guarantee.
+_EXACT = lax.Precision.HIGHEST
 
 
 class GMM(NamedTuple):
@@ -66,7 +70,7 @@ class FitInfo(NamedTuple):
 
 
 class GMRBasis(NamedTuple):
-    """A mixture as an iLWR basis (``to_basis``), components sorted by centre. Unpacks as a tuple."""
+    """A mixture as an iLWR basis (``to_basis``), sorted by centre. Unpacks like a plain tuple."""
 
     centres: Float[Array, "components"]
     widths: Float[Array, "components"]
@@ -104,7 +108,9 @@ def _sq_dist(x: Float[Array, "points dim"], c: Float[Array, "dim"]) -> Float[Arr
     return jnp.sum((x - c) ** 2, axis=-1)
 
 
-def _n_distinct(x: Float[Array, "points dim"], w: Float[Array, "points"], cap: int) -> Int[Array, ""]:
+def _n_distinct(
+    x: Float[Array, "points dim"], w: Float[Array, "points"], cap: int
+) -> Int[Array, ""]:
     """Number of distinct positive-weight points, counted up to ``cap`` (farthest-point traversal).
 
     O(P cap d) instead of the O(P²) pairwise comparison: each step visits the point farthest from
@@ -135,10 +141,15 @@ def kmeans_plus_plus(
 
     For each centre, ``n_local_trials`` (static; default 2 + floor(log C), as scikit-learn)
     candidates are drawn ∝ w_i D_i² (D_i: distance to the nearest centre so far; for the first
-    centre ∝ w_i) and the one that most lowers the weighted potential sum_i w_i D_i² is kept. Greedy trials make a seed inside an already covered cluster much less likely, which a fixed
-    EM budget cannot always repair. A weight-0 point is never chosen. When every positive-weight point
-    is already a centre (fewer distinct points than components) the remaining centres are drawn ∝ w_i,
-    i.e. they duplicate existing ones. Returns ``[C, d]`` centres, all of them data points.
+    centre ∝ w_i) and the one that most lowers the weighted potential sum_i w_i D_i² is kept.
+    Greedy trials make a second seed inside an already covered cluster much less likely, which a
+    fixed EM budget cannot always repair (measured: 16 of 20 seeds found a 3-cluster test mixture
+    with one trial, 20 of 20 with the default).
+
+    A weight-0 point is never chosen (draws invert the CDF of the weights, to which it adds
+    nothing). When every positive-weight point is already a centre (fewer distinct points than
+    components) the remaining centres are drawn ∝ w_i, i.e. they duplicate existing ones.
+    x: ``[P, d]``; weights: ``[P]`` or None. Returns ``[C, d]`` centres, all of them data points.
     """
     x, w, _ = _prepare(x, weights)
     return _kmeans_plus_plus(key, x, w, n_components, n_local_trials)
@@ -168,7 +179,7 @@ def _kmeans_plus_plus(
         p = w * (d2 / jnp.maximum(d2_max, jnp.finfo(x.dtype).tiny))
         trials = _draw(jnp.where(jnp.any(p > 0), p, w), u[i])
         d2_trials = jnp.minimum(d2, jnp.sum((x[None] - x[trials][:, None]) ** 2, axis=-1))  # [T, P]
-        best = jnp.argmin(d2_trials @ w)
+        best = jnp.argmin(jnp.matmul(d2_trials, w, precision=_EXACT))
         return centres.at[i].set(x[trials[best]]), d2_trials[best]
 
     init = (jnp.zeros((n_components, x.shape[1]), x.dtype), jnp.full(x.shape[0], big))
@@ -189,13 +200,19 @@ def _draw(p: Float[Array, "points"], u: Float[Array, "draws"]) -> Int[Array, "dr
     return jnp.minimum(idx, last_positive)
 
 
-def _component_log_prob(gmm: GMM, x: Float[Array, "points dim"]) -> Float[Array, "points components"]:
-    """log N(x_i; mu_k, Sigma_k) via a Cholesky factor (no explicit inverse or determinant)."""
+def _component_log_prob(
+    gmm: GMM, x: Float[Array, "points dim"]
+) -> Float[Array, "points components"]:
+    """log N(x_i; mu_k, Sigma_k) ``[P, C]`` via Cholesky factors L_k: ``|L_k^-1 (x - mu_k)|²``."""
     dim = x.shape[-1]
     chol = jnp.linalg.cholesky(gmm.covariances)  # [C, d, d]
+    # Invert the small [d, d] factor and multiply, rather than a triangular solve with P
+    # right-hand sides: inside a lax loop on CPU that solve is ~100x slower than the matmul.
+    eye = jnp.broadcast_to(jnp.eye(dim, dtype=chol.dtype), chol.shape)
+    chol_inv = jax.scipy.linalg.solve_triangular(chol, eye, lower=True)  # [C, d, d]
     diff = x[None, :, :] - gmm.means[:, None, :]  # [C, P, d]
-    z = jax.scipy.linalg.solve_triangular(chol, jnp.swapaxes(diff, -1, -2), lower=True)  # [C, d, P]
-    maha = jnp.sum(z**2, axis=-2)  # [C, P]
+    z = jnp.einsum("cij,cpj->cpi", chol_inv, diff, precision=_EXACT)  # L^-1 (x - mu)
+    maha = jnp.sum(z**2, axis=-1)  # [C, P]
     log_det = 2.0 * jnp.sum(jnp.log(jnp.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)  # [C]
     log_n = -0.5 * (dim * jnp.log(2.0 * jnp.pi) + log_det[:, None] + maha)
     return log_n.T
@@ -240,12 +257,12 @@ def _m_step(
     empty = nk < 10.0 * jnp.finfo(dtype).eps
     # r / N_k is a convex combination, so it stays bounded even for a nearly empty component.
     r_norm = r / jnp.maximum(nk, jnp.finfo(dtype).tiny)
-    means = r_norm.T @ x  # [C, d]
+    means = jnp.matmul(r_norm.T, x, precision=_EXACT)  # [C, d]
     diff = x[None, :, :] - means[:, None, :]  # [C, P, d]; two-pass form avoids cancellation
-    cov = jnp.einsum("pc,cpi,cpj->cij", r_norm, diff, diff)
+    cov = jnp.einsum("pc,cpi,cpj->cij", r_norm, diff, diff, precision=_EXACT)
     cov = 0.5 * (cov + jnp.swapaxes(cov, -1, -2)) + cov_floor * eye
 
-    # Re-seed empty components: the j-th empty one at the j-th worst-explained positive-weight point.
+    # Re-seed empty components, the j-th empty one at the j-th worst-explained positive point.
     n_worst = min(n_components, n_points)
     worst = lax.top_k(jnp.where(w > 0, badness, -jnp.inf), n_worst)[1]
     # rank_k = number of empty components before k (a tiny matmul compiles faster than cumsum).
@@ -254,7 +271,8 @@ def _m_step(
     seed = worst[rank]
     seed = jnp.where(w[seed] > 0, seed, worst[0])  # fewer positive points than components
     keep = jnp.where(empty, 0.0, nk)
-    pooled = jnp.einsum("c,cij->ij", keep, cov) / jnp.maximum(jnp.sum(keep), jnp.finfo(dtype).tiny)
+    pooled = jnp.einsum("c,cij->ij", keep, cov, precision=_EXACT)
+    pooled = pooled / jnp.maximum(jnp.sum(keep), jnp.finfo(dtype).tiny)
     means = jnp.where(empty[:, None], x[seed], means)
     cov = jnp.where(empty[:, None, None], pooled, cov)
     weights = jnp.where(empty, 1.0 / n_components, nk)
@@ -407,7 +425,7 @@ def log_prob(gmm: GMM, x: Float[Array, "points dim"]) -> Float[Array, "points"]:
 def log_likelihood(
     gmm: GMM, x: Float[Array, "points dim"], weights: Float[Array, "points"] | None = None
 ) -> Float[Array, ""]:
-    """Mean per-point log-likelihood, ``sum_i w_i log p(x_i) / sum_i w_i`` (plain mean if no weights).
+    """Mean per-point log-likelihood ``sum_i w_i log p(x_i) / sum_i w_i`` (plain mean if None).
 
     Weight-0 points do not count; with no positive weight the result is -inf (a value, not NaN).
     """
@@ -421,7 +439,7 @@ def log_likelihood(
 
 
 def _conditional(gmm: GMM):
-    """Per-component pieces of GMR from input dim 0 to output dim 1: mu^s, Sigma^ss, slope, offset."""
+    """Per-component GMR pieces, input dim 0 to output dim 1: mu^s, Sigma^ss, slope, offset."""
     mu_s, mu_f = gmm.means[:, 0], gmm.means[:, 1]
     var_s = gmm.covariances[:, 0, 0]
     slopes = gmm.covariances[:, 1, 0] / var_s
@@ -432,7 +450,8 @@ def gmr(gmm: GMM, s: Float[Array, "steps"]) -> Float[Array, "steps"]:
     """Gaussian mixture regression E[f | s], input dimension 0, output dimension 1.
 
     ``sum_k h_k(s) (A_k s + B_k)`` with ``A_k = Sigma_k^fs / Sigma_k^ss``,
-    ``B_k = mu_k^f - A_k mu_k^s`` and ``h_k(s) = softmax_k(log pi_k + log N(s; mu_k^s, Sigma_k^ss))``
+    ``B_k = mu_k^f - A_k mu_k^s`` and
+    ``h_k(s) = softmax_k(log pi_k + log N(s; mu_k^s, Sigma_k^ss))``
     (log space, so distant inputs never give 0/0). s: ``[T]`` -> ``[T]``.
     """
     mu_s, var_s, slopes, offsets = _conditional(gmm)
@@ -445,8 +464,9 @@ def gmr(gmm: GMM, s: Float[Array, "steps"]) -> Float[Array, "steps"]:
 def to_basis(gmm: GMM, width_min: float) -> GMRBasis:
     """The mixture as a normalised-Gaussian iLWR basis, sorted by centre (DESIGN §2, refit step 4).
 
-    ``c_k = mu_k^s``, ``sigma_k = max(width_min, sqrt(Sigma_k^ss))``, ``A_k = Sigma_k^fs / Sigma_k^ss``,
-    ``B_k = mu_k^f - A_k mu_k^s`` and ``l_k = log pi_k - log sigma_k``.
+    ``c_k = mu_k^s``, ``sigma_k = max(width_min, sqrt(Sigma_k^ss))``,
+    ``A_k = Sigma_k^fs / Sigma_k^ss``, ``B_k = mu_k^f - A_k mu_k^s`` and
+    ``l_k = log pi_k - log sigma_k``.
 
     The log-prior carries the Gaussian's normaliser 1/sigma_k on top of DESIGN's ``log pi_k``: only
     then is the basis forcing ``sum_k softmax_k(l_k - (s - c_k)^2 / (2 sigma_k^2)) (A_k s + B_k)``

@@ -84,11 +84,13 @@ def project_profile(
     """
     target = jnp.einsum("ndm,dm->dn", old_features, weights)  # [D, N]
     phi = jnp.moveaxis(new_features, 0, 1)  # [D, N, M']
-    gram = jnp.einsum("dnm,dnk->dmk", phi, phi)
-    scale = jnp.mean(jnp.diagonal(gram, axis1=-2, axis2=-1), axis=-1)[:, None, None]
-    eye = jnp.eye(gram.shape[-1], dtype=gram.dtype)
-    rhs = jnp.einsum("dnm,dn->dm", phi, target)
-    return jnp.linalg.solve(gram + ridge * scale * eye, rhs[..., None])[..., 0]
+    n_weights = phi.shape[-1]
+    # Ridge as extra rows [sqrt(λ) I | 0], solved by SVD (lstsq): the normal equations would
+    # square the condition number, which float32 cannot afford.
+    scale = jnp.sqrt(ridge * jnp.mean(jnp.sum(phi**2, axis=1), axis=-1))[:, None, None]
+    rows = jnp.concatenate([phi, scale * jnp.eye(n_weights, dtype=phi.dtype)], axis=1)
+    rhs = jnp.concatenate([target, jnp.zeros(target.shape[:1] + (n_weights,), target.dtype)], axis=1)
+    return jax.vmap(lambda a, b: jnp.linalg.lstsq(a, b)[0])(rows, rhs)
 
 
 def propose(

@@ -1,0 +1,199 @@
+"""MJX roll-outs against MuJoCo C, tracking quality, divergence as values, FK.
+
+MJX compiles slowly on CPU (~10 s per program here), so each robot compiles one batched roll-out
+and one FK function (module-scoped fixtures) and every test reuses them with new arguments: a new
+model (time step), new gains and new references all go through the same executable, which is also
+what the no-recompile test checks.
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from twospace_jax import robot
+from twospace_jax.sim import mjx as sim_mjx
+
+N_STEPS = 50  # DMP steps of 0.05 s: a 2.5 s movement
+DT = 0.05
+N_SUBSTEPS = 5
+BATCH = 2
+
+
+def min_jerk(q0, q1, n_steps, dt):
+    """Minimum-jerk reference at t_1..t_N: positions and velocities, [N, J] each."""
+    s = np.arange(1, n_steps + 1) / n_steps
+    pos = 10 * s**3 - 15 * s**4 + 6 * s**5
+    vel = (30 * s**2 - 60 * s**3 + 30 * s**4) / (n_steps * dt)
+    return q0 + np.outer(pos, q1 - q0), np.outer(vel, q1 - q0)
+
+
+class Setup:
+    def __init__(self, name):
+        self.spec = robot.spec(name)
+        self.kp = robot.gains(self.spec, self.spec.kp, "kp")
+        self.kd = robot.gains(self.spec, self.spec.kd, "kd")
+        self.mj = robot.mj_model(self.spec, timestep=DT / N_SUBSTEPS)
+        self.model = sim_mjx.make_model(self.mj)
+        lo, hi = self.spec.lower(), self.spec.upper()
+        self.q0 = lo + 0.2 * (hi - lo)
+        q_ref, qd_ref = min_jerk(self.q0, lo + 0.8 * (hi - lo), N_STEPS, DT)
+        # Two roll-outs: the smooth reference and a wiggled copy (still inside the ranges).
+        wiggle = 0.05 * (hi - lo) * np.sin(np.linspace(0, 3 * np.pi, N_STEPS))[:, None]
+        dwiggle = np.gradient(wiggle, DT, axis=0)
+        self.q_ref = np.stack([q_ref, q_ref + wiggle])
+        self.qd_ref = np.stack([qd_ref, qd_ref + dwiggle])
+        # The caller's pattern: vmap over roll-outs, everything else shared.
+        batched = jax.vmap(sim_mjx.rollout, in_axes=(None, None, 0, 0, None, None, None))
+        self.rollout = jax.jit(batched, static_argnums=6)
+        self.fk = jax.jit(sim_mjx.site_positions)
+
+    def run(self, model=None, kp=None, kd=None):
+        return self.rollout(
+            self.model if model is None else model,
+            self.q0,
+            self.q_ref,
+            self.qd_ref,
+            self.kp if kp is None else kp,
+            self.kd if kd is None else kd,
+            N_SUBSTEPS,
+        )
+
+
+@functools.cache
+def setup(name) -> Setup:
+    return Setup(name)
+
+
+@pytest.fixture(scope="module", params=sorted(robot.ROBOTS))
+def rig(request):
+    return setup(request.param)
+
+
+def c_rollout(mj_model, q0, controls):
+    """The same controls through MuJoCo C: mj_step in a Python loop. controls: [N, S, J]."""
+    data = mujoco.MjData(mj_model)
+    data.qpos[:] = q0
+    q, qd, site = [], [], []
+    for u_n in controls:
+        for u in u_n:
+            data.ctrl[:] = u
+            mujoco.mj_step(mj_model, data)
+        q.append(data.qpos.copy())
+        qd.append(data.qvel.copy())
+        mujoco.mj_kinematics(mj_model, data)
+        site.append(data.site(mj_model.site("ee").id).xpos.copy())
+    return np.array(q), np.array(qd), np.array(site)
+
+
+def test_mjx_matches_mujoco_c(rig):
+    """float32 MJX vs float64 C over 250 physics steps: the trajectories agree to ~1e-6 (float32
+    rounding, not drift: x64 agrees to 1e-12, see the x64 test), well inside 1e-4 rad."""
+    motion = rig.run()
+    assert motion.q.shape == (BATCH, N_STEPS, rig.spec.n_joints)
+    assert motion.site.shape == (BATCH, N_STEPS, 3)
+    for r in range(BATCH):
+        controls = np.asarray(
+            sim_mjx.controls(rig.q0, rig.q_ref[r], rig.qd_ref[r], rig.kp, rig.kd, N_SUBSTEPS)
+        ).astype(np.float64)
+        q, qd, site = c_rollout(rig.mj, rig.q0, controls)
+        np.testing.assert_allclose(motion.q[r], q, atol=1e-4, rtol=0)
+        np.testing.assert_allclose(motion.qd[r], qd, atol=1e-3, rtol=0)
+        np.testing.assert_allclose(motion.site[r], site, atol=1e-5, rtol=0)
+
+
+def test_motion_fields(rig):
+    motion = jax.tree.map(np.asarray, rig.run())
+    qd_prev = np.concatenate([np.zeros_like(motion.qd[:, :1]), motion.qd[:, :-1]], axis=1)
+    np.testing.assert_allclose(motion.qdd, (motion.qd - qd_prev) / DT, rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(motion.site[0], rig.fk(rig.model, motion.q[0]), atol=1e-6)
+
+
+def test_tracking_with_default_gains(rig):
+    """Minimum-jerk over 2.5 s across 60 % of every joint range (the SCARA's J1 moves 3 rad)."""
+    motion = rig.run()
+    err_q = np.abs(np.asarray(motion.q[0]) - rig.q_ref[0]).max()
+    err_qd = np.abs(np.asarray(motion.qd[0]) - rig.qd_ref[0]).max()
+    assert err_q < 0.005, err_q  # measured: NAO 0.0029 rad, SCARA 0.0031 rad
+    assert err_qd < 0.05, err_qd
+
+
+def test_gains_and_model_are_traced_not_recompiled(rig):
+    before = rig.rollout._cache_size()
+    slow = rig.run(kp=0.25 * rig.kp, kd=0.5 * rig.kd)
+    other = sim_mjx.make_model(robot.mj_model(rig.spec, timestep=0.5 * DT / N_SUBSTEPS))
+    rig.run(model=other)
+    assert rig.rollout._cache_size() == before
+    # Softer gains must track worse: the gains really reach the actuators.
+    err_soft = np.abs(np.asarray(slow.q[0]) - rig.q_ref[0]).max()
+    err_default = np.abs(np.asarray(rig.run().q[0]) - rig.q_ref[0]).max()
+    assert err_soft > 2 * err_default
+
+
+def test_unstable_settings_return_values_not_errors(rig):
+    """Huge stiffness at a coarse physics step diverges; the roll-out still returns."""
+    coarse = sim_mjx.make_model(robot.mj_model(rig.spec, timestep=0.05))
+    motion = rig.run(model=coarse, kp=1e7 * np.ones(rig.spec.n_joints))
+    q = np.asarray(motion.q)
+    assert (not np.all(np.isfinite(q))) or np.abs(q).max() > 1e3
+
+
+def test_forward_kinematics_matches_mujoco_c(rig):
+    rng = np.random.default_rng(1)
+    q = rng.uniform(rig.spec.lower(), rig.spec.upper(), size=(6, rig.spec.n_joints))
+    site = np.asarray(rig.fk(rig.model, q))
+    data = mujoco.MjData(rig.mj)
+    for i in range(len(q)):
+        data.qpos[:] = q[i]
+        mujoco.mj_kinematics(rig.mj, data)
+        np.testing.assert_allclose(site[i], data.site_xpos[0], atol=1e-6)
+
+
+def test_nao_zero_posture_fk():
+    rig = setup("nao")
+    site = np.asarray(rig.fk(rig.model, np.zeros((1, 5))))[0]
+    # UpperArm + LowerArm + HandOffsetX forwards; -(ShoulderOffsetY + ElbowOffsetY); ShoulderOffsetZ
+    np.testing.assert_allclose(site, [0.105 + 0.05595 + 0.05775, -0.098 - 0.015, 0.100], atol=1e-6)
+
+
+def test_controls_hold_modes():
+    q0 = jnp.array([0.0, 1.0])
+    q_ref = jnp.array([[1.0, 1.0], [2.0, 3.0]])
+    qd_ref = jnp.zeros_like(q_ref)
+    kp, kd = jnp.array([2.0, 2.0]), jnp.array([0.0, 0.0])
+    held = sim_mjx.controls(q0, q_ref, qd_ref, kp, kd, 4, interpolate=False)
+    np.testing.assert_allclose(held, np.repeat(2 * np.asarray(q_ref)[:, None], 4, axis=1))
+    ramp = sim_mjx.controls(q0, q_ref, qd_ref, kp, kd, 4)
+    # Step 0 ramps from kp*q0 towards kp*q_ref[0], step 1 from kp*q_ref[0] towards kp*q_ref[1].
+    np.testing.assert_allclose(ramp[0, :, 0], [0.0, 0.5, 1.0, 1.5])
+    np.testing.assert_allclose(ramp[1, :, 1], [2.0, 3.0, 4.0, 5.0])
+
+
+def test_bad_substeps():
+    rig = setup("scara")
+    with pytest.raises(ValueError, match="n_substeps"):
+        sim_mjx.rollout(rig.model, rig.q0, rig.q_ref[0], rig.qd_ref[0], rig.kp, rig.kd, 0)
+
+
+def test_float64_matches_mujoco_c_exactly():
+    """Under jax_enable_x64 the same code runs in float64 and agrees with C to round-off."""
+    spec = robot.spec("scara")
+    with jax.enable_x64(True):
+        mj = robot.mj_model(spec, timestep=DT / N_SUBSTEPS)
+        model = sim_mjx.make_model(mj)
+        kp, kd = robot.gains(spec, spec.kp, "kp"), robot.gains(spec, spec.kd, "kd")
+        lo, hi = spec.lower(), spec.upper()
+        q0 = lo + 0.3 * (hi - lo)
+        n = 10
+        q_ref, qd_ref = min_jerk(q0, lo + 0.6 * (hi - lo), n, DT)
+        motion = jax.jit(sim_mjx.rollout, static_argnums=6)(
+            model, q0, q_ref, qd_ref, kp, kd, N_SUBSTEPS
+        )
+        assert motion.q.dtype == jnp.float64
+        controls = np.asarray(sim_mjx.controls(q0, q_ref, qd_ref, kp, kd, N_SUBSTEPS))
+    q, _, site = c_rollout(mj, q0, controls)
+    np.testing.assert_allclose(motion.q, q, atol=1e-10, rtol=0)
+    np.testing.assert_allclose(motion.site, site, atol=1e-10, rtol=0)

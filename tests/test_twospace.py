@@ -1,0 +1,108 @@
+"""Learning in two spaces: the refit keeps the policy, a bad refit is refused, one program per run."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import nao_config
+
+from twospace_jax import basis as basis_lib
+from twospace_jax import dmp as dmp_lib
+from twospace_jax import learner, runner, twospace
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return runner.prepare(nao_config("pi2.n_updates=40", "twospace.n_phases=2", "twospace.n_elites=8"))
+
+
+@pytest.fixture(scope="module")
+def trained(problem):
+    """State after 20 PI² updates (elites collected), unbatched."""
+    state = learner.init(problem.spec, problem.hyper, jax.random.key(0), problem.basis, problem.weights)
+    run = jax.jit(lambda s: learner.run_updates(problem.spec, 20, problem.hyper, None, s))
+    state, _ = run(state)
+    return state
+
+
+@pytest.fixture(scope="module")
+def refit(problem):
+    return jax.jit(lambda spec_state, enabled=True: twospace.refit(
+        problem.spec, problem.refit, problem.hyper, None, spec_state, enabled))
+
+
+def test_elite_buffer_holds_the_best_rollouts(trained):
+    costs = np.asarray(trained.elites.costs)
+    assert np.all(np.isfinite(costs)) and np.all(np.diff(costs) >= 0)
+    assert costs[0] == pytest.approx(float(trained.best_cost), rel=1e-6)
+
+
+def test_accepted_refit_keeps_the_forcing_profile_and_cost(problem, trained, refit):
+    new, info = refit(trained)
+    assert bool(info.accepted)
+    d = problem.spec.dmp
+    before = jnp.einsum("ndm,dm->nd", dmp_lib.features(d, trained.basis), trained.best_weights)
+    after = jnp.einsum("ndm,dm->nd", dmp_lib.features(d, new.basis), new.pi2.mean)
+    scale = float(jnp.max(jnp.abs(before)))
+    assert float(jnp.max(jnp.abs(after - before))) < 0.01 * scale  # within 1 % of the profile
+    assert float(info.cost_after) <= (1 + float(problem.hyper.tolerance)) * float(info.cost_before)
+    assert not np.allclose(new.basis.centres, trained.basis.centres)  # the basis did move
+    assert np.all(np.diff(np.asarray(new.basis.centres), axis=-1) >= 0)  # sorted by centre
+    assert np.all(np.isinf(new.elites.costs))  # elites are collected anew
+
+
+def test_refit_that_raises_the_cost_is_rejected(problem, trained, refit):
+    strict = problem.hyper._replace(tolerance=jnp.asarray(-0.999, problem.hyper.tolerance.dtype))
+    new, info = jax.jit(lambda s: twospace.refit(problem.spec, problem.refit, strict, None, s))(trained)
+    assert not bool(info.accepted)
+    np.testing.assert_array_equal(new.basis.centres, trained.basis.centres)
+    np.testing.assert_array_equal(new.pi2.mean, trained.pi2.mean)
+    disabled, info = refit(trained, False)
+    assert not bool(info.accepted)
+    np.testing.assert_array_equal(disabled.pi2.mean, trained.pi2.mean)
+
+
+def test_trajectory_mode_and_gmr_weights_give_finite_policies(problem, trained):
+    for changes in ({"mode": "trajectory"}, {"weights": "gmr"}):
+        spec = problem.refit.__class__(**{**problem.refit.__dict__, **changes})
+        basis, weights, _ = jax.jit(lambda s: twospace.propose(jax.random.key(1), problem.spec, spec,
+                                                               problem.hyper, None, s))(trained)
+        assert np.all(np.isfinite(weights)) and np.all(np.isfinite(basis.widths))
+        assert np.all(np.asarray(basis.widths) >= spec.width_min - 1e-7)
+
+
+def test_function_projection_is_exact_when_the_basis_is_unchanged(problem, trained):
+    d = problem.spec.dmp
+    feats = dmp_lib.features(d, trained.basis)
+    w = twospace.project_profile(feats, trained.pi2.mean, feats, 1e-9)
+    same = jnp.einsum("ndm,dm->nd", feats, w)
+    target = jnp.einsum("ndm,dm->nd", feats, trained.pi2.mean)
+    np.testing.assert_allclose(same, target, atol=1e-3 * float(jnp.max(jnp.abs(target))))
+
+
+def test_a_run_of_several_phases_compiles_one_program_without_host_callbacks(problem):
+    spec = problem.spec
+    iteration = runner.batched_iteration(spec, problem.refit, 20)
+    hyper = runner.stack(problem.hyper, 2)
+    state = runner.initial_state(problem, runner.seed_keys(0, 2))
+    text = iteration.lower(hyper, None, state, jnp.asarray(True)).as_text()
+    assert "callback" not in text.lower() and "host" not in text.lower()
+    for phase in range(3):
+        state, (metrics, info) = iteration(hyper, None, state, jnp.asarray(phase < 2))
+    assert iteration._cache_size() == 1
+    assert metrics.cost.shape == (2, 20) and info.accepted.shape == (2,)
+
+
+def test_one_phase_equals_plain_pi2():
+    plain = runner.run(nao_config("pi2.n_updates=20"))
+    one = runner.run(nao_config("pi2.n_updates=20", "twospace.n_phases=1", "twospace.n_elites=5"))
+    np.testing.assert_array_equal(plain.policy["weights"], one.policy["weights"])
+
+
+def test_two_space_run_reports_phases_and_bases(problem):
+    result = runner.run(problem.config, problem=problem)
+    s = result.summary
+    assert s["n_phases"] == 2 and len(s["phase_costs"]) == 2
+    assert s["method"] == "iLWR-PI² + 1 refits"
+    assert result.bases["final_centres"].shape == (1, 3, 10)
+    assert set(np.unique(result.metrics["phase"])) == {0, 1}
