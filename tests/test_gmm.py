@@ -4,8 +4,6 @@ Compiled functions are module-scoped fixtures and most tests share shapes, so ea
 compiled once (compilation dominates the run time of this file on CPU).
 """
 
-import math
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -163,7 +161,8 @@ def test_em_never_lowers_log_likelihood_float64(x64, fit64, data64):
     g, info = fit64(jax.random.key(2), data64, w)
     assert g.means.dtype == jnp.float64 and info.log_likelihood.dtype == jnp.float64
     assert np.all(np.diff(info.log_likelihood) >= -1e-12)
-    np.testing.assert_allclose(info.log_likelihood[-1], gmm.log_likelihood(g, data64, w), rtol=1e-12)
+    ll = gmm.log_likelihood(g, data64, w)
+    np.testing.assert_allclose(info.log_likelihood[-1], ll, rtol=1e-12)
 
 
 def test_jit_equals_no_jit(fitted32, data32):
@@ -266,7 +265,7 @@ def test_gmr_recovers_a_line(x64, fit64):
 
 
 def _basis_forcing(centres, widths, log_priors, slopes, offsets, s):
-    """sum_k softmax_k(l_k - (s - c_k)² / (2 sigma_k²)) (A_k s + B_k), straight from the formula."""
+    """sum_k softmax_k(l_k - (s - c_k)² / (2 sigma_k²)) (A_k s + B_k), written out."""
     s = s[:, None]
     gamma = jax.nn.softmax(log_priors - (s - centres) ** 2 / (2.0 * widths**2), axis=-1)
     return jnp.sum(gamma * (slopes * s + offsets), axis=-1)

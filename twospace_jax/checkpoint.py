@@ -57,36 +57,38 @@ def save(directory: Path, step: int, state, metrics: dict[str, np.ndarray], meta
         manager.wait_until_finished()
 
 
-def read_meta(directory: Path) -> dict:
-    """The metadata of the latest checkpoint (ConfigError if there is none)."""
+def _readable_steps(manager, directory: Path):
+    """(step, meta) of the checkpoints whose metadata reads, newest first."""
+    for step in sorted(manager.all_steps(), reverse=True):
+        try:
+            meta = manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+        except Exception:  # noqa: BLE001 - damaged (e.g. a crash mid-write): try the previous one
+            continue
+        yield step, meta
+
+
+def _open(directory: Path) -> ocp.CheckpointManager:
     directory = Path(directory)
     if not directory.is_dir():
         raise ConfigError(f"--resume: {directory} holds no checkpoints (expected a run directory of tsjax run)")
-    with _manager(directory) as manager:
-        step = manager.latest_step()
-        if step is None:
-            raise ConfigError(f"--resume: {directory} holds no complete checkpoint")
-        try:
-            return manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
-        except Exception as err:  # noqa: BLE001
-            raise ConfigError(f"--resume: checkpoint {step} in {directory} is unreadable ({type(err).__name__})") from None
+    return _manager(directory)
+
+
+def read_meta(directory: Path) -> dict:
+    """The metadata of the latest readable checkpoint (ConfigError if there is none)."""
+    with _open(directory) as manager:
+        for _, meta in _readable_steps(manager, directory):
+            return meta
+    raise ConfigError(f"--resume: {directory} holds no complete checkpoint")
 
 
 def restore(directory: Path, like_state, like_metrics: dict, expected_fingerprint: str):
-    """The latest complete checkpoint: (state, metrics, meta). ConfigError if there is none usable."""
-    directory = Path(directory)
-    if not directory.is_dir():
-        raise ConfigError(f"--resume: {directory} holds no checkpoints (expected a run directory of tsjax run)")
-    with _manager(directory) as manager:
-        steps = sorted(manager.all_steps(), reverse=True)
-        if not steps:
-            raise ConfigError(f"--resume: {directory} holds no complete checkpoint")
-        last_error = None
-        for step in steps:  # newest first; fall back if the newest one is damaged
+    """The latest readable checkpoint: (state, metrics, meta). ConfigError if none is usable."""
+    with _open(directory) as manager:
+        for step, meta in _readable_steps(manager, directory):
+            if meta.get("fingerprint") != expected_fingerprint:
+                raise ConfigError(f"--resume: checkpoint {step} in {directory} belongs to another config")
             try:
-                meta = manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
-                if meta.get("fingerprint") != expected_fingerprint:
-                    raise ConfigError(f"--resume: checkpoint {step} in {directory} belongs to another config")
                 restored = manager.restore(
                     step,
                     args=ocp.args.Composite(
@@ -94,10 +96,7 @@ def restore(directory: Path, like_state, like_metrics: dict, expected_fingerprin
                         history=ocp.args.StandardRestore(like_metrics),
                     ),
                 )
-            except ConfigError:
-                raise
-            except Exception as err:  # noqa: BLE001 - a damaged checkpoint: try the previous one
-                last_error = err
+            except Exception:  # noqa: BLE001 - damaged arrays: try the previous one
                 continue
             return _from_disk(restored["state"], like_state), dict(restored["history"]), meta
-    raise ConfigError(f"--resume: no readable checkpoint in {directory} ({type(last_error).__name__})")
+    raise ConfigError(f"--resume: no readable checkpoint in {directory}")
