@@ -42,7 +42,7 @@ def test_run_writes_the_run_directory(tmp_path, capsys):
     traj = np.load(out / "trajectories.npz")
     assert traj["final"].shape == (1, 101, 3) and traj["demo"].shape == (101, 3)  # final: per seed
     assert np.load(out / "policy.npz")["weights"].shape == (1, 3, 20)
-    assert "phase0_centres" in np.load(out / "basis.npz")
+    assert np.load(out / "basis.npz")["phase0_centres"].shape == (1, 3, 10)
 
 
 def test_resolved_config_reruns_identically(tmp_path, capsys):

@@ -28,6 +28,9 @@ from twospace_jax import task as task_lib
 from twospace_jax.config import Config
 
 
+BASIS_FIELDS = basis_lib.Basis._fields
+
+
 class Problem(NamedTuple):
     """Everything a run needs, validated and built on the host."""
 
@@ -147,9 +150,12 @@ def seed_keys(seed: int, n_seeds: int) -> jax.Array:
     return jax.vmap(jax.random.key)(jnp.arange(seed, seed + n_seeds))
 
 
-def _empty_metrics(n_seeds: int, n_updates: int, dtype) -> dict[str, np.ndarray]:
+def _empty_metrics(n_seeds: int, n_updates: int, n_phases: int, basis_shape, dtype) -> dict[str, np.ndarray]:
+    """The host-side record of a run, preallocated (so a checkpoint of it has fixed shapes)."""
     shape = (n_seeds, n_updates)
+    bases = {f"phase_{name}": np.full((n_seeds, n_phases) + basis_shape, np.nan, dtype) for name in BASIS_FIELDS}
     return {
+        **bases,  # the basis each phase started from
         "cost": np.full(shape, np.nan, dtype),
         "components": np.full(shape + (len(cost_lib.COMPONENTS),), np.nan, dtype),
         "best_cost": np.full(shape, np.nan, dtype),
@@ -186,7 +192,8 @@ def run(
     n_updates = schedule.n_calls * schedule.length
     hyper = stack(problem.hyper, seeds)
     state = initial_state(problem, seed_keys(cfg.seed, seeds))
-    metrics = _empty_metrics(seeds, n_updates, np.asarray(problem.weights).dtype)
+    metrics = _empty_metrics(seeds, n_updates, cfg.twospace.n_phases, problem.basis.centres.shape,
+                             np.asarray(problem.weights).dtype)
     fingerprint = checkpoint_lib.fingerprint({**config_lib.to_dict(cfg), "seeds": seeds})
     first_call = 0
     if resume:
@@ -209,12 +216,16 @@ def run(
     for call in range(first_call, schedule.n_calls):
         if stop_after is not None and call >= stop_after:
             break
+        phase = schedule.phase_of_call[call]
+        if call == 0 or schedule.phase_of_call[call - 1] != phase:
+            for name in BASIS_FIELDS:
+                metrics[f"phase_{name}"][:, phase] = np.asarray(getattr(state.basis, name))[:seeds]
         state, (m, info) = compiled(hyper, model, state, jnp.asarray(schedule.refit_after[call]))
         rows = slice(call * schedule.length, (call + 1) * schedule.length)
         for name in learner.Metrics._fields:
             metrics[name][:, rows] = np.asarray(getattr(m, name))[:seeds]
         metrics["wall_time"][:, rows] = time.perf_counter() - t0
-        if info is not None:
+        if schedule.refit_after[call]:
             metrics["refit_accepted"][:, rows.stop - 1] = np.asarray(info.accepted)[:seeds]
             metrics["refit_cost"][:, rows.stop - 1] = np.asarray(info.cost_after)[:seeds]
         say(_progress_line(cfg, schedule, call, metrics, rows, info))
@@ -343,10 +354,14 @@ def _trajectories(problem: Problem, initial, final) -> dict[str, np.ndarray]:
 
 
 def _bases(problem: Problem, state, metrics) -> dict[str, np.ndarray]:
-    """The initial basis and the final one of every seed (each accepted refit changes it)."""
-    out = {f"initial_{k}": np.asarray(v) for k, v in problem.basis._asdict().items()}
+    """Every basis used: ``phase{p}_{field}`` [S, D, K] (the one phase p started from; a rejected
+    refit leaves it unchanged), ``final_{field}``, and which refits were accepted [S, P - 1]."""
+    out = {}
+    for p in range(problem.config.twospace.n_phases):
+        out.update({f"phase{p}_{k}": metrics[f"phase_{k}"][:, p] for k in BASIS_FIELDS})
     out.update({f"final_{k}": np.asarray(v) for k, v in state.basis._asdict().items()})
-    out["refit_accepted"] = metrics["refit_accepted"]
+    ends = _phase_ends(problem, metrics)[:-1]
+    out["refit_accepted"] = metrics["refit_accepted"][:, ends]
     return out
 
 
