@@ -170,7 +170,8 @@ def test_jit_equals_no_jit(fitted32, data32):
     # weights=None is the same as equal weights.
     g, info = gmm.fit_with_info(jax.random.key(0), data32, C32, N_ITER)
     for a, b in zip((*g, *info), (*g_jit, *info_jit)):
-        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+        # Bitwise equal on CPU today; a small tolerance leaves XLA free to fuse differently.
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
 
 
 N_KEYS = 8

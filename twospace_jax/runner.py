@@ -26,6 +26,7 @@ from twospace_jax import imitation, learner, sharding, twospace
 from twospace_jax import robot as robot_lib
 from twospace_jax import task as task_lib
 from twospace_jax.config import Config
+from twospace_jax.errors import ConfigError
 
 
 BASIS_FIELDS = basis_lib.Basis._fields
@@ -172,79 +173,138 @@ def run(
     *,
     seeds: int = 1,
     problem: Problem | None = None,
+    **options,
+) -> Result:
+    """Run the config's learning for ``seeds`` seeds batched into one program (see :func:`run_many`)."""
+    return run_many([problem or prepare(cfg)], seeds=seeds, **options)[0]
+
+
+def batch_spec(problems: list[Problem]) -> task_lib.Spec:
+    """The one static spec of a batch: all problems must agree but for their roll-out counts,
+    which are padded to the largest (the padded roll-outs are masked, see ``Hyper.n_valid``)."""
+    n_rollouts = max(p.spec.n_rollouts for p in problems)
+    spec = dataclasses.replace(problems[0].spec, n_rollouts=n_rollouts)
+    for p in problems[1:]:
+        if dataclasses.replace(p.spec, n_rollouts=n_rollouts) != spec or p.refit != problems[0].refit:
+            raise ConfigError("a batch of runs must share every value that fixes shapes or code paths "
+                              "(only pi2.n_rollouts may differ)")
+    return spec
+
+
+def run_many(
+    problems: list[Problem],
+    *,
+    seeds: int = 1,
     progress: Callable[[str], None] | None = None,
     checkpoint_dir: Path | None = None,
     resume: bool = False,
     stop_after: int | None = None,
     checkpoint_every: float = 30.0,
-) -> Result:
-    """Run the config's learning for ``seeds`` seeds batched into one program.
+    max_batch: int | None = None,
+) -> list[Result]:
+    """Run several problems x ``seeds`` seeds as ONE batched program; one Result per problem.
 
+    The batch (problem-major, then seed) is sharded over every device; a batch larger than
+    ``max_batch`` runs in chunks of that size through the same compiled program.
     ``progress`` receives one-line status messages. With ``checkpoint_dir`` a checkpoint is saved
     after every phase (plain PI²: every ``checkpoint_every`` seconds and at the end); ``resume``
     continues from the latest one there. ``stop_after`` ends after that many calls (tests).
     """
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
-    problem = problem or prepare(cfg)
-    spec, model = problem.spec, problem.model
+    first = problems[0]
+    cfg, model = first.config, first.model
+    spec = batch_spec(problems)
     schedule = plan(cfg)
-    n_updates = schedule.n_calls * schedule.length
-    hyper = stack(problem.hyper, seeds)
-    state = initial_state(problem, seed_keys(cfg.seed, seeds))
-    metrics = _empty_metrics(seeds, n_updates, cfg.twospace.n_phases, problem.basis.centres.shape,
-                             np.asarray(problem.weights).dtype)
-    fingerprint = checkpoint_lib.fingerprint({**config_lib.to_dict(cfg), "seeds": seeds})
+    n_runs = len(problems) * seeds
+    hyper = jax.tree.map(lambda *x: jnp.concatenate(x), *(stack(p.hyper, seeds) for p in problems))
+    state = jax.tree.map(lambda *x: jnp.concatenate(x), *(
+        initial_state(p, seed_keys(p.config.seed, seeds)) for p in problems))
+    metrics = _empty_metrics(n_runs, schedule.n_calls * schedule.length, cfg.twospace.n_phases,
+                             first.basis.centres.shape, np.asarray(first.weights).dtype)
+    fingerprint = checkpoint_lib.fingerprint({"configs": [config_lib.to_dict(p.config) for p in problems],
+                                              "seeds": seeds})
+    n_devices = sharding.mesh().size
+    chunk = sharding.padded_size(min(n_runs, max_batch or n_runs), n_devices)
+    chunks = [range(i, min(i + chunk, n_runs)) for i in range(0, n_runs, chunk)]
+    if len(chunks) > 1:
+        checkpoint_dir = None  # a chunked study is re-run, not resumed
     first_call = 0
     if resume:
         state, metrics, meta = checkpoint_lib.restore(checkpoint_dir, state, metrics, fingerprint)
         first_call = int(meta["step"])
         say(f"resumed after call {first_call}/{schedule.n_calls}")
 
-    mesh = sharding.mesh()
-    hyper, state, model = sharding.place(mesh, hyper, state, model)
-    what = f"{schedule.length} updates x {spec.n_rollouts} roll-outs x {seeds} seed(s) ({spec.backend})"
-    say(f"compiling {what}{' + basis refit' if problem.refit else ''} on {device_name()} ...")
+    what = (f"{schedule.length} updates x {spec.n_rollouts} roll-outs x {n_runs} run(s)"
+            f"{f' in chunks of {chunk}' if len(chunks) > 1 else ''} ({spec.backend})")
+    say(f"compiling {what}{' + basis refit' if first.refit else ''} on {device_name()} ...")
     t0 = time.perf_counter()
-    step = batched_iteration(spec, problem.refit, schedule.length)
-    compiled = step.lower(hyper, model, state, jnp.asarray(True)).compile()
+    mesh = sharding.mesh()
+    placed = sharding.place(mesh, *(sharding.take(x, chunks[0], chunk) for x in (hyper, state)))
+    compiled = batched_iteration(spec, first.refit, schedule.length).lower(
+        placed[0], model, placed[1], jnp.asarray(True)).compile()
     compile_time = time.perf_counter() - t0
     say(f"compiled in {compile_time:.1f} s")
 
     t0 = last_save = time.perf_counter()
     save_time = 0.0
-    for call in range(first_call, schedule.n_calls):
-        if stop_after is not None and call >= stop_after:
-            break
-        phase = schedule.phase_of_call[call]
-        if call == 0 or schedule.phase_of_call[call - 1] != phase:
-            for name in BASIS_FIELDS:
-                metrics[f"phase_{name}"][:, phase] = np.asarray(getattr(state.basis, name))[:seeds]
-        state, (m, info) = compiled(hyper, model, state, jnp.asarray(schedule.refit_after[call]))
-        rows = slice(call * schedule.length, (call + 1) * schedule.length)
-        for name in learner.Metrics._fields:
-            metrics[name][:, rows] = np.asarray(getattr(m, name))[:seeds]
-        metrics["wall_time"][:, rows] = time.perf_counter() - t0
-        if schedule.refit_after[call]:
-            metrics["refit_accepted"][:, rows.stop - 1] = np.asarray(info.accepted)[:seeds]
-            metrics["refit_cost"][:, rows.stop - 1] = np.asarray(info.cost_after)[:seeds]
-        say(_progress_line(cfg, schedule, call, metrics, rows, info))
-        # Two-space runs save after every phase; plain PI² (one phase, many small calls) at most
-        # every checkpoint_every seconds, and at its end.
-        due = (problem.refit is not None or call + 1 == schedule.n_calls
-               or time.perf_counter() - last_save > checkpoint_every)
-        if checkpoint_dir is not None and due:
-            t_save = time.perf_counter()
-            checkpoint_lib.save(checkpoint_dir, call + 1, sharding.unpad(state, seeds), metrics,
-                                {"fingerprint": fingerprint, "n_calls": schedule.n_calls, "seeds": seeds})
-            last_save = time.perf_counter()
-            save_time += last_save - t_save
+    final_states = []
+    for rows_b in chunks:
+        runs = np.asarray(rows_b)
+        chunk_hyper, chunk_state = sharding.place(mesh, *(sharding.take(x, rows_b, chunk) for x in (hyper, state)))
+        for call in range(first_call, schedule.n_calls):
+            if stop_after is not None and call >= stop_after:
+                break
+            phase = schedule.phase_of_call[call]
+            if call == 0 or schedule.phase_of_call[call - 1] != phase:
+                for name in BASIS_FIELDS:
+                    metrics[f"phase_{name}"][runs, phase] = np.asarray(getattr(chunk_state.basis, name))[: runs.size]
+            chunk_state, (m, info) = compiled(chunk_hyper, model, chunk_state, jnp.asarray(schedule.refit_after[call]))
+            rows = slice(call * schedule.length, (call + 1) * schedule.length)
+            for name in learner.Metrics._fields:
+                metrics[name][runs, rows] = np.asarray(getattr(m, name))[: runs.size]
+            metrics["wall_time"][runs, rows] = time.perf_counter() - t0
+            if schedule.refit_after[call]:
+                metrics["refit_accepted"][runs, rows.stop - 1] = np.asarray(info.accepted)[: runs.size]
+                metrics["refit_cost"][runs, rows.stop - 1] = np.asarray(info.cost_after)[: runs.size]
+            say(_progress_line(cfg, schedule, call, _rows(metrics, runs), rows, info))
+            # Two-space runs save after every phase; plain PI² (one phase, many small calls) at most
+            # every checkpoint_every seconds, and at its end.
+            due = (first.refit is not None or call + 1 == schedule.n_calls
+                   or time.perf_counter() - last_save > checkpoint_every)
+            if checkpoint_dir is not None and due:
+                t_save = time.perf_counter()
+                checkpoint_lib.save(checkpoint_dir, call + 1, sharding.unpad(chunk_state, n_runs), metrics,
+                                    {"fingerprint": fingerprint, "n_calls": schedule.n_calls, "seeds": seeds})
+                last_save = time.perf_counter()
+                save_time += last_save - t_save
+        final_states.append(sharding.unpad(jax.device_get(chunk_state), runs.size))
     run_time = time.perf_counter() - t0 - save_time
 
-    state = sharding.unpad(jax.device_get(state), seeds)
-    return _result(cfg, problem, schedule, state, metrics, seeds,
-                   {"compile_time_s": compile_time, "run_time_s": run_time,
-                    "wall_time_s": time.perf_counter() - started})
+    state = jax.tree.map(lambda *x: jnp.concatenate(x), *final_states)
+    timing = {"compile_time_s": compile_time, "run_time_s": run_time, "checkpoint_time_s": save_time,
+              "wall_time_s": time.perf_counter() - started}
+    # The imitated and the final policy of every run, scored in one batched call each.
+    final = _evaluate(spec, hyper, model, state.basis, state.pi2.mean)
+    initial = _evaluate(spec, jax.tree.map(lambda *x: jnp.stack(x), *(p.hyper for p in problems)), model,
+                        jax.tree.map(lambda *x: jnp.stack(x), *(p.basis for p in problems)),
+                        jnp.stack([p.weights for p in problems]))
+    results = []
+    for i, p in enumerate(problems):
+        runs = np.arange(i * seeds, (i + 1) * seeds)
+        pick = lambda tree, index: jax.tree.map(lambda x: x[index], tree)  # noqa: E731
+        results.append(_result(p, schedule, pick(state, runs), _rows(metrics, runs), pick(final, runs),
+                               pick(initial, i), timing))
+    return results
+
+
+# The policy scorer of the entry point, jitted once (spec static), batched over runs.
+_evaluate = jax.jit(jax.vmap(learner.evaluate_mean, in_axes=(None, 0, None, 0, 0)), static_argnums=0)
+
+
+def _rows(metrics: dict[str, np.ndarray], runs) -> dict[str, np.ndarray]:
+    """The metrics of some runs of the batch."""
+    return {k: v[runs] for k, v in metrics.items()}
 
 
 def _progress_line(cfg, schedule, call, metrics, rows, info) -> str:
@@ -260,10 +320,9 @@ def _progress_line(cfg, schedule, call, metrics, rows, info) -> str:
     return line
 
 
-def _result(cfg, problem, schedule, state, metrics, seeds, timing) -> Result:
-    evaluate = jax.jit(jax.vmap(learner.evaluate_mean, in_axes=(None, None, None, 0, 0)), static_argnums=0)
-    final = evaluate(problem.spec, problem.hyper, problem.model, state.basis, state.pi2.mean)
-    initial = learner.evaluate_mean(problem.spec, problem.hyper, problem.model, problem.basis, problem.weights)
+def _result(problem, schedule, state, metrics, final, initial, timing) -> Result:
+    cfg = problem.config
+    seeds = metrics["cost"].shape[0]
     per_seed = [_seed_summary(problem, jax.tree.map(lambda x: x[i], final), metrics, i) for i in range(seeds)]
     for i, s in enumerate(per_seed):
         s["seed"] = cfg.seed + i

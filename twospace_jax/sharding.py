@@ -41,19 +41,23 @@ def pad(tree, n: int, size: int):
     return jax.tree.map(lambda x: x[index], tree)
 
 
+def take(tree, rows: range, size: int):
+    """Rows [start, stop) of the leading axis, padded to ``size`` (a chunk of a large study)."""
+    part = jax.tree.map(lambda x: x[rows.start : rows.stop], tree)
+    return pad(part, len(rows), size)
+
+
 def unpad(tree, n: int):
     return jax.tree.map(lambda x: x[:n], tree)
 
 
-def place(device_mesh: Mesh, batched_hyper, batched_state, model):
-    """Pad the batch to a multiple of the device count and shard it.
+def place(device_mesh: Mesh, *batched):
+    """Pad batched pytrees to a multiple of the device count and shard their leading axis.
 
-    The model is left as it is: jit replicates it, and MJX keeps some of its fields as NumPy
-    arrays on purpose (static sizes), which ``device_put`` would turn into traced arrays.
+    Models are not placed: jit replicates them, and MJX keeps some fields as NumPy arrays on
+    purpose (static sizes), which ``device_put`` would turn into traced arrays.
     """
-    n = jax.tree.leaves(batched_hyper)[0].shape[0]
+    n = jax.tree.leaves(batched[0])[0].shape[0]
     size = padded_size(n, device_mesh.size)
     split = NamedSharding(device_mesh, PartitionSpec("batch"))
-    hyper = jax.device_put(pad(batched_hyper, n, size), split)
-    state = jax.device_put(pad(batched_state, n, size), split)
-    return hyper, state, model
+    return tuple(jax.device_put(pad(tree, n, size), split) for tree in batched)

@@ -21,6 +21,20 @@ from mujoco import mjx
 from twospace_jax.sim import Motion
 
 
+def compiler_options() -> dict[str, bool]:
+    """XLA options for jitting MJX roll-outs on the default backend: pass to ``jax.jit``.
+
+    On CPU, XLA's new fusion emitters duplicate MJX's long chains of tiny quaternion ops into huge
+    fused kernels: measured here (jax 0.10.2, 2 cores), batched ``mjx.kinematics`` ran 120x and a
+    whole batched roll-out 35x slower than with the classic emitters, and compiled slower too.
+    ``jax.jit(f, compiler_options=compiler_options())`` (or the environment variable
+    ``XLA_FLAGS=--xla_cpu_use_fusion_emitters=false``) turns them off. Other backends: no options.
+    """
+    if jax.default_backend() == "cpu":
+        return {"xla_cpu_use_fusion_emitters": False}
+    return {}
+
+
 def make_model(mj_model: mujoco.MjModel) -> mjx.Model:
     """Put a model built by :func:`twospace_jax.robot.mj_model` on the default device.
 
