@@ -114,12 +114,13 @@ def device_peak_bytes():
         return None
 
 
-def ours(model, q0, q_ref, qd_ref, kp, kd, n_substeps, repeats):
+def ours(model, q0, q_ref, qd_ref, kp, kd, n_substeps, repeats, options):
     batched = jax.vmap(
         functools.partial(sim_mjx.rollout, n_substeps=n_substeps),
         in_axes=(None, None, 0, 0, None, None),
     )
-    compiled, t_compile = compile_timed(jax.jit(batched), model, q0, q_ref, qd_ref, kp, kd)
+    jitted = jax.jit(batched, compiler_options=options)
+    compiled, t_compile = compile_timed(jitted, model, q0, q_ref, qd_ref, kp, kd)
     jax.block_until_ready(compiled(model, q0, q_ref, qd_ref, kp, kd))  # warm-up
     t_run = best_time(lambda: compiled(model, q0, q_ref, qd_ref, kp, kd), repeats)
     return t_compile, t_run, memory_per_rollout(compiled, q_ref.shape[0])
@@ -136,13 +137,14 @@ def _bare_scan(model, data, controls):
     return data.qpos, data.qvel
 
 
-def mjx_bare(model, q0, controls_btj, repeats):
+def mjx_bare(model, q0, controls_btj, repeats, options):
     batch = controls_btj.shape[0]
     data = jax.vmap(lambda q: mjx.make_data(model).replace(qpos=q))(
         jnp.broadcast_to(q0, (batch, q0.shape[0]))
     )
     controls = jnp.swapaxes(controls_btj, 0, 1)  # [T, B, J]
-    compiled, t_compile = compile_timed(jax.jit(_bare_scan), model, data, controls)
+    jitted = jax.jit(_bare_scan, compiler_options=options)
+    compiled, t_compile = compile_timed(jitted, model, data, controls)
     jax.block_until_ready(compiled(model, data, controls))
     t_run = best_time(lambda: compiled(model, data, controls), repeats)
     return t_compile, t_run, memory_per_rollout(compiled, batch)
@@ -192,6 +194,11 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default="results/throughput")
     parser.add_argument("--name", default=None, help="report name (default throughput_<robot>)")
     parser.add_argument("--quick", action="store_true", help="tiny sizes: a smoke test")
+    parser.add_argument(
+        "--xla-defaults",
+        action="store_true",
+        help="jit without sim.mjx.compiler_options() (on CPU: keep XLA's new fusion emitters)",
+    )
     args = parser.parse_args(argv)
 
     on_gpu = jax.default_backend() == "gpu"
@@ -207,6 +214,7 @@ def main(argv=None) -> int:
     if unknown:
         parser.error(f"unknown methods {sorted(unknown)}; valid: ours, mjx_bare, mujoco_c")
     nthread = os.cpu_count() or 1
+    options = {} if args.xla_defaults else sim_mjx.compiler_options()
 
     spec = robot.spec(args.robot)
     timestep = args.dt / args.substeps
@@ -233,11 +241,15 @@ def main(argv=None) -> int:
         controls = to_controls(q0, q_ref, qd_ref, kp, kd).reshape(batch, n_phys, spec.n_joints)
         for method in methods:
             if method == "ours":
-                t_compile, t_run, mem = ours(model, q0, q_ref, qd_ref, kp, kd, args.substeps, args.repeats)
+                t_compile, t_run, mem = ours(
+                    model, q0, q_ref, qd_ref, kp, kd, args.substeps, args.repeats, options
+                )
             elif method == "mjx_bare":
-                t_compile, t_run, mem = mjx_bare(model, q0, controls, args.repeats)
+                t_compile, t_run, mem = mjx_bare(model, q0, controls, args.repeats, options)
             else:
-                t_compile, t_run, mem = mujoco_c(mj_model, np.asarray(start), controls, args.repeats, nthread)
+                t_compile, t_run, mem = mujoco_c(
+                    mj_model, np.asarray(start), controls, args.repeats, nthread
+                )
             row = {
                 "method": method,
                 "batch": batch,
@@ -268,6 +280,7 @@ def main(argv=None) -> int:
         "dtype": str(np.dtype(dtype)),
         "quick": args.quick,
         "pi2_scale_batch": PI2_ROLLOUTS,
+        "compiler_options": options,
         "device_peak_bytes": device_peak_bytes(),
         "note": "run_s is the best of `repeats` steady-state calls; compile_s is lower()+compile()",
     }

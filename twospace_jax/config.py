@@ -152,7 +152,7 @@ class TwoSpaceConfig:
     n_phases: int = 1  # 1: plain PI², no refit
     n_updates: int | None = None  # PI² updates per phase; None: pi2.n_updates / n_phases
     n_elites: int = 20
-    em_iters: int = 30
+    em_iters: int = 20
     mode: str = "function"  # function | trajectory
     weights: str = "refit"  # refit | gmr
     weighted: bool = True  # weight elite points by their PI² probability

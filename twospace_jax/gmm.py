@@ -205,6 +205,8 @@ def _component_log_prob(
 ) -> Float[Array, "points components"]:
     """log N(x_i; mu_k, Sigma_k) ``[P, C]`` via Cholesky factors L_k: ``|L_k^-1 (x - mu_k)|²``."""
     dim = x.shape[-1]
+    if dim == 2:
+        return _component_log_prob_2d(gmm, x)
     chol = jnp.linalg.cholesky(gmm.covariances)  # [C, d, d]
     # Invert the small [d, d] factor and multiply, rather than a triangular solve with P
     # right-hand sides: inside a lax loop on CPU that solve is ~100x slower than the matmul.
@@ -216,6 +218,22 @@ def _component_log_prob(
     log_det = 2.0 * jnp.sum(jnp.log(jnp.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)  # [C]
     log_n = -0.5 * (dim * jnp.log(2.0 * jnp.pi) + log_det[:, None] + maha)
     return log_n.T
+
+
+def _component_log_prob_2d(gmm: GMM, x: Float[Array, "points 2"]) -> Float[Array, "points components"]:
+    """The 2-D case (the basis refit's (s, f) points) in closed form: no factorisation, no solve.
+
+    With Sigma = [[a, b], [b, c]]: det = ac - b^2 and the Mahalanobis distance is
+    (c dx^2 - 2 b dx dy + a dy^2) / det. Several times faster than the Cholesky path on CPU.
+    """
+    a = gmm.covariances[:, 0, 0]
+    b = gmm.covariances[:, 0, 1]
+    c = gmm.covariances[:, 1, 1]
+    det = jnp.maximum(a * c - b * b, jnp.finfo(a.dtype).tiny)
+    dx = x[:, 0, None] - gmm.means[None, :, 0]  # [P, C]
+    dy = x[:, 1, None] - gmm.means[None, :, 1]
+    maha = (c * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / det
+    return -0.5 * (2.0 * jnp.log(2.0 * jnp.pi) + jnp.log(det) + maha)
 
 
 def _log_weights(weights: Float[Array, "components"]) -> Float[Array, "components"]:

@@ -81,9 +81,15 @@ def init(
 
 
 def sample(key: jax.Array, state: PI2State, n_rollouts: int) -> Float[Array, "rollouts dofs weights"]:
-    """ε_r ~ N(0, Σ) per roll-out and joint (Eq. 5's exploration), constant over the movement."""
+    """ε_r ~ N(0, Σ) per roll-out and joint (Eq. 5's exploration), constant over the movement.
+
+    Roll-out r draws from ``fold_in(key, r)``, so its noise does not depend on ``n_rollouts``: a
+    sweep that pads R to a larger count (and masks the rest) sees the same first R samples as an
+    unpadded run, whatever ``jax_threefry_partitionable`` says.
+    """
     n_dofs, n_weights = state.mean.shape
-    z = jax.random.normal(key, (n_rollouts, n_dofs, n_weights), state.mean.dtype)
+    draw = lambda r: jax.random.normal(jax.random.fold_in(key, r), (n_dofs, n_weights), state.mean.dtype)  # noqa: E731
+    z = jax.vmap(draw)(jnp.arange(n_rollouts))
     chol = jnp.linalg.cholesky(state.cov + 1e-12 * jnp.eye(n_weights, dtype=state.cov.dtype))
     return jnp.einsum("dmk,rdk->rdm", chol, z)
 

@@ -68,8 +68,15 @@ class Result:
     state: learner.RunState  # batched over seeds
 
 
-def prepare(cfg: Config) -> Problem:
-    """Validate data files and build the problem: demo, initial basis, imitated weights, model."""
+_BUILD = object()  # prepare()'s default: build the model
+
+
+def prepare(cfg: Config, model: Any = _BUILD) -> Problem:
+    """Validate data files and build the problem: demo, initial basis, imitated weights, model.
+
+    ``model``: reuse a model that :func:`make_model` built for an equal robot and simulation
+    setting (a sweep's problems share one; ``mjx.put_model`` is slow); by default it is built here.
+    """
     spec = task_lib.spec_from_config(cfg)
     hyper = task_lib.hyper_from_config(cfg)
     dmp_spec = spec.dmp
@@ -81,7 +88,9 @@ def prepare(cfg: Config) -> Problem:
     demo = demo_lib.on_grid(t, x, dmp_spec.duration, dmp_spec.n_steps)
     basis = basis_lib.init(spec.n_dofs, dmp_spec.n_basis, dmp_spec.width_scale)
     weights, rmse = imitation.imitate(dmp_spec, basis, jnp.asarray(demo, task_lib.float_dtype()), cfg.dmp.ridge)
-    return Problem(cfg, spec, refit_spec(cfg), hyper, make_model(cfg, spec), basis, weights, float(rmse), demo)
+    if model is _BUILD:
+        model = make_model(cfg, spec)
+    return Problem(cfg, spec, refit_spec(cfg), hyper, model, basis, weights, float(rmse), demo)
 
 
 def refit_spec(cfg: Config) -> twospace.RefitSpec | None:
@@ -185,7 +194,8 @@ def batch_spec(problems: list[Problem]) -> task_lib.Spec:
     n_rollouts = max(p.spec.n_rollouts for p in problems)
     spec = dataclasses.replace(problems[0].spec, n_rollouts=n_rollouts)
     for p in problems[1:]:
-        if dataclasses.replace(p.spec, n_rollouts=n_rollouts) != spec or p.refit != problems[0].refit:
+        if (dataclasses.replace(p.spec, n_rollouts=n_rollouts) != spec or p.refit != problems[0].refit
+                or plan(p.config) != plan(problems[0].config)):  # e.g. twospace.n_phases, same total
             raise ConfigError("a batch of runs must share every value that fixes shapes or code paths "
                               "(only pi2.n_rollouts may differ)")
     return spec

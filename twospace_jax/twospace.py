@@ -34,7 +34,7 @@ WEIGHTS = ("refit", "gmr")
 class RefitSpec:
     """Static settings of the basis refit."""
 
-    n_iter: int = 30  # EM iterations
+    n_iter: int = 20  # EM iterations
     mode: str = "function"  # function: project the best forcing profile; trajectory: the paper's LfD
     weights: str = "refit"  # refit: fit to the best policy; gmr: take the GMR slopes/offsets
     weighted: bool = True  # weight elite points by their PI² probability

@@ -7,9 +7,12 @@ One roll-out is written for one reference and ``vmap``-ped by the caller::
 The model is an argument (never a closure) and the PD gains are traced arrays, so neither a new
 model nor a gain sweep recompiles; only ``n_substeps`` and the shapes are static.
 
-Timing: reference step n (n = 0..N-1) is held for ``n_substeps`` physics steps of
-``model.opt.timestep``, so the DMP step is ``dt = n_substeps * model.opt.timestep``; state n is
-recorded after them (t_{n+1} in DMP time, the state the DMP's own integrator reports at step n).
+Timing: DMP step n (n = 0..N-1) spans ``n_substeps`` physics steps of ``model.opt.timestep``, so
+``dt = n_substeps * model.opt.timestep``; state n is recorded after them, at t_{n+1}, the time of
+the DMP's own state n. Within the step the control follows the reference by a first-order hold
+(default; tracking error ~1e-3 rad on the NAO task) or holds reference n (zero-order hold: the
+setpoint then runs up to one DMP step ahead and the robot leads by ~dt/2 times its speed, ~0.03
+rad), see :func:`controls`. PD gains are applied through the actuator bias, see ``_with_gains``.
 """
 
 import jax

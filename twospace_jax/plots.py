@@ -1,0 +1,442 @@
+"""Figures of a run directory (DESIGN §4: ``plots/*.png``). Host code.
+
+:func:`write_all` reads a finished run directory and writes
+
+* ``learning_curve.png``: cost of the mean policy and each cost component per update (log scale),
+  best cost dashed, phase boundaries with the outcome of every basis refit, and σ below;
+  with several seeds the mean over seeds with a min-max band;
+* ``joints.png``: demonstration, imitated and final movement of every learned joint, with the
+  via-point (joint-space tasks) and the goal;
+* ``end_effector.png``: top and side view of the end-effector path (only when the run recorded one:
+  MJX or task-space runs);
+* ``basis.png``: the basis activations gamma_i(s) (Eq. 3) of every phase, seed 0.
+
+Figures are built on :class:`matplotlib.figure.Figure` directly, never through ``pyplot``: no global
+backend is chosen, no display is needed (``savefig`` renders with Agg) and nothing leaks between calls.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from matplotlib import colormaps
+from matplotlib.figure import Figure
+from matplotlib.transforms import blended_transform_factory
+
+from twospace_jax.errors import ConfigError
+
+PLOTS = "plots"
+REQUIRED = ("config.yaml", "summary.json", "metrics.jsonl")  # what makes a folder a run directory
+RESULTS = ("trajectories.npz", "basis.npz")  # written by the end of a run
+DPI = 100
+COMPONENT_COLOURS = {"acc": "tab:orange", "force": "tab:green", "via": "tab:red",
+                     "terminal": "tab:purple", "control": "tab:brown"}
+COLOURS = {"demo": "0.25", "initial": "tab:blue", "final": "tab:red", "via": "black", "goal": "black"}
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """metrics.jsonl as arrays: S seeds (in file order of their ids) by U updates."""
+
+    seeds: tuple[int, ...]
+    phase: np.ndarray  # [U] 0-based phase of every update
+    cost: np.ndarray  # [S, U]
+    best_cost: np.ndarray  # [S, U]
+    sigma: np.ndarray  # [S, U]
+    n_failed: np.ndarray  # [S, U]
+    components: dict[str, np.ndarray]  # name -> [S, U]
+    refit_accepted: np.ndarray  # [S, U] float: 1 kept, 0 rejected, NaN no refit at that update
+    refit_cost: np.ndarray  # [S, U], NaN where no refit
+
+
+@dataclass(frozen=True)
+class Run:
+    """Everything the figures need, read and checked before any file is written."""
+
+    path: Path
+    config: dict[str, Any]
+    summary: dict[str, Any]
+    metrics: Metrics
+    trajectories: dict[str, np.ndarray]
+    bases: dict[str, np.ndarray]
+
+    @property
+    def joints(self) -> tuple[str, ...]:
+        return tuple(self.config["task"]["joints"])
+
+    @property
+    def via_space(self) -> str:
+        return self.config["task"].get("via", {}).get("space", "joint")
+
+    @property
+    def n_seeds(self) -> int:
+        return self.trajectories["final"].shape[0]
+
+    @property
+    def n_phases(self) -> int:
+        return sum(1 for k in self.bases if k.startswith("phase") and k.endswith("_centres"))
+
+
+# Reading ----------------------------------------------------------------------------------------
+
+
+def require_run_dir(run_dir: str | os.PathLike, results: tuple[str, ...] = RESULTS) -> Path:
+    """``run_dir`` as a Path if it is a finished run directory; ConfigError naming what is missing."""
+    path = Path(run_dir)
+    if not path.is_dir():
+        raise ConfigError(f"{run_dir}: not a run directory (no such directory)")
+    missing = [name for name in REQUIRED if not (path / name).is_file()]
+    if missing:
+        raise ConfigError(f"{run_dir}: not a run directory (no {', '.join(missing)})")
+    missing = [name for name in results if not (path / name).is_file()]
+    if missing:
+        raise ConfigError(f"{run_dir}: unfinished run directory (no {', '.join(missing)}); "
+                          f"resume it with tsjax run --resume {run_dir}")
+    return path
+
+
+def _read_metrics(path: Path) -> Metrics:
+    rows = []
+    for number, line in enumerate(path.read_text().splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+            rows.append((int(row.get("seed", 0)), int(row["update"]), int(row["phase"]), row))
+        except (ValueError, KeyError, TypeError) as err:
+            raise ConfigError(f"{path}:{number}: not a metrics line ({err})") from None
+    if not rows:
+        raise ConfigError(f"{path}: no metrics (empty file)")
+    seeds = tuple(sorted({seed for seed, *_ in rows}))
+    n_updates = 1 + max(update for _, update, *_ in rows)
+    names = [k[len("cost_"):] for k in rows[0][3] if k.startswith("cost_")]
+
+    def grid():
+        return np.full((len(seeds), n_updates), np.nan)
+
+    cost, best, sigma, failed, acc, refit = grid(), grid(), grid(), grid(), grid(), grid()
+    comps = {name: grid() for name in names}
+    phase = np.zeros(n_updates, int)
+    as_float = lambda v: np.nan if v is None else float(v)  # noqa: E731 (null = non-finite)
+    for seed, u, p, row in rows:
+        i = seeds.index(seed)
+        phase[u] = p
+        cost[i, u], best[i, u] = as_float(row.get("cost")), as_float(row.get("best_cost"))
+        sigma[i, u], failed[i, u] = as_float(row.get("sigma")), as_float(row.get("n_failed", 0))
+        for name in names:
+            comps[name][i, u] = as_float(row.get(f"cost_{name}"))
+        if "refit_accepted" in row:
+            acc[i, u], refit[i, u] = float(bool(row["refit_accepted"])), as_float(row.get("refit_cost"))
+    return Metrics(seeds, phase, cost, best, sigma, failed, comps, acc, refit)
+
+
+def load(run_dir: str | os.PathLike) -> Run:
+    """Read and check a run directory; ConfigError for anything missing or malformed."""
+    path = require_run_dir(run_dir)
+    try:
+        config = yaml.safe_load((path / "config.yaml").read_text())
+        summary = json.loads((path / "summary.json").read_text())
+        trajectories = dict(np.load(path / "trajectories.npz"))
+        bases = dict(np.load(path / "basis.npz"))
+    except (OSError, ValueError, yaml.YAMLError) as err:
+        raise ConfigError(f"{run_dir}: unreadable run directory ({err})") from None
+    if not isinstance(config, dict) or not config.get("task", {}).get("joints"):
+        raise ConfigError(f"{path / 'config.yaml'}: no task.joints")
+    for key in ("time", "demo", "initial", "final", "goal", "via_points", "via_times"):
+        if key not in trajectories:
+            raise ConfigError(f"{path / 'trajectories.npz'}: no array {key!r}")
+    if "phase0_centres" not in bases:
+        raise ConfigError(f"{path / 'basis.npz'}: no array 'phase0_centres'")
+    return Run(path, config, summary, _read_metrics(path / "metrics.jsonl"), trajectories, bases)
+
+
+# Figures --------------------------------------------------------------------------------------
+
+
+def _positive(x: np.ndarray) -> np.ndarray:
+    """Values a log axis can show: non-positive and non-finite become gaps."""
+    x = np.asarray(x, float)
+    return np.where(np.isfinite(x) & (x > 0), x, np.nan)
+
+
+def _nanstat(fn, x: np.ndarray) -> np.ndarray:
+    """fn over seeds, NaN (not a warning) where every seed is NaN."""
+    with np.errstate(all="ignore"):
+        out = np.full(x.shape[1:], np.nan)
+        ok = np.any(np.isfinite(x), axis=0)
+        out[ok] = fn(x[:, ok], axis=0)
+    return out
+
+
+def learning_curve(run: Run) -> Figure:
+    """Cost per update (log y), components, best cost, phase boundaries and refits; σ below."""
+    m = run.metrics
+    n_seeds, n_updates = m.cost.shape
+    u = np.arange(n_updates)
+    fig = Figure(figsize=(12, 6.5), dpi=DPI, layout="constrained")
+    ax, ax_sigma = fig.subplots(2, 1, sharex=True, height_ratios=(3, 1))
+    several = n_seeds > 1
+    mean = lambda x: _nanstat(np.nanmean, x) if several else x[0]  # noqa: E731
+    # The total is drawn wide and grey underneath, so the component that dominates it stays visible.
+    ax.plot(u, _positive(mean(m.cost)), color="black", lw=3.5, alpha=0.45,
+            label="total cost" + (f" (mean of {n_seeds} seeds)" if several else ""), zorder=3)
+    if several:
+        ax.fill_between(u, _positive(_nanstat(np.nanmin, m.cost)), _positive(_nanstat(np.nanmax, m.cost)),
+                        color="black", alpha=0.15, lw=0, label="min-max over seeds")
+    ax.plot(u, _positive(mean(m.best_cost)), color="black", lw=1.4, ls="--",
+            label="best roll-out so far" + (" (mean)" if several else ""), zorder=5)
+    for name, values in m.components.items():
+        if not np.any(np.nan_to_num(values) != 0):
+            continue  # an all-zero component (weight 0) has nothing to show on a log axis
+        ax.plot(u, _positive(mean(values)), lw=1.3, color=COMPONENT_COLOURS.get(name),
+                label=f"{name} cost" + (" (mean)" if several else ""), zorder=4)
+    ax.set_yscale("log")
+    ax.set_ylabel("cost of the mean policy")
+    ax.grid(True, which="major", alpha=0.3)
+    ax.set_title(f"{run.summary.get('method', 'PI²')} on {run.config.get('robot', '?')} "
+                 f"({run.config.get('sim', {}).get('backend', '?')}): learning curve", fontsize=12)
+
+    # Phase boundaries: a refit happens at the last update of every phase but the last.
+    starts = [k for k in range(1, n_updates) if m.phase[k] != m.phase[k - 1]]
+    both = (blended_transform_factory(ax.transData, ax.transAxes),
+            blended_transform_factory(ax_sigma.transData, ax_sigma.transAxes))
+    for k in starts:
+        for a in (ax, ax_sigma):
+            a.axvline(k - 0.5, color="0.45", lw=1, ls=":")
+        kept = np.nan_to_num(m.refit_accepted[:, k - 1], nan=0).sum()
+        ax.text(k - 0.5, 0.985, f" phase {m.phase[k] + 1}\n refit kept {kept:.0f}/{n_seeds}",
+                transform=both[0], va="top", ha="left", fontsize=8.5, color="0.3")
+    refits = np.isfinite(m.refit_accepted)
+    for accepted, style in ((1.0, dict(marker="o", color="tab:green", label="refit kept (its cost)")),
+                            (0.0, dict(marker="X", color="tab:red", label="refit rejected (its cost)"))):
+        seed_idx, upd = np.nonzero(refits & (m.refit_accepted == accepted))
+        if upd.size:
+            ax.plot(upd + 0.5, _positive(m.refit_cost[seed_idx, upd]), ls="none", ms=8,
+                    markeredgecolor="black", zorder=6, **style)
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside right upper", fontsize=9)
+
+    ax_sigma.plot(u, mean(m.sigma), color="tab:blue", lw=1.5, label="exploration σ")
+    ax_sigma.set_ylabel("σ")
+    ax_sigma.set_xlabel("PI² update")
+    ax_sigma.grid(True, alpha=0.3)
+    ax_sigma.set_xlim(-0.5, n_updates - 0.5)
+    failed = np.nansum(m.n_failed, axis=0)
+    if np.any(failed > 0):
+        twin = ax_sigma.twinx()
+        twin.bar(u, failed, color="tab:red", alpha=0.4, width=0.9, label="failed roll-outs")
+        twin.set_ylabel("failed roll-outs" + (" (all seeds)" if several else ""), color="tab:red")
+    ax_sigma.legend(loc="upper right", fontsize=8.5)
+    return fig
+
+
+def _joint_units(run: Run) -> list[str]:
+    """'m' for slide joints (SCARA's prismatic j3), 'rad' for hinges, from the robot's MJCF."""
+    import mujoco
+
+    from twospace_jax import robot as robot_lib
+
+    try:
+        spec = robot_lib.spec(run.config["robot"])
+        model = mujoco.MjModel.from_xml_path(str(spec.path))
+        idx = robot_lib.joint_indices(spec, run.joints)
+    except (ValueError, KeyError):
+        return ["rad"] * len(run.joints)
+    slide = mujoco.mjtJoint.mjJNT_SLIDE
+    return ["m" if model.jnt_type[i] == slide else "rad" for i in idx]
+
+
+def joints(run: Run) -> Figure:
+    """Demo, imitated and final joint trajectories vs time, via-point(s) and goal."""
+    tr = run.trajectories
+    t, names, units = tr["time"], run.joints, _joint_units(run)
+    n = len(names)
+    ncols = min(n, 3)
+    nrows = math.ceil(n / ncols)
+    fig = Figure(figsize=(4.6 * ncols, 3.4 * nrows + 0.9), dpi=DPI, layout="constrained")
+    axes = np.atleast_1d(fig.subplots(nrows, ncols, sharex=True, squeeze=False)).ravel()
+    final = tr["final"]
+    for j, (ax, name, unit) in enumerate(zip(axes, names, units)):
+        ax.plot(t, tr["demo"][:, j], color=COLOURS["demo"], ls="--", lw=1.5, label="demonstration")
+        ax.plot(t, tr["initial"][:, j], color=COLOURS["initial"], lw=1.6, label="imitated (before PI²)")
+        for s in range(1, final.shape[0]):
+            ax.plot(t, final[s, :, j], color=COLOURS["final"], lw=0.8, alpha=0.45,
+                    label="final, other seeds" if s == 1 else None)
+        ax.plot(t, final[0, :, j], color=COLOURS["final"], lw=2, label="final (seed 0)")
+        if run.via_space == "joint":
+            ax.plot(tr["via_times"], tr["via_points"][:, j], ls="none", marker="D", ms=8,
+                    mfc="gold", mec=COLOURS["via"], label="via-point", zorder=6)
+        else:
+            for k, tv in enumerate(tr["via_times"]):
+                ax.axvline(tv, color="0.4", ls=":", lw=1.2, label="via time (task space)" if k == 0 else None)
+        ax.plot([t[-1]], [tr["goal"][j]], ls="none", marker="*", ms=13, mfc="white",
+                mec=COLOURS["goal"], label="goal", zorder=6)
+        ax.set_title(name, fontsize=11)
+        ax.set_ylabel(f"{name} [{unit}]")
+        ax.grid(True, alpha=0.3)
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    for ax in axes[max(0, n - ncols):n]:
+        ax.set_xlabel("time [s]")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 6), fontsize=9)
+    fig.suptitle(f"{run.config.get('robot', '?')} joint trajectories ({run.config.get('sim', {}).get('backend', '?')})",
+                 fontsize=12)
+    return fig
+
+
+def has_site_path(run: Run) -> bool:
+    """Whether the run recorded an end-effector path (MJX, or task-space via-points)."""
+    tr = run.trajectories
+    return any(k in tr and np.any(np.nan_to_num(tr[k]) != 0) for k in ("initial_site", "final_site"))
+
+
+def _forward_site(run: Run, q: np.ndarray) -> np.ndarray | None:
+    """End-effector position [3] for learned-joint values q (other joints 0), by MuJoCo FK."""
+    import mujoco
+
+    from twospace_jax import robot as robot_lib
+
+    try:
+        spec = robot_lib.spec(run.config["robot"])
+        model = mujoco.MjModel.from_xml_path(str(spec.path))
+        idx = list(robot_lib.joint_indices(spec, run.joints))
+    except (ValueError, KeyError):
+        return None
+    data = mujoco.MjData(model)
+    data.qpos[idx] = q
+    mujoco.mj_kinematics(model, data)
+    return data.site(spec.site).xpos.copy()
+
+
+def end_effector(run: Run) -> Figure:
+    """Top (x-y) and side (x-z) view of the initial and final end-effector paths."""
+    tr = run.trajectories
+    fig = Figure(figsize=(11, 5.2), dpi=DPI, layout="constrained")
+    axes = fig.subplots(1, 2)
+    if run.via_space == "task":
+        via, via_label = tr["via_points"], "via-point (task space)"
+    else:  # the target's end-effector position, for reference
+        via = [p for p in (_forward_site(run, q) for q in tr["via_points"]) if p is not None]
+        via, via_label = np.array(via).reshape(-1, 3), "via-point configuration (FK)"
+    goal = _forward_site(run, tr["goal"])
+    final = tr["final_site"]
+    # site[n] is the position after step n, i.e. at time[n + 1] (the trajectories start at time 0).
+    dt = float(tr["time"][1] - tr["time"][0])
+    at_via = np.clip(np.rint(np.asarray(tr["via_times"]) / dt).astype(int) - 1, 0, final.shape[1] - 1)
+    for ax, (a, b), view in zip(axes, ((0, 1), (0, 2)), ("top view", "side view")):
+        ax.plot(tr["initial_site"][:, a], tr["initial_site"][:, b], color=COLOURS["initial"], lw=1.6,
+                label="imitated (before PI²)")
+        for s in range(1, final.shape[0]):
+            ax.plot(final[s, :, a], final[s, :, b], color=COLOURS["final"], lw=0.8, alpha=0.45,
+                    label="final, other seeds" if s == 1 else None)
+        ax.plot(final[0, :, a], final[0, :, b], color=COLOURS["final"], lw=2, label="final (seed 0)")
+        ax.plot(final[0, 0, a], final[0, 0, b], ls="none", marker="o", ms=8, mfc="white", mec="black",
+                label="start")
+        ax.plot(final[0, -1, a], final[0, -1, b], ls="none", marker="s", ms=7, mfc=COLOURS["final"],
+                mec="black", label="end (final)")
+        if len(via):
+            ax.plot(via[:, a], via[:, b], ls="none", marker="D", ms=9, mfc="gold", mec="black",
+                    label=via_label, zorder=6)
+        if len(at_via):
+            ax.plot(final[0, at_via, a], final[0, at_via, b], ls="none", marker="o", ms=6,
+                    mfc=COLOURS["final"], mec="black", label="final at the via time", zorder=7)
+        if goal is not None:
+            ax.plot(goal[a], goal[b], ls="none", marker="*", ms=13, mfc="white", mec="black",
+                    label="goal configuration (FK)", zorder=6)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel(f"{'xyz'[a]} [m]")
+        ax.set_ylabel(f"{'xyz'[b]} [m]")
+        ax.set_title(f"{view} ({'xyz'[a]}-{'xyz'[b]})", fontsize=11)
+        ax.grid(True, alpha=0.3)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=9)
+    fig.suptitle(f"{run.config.get('robot', '?')} end-effector path", fontsize=12)
+    return fig
+
+
+def _refit_accepted(run: Run, seed: int = 0) -> np.ndarray:
+    acc = run.bases.get("refit_accepted")
+    if acc is None or acc.ndim != 2 or acc.shape[1] < run.n_phases - 1:
+        return np.full(max(run.n_phases - 1, 0), np.nan)
+    return acc[seed].astype(float)
+
+
+def basis(run: Run, seed: int = 0) -> Figure:
+    """Activations gamma_i(s), s in [0, 1], of the basis every phase started from (rows) per joint."""
+    import jax.numpy as jnp
+
+    from twospace_jax import basis as basis_lib
+
+    s = np.linspace(0.0, 1.0, 301)
+    names, n_phases = run.joints, run.n_phases
+    accepted = _refit_accepted(run, seed)
+    fig = Figure(figsize=(4.4 * len(names), 2.7 * n_phases + 0.6), dpi=DPI, layout="constrained")
+    rows = np.atleast_1d(fig.subfigures(n_phases, 1))
+    for p, sub in enumerate(rows):
+        b = basis_lib.Basis(*(jnp.asarray(run.bases[f"phase{p}_{k}"][seed]) for k in ("centres", "widths", "log_priors")))
+        gamma = np.asarray(basis_lib.activations(b, jnp.asarray(s)))  # [T, D, K]
+        if p == 0:
+            how = "initial basis (evenly spaced)"
+        elif np.isnan(accepted[p - 1]):
+            how = "basis after refit"
+        elif accepted[p - 1]:
+            how = f"refit {p} accepted: new basis"
+        else:
+            how = f"refit {p} rejected: basis of phase {p} kept"
+        sub.suptitle(f"phase {p + 1} of {n_phases}: {how}", fontsize=11, fontweight="bold")
+        axes = np.atleast_1d(sub.subplots(1, len(names), sharey=True))
+        for j, ax in enumerate(axes):
+            k = gamma.shape[-1]
+            for i in range(k):
+                ax.plot(s, gamma[:, j, i], color=colormaps["viridis"](i / max(k - 1, 1)), lw=1.3)
+            ax.set_title(names[j], fontsize=10)
+            ax.set_xlim(0, 1)
+            ax.set_ylim(-0.02, 1.05)
+            ax.grid(True, alpha=0.3)
+            ax.set_xlabel("phase s")
+            if j == 0:
+                ax.set_ylabel("activation γᵢ(s)")
+    fig.suptitle(f"normalised basis activations per phase (seed {run.metrics.seeds[seed]}, "
+                 f"K = {run.bases['phase0_centres'].shape[-1]} per joint)", fontsize=12)
+    return fig
+
+
+# Entry points -----------------------------------------------------------------------------------
+
+
+def write_all(run_dir: Path) -> list[Path]:
+    """Write every figure of ``run_dir`` to ``run_dir/plots/`` and return their paths.
+
+    ConfigError (before anything is written) when ``run_dir`` is not a finished run directory or
+    ``plots/`` cannot be written.
+    """
+    run = load(run_dir)
+    out = run.path / PLOTS
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out}: exists and is not a directory")
+    if not os.access(out if out.exists() else run.path, os.W_OK):
+        raise ConfigError(f"{out}: not writable")
+    figures = {"learning_curve": learning_curve, "joints": joints}
+    if has_site_path(run):
+        figures["end_effector"] = end_effector
+    figures["basis"] = basis
+    built = {name: make(run) for name, make in figures.items()}  # every figure before any file
+    out.mkdir(exist_ok=True)
+    paths = []
+    for name, fig in built.items():
+        path = out / f"{name}.png"
+        fig.savefig(path, dpi=DPI)
+        paths.append(path)
+    return paths
+
+
+def main(run_dir: str) -> list[Path]:
+    """``tsjax plot RUN_DIR``: check the folder, then :func:`write_all`."""
+    return write_all(require_run_dir(run_dir))

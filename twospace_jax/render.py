@@ -1,0 +1,310 @@
+"""Replay a run's final movement in MuJoCo and write it as an animated GIF (or MP4). Host code.
+
+The final joint trajectory of one seed (``trajectories.npz: final[seed]``, the learned joints
+``task.joints``; every other joint of the robot at 0) is set as ``qpos`` frame by frame, MuJoCo's
+forward kinematics places the arm, and the offscreen renderer draws it with the end-effector path
+and the via-point: a gold sphere at a task-space via-point, or a translucent ghost of the arm at a
+joint-space via configuration.
+
+Offscreen OpenGL: ``MUJOCO_GL`` picks the context (``egl``, ``osmesa`` or ``glfw``; ``egl`` when
+unset on Linux, the headless choice). The context is made here rather than by ``mujoco.Renderer``
+because ``mujoco`` fixes the Renderer's backend when it is first imported, which the rest of the
+package does long before a render is asked for. No context means a :class:`ConfigError` with one
+line saying what to install, raised before anything is written.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import os
+import platform
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import yaml
+
+from twospace_jax import robot as robot_lib
+from twospace_jax.errors import ConfigError
+from twospace_jax.plots import require_run_dir
+
+# MUJOCO_GL value -> module with a GLContext(max_width, max_height) (as mujoco's own gl_context).
+BACKENDS = {"egl": "mujoco.egl", "osmesa": "mujoco.osmesa", "glfw": "mujoco.glfw", "glx": "mujoco.glfw",
+            "cgl": "mujoco.cgl"}
+NO_GL_HELP = ("set MUJOCO_GL=egl with an NVIDIA or Mesa EGL driver (apt-get install libegl1), or install "
+              "OSMesa (apt-get install libosmesa6) and set MUJOCO_GL=osmesa")
+FORMATS = (".gif", ".mp4")
+MAX_FPS = 60
+
+VIA_RGBA = np.array([1.0, 0.8, 0.1, 1.0], np.float32)
+GHOST_RGBA = np.array([0.35, 0.6, 1.0, 0.3], np.float32)
+PATH_RGBA = np.array([1.0, 0.35, 0.2, 1.0], np.float32)
+PATH_AHEAD_RGBA = np.array([1.0, 0.55, 0.4, 0.5], np.float32)
+FLOOR_RGBA = np.array([0.32, 0.34, 0.38, 1.0], np.float32)
+
+
+# GL context -------------------------------------------------------------------------------------
+
+
+def backend() -> str:
+    """The offscreen GL backend MUJOCO_GL asks for (default: egl on Linux, cgl on macOS)."""
+    name = os.environ.get("MUJOCO_GL", "").strip().lower()
+    if not name:
+        return {"Linux": "egl", "Darwin": "cgl"}.get(platform.system(), "glfw")
+    if name not in BACKENDS:
+        raise ConfigError(f"MUJOCO_GL={name}: expected one of {', '.join(BACKENDS)} for offscreen rendering")
+    return name
+
+
+def _no_gl(name: str, err: BaseException) -> ConfigError:
+    reason = " ".join(str(err).split())[:160] or type(err).__name__
+    return ConfigError(f"no OpenGL backend for offscreen rendering (MUJOCO_GL={name}: {reason}): {NO_GL_HELP}")
+
+
+class Offscreen:
+    """A GL context with MuJoCo's offscreen framebuffer for ``model``; close() frees both.
+
+    Any failure to get a context (missing library, no device, no display) is the same problem for
+    the user, so every exception on the way becomes one ConfigError.
+    """
+
+    def __init__(self, model: mujoco.MjModel, width: int, height: int):
+        self.width, self.height, self.backend = width, height, backend()
+        self._gl = self._mjr = None
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, height)
+        try:
+            module = importlib.import_module(BACKENDS[self.backend])
+            self._gl = module.GLContext(width, height)
+            self._gl.make_current()
+            self._mjr = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+            mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._mjr)
+        except Exception as err:  # noqa: BLE001 (ImportError, OSError, RuntimeError, FatalError, ...)
+            self.close()
+            raise _no_gl(self.backend, err) from None
+        self.viewport = mujoco.MjrRect(0, 0, width, height)
+
+    def draw(self, scene: mujoco.MjvScene, top: str = "", bottom: str = "") -> np.ndarray:
+        """Render ``scene`` with text at the top and bottom left; [height, width, 3] uint8, top row first."""
+        mujoco.mjr_render(self.viewport, scene, self._mjr)
+        for text, where in ((top, mujoco.mjtGridPos.mjGRID_TOPLEFT), (bottom, mujoco.mjtGridPos.mjGRID_BOTTOMLEFT)):
+            if text:
+                mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL, where, self.viewport, text, "", self._mjr)
+        rgb = np.empty((self.height, self.width, 3), np.uint8)
+        mujoco.mjr_readPixels(rgb, None, self.viewport, self._mjr)
+        return np.flipud(rgb)  # OpenGL's first row is the bottom one
+
+    def close(self) -> None:
+        # Freed explicitly: left to __del__ at interpreter exit, EGL's teardown raises.
+        if self._mjr is not None:
+            self._mjr.free()
+            self._mjr = None
+        if self._gl is not None:
+            self._gl.free()
+            self._gl = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+# Scene ----------------------------------------------------------------------------------------
+
+
+def _add_geom(scene: mujoco.MjvScene, kind, size, pos, rgba, mat=None) -> mujoco.MjvGeom:
+    if scene.ngeom >= scene.maxgeom:
+        raise RuntimeError("scene geom buffer full")  # sized in frames(); a bug if reached
+    geom = scene.geoms[scene.ngeom]
+    mat = np.eye(3).ravel() if mat is None else mat
+    mujoco.mjv_initGeom(geom, kind, np.asarray(size, float), np.asarray(pos, float), mat, rgba)
+    geom.category = mujoco.mjtCatBit.mjCAT_DECOR
+    scene.ngeom += 1
+    return geom
+
+
+def _add_segment(scene: mujoco.MjvScene, a, b, width_px: float, rgba) -> None:
+    # A GL line, not a capsule: a hundred capsules triple the frame time of a software renderer.
+    geom = _add_geom(scene, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3), rgba)
+    mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_LINE, width_px, np.asarray(a, float), np.asarray(b, float))
+
+
+def _add_ghost(scene: mujoco.MjvScene, model, ghost: mujoco.MjData, option) -> None:
+    """The arm at the ghost's pose, translucent (its moving geoms only, not the fixed base)."""
+    first = scene.ngeom
+    mujoco.mjv_addGeoms(model, ghost, option, mujoco.MjvPerturb(), int(mujoco.mjtCatBit.mjCAT_DYNAMIC), scene)
+    for i in range(first, scene.ngeom):
+        scene.geoms[i].rgba[:] = GHOST_RGBA
+        scene.geoms[i].segid = -1
+
+
+def _geom_boxes(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """Corners (min and max) of every geom's world-aligned bounding box: [2 G, 3]."""
+    rot = data.geom_xmat.reshape(-1, 3, 3)
+    centre = data.geom_xpos + np.einsum("gij,gj->gi", rot, model.geom_aabb[:, :3])
+    half = np.einsum("gij,gj->gi", np.abs(rot), model.geom_aabb[:, 3:])
+    return np.concatenate([centre - half, centre + half])
+
+
+def _camera(points: np.ndarray, model, width: int, height: int) -> mujoco.MjvCamera:
+    """A free camera looking at the bounding box of ``points`` [P, 3] from the front-right, above
+    (robot frames here have x forward and z up; the arms are right arms or centred)."""
+    lo, hi = points.min(0), points.max(0)
+    centre = (lo + hi) / 2
+    radius = max(float(np.linalg.norm(hi - lo)) / 2, 0.05)
+    fovy = math.radians(float(model.vis.global_.fovy))
+    fov = min(fovy, 2 * math.atan(math.tan(fovy / 2) * width / height))  # the narrower direction
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.lookat[:] = centre
+    cam.distance = 0.95 * radius / math.sin(fov / 2)
+    cam.azimuth, cam.elevation = 140.0, -40.0
+    return cam
+
+
+def _frame_times(t_end: float, fps: int) -> np.ndarray:
+    n = max(int(math.floor(t_end * fps + 1e-9)), 1)
+    times = np.arange(n + 1) / fps
+    return times if math.isclose(times[-1], t_end) else np.append(times, t_end)
+
+
+def frames(run_dir: Path, *, seed: int = 0, fps: int = 20, width: int = 480, height: int = 360) -> list[np.ndarray]:
+    """RGB frames [height, width, 3] of seed ``seed``'s final movement, one every 1/fps s and one at T."""
+    run_dir = require_run_dir(run_dir, results=("trajectories.npz",))
+    cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
+    tr = np.load(run_dir / "trajectories.npz")
+    n_seeds = tr["final"].shape[0]
+    if not (isinstance(seed, (int, np.integer)) and 0 <= seed < n_seeds):
+        raise ConfigError(f"seed {seed}: {run_dir} has {n_seeds} seed(s), expected 0..{n_seeds - 1}")
+    try:
+        spec = robot_lib.spec(cfg["robot"])
+        model = robot_lib.mj_model(spec, timestep=0.01)
+        idx = list(robot_lib.joint_indices(spec, cfg["task"]["joints"]))
+    except (ValueError, KeyError, TypeError) as err:
+        raise ConfigError(f"{run_dir / 'config.yaml'}: {err}") from None
+    time, q = tr["time"], tr["final"][seed]
+    t_frames = _frame_times(float(time[-1]), fps)
+    q_frames = np.stack([np.interp(t_frames, time, q[:, j]) for j in range(q.shape[1])], axis=-1)
+
+    data = mujoco.MjData(model)
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, spec.site)
+    seen, path = [], []
+    for qf in q_frames:  # forward kinematics of every frame: the path and what the camera must see
+        data.qpos[:] = 0.0
+        data.qpos[idx] = qf
+        mujoco.mj_kinematics(model, data)
+        seen.append(_geom_boxes(model, data))
+        path.append(data.site_xpos[site].copy())
+    path = np.array(path)
+
+    task_space = cfg["task"].get("via", {}).get("space", "joint") == "task"
+    via = np.asarray(tr["via_points"], float).reshape(len(tr["via_times"]), -1)
+    ghosts = []
+    if not task_space:
+        for point in via:
+            ghost = mujoco.MjData(model)
+            ghost.qpos[idx] = point
+            mujoco.mj_kinematics(model, ghost)
+            ghosts.append(ghost)
+            seen.append(_geom_boxes(model, ghost))
+        legend = "blue ghost: via-point pose   red: hand path"
+    else:
+        seen.append(via)
+        legend = "gold: via-point   red: hand path"
+    seen = np.concatenate(seen)
+    camera = _camera(seen, model, width, height)
+    floor = seen[:, 2].min()  # a floor under everything, for depth
+    floor_size = 2.0 * float(np.ptp(seen[:, :2], axis=0).max()) + 0.1
+
+    option = mujoco.MjvOption()
+    scene = mujoco.MjvScene(model, maxgeom=(1 + len(ghosts)) * model.ngeom + len(via) + len(path) + 16)
+    via_radius = 0.012 * camera.distance
+    title = f"{cfg['robot']}: final movement" + (f" (seed {seed})" if n_seeds > 1 else "")
+    images = []
+    with Offscreen(model, width, height) as gl:
+        for k, qf in enumerate(q_frames):
+            data.qpos[:] = 0.0
+            data.qpos[idx] = qf
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_camlight(model, data)  # lights follow their bodies; kinematics alone leaves them at 0
+            mujoco.mjv_updateScene(model, data, option, None, camera, mujoco.mjtCatBit.mjCAT_ALL, scene)
+            # Shadow maps cost two thirds of a frame on a software renderer (llvmpipe, OSMesa).
+            scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            _add_geom(scene, mujoco.mjtGeom.mjGEOM_PLANE, [floor_size, floor_size, 0.05],
+                      [*camera.lookat[:2], floor], FLOOR_RGBA)
+            for ghost in ghosts:
+                _add_ghost(scene, model, ghost, option)
+            if task_space:
+                for point in via:
+                    _add_geom(scene, mujoco.mjtGeom.mjGEOM_SPHERE, [via_radius] * 3, point, VIA_RGBA)
+            for i in range(len(path) - 1):  # the path travelled so far, bright; the rest faint
+                _add_segment(scene, path[i], path[i + 1], 3.0 if i < k else 1.5, PATH_RGBA if i < k else PATH_AHEAD_RGBA)
+            images.append(gl.draw(scene, f"{title}   t = {t_frames[k]:.2f} s", legend))
+    return images
+
+
+# Writing --------------------------------------------------------------------------------------
+
+
+def _check_out(out: Path) -> Path:
+    if out.suffix.lower() not in FORMATS:
+        raise ConfigError(f"--out {out}: expected a {' or '.join(FORMATS)} file")
+    if out.is_dir():
+        raise ConfigError(f"--out {out}: is a directory")
+    parent = out.parent
+    if not parent.is_dir():
+        raise ConfigError(f"--out {out}: no directory {parent}")
+    if not os.access(parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
+        raise ConfigError(f"--out {out}: not writable")
+    if out.suffix.lower() == ".mp4":
+        try:
+            import imageio.v2  # noqa: F401
+            import imageio_ffmpeg  # noqa: F401
+        except ImportError:
+            raise ConfigError(f"--out {out}: MP4 needs imageio and imageio-ffmpeg "
+                              "(pip install imageio imageio-ffmpeg); a .gif needs nothing more") from None
+    return out
+
+
+def _write(out: Path, images: list[np.ndarray], fps: int) -> None:
+    tmp = out.with_name(f".{out.name}.tmp{out.suffix}")  # complete or absent, as the run files
+    try:
+        if out.suffix.lower() == ".mp4":
+            import imageio.v2 as imageio
+
+            imageio.mimwrite(tmp, images, fps=fps, macro_block_size=2)
+        else:
+            from PIL import Image
+
+            pictures = [Image.fromarray(img) for img in images]
+            pictures[0].save(tmp, format="GIF", save_all=True, append_images=pictures[1:],
+                             duration=round(1000 / fps), loop=0)
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def render(run_dir: Path, out: Path | None = None, *, seed: int = 0, fps: int = 20,
+           width: int = 480, height: int = 360) -> Path:
+    """Write the final movement of ``seed`` (an index 0..n_seeds-1) as a GIF/MP4; its path.
+
+    Default ``out``: ``run_dir/render.gif``. ConfigError, before anything is written, for a folder
+    that is not a run directory, a seed out of range, a bad fps/size, an unwritable ``out`` or no
+    OpenGL backend.
+    """
+    run_dir = require_run_dir(run_dir, results=("trajectories.npz",))
+    if not (isinstance(fps, (int, np.integer)) and 1 <= fps <= MAX_FPS):
+        raise ConfigError(f"fps {fps}: expected an integer in 1..{MAX_FPS}")
+    for name, value in (("width", width), ("height", height)):
+        if not (isinstance(value, (int, np.integer)) and 16 <= value <= 4096):
+            raise ConfigError(f"{name} {value}: expected an integer number of pixels in 16..4096")
+    out = _check_out(Path(out) if out is not None else run_dir / "render.gif")
+    _write(out, frames(run_dir, seed=seed, fps=fps, width=width, height=height), fps)
+    return out
+
+
+def main(run_dir: str, out: str | None, seed: int, fps: int) -> Path:
+    """``tsjax render RUN_DIR [--out FILE] [--seed I] [--fps N]``."""
+    return render(Path(run_dir), None if out is None else Path(out), seed=seed, fps=fps)

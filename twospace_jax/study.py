@@ -1,0 +1,467 @@
+"""Sweeps: a grid of config settings x seeds, run as ONE batched program (DESIGN §4, §5).
+
+    tsjax sweep configs/nao.yaml --grid pi2.noise=5,10,20 --grid pi2.n_rollouts=5,10,20 --seeds 4
+
+Host code. A grid is ``KEY=v1,v2,...`` (each value parsed as YAML, like ``--set``); the study is
+the cartesian product of the grids. Every setting becomes one validated config and one prepared
+:class:`~twospace_jax.runner.Problem` (one MJX model shared by all), and ONE
+:func:`~twospace_jax.runner.run_many` call runs all settings x seeds: the swept values are traced
+(``Hyper``), so nothing recompiles per value. Keys that fix shapes or code paths (the static
+``Spec``/``RefitSpec``, the update plan, the MJX model) cannot be swept, except
+``pi2.n_rollouts``, which is padded to the largest count and masked.
+
+Output folder: ``config.yaml`` (the base resolved config plus a ``sweep`` section with the grid),
+``sweep.csv`` and ``sweep.json`` (one row per setting), ``sweep.png`` (mean final cost).
+"""
+
+import csv
+import dataclasses
+import itertools
+import json
+import math
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, NamedTuple, Sequence
+
+import numpy as np
+import yaml
+
+from twospace_jax import config as config_lib
+from twospace_jax import rundir, runner
+from twospace_jax import task as task_lib
+from twospace_jax.config import Config
+from twospace_jax.errors import ConfigError
+
+SWEEPABLE_STATIC = "pi2.n_rollouts"  # the one shape-fixing key a sweep may vary (padded + masked)
+FILES = ("config.yaml", "sweep.csv", "sweep.json", "sweep.png")
+
+
+class Grid(NamedTuple):
+    """One ``--grid KEY=v1,v2,...``: the key, each value's text (as given) and parsed value."""
+
+    key: str
+    texts: tuple[str, ...]
+    values: tuple[Any, ...]
+
+
+class Setting(NamedTuple):
+    """One point of the product: (key, text, value) per grid, in grid order."""
+
+    items: tuple[tuple[str, str, Any], ...]
+
+    @property
+    def overrides(self) -> list[str]:
+        return [f"{key}={text}" for key, text, _ in self.items]
+
+    @property
+    def values(self) -> dict[str, Any]:
+        return {key: value for key, _, value in self.items}
+
+    def label(self) -> str:
+        return " ".join(self.overrides)
+
+
+@dataclasses.dataclass
+class Study:
+    """A finished sweep: its settings, one Result per setting and the summary rows."""
+
+    config_path: Path
+    base: Config
+    grids: list[Grid]
+    overrides: list[str]
+    seeds: int
+    settings: list[Setting]
+    results: list[runner.Result]
+    rows: list[dict]  # one per setting, see :func:`summarise`
+
+    @property
+    def best(self) -> int:
+        """Index of the setting with the lowest mean final cost (non-finite never wins)."""
+        means = [r["final_cost_mean"] for r in self.rows]
+        return int(np.argmin([m if math.isfinite(m) else math.inf for m in means]))
+
+
+# --------------------------------------------------------------------------------------------
+# Grids -> settings -> validated configs.
+
+
+def _split(text: str) -> list[str]:
+    """Split at commas outside brackets and quotes, so ``task.start=[0,0,0],[1,1,1]`` works."""
+    items, depth, quote, current = [], 0, None, []
+    for ch in text:
+        if quote:
+            quote = None if ch == quote else quote
+        elif ch in "'\"":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            items.append("".join(current))
+            current = []
+            continue
+        current.append(ch)
+    items.append("".join(current))
+    return [item.strip() for item in items]
+
+
+def parse_grid(text: str) -> Grid:
+    """``KEY=v1,v2,...`` -> Grid; a malformed grid raises ConfigError naming it."""
+    if "=" not in text:
+        raise ConfigError(f"--grid {text!r}: expected KEY=v1,v2,..., e.g. pi2.noise=5,10,20")
+    key, _, raw = text.partition("=")
+    key = key.strip()
+    if not key or any(not part for part in key.split(".")):
+        raise ConfigError(f"--grid {text!r}: expected a dotted key before '=', e.g. pi2.noise=5,10,20")
+    if not raw.strip():
+        raise ConfigError(f"--grid {key}: expected at least one value after '=', e.g. {key}=5,10,20")
+    texts = _split(raw)
+    values = []
+    for item in texts:
+        if not item:
+            raise ConfigError(f"--grid {key}: empty value in {raw!r} (values are separated by commas)")
+        try:
+            values.append(yaml.safe_load(item))
+        except yaml.YAMLError as err:
+            raise ConfigError(f"--grid {key}: value {item!r} is not valid YAML ({err.problem})") from None
+        if values[-1] is None:
+            raise ConfigError(f"--grid {key}: value {item!r} is empty (null)")
+    if len(set(map(repr, values))) != len(values):
+        raise ConfigError(f"--grid {key}: a value appears twice in {raw!r}")
+    return Grid(key, tuple(texts), tuple(values))
+
+
+def parse_grids(texts: Sequence[str]) -> list[Grid]:
+    if not texts:
+        raise ConfigError("tsjax sweep: at least one --grid KEY=v1,v2,... is required")
+    grids = [parse_grid(t) for t in texts]
+    keys = [g.key for g in grids]
+    for key in keys:
+        if keys.count(key) > 1:
+            raise ConfigError(f"--grid {key}: given more than once (list all its values in one --grid)")
+    return grids
+
+
+def product(grids: Sequence[Grid]) -> list[Setting]:
+    """The cartesian product of the grids (the last grid varies fastest)."""
+    axes = [[(g.key, t, v) for t, v in zip(g.texts, g.values)] for g in grids]
+    return [Setting(tuple(items)) for items in itertools.product(*axes)]
+
+
+def _load(path, overrides: Sequence[str], what: str, key: str | None = None) -> Config:
+    """load_config whose errors name the grid: ``--grid KEY: ...``."""
+    try:
+        return config_lib.load_config(path, overrides)
+    except ConfigError as err:
+        message = str(err)
+        if key and message.startswith(f"{key}:"):
+            raise ConfigError(f"--grid {message}") from None
+        raise ConfigError(f"--grid {what}: {message}") from None
+
+
+def model_key(cfg: Config, spec: task_lib.Spec) -> tuple | None:
+    """What the MJX model depends on (None: no model). PD gains are traced, not part of it."""
+    if spec.backend == "kinematic" and not spec.task_space:
+        return None
+    return (cfg.robot, cfg.dmp.dt / cfg.sim.n_substeps, cfg.sim.solver_iterations)
+
+
+def static_signature(cfg: Config) -> tuple:
+    """Everything that fixes shapes or code paths of the program, but the roll-out count."""
+    spec = task_lib.spec_from_config(cfg)
+    return dataclasses.replace(spec, n_rollouts=0), runner.refit_spec(cfg), runner.plan(cfg)
+
+
+def configs(path, grids: Sequence[Grid], overrides: Sequence[str] = ()) -> tuple[Config, list[Setting], list[Config]]:
+    """Validate the base config, every grid value and every setting; refuse static grid keys.
+
+    Returns (base config, settings, one config per setting). Raises ConfigError naming the key.
+    """
+    base = config_lib.load_config(path, overrides)  # --set / file errors as they are
+    for grid in grids:
+        signature = model = None
+        for text in grid.texts:
+            cfg = _load(path, [*overrides, f"{grid.key}={text}"], f"{grid.key}={text}", grid.key)
+            sig = static_signature(cfg)
+            mkey = model_key(cfg, task_lib.spec_from_config(cfg))
+            if signature is None:
+                signature, model = sig, mkey
+            elif sig != signature:
+                raise ConfigError(f"--grid {grid.key}: fixes shapes or code paths; only {SWEEPABLE_STATIC} "
+                                  "may vary among such keys (set it with --set instead)")
+            elif mkey != model:
+                raise ConfigError(f"--grid {grid.key}: changes the MJX model, which every run of a sweep "
+                                  "shares (set it with --set instead)")
+    settings = product(grids)
+    cfgs = [_load(path, [*overrides, *s.overrides], f"setting {s.label()!r}") for s in settings]
+    signatures = {(static_signature(c), model_key(c, task_lib.spec_from_config(c))) for c in cfgs}
+    if len(signatures) > 1:  # single keys passed, so only a combination can do this
+        raise ConfigError("--grid: together the grids change values that fix shapes or code paths "
+                          f"(or the MJX model); only {SWEEPABLE_STATIC} may vary among such keys")
+    return base, settings, cfgs
+
+
+def prepare(cfgs: Sequence[Config], progress: Callable[[str], None] | None = None) -> list[runner.Problem]:
+    """runner.prepare every config, building the MJX model once (``put_model`` is slow)."""
+    say = progress or (lambda _msg: None)
+    first = runner.prepare(cfgs[0])
+    problems = [first]
+    for i, cfg in enumerate(cfgs[1:], 2):
+        problems.append(runner.prepare(cfg, model=first.model))
+        if i % 25 == 0:
+            say(f"prepared {i}/{len(cfgs)} settings")
+    runner.batch_spec(problems)  # the same check run_many makes, before anything is written
+    return problems
+
+
+# --------------------------------------------------------------------------------------------
+# Running and summarising.
+
+
+def per_seed(result: runner.Result) -> list[dict]:
+    """Per-seed summaries of a Result (a one-seed Result is its own)."""
+    return result.summary["seeds"] if "seeds" in result.summary else [result.summary]
+
+
+def summarise(setting: Setting, result: runner.Result) -> dict:
+    """One row: the swept values, final cost mean/min/max over seeds, best cost, via error max,
+    failed roll-outs in total; plus (JSON only) the per-seed final costs and the mean curve."""
+    seeds = per_seed(result)
+    final = np.array([s["final_cost"] for s in seeds], float)
+    finite = final[np.isfinite(final)]
+    via = max((float(np.max(s["via_error"])) for s in seeds), default=math.nan)
+    cost = np.asarray(result.metrics["cost"], float)
+    with np.errstate(invalid="ignore"):
+        curve = np.where(np.all(np.isfinite(cost), axis=0), cost.mean(axis=0), np.inf)
+    return {
+        **setting.values,
+        "final_cost_mean": float(final.mean()),
+        "final_cost_min": float(finite.min()) if finite.size else math.inf,
+        "final_cost_max": float(final.max()),
+        "best_cost": float(np.min([s["best_cost"] for s in seeds])),
+        "via_error_max": via,
+        "n_failed": int(np.sum(result.metrics["n_failed"])),
+        "n_seeds": len(seeds),
+        "final_costs": final.tolist(),
+        "curve": curve.tolist(),
+    }
+
+
+def run(
+    path,
+    grids: Sequence[Grid],
+    overrides: Sequence[str] = (),
+    *,
+    seeds: int = 1,
+    max_batch: int | None = None,
+    progress: Callable[[str], None] | None = None,
+    prepared: tuple | None = None,
+) -> Study:
+    """Validate, prepare and run a sweep as ONE batched program; nothing is written.
+
+    ``prepared``: (base, settings, configs, problems) from an earlier validation (sweep_main).
+    """
+    _check_counts(seeds, max_batch)
+    if prepared is None:
+        base, settings, cfgs = configs(path, grids, overrides)
+        prepared = (base, settings, cfgs, prepare(cfgs, progress))
+    base, settings, cfgs, problems = prepared
+    results = runner.run_many(list(problems), seeds=seeds, max_batch=max_batch, progress=progress)
+    rows = [summarise(s, r) for s, r in zip(settings, results)]
+    return Study(Path(path), base, list(grids), list(overrides), seeds, settings, results, rows)
+
+
+def _check_counts(seeds: int, max_batch: int | None) -> None:
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
+        raise ConfigError(f"--seeds: expected a positive integer, got {seeds!r}")
+    if max_batch is not None and (isinstance(max_batch, bool) or not isinstance(max_batch, int) or max_batch < 1):
+        raise ConfigError(f"--max-batch: expected a positive integer, got {max_batch!r}")
+
+
+# --------------------------------------------------------------------------------------------
+# Writing.
+
+
+CSV_COLUMNS = ("final_cost_mean", "final_cost_min", "final_cost_max", "best_cost", "via_error_max",
+               "n_failed", "n_seeds")
+
+
+def _text(value) -> str:
+    return value if isinstance(value, str) else json.dumps(value)
+
+
+def write_config(out: Path, base: Config, grids: Sequence[Grid], overrides, seeds: int) -> None:
+    """config.yaml: the base resolved config plus a ``sweep`` section (grid, overrides, seeds)."""
+    raw = config_lib.to_dict(base)
+    raw["sweep"] = {"grid": {g.key: list(g.values) for g in grids}, "overrides": list(overrides), "seeds": seeds}
+    (out / "config.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
+
+
+def write(out: Path, study: Study) -> None:
+    """sweep.csv, sweep.json and sweep.png of a finished study (config.yaml is written before)."""
+    keys = [g.key for g in study.grids]
+    with open(out / "sweep.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["setting", *keys, *CSV_COLUMNS])
+        for i, row in enumerate(study.rows):
+            writer.writerow([i, *(_text(row[k]) for k in keys), *(row[c] for c in CSV_COLUMNS)])
+    first = study.results[0].summary
+    best = study.best
+    payload = {
+        "config": str(study.config_path),
+        "grid": {g.key: list(g.values) for g in study.grids},
+        "overrides": study.overrides,
+        "seeds": study.seeds,
+        "n_settings": len(study.rows),
+        "n_runs": len(study.rows) * study.seeds,
+        "n_programs": 1,
+        "method": first["method"],
+        "device": first["device"],
+        "versions": first["versions"],
+        "compile_time_s": first["compile_time_s"],
+        "run_time_s": first["run_time_s"],
+        "wall_time_s": first["wall_time_s"],
+        "best": {"setting": best, **{k: study.rows[best][k] for k in keys},
+                 "final_cost_mean": study.rows[best]["final_cost_mean"]},
+        "rows": [{"setting": i, **row} for i, row in enumerate(study.rows)],
+    }
+    (out / "sweep.json").write_text(json.dumps(rundir.jsonable(payload), indent=2) + "\n")
+    plot(study, out / "sweep.png")
+
+
+def cost_table(study: Study) -> tuple[np.ndarray, list[Grid]]:
+    """Mean final cost over the first two swept axes [len(a0), len(a1)] (one axis: [len(a0)]);
+    with more axes, the best (lowest) over the others. Non-finite costs are NaN."""
+    shape = tuple(len(g.values) for g in study.grids)
+    means = np.array([r["final_cost_mean"] for r in study.rows], float).reshape(shape)
+    means = np.where(np.isfinite(means), means, np.nan)
+    shown = study.grids[:2]
+    if len(shape) > 2:
+        with np.errstate(all="ignore"):
+            filled = np.where(np.isnan(means), np.inf, means)
+            means = filled.min(axis=tuple(range(2, len(shape))))
+            means = np.where(np.isfinite(means), means, np.nan)
+    return means, shown
+
+
+def plot(study: Study, path: Path) -> Path:
+    """Heatmap of mean final cost (log colours, annotated) over the first two axes; a line for one."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm
+
+    table, shown = cost_table(study)
+    title = f"{study.config_path.stem}: mean final cost over {study.seeds} seed(s)"
+    if len(study.grids) > 2:
+        title += f"\n(best over {', '.join(g.key for g in study.grids[2:])})"
+    labels = [[_text(v) for v in g.values] for g in shown]
+    if table.ndim == 1:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        x = np.arange(table.size)
+        ax.plot(x, table, "o-")
+        lo = np.array([r["final_cost_min"] for r in study.rows], float)
+        hi = np.array([r["final_cost_max"] for r in study.rows], float)
+        ax.fill_between(x, np.where(np.isfinite(lo), lo, np.nan), np.where(np.isfinite(hi), hi, np.nan),
+                        alpha=0.2, label="min-max over seeds")
+        if np.nanmin(table) > 0:
+            ax.set_yscale("log")
+        ax.set_xticks(x, labels[0])
+        ax.set_xlabel(shown[0].key)
+        ax.set_ylabel("final cost")
+        ax.legend()
+    else:
+        fig, ax = plt.subplots(figsize=(1.2 * table.shape[1] + 3, 0.8 * table.shape[0] + 2))
+        finite = table[np.isfinite(table) & (table > 0)]
+        norm = LogNorm(finite.min(), max(finite.max(), finite.min() * 1.0001)) if finite.size else None
+        image = ax.imshow(np.ma.masked_invalid(table), norm=norm, cmap="viridis_r", aspect="auto")
+        fig.colorbar(image, ax=ax, label="mean final cost")
+        best = np.unravel_index(np.nanargmin(table), table.shape) if finite.size else None
+        for (i, j), value in np.ndenumerate(table):
+            text = f"{value:.3g}" if np.isfinite(value) else "failed"
+            bright = norm is not None and np.isfinite(value) and norm(value) < 0.5  # viridis_r: low is yellow
+            ax.text(j, i, text, ha="center", va="center", fontsize=8,
+                    color="black" if bright else "white", fontweight="bold" if (i, j) == best else "normal")
+        if best is not None:
+            ax.add_patch(matplotlib.patches.Rectangle((best[1] - 0.5, best[0] - 0.5), 1, 1, fill=False,
+                                                      edgecolor="red", linewidth=2))
+        ax.set_yticks(range(table.shape[0]), labels[0])
+        ax.set_xticks(range(table.shape[1]), labels[1])
+        ax.set_ylabel(shown[0].key)
+        ax.set_xlabel(shown[1].key)
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _default_out(config_path: str) -> Path:
+    return Path("runs") / f"{Path(config_path).stem}-sweep-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def describe_best(study: Study) -> str:
+    row = study.rows[study.best]
+    setting = study.settings[study.best].label()
+    return (f"best {setting}: mean final cost {row['final_cost_mean']:.4g} "
+            f"(min {row['final_cost_min']:.4g}, max {row['final_cost_max']:.4g} over {row['n_seeds']} seed(s))")
+
+
+def sweep(
+    config: str,
+    grids: Sequence[str],
+    overrides: Sequence[str] = (),
+    *,
+    seeds: int = 1,
+    out: str | None = None,
+    overwrite: bool = False,
+    max_batch: int | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[Path, Study]:
+    """Validate everything, then write the output folder and run ONE program: (folder, study).
+
+    Raises ConfigError before anything is written on any bad input (config, grid, override,
+    demonstration, output folder).
+    """
+    say = progress or (lambda _msg: None)
+    _check_counts(seeds, max_batch)
+    parsed = parse_grids(grids)
+    base, settings, cfgs = configs(config, parsed, overrides)
+    target = Path(out) if out else _default_out(config)
+    rundir.check_writable(target, overwrite)
+    say(f"tsjax sweep: {len(settings)} setting(s) x {seeds} seed(s) of {runner.method_name(base)} "
+        f"on {base.robot} ({base.sim.backend}) -> {target}")
+    problems = prepare(cfgs, say)  # demo and robot errors surface here, before any file exists
+
+    if target.exists() and overwrite:
+        shutil.rmtree(target)
+    target.mkdir(parents=True, exist_ok=True)
+    write_config(target, base, parsed, overrides, seeds)
+    result = run(config, parsed, overrides, seeds=seeds, max_batch=max_batch, progress=say,
+                 prepared=(base, settings, cfgs, problems))
+    write(target, result)
+    return target, result
+
+
+def sweep_main(
+    config: str,
+    grids: list[str],
+    overrides: list[str],
+    seeds: int,
+    out: str | None,
+    overwrite: bool,
+    max_batch: int | None,
+    progress: Callable[[str], None] | None,
+) -> Path:
+    """``tsjax sweep``: :func:`sweep`, then print the best setting (lowest mean final cost); returns
+    the output folder. Bad input raises ConfigError (exit code 2) before anything is written."""
+    target, result = sweep(config, grids, overrides, seeds=seeds, out=out, overwrite=overwrite,
+                           max_batch=max_batch, progress=progress)
+    s = result.results[0].summary
+    print(f"{describe_best(result)}; {len(result.settings) * seeds} runs in one program: compile "
+          f"{s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {target}", file=sys.stdout)
+    return target
