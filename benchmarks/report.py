@@ -33,6 +33,16 @@ def _version(package: str) -> str | None:
         return None
 
 
+def _cpu_model() -> str:
+    try:
+        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
+
+
 def environment() -> dict[str, Any]:
     """Device kind, platform, library versions, CPU count, Python version (no host name)."""
     env: dict[str, Any] = {
@@ -41,6 +51,7 @@ def environment() -> dict[str, Any]:
         "machine": platform.machine(),
         "system": platform.system(),
         "cpu_count": os.cpu_count(),
+        "cpu_model": _cpu_model(),
         "versions": {p: _version(p) for p in PACKAGES},
         "time_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "xla_flags": os.environ.get("XLA_FLAGS", ""),

@@ -33,4 +33,4 @@ pi2:
   n_updates: 100
   noise: 20.0
   schedule: exponential
-  decay: 0.99
+  decay: 0.98

@@ -96,8 +96,9 @@ def c_rollout(mj_model, q0, controls):
 
 
 def test_mjx_matches_mujoco_c(rig):
-    """float32 MJX vs float64 C over 250 physics steps: the trajectories agree to ~1e-6 (float32
-    rounding, not drift: x64 agrees to 1e-12, see the x64 test), well inside 1e-4 rad."""
+    """float32 MJX vs float64 C over 250 physics steps. float32 suffices: the gap is rounding
+    (~3e-7 rad measured over 500 steps), not drift; in x64 the same code agrees with C to
+    round-off (see the x64 test). Asserted: 1e-4 rad."""
     motion = rig.run()
     assert motion.q.shape == (BATCH, N_STEPS, rig.spec.n_joints)
     assert motion.site.shape == (BATCH, N_STEPS, 3)

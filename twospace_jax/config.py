@@ -92,11 +92,24 @@ class ViaConfig:
 
 
 @dataclass(frozen=True)
+class PointConfig:
+    """A further via-point: where (in task.via.space) and when."""
+
+    point: tuple[float, ...] = ()
+    time: float = 2.5
+
+
+@dataclass(frozen=True)
 class TaskConfig:
     joints: tuple[str, ...] = ()  # the learned joints, in the order of start/goal/via
     start: tuple[float, ...] = ()
     goal: tuple[float, ...] = ()
     via: ViaConfig = field(default_factory=ViaConfig)
+    extra_vias: tuple[PointConfig, ...] = ()  # more via-points (each point + time), in via.space
+
+    @property
+    def vias(self) -> tuple:
+        return (self.via,) + self.extra_vias
 
 
 @dataclass(frozen=True)
@@ -122,7 +135,7 @@ class PI2Config:
     noise: float = 20.0  # initial exploration standard deviation of the weights
     noise_min: float = 0.0
     schedule: str = "exponential"  # constant | exponential | linear | anneal
-    decay: float = 0.99
+    decay: float = 0.98
     temperature: float = 10.0  # h of the softmax over normalised costs
     projection: bool = True
     n_reuse: int = 0
@@ -223,14 +236,15 @@ def _validate_task(cfg: Config) -> None:
     ranges = {name: r for name, r in zip(spec.joints, spec.ranges)}
     for key in ("start", "goal"):
         _joint_values(f"task.{key}", getattr(task, key), task.joints, ranges)
-    via = task.via
-    _choice("task.via.space", via.space, ("joint", "task"))
-    if via.space == "joint":
-        _joint_values("task.via.point", via.point, task.joints, ranges)
-    elif len(via.point) != 3 or not all(math.isfinite(v) for v in via.point):
-        _fail("task.via.point", "3 finite coordinates (x, y, z) in metres for a task-space via-point", via.point)
-    if not 0 < via.time <= cfg.dmp.duration:
-        _fail("task.via.time", f"a time in (0, T = {cfg.dmp.duration:g}] s", via.time)
+    _choice("task.via.space", task.via.space, ("joint", "task"))
+    for i, via in enumerate(task.vias):
+        key = "task.via" if i == 0 else f"task.extra_vias[{i - 1}]"
+        if task.via.space == "joint":
+            _joint_values(f"{key}.point", via.point, task.joints, ranges)
+        elif len(via.point) != 3 or not all(math.isfinite(v) for v in via.point):
+            _fail(f"{key}.point", "3 finite coordinates (x, y, z) in metres for a task-space via-point", via.point)
+        if not 0 < via.time <= cfg.dmp.duration:
+            _fail(f"{key}.time", f"a time in (0, T = {cfg.dmp.duration:g}] s", via.time)
 
 
 def _joint_values(key, values, joints, ranges) -> None:
@@ -302,6 +316,8 @@ def _coerce(tp, value, key: str):
             value = [value]
         if not isinstance(value, (list, tuple)):
             _fail(key, f"a list of {args[0].__name__}", value)
+        if dataclasses.is_dataclass(args[0]):
+            return tuple(_coerce(args[0], v, f"{key}[{i}]") for i, v in enumerate(value))
         return tuple(_coerce(args[0], v, key) for v in value)
     if tp is bool:
         if not isinstance(value, bool):

@@ -143,8 +143,10 @@ def load(run_dir: str | os.PathLike) -> Run:
     try:
         config = yaml.safe_load((path / "config.yaml").read_text())
         summary = json.loads((path / "summary.json").read_text())
-        trajectories = dict(np.load(path / "trajectories.npz"))
-        bases = dict(np.load(path / "basis.npz"))
+        with np.load(path / "trajectories.npz") as f:
+            trajectories = dict(f)
+        with np.load(path / "basis.npz") as f:
+            bases = dict(f)
     except (OSError, ValueError, yaml.YAMLError) as err:
         raise ConfigError(f"{run_dir}: unreadable run directory ({err})") from None
     if not isinstance(config, dict) or not config.get("task", {}).get("joints"):
@@ -257,7 +259,7 @@ def joints(run: Run) -> Figure:
     tr = run.trajectories
     t, names, units = tr["time"], run.joints, _joint_units(run)
     n = len(names)
-    ncols = min(n, 3)
+    ncols = 2 if n == 4 else min(n, 3)
     nrows = math.ceil(n / ncols)
     fig = Figure(figsize=(4.6 * ncols, 3.4 * nrows + 0.9), dpi=DPI, layout="constrained")
     axes = np.atleast_1d(fig.subplots(nrows, ncols, sharex=True, squeeze=False)).ravel()
@@ -282,8 +284,9 @@ def joints(run: Run) -> Figure:
         ax.grid(True, alpha=0.3)
     for ax in axes[n:]:
         ax.set_visible(False)
-    for ax in axes[max(0, n - ncols):n]:
+    for ax in axes[max(0, n - ncols):n]:  # the lowest plot of every column
         ax.set_xlabel("time [s]")
+        ax.xaxis.set_tick_params(labelbottom=True)
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 6), fontsize=9)
     fig.suptitle(f"{run.config.get('robot', '?')} joint trajectories ({run.config.get('sim', {}).get('backend', '?')})",
@@ -377,7 +380,8 @@ def basis(run: Run, seed: int = 0) -> Figure:
     s = np.linspace(0.0, 1.0, 301)
     names, n_phases = run.joints, run.n_phases
     accepted = _refit_accepted(run, seed)
-    fig = Figure(figsize=(4.4 * len(names), 2.7 * n_phases + 0.6), dpi=DPI, layout="constrained")
+    per_joint = 4.4 if len(names) <= 3 else 3.4
+    fig = Figure(figsize=(per_joint * len(names), 2.7 * n_phases + 0.6), dpi=DPI, layout="constrained")
     rows = np.atleast_1d(fig.subfigures(n_phases, 1))
     for p, sub in enumerate(rows):
         b = basis_lib.Basis(*(jnp.asarray(run.bases[f"phase{p}_{k}"][seed]) for k in ("centres", "widths", "log_priors")))

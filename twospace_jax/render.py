@@ -20,6 +20,7 @@ import math
 import os
 import platform
 from pathlib import Path
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -37,7 +38,7 @@ NO_GL_HELP = ("set MUJOCO_GL=egl with an NVIDIA or Mesa EGL driver (apt-get inst
 FORMATS = (".gif", ".mp4")
 MAX_FPS = 60
 
-VIA_RGBA = np.array([1.0, 0.8, 0.1, 1.0], np.float32)
+VIA_RGBA = np.array([1.0, 0.85, 0.0, 1.0], np.float32)
 GHOST_RGBA = np.array([0.35, 0.6, 1.0, 0.3], np.float32)
 PATH_RGBA = np.array([1.0, 0.35, 0.2, 1.0], np.float32)
 PATH_AHEAD_RGBA = np.array([1.0, 0.55, 0.4, 0.5], np.float32)
@@ -170,23 +171,48 @@ def _frame_times(t_end: float, fps: int) -> np.ndarray:
     return times if math.isclose(times[-1], t_end) else np.append(times, t_end)
 
 
-def frames(run_dir: Path, *, seed: int = 0, fps: int = 20, width: int = 480, height: int = 360) -> list[np.ndarray]:
-    """RGB frames [height, width, 3] of seed ``seed``'s final movement, one every 1/fps s and one at T."""
+class Movement(NamedTuple):
+    """What a replay needs from a run directory (one seed)."""
+
+    robot: robot_lib.RobotSpec
+    model: mujoco.MjModel
+    joints: list[int]  # qpos indices of the learned joints
+    time: np.ndarray  # [N + 1] s
+    q: np.ndarray  # [N + 1, D] final joint trajectory of the seed
+    via: np.ndarray  # [V, P] via-points: joint values (P = D) or task-space xyz (P = 3)
+    task_space: bool
+    title: str
+
+
+def movement(run_dir: Path, seed: int = 0) -> Movement:
+    """Read seed ``seed``'s final movement (ConfigError for a bad folder, seed or config)."""
     run_dir = require_run_dir(run_dir, results=("trajectories.npz",))
-    cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
-    tr = np.load(run_dir / "trajectories.npz")
-    n_seeds = tr["final"].shape[0]
-    if not (isinstance(seed, (int, np.integer)) and 0 <= seed < n_seeds):
-        raise ConfigError(f"seed {seed}: {run_dir} has {n_seeds} seed(s), expected 0..{n_seeds - 1}")
     try:
+        cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
+        with np.load(run_dir / "trajectories.npz") as tr:
+            time, final, via, via_times = (tr[k] for k in ("time", "final", "via_points", "via_times"))
         spec = robot_lib.spec(cfg["robot"])
         model = robot_lib.mj_model(spec, timestep=0.01)
-        idx = list(robot_lib.joint_indices(spec, cfg["task"]["joints"]))
-    except (ValueError, KeyError, TypeError) as err:
-        raise ConfigError(f"{run_dir / 'config.yaml'}: {err}") from None
-    time, q = tr["time"], tr["final"][seed]
-    t_frames = _frame_times(float(time[-1]), fps)
-    q_frames = np.stack([np.interp(t_frames, time, q[:, j]) for j in range(q.shape[1])], axis=-1)
+        joints = list(robot_lib.joint_indices(spec, cfg["task"]["joints"]))
+        task_space = cfg["task"].get("via", {}).get("space", "joint") == "task"
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, yaml.YAMLError) as err:
+        raise ConfigError(f"{run_dir}: unreadable run directory ({err})") from None
+    n_seeds = final.shape[0]
+    if not (isinstance(seed, (int, np.integer)) and 0 <= seed < n_seeds):
+        raise ConfigError(f"seed {seed}: {run_dir} has {n_seeds} seed(s), expected 0..{n_seeds - 1}")
+    if not np.all(np.isfinite(final[seed])):
+        raise ConfigError(f"seed {seed}: the final movement in {run_dir} is not finite (the run diverged)")
+    title = f"{spec.name}: final movement" + (f" (seed {seed})" if n_seeds > 1 else "")
+    return Movement(spec, model, joints, time, final[seed], np.asarray(via, float).reshape(len(via_times), -1),
+                    task_space, title)
+
+
+def frames(run_dir: Path, *, seed: int = 0, fps: int = 20, width: int = 480, height: int = 360) -> list[np.ndarray]:
+    """RGB frames [height, width, 3] of seed ``seed``'s final movement, one every 1/fps s and one at T."""
+    mv = movement(run_dir, seed)
+    model, idx, spec, via = mv.model, mv.joints, mv.robot, mv.via
+    t_frames = _frame_times(float(mv.time[-1]), fps)
+    q_frames = np.stack([np.interp(t_frames, mv.time, mv.q[:, j]) for j in range(mv.q.shape[1])], axis=-1)
 
     data = mujoco.MjData(model)
     site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, spec.site)
@@ -199,10 +225,8 @@ def frames(run_dir: Path, *, seed: int = 0, fps: int = 20, width: int = 480, hei
         path.append(data.site_xpos[site].copy())
     path = np.array(path)
 
-    task_space = cfg["task"].get("via", {}).get("space", "joint") == "task"
-    via = np.asarray(tr["via_points"], float).reshape(len(tr["via_times"]), -1)
     ghosts = []
-    if not task_space:
+    if not mv.task_space:
         for point in via:
             ghost = mujoco.MjData(model)
             ghost.qpos[idx] = point
@@ -220,8 +244,7 @@ def frames(run_dir: Path, *, seed: int = 0, fps: int = 20, width: int = 480, hei
 
     option = mujoco.MjvOption()
     scene = mujoco.MjvScene(model, maxgeom=(1 + len(ghosts)) * model.ngeom + len(via) + len(path) + 16)
-    via_radius = 0.012 * camera.distance
-    title = f"{cfg['robot']}: final movement" + (f" (seed {seed})" if n_seeds > 1 else "")
+    via_radius = 0.015 * camera.distance
     images = []
     with Offscreen(model, width, height) as gl:
         for k, qf in enumerate(q_frames):
@@ -236,12 +259,12 @@ def frames(run_dir: Path, *, seed: int = 0, fps: int = 20, width: int = 480, hei
                       [*camera.lookat[:2], floor], FLOOR_RGBA)
             for ghost in ghosts:
                 _add_ghost(scene, model, ghost, option)
-            if task_space:
+            if mv.task_space:
                 for point in via:
-                    _add_geom(scene, mujoco.mjtGeom.mjGEOM_SPHERE, [via_radius] * 3, point, VIA_RGBA)
+                    _add_geom(scene, mujoco.mjtGeom.mjGEOM_SPHERE, [via_radius] * 3, point, VIA_RGBA).emission = 0.6
             for i in range(len(path) - 1):  # the path travelled so far, bright; the rest faint
                 _add_segment(scene, path[i], path[i + 1], 3.0 if i < k else 1.5, PATH_RGBA if i < k else PATH_AHEAD_RGBA)
-            images.append(gl.draw(scene, f"{title}   t = {t_frames[k]:.2f} s", legend))
+            images.append(gl.draw(scene, f"{mv.title}   t = {t_frames[k]:.2f} s", legend))
     return images
 
 

@@ -234,7 +234,8 @@ def run_many(
                              first.basis.centres.shape, np.asarray(first.weights).dtype)
     fingerprint = checkpoint_lib.fingerprint({"configs": [config_lib.to_dict(p.config) for p in problems],
                                               "seeds": seeds})
-    n_devices = sharding.mesh().size
+    mesh = sharding.mesh()
+    n_devices = mesh.size
     chunk = sharding.padded_size(min(n_runs, max_batch or n_runs), n_devices)
     chunks = [range(i, min(i + chunk, n_runs)) for i in range(0, n_runs, chunk)]
     if len(chunks) > 1:
@@ -249,7 +250,6 @@ def run_many(
             f"{f' in chunks of {chunk}' if len(chunks) > 1 else ''} ({spec.backend})")
     say(f"compiling {what}{' + basis refit' if first.refit else ''} on {device_name()} ...")
     t0 = time.perf_counter()
-    mesh = sharding.mesh()
     placed = sharding.place(mesh, *(sharding.take(x, chunks[0], chunk) for x in (hyper, state)))
     compiled = batched_iteration(spec, first.refit, schedule.length).lower(
         placed[0], model, placed[1], jnp.asarray(True)).compile()
@@ -269,6 +269,7 @@ def run_many(
             if call == 0 or schedule.phase_of_call[call - 1] != phase:
                 for name in BASIS_FIELDS:
                     metrics[f"phase_{name}"][runs, phase] = np.asarray(getattr(chunk_state.basis, name))[: runs.size]
+            chunk_state = sharding.reshard(mesh, chunk_state)  # several devices: see reshard
             chunk_state, (m, info) = compiled(chunk_hyper, model, chunk_state, jnp.asarray(schedule.refit_after[call]))
             rows = slice(call * schedule.length, (call + 1) * schedule.length)
             for name in learner.Metrics._fields:

@@ -25,8 +25,20 @@ def initialize() -> None:
         jax.distributed.initialize()
 
 
-def mesh() -> Mesh:
-    return Mesh(np.array(jax.devices()), ("batch",))
+DEVICES_ENV = "TSJAX_DEVICES"  # use only the first N devices (benchmarks: 1 device vs all)
+
+
+def mesh(n_devices: int | None = None) -> Mesh:
+    """1-D mesh over every visible device, or the first ``n_devices`` (default: the environment
+    variable TSJAX_DEVICES if set, else all)."""
+    devices = jax.devices()
+    if n_devices is None and os.environ.get(DEVICES_ENV):
+        n_devices = int(os.environ[DEVICES_ENV])
+    if n_devices is not None:
+        if not 1 <= n_devices <= len(devices):
+            raise ValueError(f"{DEVICES_ENV}/n_devices: expected 1..{len(devices)}, got {n_devices}")
+        devices = devices[:n_devices]
+    return Mesh(np.array(devices), ("batch",))
 
 
 def padded_size(n: int, n_devices: int) -> int:
@@ -61,3 +73,13 @@ def place(device_mesh: Mesh, *batched):
     size = padded_size(n, device_mesh.size)
     split = NamedSharding(device_mesh, PartitionSpec("batch"))
     return tuple(jax.device_put(pad(tree, n, size), split) for tree in batched)
+
+
+def reshard(device_mesh: Mesh, tree):
+    """Re-assert the batch sharding of a program's output before it goes back in.
+
+    XLA returns zero-size leaves (an empty re-use or elite buffer: ``[B, 0, ...]``) replicated,
+    and a program lowered with them batch-sharded refuses them on the next call. Leaves that are
+    already batch-sharded are not copied.
+    """
+    return jax.device_put(tree, NamedSharding(device_mesh, PartitionSpec("batch")))

@@ -95,7 +95,7 @@ def hyper_from_config(cfg: Config, dtype=None) -> Hyper:
     robot = robot_lib.spec(cfg.robot)
     p, task, c = cfg.pi2, cfg.task, cfg.cost
     n_steps = cfg.dmp.n_steps
-    via_step = int(np.clip(round(task.via.time / cfg.dmp.dt) - 1, 0, n_steps - 1))
+    via_steps = [int(np.clip(round(v.time / cfg.dmp.dt) - 1, 0, n_steps - 1)) for v in task.vias]
     scalar = lambda v: jnp.asarray(v, dtype)  # noqa: E731
     return Hyper(
         noise=scalar(p.noise),
@@ -108,8 +108,8 @@ def hyper_from_config(cfg: Config, dtype=None) -> Hyper:
         start=jnp.asarray(task.start, dtype),
         targets=cost_lib.Targets(
             goal=jnp.asarray(task.goal, dtype),
-            via_points=jnp.asarray([task.via.point], dtype),
-            via_steps=jnp.asarray(np.eye(n_steps)[[via_step]], dtype),
+            via_points=jnp.asarray([v.point for v in task.vias], dtype),
+            via_steps=jnp.asarray(np.eye(n_steps)[via_steps], dtype),
         ),
         weights=cost_lib.CostWeights(*(scalar(getattr(c, name)) for name in cost_lib.COMPONENTS)),
         kp=jnp.asarray(robot_lib.gains(robot, gain(robot, cfg, "kp"), "sim.kp"), dtype),

@@ -1,0 +1,131 @@
+"""Figures of a run directory: every PNG is written and readable; bad folders fail before writing."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from PIL import Image
+
+from twospace_jax import cli, plots
+from twospace_jax.errors import ConfigError
+
+NAO = Path(__file__).parents[1] / "configs" / "nao.yaml"
+TINY = ["--set", "pi2.n_updates=6", "--set", "sim.backend=kinematic", "--quiet"]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> dict[str, Path]:
+    """A one-phase single-seed run and a two-phase two-seed run of the NAO task, 6 updates each."""
+    base = tmp_path_factory.mktemp("plots")
+    one, two = base / "one", base / "two"
+    assert cli.main(["run", str(NAO), *TINY, "--out", str(one)]) == 0
+    assert cli.main(["run", str(NAO), *TINY, "--set", "twospace.n_phases=2", "--set", "twospace.em_iters=3",
+                     "--seeds", "2", "--out", str(two)]) == 0
+    return {"one": one, "two": two}
+
+
+def copy_run(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("checkpoints", "plots"))
+    return dst
+
+
+def check_png(path: Path, min_size=(500, 300)) -> tuple[int, int]:
+    assert path.is_file(), path
+    with Image.open(path) as img:
+        img.verify()  # a complete, valid PNG stream
+    with Image.open(path) as img:
+        assert img.format == "PNG"
+        assert img.size[0] >= min_size[0] and img.size[1] >= min_size[1], img.size
+        assert len(set(np.asarray(img.convert("L")).ravel().tolist())) > 10  # not blank
+        return img.size
+
+
+def test_single_seed_run_writes_its_figures(runs):
+    paths = plots.write_all(runs["one"])
+    assert [p.name for p in paths] == ["learning_curve.png", "joints.png", "basis.png"]
+    assert all(p.parent == runs["one"] / plots.PLOTS for p in paths)
+    for path in paths:
+        check_png(path)
+    # A kinematic joint-space task records no end-effector path, so it gets no figure of it.
+    assert not (runs["one"] / plots.PLOTS / "end_effector.png").exists()
+
+
+def test_two_phase_two_seed_run(runs):
+    paths = plots.main(str(runs["two"]))
+    assert [p.name for p in paths] == ["learning_curve.png", "joints.png", "basis.png"]
+    sizes = {p.name: check_png(p) for p in paths}
+    assert sizes["basis.png"][1] >= 550  # one row of activations per phase (one phase: ~330 px)
+
+
+def test_metrics_are_read_per_seed_and_phase(runs):
+    run = plots.load(runs["two"])
+    m = run.metrics
+    assert m.seeds == (0, 1) and m.cost.shape == (2, 6)
+    assert m.phase.tolist() == [0, 0, 0, 1, 1, 1]
+    assert set(m.components) == {"acc", "force", "via", "terminal", "control"}
+    refits = np.isfinite(m.refit_accepted)
+    assert refits[:, 2].all() and refits.sum() == 2  # the refit at the end of phase 1, both seeds
+    assert run.n_phases == 2 and run.n_seeds == 2
+
+
+def test_site_path_and_task_space_via(runs, tmp_path):
+    """A run with an end-effector path (MJX or task space) also gets end_effector.png."""
+    run = copy_run(runs["one"], tmp_path / "task")
+    tr = dict(np.load(run / "trajectories.npz"))
+    n = tr["initial_site"].shape[0]
+    arc = np.stack([np.linspace(0.15, 0.12, n), np.linspace(-0.03, -0.045, n), np.linspace(0.03, 0.17, n)], -1)
+    tr.update(initial_site=arc, final_site=arc[None] + 0.01, via_points=np.array([[0.16, -0.01, 0.11]]))
+    np.savez(run / "trajectories.npz", **tr)
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    cfg["task"]["via"].update(space="task", point=[0.16, -0.01, 0.11])
+    (run / "config.yaml").write_text(yaml.safe_dump(cfg))
+    paths = plots.write_all(run)
+    assert [p.name for p in paths] == ["learning_curve.png", "joints.png", "end_effector.png", "basis.png"]
+    for path in paths:
+        check_png(path)
+
+
+@pytest.mark.parametrize("present", [(), ("config.yaml",), ("config.yaml", "summary.json")])
+def test_not_a_run_directory_writes_nothing(runs, tmp_path, present):
+    for name in present:
+        shutil.copy(runs["one"] / name, tmp_path / name)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    with pytest.raises(ConfigError, match=r"not a run directory \(no .*metrics\.jsonl"):
+        plots.write_all(tmp_path)
+    with pytest.raises(ConfigError, match="not a run directory"):
+        plots.main(str(tmp_path))
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_missing_folder_and_unfinished_run(runs, tmp_path):
+    with pytest.raises(ConfigError, match="not a run directory"):
+        plots.main(str(tmp_path / "nowhere"))
+    run = copy_run(runs["one"], tmp_path / "unfinished")
+    (run / "trajectories.npz").unlink()
+    with pytest.raises(ConfigError, match=r"unfinished run directory \(no trajectories\.npz"):
+        plots.main(str(run))
+    assert not (run / plots.PLOTS).exists()
+
+
+def test_malformed_metrics_line_is_named(runs, tmp_path):
+    run = copy_run(runs["one"], tmp_path / "bad")
+    lines = (run / "metrics.jsonl").read_text().splitlines()
+    lines[2] = json.dumps({"cost": 1.0})  # no phase/update
+    (run / "metrics.jsonl").write_text("\n".join(lines) + "\n")
+    with pytest.raises(ConfigError, match=r"metrics\.jsonl:3: not a metrics line"):
+        plots.write_all(run)
+    assert not (run / plots.PLOTS).exists()
+
+
+def test_non_finite_costs_are_gaps_not_errors(runs, tmp_path):
+    run = copy_run(runs["one"], tmp_path / "nan")
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    rows[1].update(cost=None, cost_via=None, best_cost=None)  # what a diverged update logs
+    (run / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    loaded = plots.load(run)
+    assert np.isnan(loaded.metrics.cost[0, 1]) and np.isfinite(loaded.metrics.cost[0, 0])
+    plots.learning_curve(loaded).savefig(tmp_path / "curve.png", dpi=plots.DPI)
+    check_png(tmp_path / "curve.png")
