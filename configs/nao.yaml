@@ -5,7 +5,8 @@
 seed: 0
 robot: nao
 sim:
-  backend: kinematic
+  backend: mjx               # PD actuators track the DMP in MuJoCo MJX (kinematic: the DMP is the robot)
+  n_substeps: 5
 dmp:
   forcing: ilwr
   n_basis: 10

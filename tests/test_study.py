@@ -200,7 +200,7 @@ BAD_GRIDS = [
     (["=1,2"], "expected a dotted key"),
     (["pi2.noise=1,2", "pi2.noise=3"], "--grid pi2.noise: given more than once"),
     (["pi2.noise=[1,2"], "--grid pi2.noise: value '[1,2' is not valid YAML"),
-    ([], "at least one --grid"),
+    ([], "--grid"),  # the CLI: argparse requires one; sweep_main: "at least one --grid"
 ]
 
 
@@ -213,7 +213,10 @@ def _sweep_error(capsys, grids, out, extra=()):
     if _cli_has_sweep():
         argv = ["sweep", NAO, *(a for g in grids for a in ("--grid", g)),
                 *(a for s in (*FAST, *extra) for a in ("--set", s)), "--out", str(out)]
-        code = cli.main(argv)
+        try:
+            code = cli.main(argv)
+        except SystemExit as exit_:  # argparse's own usage errors (e.g. no --grid at all)
+            code = exit_.code
         err = capsys.readouterr().err
         assert code == cli.EXIT_BAD_INPUT, err
         assert err.strip().splitlines() == [err.strip()]  # one line

@@ -36,6 +36,28 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="no progress output")
     run.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
 
+    run.add_argument("--max-batch", type=int, help="largest batch of runs per compiled call (default: all)")
+
+    sweep = sub.add_parser("sweep", help="a grid of settings x seeds as one program")
+    sweep.add_argument("config", help="YAML config")
+    sweep.add_argument("--grid", action="append", default=[], required=True, metavar="KEY=V1,V2,...",
+                       help="values of one key (repeatable; the grid is their product)")
+    sweep.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    sweep.add_argument("--seeds", type=int, default=1)
+    sweep.add_argument("--out", help="sweep directory (default: runs/<config>-sweep-<time>)")
+    sweep.add_argument("--overwrite", action="store_true")
+    sweep.add_argument("--max-batch", type=int, help="largest batch of runs per compiled call")
+    sweep.add_argument("--quiet", action="store_true")
+
+    plot = sub.add_parser("plot", help="draw a run's plots into RUN_DIR/plots")
+    plot.add_argument("run_dir")
+
+    render = sub.add_parser("render", help="animate the final movement of the simulated robot")
+    render.add_argument("run_dir")
+    render.add_argument("--out", help="GIF (or MP4) to write (default: RUN_DIR/render.gif)")
+    render.add_argument("--seed", type=int, default=0, help="which seed of the run (index)")
+    render.add_argument("--fps", type=int, default=20)
+
     sub.add_parser("info", help="devices, versions and the compilation cache")
     return parser
 
@@ -45,11 +67,25 @@ def _cache_dir() -> Path:
 
 
 def _setup_jax() -> None:
-    """Persistent compilation cache, so a repeated run starts warm (DESIGN §5)."""
+    """Multi-host start-up where a cluster set it up, and the persistent compilation cache, so a
+    repeated run starts warm (DESIGN §5)."""
     import jax
 
+    from twospace_jax import sharding
+
+    sharding.initialize()
     jax.config.update("jax_compilation_cache_dir", str(_cache_dir()))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def _say(quiet: bool):
+    return (lambda msg: None) if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+
+
+def _max_batch(value):
+    if value is not None and value < 1:
+        raise ConfigError(f"--max-batch: expected a positive integer, got {value}")
+    return value
 
 
 def _default_out(config_path: str) -> Path:
@@ -77,22 +113,58 @@ def cmd_run(args) -> int:
         seeds = args.seeds
         out = Path(args.out) if args.out else _default_out(args.config)
         rundir.check_writable(out, args.overwrite)
+    max_batch = _max_batch(args.max_batch)
     problem = runner.prepare(cfg)  # demo and robot errors surface here, before any file exists
-    say = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    say = _say(args.quiet)
     say(f"tsjax run: {runner.method_name(cfg)} on {cfg.robot} ({cfg.sim.backend}), "
         f"imitation RMSE {problem.lfd_rmse:.4g} rad -> {out}")
     _setup_jax()
     if not args.resume:
         rundir.create(out, cfg, overwrite=args.overwrite)
     result = runner.run(cfg, seeds=seeds, problem=problem, progress=say,
-                        checkpoint_dir=out / rundir.CHECKPOINTS, resume=bool(args.resume))
+                        checkpoint_dir=out / rundir.CHECKPOINTS, resume=bool(args.resume), max_batch=max_batch)
     rundir.finish(out, result)
+    say(f"plots: {', '.join(p.name for p in _plots(out))}")
     s = result.summary
     if args.json:
         print(json.dumps(rundir.jsonable(s)))
     elif not args.quiet:
         print(f"{s['method']}: final cost {s['final_cost']:.4g} (imitated {s['initial_cost']:.4g}), "
               f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {out}")
+    return 0
+
+
+def _plots(out: Path) -> list[Path]:
+    from twospace_jax import plots
+
+    return plots.write_all(out)
+
+
+def cmd_sweep(args) -> int:
+    from twospace_jax import study
+
+    if args.seeds < 1:
+        raise ConfigError(f"--seeds: expected a positive integer, got {args.seeds}")
+    _setup_jax()
+    out = study.sweep_main(args.config, args.grid, args.overrides, args.seeds, args.out, args.overwrite,
+                           _max_batch(args.max_batch), _say(args.quiet))
+    if not args.quiet:
+        print(f"sweep -> {out}")
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from twospace_jax import plots
+
+    for path in plots.main(args.run_dir):
+        print(path)
+    return 0
+
+
+def cmd_render(args) -> int:
+    from twospace_jax import render
+
+    print(render.main(args.run_dir, args.out, args.seed, args.fps))
     return 0
 
 
@@ -112,7 +184,8 @@ def cmd_info(args) -> int:
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
-        return {"run": cmd_run, "info": cmd_info}[args.command](args)
+        commands = {"run": cmd_run, "sweep": cmd_sweep, "plot": cmd_plot, "render": cmd_render, "info": cmd_info}
+        return commands[args.command](args)
     except ConfigError as err:
         print(f"tsjax: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -90,8 +90,12 @@ def sample(key: jax.Array, state: PI2State, n_rollouts: int) -> Float[Array, "ro
     n_dofs, n_weights = state.mean.shape
     draw = lambda r: jax.random.normal(jax.random.fold_in(key, r), (n_dofs, n_weights), state.mean.dtype)  # noqa: E731
     z = jax.vmap(draw)(jnp.arange(n_rollouts))
-    chol = jnp.linalg.cholesky(state.cov + 1e-12 * jnp.eye(n_weights, dtype=state.cov.dtype))
-    return jnp.einsum("dmk,rdk->rdm", chol, z)
+    # Square root by eigendecomposition, not Cholesky: PI²-CMA's adapted covariance has rank <= R
+    # and zero eigenvalues when its floor noise_min² is 0, where Cholesky returns NaN (every
+    # roll-out would fail). For Σ = σ² I the root is σ I, as Cholesky's.
+    values, vectors = jnp.linalg.eigh(state.cov)
+    root = vectors * jnp.sqrt(jnp.clip(values, 0.0))[..., None, :]
+    return jnp.einsum("dmk,rdk->rdm", root, z)
 
 
 def probabilities(

@@ -79,6 +79,10 @@ class Run:
     def n_seeds(self) -> int:
         return self.trajectories["final"].shape[0]
 
+    def seed_id(self, index: int) -> int:
+        """The seed number of seed ``index`` (the run's seeds are config seed + 0, 1, ...)."""
+        return int(self.config.get("seed") or 0) + index
+
     @property
     def n_phases(self) -> int:
         return sum(1 for k in self.bases if k.startswith("phase") and k.endswith("_centres"))
@@ -270,7 +274,7 @@ def joints(run: Run) -> Figure:
         for s in range(1, final.shape[0]):
             ax.plot(t, final[s, :, j], color=COLOURS["final"], lw=0.8, alpha=0.45,
                     label="final, other seeds" if s == 1 else None)
-        ax.plot(t, final[0, :, j], color=COLOURS["final"], lw=2, label="final (seed 0)")
+        ax.plot(t, final[0, :, j], color=COLOURS["final"], lw=2, label=f"final (seed {run.seed_id(0)})")
         if run.via_space == "joint":
             ax.plot(tr["via_times"], tr["via_points"][:, j], ls="none", marker="D", ms=8,
                     mfc="gold", mec=COLOURS["via"], label="via-point", zorder=6)
@@ -300,8 +304,9 @@ def has_site_path(run: Run) -> bool:
     return any(k in tr and np.any(np.nan_to_num(tr[k]) != 0) for k in ("initial_site", "final_site"))
 
 
-def _forward_site(run: Run, q: np.ndarray) -> np.ndarray | None:
-    """End-effector position [3] for learned-joint values q (other joints 0), by MuJoCo FK."""
+def _forward_sites(run: Run, qs: np.ndarray) -> np.ndarray:
+    """End-effector positions [n, 3] for learned-joint values qs [n, D] (other joints 0), by MuJoCo
+    forward kinematics; [0, 3] if the robot is unknown."""
     import mujoco
 
     from twospace_jax import robot as robot_lib
@@ -311,11 +316,14 @@ def _forward_site(run: Run, q: np.ndarray) -> np.ndarray | None:
         model = mujoco.MjModel.from_xml_path(str(spec.path))
         idx = list(robot_lib.joint_indices(spec, run.joints))
     except (ValueError, KeyError):
-        return None
+        return np.zeros((0, 3))
     data = mujoco.MjData(model)
-    data.qpos[idx] = q
-    mujoco.mj_kinematics(model, data)
-    return data.site(spec.site).xpos.copy()
+    out = []
+    for q in np.atleast_2d(qs):
+        data.qpos[idx] = q
+        mujoco.mj_kinematics(model, data)
+        out.append(data.site(spec.site).xpos.copy())
+    return np.array(out).reshape(-1, 3)
 
 
 def end_effector(run: Run) -> Figure:
@@ -325,10 +333,9 @@ def end_effector(run: Run) -> Figure:
     axes = fig.subplots(1, 2)
     if run.via_space == "task":
         via, via_label = tr["via_points"], "via-point (task space)"
-    else:  # the target's end-effector position, for reference
-        via = [p for p in (_forward_site(run, q) for q in tr["via_points"]) if p is not None]
-        via, via_label = np.array(via).reshape(-1, 3), "via-point configuration (FK)"
-    goal = _forward_site(run, tr["goal"])
+    else:  # the end-effector position of the via configuration, for reference
+        via, via_label = _forward_sites(run, tr["via_points"]), "via-point configuration (FK)"
+    goal = _forward_sites(run, tr["goal"])
     final = tr["final_site"]
     # site[n] is the position after step n, i.e. at time[n + 1] (the trajectories start at time 0).
     dt = float(tr["time"][1] - tr["time"][0])
@@ -339,7 +346,8 @@ def end_effector(run: Run) -> Figure:
         for s in range(1, final.shape[0]):
             ax.plot(final[s, :, a], final[s, :, b], color=COLOURS["final"], lw=0.8, alpha=0.45,
                     label="final, other seeds" if s == 1 else None)
-        ax.plot(final[0, :, a], final[0, :, b], color=COLOURS["final"], lw=2, label="final (seed 0)")
+        ax.plot(final[0, :, a], final[0, :, b], color=COLOURS["final"], lw=2,
+                label=f"final (seed {run.seed_id(0)})")
         ax.plot(final[0, 0, a], final[0, 0, b], ls="none", marker="o", ms=8, mfc="white", mec="black",
                 label="start")
         ax.plot(final[0, -1, a], final[0, -1, b], ls="none", marker="s", ms=7, mfc=COLOURS["final"],
@@ -350,8 +358,8 @@ def end_effector(run: Run) -> Figure:
         if len(at_via):
             ax.plot(final[0, at_via, a], final[0, at_via, b], ls="none", marker="o", ms=6,
                     mfc=COLOURS["final"], mec="black", label="final at the via time", zorder=7)
-        if goal is not None:
-            ax.plot(goal[a], goal[b], ls="none", marker="*", ms=13, mfc="white", mec="black",
+        if len(goal):
+            ax.plot(goal[:, a], goal[:, b], ls="none", marker="*", ms=13, mfc="white", mec="black",
                     label="goal configuration (FK)", zorder=6)
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel(f"{'xyz'[a]} [m]")
@@ -384,7 +392,7 @@ def basis(run: Run, seed: int = 0) -> Figure:
     fig = Figure(figsize=(per_joint * len(names), 2.7 * n_phases + 0.6), dpi=DPI, layout="constrained")
     rows = np.atleast_1d(fig.subfigures(n_phases, 1))
     for p, sub in enumerate(rows):
-        b = basis_lib.Basis(*(jnp.asarray(run.bases[f"phase{p}_{k}"][seed]) for k in ("centres", "widths", "log_priors")))
+        b = basis_lib.Basis(*(jnp.asarray(run.bases[f"phase{p}_{k}"][seed]) for k in basis_lib.Basis._fields))
         gamma = np.asarray(basis_lib.activations(b, jnp.asarray(s)))  # [T, D, K]
         if p == 0:
             how = "initial basis (evenly spaced)"
@@ -407,7 +415,7 @@ def basis(run: Run, seed: int = 0) -> Figure:
             ax.set_xlabel("phase s")
             if j == 0:
                 ax.set_ylabel("activation γᵢ(s)")
-    fig.suptitle(f"normalised basis activations per phase (seed {run.metrics.seeds[seed]}, "
+    fig.suptitle(f"normalised basis activations per phase (seed {run.seed_id(seed)}, "
                  f"K = {run.bases['phase0_centres'].shape[-1]} per joint)", fontsize=12)
     return fig
 

@@ -202,7 +202,8 @@ def movement(run_dir: Path, seed: int = 0) -> Movement:
         raise ConfigError(f"seed {seed}: {run_dir} has {n_seeds} seed(s), expected 0..{n_seeds - 1}")
     if not np.all(np.isfinite(final[seed])):
         raise ConfigError(f"seed {seed}: the final movement in {run_dir} is not finite (the run diverged)")
-    title = f"{spec.name}: final movement" + (f" (seed {seed})" if n_seeds > 1 else "")
+    seed_id = int(cfg.get("seed") or 0) + seed  # the run's seeds are config seed + 0, 1, ...
+    title = f"{spec.name}: final movement" + (f" (seed {seed_id})" if n_seeds > 1 else "")
     return Movement(spec, model, joints, time, final[seed], np.asarray(via, float).reshape(len(via_times), -1),
                     task_space, title)
 
@@ -261,9 +262,11 @@ def frames(run_dir: Path, *, seed: int = 0, fps: int = 20, width: int = 480, hei
                 _add_ghost(scene, model, ghost, option)
             if mv.task_space:
                 for point in via:
-                    _add_geom(scene, mujoco.mjtGeom.mjGEOM_SPHERE, [via_radius] * 3, point, VIA_RGBA).emission = 0.6
+                    sphere = _add_geom(scene, mujoco.mjtGeom.mjGEOM_SPHERE, [via_radius] * 3, point, VIA_RGBA)
+                    sphere.emission = 0.6  # glows a little, to be seen against the arm
             for i in range(len(path) - 1):  # the path travelled so far, bright; the rest faint
-                _add_segment(scene, path[i], path[i + 1], 3.0 if i < k else 1.5, PATH_RGBA if i < k else PATH_AHEAD_RGBA)
+                done = i < k
+                _add_segment(scene, path[i], path[i + 1], 3.0 if done else 1.5, PATH_RGBA if done else PATH_AHEAD_RGBA)
             images.append(gl.draw(scene, f"{mv.title}   t = {t_frames[k]:.2f} s", legend))
     return images
 

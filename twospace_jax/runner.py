@@ -8,6 +8,7 @@ updates, so progress can be shown), checkpointing after every call.
 """
 
 import dataclasses
+import functools
 import platform
 import time
 from pathlib import Path
@@ -143,7 +144,14 @@ def batched_iteration(spec: task_lib.Spec, refit: twospace.RefitSpec | None, n_u
     def one(hyper, model, state, refit_enabled):
         return twospace.iteration(spec, refit, n_updates, hyper, model, state, refit_enabled)
 
-    return jax.jit(jax.vmap(one, in_axes=(0, None, 0, None)))
+    return jax.jit(jax.vmap(one, in_axes=(0, None, 0, None)), compiler_options=compiler_options())
+
+
+def compiler_options() -> dict:
+    """XLA options of our programs (see ``sim.mjx.compiler_options``: MJX on CPU needs one)."""
+    from twospace_jax.sim import mjx as mjx_sim
+
+    return mjx_sim.compiler_options()
 
 
 def stack(tree, n: int):
@@ -296,8 +304,8 @@ def run_many(
     timing = {"compile_time_s": compile_time, "run_time_s": run_time, "checkpoint_time_s": save_time,
               "wall_time_s": time.perf_counter() - started}
     # The imitated and the final policy of every run, scored in one batched call each.
-    final = _evaluate(spec, hyper, model, state.basis, state.pi2.mean)
-    initial = _evaluate(spec, jax.tree.map(lambda *x: jnp.stack(x), *(p.hyper for p in problems)), model,
+    final = _evaluator()(spec, hyper, model, state.basis, state.pi2.mean)
+    initial = _evaluator()(spec, jax.tree.map(lambda *x: jnp.stack(x), *(p.hyper for p in problems)), model,
                         jax.tree.map(lambda *x: jnp.stack(x), *(p.basis for p in problems)),
                         jnp.stack([p.weights for p in problems]))
     results = []
@@ -309,8 +317,14 @@ def run_many(
     return results
 
 
-# The policy scorer of the entry point, jitted once (spec static), batched over runs.
-_evaluate = jax.jit(jax.vmap(learner.evaluate_mean, in_axes=(None, 0, None, 0, 0)), static_argnums=0)
+@functools.cache
+def _evaluator():
+    """The policy scorer of the entry point, jitted once (spec static), batched over runs.
+
+    Made on first use, not at import: asking for the backend's compiler options initialises it,
+    which must wait for ``jax.distributed.initialize()`` on a cluster."""
+    batched = jax.vmap(learner.evaluate_mean, in_axes=(None, 0, None, 0, 0))
+    return jax.jit(batched, static_argnums=0, compiler_options=compiler_options())
 
 
 def _rows(metrics: dict[str, np.ndarray], runs) -> dict[str, np.ndarray]:

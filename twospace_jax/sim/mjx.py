@@ -1,8 +1,10 @@
 """MJX roll-out: the robot's PD actuators track a joint reference in MuJoCo MJX.
 
-One roll-out is written for one reference and ``vmap``-ped by the caller::
+One roll-out is written for one reference and ``vmap``-ped and jitted by the caller::
 
     batched = jax.vmap(rollout, in_axes=(None, None, 0, 0, None, None, None))
+    run = jax.jit(batched, static_argnums=6, compiler_options=compiler_options())
+    motion = run(model, q0, q_ref, qd_ref, kp, kd, n_substeps)  # fields [R, N, ...]
 
 The model is an argument (never a closure) and the PD gains are traced arrays, so neither a new
 model nor a gain sweep recompiles; only ``n_substeps`` and the shapes are static.
@@ -15,11 +17,18 @@ setpoint then runs up to one DMP step ahead and the robot leads by ~dt/2 times i
 rad), see :func:`controls`. PD gains are applied through the actuator bias, see ``_with_gains``.
 """
 
+import contextlib
+import io
+
 import jax
 import jax.numpy as jnp
 import mujoco
 from jaxtyping import Array, Float
-from mujoco import mjx
+
+# MJX prints "Failed to import warp" to stdout when the optional MuJoCo-Warp backend is missing;
+# we use the JAX implementation, and stdout must stay clean for `tsjax run --json`.
+with contextlib.redirect_stdout(io.StringIO()):
+    from mujoco import mjx
 
 from twospace_jax.sim import Motion
 

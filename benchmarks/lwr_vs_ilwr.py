@@ -1,0 +1,303 @@
+"""The paper's Table 1 and Figs. 4 and 6 on the NAO via-point task, plus two baselines.
+
+    python benchmarks/lwr_vs_ilwr.py --seeds 10 --out results/lwr_vs_ilwr [--backend kinematic|mjx]
+        [--updates 99] [--noise 20] [--noises 5,10,20,50] [--methods lwr,ilwr,...] [--quick]
+
+Methods, the same roll-out budget each (R roll-outs x U updates, R and U from the config/flags):
+
+* ``lwr``       LWR-PI² (``dmp.forcing=lwr``), the paper's baseline;
+* ``ilwr``      iLWR-PI², the paper's method;
+* ``twospace``  iLWR-PI² with two-space refits (``twospace.n_phases=3``, U/3 updates a phase);
+* ``pibb``      PI^BB (``pi2.method=pibb``, episodic);
+* ``cma``       iLWR-PI² with PI²-CMA covariance adaptation (``pi2.covariance=adapt``).
+
+Every method is ONE program (``runner.run_many``): all its seeds and all the noise levels of the
+sweep are one batch (the noise is traced). Methods differ in what is static (forcing form,
+algorithm, covariance, refit), so they are separate programs — five compilations in all.
+
+Table (a): every method at the same noise (the paper's setting; the config's ``pi2.noise``
+unless --noise). Table (b): every method at its best noise of the sweep (lowest mean final cost).
+Writes ``lwr_vs_ilwr.json`` (per method and noise: final cost per seed, mean/min/max learning
+curve), ``lwr_vs_ilwr.md`` (the tables, with the paper's values), ``learning_curves.png``
+(Fig. 4: mean cost per update, min-max band over seeds) and ``via_point.png`` (Fig. 6: joint
+trajectories of the LWR-PI² and iLWR-PI² final policies through the via-point, seed 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from report import _jsonable, environment, markdown_table, write_report  # noqa: E402
+
+from twospace_jax import runner, study  # noqa: E402
+from twospace_jax import config as config_lib  # noqa: E402
+
+CONFIG = ROOT / "configs" / "nao.yaml"
+METHODS = {  # name: (label, overrides); twospace gets its phase split from --updates
+    "lwr": ("LWR-PI²", ["dmp.forcing=lwr"]),
+    "ilwr": ("iLWR-PI²", []),
+    "twospace": ("iLWR-PI² + two-space (3 phases)", ["twospace.n_phases=3"]),
+    "pibb": ("iLWR-PI^BB", ["pi2.method=pibb"]),
+    "cma": ("iLWR-PI²-CMA", ["pi2.covariance=adapt"]),
+}
+PAPER = {  # Fu et al. 2019, Table 1 (NAO, final cost per run)
+    "lwr": [1.39e8, 1.58e8, 1.32e8, 2.00e8, 2.06e8, 1.68e8, 2.03e8, 2.40e8, 1.24e8, 1.79e8],
+    "ilwr": [2.24e7, 2.21e7, 2.88e7, 2.25e7, 1.74e7, 1.96e7, 1.87e7, 2.03e7, 2.68e7, 1.72e7],
+}
+PAPER_MEAN = {"lwr": 1.75e8, "ilwr": 2.16e7}
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--out", default="results/lwr_vs_ilwr")
+    p.add_argument("--backend", choices=("kinematic", "mjx"), default="kinematic")
+    p.add_argument("--updates", type=int, default=99, help="PI² updates per run (a multiple of 3: two-space)")
+    p.add_argument("--rollouts", type=int, default=None, help="roll-outs per update (default: the config's)")
+    p.add_argument("--noise", type=float, default=None, help="table (a)'s noise (default: the config's)")
+    p.add_argument("--noises", default="5,10,20,50", help="table (b)'s sweep (table (a)'s noise is added)")
+    p.add_argument("--methods", default=",".join(METHODS))
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--quick", action="store_true", help="2 seeds, 6 updates, noises 10,20: a smoke test")
+    args = p.parse_args(argv)
+    if args.quick:
+        args.seeds, args.updates, args.noises = min(args.seeds, 2), 6, "10,20"
+    if args.updates % 3:
+        p.error(f"--updates: expected a multiple of 3 (the two-space method has 3 phases), got {args.updates}")
+    args.methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in args.methods if m not in METHODS]
+    if unknown:
+        p.error(f"--methods: unknown {unknown}; expected some of {list(METHODS)}")
+    return args
+
+
+def method_configs(args, method: str, noises: list[float]) -> list[config_lib.Config]:
+    base = [f"sim.backend={args.backend}", f"pi2.n_updates={args.updates}", *args.overrides]
+    if args.rollouts:
+        base.append(f"pi2.n_rollouts={args.rollouts}")
+    grid = study.parse_grid("pi2.noise=" + ",".join(repr(float(n)) for n in noises))
+    _, _, cfgs = study.configs(CONFIG, [grid], base + METHODS[method][1])
+    return cfgs
+
+
+def curve_stats(cost: np.ndarray) -> dict:
+    """Mean, min and max over seeds of the cost per update ([S, U] -> [U] each)."""
+    cost = np.where(np.isfinite(cost), cost, np.nan)
+    return {"mean": np.nanmean(cost, 0).tolist(), "min": np.nanmin(cost, 0).tolist(),
+            "max": np.nanmax(cost, 0).tolist()}
+
+
+def run_method(args, method: str, noises: list[float], model, say) -> dict:
+    """One program: all noises x seeds of one method. Returns per-noise results and timings."""
+    cfgs = method_configs(args, method, noises)
+    t0 = time.perf_counter()
+    problems = [runner.prepare(c, model=model) for c in cfgs]
+    prepare_time = time.perf_counter() - t0
+    results = runner.run_many(problems, seeds=args.seeds, progress=None)
+    s = results[0].summary
+    say(f"{METHODS[method][0]:34s} {len(noises)} noise(s) x {args.seeds} seeds in one program: "
+        f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s")
+    per_noise = {}
+    for noise, result in zip(noises, results):
+        seeds = study.per_seed(result)
+        per_noise[noise] = {
+            "noise": noise,
+            "final_costs": [x["final_cost"] for x in seeds],
+            "via_error_max": float(max(np.max(x["via_error"]) for x in seeds)),
+            "n_failed": int(result.metrics["n_failed"].sum()),
+            "curve": curve_stats(np.asarray(result.metrics["cost"], float)),
+            "trajectory_seed0": result.trajectories["final"][0],
+            "trajectories": result.trajectories,
+        }
+    return {
+        "label": METHODS[method][0],
+        "method_name": s["method"],
+        "n_rollouts": results[0].summary["n_rollouts_total"] // s["n_updates"],
+        "n_updates": s["n_updates"],
+        "rollouts_per_run": s["n_rollouts_total"],
+        "n_runs": len(noises) * args.seeds,
+        "prepare_time_s": prepare_time,
+        "compile_time_s": s["compile_time_s"],
+        "run_time_s": s["run_time_s"],
+        "wall_time_s": s["wall_time_s"],
+        "per_noise": per_noise,
+    }
+
+
+def stats(values) -> dict:
+    v = np.asarray(values, float)
+    return {"mean": float(np.mean(v)), "min": float(np.min(v)), "max": float(np.max(v)),
+            "median": float(np.median(v))}
+
+
+def best_noise(entry: dict) -> float:
+    means = {n: np.mean(r["final_costs"]) for n, r in entry["per_noise"].items()}
+    return min(means, key=lambda n: means[n] if np.isfinite(means[n]) else np.inf)
+
+
+def tables(data: dict, noise: float, seeds: int) -> tuple[list[dict], list[dict], list[dict]]:
+    """(a) every method at ``noise``; (b) at its best noise; per-seed rows like Table 1."""
+    same, best = [], []
+    for key, entry in data.items():
+        for rows, n in ((same, noise), (best, best_noise(entry))):
+            r = entry["per_noise"][n]
+            st = stats(r["final_costs"])
+            rows.append({"method": entry["label"], "noise": n, "mean_final_cost": st["mean"],
+                         "min": st["min"], "max": st["max"], "median": st["median"],
+                         "via_error_max_rad": r["via_error_max"], "failed_rollouts": r["n_failed"],
+                         "paper_mean": PAPER_MEAN.get(key)})
+    per_seed = []
+    for i in range(seeds):
+        row = {"run": i + 1}
+        for key, entry in data.items():
+            row[entry["label"]] = entry["per_noise"][noise]["final_costs"][i]
+        for key in ("lwr", "ilwr"):
+            if key in data and i < len(PAPER[key]):
+                row[f"paper {METHODS[key][0]}"] = PAPER[key][i]
+        per_seed.append(row)
+    mean = {"run": "mean"}
+    for key, entry in data.items():
+        mean[entry["label"]] = float(np.mean(entry["per_noise"][noise]["final_costs"]))
+    for key in ("lwr", "ilwr"):
+        if key in data:
+            mean[f"paper {METHODS[key][0]}"] = PAPER_MEAN[key]
+    per_seed.append(mean)
+    return same, best, per_seed
+
+
+def plot_curves(data: dict, noise: float, path: pathlib.Path) -> None:
+    """Fig. 4: mean cost of the noise-free policy per update (log), min-max band over seeds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True)
+    for ax, which in zip(axes, ("same", "best")):
+        for key, entry in data.items():
+            n = noise if which == "same" else best_noise(entry)
+            c = entry["per_noise"][n]["curve"]
+            u = np.arange(1, len(c["mean"]) + 1)
+            line, = ax.plot(u, c["mean"], label=f"{entry['label']} (σ={n:g})", lw=1.6)
+            ax.fill_between(u, c["min"], c["max"], color=line.get_color(), alpha=0.15)
+        ax.set_yscale("log")
+        ax.set_xlabel("PI² update")
+        ax.set_title("(a) same noise" if which == "same" else "(b) each method at its best noise")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0].set_ylabel("cost of the mean policy (mean over seeds, band: min-max)")
+    fig.suptitle("NAO via-point task: learning curves (cf. the paper's Fig. 4)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_via_point(data: dict, noise: float, path: pathlib.Path, joints) -> None:
+    """Fig. 6: the final LWR-PI² and iLWR-PI² joint trajectories (seed 0) through the via-point."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = [k for k in ("lwr", "ilwr", "twospace") if k in data]
+    if not keys:
+        return
+    traj = data[keys[0]]["per_noise"][noise]["trajectories"]
+    t = traj["time"]
+    n_dofs = traj["demo"].shape[-1]
+    fig, axes = plt.subplots(1, n_dofs, figsize=(4.5 * n_dofs, 4))
+    for j, ax in enumerate(np.atleast_1d(axes)):
+        ax.plot(t, traj["demo"][:, j], "k--", lw=1, label="demonstration")
+        for key in keys:
+            x = data[key]["per_noise"][noise]["trajectory_seed0"]
+            ax.plot(t, x[:, j], lw=1.6, label=f"{data[key]['label']} (final)")
+        for v, tv in zip(np.atleast_2d(traj["via_points"]), np.atleast_1d(traj["via_times"])):
+            ax.plot([tv], [v[j]], "r*", ms=12, label="via-point" if j == 0 else None)
+        ax.plot([t[-1]], [traj["goal"][j]], "ko", ms=6, mfc="none", label="goal" if j == 0 else None)
+        ax.set_title(joints[j])
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("angle [rad]")
+        ax.grid(alpha=0.3)
+    np.atleast_1d(axes)[0].legend(fontsize=8)
+    fig.suptitle(f"Final policies through the via-point, seed 0, σ={noise:g} (cf. the paper's Fig. 6)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    out = pathlib.Path(args.out)
+    say = lambda msg: print(msg, flush=True)  # noqa: E731
+    base = config_lib.load_config(CONFIG, [f"sim.backend={args.backend}", *args.overrides])
+    noise = float(args.noise if args.noise is not None else base.pi2.noise)
+    noises = sorted({float(n) for n in args.noises.split(",")} | {noise})
+    say(f"NAO via-point task ({args.backend}): {len(args.methods)} methods x {len(noises)} noises "
+        f"{noises} x {args.seeds} seeds, {args.updates} updates; table (a) at σ={noise:g}")
+
+    started = time.perf_counter()
+    # One MJX model for every program (put_model is slow); None for the kinematic task.
+    model = runner.prepare(method_configs(args, "ilwr", [noise])[0]).model
+    data = {m: run_method(args, m, noises, model, say) for m in args.methods}
+    total = time.perf_counter() - started
+
+    same, best, per_seed = tables(data, noise, args.seeds)
+    timing = [{"method": e["label"], "runs_in_program": e["n_runs"], "rollouts_per_run": e["rollouts_per_run"],
+               "compile_s": e["compile_time_s"], "run_s": e["run_time_s"], "prepare_s": e["prepare_time_s"],
+               "wall_s": e["wall_time_s"]} for e in data.values()]
+    methods_json = {key: {
+        "label": e["label"], "method": e["method_name"], "n_rollouts": e["n_rollouts"], "n_updates": e["n_updates"],
+        "compile_time_s": e["compile_time_s"], "run_time_s": e["run_time_s"],
+        "same_noise": {"noise": noise, "final_costs": e["per_noise"][noise]["final_costs"],
+                       "mean_curve": e["per_noise"][noise]["curve"]["mean"]},
+        "best_noise": {"noise": best_noise(e), "final_costs": e["per_noise"][best_noise(e)]["final_costs"],
+                       "mean_curve": e["per_noise"][best_noise(e)]["curve"]["mean"]},
+        "sweep": {str(n): {"final_costs": r["final_costs"], "curve": r["curve"], "via_error_max": r["via_error_max"],
+                           "n_failed": r["n_failed"]} for n, r in e["per_noise"].items()},
+    } for key, e in data.items()}
+    meta = {"config": "configs/nao.yaml", "backend": args.backend, "seeds": args.seeds, "updates": args.updates,
+            "noise_same": noise, "noises": noises, "overrides": args.overrides, "programs": len(data),
+            "total_wall_s": total, "device": runner.device_name()}
+    json_path, md_path = write_report(out, "lwr_vs_ilwr", same, meta)
+    payload = json.loads(json_path.read_text())
+    payload.update(methods=_jsonable(methods_json), table_best_noise=_jsonable(best), timing=_jsonable(timing))
+    json_path.write_text(json.dumps(payload, indent=2) + "\n")
+
+    env = environment()
+    versions = ", ".join(f"{k} {v}" for k, v in env["versions"].items() if v)
+    md = [
+        "# LWR-PI² vs iLWR-PI² on the NAO via-point task (the paper's Table 1)", "",
+        f"- device: {env.get('device_kind', '?')} ({env.get('backend', '?')}), {env.get('device_count', '?')} "
+        f"device(s); CPUs: {env['cpu_count']} ({env.get('cpu_model', '?')}); {versions}",
+        f"- task: configs/nao.yaml, backend {args.backend}, {args.seeds} seeds, {args.updates} updates x "
+        f"{data[args.methods[0]]['n_rollouts']} roll-outs (the same budget for every method), overrides {args.overrides}",
+        f"- programs: one per method ({len(data)}; their static specs differ), each batching all "
+        f"{len(noises)} noise levels x {args.seeds} seeds; total wall {total:.1f} s",
+        "- paper (Fu et al. 2019, Table 1): mean final cost 1.75e8 (LWR-PI²) vs 2.16e7 (iLWR-PI²); "
+        "its updates, roll-outs and noise are not given, and its acceleration weight is illegible "
+        "(ours: 1e3), so compare ratios, not absolute values", "",
+        f"## (a) every method at the same noise σ = {noise:g}", "", markdown_table(same),
+        f"## Per seed at σ = {noise:g} (the paper's runs beside ours for reference)", "", markdown_table(per_seed),
+        f"## (b) every method at its best noise of {noises}", "", markdown_table(best),
+        "## Timing (compile and run of each method's one program)", "", markdown_table(timing),
+    ]
+    md_path.write_text("\n".join(md))
+    plot_curves(data, noise, out / "learning_curves.png")
+    plot_via_point(data, noise, out / "via_point.png", base.task.joints)
+    say("\n".join(md[-14:]) if args.quick else "\n".join(md))
+    say(f"-> {json_path}, {md_path}, {out / 'learning_curves.png'}, {out / 'via_point.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
