@@ -79,7 +79,23 @@ def _setup_jax() -> None:
 
 
 def _say(quiet: bool):
-    return (lambda msg: None) if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    """Progress on stderr: on a terminal the progress bar redraws in place, elsewhere one line each."""
+    if quiet:
+        return lambda msg: None
+    redraw = sys.stderr.isatty()
+    state = {"open": False}
+
+    def say(msg: str) -> None:
+        if redraw and msg.startswith("["):
+            print("\r" + msg, end="", file=sys.stderr, flush=True)
+            state["open"] = True
+            return
+        if state["open"]:
+            print(file=sys.stderr)
+            state["open"] = False
+        print(msg, file=sys.stderr, flush=True)
+
+    return say
 
 
 def _max_batch(value):

@@ -334,7 +334,9 @@ def _rows(metrics: dict[str, np.ndarray], runs) -> dict[str, np.ndarray]:
 
 def _progress_line(cfg, schedule, call, metrics, rows, info) -> str:
     last = rows.stop - 1
-    line = (f"phase {schedule.phase_of_call[call] + 1}/{cfg.twospace.n_phases}  "
+    total = schedule.n_calls * schedule.length
+    done = round(20 * rows.stop / total)
+    line = (f"[{'#' * done}{'.' * (20 - done)}] phase {schedule.phase_of_call[call] + 1}/{cfg.twospace.n_phases}  "
             f"update {rows.stop}/{schedule.n_calls * schedule.length}  "
             f"cost {np.nanmean(metrics['cost'][:, last]):.4g}  best {np.nanmin(metrics['best_cost'][:, last]):.4g}  "
             f"sigma {np.nanmean(metrics['sigma'][:, last]):.3g}")
