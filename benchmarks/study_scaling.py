@@ -65,13 +65,13 @@ def parse_args(argv=None):
     gpu = jax.default_backend() != "cpu"
     if args.backend == "auto":
         args.backend = "mjx" if gpu else "kinematic"
-    if args.settings is None:
-        args.settings = "1,10,100" if gpu else "1,4,16,64"
     if args.seeds is None:
         args.seeds = 10 if gpu else 1
     if args.quick:
-        args.settings, args.updates = "1,4", 10
-        args.sequential_max, args.numpy_max = 1, 1
+        args.settings = "1,4" if args.settings is None else args.settings
+        args.updates, args.sequential_max, args.numpy_max = 10, 1, 1
+    if args.settings is None:
+        args.settings = "1,10,100" if gpu else "1,4,16,64"
     args.settings = [int(s) for s in args.settings.split(",")]
     return args
 
@@ -210,7 +210,7 @@ def numpy_mujoco_learn(rng, problem, tracker, n_updates, n_rollouts, noise, deca
 
 
 def numpy_baseline(args, cfgs, n_measure: int) -> dict:
-    times = []
+    times, finals = [], []
     tracker = None
     for i, cfg in enumerate(cfgs[:n_measure]):
         problem = runner.prepare(cfg, model=None)  # the NumPy loop needs no MJX model
@@ -219,13 +219,15 @@ def numpy_baseline(args, cfgs, n_measure: int) -> dict:
         t0 = time.perf_counter()
         if args.backend == "kinematic":
             feats, task = _numpy_task(problem)
-            reference.learn(rng, np.asarray(problem.weights, float), feats, task, n_updates=args.updates,
+            _, history = reference.learn(rng, np.asarray(problem.weights, float), feats, task, n_updates=args.updates,
                             n_rollouts=p.n_rollouts, noise=p.noise, decay=p.decay, dt=cfg.dmp.dt, h=p.temperature)
         else:
             tracker = tracker or MujocoTracker(cfg, problem.spec, p.n_rollouts + 1)
-            numpy_mujoco_learn(rng, problem, tracker, args.updates, p.n_rollouts, p.noise, p.decay, p.temperature)
+            _, history = numpy_mujoco_learn(rng, problem, tracker, args.updates, p.n_rollouts, p.noise, p.decay, p.temperature)
         times.append(time.perf_counter() - t0)
-    return {"per_run_s": float(np.mean(times)), "measured": len(times)}
+        finals.append(float(history[-1]))
+    # The cost of the mean before the last update: a sanity check that it learns the same task.
+    return {"per_run_s": float(np.mean(times)), "measured": len(times), "last_cost_mean": float(np.mean(finals))}
 
 
 # --------------------------------------------------------------------------------------------

@@ -192,6 +192,12 @@ def test_existing_output_directory_is_refused_unless_overwrite(tmp_path, capsys)
     assert code == 0 and (out / "summary.json").exists() and not (out / "keep.txt").exists()
 
 
+def test_unwritable_output_directory_is_refused(capsys):
+    code, _, stderr = run_cli(capsys, "run", NAO, *FAST, "--out", "/proc/tsjax-forbidden/run")
+    assert code == 2 and "is not writable" in stderr
+    assert len(stderr.strip().splitlines()) == 1
+
+
 def test_unknown_command_and_missing_argument_exit_2(capsys):
     with pytest.raises(SystemExit) as err:
         cli.main(["fly"])

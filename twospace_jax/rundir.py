@@ -9,6 +9,7 @@ import json
 import math
 import os
 import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -29,11 +30,13 @@ def check_writable(out: Path, overwrite: bool) -> None:
         raise ConfigError(f"--out {out}: exists and is not a directory")
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise ConfigError(f"--out {out}: directory exists and is not empty (pass --overwrite to replace it)")
-    parent = out.resolve().parent
-    while not parent.exists():
-        parent = parent.parent
-    if not os.access(parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
-        raise ConfigError(f"--out {out}: {parent} is not writable")
+    target = out.resolve() if out.exists() else out.resolve().parent
+    while not target.exists():
+        target = target.parent
+    try:  # a real probe: permission bits say nothing to root or on read-only file systems
+        tempfile.TemporaryDirectory(dir=target).cleanup()
+    except OSError as err:
+        raise ConfigError(f"--out {out}: {target} is not writable ({err.strerror})") from None
 
 
 def create(out: Path, cfg, overwrite: bool = False) -> Path:
