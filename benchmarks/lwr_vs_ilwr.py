@@ -1,7 +1,7 @@
 """The paper's Table 1 and Figs. 4 and 6 on the NAO via-point task, plus two baselines.
 
     python benchmarks/lwr_vs_ilwr.py --seeds 10 --out results/lwr_vs_ilwr [--backend kinematic|mjx]
-        [--updates 99] [--noise 20] [--noises 5,10,20,50] [--methods lwr,ilwr,...] [--quick]
+        [--updates 99] [--noise 20] [--noises 5,10,20,50,100] [--methods lwr,ilwr,...] [--quick]
 
 Methods, the same roll-out budget each (R roll-outs x U updates, R and U from the config/flags):
 
@@ -65,7 +65,7 @@ def parse_args(argv=None):
     p.add_argument("--updates", type=int, default=99, help="PI² updates per run (a multiple of 3: two-space)")
     p.add_argument("--rollouts", type=int, default=None, help="roll-outs per update (default: the config's)")
     p.add_argument("--noise", type=float, default=None, help="table (a)'s noise (default: the config's)")
-    p.add_argument("--noises", default="5,10,20,50", help="table (b)'s sweep (table (a)'s noise is added)")
+    p.add_argument("--noises", default="5,10,20,50,100", help="table (b)'s sweep (table (a)'s noise is added)")
     p.add_argument("--methods", default=",".join(METHODS))
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--quick", action="store_true", help="2 seeds, 6 updates, noises 10,20: a smoke test")
@@ -175,6 +175,18 @@ def tables(data: dict, noise: float, seeds: int) -> tuple[list[dict], list[dict]
     return same, best, per_seed
 
 
+def ratio_lines(data: dict, noise: float) -> list[str]:
+    """Mean final cost LWR-PI² / iLWR-PI², ours (same and best noise) against the paper's."""
+    if "lwr" not in data or "ilwr" not in data:
+        return []
+    mean = lambda key, n: float(np.mean(data[key]["per_noise"][n]["final_costs"]))  # noqa: E731
+    same = mean("lwr", noise) / mean("ilwr", noise)
+    best = mean("lwr", best_noise(data["lwr"])) / mean("ilwr", best_noise(data["ilwr"]))
+    return [f"- mean final cost LWR-PI² / iLWR-PI²: paper {PAPER_MEAN['lwr'] / PAPER_MEAN['ilwr']:.1f}x; "
+            f"ours {same:.3g}x at the same σ = {noise:g}, {best:.3g}x with each at its best noise "
+            f"(LWR σ = {best_noise(data['lwr']):g}, iLWR σ = {best_noise(data['ilwr']):g})", ""]
+
+
 def plot_curves(data: dict, noise: float, path: pathlib.Path) -> None:
     """Fig. 4: mean cost of the noise-free policy per update (log), min-max band over seeds."""
     import matplotlib
@@ -228,9 +240,10 @@ def plot_via_point(data: dict, noise: float, path: pathlib.Path, joints) -> None
         ax.set_xlabel("time [s]")
         ax.set_ylabel("angle [rad]")
         ax.grid(alpha=0.3)
-    np.atleast_1d(axes)[0].legend(fontsize=8)
+    handles, labels = np.atleast_1d(axes)[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=9, frameon=False)
     fig.suptitle(f"Final policies through the via-point, seed 0, σ={noise:g} (cf. the paper's Fig. 6)")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
@@ -286,6 +299,7 @@ def main(argv=None) -> int:
         "- paper (Fu et al. 2019, Table 1): mean final cost 1.75e8 (LWR-PI²) vs 2.16e7 (iLWR-PI²); "
         "its updates, roll-outs and noise are not given, and its acceleration weight is illegible "
         "(ours: 1e3), so compare ratios, not absolute values", "",
+        *ratio_lines(data, noise),
         f"## (a) every method at the same noise σ = {noise:g}", "", markdown_table(same),
         f"## Per seed at σ = {noise:g} (the paper's runs beside ours for reference)", "", markdown_table(per_seed),
         f"## (b) every method at its best noise of {noises}", "", markdown_table(best),

@@ -368,8 +368,20 @@ def plot(study: Study, path: Path) -> Path:
         hi = np.array([r["final_cost_max"] for r in study.rows], float)
         ax.fill_between(x, np.where(np.isfinite(lo), lo, np.nan), np.where(np.isfinite(hi), hi, np.nan),
                         alpha=0.2, label="min-max over seeds")
-        if np.nanmin(table) > 0:
+        finite = np.isfinite(table)
+        if finite.any() and np.nanmin(table) > 0:
             ax.set_yscale("log")
+        for xi, value in zip(x, table):
+            if np.isfinite(value):
+                ax.annotate(f"{value:.3g}", (xi, value), textcoords="offset points", xytext=(0, 6),
+                            ha="center", fontsize=8)
+            else:
+                ax.axvline(xi, color="red", ls=":", lw=1)
+                ax.annotate("failed", (xi, 0.02), xycoords=("data", "axes fraction"), ha="center",
+                            color="red", fontsize=8)
+        if finite.any():
+            i = int(np.nanargmin(table))
+            ax.plot([x[i]], [table[i]], "r*", ms=12, label="best")
         ax.set_xticks(x, labels[0])
         ax.set_xlabel(shown[0].key)
         ax.set_ylabel("final cost")
