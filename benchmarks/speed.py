@@ -56,11 +56,16 @@ def measure(name: str, overrides: list[str], repeats: int) -> dict:
         "ms_per_update": 1e3 * phase_s / per_phase,
     }
     if problem.refit is not None:
-        refit = jax.jit(jax.vmap(lambda h, s: twospace.refit(problem.spec, problem.refit, h, problem.model, s),
-                                 in_axes=(0, 0)))
-        compiled_refit = refit.lower(hyper, state).compile()
-        refit_s = _timed_call(compiled_refit, (hyper, state), repeats)
-        row.update(refit_ms=1e3 * refit_s, refit_share=refit_s / phase_s)
+        # The refit's share of a phase: the same phase without the refit, on the same state.
+        plain = runner.batched_iteration(problem.spec, None, per_phase).lower(*args).compile()
+        plain_s = _timed_call(plain, args, repeats)
+        # And the refit alone, on the elites a phase really collected.
+        trained, _ = plain(*args)
+        refit = jax.jit(jax.vmap(lambda h, s: twospace.refit(problem.spec, problem.refit, h, problem.model, s)))
+        compiled_refit = refit.lower(hyper, trained).compile()
+        refit_s = _timed_call(compiled_refit, (hyper, trained), repeats)
+        row.update(phase_without_refit_s=plain_s, refit_alone_ms=1e3 * refit_s,
+                   refit_share=max(phase_s - plain_s, 0.0) / phase_s)
     return row
 
 

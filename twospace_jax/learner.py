@@ -96,7 +96,9 @@ def pi2_step(spec: task_lib.Spec, hyper: task_lib.Hyper, model: Any, state: RunS
         temperature=hyper.temperature, noise_schedule=task_lib.noise_schedule(spec, hyper),
         optimizer=optimizer(hyper), valid=valid, method=spec.method,
         projection=spec.projection, covariance=spec.covariance,
-        cov_bounds=(hyper.noise_min**2, hyper.noise**2),
+        # PI²-CMA's eigenvalues stay within [max(σ_min, σ0/10)², σ0²]: with no floor the
+        # covariance collapses after a few updates and the search stalls (measured: 3e8 vs 1e6).
+        cov_bounds=(jnp.maximum(hyper.noise_min, 0.1 * hyper.noise) ** 2, hyper.noise**2),
     )
     totals = jnp.sum(step_costs, axis=-1)
     totals = jnp.where(jnp.concatenate([jnp.ones((1,), bool), valid]), totals, jnp.inf)
