@@ -9,8 +9,8 @@ Methods, the same roll-out budget each (R roll-outs x U updates, R and U from th
 * ``ilwr``      iLWR-PI², the paper's method;
 * ``twospace``  iLWR-PI² with two-space refits (``twospace.n_phases=3``, U/3 updates a phase);
 * ``pibb``      PI^BB (``pi2.method=pibb``, episodic);
-* ``cma``       iLWR-PI² with PI²-CMA covariance adaptation (``pi2.covariance=adapt``), its
-                eigenvalues floored at (σ0/10)² (``pi2.noise_min``; see CMA_FLOOR).
+* ``cma``       iLWR-PI² with PI²-CMA covariance adaptation (``pi2.covariance=adapt``; the library
+                floors its eigenvalues at (σ0/10)²).
 
 Every method is ONE program (``runner.run_many``): all its seeds and all the noise levels of the
 sweep are one batch (the noise is traced). Methods differ in what is static (forcing form,
@@ -49,12 +49,8 @@ METHODS = {  # name: (label, overrides); twospace gets its phase split from --up
     "ilwr": ("iLWR-PI²", []),
     "twospace": ("iLWR-PI² + two-space (3 phases)", ["twospace.n_phases=3"]),
     "pibb": ("iLWR-PI^BB", ["pi2.method=pibb"]),
-    "cma": ("iLWR-PI²-CMA (σ_min = σ0/10)", ["pi2.covariance=adapt"]),
+    "cma": ("iLWR-PI²-CMA", ["pi2.covariance=adapt"]),
 }
-# PI²-CMA's eigenvalue floor is pi2.noise_min²: at the default 0 the adapted covariance collapses
-# to rank <= R within a few updates and learning stalls (measured: mean final cost 3e8 vs 1e6), so
-# the baseline gets the usual relative floor, σ_min = σ0 / 10 (traced: still one program).
-CMA_FLOOR = 0.1
 PAPER = {  # Fu et al. 2019, Table 1 (NAO, final cost per run)
     "lwr": [1.39e8, 1.58e8, 1.32e8, 2.00e8, 2.06e8, 1.68e8, 2.03e8, 2.40e8, 1.24e8, 1.79e8],
     "ilwr": [2.24e7, 2.21e7, 2.88e7, 2.25e7, 1.74e7, 1.96e7, 1.87e7, 2.03e7, 2.68e7, 1.72e7],
@@ -92,10 +88,7 @@ def method_configs(args, method: str, noises: list[float]) -> list[config_lib.Co
         base.append(f"pi2.n_rollouts={args.rollouts}")
     cfgs = []
     for n in noises:
-        extra = [f"pi2.noise={float(n)!r}"]
-        if method == "cma" and not any(o.startswith("pi2.noise_min=") for o in args.overrides):
-            extra.append(f"pi2.noise_min={CMA_FLOOR * float(n)!r}")
-        cfgs.append(config_lib.load_config(CONFIG, base + METHODS[method][1] + extra))
+        cfgs.append(config_lib.load_config(CONFIG, base + METHODS[method][1] + [f"pi2.noise={float(n)!r}"]))
     return cfgs
 
 
