@@ -355,14 +355,20 @@ def to_dict(cfg: Config) -> dict:
 # Files and overrides.
 
 
-def parse_override(text: str) -> tuple[list[str], Any]:
-    """``a.b=value`` -> (["a", "b"], value), the value parsed as a YAML scalar or list."""
+def split_assignment(text: str, flag: str, form: str, example: str) -> tuple[str, str]:
+    """``a.b=...`` -> ("a.b", the text after '='); ConfigError naming ``flag`` if malformed."""
     if "=" not in text:
-        raise ConfigError(f"--set {text!r}: expected KEY=VALUE, e.g. pi2.noise=0.2")
-    key, _, raw_value = text.partition("=")
+        raise ConfigError(f"{flag} {text!r}: expected {form}, e.g. {example}")
+    key, _, raw = text.partition("=")
     key = key.strip()
     if not key or any(not part for part in key.split(".")):
-        raise ConfigError(f"--set {text!r}: expected a dotted key before '=', e.g. pi2.noise=0.2")
+        raise ConfigError(f"{flag} {text!r}: expected a dotted key before '=', e.g. {example}")
+    return key, raw
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """``a.b=value`` -> (["a", "b"], value), the value parsed as a YAML scalar or list."""
+    key, raw_value = split_assignment(text, "--set", "KEY=VALUE", "pi2.noise=0.2")
     try:
         value = yaml.safe_load(raw_value) if raw_value.strip() else None
     except yaml.YAMLError as err:

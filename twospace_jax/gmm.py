@@ -429,7 +429,7 @@ def fit(
     """``fit_with_info`` without the diagnostics: the ``GMM(weights, means, covariances)`` pytree.
 
     x: ``[P, d]``; weights: ``[P]`` (>= 0, need not sum to 1) or None. ``n_components`` and
-    ``n_iter`` are static (``jax.jit(fit, static_argnums=(2, 3))``).
+    ``n_iter`` are static (``jit(fit, static_argnums=(2, 3))``).
     """
     return fit_with_info(key, x, n_components, n_iter, weights, cov_floor=cov_floor)[0]
 

@@ -28,6 +28,7 @@ from twospace_jax import robot as robot_lib
 from twospace_jax import task as task_lib
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
+from twospace_jax.sim import mjx as mjx_sim
 
 
 BASIS_FIELDS = basis_lib.Basis._fields
@@ -108,8 +109,6 @@ def make_model(cfg: Config, spec: task_lib.Spec):
     """The MJX model when the problem needs one (MJX backend or task-space via-points)."""
     if spec.backend == "kinematic" and not spec.task_space:
         return None
-    from twospace_jax.sim import mjx as mjx_sim
-
     robot = robot_lib.spec(cfg.robot)
     mj_model = robot_lib.mj_model(
         robot,
@@ -149,8 +148,6 @@ def batched_iteration(spec: task_lib.Spec, refit: twospace.RefitSpec | None, n_u
 
 def compiler_options() -> dict:
     """XLA options of our programs (see ``sim.mjx.compiler_options``: MJX on CPU needs one)."""
-    from twospace_jax.sim import mjx as mjx_sim
-
     return mjx_sim.compiler_options()
 
 

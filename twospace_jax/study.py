@@ -110,12 +110,7 @@ def _split(text: str) -> list[str]:
 
 def parse_grid(text: str) -> Grid:
     """``KEY=v1,v2,...`` -> Grid; a malformed grid raises ConfigError naming it."""
-    if "=" not in text:
-        raise ConfigError(f"--grid {text!r}: expected KEY=v1,v2,..., e.g. pi2.noise=5,10,20")
-    key, _, raw = text.partition("=")
-    key = key.strip()
-    if not key or any(not part for part in key.split(".")):
-        raise ConfigError(f"--grid {text!r}: expected a dotted key before '=', e.g. pi2.noise=5,10,20")
+    key, raw = config_lib.split_assignment(text, "--grid", "KEY=v1,v2,...", "pi2.noise=5,10,20")
     if not raw.strip():
         raise ConfigError(f"--grid {key}: expected at least one value after '=', e.g. {key}=5,10,20")
     texts = _split(raw)

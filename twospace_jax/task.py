@@ -21,6 +21,7 @@ from twospace_jax import pi2 as pi2_lib
 from twospace_jax import robot as robot_lib
 from twospace_jax.config import Config
 from twospace_jax.sim import Motion
+from twospace_jax.sim import mjx as mjx_sim
 
 
 @dataclass(frozen=True)
@@ -144,8 +145,6 @@ def simulate(spec: Spec, hyper: Hyper, model: Any, trajectory: dmp_lib.Trajector
         site = _sites(spec, model, trajectory.x) if spec.task_space else jnp.zeros(trajectory.x.shape[:1] + (3,))
         return Motion(trajectory.x, trajectory.xd, trajectory.xdd, site)
     if spec.backend == "mjx":
-        from twospace_jax.sim import mjx as mjx_sim
-
         lo, hi = (jnp.asarray(r, trajectory.x.dtype) for r in zip(*spec.ranges))
         q_ref = _full(spec, jnp.clip(trajectory.x, lo, hi))
         qd_ref = _full(spec, trajectory.xd, fill=0.0)
@@ -163,8 +162,6 @@ def _full(spec: Spec, learned, fill: float = 0.0):
 
 
 def _sites(spec: Spec, model, q):
-    from twospace_jax.sim import mjx as mjx_sim
-
     return mjx_sim.site_positions(model, _full(spec, q))
 
 

@@ -3,7 +3,7 @@
 One roll-out is written for one reference and ``vmap``-ped and jitted by the caller::
 
     batched = jax.vmap(rollout, in_axes=(None, None, 0, 0, None, None, None))
-    run = jax.jit(batched, static_argnums=6, compiler_options=compiler_options())
+    run = jit(batched, static_argnums=6, compiler_options=compiler_options())
     motion = run(model, q0, q_ref, qd_ref, kp, kd, n_substeps)  # fields [R, N, ...]
 
 The model is an argument (never a closure) and the PD gains are traced arrays, so neither a new
@@ -39,7 +39,7 @@ def compiler_options() -> dict[str, bool]:
     On CPU, XLA's new fusion emitters duplicate MJX's long chains of tiny quaternion ops into huge
     fused kernels: measured here (jax 0.10.2, 2 cores), batched ``mjx.kinematics`` ran 120x and a
     whole batched roll-out 35x slower than with the classic emitters, and compiled slower too.
-    ``jax.jit(f, compiler_options=compiler_options())`` (or the environment variable
+    ``jit(f, compiler_options=compiler_options())`` (or the environment variable
     ``XLA_FLAGS=--xla_cpu_use_fusion_emitters=false``) turns them off. Other backends: no options.
     """
     if jax.default_backend() == "cpu":
