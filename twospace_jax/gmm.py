@@ -298,7 +298,10 @@ def _m_step(
 
     # Rounding can still make a near-singular covariance indefinite: fall back to its diagonal,
     # which is positive definite because every diagonal entry is at least the floor.
-    chol_ok = jnp.all(jnp.isfinite(jnp.linalg.cholesky(cov)), axis=(-2, -1))
+    if dim == 2:  # closed form: a 2x2 symmetric matrix is positive definite iff a > 0 and det > 0
+        chol_ok = (cov[:, 0, 0] > 0) & (cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] ** 2 > 0)
+    else:
+        chol_ok = jnp.all(jnp.isfinite(jnp.linalg.cholesky(cov)), axis=(-2, -1))
     diagonal = jnp.diagonal(cov, axis1=-2, axis2=-1)[:, :, None] * eye
     cov = jnp.where(chol_ok[:, None, None], cov, diagonal)
     return GMM(weights, means, cov), empty
