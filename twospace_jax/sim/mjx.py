@@ -30,6 +30,7 @@ from jaxtyping import Array, Float
 with contextlib.redirect_stdout(io.StringIO()):
     from mujoco import mjx
 
+from twospace_jax import robot as robot_lib
 from twospace_jax.sim import Motion
 
 
@@ -93,7 +94,7 @@ def controls(
     ahead of the robot, which leads by about dt/2 times the joint speed.
     """
     q_ref = jnp.asarray(q_ref)
-    u = kp * q_ref + kd * jnp.asarray(qd_ref, q_ref.dtype)  # [N, J]
+    u = robot_lib.pd_control(kp, kd, q_ref, jnp.asarray(qd_ref, q_ref.dtype))  # [N, J]
     if not interpolate:
         return jnp.broadcast_to(u[:, None], (u.shape[0], n_substeps, u.shape[1]))
     u_prev = jnp.concatenate([(kp * jnp.asarray(q0, q_ref.dtype))[None], u[:-1]], axis=0)
