@@ -18,21 +18,12 @@ import jax
 import jax.numpy as jnp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from report import write_report  # noqa: E402
+from report import best_time, write_report  # noqa: E402
 
 from twospace_jax import config as config_lib  # noqa: E402
 from twospace_jax import runner, twospace  # noqa: E402
 
 NAO = Path(__file__).resolve().parents[1] / "configs" / "nao.yaml"
-
-
-def _timed_call(compiled, args, repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(*args))
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def measure(name: str, overrides: list[str], repeats: int) -> dict:
@@ -45,7 +36,7 @@ def measure(name: str, overrides: list[str], repeats: int) -> dict:
     t0 = time.perf_counter()
     compiled = runner.batched_iteration(problem.spec, problem.refit, per_phase).lower(*args).compile()
     compile_s = time.perf_counter() - t0
-    phase_s = _timed_call(compiled, args, repeats)
+    phase_s = best_time(lambda: compiled(*args), repeats)
     row = {
         "case": name,
         "backend": cfg.sim.backend,
@@ -58,12 +49,12 @@ def measure(name: str, overrides: list[str], repeats: int) -> dict:
     if problem.refit is not None:
         # The refit's share of a phase: the same phase without the refit, on the same state.
         plain = runner.batched_iteration(problem.spec, None, per_phase).lower(*args).compile()
-        plain_s = _timed_call(plain, args, repeats)
+        plain_s = best_time(lambda: plain(*args), repeats)
         # And the refit alone, on the elites a phase really collected.
         trained, _ = plain(*args)
         refit = jax.jit(jax.vmap(lambda h, s: twospace.refit(problem.spec, problem.refit, h, problem.model, s)))
         compiled_refit = refit.lower(hyper, trained).compile()
-        refit_s = _timed_call(compiled_refit, (hyper, trained), repeats)
+        refit_s = best_time(lambda: compiled_refit(hyper, trained), repeats)
         row.update(phase_without_refit_s=plain_s, refit_alone_ms=1e3 * refit_s,
                    refit_share=max(phase_s - plain_s, 0.0) / phase_s)
     return row

@@ -38,7 +38,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from report import write_report  # noqa: E402
+from report import best_time, write_report  # noqa: E402
 
 from twospace_jax import robot  # noqa: E402
 from twospace_jax.sim import mjx as sim_mjx  # noqa: E402
@@ -78,16 +78,6 @@ def references(key, spec, q0, q1, batch, n_steps, dt, sigma=0.05, n_bumps=10):
     q_ref = jnp.clip(q_ref, spec.lower(), spec.upper())
     qd_ref = jnp.gradient(q_ref, dt, axis=1)
     return q_ref, qd_ref
-
-
-def best_time(fn, repeats):
-    """Best wall time of ``repeats`` calls of ``fn`` (each blocks until its result is ready)."""
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(fn())
-        best = min(best, time.perf_counter() - start)
-    return best
 
 
 def compile_timed(jitted, *args):
