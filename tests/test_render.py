@@ -30,7 +30,7 @@ def gl(run_dir):
     try:
         render.Offscreen(model, 32, 32).close()
     except ConfigError as err:
-        pytest.skip(str(err))
+        pytest.skip(f"no offscreen OpenGL backend on this machine (rendering cannot be tested): {err}")
 
 
 def gif_frames(path: Path) -> list[np.ndarray]:

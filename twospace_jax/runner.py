@@ -283,7 +283,7 @@ def run_many(
             if schedule.refit_after[call]:
                 metrics["refit_accepted"][runs, rows.stop - 1] = np.asarray(info.accepted)[: runs.size]
                 metrics["refit_cost"][runs, rows.stop - 1] = np.asarray(info.cost_after)[: runs.size]
-            say(_progress_line(cfg, schedule, call, _rows(metrics, runs), rows, info))
+            say(_progress_line(cfg, schedule, call, metrics, runs, rows, info))
             # Two-space runs save after every phase; plain PI² (one phase, many small calls) at most
             # every checkpoint_every seconds, and at its end.
             due = (first.refit is not None or call + 1 == schedule.n_calls
@@ -329,18 +329,20 @@ def _rows(metrics: dict[str, np.ndarray], runs) -> dict[str, np.ndarray]:
     return {k: v[runs] for k, v in metrics.items()}
 
 
-def _progress_line(cfg, schedule, call, metrics, rows, info) -> str:
+def _progress_line(cfg, schedule, call, metrics, runs, rows, info) -> str:
+    """One status line for the runs of the current chunk after a compiled call."""
     last = rows.stop - 1
     total = schedule.n_calls * schedule.length
     done = round(20 * rows.stop / total)
+    at = lambda name: metrics[name][runs, last]  # noqa: E731
     line = (f"[{'#' * done}{'.' * (20 - done)}] phase {schedule.phase_of_call[call] + 1}/{cfg.twospace.n_phases}  "
-            f"update {rows.stop}/{schedule.n_calls * schedule.length}  "
-            f"cost {np.nanmean(metrics['cost'][:, last]):.4g}  best {np.nanmin(metrics['best_cost'][:, last]):.4g}  "
-            f"sigma {np.nanmean(metrics['sigma'][:, last]):.3g}")
+            f"update {rows.stop}/{total}  cost {np.nanmean(at('cost')):.4g}  best {np.nanmin(at('best_cost')):.4g}  "
+            f"sigma {np.nanmean(at('sigma')):.3g}")
     if info is not None and schedule.refit_after[call]:
-        line += f"  refit accepted {int(np.sum(metrics['refit_accepted'][:, last]))}/{metrics['cost'].shape[0]}"
-    if np.any(metrics["n_failed"][:, rows]):
-        line += f"  failed roll-outs {int(metrics['n_failed'][:, rows].sum())}"
+        line += f"  refit accepted {int(np.sum(at('refit_accepted')))}/{runs.size}"
+    failed = int(metrics["n_failed"][runs, rows].sum())
+    if failed:
+        line += f"  failed roll-outs {failed}"
     return line
 
 
