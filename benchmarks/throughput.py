@@ -223,6 +223,7 @@ def main(argv=None) -> int:
         )
     )
 
+    name = args.name or f"throughput_{args.robot}"
     rows = []
     for batch in batches:
         key = jax.random.key(batch)
@@ -258,8 +259,14 @@ def main(argv=None) -> int:
                 f"{row['rollouts_per_s']:10.1f} roll-outs/s  {row['physics_steps_per_s']:.3g} steps/s",
                 flush=True,
             )
+        # After every batch size: a run cut short by a time limit still leaves its rows.
+        json_path, md_path = write_report(args.out, name, rows, meta(args, timestep, n_phys, dtype, options))
+    print(f"wrote {json_path} and {md_path}")
+    return 0
 
-    meta = {
+
+def meta(args, timestep, n_phys, dtype, options) -> dict:
+    return {
         "robot": args.robot,
         "dmp_steps": args.steps,
         "substeps": args.substeps,
@@ -274,10 +281,6 @@ def main(argv=None) -> int:
         "device_peak_bytes": device_peak_bytes(),
         "note": "run_s is the best of `repeats` steady-state calls; compile_s is lower()+compile()",
     }
-    name = args.name or f"throughput_{args.robot}"
-    json_path, md_path = write_report(args.out, name, rows, meta)
-    print(f"wrote {json_path} and {md_path}")
-    return 0
 
 
 if __name__ == "__main__":

@@ -387,3 +387,21 @@ def test_empty_component_is_reseeded(data32):
     np.testing.assert_allclose(g.means[_match(g.means, TRUE_MEANS)], TRUE_MEANS, atol=0.1)
     # Only the re-seeding iteration may lower the likelihood; plain EM iterations never do.
     assert np.all(np.diff(info.log_likelihood[1:]) >= -1e-6)
+
+
+def test_largest_equals_top_k_with_ties():
+    score = jnp.array([0.5, 2.0, -1.0, 2.0, jnp.finfo(jnp.float32).min, 0.5, 3.0], jnp.float32)
+    for k in (1, 4, 7):
+        np.testing.assert_array_equal(gmm._largest(score, k), jax.lax.top_k(score, k)[1])
+
+
+def test_two_dimensional_m_step_equals_general_path(data32):
+    # The closed-form 2-D covariances against the same M-step on the data embedded in 3-D.
+    resp = jax.nn.softmax(jax.random.normal(jax.random.key(4), (data32.shape[0], 3)), axis=-1)
+    w = jnp.full(data32.shape[0], 1.0 / data32.shape[0])
+    floor = jnp.asarray(1e-6, jnp.float32)
+    g2, _ = gmm._m_step(resp, data32, w, jnp.zeros_like(w), floor)
+    x3 = jnp.concatenate([data32, jnp.zeros_like(data32[:, :1])], axis=1)
+    g3, _ = gmm._m_step(resp, x3, w, jnp.zeros_like(w), floor)
+    np.testing.assert_allclose(g2.covariances, g3.covariances[:, :2, :2], rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(g2.means, g3.means[:, :2], rtol=1e-5, atol=1e-7)
