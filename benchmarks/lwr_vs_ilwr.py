@@ -14,7 +14,9 @@ Methods, the same roll-out budget each (R roll-outs x U updates, R and U from th
 
 Every method is ONE program (``runner.run_many``): all its seeds and all the noise levels of the
 sweep are one batch (the noise is traced). Methods differ in what is static (forcing form,
-algorithm, covariance, refit), so they are separate programs — five compilations in all.
+algorithm, covariance, refit), so they are separate programs — five compilations in all. They run
+in one thread each (``--sequential``: one after another), so their compilations, which dominate
+the wall time with MJX, overlap on the host's cores.
 
 Table (a): every method at the same noise (the paper's setting; the config's ``pi2.noise``
 unless --noise). Table (b): every method at its best noise of the sweep (lowest mean final cost).
@@ -27,6 +29,7 @@ trajectories of the LWR-PI² and iLWR-PI² final policies through the via-point,
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import json
 import pathlib
 import sys
@@ -70,6 +73,8 @@ def parse_args(argv=None):
     p.add_argument("--methods", default=",".join(METHODS))
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--quick", action="store_true", help="2 seeds, 6 updates, noises 10,20: a smoke test")
+    p.add_argument("--sequential", action="store_true",
+                   help="one method after another (default: the methods' programs run in threads)")
     args = p.parse_args(argv)
     if args.quick:
         args.seeds, args.updates, args.noises = min(args.seeds, 2), 6, "10,20"
@@ -263,7 +268,12 @@ def main(argv=None) -> int:
     started = time.perf_counter()
     # One MJX model for every program (put_model is slow); None for the kinematic task.
     model = runner.prepare(method_configs(args, "ilwr", [noise])[0]).model
-    data = {m: run_method(args, m, noises, model, say) for m in args.methods}
+    if args.sequential:
+        data = {m: run_method(args, m, noises, model, say) for m in args.methods}
+    else:  # XLA compiles outside the GIL: the methods' compilations overlap on the host's cores
+        with concurrent.futures.ThreadPoolExecutor(len(args.methods)) as pool:
+            futures = {m: pool.submit(run_method, args, m, noises, model, say) for m in args.methods}
+            data = {m: f.result() for m, f in futures.items()}
     total = time.perf_counter() - started
 
     same, best, per_seed = tables(data, noise, args.seeds)
@@ -281,7 +291,7 @@ def main(argv=None) -> int:
                            "n_failed": r["n_failed"]} for n, r in e["per_noise"].items()},
     } for key, e in data.items()}
     meta = {"config": "configs/nao.yaml", "backend": args.backend, "seeds": args.seeds, "updates": args.updates,
-            "noise_same": noise, "noises": noises, "overrides": args.overrides, "programs": len(data),
+            "noise_same": noise, "noises": noises, "overrides": args.overrides, "programs": len(data), "programs_in_threads": not args.sequential,
             "total_wall_s": total, "device": runner.device_name()}
     json_path, md_path = write_report(out, "lwr_vs_ilwr", same, meta)
     payload = json.loads(json_path.read_text())
@@ -297,7 +307,8 @@ def main(argv=None) -> int:
         f"- task: configs/nao.yaml, backend {args.backend}, {args.seeds} seeds, {args.updates} updates x "
         f"{data[args.methods[0]]['n_rollouts']} roll-outs (the same budget for every method), overrides {args.overrides}",
         f"- programs: one per method ({len(data)}; their static specs differ), each batching all "
-        f"{len(noises)} noise levels x {args.seeds} seeds; total wall {total:.1f} s",
+        f"{len(noises)} noise levels x {args.seeds} seeds, "
+        f"{'one after another' if args.sequential else 'in one thread each'}; total wall {total:.1f} s",
         "- paper (Fu et al. 2019, Table 1): mean final cost 1.75e8 (LWR-PI²) vs 2.16e7 (iLWR-PI²); "
         "its updates, roll-outs and noise are not given, and its acceleration weight is illegible "
         "(ours: 1e3), so compare ratios, not absolute values", "",

@@ -298,19 +298,23 @@ def run_many(
     run_time = time.perf_counter() - t0 - save_time
 
     state = jax.tree.map(lambda *x: jnp.concatenate(x), *final_states)
+    # The imitated and the final policy of every run, scored in ONE batched call: one compilation
+    # (an MJX scorer compiles for ~10 s on a GPU), not one per batch shape.
+    imitated = [jax.tree.map(lambda *x: jnp.concatenate(x), *(stack(getattr(p, f), seeds) for p in problems))
+                for f in ("basis", "weights")]
+    joined = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)  # noqa: E731
+    scored = _evaluator()(spec, joined(hyper, hyper), model, joined(imitated[0], state.basis),
+                          joined(imitated[1], state.pi2.mean))
+    jax.block_until_ready(scored)
+    pick = lambda tree, index: jax.tree.map(lambda x: x[index], tree)  # noqa: E731
+    initial, final = pick(scored, slice(0, n_runs)), pick(scored, slice(n_runs, None))
     timing = {"compile_time_s": compile_time, "run_time_s": run_time, "checkpoint_time_s": save_time,
-              "wall_time_s": time.perf_counter() - started}
-    # The imitated and the final policy of every run, scored in one batched call each.
-    final = _evaluator()(spec, hyper, model, state.basis, state.pi2.mean)
-    initial = _evaluator()(spec, jax.tree.map(lambda *x: jnp.stack(x), *(p.hyper for p in problems)), model,
-                        jax.tree.map(lambda *x: jnp.stack(x), *(p.basis for p in problems)),
-                        jnp.stack([p.weights for p in problems]))
+              "wall_time_s": time.perf_counter() - started}  # scoring (and its compilation) included
     results = []
     for i, p in enumerate(problems):
         runs = np.arange(i * seeds, (i + 1) * seeds)
-        pick = lambda tree, index: jax.tree.map(lambda x: x[index], tree)  # noqa: E731
         results.append(_result(p, schedule, pick(state, runs), _rows(metrics, runs), pick(final, runs),
-                               pick(initial, i), timing))
+                               pick(initial, i * seeds), timing))
     return results
 
 
