@@ -17,7 +17,7 @@ import pytest
 import yaml
 from conftest import CONFIGS, ROOT
 
-from twospace_jax import cli, runner, study
+from twospace_jax import cli, learner, runner, study
 from twospace_jax import config as config_lib
 from twospace_jax.errors import ConfigError
 
@@ -265,3 +265,18 @@ def test_traced_keys_are_sweepable_and_values_are_yaml():
     assert len(settings) == len(cfgs) == 8
     assert {c.seed for c in cfgs} == {0, 3} and {c.cost.via for c in cfgs} == {1e9, 1e10}
     assert all(c.pi2.schedule == "constant" for c in cfgs) and base.pi2.schedule == "exponential"
+
+
+def test_search_settings_share_one_scorer():
+    """PI² (with projection) and PI^BB score their final policies with one compiled scorer, and
+    the score equals a noise-free evaluation under the run's own, full spec."""
+    scorer = runner._evaluator()
+    before = scorer._cache_size()
+    for extra in ([], ["pi2.method=pibb"]):
+        cfg = config_lib.load_config(NAO, FAST + ["pi2.n_rollouts=8", "pi2.noise=30"] + extra)
+        problem = runner.prepare(cfg)
+        result = runner.run(cfg, problem=problem)
+        components, _, _ = jax.jit(learner.evaluate_mean, static_argnums=0)(
+            problem.spec, problem.hyper, None, problem.basis, result.state.pi2.mean[0])
+        assert result.summary["final_cost"] == pytest.approx(float(np.sum(components)), rel=1e-6)
+    assert scorer._cache_size() - before <= 1

@@ -303,7 +303,7 @@ def run_many(
     imitated = [jax.tree.map(lambda *x: jnp.concatenate(x), *(stack(getattr(p, f), seeds) for p in problems))
                 for f in ("basis", "weights")]
     joined = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)  # noqa: E731
-    scored = _evaluator()(spec, joined(hyper, hyper), model, joined(imitated[0], state.basis),
+    scored = _evaluator()(_scoring_spec(spec), joined(hyper, hyper), model, joined(imitated[0], state.basis),
                           joined(imitated[1], state.pi2.mean))
     jax.block_until_ready(scored)
     pick = lambda tree, index: jax.tree.map(lambda x: x[index], tree)  # noqa: E731
@@ -326,6 +326,13 @@ def _evaluator():
     which must wait for ``jax.distributed.initialize()`` on a cluster."""
     batched = jax.vmap(learner.evaluate_mean, in_axes=(None, 0, None, 0, 0))
     return jax.jit(batched, static_argnums=0, compiler_options=compiler_options())
+
+
+def _scoring_spec(spec: task_lib.Spec) -> task_lib.Spec:
+    """The spec without what a noise-free evaluation ignores (search settings), so that studies
+    which differ only in those (PI², PI^BB, PI²-CMA, two-space) share one compiled scorer."""
+    return dataclasses.replace(spec, n_rollouts=1, n_reuse=0, method="pi2", projection=False,
+                               covariance="fixed", schedule="exponential", n_updates=1, n_elites=0)
 
 
 def _rows(metrics: dict[str, np.ndarray], runs) -> dict[str, np.ndarray]:
