@@ -291,8 +291,8 @@ def main(argv=None) -> int:
                            "n_failed": r["n_failed"]} for n, r in e["per_noise"].items()},
     } for key, e in data.items()}
     meta = {"config": "configs/nao.yaml", "backend": args.backend, "seeds": args.seeds, "updates": args.updates,
-            "noise_same": noise, "noises": noises, "overrides": args.overrides, "programs": len(data), "programs_in_threads": not args.sequential,
-            "total_wall_s": total, "device": runner.device_name()}
+            "noise_same": noise, "noises": noises, "overrides": args.overrides, "programs": len(data),
+            "programs_in_threads": not args.sequential, "total_wall_s": total, "device": runner.device_name()}
     json_path, md_path = write_report(out, "lwr_vs_ilwr", same, meta)
     payload = json.loads(json_path.read_text())
     payload.update(methods=_jsonable(methods_json), table_best_noise=_jsonable(best), timing=_jsonable(timing))
