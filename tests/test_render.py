@@ -30,7 +30,9 @@ def gl(run_dir):
     try:
         render.Offscreen(model, 32, 32).close()
     except ConfigError as err:
-        pytest.skip(f"no offscreen OpenGL backend on this machine (rendering cannot be tested): {err}")
+        # Drawing pixels needs a real GL library (libEGL or OSMesa); what a user without one gets
+        # (one clear line) is tested with fakes by test_no_opengl_is_one_line_naming_what_to_install.
+        pytest.skip(f"no offscreen OpenGL backend here (install libEGL or OSMesa to test drawing): {err}")
 
 
 def gif_frames(path: Path) -> list[np.ndarray]:
