@@ -11,9 +11,8 @@ import sys
 import time
 from pathlib import Path
 
-from twospace_jax.errors import ConfigError
+from twospace_jax.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, ConfigError
 
-EXIT_BAD_INPUT = 2
 
 
 class _Parser(argparse.ArgumentParser):
@@ -207,7 +206,7 @@ def main(argv=None) -> int:
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("tsjax: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -1,4 +1,8 @@
-"""The one exception users see: bad input, named by its key or file."""
+"""The exceptions users see, and the command line's exit codes."""
+
+EXIT_BAD_INPUT = 2  # bad input: nothing was written
+EXIT_FAILED = 3  # the run diverged or produced nothing finite (results written, status in summary.json)
+EXIT_INTERRUPTED = 130  # Ctrl-C / SIGTERM: the last completed call was checkpointed
 
 
 class ConfigError(ValueError):
