@@ -162,7 +162,7 @@ def record(folder: Path, names: list[str], overwrite: bool) -> int:
     targets = [folder / f"{name}.npz" for name in names]
     existing = [str(t) for t in targets if t.exists()]
     if existing and not overwrite:
-        print(f"golden: {', '.join(existing)} exist (pass --overwrite to record again)", file=sys.stderr)
+        print(f"golden: already recorded: {', '.join(existing)} (pass --overwrite to record again)", file=sys.stderr)
         return 2
     folder.mkdir(parents=True, exist_ok=True)
     for name, target in zip(names, targets):
@@ -187,23 +187,33 @@ def read_cases(folder: Path) -> dict[str, Case]:
 
 def check(folder: Path, only: str | None) -> int:
     """Re-run the recorded cases (or one) and compare: 0 if all are bit-identical, else 1."""
+    if not (folder / CASES_FILE).is_file():
+        print(f"golden: {folder / CASES_FILE}: not found (record first)", file=sys.stderr)
+        return 2
     cases = read_cases(folder)
     if only is not None and only not in cases:
         print(f"golden: --only {only}: not a case recorded in {folder} ({', '.join(cases)})", file=sys.stderr)
         return 2
     failed = 0
     for name, case in cases.items():
-        if only is not None and name != only:
-            continue
-        t0 = time.perf_counter()
-        with np.load(folder / f"{name}.npz") as stored:
-            expected = dict(stored)
-        found = differences(expected, compute(case))
-        took = f"{time.perf_counter() - t0:.1f} s"
-        print(f"{name}: " + (f"identical ({len(expected)} arrays, {took})" if not found
-                             else f"DIFFERS ({took}): " + "; ".join(found)), flush=True)
-        failed += bool(found)
+        if only is None or name == only:
+            t0 = time.perf_counter()
+            found = check_case(folder, name, case)
+            took = f"{time.perf_counter() - t0:.1f} s"
+            print(f"{name}: " + (f"identical ({took})" if not found else f"DIFFERS ({took}): " + "; ".join(found)),
+                  flush=True)
+            failed += bool(found)
     return 1 if failed else 0
+
+
+def check_case(folder: Path, name: str, case: Case) -> list[str]:
+    """Re-run one case and compare it with ``folder/NAME.npz``: the differences (none: identical)."""
+    path = folder / f"{name}.npz"
+    if not path.is_file():
+        return [f"{path.name} missing"]
+    with np.load(path) as stored:
+        expected = dict(stored)
+    return differences(expected, compute(case))
 
 
 def main(argv: list[str] | None = None) -> int:
