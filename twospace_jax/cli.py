@@ -38,11 +38,12 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--max-batch", type=int, help="largest batch of runs per compiled call (default: all)")
 
     sweep = sub.add_parser("sweep", help="a grid of settings x seeds as one program")
-    sweep.add_argument("config", help="YAML config")
-    sweep.add_argument("--grid", action="append", default=[], required=True, metavar="KEY=V1,V2,...",
+    sweep.add_argument("config", nargs="?", help="YAML config, or a sweep's config.yaml (its grid and seeds)")
+    sweep.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
                        help="values of one key (repeatable; the grid is their product)")
     sweep.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    sweep.add_argument("--seeds", type=int, default=1)
+    sweep.add_argument("--seeds", type=int, help="seeds per setting (default: 1, or the sweep config's)")
+    sweep.add_argument("--resume", metavar="SWEEP_DIR", help="continue an interrupted sweep from its last checkpoint")
     sweep.add_argument("--out", help="sweep directory (default: runs/<config>-sweep-<time>)")
     sweep.add_argument("--overwrite", action="store_true")
     sweep.add_argument("--max-batch", type=int, help="largest batch of runs per compiled call")
@@ -158,13 +159,18 @@ def _plots(out: Path) -> list[Path]:
 def cmd_sweep(args) -> int:
     from twospace_jax import study
 
-    if args.seeds < 1:
-        raise ConfigError(f"--seeds: expected a positive integer, got {args.seeds}")
+    given = [flag for flag, value in (("CONFIG", args.config), ("--grid", args.grid or None),
+                                      ("--set", args.overrides or None), ("--seeds", args.seeds),
+                                      ("--out", args.out), ("--overwrite", args.overwrite or None))
+             if value is not None]
+    if args.resume and given:
+        raise ConfigError(f"--resume {args.resume}: takes no {given[0]} (the sweep folder has its config, "
+                          "grid and seeds)")
+    if not args.resume and not args.config:
+        raise ConfigError("tsjax sweep: a CONFIG file (or --resume SWEEP_DIR) is required")
     _setup_jax()
-    out = study.sweep_main(args.config, args.grid, args.overrides, args.seeds, args.out, args.overwrite,
-                           _max_batch(args.max_batch), _say(args.quiet))
-    if not args.quiet:
-        print(f"sweep -> {out}")
+    study.sweep_main(args.config, args.grid, args.overrides, args.seeds, args.out, args.overwrite,
+                     _max_batch(args.max_batch), _say(args.quiet), resume_dir=args.resume)
     return 0
 
 

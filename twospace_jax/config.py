@@ -419,9 +419,18 @@ def read_yaml(path: str | Path) -> dict:
     return raw
 
 
-def load_config(path: str | Path, overrides: Sequence[str] = ()) -> Config:
-    """Read, override and validate a config. Relative data files resolve against its folder."""
-    raw = apply_overrides(read_yaml(path), overrides)
+def load_config(path: str | Path, overrides: Sequence[str] = (), raw: dict | None = None) -> Config:
+    """Read, override and validate a config. Relative data files resolve against its folder.
+
+    ``raw``: the file's mapping when the caller read it already (a sweep, without its section).
+    A sweep's config.yaml (a top-level ``sweep`` section) is refused with what to run instead."""
+    if raw is None:
+        raw = read_yaml(path)
+        if "sweep" in raw:
+            from twospace_jax import sweepdir  # here, not at the top: sweepdir imports this module
+
+            raise ConfigError(sweepdir.run_hint(path))
+    raw = apply_overrides(raw, overrides)
     base_dir = Path(path).resolve().parent
     cfg = from_dict(raw, base_dir=str(base_dir))
     demo_file = cfg.demo.file

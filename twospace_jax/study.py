@@ -10,8 +10,11 @@ the cartesian product of the grids. Every setting becomes one validated config a
 ``Spec``/``RefitSpec``, the update plan, the MJX model) cannot be swept, except
 ``pi2.n_rollouts``, which is padded to the largest count and masked.
 
-Output folder: ``config.yaml`` (the base resolved config plus a ``sweep`` section with the grid),
-``sweep.csv`` and ``sweep.json`` (one row per setting), ``sweep.png`` (mean final cost).
+Output folder: ``config.yaml`` (the base resolved config plus a ``sweep`` section with the grid,
+re-runnable with ``tsjax sweep``), ``sweep.csv`` and ``sweep.json`` (one row per setting; the JSON
+names the best setting's config), ``sweep.png`` (mean final cost), ``settings/NNN/`` (one run
+directory per setting) and ``checkpoints/`` (for ``tsjax sweep --resume``); see
+:mod:`twospace_jax.sweepdir`.
 """
 
 import csv
@@ -29,13 +32,13 @@ import numpy as np
 import yaml
 
 from twospace_jax import config as config_lib
-from twospace_jax import rundir, runner
+from twospace_jax import rundir, runner, sweepdir
 from twospace_jax import task as task_lib
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
 
 SWEEPABLE_STATIC = "pi2.n_rollouts"  # the one shape-fixing key a sweep may vary (padded + masked)
-FILES = ("config.yaml", "sweep.csv", "sweep.json", "sweep.png")
+FILES = ("config.yaml", "sweep.csv", "sweep.json", "sweep.png", sweepdir.SETTINGS, rundir.CHECKPOINTS)
 
 
 class Grid(NamedTuple):
@@ -44,6 +47,11 @@ class Grid(NamedTuple):
     key: str
     texts: tuple[str, ...]
     values: tuple[Any, ...]
+    where: str = "--grid "  # what errors name it by: "--grid KEY", or "sweep.grid.KEY" from a file
+
+    @property
+    def name(self) -> str:
+        return f"{self.where}{self.key}"
 
 
 class Setting(NamedTuple):
@@ -131,7 +139,8 @@ def parse_grid(text: str) -> Grid:
 
 def parse_grids(texts: Sequence[str]) -> list[Grid]:
     if not texts:
-        raise ConfigError("tsjax sweep: at least one --grid KEY=v1,v2,... is required")
+        raise ConfigError("tsjax sweep: at least one --grid KEY=v1,v2,... is required "
+                          "(or a sweep's config.yaml, which has its grid)")
     grids = [parse_grid(t) for t in texts]
     keys = [g.key for g in grids]
     for key in keys:
@@ -140,21 +149,33 @@ def parse_grids(texts: Sequence[str]) -> list[Grid]:
     return grids
 
 
+def value_text(value) -> str:
+    """A grid value from a file as override text (YAML flow style, so it parses back the same)."""
+    return yaml.safe_dump(value, default_flow_style=True, width=math.inf).removesuffix("\n...\n").strip()
+
+
+def grids_of(section: sweepdir.Section) -> list[Grid]:
+    """The grids of a sweep's config.yaml (its ``sweep.grid`` mapping, in order)."""
+    where = f"{sweepdir.SECTION}.grid."
+    return [Grid(key, tuple(map(value_text, values)), tuple(values), where) for key, values in section.grid.items()]
+
+
 def product(grids: Sequence[Grid]) -> list[Setting]:
     """The cartesian product of the grids (the last grid varies fastest)."""
     axes = [[(g.key, t, v) for t, v in zip(g.texts, g.values)] for g in grids]
     return [Setting(tuple(items)) for items in itertools.product(*axes)]
 
 
-def _load(path, overrides: Sequence[str], what: str, key: str | None = None) -> Config:
-    """load_config whose errors name the grid: ``--grid KEY: ...``."""
+def _load(path, raw: dict, overrides: Sequence[str], what: str, grid: Grid | None = None) -> Config:
+    """load_config of the mapping ``raw`` (read from ``path``) whose errors name the grid
+    (``--grid KEY: ...``); ``what`` names the grid value or setting otherwise."""
     try:
-        return config_lib.load_config(path, overrides)
+        return config_lib.load_config(path, overrides, raw=raw)
     except ConfigError as err:
         message = str(err)
-        if key and message.startswith(f"{key}:"):
-            raise ConfigError(f"--grid {message}") from None
-        raise ConfigError(f"--grid {what}: {message}") from None
+        if grid and message.startswith(f"{grid.key}:"):
+            raise ConfigError(f"{grid.where}{message}") from None
+        raise ConfigError(f"{what}: {message}") from None
 
 
 def model_key(cfg: Config, spec: task_lib.Spec) -> tuple | None:
@@ -173,28 +194,31 @@ def static_signature(cfg: Config) -> tuple:
 def configs(path, grids: Sequence[Grid], overrides: Sequence[str] = ()) -> tuple[Config, list[Setting], list[Config]]:
     """Validate the base config, every grid value and every setting; refuse static grid keys.
 
-    Returns (base config, settings, one config per setting). Raises ConfigError naming the key.
+    ``path`` may be a sweep's config.yaml: its base config is swept (its ``sweep`` section is not
+    read here). Returns (base config, settings, one config per setting). Raises ConfigError naming the key.
     """
-    base = config_lib.load_config(path, overrides)  # --set / file errors as they are
+    raw, _ = sweepdir.read(path)
+    base = config_lib.load_config(path, overrides, raw=raw)  # --set / file errors as they are
     for grid in grids:
         signature = model = None
         for text in grid.texts:
-            cfg = _load(path, [*overrides, f"{grid.key}={text}"], f"{grid.key}={text}", grid.key)
+            cfg = _load(path, raw, [*overrides, f"{grid.key}={text}"], f"{grid.name}={text}", grid)
             sig = static_signature(cfg)
             mkey = model_key(cfg, task_lib.spec_from_config(cfg))
             if signature is None:
                 signature, model = sig, mkey
             elif sig != signature:
-                raise ConfigError(f"--grid {grid.key}: fixes shapes or code paths; only {SWEEPABLE_STATIC} "
+                raise ConfigError(f"{grid.name}: fixes shapes or code paths; only {SWEEPABLE_STATIC} "
                                   "may vary among such keys (set it with --set instead)")
             elif mkey != model:
-                raise ConfigError(f"--grid {grid.key}: changes the MJX model, which every run of a sweep "
+                raise ConfigError(f"{grid.name}: changes the MJX model, which every run of a sweep "
                                   "shares (set it with --set instead)")
     settings = product(grids)
-    cfgs = [_load(path, [*overrides, *s.overrides], f"setting {s.label()!r}") for s in settings]
+    where = grids[0].where.strip(" .")
+    cfgs = [_load(path, raw, [*overrides, *s.overrides], f"{where} setting {s.label()!r}") for s in settings]
     signatures = {(static_signature(c), model_key(c, task_lib.spec_from_config(c))) for c in cfgs}
     if len(signatures) > 1:  # single keys passed, so only a combination can do this
-        raise ConfigError("--grid: together the grids change values that fix shapes or code paths "
+        raise ConfigError(f"{where}: together the grids change values that fix shapes or code paths "
                           f"(or the MJX model); only {SWEEPABLE_STATIC} may vary among such keys")
     return base, settings, cfgs
 
@@ -254,8 +278,11 @@ def run(
     max_batch: int | None = None,
     progress: Callable[[str], None] | None = None,
     prepared: tuple | None = None,
+    checkpoint_dir: Path | None = None,
+    resume: bool = False,
 ) -> Study:
-    """Validate, prepare and run a sweep as ONE batched program; nothing is written.
+    """Validate, prepare and run a sweep as ONE batched program; nothing is written but the
+    checkpoints in ``checkpoint_dir`` (``resume``: continue from the latest one there).
 
     ``prepared``: (base, settings, configs, problems) from an earlier validation (sweep_main).
     """
@@ -264,7 +291,8 @@ def run(
         base, settings, cfgs = configs(path, grids, overrides)
         prepared = (base, settings, cfgs, prepare(cfgs, progress))
     base, settings, cfgs, problems = prepared
-    results = runner.run_many(list(problems), seeds=seeds, max_batch=max_batch, progress=progress)
+    results = runner.run_many(list(problems), seeds=seeds, max_batch=max_batch, progress=progress,
+                              checkpoint_dir=checkpoint_dir, resume=resume)
     rows = [summarise(s, r) for s, r in zip(settings, results)]
     return Study(Path(path), base, list(grids), list(overrides), seeds, settings, results, rows)
 
@@ -291,7 +319,8 @@ def _text(value) -> str:
 def write_config(out: Path, base: Config, grids: Sequence[Grid], overrides, seeds: int) -> None:
     """config.yaml: the base resolved config plus a ``sweep`` section (grid, overrides, seeds)."""
     raw = config_lib.to_dict(base)
-    raw["sweep"] = {"grid": {g.key: list(g.values) for g in grids}, "overrides": list(overrides), "seeds": seeds}
+    raw[sweepdir.SECTION] = {"grid": {g.key: list(g.values) for g in grids}, "overrides": list(overrides),
+                             "seeds": seeds}
     (out / "config.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
 
 
@@ -305,6 +334,8 @@ def write(out: Path, study: Study) -> None:
             writer.writerow([i, *(_text(row[k]) for k in keys), *(row[c] for c in CSV_COLUMNS)])
     first = study.results[0].summary
     best = study.best
+    n = len(study.rows)
+    config_of = lambda i: str(sweepdir.setting_config(Path(), i, n))  # noqa: E731 - relative to the folder
     payload = {
         "config": str(study.config_path),
         "grid": {g.key: list(g.values) for g in study.grids},
@@ -319,9 +350,9 @@ def write(out: Path, study: Study) -> None:
         "compile_time_s": first["compile_time_s"],
         "run_time_s": first["run_time_s"],
         "wall_time_s": first["wall_time_s"],
-        "best": {"setting": best, **{k: study.rows[best][k] for k in keys},
+        "best": {"setting": best, "config": config_of(best), **{k: study.rows[best][k] for k in keys},
                  "final_cost_mean": study.rows[best]["final_cost_mean"]},
-        "rows": [{"setting": i, **row} for i, row in enumerate(study.rows)],
+        "rows": [{"setting": i, "config": config_of(i), **row} for i, row in enumerate(study.rows)],
     }
     (out / "sweep.json").write_text(json.dumps(rundir.jsonable(payload), indent=2) + "\n")
     plot(study, out / "sweep.png")
@@ -418,12 +449,29 @@ def describe_best(study: Study) -> str:
             f"(min {row['final_cost_min']:.4g}, max {row['final_cost_max']:.4g} over {row['n_seeds']} seed(s))")
 
 
+def _from_config(config, grids: Sequence[str], overrides: Sequence[str], seeds: int | None):
+    """(grids, overrides to record, seed count) of a sweep: from the command line, or from a
+    sweep's own config.yaml (its ``sweep:`` section; ``overrides`` still apply to its base)."""
+    _, section = sweepdir.read(config)
+    if section is None:
+        return parse_grids(grids), list(overrides), 1 if seeds is None else seeds
+    if grids or seeds is not None:
+        raise ConfigError(f"{'--grid' if grids else '--seeds'}: {config} is a sweep's config, which has its "
+                          f"grid and seeds (edit its '{sweepdir.SECTION}:' section, or sweep another config)")
+    return grids_of(section), [*section.overrides, *overrides], section.seeds
+
+
+def _announce(say, what: str, base: Config, settings, seeds: int, target: Path) -> None:
+    say(f"{what}: {len(settings)} setting(s) x {seeds} seed(s) of {runner.method_name(base)} "
+        f"on {base.robot} ({base.sim.backend}) -> {target}")
+
+
 def sweep(
     config: str,
-    grids: Sequence[str],
+    grids: Sequence[str] = (),
     overrides: Sequence[str] = (),
     *,
-    seeds: int = 1,
+    seeds: int | None = None,
     out: str | None = None,
     overwrite: bool = False,
     max_batch: int | None = None,
@@ -431,44 +479,84 @@ def sweep(
 ) -> tuple[Path, Study]:
     """Validate everything, then write the output folder and run ONE program: (folder, study).
 
-    Raises ConfigError before anything is written on any bad input (config, grid, override,
-    demonstration, output folder).
+    ``config`` is a config with ``grids`` (``KEY=v1,v2,...``) and ``seeds`` (default 1), or a
+    sweep's config.yaml, which brings both (giving them too is refused). Raises ConfigError before
+    anything is written on any bad input (config, grid, override, demonstration, output folder).
     """
     say = progress or (lambda _msg: None)
+    parsed, recorded, seeds = _from_config(config, grids, overrides, seeds)
     _check_counts(seeds, max_batch)
-    parsed = parse_grids(grids)
     base, settings, cfgs = configs(config, parsed, overrides)
     target = Path(out) if out else _default_out(config)
     rundir.check_writable(target, overwrite)
-    say(f"tsjax sweep: {len(settings)} setting(s) x {seeds} seed(s) of {runner.method_name(base)} "
-        f"on {base.robot} ({base.sim.backend}) -> {target}")
+    _announce(say, "tsjax sweep", base, settings, seeds, target)
     problems = prepare(cfgs, say)  # demo and robot errors surface here, before any file exists
 
     if target.exists() and overwrite:
         shutil.rmtree(target)
     target.mkdir(parents=True, exist_ok=True)
-    write_config(target, base, parsed, overrides, seeds)
-    result = run(config, parsed, overrides, seeds=seeds, max_batch=max_batch, progress=say,
-                 prepared=(base, settings, cfgs, problems))
+    write_config(target, base, parsed, recorded, seeds)
+    sweepdir.create_settings(target, cfgs)
+    return target, _run_into(target, config, parsed, recorded, seeds, (base, settings, cfgs, problems),
+                             max_batch, say)
+
+
+def resume(
+    folder,
+    *,
+    max_batch: int | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[Path, Study]:
+    """Continue the interrupted sweep in ``folder`` from its latest checkpoint: (folder, study).
+
+    Raises ConfigError, before anything is written, for a folder that is not a sweep's or holds
+    no complete checkpoint, or whose checkpoint belongs to another sweep.
+    """
+    say = progress or (lambda _msg: None)
+    folder = Path(folder)
+    section = sweepdir.resumable(folder)
+    _check_counts(section.seeds, max_batch)
+    path = folder / rundir.CONFIG
+    grids = grids_of(section)
+    base, settings, cfgs = configs(path, grids)
+    _announce(say, "tsjax sweep --resume", base, settings, section.seeds, folder)
+    problems = prepare(cfgs, say)
+    return folder, _run_into(folder, path, grids, section.overrides, section.seeds,
+                             (base, settings, cfgs, problems), max_batch, say, resume=True)
+
+
+def _run_into(target: Path, config, grids, overrides, seeds, prepared, max_batch, say, resume=False) -> Study:
+    """Run a validated sweep, checkpointing into ``target``, then write every result there."""
+    result = run(config, grids, overrides, seeds=seeds, max_batch=max_batch, progress=say, prepared=prepared,
+                 checkpoint_dir=target / rundir.CHECKPOINTS, resume=resume)
+    sweepdir.finish_settings(target, result.results)
     write(target, result)
-    return target, result
+    return result
 
 
 def sweep_main(
-    config: str,
+    config: str | None,
     grids: list[str],
     overrides: list[str],
-    seeds: int,
+    seeds: int | None,
     out: str | None,
     overwrite: bool,
     max_batch: int | None,
     progress: Callable[[str], None] | None,
+    resume_dir: str | None = None,
 ) -> Path:
-    """``tsjax sweep``: :func:`sweep`, then print the best setting (lowest mean final cost); returns
+    """``tsjax sweep`` (``resume_dir``: ``tsjax sweep --resume``): :func:`sweep` or :func:`resume`,
+    then print the best setting (lowest mean final cost) and, last, its re-runnable config; returns
     the output folder. Bad input raises ConfigError (exit code 2) before anything is written."""
-    target, result = sweep(config, grids, overrides, seeds=seeds, out=out, overwrite=overwrite,
-                           max_batch=max_batch, progress=progress)
+    if resume_dir is not None:
+        target, result = resume(resume_dir, max_batch=max_batch, progress=progress)
+    else:
+        target, result = sweep(config, grids, overrides, seeds=seeds, out=out, overwrite=overwrite,
+                               max_batch=max_batch, progress=progress)
     s = result.results[0].summary
-    print(f"{describe_best(result)}; {len(result.settings) * seeds} runs in one program: compile "
+    print(f"{describe_best(result)}; {len(result.settings) * result.seeds} runs in one program: compile "
           f"{s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {target}", file=sys.stdout)
+    best = sweepdir.setting_config(target, result.best, len(result.settings))
+    print(f"best setting's config: {best} (re-run: tsjax run {best}"
+          f"{f' --seeds {result.seeds}' if result.seeds > 1 else ''})", file=sys.stdout)
     return target
