@@ -461,11 +461,6 @@ def _from_config(config, grids: Sequence[str], overrides: Sequence[str], seeds: 
     return grids_of(section), [*section.overrides, *overrides], section.seeds
 
 
-def _announce(say, what: str, base: Config, settings, seeds: int, target: Path) -> None:
-    say(f"{what}: {len(settings)} setting(s) x {seeds} seed(s) of {runner.method_name(base)} "
-        f"on {base.robot} ({base.sim.backend}) -> {target}")
-
-
 def sweep(
     config: str,
     grids: Sequence[str] = (),
@@ -489,7 +484,8 @@ def sweep(
     base, settings, cfgs = configs(config, parsed, overrides)
     target = Path(out) if out else _default_out(config)
     rundir.check_writable(target, overwrite)
-    _announce(say, "tsjax sweep", base, settings, seeds, target)
+    say(f"tsjax sweep: {len(settings)} setting(s) x {seeds} seed(s) of {runner.method_name(base)} "
+        f"on {base.robot} ({base.sim.backend}) -> {target}")
     problems = prepare(cfgs, say)  # demo and robot errors surface here, before any file exists
 
     if target.exists() and overwrite:
@@ -519,8 +515,7 @@ def resume(
     path = folder / rundir.CONFIG
     grids = grids_of(section)
     base, settings, cfgs = configs(path, grids)
-    _announce(say, "tsjax sweep --resume", base, settings, section.seeds, folder)
-    problems = prepare(cfgs, say)
+    problems = prepare(cfgs, say)  # run_many says where it resumes, or why the checkpoint does not fit
     return folder, _run_into(folder, path, grids, section.overrides, section.seeds,
                              (base, settings, cfgs, problems), max_batch, say, resume=True)
 
