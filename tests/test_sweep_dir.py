@@ -17,7 +17,7 @@ import yaml
 from badinput import refused
 from conftest import CONFIGS
 
-from twospace_jax import checkpoint, cli, sweepdir
+from twospace_jax import checkpoint, cli
 from twospace_jax import config as config_lib
 
 NAO = str(CONFIGS / "nao.yaml")
@@ -113,7 +113,7 @@ def test_the_best_settings_config_is_named(swept):
 def test_a_setting_can_be_plotted(tmp_path, swept):
     setting = tmp_path / "001"
     shutil.copytree(swept[0] / "settings" / "001", setting)
-    code, out = _tsjax("plot", setting)
+    code, _ = _tsjax("plot", setting)
     assert code == 0
     assert {p.name for p in (setting / "plots").iterdir()} >= {"learning_curve.png", "joints.png", "basis.png"}
 
