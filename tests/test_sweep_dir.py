@@ -17,7 +17,7 @@ import yaml
 from badinput import refused
 from conftest import CONFIGS
 
-from twospace_jax import checkpoint, cli
+from twospace_jax import checkpoint, cli, study
 from twospace_jax import config as config_lib
 
 NAO = str(CONFIGS / "nao.yaml")
@@ -141,6 +141,14 @@ def test_resumed_sweep_equals_the_uninterrupted_one(swept, resumed):
         costs = [[json.loads(x)["cost"] for x in (f / "metrics.jsonl").read_text().splitlines()] for f in (one, two)]
         assert costs[0] == costs[1]
     assert "settings/" in out.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize("value", [10, 1e-5, 1.0e10, True, "1e9", "pibb", [0.07, -0.8, 1.1], {"point": [1, "x"]}],
+                         ids=["int", "small-float", "big-float", "bool", "numeric-text", "text", "list", "mapping"])
+def test_a_grid_value_from_a_file_is_set_as_it_is(value):
+    """A sweep's config.yaml holds values, which become --set texts: each must parse back unchanged."""
+    _, parsed = config_lib.parse_override(f"a.b={study.value_text(value)}")
+    assert parsed == value and type(parsed) is type(value)
 
 
 # --------------------------------------------------------------------------------------------

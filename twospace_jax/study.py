@@ -149,9 +149,18 @@ def parse_grids(texts: Sequence[str]) -> list[Grid]:
     return grids
 
 
+class _QuotingDumper(yaml.SafeDumper):
+    """Quotes every string, so that '1e9' stays a string under YAML 1.1 and 1.2 alike."""
+
+
+_QuotingDumper.add_representer(str, lambda dumper, text: dumper.represent_scalar("tag:yaml.org,2002:str", text,
+                                                                                 style='"'))
+
+
 def value_text(value) -> str:
-    """A grid value from a file as override text (YAML flow style, so it parses back the same)."""
-    return yaml.safe_dump(value, default_flow_style=True, width=math.inf).removesuffix("\n...\n").strip()
+    """A grid value from a file as override text (YAML flow style) that parses back to the same value."""
+    text = yaml.dump(value, Dumper=_QuotingDumper, default_flow_style=True, width=math.inf)
+    return text.removesuffix("\n...\n").strip()
 
 
 def grids_of(section: sweepdir.Section) -> list[Grid]:
