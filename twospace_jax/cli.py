@@ -7,12 +7,17 @@ stderr naming what is wrong and exit code 2, before anything is written.
 import argparse
 import json
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
 
-from twospace_jax.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, ConfigError
+from twospace_jax import gl_backend
+from twospace_jax.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, ConfigError
 
+
+class _AfterRunError(Exception):
+    """A step after the run's results were written failed (its plots): one line, exit EXIT_FAILED."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -20,9 +25,23 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"tsjax: error: {message}\n")
 
 
+def _version() -> str:
+    """The installed distribution's version, else the package's own (a source tree on PYTHONPATH)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("twospace_jax")
+    except metadata.PackageNotFoundError:
+        import twospace_jax
+
+        return twospace_jax.__version__
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="tsjax", description="Robot motor-skill learning in two spaces (DMP + PI² + GMM).")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    # Not required here: a bare `tsjax` gets the whole usage with the list of commands (see main).
+    sub = parser.add_subparsers(dest="command", title="commands", metavar="COMMAND", parser_class=_Parser)
 
     run = sub.add_parser("run", help="learn a movement from a config")
     run.add_argument("config", nargs="?", help="YAML config (e.g. configs/scara.yaml)")
@@ -77,22 +96,45 @@ def _setup_jax() -> None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
-def _say(quiet: bool):
-    """Progress on stderr: on a terminal the progress bar redraws in place, elsewhere one line each."""
+_BAR = {}  # "stream": the stream whose last line is a progress bar not yet ended by a newline
+
+
+def _end_bar() -> None:
+    """End an open progress-bar line, so that what is printed next starts a line of its own."""
+    stream = _BAR.pop("stream", None)
+    if stream is not None:
+        print(file=stream, flush=True)
+
+
+def _columns(stream) -> int:
+    """The width of the terminal ``stream`` shows on (COLUMNS, else 80, where it cannot say)."""
+    try:
+        columns = os.get_terminal_size(stream.fileno()).columns
+    except (AttributeError, OSError, ValueError):
+        columns = shutil.get_terminal_size().columns
+    return columns if columns > 0 else 80  # some pseudo-terminals report 0
+
+
+def _say(quiet: bool, stream=None):
+    """Progress messages on ``stream`` (default: stderr), one a line.
+
+    On a terminal the progress bar (messages starting with "[") is redrawn in place: back to the
+    line's start and cleared to its end each time, so a shorter line leaves nothing of a longer
+    one, and cut to the terminal's width, as a wrapped line could not be redrawn. Elsewhere (a log
+    file) every message is a plain line, with no control characters.
+    """
     if quiet:
         return lambda msg: None
-    redraw = sys.stderr.isatty()
-    state = {"open": False}
+    stream = sys.stderr if stream is None else stream
+    redraw = stream.isatty()
 
     def say(msg: str) -> None:
         if redraw and msg.startswith("["):
-            print("\r" + msg, end="", file=sys.stderr, flush=True)
-            state["open"] = True
+            print("\r\x1b[K" + msg[: _columns(stream) - 1], end="", file=stream, flush=True)
+            _BAR["stream"] = stream
             return
-        if state["open"]:
-            print(file=sys.stderr)
-            state["open"] = False
-        print(msg, file=sys.stderr, flush=True)
+        _end_bar()
+        print(msg, file=stream, flush=True)
 
     return say
 
@@ -139,7 +181,7 @@ def cmd_run(args) -> int:
     result = runner.run(cfg, seeds=seeds, problem=problem, progress=say,
                         checkpoint_dir=out / rundir.CHECKPOINTS, resume=bool(args.resume), max_batch=max_batch)
     rundir.finish(out, result)
-    say(f"plots: {', '.join(p.name for p in _plots(out))}")
+    _plots(out, say)
     s = result.summary
     if args.json:
         print(json.dumps(rundir.jsonable(s)))
@@ -149,10 +191,18 @@ def cmd_run(args) -> int:
     return 0
 
 
-def _plots(out: Path) -> list[Path]:
+def _plots(out: Path, say) -> None:
+    """Draw a finished run's plots. The results are written by then, so a failure loses nothing:
+    it becomes one line (where the results are, how to retry) and exit code EXIT_FAILED."""
     from twospace_jax import plots
 
-    return plots.write_all(out)
+    say("writing plots ...")
+    try:
+        paths = plots.write_all(out)
+    except Exception as err:  # noqa: BLE001 - whatever broke the drawing, the run itself is done
+        reason = str(err) if isinstance(err, ConfigError) else f"{type(err).__name__}: {err}"
+        raise _AfterRunError(f"{reason}; the run's results are in {out} (tsjax plot {out} draws them again)")
+    say(f"plots: {', '.join(p.name for p in paths)}")
 
 
 def cmd_sweep(args) -> int:
@@ -196,17 +246,39 @@ def cmd_info(args) -> int:
     return 0
 
 
+def _check_gl(command: str) -> None:
+    """Before anything imports mujoco (which raises on a MUJOCO_GL it does not know): ``render``
+    refuses an invalid MUJOCO_GL naming the valid values; other commands draw nothing and drop it."""
+    if command == "render":
+        gl_backend.backend()
+    else:
+        gl_backend.drop_invalid()
+
+
+def _error(message: str, code: int) -> int:
+    _end_bar()
+    print(f"tsjax: {message}", file=sys.stderr, flush=True)
+    return code
+
+
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.command is None:  # a bare `tsjax`: the usage, as for any other missing argument (exit 2)
+        parser.print_help(sys.stderr)
+        return EXIT_BAD_INPUT
     try:
+        _check_gl(args.command)
         commands = {"run": cmd_run, "sweep": cmd_sweep, "plot": cmd_plot, "render": cmd_render, "info": cmd_info}
         return commands[args.command](args)
     except ConfigError as err:
-        print(f"tsjax: error: {err}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error(f"error: {err}", EXIT_BAD_INPUT)
+    except _AfterRunError as err:
+        return _error(f"error: {err}", EXIT_FAILED)
     except KeyboardInterrupt:
-        print("tsjax: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return _error("interrupted", EXIT_INTERRUPTED)
+    finally:
+        _end_bar()
 
 
 if __name__ == "__main__":

@@ -20,6 +20,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -106,20 +108,43 @@ def require_run_dir(run_dir: str | os.PathLike, results: tuple[str, ...] = RESUL
     return path
 
 
+def _metrics_row(line: str) -> tuple[int, int, int, dict[str, float]]:
+    """One line of metrics.jsonl: (seed, update, phase, {name: value}); values None/absent -> NaN.
+    ValueError, KeyError or TypeError for anything else."""
+    row = json.loads(line)
+    if not isinstance(row, dict):
+        raise TypeError(f"expected a JSON object, got {type(row).__name__}")
+    seed, update, phase = int(row.get("seed", 0)), int(row["update"]), int(row["phase"])
+    if update < 0 or phase < 0:
+        raise ValueError(f"update {update} and phase {phase} must be at least 0")
+    values = {k: np.nan if v is None else float(v) for k, v in row.items()
+              if k.startswith("cost") or k in ("best_cost", "sigma", "n_failed", "refit_cost")}
+    if "refit_accepted" in row:
+        values["refit_accepted"] = float(bool(row["refit_accepted"]))
+    return seed, update, phase, values
+
+
 def _read_metrics(path: Path) -> Metrics:
+    """metrics.jsonl as arrays; ConfigError naming the file (and line) for anything malformed."""
+    try:
+        text = path.read_text()
+    except (OSError, ValueError) as err:  # ValueError: not UTF-8
+        raise ConfigError(f"{path}: unreadable ({err})") from None
     rows = []
-    for number, line in enumerate(path.read_text().splitlines(), start=1):
+    for number, line in enumerate(text.splitlines(), start=1):
         if not line.strip():
             continue
         try:
-            row = json.loads(line)
-            rows.append((int(row.get("seed", 0)), int(row["update"]), int(row["phase"]), row))
+            rows.append(_metrics_row(line))
         except (ValueError, KeyError, TypeError) as err:
             raise ConfigError(f"{path}:{number}: not a metrics line ({err})") from None
     if not rows:
         raise ConfigError(f"{path}: no metrics (empty file)")
     seeds = tuple(sorted({seed for seed, *_ in rows}))
     n_updates = 1 + max(update for _, update, *_ in rows)
+    if len({(seed, update) for seed, update, *_ in rows}) != len(rows) or len(rows) != len(seeds) * n_updates:
+        raise ConfigError(f"{path}: expected one line per seed and update 0..{n_updates - 1}, "
+                          f"got {len(rows)} lines for {len(seeds)} seed(s)")
     names = [k[len("cost_"):] for k in rows[0][3] if k.startswith("cost_")]
 
     def grid():
@@ -128,39 +153,115 @@ def _read_metrics(path: Path) -> Metrics:
     cost, best, sigma, failed, acc, refit = grid(), grid(), grid(), grid(), grid(), grid()
     comps = {name: grid() for name in names}
     phase = np.zeros(n_updates, int)
-    as_float = lambda v: np.nan if v is None else float(v)  # noqa: E731 (null = non-finite)
     for seed, u, p, row in rows:
         i = seeds.index(seed)
         phase[u] = p
-        cost[i, u], best[i, u] = as_float(row.get("cost")), as_float(row.get("best_cost"))
-        sigma[i, u], failed[i, u] = as_float(row.get("sigma")), as_float(row.get("n_failed", 0))
+        cost[i, u], best[i, u] = row.get("cost", np.nan), row.get("best_cost", np.nan)
+        sigma[i, u], failed[i, u] = row.get("sigma", np.nan), row.get("n_failed", 0.0)
         for name in names:
-            comps[name][i, u] = as_float(row.get(f"cost_{name}"))
+            comps[name][i, u] = row.get(f"cost_{name}", np.nan)
         if "refit_accepted" in row:
-            acc[i, u], refit[i, u] = float(bool(row["refit_accepted"])), as_float(row.get("refit_cost"))
+            acc[i, u], refit[i, u] = row["refit_accepted"], row.get("refit_cost", np.nan)
     return Metrics(seeds, phase, cost, best, sigma, failed, comps, acc, refit)
 
 
-def load(run_dir: str | os.PathLike) -> Run:
-    """Read and check a run directory; ConfigError for anything missing or malformed."""
-    path = require_run_dir(run_dir)
+def _read_npz(path: Path) -> dict[str, np.ndarray]:
+    """Every array of an .npz file; ConfigError naming it if it is not a complete, plain archive."""
     try:
-        config = yaml.safe_load((path / "config.yaml").read_text())
-        summary = json.loads((path / "summary.json").read_text())
-        with np.load(path / "trajectories.npz") as f:
-            trajectories = dict(f)
-        with np.load(path / "basis.npz") as f:
-            bases = dict(f)
+        with np.load(path) as f:  # allow_pickle stays off: object arrays are refused
+            return {name: f[name] for name in f.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as err:
+        reason = " ".join(str(err).split()) or type(err).__name__
+    except (AttributeError, TypeError):  # np.load gave one array (.npy), which is no context manager
+        reason = "a single array, not an archive of named arrays"
+    raise ConfigError(f"{path}: not a readable .npz archive ({reason})")
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        value = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise ConfigError(f"{path}: not valid JSON ({err})") from None
+    if not isinstance(value, dict):
+        raise ConfigError(f"{path}: expected a JSON object, got {type(value).__name__}")
+    return value
+
+
+def _read_config(path: Path) -> dict:
+    """The parts of config.yaml the figures read, checked: task.joints (names), task.via.space,
+    sim, robot and seed."""
+    try:
+        config = yaml.safe_load(path.read_text())
     except (OSError, ValueError, yaml.YAMLError) as err:
-        raise ConfigError(f"{run_dir}: unreadable run directory ({err})") from None
-    if not isinstance(config, dict) or not config.get("task", {}).get("joints"):
-        raise ConfigError(f"{path / 'config.yaml'}: no task.joints")
-    for key in ("time", "demo", "initial", "final", "goal", "via_points", "via_times"):
-        if key not in trajectories:
-            raise ConfigError(f"{path / 'trajectories.npz'}: no array {key!r}")
-    if "phase0_centres" not in bases:
-        raise ConfigError(f"{path / 'basis.npz'}: no array 'phase0_centres'")
-    return Run(path, config, summary, _read_metrics(path / "metrics.jsonl"), trajectories, bases)
+        raise ConfigError(f"{path}: not valid YAML ({' '.join(str(err).split())})") from None
+    task = config.get("task") if isinstance(config, dict) else None
+    joints = task.get("joints") if isinstance(task, dict) else None
+    if not (isinstance(joints, list) and joints and all(isinstance(j, str) for j in joints)):
+        raise ConfigError(f"{path}: task.joints: expected a list of joint names")
+    via = task.get("via", {})
+    if not (isinstance(via, dict) and via.get("space", "joint") in ("joint", "task")):
+        raise ConfigError(f"{path}: task.via: expected a mapping with space joint or task")
+    for key, kind in (("sim", dict), ("robot", str), ("seed", int)):
+        if config.get(key) is not None and not isinstance(config[key], kind):
+            raise ConfigError(f"{path}: {key}: expected a {kind.__name__}")
+    return config
+
+
+def _check_shapes(path: Path, arrays: dict[str, np.ndarray], shapes: dict[str, tuple], sizes: dict) -> dict:
+    """Check that each array of ``shapes`` is there, numeric, and of that shape, whose letters are
+    sizes shared by all arrays (``sizes`` gives some; the others are set where first seen).
+    Returns the sizes; ConfigError naming the file and the array otherwise."""
+    sizes = dict(sizes)
+    for name, shape in shapes.items():
+        if name not in arrays:
+            raise ConfigError(f"{path}: no array {name!r}")
+        array = arrays[name]
+        if not (np.issubdtype(array.dtype, np.number) or array.dtype == bool):
+            raise ConfigError(f"{path}: array {name!r} holds {array.dtype}, expected numbers")
+        if array.ndim == len(shape):
+            for letter, n in zip(shape, array.shape):
+                if isinstance(letter, str):  # a number is a fixed size
+                    sizes.setdefault(letter, n)
+        want = tuple(sizes.get(letter, letter) for letter in shape)
+        if array.shape != want or 0 in array.shape:
+            raise ConfigError(f"{path}: array {name!r} has shape {array.shape}, "
+                              f"expected ({', '.join(map(str, want))}), none of them 0")
+    return sizes
+
+
+def _check_arrays(path: Path, config: dict, trajectories: dict, bases: dict) -> None:
+    """The shapes the figures rely on: T times, D = len(task.joints) joints, S seeds, V via-points
+    of P = D (joint space) or 3 (task space) values, N end-effector positions, K basis functions."""
+    from twospace_jax import basis as basis_lib
+
+    task = config["task"]
+    via_size = 3 if task.get("via", {}).get("space", "joint") == "task" else len(task["joints"])
+    shapes = {"time": ("T",), "demo": ("T", "D"), "initial": ("T", "D"), "final": ("S", "T", "D"),
+              "goal": ("D",), "via_points": ("V", "P"), "via_times": ("V",)}
+    shapes.update({k: v for k, v in (("initial_site", ("N", 3)), ("final_site", ("S", "N", 3))) if k in trajectories})
+    sizes = _check_shapes(path / "trajectories.npz", trajectories, shapes, {"D": len(task["joints"]), "P": via_size})
+    time = trajectories["time"]
+    if sizes["T"] < 2 or not np.all(np.diff(time) > 0):
+        raise ConfigError(f"{path / 'trajectories.npz'}: array 'time': expected at least 2 increasing times")
+    n_phases = sum(1 for k in bases if k.startswith("phase") and k.endswith("_centres"))
+    fields = [f"phase{p}_{k}" for p in range(max(n_phases, 1)) for k in basis_lib.Basis._fields]
+    _check_shapes(path / "basis.npz", bases, {k: ("S", "D", "K") for k in fields},
+                  {"S": sizes["S"], "D": sizes["D"]})
+
+
+def load(run_dir: str | os.PathLike) -> Run:
+    """Read and check a run directory; ConfigError naming the file for anything missing or malformed."""
+    path = require_run_dir(run_dir)
+    config = _read_config(path / "config.yaml")
+    summary = _read_json(path / "summary.json")
+    trajectories = _read_npz(path / "trajectories.npz")
+    bases = _read_npz(path / "basis.npz")
+    _check_arrays(path, config, trajectories, bases)
+    metrics = _read_metrics(path / "metrics.jsonl")
+    if len(metrics.seeds) != trajectories["final"].shape[0]:
+        raise ConfigError(f"{path / 'metrics.jsonl'}: {len(metrics.seeds)} seed(s), but trajectories.npz "
+                          f"has {trajectories['final'].shape[0]}")
+    return Run(path, config, summary, metrics, trajectories, bases)
 
 
 # Figures --------------------------------------------------------------------------------------
@@ -426,8 +527,8 @@ def basis(run: Run, seed: int = 0) -> Figure:
 def write_all(run_dir: Path) -> list[Path]:
     """Write every figure of ``run_dir`` to ``run_dir/plots/`` and return their paths.
 
-    ConfigError (before anything is written) when ``run_dir`` is not a finished run directory or
-    ``plots/`` cannot be written.
+    ConfigError (and nothing written) when ``run_dir`` is not a finished run directory, one of its
+    files is malformed, or ``plots/`` cannot be written.
     """
     run = load(run_dir)
     out = run.path / PLOTS
@@ -440,13 +541,30 @@ def write_all(run_dir: Path) -> list[Path]:
         figures["end_effector"] = end_effector
     figures["basis"] = basis
     built = {name: make(run) for name, make in figures.items()}  # every figure before any file
-    out.mkdir(exist_ok=True)
-    paths = []
-    for name, fig in built.items():
-        path = out / f"{name}.png"
-        fig.savefig(path, dpi=DPI)
-        paths.append(path)
-    return paths
+    return _save(out, built)
+
+
+def _save(out: Path, figures: dict[str, Figure]) -> list[Path]:
+    """Save ``figures`` as ``out/<name>.png``, all or none: each goes to a temporary name first, and
+    only when all are complete do they take their names. A write that fails (a full disk) leaves no
+    PNG, half-written or new, and no ``out`` it made; ConfigError naming ``out``."""
+    made = not out.exists()
+    temporary = {}
+    try:
+        out.mkdir(exist_ok=True)
+        for name, fig in figures.items():
+            temporary[name] = out / f".{name}.tmp.png"
+            fig.savefig(temporary[name], dpi=DPI, format="png")
+        for name, tmp in temporary.items():
+            os.replace(tmp, out / f"{name}.png")
+    except OSError as err:
+        raise ConfigError(f"{out}: cannot write the plots ({err.strerror or err})") from None
+    finally:
+        for tmp in temporary.values():
+            tmp.unlink(missing_ok=True)
+        if made and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+    return [out / f"{name}.png" for name in figures]
 
 
 def main(run_dir: str) -> list[Path]:

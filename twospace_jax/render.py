@@ -18,7 +18,6 @@ from __future__ import annotations
 import importlib
 import math
 import os
-import platform
 from pathlib import Path
 from typing import NamedTuple
 
@@ -28,11 +27,9 @@ import yaml
 
 from twospace_jax import robot as robot_lib
 from twospace_jax.errors import ConfigError
+from twospace_jax.gl_backend import BACKENDS, backend
 from twospace_jax.plots import require_run_dir
 
-# MUJOCO_GL value -> module with a GLContext(max_width, max_height) (as mujoco's own gl_context).
-BACKENDS = {"egl": "mujoco.egl", "osmesa": "mujoco.osmesa", "glfw": "mujoco.glfw", "glx": "mujoco.glfw",
-            "cgl": "mujoco.cgl"}
 NO_GL_HELP = ("set MUJOCO_GL=egl with an NVIDIA or Mesa EGL driver (apt-get install libegl1), or install "
               "OSMesa (apt-get install libosmesa6) and set MUJOCO_GL=osmesa")
 FORMATS = (".gif", ".mp4")
@@ -46,16 +43,6 @@ FLOOR_RGBA = np.array([0.32, 0.34, 0.38, 1.0], np.float32)
 
 
 # GL context -------------------------------------------------------------------------------------
-
-
-def backend() -> str:
-    """The offscreen GL backend MUJOCO_GL asks for (default: egl on Linux, cgl on macOS)."""
-    name = os.environ.get("MUJOCO_GL", "").strip().lower()
-    if not name:
-        return {"Linux": "egl", "Darwin": "cgl"}.get(platform.system(), "glfw")
-    if name not in BACKENDS:
-        raise ConfigError(f"MUJOCO_GL={name}: expected one of {', '.join(BACKENDS)} for offscreen rendering")
-    return name
 
 
 def _no_gl(name: str, err: BaseException) -> ConfigError:
@@ -308,6 +295,8 @@ def _write(out: Path, images: list[np.ndarray], fps: int) -> None:
             pictures[0].save(tmp, format="GIF", save_all=True, append_images=pictures[1:],
                              duration=round(1000 / fps), loop=0)
         os.replace(tmp, out)
+    except OSError as err:  # a full disk, a folder gone: one line, and no half-written file
+        raise ConfigError(f"--out {out}: cannot write it ({err.strerror or err})") from None
     finally:
         tmp.unlink(missing_ok=True)
 

@@ -283,13 +283,15 @@ def run_many(
             if schedule.refit_after[call]:
                 metrics["refit_accepted"][runs, rows.stop - 1] = np.asarray(info.accepted)[: runs.size]
                 metrics["refit_cost"][runs, rows.stop - 1] = np.asarray(info.cost_after)[: runs.size]
-            say(_progress_line(cfg, schedule, call, metrics, runs, rows, info))
+            say(_progress_line(cfg, schedule, call, metrics, runs, rows, info, first_call))
             # Two-space runs save after every phase; plain PI² (one phase, many small calls) at most
             # every checkpoint_every seconds, and at its end.
             due = (first.refit is not None or call + 1 == schedule.n_calls
                    or time.perf_counter() - last_save > checkpoint_every)
             if checkpoint_dir is not None and due:
                 t_save = time.perf_counter()
+                if call + 1 == schedule.n_calls:  # the save after 100 % says so (mid-run ones are brief)
+                    say("saving the checkpoint ...")
                 checkpoint_lib.save(checkpoint_dir, call + 1, sharding.unpad(chunk_state, n_runs), metrics,
                                     {"fingerprint": fingerprint, "n_calls": schedule.n_calls, "seeds": seeds})
                 last_save = time.perf_counter()
@@ -298,6 +300,7 @@ def run_many(
     run_time = time.perf_counter() - t0 - save_time
 
     state = jax.tree.map(lambda *x: jnp.concatenate(x), *final_states)
+    say("scoring the imitated and the final policies ...")
     # The imitated and the final policy of every run, scored in ONE batched call: one compilation
     # (an MJX scorer compiles for ~10 s on a GPU), not one per batch shape.
     imitated = [jax.tree.map(lambda *x: jnp.concatenate(x), *(stack(getattr(p, f), seeds) for p in problems))
@@ -340,14 +343,34 @@ def _rows(metrics: dict[str, np.ndarray], runs) -> dict[str, np.ndarray]:
     return {k: v[runs] for k, v in metrics.items()}
 
 
-def _progress_line(cfg, schedule, call, metrics, runs, rows, info) -> str:
-    """One status line for the runs of the current chunk after a compiled call."""
+def _clock(seconds: float) -> str:
+    """A duration as m:ss (h:mm:ss from an hour on)."""
+    minutes, secs = divmod(int(round(seconds)), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours}:{minutes:02d}:{secs:02d}" if hours else f"{minutes}:{secs:02d}"
+
+
+def _timing(schedule, call, metrics, runs, first_call) -> str:
+    """The time the calls of this process took so far (``wall_time``: since the first one began,
+    compilation apart) and, until the last call, the time left at that rate: the chunks before this
+    one are done, this one has done its calls from ``first_call`` (a resumed run's start) to ``call``."""
+    elapsed = float(metrics["wall_time"][runs[0], (call + 1) * schedule.length - 1])
+    calls = schedule.n_calls - first_call  # per chunk, in this process
+    done = runs[0] * calls + runs.size * (call + 1 - first_call)  # run-calls
+    left = metrics["cost"].shape[0] * calls - done
+    return f"{_clock(elapsed)} elapsed" + (f", ~{_clock(elapsed * left / done)} left" if left > 0 else "")
+
+
+def _progress_line(cfg, schedule, call, metrics, runs, rows, info, first_call=0) -> str:
+    """One status line for the runs of the current chunk after a compiled call, with the time so
+    far and the time left (see :func:`_timing`) before the numbers, so a narrow terminal keeps it."""
     last = rows.stop - 1
     total = schedule.n_calls * schedule.length
     done = round(20 * rows.stop / total)
     at = lambda name: metrics[name][runs, last]  # noqa: E731
     line = (f"[{'#' * done}{'.' * (20 - done)}] phase {schedule.phase_of_call[call] + 1}/{cfg.twospace.n_phases}  "
-            f"update {rows.stop}/{total}  cost {np.nanmean(at('cost')):.4g}  best {np.nanmin(at('best_cost')):.4g}  "
+            f"update {rows.stop}/{total}  {_timing(schedule, call, metrics, runs, first_call)}  "
+            f"cost {np.nanmean(at('cost')):.4g}  best {np.nanmin(at('best_cost')):.4g}  "
             f"sigma {np.nanmean(at('sigma')):.3g}")
     if info is not None and schedule.refit_after[call]:
         line += f"  refit accepted {int(np.sum(at('refit_accepted')))}/{runs.size}"
