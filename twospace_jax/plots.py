@@ -165,7 +165,7 @@ def _read_metrics(path: Path) -> Metrics:
     return Metrics(seeds, phase, cost, best, sigma, failed, comps, acc, refit)
 
 
-def _read_npz(path: Path) -> dict[str, np.ndarray]:
+def read_npz(path: Path) -> dict[str, np.ndarray]:
     """Every array of an .npz file; ConfigError naming it if it is not a complete, plain archive."""
     try:
         with np.load(path) as f:  # allow_pickle stays off: object arrays are refused
@@ -254,8 +254,8 @@ def load(run_dir: str | os.PathLike) -> Run:
     path = require_run_dir(run_dir)
     config = _read_config(path / "config.yaml")
     summary = _read_json(path / "summary.json")
-    trajectories = _read_npz(path / "trajectories.npz")
-    bases = _read_npz(path / "basis.npz")
+    trajectories = read_npz(path / "trajectories.npz")
+    bases = read_npz(path / "basis.npz")
     _check_arrays(path, config, trajectories, bases)
     metrics = _read_metrics(path / "metrics.jsonl")
     if len(metrics.seeds) != trajectories["final"].shape[0]:

@@ -28,7 +28,7 @@ import yaml
 from twospace_jax import robot as robot_lib
 from twospace_jax.errors import ConfigError
 from twospace_jax.gl_backend import BACKENDS, backend
-from twospace_jax.plots import require_run_dir
+from twospace_jax.plots import read_npz, require_run_dir
 
 NO_GL_HELP = ("set MUJOCO_GL=egl with an NVIDIA or Mesa EGL driver (apt-get install libegl1), or install "
               "OSMesa (apt-get install libosmesa6) and set MUJOCO_GL=osmesa")
@@ -174,10 +174,10 @@ class Movement(NamedTuple):
 def movement(run_dir: Path, seed: int = 0) -> Movement:
     """Read seed ``seed``'s final movement (ConfigError for a bad folder, seed or config)."""
     run_dir = require_run_dir(run_dir, results=("trajectories.npz",))
+    tr = read_npz(run_dir / "trajectories.npz")
     try:
         cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
-        with np.load(run_dir / "trajectories.npz") as tr:
-            time, final, via, via_times = (tr[k] for k in ("time", "final", "via_points", "via_times"))
+        time, final, via, via_times = (tr[k] for k in ("time", "final", "via_points", "via_times"))
         spec = robot_lib.spec(cfg["robot"])
         model = robot_lib.mj_model(spec, timestep=0.01)
         joints = list(robot_lib.joint_indices(spec, cfg["task"]["joints"]))

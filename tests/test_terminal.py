@@ -1,0 +1,365 @@
+"""What the terminal shows: the progress line (redrawn and cleared on a terminal, plain lines in a
+log), elapsed time and time left, a message before every slow step after 100 %, ``--version``, a
+bare ``tsjax``; and one line, never a traceback, for a corrupt run file, a full disk while writing
+plots or a GIF, and an invalid MUJOCO_GL (a real ``import mujoco`` in a subprocess)."""
+
+import errno
+import io
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from matplotlib.figure import Figure
+
+import twospace_jax
+from badinput import call, refused, snapshot
+from twospace_jax import cli, plots, render, runner
+from twospace_jax.errors import EXIT_FAILED
+
+NAO = Path(__file__).parents[1] / "configs" / "nao.yaml"
+TINY = ["--set", "sim.backend=kinematic", "--set", "pi2.n_updates=4", "--set", "pi2.n_rollouts=4",
+        "--set", "twospace.n_phases=2", "--set", "twospace.em_iters=2"]
+AFTER_100 = ["saving the checkpoint ...", "scoring the imitated and the final policies ...", "writing plots ..."]
+
+
+class FakeTTY(io.StringIO):
+    """A stream that says it is a terminal."""
+
+    def isatty(self) -> bool:
+        return True
+
+
+def screen(text: str) -> list[str]:
+    """The lines a terminal shows after ``text``: '\\r' goes back to the line's start, ESC[K clears
+    to its end, a character overwrites the one under the cursor. Any other control is an error."""
+    lines, line, col = [], [], 0
+    for part in re.split(r"(\x1b\[K|\r|\n)", text):
+        if part == "\x1b[K":
+            del line[col:]
+        elif part == "\r":
+            col = 0
+        elif part == "\n":
+            lines, line, col = lines + ["".join(line)], [], 0
+        else:
+            assert not re.search(r"[\x00-\x1f\x7f]", part), repr(part)
+            line[col:col + len(part)] = part
+            col += len(part)
+    return lines + (["".join(line)] if line else [])
+
+
+def copy_run(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("checkpoints", "plots"))
+    return dst
+
+
+@pytest.fixture(scope="module")
+def tty_run(tmp_path_factory) -> tuple[Path, str]:
+    """A two-phase run of the NAO task whose progress went to a terminal: (run dir, what it got)."""
+    out = tmp_path_factory.mktemp("terminal") / "run"
+    tty = FakeTTY()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(sys, "stderr", tty)
+        mp.setenv("COLUMNS", "200")
+        assert cli.main(["run", str(NAO), *TINY, "--out", str(out)]) == 0
+    return out, tty.getvalue()
+
+
+# Progress ---------------------------------------------------------------------------------------
+
+
+def test_terminal_redraw_clears_a_longer_line(monkeypatch):
+    monkeypatch.setenv("COLUMNS", "200")
+    tty = FakeTTY()
+    say = cli._say(False, tty)
+    say("[##########..........] phase 1/2  update 2/4  sigma 0.00631  refit accepted 1/1")
+    say("[####################] phase 2/2  update 4/4  sigma 0.005")
+    assert screen(tty.getvalue()) == ["[####################] phase 2/2  update 4/4  sigma 0.005"]
+    say("scoring ...")
+    assert screen(tty.getvalue()) == ["[####################] phase 2/2  update 4/4  sigma 0.005", "scoring ..."]
+
+
+def test_terminal_bar_is_cut_to_the_width(monkeypatch):
+    monkeypatch.setenv("COLUMNS", "30")
+    tty = FakeTTY()
+    bar = "[" + "#" * 20 + "] phase 1/1  update 4/4  cost 1.5"
+    cli._say(False, tty)(bar)
+    assert screen(tty.getvalue()) == [bar[:29]]  # one column short of the width: no wrap
+
+
+def test_log_gets_plain_lines():
+    log = io.StringIO()
+    say = cli._say(False, log)
+    for msg in ("compiling ...", "[#####...] phase 1/2 refit accepted 1/1", "[##########] phase 2/2", "done"):
+        say(msg)
+    assert log.getvalue() == ("compiling ...\n[#####...] phase 1/2 refit accepted 1/1\n"
+                              "[##########] phase 2/2\ndone\n")
+
+
+def test_an_error_after_an_open_bar_starts_its_own_line(monkeypatch):
+    tty = FakeTTY()
+    monkeypatch.setattr(sys, "stderr", tty)
+    cli._say(False)("[###.......] phase 1/1  update 3/10")
+    assert cli._error("interrupted", 130) == 130
+    assert screen(tty.getvalue()) == ["[###.......] phase 1/1  update 3/10", "tsjax: interrupted"]
+
+
+def test_run_on_a_terminal(tty_run):
+    """The bar is redrawn in place, cleared each time; its last state stays; then every slow step
+    after 100 % announces itself before the plots are listed."""
+    _, text = tty_run
+    shown = screen(text)
+    bars = [line for line in shown if line.startswith("[")]
+    assert len(bars) == 1, shown  # one line, redrawn
+    assert "phase 2/2" in bars[0] and "update 4/4" in bars[0] and "refit accepted" not in bars[0]
+    assert re.search(r"\] phase 2/2  update 4/4  \d+:\d\d elapsed  cost", bars[0]), bars[0]
+    drawn = re.findall(r"\r\x1b\[K(\[[^\r\n]*)", text)
+    assert len(drawn) == 2 and re.search(r"\d+:\d\d elapsed, ~\d+:\d\d left", drawn[0])  # phase 1 of 2
+    after = shown[shown.index(bars[0]) + 1:]
+    assert after[:3] == AFTER_100
+    assert after[3] == "plots: learning_curve.png, joints.png, basis.png"
+
+
+def test_time_left_counts_earlier_chunks_and_a_resumed_start():
+    schedule = runner.Plan(4, 2, (False,) * 4, (0,) * 4)
+    metrics = {"wall_time": np.full((4, 8), 12.0), "cost": np.zeros((4, 8))}
+    # Second chunk (runs 2, 3) of 4 runs after its 2nd call: 8 + 4 of 16 run-calls in 12 s -> 4 s left.
+    assert runner._timing(schedule, 1, metrics, np.array([2, 3]), 0) == "0:12 elapsed, ~0:04 left"
+    # Resumed after call 2 of 4: this process ran one call (5 s), one is left.
+    metrics = {"wall_time": np.full((1, 8), 5.0), "cost": np.zeros((1, 8))}
+    assert runner._timing(schedule, 2, metrics, np.array([0]), 2) == "0:05 elapsed, ~0:05 left"
+    assert runner._timing(schedule, 3, metrics, np.array([0]), 2) == "0:05 elapsed"
+    assert runner._clock(3725.4) == "1:02:05"
+
+
+def _full_disk(monkeypatch, fail_at: int = 1):
+    """Figure.savefig writes a few bytes and then fails as on a full disk, from its ``fail_at``-th call."""
+    calls = []
+    save = Figure.savefig
+
+    def savefig(fig, fname, *args, **kwargs):
+        calls.append(fname)
+        if len(calls) < fail_at:
+            return save(fig, fname, *args, **kwargs)
+        Path(fname).write_bytes(b"\x89PNG\r\n")
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(Figure, "savefig", savefig)
+    return calls
+
+
+def test_run_whose_plots_fail_keeps_its_results(tmp_path, monkeypatch, capsys):
+    """A log (not a terminal) gets plain lines; a full disk at the plots costs none of the results."""
+    _full_disk(monkeypatch, fail_at=2)
+    out = tmp_path / "run"
+    code, stdout, err = call(capsys, ["run", NAO, *TINY, "--out", out])
+    lines = err.splitlines()
+    assert code == EXIT_FAILED and stdout == ""
+    assert "\r" not in err and "\x1b" not in err and "Traceback" not in err
+    assert lines[-4:-1] == AFTER_100
+    assert lines[-1] == (f"tsjax: error: {out / 'plots'}: cannot write the plots ({os.strerror(errno.ENOSPC)}); "
+                         f"the run's results are in {out} (tsjax plot {out} draws them again)")
+    for name in ("summary.json", "metrics.jsonl", "trajectories.npz", "basis.npz", "policy.npz"):
+        assert (out / name).is_file(), name
+    assert not (out / "plots").exists()
+    assert np.isfinite(json.loads((out / "summary.json").read_text())["final_cost"])
+
+
+# Version and usage ------------------------------------------------------------------------------
+
+
+def test_version(capsys, monkeypatch):
+    assert call(capsys, ["--version"]) == (0, f"tsjax {metadata.version('twospace_jax')}\n", "")
+
+    def not_installed(name):
+        raise metadata.PackageNotFoundError(name)
+
+    monkeypatch.setattr(metadata, "version", not_installed)
+    assert call(capsys, ["--version"]) == (0, f"tsjax {twospace_jax.__version__}\n", "")
+
+
+def test_bare_tsjax_prints_the_usage_with_every_command(capsys):
+    code, out, err = call(capsys, [])
+    assert code == 2 and out == ""
+    assert err.startswith("usage: tsjax")
+    for command, help_ in (("run", "learn a movement"), ("sweep", "a grid"), ("plot", "draw a run's plots"),
+                           ("render", "animate"), ("info", "devices")):
+        assert re.search(rf"^\s+{command}\s+{help_}", err, re.M), command
+
+
+# MUJOCO_GL --------------------------------------------------------------------------------------
+
+
+def _tsjax(*argv, **env) -> subprocess.CompletedProcess:
+    environment = {**os.environ, **env}
+    return subprocess.run([sys.executable, "-m", "twospace_jax.cli", *map(str, argv)], env=environment,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_invalid_mujoco_gl_breaks_no_command_that_draws_nothing():
+    info = _tsjax("info", MUJOCO_GL="bogus")
+    assert info.returncode == 0 and info.stderr == ""
+    assert re.search(r"^mujoco: \d+\.\d+", info.stdout, re.M)  # mujoco was imported and asked
+
+
+def test_render_refuses_an_invalid_mujoco_gl_in_one_line(tty_run):
+    before = snapshot(tty_run[0])
+    refused_ = _tsjax("render", tty_run[0], MUJOCO_GL="bogus")
+    assert refused_.returncode == 2 and refused_.stdout == ""
+    assert refused_.stderr == ("tsjax: error: MUJOCO_GL=bogus: expected one of egl, osmesa, glfw, glx "
+                               "for offscreen rendering (or unset)\n")
+    assert snapshot(tty_run[0]) == before
+
+
+def test_the_command_line_drops_an_invalid_mujoco_gl(tty_run, tmp_path, capsys, monkeypatch):
+    run = copy_run(tty_run[0], tmp_path / "run")
+    monkeypatch.setenv("MUJOCO_GL", "bogus")
+    assert call(capsys, ["plot", run])[0] == 0
+    assert "MUJOCO_GL" not in os.environ  # dropped before anything could import mujoco
+    assert sorted(p.name for p in (run / "plots").iterdir()) == ["basis.png", "joints.png", "learning_curve.png"]
+    monkeypatch.setenv("MUJOCO_GL", " OSMesa ")  # a valid one stays, as mujoco reads it
+    cli._check_gl("plot")
+    assert os.environ["MUJOCO_GL"] == " OSMesa "
+
+
+# Bad input: one line, nothing written ------------------------------------------------------------
+
+
+def _npz(name: str, change):
+    """A corruption of one .npz of the run: ``change(arrays)`` edits its arrays before saving."""
+
+    def corrupt(run: Path) -> None:
+        arrays = dict(np.load(run / name))
+        change(arrays)
+        np.savez(run / name, **arrays)
+
+    return corrupt
+
+
+def _text(name: str, change):
+    def corrupt(run: Path) -> None:
+        (run / name).write_text(change((run / name).read_text()))
+
+    return corrupt
+
+
+def _truncate(name: str):
+    def corrupt(run: Path) -> None:
+        data = (run / name).read_bytes()
+        (run / name).write_bytes(data[: len(data) // 2])
+
+    return corrupt
+
+
+def _metrics_lines(change):
+    return _text("metrics.jsonl", lambda t: "\n".join(change(t.splitlines())) + "\n")
+
+
+def _config(change):
+    def edit(text):
+        cfg = yaml.safe_load(text)
+        change(cfg)
+        return yaml.safe_dump(cfg)
+
+    return _text("config.yaml", edit)
+
+
+def _del(key):
+    return lambda d: d.pop(key)
+
+
+def _set(key, value):
+    return lambda d: d.__setitem__(key, value(d) if callable(value) else value)
+
+
+def _npy_instead(run: Path) -> None:
+    with open(run / "trajectories.npz", "wb") as f:
+        np.save(f, np.zeros(3))
+
+
+CORRUPT = {
+    "trajectories-truncated": (_truncate("trajectories.npz"), "trajectories.npz: not a readable .npz archive"),
+    "trajectories-not-a-zip": (lambda run: (run / "trajectories.npz").write_text("time,q\n0,1\n"),
+                               "trajectories.npz: not a readable .npz archive"),
+    "trajectories-one-array": (_npy_instead, "trajectories.npz: not a readable .npz archive (a single array"),
+    "trajectories-no-final": (_npz("trajectories.npz", _del("final")), "trajectories.npz: no array 'final'"),
+    "trajectories-final-2d": (_npz("trajectories.npz", _set("final", lambda a: a["final"][0])),
+                              "trajectories.npz: array 'final' has shape"),
+    "trajectories-demo-joints": (_npz("trajectories.npz", _set("demo", lambda a: a["demo"][:, :2])),
+                                 "trajectories.npz: array 'demo' has shape"),
+    "trajectories-time-backwards": (_npz("trajectories.npz", _set("time", lambda a: a["time"][::-1].copy())),
+                                    "trajectories.npz: array 'time': expected at least 2 increasing times"),
+    "trajectories-goal-text": (_npz("trajectories.npz", _set("goal", lambda a: a["goal"].astype(str))),
+                               "trajectories.npz: array 'goal' holds <U"),
+    "basis-truncated": (_truncate("basis.npz"), "basis.npz: not a readable .npz archive"),
+    "basis-no-phase-1": (_npz("basis.npz", _del("phase1_widths")), "basis.npz: no array 'phase1_widths'"),
+    "basis-other-size": (_npz("basis.npz", _set("phase1_centres", lambda a: a["phase1_centres"][..., :3])),
+                         "basis.npz: array 'phase1_centres' has shape"),
+    "metrics-cut-mid-line": (_text("metrics.jsonl", lambda t: t[: len(t) // 2]), "metrics.jsonl:"),
+    "metrics-a-list": (_metrics_lines(lambda ls: ls[:1] + ["[1, 2]"] + ls[2:]),
+                       "metrics.jsonl:2: not a metrics line (expected a JSON object"),
+    "metrics-cost-text": (_metrics_lines(lambda ls: [ls[0].replace('"cost": ', '"cost": "high", "x": ', 1)] + ls[1:]),
+                          "metrics.jsonl:1: not a metrics line"),
+    "metrics-update-missing": (_metrics_lines(lambda ls: ls[:1] + ls[2:]),
+                               "metrics.jsonl: expected one line per seed and update 0..3, got 3 lines"),
+    "metrics-not-utf8": (lambda run: (run / "metrics.jsonl").write_bytes(b"\xff\xfe{\n"), "metrics.jsonl: unreadable"),
+    "summary-truncated": (_truncate("summary.json"), "summary.json: not valid JSON"),
+    "summary-a-list": (_text("summary.json", lambda t: "[1, 2]"), "summary.json: expected a JSON object, got list"),
+    "config-no-joints": (_config(lambda c: c["task"].pop("joints")), "config.yaml: task.joints: expected a list"),
+    "config-not-yaml": (_text("config.yaml", lambda t: "task: [1,\n"), "config.yaml: not valid YAML"),
+    "config-via-space": (_config(lambda c: c["task"]["via"].__setitem__("space", "moon")), "config.yaml: task.via"),
+}
+
+
+@pytest.mark.parametrize("case", list(CORRUPT), ids=list(CORRUPT))
+def test_plot_of_a_corrupt_run_file(tty_run, tmp_path, capsys, case):
+    corrupt, message = CORRUPT[case]
+    run = copy_run(tty_run[0], tmp_path / "run")
+    corrupt(run)
+    line = refused(capsys, ["plot", run], message, root=tmp_path)
+    assert str(run) in line  # the whole path of the file
+
+
+@pytest.mark.parametrize("old_plots", [False, True], ids=["no-plots-yet", "old-plots-kept"])
+def test_full_disk_while_writing_plots(tty_run, tmp_path, capsys, monkeypatch, old_plots):
+    run = copy_run(tty_run[0], tmp_path / "run")
+    if old_plots:  # those the run drew
+        shutil.copytree(tty_run[0] / "plots", run / "plots")
+    calls = _full_disk(monkeypatch, fail_at=3)  # two figures are complete, the third fails
+    refused(capsys, ["plot", run], f"{run / 'plots'}: cannot write the plots (No space left on device)",
+            root=tmp_path)
+    assert len(calls) == 3
+
+
+def test_full_disk_while_writing_a_gif(tty_run, tmp_path, capsys, monkeypatch):
+    from PIL import Image
+
+    def save(img, fp, *args, **kwargs):
+        Path(fp).write_bytes(b"GIF89a")
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    # The frames are drawn with OpenGL, which this machine may lack; the writing is what is tested.
+    monkeypatch.setattr(render, "frames", lambda *a, **k: [np.zeros((16, 16, 3), np.uint8)] * 2)
+    monkeypatch.setattr(Image.Image, "save", save)
+    out = tmp_path / "arm.gif"
+    refused(capsys, ["render", tty_run[0], "--out", out], f"--out {out}: cannot write it (No space left",
+            root=tmp_path)
+
+
+def test_render_of_a_truncated_trajectories_file(tty_run, tmp_path, capsys):
+    run = copy_run(tty_run[0], tmp_path / "run")
+    _truncate("trajectories.npz")(run)
+    refused(capsys, ["render", run], f"{run / 'trajectories.npz'}: not a readable .npz archive", root=tmp_path)
+
+
+def test_render_with_an_invalid_mujoco_gl_in_process(tty_run, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("MUJOCO_GL", "vulkan")
+    refused(capsys, ["render", tty_run[0], "--out", tmp_path / "arm.gif"], "MUJOCO_GL=vulkan: expected one of",
+            root=tmp_path)
