@@ -353,10 +353,15 @@ def test_full_disk_while_writing_a_gif(tty_run, tmp_path, capsys, monkeypatch):
             root=tmp_path)
 
 
-def test_render_of_a_truncated_trajectories_file(tty_run, tmp_path, capsys):
+RENDER_CORRUPT = ["trajectories-truncated", "trajectories-no-final", "trajectories-final-2d", "trajectories-one-array"]
+
+
+@pytest.mark.parametrize("case", RENDER_CORRUPT, ids=RENDER_CORRUPT)
+def test_render_of_a_corrupt_trajectories_file(tty_run, tmp_path, capsys, case):
+    corrupt, message = CORRUPT[case]
     run = copy_run(tty_run[0], tmp_path / "run")
-    _truncate("trajectories.npz")(run)
-    refused(capsys, ["render", run], f"{run / 'trajectories.npz'}: not a readable .npz archive", root=tmp_path)
+    corrupt(run)
+    assert str(run) in refused(capsys, ["render", run], message, root=tmp_path)
 
 
 def test_render_with_an_invalid_mujoco_gl_in_process(tty_run, tmp_path, capsys, monkeypatch):

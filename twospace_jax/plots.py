@@ -207,7 +207,7 @@ def _read_config(path: Path) -> dict:
     return config
 
 
-def _check_shapes(path: Path, arrays: dict[str, np.ndarray], shapes: dict[str, tuple], sizes: dict) -> dict:
+def check_shapes(path: Path, arrays: dict[str, np.ndarray], shapes: dict[str, tuple], sizes: dict) -> dict:
     """Check that each array of ``shapes`` is there, numeric, and of that shape, whose letters are
     sizes shared by all arrays (``sizes`` gives some; the others are set where first seen).
     Returns the sizes; ConfigError naming the file and the array otherwise."""
@@ -239,13 +239,13 @@ def _check_arrays(path: Path, config: dict, trajectories: dict, bases: dict) -> 
     shapes = {"time": ("T",), "demo": ("T", "D"), "initial": ("T", "D"), "final": ("S", "T", "D"),
               "goal": ("D",), "via_points": ("V", "P"), "via_times": ("V",)}
     shapes.update({k: v for k, v in (("initial_site", ("N", 3)), ("final_site", ("S", "N", 3))) if k in trajectories})
-    sizes = _check_shapes(path / "trajectories.npz", trajectories, shapes, {"D": len(task["joints"]), "P": via_size})
+    sizes = check_shapes(path / "trajectories.npz", trajectories, shapes, {"D": len(task["joints"]), "P": via_size})
     time = trajectories["time"]
     if sizes["T"] < 2 or not np.all(np.diff(time) > 0):
         raise ConfigError(f"{path / 'trajectories.npz'}: array 'time': expected at least 2 increasing times")
     n_phases = sum(1 for k in bases if k.startswith("phase") and k.endswith("_centres"))
     fields = [f"phase{p}_{k}" for p in range(max(n_phases, 1)) for k in basis_lib.Basis._fields]
-    _check_shapes(path / "basis.npz", bases, {k: ("S", "D", "K") for k in fields},
+    check_shapes(path / "basis.npz", bases, {k: ("S", "D", "K") for k in fields},
                   {"S": sizes["S"], "D": sizes["D"]})
 
 

@@ -28,7 +28,7 @@ import yaml
 from twospace_jax import robot as robot_lib
 from twospace_jax.errors import ConfigError
 from twospace_jax.gl_backend import BACKENDS, backend
-from twospace_jax.plots import read_npz, require_run_dir
+from twospace_jax.plots import check_shapes, read_npz, require_run_dir
 
 NO_GL_HELP = ("set MUJOCO_GL=egl with an NVIDIA or Mesa EGL driver (apt-get install libegl1), or install "
               "OSMesa (apt-get install libosmesa6) and set MUJOCO_GL=osmesa")
@@ -177,13 +177,16 @@ def movement(run_dir: Path, seed: int = 0) -> Movement:
     tr = read_npz(run_dir / "trajectories.npz")
     try:
         cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
-        time, final, via, via_times = (tr[k] for k in ("time", "final", "via_points", "via_times"))
         spec = robot_lib.spec(cfg["robot"])
         model = robot_lib.mj_model(spec, timestep=0.01)
         joints = list(robot_lib.joint_indices(spec, cfg["task"]["joints"]))
         task_space = cfg["task"].get("via", {}).get("space", "joint") == "task"
     except (OSError, ValueError, KeyError, TypeError, AttributeError, yaml.YAMLError) as err:
         raise ConfigError(f"{run_dir}: unreadable run directory ({err})") from None
+    check_shapes(run_dir / "trajectories.npz", tr, {"time": ("T",), "final": ("S", "T", "D"), "via_times": ("V",),
+                                                    "via_points": ("V", "P")},
+                 {"D": len(joints), "P": 3 if task_space else len(joints)})
+    time, final, via, via_times = (tr[k] for k in ("time", "final", "via_points", "via_times"))
     n_seeds = final.shape[0]
     if not (isinstance(seed, (int, np.integer)) and 0 <= seed < n_seeds):
         raise ConfigError(f"seed {seed}: {run_dir} has {n_seeds} seed(s), expected 0..{n_seeds - 1}")
