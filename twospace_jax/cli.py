@@ -116,7 +116,7 @@ def _columns(stream) -> int:
 
 
 def _say(quiet: bool, stream=None):
-    """Progress messages on ``stream`` (default: stderr), one a line.
+    """Progress messages on ``stream`` (default: stderr), one per line.
 
     On a terminal the progress bar (messages starting with "[") is redrawn in place: back to the
     line's start and cleared to its end each time, so a shorter line leaves nothing of a longer
