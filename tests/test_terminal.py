@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 
 import twospace_jax
 from badinput import call, refused, snapshot
-from twospace_jax import cli, plots, render, runner
+from twospace_jax import cli, render, runner
 from twospace_jax.errors import EXIT_FAILED
 
 NAO = Path(__file__).parents[1] / "configs" / "nao.yaml"
