@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from twospace_jax.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, ConfigError
+from twospace_jax.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, ConfigError
 
 
 
@@ -108,7 +108,7 @@ def _default_out(config_path: str) -> Path:
 
 
 def cmd_run(args) -> int:
-    from twospace_jax import checkpoint, rundir, runner
+    from twospace_jax import checkpoint, memory, rundir, runner
     from twospace_jax import config as config_lib
 
     if args.resume:
@@ -130,9 +130,12 @@ def cmd_run(args) -> int:
         rundir.check_writable(out, args.overwrite)
     max_batch = _max_batch(args.max_batch)
     problem = runner.prepare(cfg)  # demo and robot errors surface here, before any file exists
+    memory.check_batch([cfg], seeds, max_batch)  # and a batch that cannot fit
     say = _say(args.quiet)
     say(f"tsjax run: {runner.method_name(cfg)} on {cfg.robot} ({cfg.sim.backend}), "
         f"imitation RMSE {problem.lfd_rmse:.4g} rad -> {out}")
+    if runner.demo_note(problem):
+        say(runner.demo_note(problem))
     _setup_jax()
     if not args.resume:
         rundir.create(out, cfg, overwrite=args.overwrite)
@@ -146,6 +149,10 @@ def cmd_run(args) -> int:
     elif not args.quiet:
         print(f"{s['method']}: final cost {s['final_cost']:.4g} (imitated {s['initial_cost']:.4g}), "
               f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {out}")
+    failure = runner.status_line(cfg, s)  # results are written; the exit code says they failed
+    if failure:
+        print(f"tsjax: {failure}", file=sys.stderr)
+        return EXIT_FAILED
     return 0
 
 

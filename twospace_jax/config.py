@@ -7,6 +7,7 @@ the raw mapping before validation, so an override is checked exactly like a file
 
 import dataclasses
 import math
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -24,6 +25,88 @@ def _fail(key: str, expected: str, got: Any) -> None:
 
 
 @dataclass(frozen=True)
+class Range:
+    """The values of a numeric key that can work: finite, within [low, high] (an end is excluded
+    where ``open`` says so), and an integer where ``integer``."""
+
+    low: float
+    high: float
+    open: str = ""  # "low", "high" or "both": which ends are excluded
+    integer: bool = False
+
+    def text(self) -> str:
+        left = "(" if self.open in ("low", "both") else "["
+        right = ")" if self.open in ("high", "both") else "]"
+        number = (lambda v: f"{v:,}".replace(",", "_")) if self.integer else (lambda v: f"{v:g}")
+        return f"{left}{number(self.low)}, {number(self.high)}{right}"
+
+    def contains(self, value) -> bool:
+        if not math.isfinite(value):
+            return False
+        above = value > self.low if self.open in ("low", "both") else value >= self.low
+        below = value < self.high if self.open in ("high", "both") else value <= self.high
+        return above and below
+
+    def check(self, key: str, value) -> None:
+        """ConfigError naming the key and the range unless ``value`` lies in it."""
+        if not self.contains(value):
+            what = "an integer" if self.integer else "a finite number"
+            _fail(key, f"{what} in {self.text()}", value)
+
+
+SEED_LIMIT = 2**31  # seeds are int32 (jax.random.key); seed + N - 1 of --seeds N must stay below
+
+# Every numeric key and the values that can work (README "Ranges" lists this table). Shapes are
+# bounded so a typo cannot ask for a program of terabytes; the memory estimate checks the rest.
+RANGES: dict[str, Range] = {
+    "seed": Range(0, SEED_LIMIT - 1, integer=True),
+    "sim.n_substeps": Range(1, 1000, integer=True),
+    "sim.solver_iterations": Range(1, 1000, integer=True),
+    "sim.kp": Range(0, 1e9),
+    "sim.kd": Range(0, 1e9),
+    "dmp.n_basis": Range(1, 1000, integer=True),
+    "dmp.n_steps": Range(2, 1_000_000, integer=True),
+    "dmp.dt": Range(1e-4, 1),
+    "dmp.alpha_x": Range(0, 1000, open="low"),
+    "dmp.alpha_s": Range(0, 100, open="low"),
+    "dmp.alpha_h": Range(0, 1000),
+    "dmp.width_scale": Range(0, 100, open="low"),
+    "dmp.n_substeps": Range(1, 1000, integer=True),
+    "dmp.ridge": Range(0, 1e6),
+    "cost.acc": Range(0, 1e12),
+    "cost.force": Range(0, 1e12),
+    "cost.via": Range(0, 1e12),
+    "cost.terminal": Range(0, 1e12),
+    "cost.control": Range(0, 1e12),
+    "pi2.n_rollouts": Range(2, 1_000_000, integer=True),
+    "pi2.n_updates": Range(1, 10_000_000, integer=True),
+    "pi2.noise": Range(0, 1e6),
+    "pi2.noise_min": Range(0, 1e6),
+    "pi2.decay": Range(0, 1, open="low"),
+    "pi2.temperature": Range(0, 1000, open="low"),
+    "pi2.n_reuse": Range(0, 1_000_000, integer=True),
+    "pi2.step_size": Range(0, 10, open="low"),
+    "twospace.n_phases": Range(1, 10_000, integer=True),
+    "twospace.n_updates": Range(1, 10_000_000, integer=True),
+    "twospace.n_elites": Range(1, 1_000_000, integer=True),
+    "twospace.em_iters": Range(1, 10_000, integer=True),
+    "twospace.width_min": Range(0, 1, open="low"),
+    "twospace.tolerance": Range(0, 100),
+}
+
+
+def _check_ranges(section: str, values) -> None:
+    """Check every field of a config section that has a range (lists element by element)."""
+    for f in dataclasses.fields(values):
+        key = f"{section}.{f.name}"
+        value = getattr(values, f.name)
+        if key not in RANGES or value is None:
+            continue
+        for v in value if isinstance(value, tuple) else (value,):
+            RANGES[key].check(key, v)
+
+
+@dataclass(frozen=True)
 class SimConfig:
     backend: str = "kinematic"  # kinematic | mjx
     n_substeps: int = 5  # physics steps per DMP step (mjx)
@@ -33,12 +116,7 @@ class SimConfig:
 
     def validate(self) -> None:
         _choice("sim.backend", self.backend, ("kinematic", "mjx"))
-        _at_least("sim.n_substeps", self.n_substeps, 1)
-        _at_least("sim.solver_iterations", self.solver_iterations, 1)
-        for name in ("kp", "kd"):
-            value = getattr(self, name)
-            if value is not None and not all(math.isfinite(v) and v >= 0 for v in value):
-                _fail(f"sim.{name}", "non-negative gains (one number, or one per robot joint)", list(value))
+        _check_ranges("sim", self)
 
 
 @dataclass(frozen=True)
@@ -60,13 +138,14 @@ class DMPConfig:
         _choice("dmp.forcing", self.forcing, ("lwr", "ilwr"))
         _choice("dmp.phase", self.phase, ("linear", "exponential"))
         _choice("dmp.gating", self.gating, ("sigmoid", "phase", "none"))
-        _at_least("dmp.n_basis", self.n_basis, 1)
-        _at_least("dmp.n_steps", self.n_steps, 2)
-        _at_least("dmp.n_substeps", self.n_substeps, 1)
-        for name in ("dt", "alpha_x", "alpha_s", "width_scale"):
-            _positive(f"dmp.{name}", getattr(self, name))
-        _non_negative("dmp.alpha_h", self.alpha_h)
-        _non_negative("dmp.ridge", self.ridge)
+        _check_ranges("dmp", self)
+        if self.n_basis > self.n_steps:  # more basis functions than samples of the movement
+            _fail("dmp.n_basis", f"at most dmp.n_steps = {self.n_steps} basis functions", self.n_basis)
+        # Semi-implicit Euler of the spring-damper is stable iff alpha_x h / tau < 2, h = dt / n_substeps.
+        stable = 2 * self.n_steps * self.n_substeps
+        if self.alpha_x >= stable:
+            _fail("dmp.alpha_x", f"less than 2 x dmp.n_steps x dmp.n_substeps = {stable} (the Euler steps "
+                  "diverge beyond; raise dmp.n_substeps)", self.alpha_x)
 
     @property
     def duration(self) -> float:
@@ -123,8 +202,7 @@ class CostConfig:
     control: float = 0.0
 
     def validate(self) -> None:
-        for f in dataclasses.fields(self):
-            _non_negative(f"cost.{f.name}", getattr(self, f.name))
+        _check_ranges("cost", self)
 
 
 @dataclass(frozen=True)
@@ -146,15 +224,8 @@ class PI2Config:
         _choice("pi2.method", self.method, ("pi2", "pibb"))
         _choice("pi2.schedule", self.schedule, ("constant", "exponential", "linear", "anneal"))
         _choice("pi2.covariance", self.covariance, ("fixed", "adapt"))
-        _at_least("pi2.n_rollouts", self.n_rollouts, 2)
-        _at_least("pi2.n_updates", self.n_updates, 1)
-        _non_negative("pi2.noise", self.noise)
-        _non_negative("pi2.noise_min", self.noise_min)
-        _positive("pi2.temperature", self.temperature)
-        _positive("pi2.step_size", self.step_size)
-        if not 0 < self.decay <= 1:
-            _fail("pi2.decay", "a number in (0, 1]", self.decay)
-        if not 0 <= self.n_reuse < self.n_rollouts:
+        _check_ranges("pi2", self)
+        if self.n_reuse >= self.n_rollouts:
             _fail("pi2.n_reuse", f"an integer in [0, pi2.n_rollouts = {self.n_rollouts})", self.n_reuse)
 
 
@@ -174,18 +245,17 @@ class TwoSpaceConfig:
     reset_noise: bool = False
 
     def validate(self, pi2: "PI2Config") -> None:
-        _at_least("twospace.n_phases", self.n_phases, 1)
-        _at_least("twospace.n_elites", self.n_elites, 1)
-        _at_least("twospace.em_iters", self.em_iters, 1)
         _choice("twospace.mode", self.mode, ("function", "trajectory"))
         _choice("twospace.weights", self.weights, ("refit", "gmr"))
-        _positive("twospace.width_min", self.width_min)
-        _non_negative("twospace.tolerance", self.tolerance)
-        if self.n_updates is not None:
-            _at_least("twospace.n_updates", self.n_updates, 1)
-        elif pi2.n_updates % self.n_phases:
+        _check_ranges("twospace", self)
+        if self.n_updates is None and pi2.n_updates % self.n_phases:
             _fail("twospace.n_phases", f"a divisor of pi2.n_updates = {pi2.n_updates} (or set twospace.n_updates)",
                   self.n_phases)
+        # The elite buffer sees (R + 1) roll-outs per update of a phase; more slots stay empty.
+        capacity = self.updates_per_phase(pi2) * (pi2.n_rollouts + 1)
+        if self.n_phases > 1 and self.n_elites > capacity:
+            _fail("twospace.n_elites", f"at most {capacity} (the roll-outs of one phase: updates per phase x "
+                  f"(pi2.n_rollouts + 1))", self.n_elites)
 
     def updates_per_phase(self, pi2: "PI2Config") -> int:
         return self.n_updates if self.n_updates is not None else pi2.n_updates // self.n_phases
@@ -205,6 +275,7 @@ class Config:
     base_dir: str = field(default=".", compare=False, repr=False)  # where relative files resolve
 
     def __post_init__(self):
+        RANGES["seed"].check("seed", self.seed)
         self.sim.validate()
         self.dmp.validate()
         self.demo.validate()
@@ -259,21 +330,6 @@ def _joint_values(key, values, joints, ranges) -> None:
 def _choice(key, value, choices) -> None:
     if value not in choices:
         _fail(key, f"one of {list(choices)}", value)
-
-
-def _at_least(key, value, low) -> None:
-    if value < low:
-        _fail(key, f"an integer >= {low}", value)
-
-
-def _positive(key, value) -> None:
-    if not value > 0:
-        _fail(key, "a positive number", value)
-
-
-def _non_negative(key, value) -> None:
-    if not value >= 0:
-        _fail(key, "a non-negative number", value)
 
 
 # --------------------------------------------------------------------------------------------
@@ -352,6 +408,43 @@ def to_dict(cfg: Config) -> dict:
 
 
 # --------------------------------------------------------------------------------------------
+# YAML: one loader for files, --set and --grid.
+
+
+class Loader(yaml.SafeLoader):
+    """PyYAML's safe loader with YAML 1.2 numbers and no silent duplicate keys.
+
+    YAML 1.1 reads ``1e10``, ``-1e3`` and ``1e-8`` (no dot, or no sign in the exponent) as strings;
+    here they are floats, like ``1.0e+10``. A key given twice in one mapping is an error naming the
+    key and its line (PyYAML would keep the second). ``on``/``yes`` stay booleans, as before.
+    """
+
+    def construct_mapping(self, node, deep=False):
+        seen = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if isinstance(key, str) and key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"key {key!r} appears twice (lines {seen[key]} and {key_node.start_mark.line + 1})",
+                    key_node.start_mark)
+            seen[key] = key_node.start_mark.line + 1
+        return super().construct_mapping(node, deep=deep)
+
+
+_FLOAT_1_2 = re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)(?:[eE][-+]?[0-9]+)?$"
+                        r"|^[-+]?\.(?:inf|Inf|INF)$|^\.(?:nan|NaN|NAN)$")
+Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_1_2, list("-+0123456789."))
+# Integers keep their own tag: the int resolver is tried first only if it is first in the list.
+for _first, _resolvers in Loader.yaml_implicit_resolvers.items():
+    _resolvers.sort(key=lambda r: r[0] != "tag:yaml.org,2002:int")
+
+
+def parse_value(text: str):
+    """A ``--set`` or ``--grid`` value: one YAML scalar or list, read like a file's values."""
+    return yaml.load(text, Loader=Loader)
+
+
+# --------------------------------------------------------------------------------------------
 # Files and overrides.
 
 
@@ -370,7 +463,7 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     """``a.b=value`` -> (["a", "b"], value), the value parsed as a YAML scalar or list."""
     key, raw_value = split_assignment(text, "--set", "KEY=VALUE", "pi2.noise=0.2")
     try:
-        value = yaml.safe_load(raw_value) if raw_value.strip() else None
+        value = parse_value(raw_value) if raw_value.strip() else None
     except yaml.YAMLError as err:
         raise ConfigError(f"--set {key}: value {raw_value!r} is not valid YAML ({err.problem})") from None
     return key.split("."), value
@@ -405,7 +498,7 @@ def read_yaml(path: str | Path) -> dict:
     if not path.is_file():
         raise ConfigError(f"{path}: config file not found")
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = yaml.load(path.read_text(), Loader=Loader)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" (line {mark.line + 1})" if mark else ""

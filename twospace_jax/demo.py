@@ -51,6 +51,27 @@ def load(path: Path, n_dofs: int, duration: float, min_samples: int) -> tuple[np
     return t, data[:, 1:]
 
 
+def check_ranges(path: Path, x: np.ndarray, joints, ranges) -> None:
+    """ConfigError naming the file, row and joint of the first sample outside its joint's range
+    (the robot cannot be there; its references would be clipped to the range)."""
+    for j, (name, (lo, hi)) in enumerate(zip(joints, ranges)):
+        outside = np.flatnonzero((x[:, j] < lo) | (x[:, j] > hi))
+        if outside.size:
+            row = int(outside[0])
+            raise ConfigError(f"{path}: row {row + 1}: {name} = {x[row, j]:g} is outside its range [{lo:g}, {hi:g}]")
+
+
+def fit_duration(t: np.ndarray, duration: float, dt: float) -> tuple[np.ndarray, float]:
+    """Times stretched to end at T when the demonstration ends clearly short of the movement:
+    more than one DMP step and one of its own sample intervals before T (holding its last sample
+    that long would teach the DMP to stand still). Returns (times, scale); scale 1: unchanged."""
+    interval = t[-1] / (t.size - 1)
+    if duration - t[-1] <= dt + interval + 1e-9:
+        return t, 1.0
+    scale = duration / t[-1]
+    return t * scale, float(scale)
+
+
 def _read_npy(path: Path) -> np.ndarray:
     try:
         data = np.load(path, allow_pickle=False)

@@ -23,7 +23,7 @@ from twospace_jax import checkpoint as checkpoint_lib
 from twospace_jax import config as config_lib
 from twospace_jax import cost as cost_lib
 from twospace_jax import demo as demo_lib
-from twospace_jax import imitation, learner, sharding, twospace
+from twospace_jax import imitation, learner, memory, sharding, twospace
 from twospace_jax import robot as robot_lib
 from twospace_jax import task as task_lib
 from twospace_jax.config import Config
@@ -46,6 +46,7 @@ class Problem(NamedTuple):
     weights: jax.Array  # imitated weights [D, M]
     lfd_rmse: float
     demo: np.ndarray  # demonstration on the DMP grid [N + 1, D]
+    demo_time_scale: float = 1.0  # > 1: a demonstration shorter than the movement was stretched to T
 
 
 class Plan(NamedTuple):
@@ -78,13 +79,18 @@ def prepare(cfg: Config, model: Any = _BUILD) -> Problem:
 
     ``model``: reuse a model that :func:`make_model` built for an equal robot and simulation
     setting (a sweep's problems share one; ``mjx.put_model`` is slow); by default it is built here.
+    A config of which one run cannot fit in memory is refused first (see :mod:`memory`).
     """
+    memory.check_run(cfg)
     spec = task_lib.spec_from_config(cfg)
     hyper = task_lib.hyper_from_config(cfg)
     dmp_spec = spec.dmp
+    scale = 1.0
     if cfg.demo.kind == "file":
         path = demo_lib.resolve(cfg.demo.file, cfg.base_dir)
         t, x = demo_lib.load(path, spec.n_dofs, dmp_spec.duration, 2 * dmp_spec.n_basis)
+        demo_lib.check_ranges(path, x, cfg.task.joints, spec.ranges)
+        t, scale = demo_lib.fit_duration(t, dmp_spec.duration, dmp_spec.dt)
     else:
         t, x = demo_lib.minimum_jerk(cfg.task.start, cfg.task.goal, dmp_spec.duration, dmp_spec.n_steps + 1)
     demo = demo_lib.on_grid(t, x, dmp_spec.duration, dmp_spec.n_steps)
@@ -92,7 +98,16 @@ def prepare(cfg: Config, model: Any = _BUILD) -> Problem:
     weights, rmse = imitation.imitate(dmp_spec, basis, jnp.asarray(demo, task_lib.float_dtype()), cfg.dmp.ridge)
     if model is _BUILD:
         model = make_model(cfg, spec)
-    return Problem(cfg, spec, refit_spec(cfg), hyper, model, basis, weights, float(rmse), demo)
+    return Problem(cfg, spec, refit_spec(cfg), hyper, model, basis, weights, float(rmse), demo, scale)
+
+
+def demo_note(problem: Problem) -> str | None:
+    """The line that says a demonstration was time-scaled (None if it was not)."""
+    if problem.demo_time_scale == 1.0:
+        return None
+    duration = problem.config.dmp.duration
+    return (f"demo.file: the {duration / problem.demo_time_scale:g} s demonstration is time-scaled "
+            f"x{problem.demo_time_scale:.4g} to the movement's T = {duration:g} s (dmp.n_steps * dmp.dt)")
 
 
 def refit_spec(cfg: Config) -> twospace.RefitSpec | None:
@@ -161,7 +176,11 @@ def initial_state(problem: Problem, keys: jax.Array) -> learner.RunState:
 
 
 def seed_keys(seed: int, n_seeds: int) -> jax.Array:
-    """Seeds seed, seed + 1, ..., each its own typed key (seed alone reproduces the single run)."""
+    """Seeds seed, seed + 1, ..., each its own typed key (seed alone reproduces the single run).
+
+    The seeds are int32: a seed beyond would wrap onto another run's key, so it is refused."""
+    if not 0 <= seed <= seed + n_seeds - 1 < config_lib.SEED_LIMIT:
+        raise ConfigError(f"seed: expected seeds seed .. seed + N - 1 in [0, 2^31), got {seed} .. {seed + n_seeds - 1}")
     return jax.vmap(jax.random.key)(jnp.arange(seed, seed + n_seeds))
 
 
@@ -360,7 +379,9 @@ def _progress_line(cfg, schedule, call, metrics, runs, rows, info) -> str:
 def _result(problem, schedule, state, metrics, final, initial, timing) -> Result:
     cfg = problem.config
     seeds = metrics["cost"].shape[0]
-    per_seed = [_seed_summary(problem, jax.tree.map(lambda x: x[i], final), metrics, i) for i in range(seeds)]
+    weights = np.asarray(state.pi2.mean)
+    per_seed = [_seed_summary(problem, jax.tree.map(lambda x: x[i], final), weights[i], metrics, i)
+                for i in range(seeds)]
     for i, s in enumerate(per_seed):
         s["seed"] = cfg.seed + i
     phases = np.repeat(np.asarray(schedule.phase_of_call), schedule.length)
@@ -371,28 +392,59 @@ def _result(problem, schedule, state, metrics, final, initial, timing) -> Result
         "n_updates": int(phases.size),
         "n_phases": cfg.twospace.n_phases,
         "n_rollouts_total": int(phases.size) * problem.spec.n_rollouts,
+        "demo_time_scale": problem.demo_time_scale,
         **timing,
         "device": device_name(),
         "versions": versions(),
     }
-    if seeds == 1:
-        summary = {**per_seed[0], **common}
-    else:
-        summary = {**common, "seed": cfg.seed, "n_seeds": seeds, "seeds": per_seed}
-        for key in ("final_cost", "best_cost"):
-            values = np.array([s[key] for s in per_seed])
-            summary[key] = float(values.mean())
-            summary[f"{key}_stats"] = {"mean": float(values.mean()), "min": float(values.min()),
-                                       "max": float(values.max())}
-        summary["cost_components"] = {
-            name: float(np.mean([s["cost_components"][name] for s in per_seed])) for name in cost_lib.COMPONENTS
-        }
+    summary = {**per_seed[0], **common} if seeds == 1 else _seeds_summary(cfg, per_seed, common)
     metrics = {**metrics, "phase": phases}
     return Result(cfg, metrics, summary, _trajectories(problem, initial, final),
                   _bases(problem, state, metrics), _policy(problem, state), state)
 
 
-def _seed_summary(problem: Problem, final, metrics, i: int) -> dict:
+def _seeds_summary(cfg: Config, per_seed: list[dict], common: dict) -> dict:
+    """The top level of a several-seed summary: every per-seed key as a list over seeds (costs as
+    their mean, with ``*_stats`` mean/min/max), the worst status, and the per-seed entries."""
+    summary = {**common, "seed": cfg.seed, "n_seeds": len(per_seed), "seeds": per_seed,
+               "status": overall_status(per_seed)}
+    for key in ("final_cost", "best_cost"):
+        values = np.array([s[key] for s in per_seed])
+        summary[key] = float(values.mean())
+        summary[f"{key}_stats"] = {"mean": float(values.mean()), "min": float(values.min()),
+                                   "max": float(values.max())}
+    summary["cost_components"] = {
+        name: float(np.mean([s["cost_components"][name] for s in per_seed])) for name in cost_lib.COMPONENTS
+    }
+    for key in per_seed[0]:
+        summary.setdefault(key, [s[key] for s in per_seed])  # via_error, terminal_error, phase_costs, ...
+    return summary
+
+
+STATUSES = ("ok", "all_failed", "diverged")  # best to worst
+
+
+def overall_status(per_seed: list[dict]) -> str:
+    """The worst status of the seeds."""
+    return max((s["status"] for s in per_seed), key=STATUSES.index)
+
+
+def status_line(cfg: Config, summary: dict) -> str | None:
+    """What went wrong and which key to change, in one line (None for a run that is ok)."""
+    status = summary["status"]
+    if status == "ok":
+        return None
+    per_seed = summary.get("seeds", [summary])
+    n = sum(s["status"] == status for s in per_seed)
+    of = f"in {n}/{len(per_seed)} seed(s)"
+    if status == "diverged":
+        return (f"run diverged: the final policy or its cost is not finite {of}; "
+                f"lower pi2.step_size or pi2.noise")
+    fix = "raise sim.n_substeps or lower sim.kp" if cfg.sim.backend == "mjx" else "lower pi2.noise"
+    return f"run failed: every roll-out of the last update failed {of}; {fix}"
+
+
+def _seed_summary(problem: Problem, final, weights: np.ndarray, metrics, i: int) -> dict:
     spec, hyper = problem.spec, problem.hyper
     components, _, motion = final
     totals = np.asarray(cost_lib.totals(components))
@@ -411,7 +463,16 @@ def _seed_summary(problem: Problem, final, metrics, i: int) -> dict:
         "terminal_velocity": np.abs(np.asarray(motion.qd)[-1]).tolist(),
         "phase_costs": phase_end,
         "refits_accepted": int(metrics["refit_accepted"][i].sum()),
+        "status": _status(weights, final_cost, int(metrics["n_failed"][i, -1]), int(hyper.n_valid)),
     }
+
+
+def _status(weights: np.ndarray, final_cost: float, last_failed: int, n_rollouts: int) -> str:
+    """``all_failed``: every roll-out of the last update failed (no update could be made);
+    ``diverged``: the final policy or its cost is not finite; else ``ok``."""
+    if last_failed >= n_rollouts:
+        return "all_failed"
+    return "ok" if np.all(np.isfinite(weights)) and np.isfinite(final_cost) else "diverged"
 
 
 def _phase_ends(problem: Problem, metrics) -> list[int]:

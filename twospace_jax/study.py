@@ -29,7 +29,7 @@ import numpy as np
 import yaml
 
 from twospace_jax import config as config_lib
-from twospace_jax import rundir, runner
+from twospace_jax import memory, rundir, runner
 from twospace_jax import task as task_lib
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
@@ -119,7 +119,7 @@ def parse_grid(text: str) -> Grid:
         if not item:
             raise ConfigError(f"--grid {key}: empty value in {raw!r} (values are separated by commas)")
         try:
-            values.append(yaml.safe_load(item))
+            values.append(config_lib.parse_value(item))
         except yaml.YAMLError as err:
             raise ConfigError(f"--grid {key}: value {item!r} is not valid YAML ({err.problem})") from None
         if values[-1] is None:
@@ -443,6 +443,7 @@ def sweep(
     say(f"tsjax sweep: {len(settings)} setting(s) x {seeds} seed(s) of {runner.method_name(base)} "
         f"on {base.robot} ({base.sim.backend}) -> {target}")
     problems = prepare(cfgs, say)  # demo and robot errors surface here, before any file exists
+    memory.check_batch(cfgs, seeds, max_batch)  # and a batch that cannot fit
 
     if target.exists() and overwrite:
         shutil.rmtree(target)

@@ -1,0 +1,118 @@
+"""How much memory a run will need, estimated from its shapes before anything is built or written.
+
+The estimate counts the program's main arrays (bytes, per run of the batch): the R + 1 roll-outs'
+per-step features, projected noise and trajectories, the robot's recorded motion, PI²'s covariance,
+the elite buffer and its mixture refit, and, on the host, the per-update metrics of every run. It
+is checked against what is available — a GPU's ``bytes_limit``, else the host's ``MemAvailable`` —
+so a shape that cannot fit is refused (exit 2) with the estimate instead of failing mid-run with
+RESOURCE_EXHAUSTED after a half-made run folder. ``tests/test_bad_input.py`` compares it with XLA's
+own ``compiled.memory_analysis()``.
+"""
+
+import math
+import os
+from typing import NamedTuple
+
+from twospace_jax import config as config_lib
+from twospace_jax.config import Config
+from twospace_jax.errors import ConfigError
+
+ITEMSIZE = 4  # float32 (JAX's default); x64 runs need twice the estimate
+MJX_DATA_BYTES = 64 * 1024  # one MJX data pytree of the shipped robots, kept live per roll-out
+HOST_BYTES_PER_ROW = 1024  # one (run, update) metrics row on the host: arrays + its metrics.jsonl line
+HEADROOM = 0.8  # use at most this share of the memory available
+
+
+class Estimate(NamedTuple):
+    """Bytes per run of the batch (device), and per run on the host; the largest device term's keys."""
+
+    device: int
+    host: int
+    keys: str  # the config keys that make the largest term
+
+
+def estimate(cfg: Config) -> Estimate:
+    """The memory one run of ``cfg`` needs: device bytes (per compiled call), host bytes (metrics)."""
+    d, p = cfg.dmp, cfg.pi2
+    n_dofs = len(cfg.task.joints)
+    weights = d.n_basis * (2 if d.forcing == "ilwr" else 1)
+    rollouts = p.n_rollouts + 1  # and the noise-free mean
+    # Measured against XLA (kinematic, float32): ~(M + 12..22) values per roll-out, step and joint.
+    terms = {
+        "pi2.n_rollouts x dmp.n_steps x dmp.n_basis": rollouts * d.n_steps * n_dofs * (weights + 16),
+        "dmp.n_basis": 3 * n_dofs * weights * weights,  # covariance in the state, its update and output
+    }
+    if cfg.sim.backend == "mjx" or cfg.task.via.space == "task":
+        terms["pi2.n_rollouts x dmp.n_steps"] = rollouts * (d.n_steps * 40 + MJX_DATA_BYTES // ITEMSIZE)
+    if cfg.twospace.n_phases > 1:  # the elites' points s_t, y_t and their responsibilities
+        terms["twospace.n_elites x dmp.n_steps"] = cfg.twospace.n_elites * (d.n_steps * n_dofs * (d.n_basis + 8)
+                                                                              + n_dofs * weights)
+    keys = max(terms, key=terms.get)
+    host = cfg.n_updates * HOST_BYTES_PER_ROW + (d.n_steps + 1) * n_dofs * 8 * 8
+    return Estimate(ITEMSIZE * sum(terms.values()), host, keys)
+
+
+def host_available() -> int:
+    """Bytes of host memory available now (``MemAvailable``; elsewhere the physical pages free)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+
+
+def device_available() -> int:
+    """Bytes one device may hold: a GPU's ``bytes_limit``; a CPU device shares the host's memory."""
+    import jax
+
+    device = jax.local_devices()[0]
+    stats = device.memory_stats() if device.platform != "cpu" else None
+    return int(stats["bytes_limit"]) if stats and "bytes_limit" in stats else host_available()
+
+
+def _gb(n: float) -> str:
+    return f"{n / 1e9:.3g} GB"
+
+
+def check_run(cfg: Config, device_limit: int | None = None) -> Estimate:
+    """Refuse a config of which even ONE run cannot fit (ConfigError naming the shape keys)."""
+    need = estimate(cfg)
+    limit = device_available() if device_limit is None else device_limit
+    if need.device > HEADROOM * limit:
+        raise ConfigError(f"{need.keys}: one run needs about {_gb(need.device)} of device memory, "
+                          f"{_gb(limit)} available; lower these")
+    return need
+
+
+def check_batch(configs: list[Config], seeds: int, max_batch: int | None, n_devices: int | None = None,
+                device_limit: int | None = None, host_limit: int | None = None) -> None:
+    """Refuse a batch (settings x seeds) that cannot fit, before anything is written.
+
+    The seeds must stay int32 keys; the host keeps every run's metrics; a device holds one chunk
+    of ``max_batch`` runs (default: all) spread over ``n_devices``. Where the chunk is the cause, the
+    error names a ``--max-batch`` that fits. Every config passed :func:`check_run` (one run fits).
+    """
+    import jax
+
+    n_devices = n_devices or jax.device_count()
+    top = max(c.seed for c in configs) + seeds - 1
+    if top >= config_lib.SEED_LIMIT:
+        raise ConfigError(f"--seeds: seed + N - 1 = {top} must stay below 2^31 (the seeds are int32 keys); "
+                          f"expected at most {config_lib.SEED_LIMIT - max(c.seed for c in configs)} seeds")
+    per_run = max((estimate(c) for c in configs), key=lambda e: e.device)
+    n_runs = len(configs) * seeds
+    host_limit = host_available() if host_limit is None else host_limit
+    host = n_runs * max(estimate(c).host for c in configs)
+    if host > HEADROOM * host_limit:
+        raise ConfigError(f"--seeds: {n_runs} runs x {configs[0].n_updates} updates need about {_gb(host)} "
+                          f"of host memory for their metrics, {_gb(host_limit)} available; run fewer")
+    limit = device_available() if device_limit is None else device_limit
+    chunk = min(n_runs, max_batch or n_runs)
+    need = math.ceil(chunk / n_devices) * per_run.device
+    if need > HEADROOM * limit:  # check_run (in prepare) made sure one run fits: fits >= n_devices
+        fits = int(HEADROOM * limit // per_run.device) * n_devices
+        raise ConfigError(f"--max-batch: {chunk} runs at once need about {_gb(need)} of device memory, "
+                          f"{_gb(limit)} available; use --max-batch {fits} (or fewer --seeds)")
