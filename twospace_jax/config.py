@@ -54,6 +54,7 @@ class Range:
             _fail(key, f"{what} in {self.text()}", value)
 
 
+EULER_LIMIT = 4 * (math.sqrt(2) - 1)  # of alpha_x / (dmp.n_steps x dmp.n_substeps), see DMPConfig
 SEED_LIMIT = 2**31  # seeds are int32 (jax.random.key); seed + N - 1 of --seeds N must stay below
 
 # Every numeric key and the values that can work (README "Ranges" lists this table). Shapes are
@@ -141,11 +142,12 @@ class DMPConfig:
         _check_ranges("dmp", self)
         if self.n_basis > self.n_steps:  # more basis functions than samples of the movement
             _fail("dmp.n_basis", f"at most dmp.n_steps = {self.n_steps} basis functions", self.n_basis)
-        # Semi-implicit Euler of the spring-damper is stable iff alpha_x h / tau < 2, h = dt / n_substeps.
-        stable = 2 * self.n_steps * self.n_substeps
+        # Semi-implicit Euler of the critically damped spring (beta_x = alpha_x / 4) is stable iff
+        # u = alpha_x h / tau < 4 (sqrt(2) - 1), h = dt / n_substeps, tau = n_steps dt (Jury's test).
+        stable = EULER_LIMIT * self.n_steps * self.n_substeps
         if self.alpha_x >= stable:
-            _fail("dmp.alpha_x", f"less than 2 x dmp.n_steps x dmp.n_substeps = {stable} (the Euler steps "
-                  "diverge beyond; raise dmp.n_substeps)", self.alpha_x)
+            _fail("dmp.alpha_x", f"less than {EULER_LIMIT:.4g} x dmp.n_steps x dmp.n_substeps = {stable:.4g} "
+                  "(the Euler steps diverge beyond; raise dmp.n_substeps)", self.alpha_x)
 
     @property
     def duration(self) -> float:

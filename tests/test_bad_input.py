@@ -1,0 +1,323 @@
+"""Values that cannot work are refused before anything is written (exit 2, one line naming the key or
+file): numbers out of their ranges, YAML duplicates, seeds beyond int32, bad demonstrations, shapes
+that cannot fit in memory. Also what is accepted: YAML 1.2 numbers, time-scaled short demos."""
+
+import dataclasses
+import json
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from badinput import call, refused
+from conftest import CONFIGS, ROOT, nao_config
+
+from twospace_jax import config as config_lib
+from twospace_jax import demo as demo_lib
+from twospace_jax import dmp as dmp_lib
+from twospace_jax import memory, runner, study
+
+NAO = CONFIGS / "nao.yaml"
+KIN = ["--set", "sim.backend=kinematic", "--set", "pi2.n_updates=4"]
+
+
+def _run(tmp_path, *args):
+    return ["run", NAO, *KIN, *args, "--out", tmp_path / "run"]
+
+
+def _sets(*assignments):
+    return [a for text in assignments for a in ("--set", text)]
+
+
+# --------------------------------------------------------------------------------------------
+# Every numeric key: inf, nan and beyond its range are refused, naming the key and the range.
+
+FLOAT_KEYS = ["dmp.dt", "dmp.alpha_x", "dmp.alpha_s", "dmp.alpha_h", "dmp.width_scale", "dmp.ridge",
+              "cost.acc", "cost.force", "cost.via", "cost.terminal", "cost.control", "pi2.noise",
+              "pi2.noise_min", "pi2.decay", "pi2.temperature", "pi2.step_size", "twospace.width_min",
+              "twospace.tolerance", "sim.kp", "sim.kd"]
+BEYOND = {key: f"{config_lib.RANGES[key].high * 10:g}" for key in FLOAT_KEYS}
+BEYOND.update({"pi2.step_size": "1e30", "dmp.dt": "1e-5"})  # the issue's step size; dt below its range
+INT_CASES = [("seed", "-1"), ("seed", str(2**31)), ("seed", str(2**40)), ("seed", str(2**70)),
+             ("sim.n_substeps", "0"), ("sim.n_substeps", "100000"), ("sim.solver_iterations", "0"),
+             ("dmp.n_basis", "0"), ("dmp.n_basis", "100000"), ("dmp.n_steps", "1"),
+             ("dmp.n_steps", "10000000"), ("dmp.n_substeps", "0"), ("pi2.n_rollouts", "1"),
+             ("pi2.n_rollouts", "10000000"), ("pi2.n_updates", "0"), ("pi2.n_reuse", "-1"),
+             ("twospace.n_phases", "0"), ("twospace.n_updates", "0"), ("twospace.n_elites", "0"),
+             ("twospace.em_iters", "0")]
+
+
+@pytest.mark.parametrize("key", FLOAT_KEYS)
+def test_infinite_value_is_refused(tmp_path, capsys, key):
+    line = refused(capsys, _run(tmp_path, "--set", f"{key}=.inf"), f"{key}: expected a finite number in",
+                   root=tmp_path)
+    assert config_lib.RANGES[key].text() in line
+
+
+@pytest.mark.parametrize("key", ["dmp.dt", "cost.via", "pi2.noise", "pi2.temperature", "pi2.step_size",
+                                 "twospace.tolerance", "sim.kp"])
+def test_nan_is_refused(tmp_path, capsys, key):
+    refused(capsys, _run(tmp_path, "--set", f"{key}=.nan"), f"{key}: expected a finite number", root=tmp_path)
+
+
+@pytest.mark.parametrize("key", FLOAT_KEYS)
+def test_value_beyond_its_range_is_refused(tmp_path, capsys, key):
+    line = refused(capsys, _run(tmp_path, "--set", f"{key}={BEYOND[key]}"), f"{key}: expected", root=tmp_path)
+    assert config_lib.RANGES[key].text() in line
+
+
+@pytest.mark.parametrize(("key", "value"), INT_CASES, ids=[f"{k}={v}" for k, v in INT_CASES])
+def test_integer_beyond_its_range_is_refused(tmp_path, capsys, key, value):
+    line = refused(capsys, _run(tmp_path, "--set", f"{key}={value}"), f"{key}: expected", root=tmp_path)
+    assert "an integer in" in line or "at most" in line or "pi2.n_rollouts" in line
+
+
+def test_step_size_message_is_the_documented_one(tmp_path, capsys):
+    refused(capsys, _run(tmp_path, "--set", "pi2.step_size=1e30"),
+            "pi2.step_size: expected a finite number in (0, 10], got 1e+30", root=tmp_path)
+
+
+CROSS = {
+    "n_basis_above_n_steps": (["dmp.n_steps=20", "task.via.time=0.5", "demo.kind=minimum_jerk", "dmp.n_basis=21"],
+                              "dmp.n_basis: expected at most dmp.n_steps = 20"),
+    "unstable_euler": (["dmp.alpha_x=199"], "dmp.alpha_x: expected less than 1.657 x dmp.n_steps x dmp.n_substeps"),
+    "unstable_euler_short": (["dmp.n_steps=10", "dmp.dt=0.5", "dmp.n_basis=5", "demo.kind=minimum_jerk"],
+                             "dmp.alpha_x: expected less than 1.657 x dmp.n_steps x dmp.n_substeps = 16.57"),
+    "elites_beyond_buffer": (["twospace.n_phases=2", "twospace.n_elites=100000"],
+                             "twospace.n_elites: expected at most 22"),
+    "reuse_not_below_rollouts": (["pi2.n_reuse=10"], "pi2.n_reuse: expected an integer in [0, pi2.n_rollouts"),
+    "one_gain_infinite_in_a_list": (["sim.kp=[100, .inf, 100, 100, 100]"], "sim.kp: expected a finite number"),
+    "via_time_infinite": (["task.via.time=.inf"], "task.via.time: expected a time in (0, T = 5] s"),
+    "via_point_nan": (["task.via.point=[.nan, 0.15, 1.04]"], "task.via.point: expected RShoulderRoll within"),
+}
+
+
+@pytest.mark.parametrize("case", CROSS)
+def test_value_that_cannot_work_with_another_is_refused(tmp_path, capsys, case):
+    sets, message = CROSS[case]
+    refused(capsys, _run(tmp_path, *_sets(*sets)), message, root=tmp_path)
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    """The shipped NAO problem (kinematic, 4 updates)."""
+    return runner.prepare(nao_config("pi2.n_updates=4"))
+
+
+def test_alpha_x_that_is_refused_really_diverges(shipped):
+    """The Euler bound is real: the imitated policy stays bounded just below it and explodes beyond."""
+    def peak(alpha_x):
+        spec = dataclasses.replace(shipped.spec.dmp, alpha_x=alpha_x)  # the unchecked library
+        x = dmp_lib.rollout(spec, shipped.basis, shipped.weights, shipped.demo[0], shipped.demo[-1]).x
+        return float(np.nanmax(np.abs(np.where(np.isfinite(x), x, np.inf))))
+
+    config_lib.DMPConfig(alpha_x=165.0).validate()  # allowed
+    assert peak(165.0) < 100 and peak(199.0) > 1e6
+
+
+# --------------------------------------------------------------------------------------------
+# YAML: 1.2 numbers are numbers everywhere; a key twice is an error naming it and its line.
+
+NUMBERS = {"cost.via=1e10": ("cost", "via", 1e10), "dmp.ridge=1e-8": ("dmp", "ridge", 1e-8),
+           "cost.acc=.5e3": ("cost", "acc", 500.0), "pi2.noise=2E1": ("pi2", "noise", 20.0),
+           "twospace.tolerance=5e-2": ("twospace", "tolerance", 0.05)}
+
+
+@pytest.mark.parametrize("text", NUMBERS)
+def test_yaml_1_2_number_in_set_reaches_the_config(text):
+    section, key, value = NUMBERS[text]
+    assert getattr(getattr(nao_config(text), section), key) == value
+
+
+def test_yaml_1_2_numbers_in_a_file_and_a_grid(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text(NAO.read_text().replace("acc: 1.0e+3", "acc: 1e3").replace("via: 1.0e+10", "via: 1e10")
+                    + "  step_size: -1e-1\n")
+    with pytest.raises(config_lib.ConfigError, match=r"pi2.step_size: expected a finite number in \(0, 10\]"):
+        config_lib.load_config(path)  # -1e-1 is read as the number -0.1, so the range refuses it
+    path.write_text(path.read_text().replace("step_size: -1e-1", "step_size: 5e-1"))
+    cfg = config_lib.load_config(path)
+    assert (cfg.cost.acc, cfg.cost.via, cfg.pi2.step_size) == (1e3, 1e10, 0.5)
+    assert study.parse_grid("pi2.noise=1e1,-1e3,2.5").values == (10.0, -1000.0, 2.5)
+    assert config_lib.parse_value("on") is True and config_lib.parse_value("12") == 12  # as before
+
+
+DUPLICATES = {"top_level": ("pi2:\n  noise: 5\n", "key 'pi2' appears twice"),
+              "nested": ("  noise: 5\n", "key 'noise' appears twice")}
+
+
+@pytest.mark.parametrize("case", DUPLICATES)
+def test_duplicate_key_in_a_file_is_refused_with_its_line(tmp_path, capsys, case):
+    extra, message = DUPLICATES[case]
+    path = tmp_path / "dup.yaml"
+    text = NAO.read_text() + extra
+    path.write_text(text)
+    line = refused(capsys, ["run", path, *KIN, "--out", tmp_path / "run"], message, root=tmp_path)
+    assert str(path) in line and f"and {len(NAO.read_text().splitlines()) + 1})" in line  # the second one's line
+
+
+def test_duplicate_key_in_a_set_value_is_refused(tmp_path, capsys):
+    refused(capsys, _run(tmp_path, "--set", "task.via={point: [0, 0, 1], point: [0, 0, 1]}"),
+            "key 'point' appears twice", root=tmp_path)
+
+
+def test_duplicate_key_in_a_grid_value_is_refused(tmp_path, capsys):
+    refused(capsys, ["sweep", NAO, *KIN, "--grid", "task.via={time: 1, time: 2},{time: 2}",
+                     "--out", tmp_path / "s"], "key 'time' appears twice", root=tmp_path)
+
+
+# --------------------------------------------------------------------------------------------
+# Seeds: each integer seed gives its own run or is refused; small seeds keep their keys.
+
+
+def test_seed_keys_are_unchanged_for_small_seeds():
+    for seed in (0, 1, 7, 2**31 - 3):
+        got = jax.random.key_data(runner.seed_keys(seed, 3))
+        want = jax.random.key_data(jax.vmap(jax.random.key)(jnp.arange(seed, seed + 3)))
+        np.testing.assert_array_equal(got, want)
+    assert len({tuple(np.asarray(k).tolist()) for k in jax.random.key_data(runner.seed_keys(2**31 - 3, 3))}) == 3
+
+
+SEEDS = {"top_seed_plus_two": (["seed=2147483647"], ["--seeds", "2"], "--seeds: seed + N - 1 = 2147483648"),
+         "many_seeds_near_top": (["seed=2147483000"], ["--seeds", "1000"], "must stay below 2^31")}
+
+
+@pytest.mark.parametrize("case", SEEDS)
+def test_seeds_beyond_int32_are_refused(tmp_path, capsys, case):
+    sets, flags, message = SEEDS[case]
+    refused(capsys, _run(tmp_path, *_sets(*sets), *flags), message, root=tmp_path)
+
+
+def test_seed_keys_refuse_what_would_wrap():
+    with pytest.raises(config_lib.ConfigError, match="seed"):
+        runner.seed_keys(2**31 - 1, 2)
+
+
+# --------------------------------------------------------------------------------------------
+# Demonstrations: outside the joint ranges refused; short ones time-scaled and said so.
+
+
+def _demo(tmp_path, t, x, name="demo.csv"):
+    path = tmp_path / name
+    np.savetxt(path, np.column_stack([t, x]), delimiter=",", header="t,a,b,c")
+    return path
+
+
+def _shipped():
+    return demo_lib._read_csv(demo_lib.PACKAGE_DATA / "nao_demo.csv")
+
+
+RANGE_CASES = {"far_below": (0, -5.0, "RShoulderRoll = -5"), "just_above": (2, 1.6, "RElbowRoll = 1.6"),
+               "one_row_mid": (1, 9.0, "RElbowYaw = 9")}
+
+
+@pytest.mark.parametrize("case", RANGE_CASES)
+def test_demo_outside_the_joint_ranges_is_refused(tmp_path, capsys, case):
+    joint, value, message = RANGE_CASES[case]
+    data = _shipped()
+    data[40, joint + 1] = value
+    path = _demo(tmp_path, data[:, 0], data[:, 1:])
+    line = refused(capsys, _run(tmp_path, "--set", f"demo.file={path}"), message, root=tmp_path)
+    assert str(path) in line and "row 41" in line and "outside its range" in line
+
+
+def test_shipped_demos_are_not_time_scaled(shipped):
+    data = _shipped()
+    assert shipped.demo_time_scale == 1.0 and runner.demo_note(shipped) is None
+    np.testing.assert_array_equal(shipped.demo, demo_lib.on_grid(data[:, 0], data[:, 1:], 5.0, 100))
+    scara = demo_lib._read_csv(demo_lib.PACKAGE_DATA / "scara_demo.csv")
+    assert demo_lib.fit_duration(scara[:, 0], 5.0, 0.05)[1] == 1.0
+
+
+def test_short_demo_is_time_scaled_and_said(tmp_path, capsys):
+    data = _shipped()[:30]  # 1.45 s of a 5 s movement
+    path = _demo(tmp_path, data[:, 0], data[:, 1:])
+    problem = runner.prepare(nao_config("pi2.n_updates=4", f"demo.file={path}"))
+    assert problem.demo_time_scale == pytest.approx(5.0 / 1.45)
+    np.testing.assert_allclose(problem.demo[-1], data[-1, 1:])  # its last sample now lands at T
+    np.testing.assert_allclose(problem.demo[0], data[0, 1:])
+    code, _, err = call(capsys, _run(tmp_path, "--set", f"demo.file={path}", "--set", "pi2.n_updates=2"))
+    assert code == 0
+    assert "the 1.45 s demonstration is time-scaled x3.448" in err
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["demo_time_scale"] == pytest.approx(5.0 / 1.45)
+
+
+def test_demo_ending_within_a_step_of_t_is_not_scaled():
+    t = np.arange(100) * 0.05  # ends 0.05 s before T: one of its samples, as the shipped demos
+    assert demo_lib.fit_duration(t, 5.0, 0.05)[1] == 1.0
+    assert demo_lib.fit_duration(t[:97], 5.0, 0.05)[1] == pytest.approx(5.0 / 4.8)
+
+
+# --------------------------------------------------------------------------------------------
+# Memory: estimated before anything is created; refused with the estimate (and a --max-batch).
+
+MEMORY = {
+    "rollouts_x_steps": (["pi2.n_rollouts=1000000", "dmp.n_steps=1000000", "demo.kind=minimum_jerk"],
+                         [], "pi2.n_rollouts x dmp.n_steps"),
+    "mjx_rollouts_x_steps": (["sim.backend=mjx", "pi2.n_rollouts=1000000", "dmp.n_steps=1000000",
+                              "demo.kind=minimum_jerk"], [], "one run needs about"),
+    "elites_x_steps": (["twospace.n_phases=2", "pi2.n_updates=2000000", "pi2.n_rollouts=1000",
+                        "twospace.n_elites=1000000", "dmp.n_steps=100000", "demo.kind=minimum_jerk"], [],
+                       "twospace.n_elites x dmp.n_steps"),
+    "host_metrics_of_seeds": (["pi2.n_updates=10000000"], ["--seeds", "1000000"], "of host memory"),
+    "million_seeds": (["pi2.n_updates=100000"], ["--seeds", "1000000"], "--seeds: 1000000 runs"),
+}
+
+
+@pytest.mark.parametrize("case", MEMORY)
+def test_program_that_cannot_fit_is_refused_with_its_estimate(tmp_path, capsys, case):
+    sets, flags, message = MEMORY[case]
+    line = refused(capsys, _run(tmp_path, *_sets(*sets), *flags), message, root=tmp_path)
+    assert " GB " in line and "available" in line
+
+
+@pytest.fixture(scope="module")
+def too_many_seeds():
+    """A seed count whose batch cannot fit on this machine's device but whose metrics fit the host."""
+    cfg = nao_config("pi2.n_updates=4")
+    per_run = memory.estimate(cfg).device
+    return cfg, int(2 * memory.device_available() / per_run) + 1
+
+
+@pytest.mark.parametrize("max_batch", [None, "all"])
+def test_batch_that_cannot_fit_suggests_a_max_batch_that_does(tmp_path, capsys, too_many_seeds, max_batch):
+    cfg, seeds = too_many_seeds
+    flags = ["--seeds", seeds] + (["--max-batch", seeds] if max_batch else [])
+    line = refused(capsys, _run(tmp_path, *flags), "--max-batch: ", root=tmp_path)
+    fits = int(line.split("use --max-batch ")[1].split()[0])
+    assert 1 <= fits < seeds
+    memory.check_batch([cfg], seeds, fits)  # the suggestion passes the same check
+
+
+@pytest.fixture(scope="module")
+def measured(shipped):
+    """XLA's own memory analysis of the compiled two-space iteration for small kinematic shapes."""
+    out = []
+    for overrides in ((), ("pi2.n_rollouts=40", "dmp.n_steps=200", "task.via.time=5", "twospace.n_phases=2",
+                           "twospace.n_elites=8")):
+        p = runner.prepare(nao_config("pi2.n_updates=4", *overrides)) if overrides else shipped
+        cfg = p.config
+        state = runner.initial_state(p, runner.seed_keys(0, 1))
+        compiled = runner.batched_iteration(p.spec, p.refit, runner.plan(cfg).length).lower(
+            runner.stack(p.hyper, 1), p.model, state, jnp.asarray(True)).compile()
+        m = compiled.memory_analysis()
+        out.append((cfg, m.temp_size_in_bytes + m.argument_size_in_bytes + m.output_size_in_bytes))
+    return out
+
+
+@pytest.mark.parametrize("shape", [0, 1], ids=["default", "rollouts_steps_refit"])
+def test_estimate_is_within_a_factor_two_of_xla(measured, shape):
+    cfg, xla = measured[shape]
+    assert 0.5 < memory.estimate(cfg).device / xla < 2.0, (memory.estimate(cfg).device, xla)
+
+
+# --------------------------------------------------------------------------------------------
+# The README's range table is the code's.
+
+
+def test_readme_lists_every_range():
+    readme = (ROOT / "README.md").read_text()
+    for key, rng in config_lib.RANGES.items():
+        assert f"| `{key}` | {rng.text()} |" in readme, key
