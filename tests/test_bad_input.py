@@ -230,18 +230,25 @@ def test_shipped_demos_are_not_time_scaled(shipped):
     assert demo_lib.fit_duration(scara[:, 0], 5.0, 0.05)[1] == 1.0
 
 
-def test_short_demo_is_time_scaled_and_said(tmp_path, capsys):
+def test_short_demo_is_time_scaled_and_said_and_seeds_keep_their_values(tmp_path, capsys):
     data = _shipped()[:30]  # 1.45 s of a 5 s movement
     path = _demo(tmp_path, data[:, 0], data[:, 1:])
     problem = runner.prepare(nao_config("pi2.n_updates=4", f"demo.file={path}"))
     assert problem.demo_time_scale == pytest.approx(5.0 / 1.45)
     np.testing.assert_allclose(problem.demo[-1], data[-1, 1:])  # its last sample now lands at T
     np.testing.assert_allclose(problem.demo[0], data[0, 1:])
-    code, _, err = call(capsys, _run(tmp_path, "--set", f"demo.file={path}", "--set", "pi2.n_updates=2"))
+    code, _, err = call(capsys, _run(tmp_path, "--set", f"demo.file={path}", "--set", "pi2.n_updates=2",
+                                     "--seeds", "2"))
     assert code == 0
     assert "the 1.45 s demonstration is time-scaled x3.448" in err
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["demo_time_scale"] == pytest.approx(5.0 / 1.45)
+    # With --seeds N the top level keeps every per-seed value, as lists over the seeds.
+    seeds = summary["seeds"]
+    for key in ("via_error", "terminal_error", "terminal_velocity", "phase_costs", "refits_accepted"):
+        assert summary[key] == [s[key] for s in seeds], key
+    assert summary["status"] == "ok" and [s["status"] for s in seeds] == ["ok", "ok"]
+    assert summary["final_cost_stats"]["min"] == min(s["final_cost"] for s in seeds)
 
 
 def test_demo_ending_within_a_step_of_t_is_not_scaled():
@@ -271,6 +278,11 @@ def test_program_that_cannot_fit_is_refused_with_its_estimate(tmp_path, capsys, 
     sets, flags, message = MEMORY[case]
     line = refused(capsys, _run(tmp_path, *_sets(*sets), *flags), message, root=tmp_path)
     assert " GB " in line and "available" in line
+
+
+def test_sweep_that_cannot_fit_is_refused_before_its_folder_exists(tmp_path, capsys):
+    refused(capsys, ["sweep", NAO, *KIN, "--set", "pi2.n_updates=100000", "--grid", "pi2.noise=5,1e1",
+                     "--seeds", "1000000", "--out", tmp_path / "s"], "--seeds: 2000000 runs", root=tmp_path)
 
 
 @pytest.fixture(scope="module")
@@ -321,3 +333,28 @@ def test_readme_lists_every_range():
     readme = (ROOT / "README.md").read_text()
     for key, rng in config_lib.RANGES.items():
         assert f"| `{key}` | {rng.text()} |" in readme, key
+
+
+# --------------------------------------------------------------------------------------------
+# A run's status: what the exit code 3 and its one line are made of (the real divergence of an
+# MJX run is tests/test_task_mjx.py::test_diverging_simulation_is_counted_and_the_run_fails).
+
+
+STATUS = {"ok": ([0.1, 0.2], 5.0, 3, "ok"), "failed_last_update": ([0.1, 0.2], 5.0, 10, "all_failed"),
+          "policy_not_finite": ([0.1, np.nan], 5.0, 0, "diverged"), "cost_not_finite": ([0.1, 0.2], np.inf, 0, "diverged")}
+
+
+@pytest.mark.parametrize("case", STATUS)
+def test_status_of_a_seed(case):
+    weights, cost, failed, status = STATUS[case]
+    assert runner._status(np.array(weights), cost, failed, 10) == status
+
+
+def test_status_line_names_what_failed_and_the_key_to_change(shipped):
+    seeds = [{"status": "ok"}, {"status": "diverged"}, {"status": "all_failed"}]
+    summary = {"status": runner.overall_status(seeds), "seeds": seeds}
+    assert summary["status"] == "diverged"
+    assert "in 1/3 seed(s); lower pi2.step_size or pi2.noise" in runner.status_line(shipped.config, summary)
+    kinematic = runner.status_line(shipped.config, {"status": "all_failed"})
+    assert "every roll-out of the last update failed in 1/1" in kinematic and "pi2.noise" in kinematic
+    assert runner.status_line(shipped.config, {"status": "ok"}) is None

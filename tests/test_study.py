@@ -189,7 +189,7 @@ def test_sharded_sweep_equals_one_device(swept, sharded_run):
 BAD_GRIDS = [
     (["pi2.nosie=1,2"], "--grid pi2.nosie: unknown key"),
     (["pi2.noise=loud,2"], "--grid pi2.noise: expected a number"),
-    (["pi2.n_rollouts=1,4"], "--grid pi2.n_rollouts: expected an integer >= 2"),
+    (["pi2.n_rollouts=1,4"], "--grid pi2.n_rollouts: expected an integer in [2, 1_000_000]"),
     (["dmp.n_basis=5,10"], "--grid dmp.n_basis: fixes shapes or code paths; only pi2.n_rollouts may vary"),
     (["pi2.n_updates=4,8"], "--grid pi2.n_updates: fixes shapes or code paths"),
     (["pi2.method=pi2,pibb"], "--grid pi2.method: fixes shapes or code paths"),

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from conftest import CONFIGS
 
-from twospace_jax import cli, learner, runner
+from twospace_jax import cli, errors, learner, runner
 from twospace_jax import config as config_lib
 
 
@@ -34,12 +34,16 @@ def test_pi2_with_mjx_lowers_the_nao_cost_tenfold(mjx_problem):
     assert np.all(result.metrics["n_failed"] == 0)
 
 
-def test_diverging_simulation_is_counted_and_the_run_goes_on(tmp_path, capsys):
+def test_diverging_simulation_is_counted_and_the_run_fails(tmp_path, capsys):
     out = tmp_path / "run"
     # A stiff PD loop at a coarse physics step: every roll-out explodes.
     code = cli.main(["run", str(CONFIGS / "nao.yaml"), "--set", "sim.backend=mjx", "--set", "sim.n_substeps=1",
                      "--set", "sim.kp=1.0e+7", "--set", "pi2.n_updates=3", "--out", str(out), "--quiet"])
-    assert code == 0
+    assert code == errors.EXIT_FAILED  # the results are written, the exit code says they failed
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "every roll-out of the last update failed in 1/1 seed(s)" in err[0], err
+    assert "sim.kp" in err[0] and "sim.n_substeps" in err[0]
+    assert json.loads((out / "summary.json").read_text())["status"] == "all_failed"
     lines = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     assert all(line["n_failed"] == 10 for line in lines)
     assert all(line["cost"] is None for line in lines)  # the mean diverges too: no finite cost
