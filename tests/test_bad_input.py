@@ -69,8 +69,8 @@ def test_value_beyond_its_range_is_refused(tmp_path, capsys, key):
 
 @pytest.mark.parametrize(("key", "value"), INT_CASES, ids=[f"{k}={v}" for k, v in INT_CASES])
 def test_integer_beyond_its_range_is_refused(tmp_path, capsys, key, value):
-    line = refused(capsys, _run(tmp_path, "--set", f"{key}={value}"), f"{key}: expected", root=tmp_path)
-    assert "an integer in" in line or "at most" in line or "pi2.n_rollouts" in line
+    refused(capsys, _run(tmp_path, "--set", f"{key}={value}"),
+            f"{key}: expected an integer in {config_lib.RANGES[key].text()}, got {value}", root=tmp_path)
 
 
 def test_step_size_message_is_the_documented_one(tmp_path, capsys):

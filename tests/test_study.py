@@ -257,10 +257,7 @@ def test_traced_keys_are_sweepable_and_values_are_yaml():
     grids = study.parse_grids(["task.start=[0.07, -0.8, 1.1],[0.0, -0.8, 1.1]", "seed=0,3",
                                "cost.via=1e9,1.0e+10", "pi2.schedule=constant"])
     assert grids[0].values == ([0.07, -0.8, 1.1], [0.0, -0.8, 1.1])
-    assert grids[2].values == ("1e9", 1.0e10)  # YAML 1.1: '1e9' is a string ...
-    with pytest.raises(ConfigError, match="--grid cost.via: expected a number"):  # ... and refused
-        study.configs(NAO, grids, FAST)
-    grids[2] = study.parse_grid("cost.via=1.0e+9,1.0e+10")
+    assert grids[2].values == (1e9, 1.0e10)  # YAML 1.2 numbers, as in files and --set
     base, settings, cfgs = study.configs(NAO, grids, FAST)
     assert len(settings) == len(cfgs) == 8
     assert {c.seed for c in cfgs} == {0, 3} and {c.cost.via for c in cfgs} == {1e9, 1e10}

@@ -13,12 +13,14 @@ import math
 import os
 from typing import NamedTuple
 
+import numpy as np
+
 from twospace_jax import config as config_lib
+from twospace_jax import task as task_lib
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
 
-ITEMSIZE = 4  # float32 (JAX's default); x64 runs need twice the estimate
-MJX_DATA_BYTES = 64 * 1024  # one MJX data pytree of the shipped robots, kept live per roll-out
+MJX_DATA_VALUES = 16 * 1024  # numbers in one MJX data pytree of the shipped robots, live per roll-out
 HOST_BYTES_PER_ROW = 1024  # one (run, update) metrics row on the host: arrays + its metrics.jsonl line
 HEADROOM = 0.8  # use at most this share of the memory available
 
@@ -43,13 +45,14 @@ def estimate(cfg: Config) -> Estimate:
         "dmp.n_basis": 3 * n_dofs * weights * weights,  # covariance in the state, its update and output
     }
     if cfg.sim.backend == "mjx" or cfg.task.via.space == "task":
-        terms["pi2.n_rollouts x dmp.n_steps"] = rollouts * (d.n_steps * 40 + MJX_DATA_BYTES // ITEMSIZE)
+        terms["pi2.n_rollouts x dmp.n_steps"] = rollouts * (d.n_steps * 40 + MJX_DATA_VALUES)
     if cfg.twospace.n_phases > 1:  # the elites' points s_t, y_t and their responsibilities
         terms["twospace.n_elites x dmp.n_steps"] = cfg.twospace.n_elites * (d.n_steps * n_dofs * (d.n_basis + 8)
                                                                               + n_dofs * weights)
     keys = max(terms, key=terms.get)
     host = cfg.n_updates * HOST_BYTES_PER_ROW + (d.n_steps + 1) * n_dofs * 8 * 8
-    return Estimate(ITEMSIZE * sum(terms.values()), host, keys)
+    itemsize = np.dtype(task_lib.float_dtype()).itemsize  # float32, or float64 under x64
+    return Estimate(itemsize * sum(terms.values()), host, keys)
 
 
 def host_available() -> int:
