@@ -282,7 +282,7 @@ def test_program_that_cannot_fit_is_refused_with_its_estimate(tmp_path, capsys, 
 
 def test_sweep_that_cannot_fit_is_refused_before_its_folder_exists(tmp_path, capsys):
     refused(capsys, ["sweep", NAO, *KIN, "--set", "pi2.n_updates=100000", "--grid", "pi2.noise=5,1e1",
-                     "--seeds", "1000000", "--out", tmp_path / "s"], "--seeds: 2000000 runs", root=tmp_path)
+                     "--seeds", "1000000", "--quiet", "--out", tmp_path / "s"], "--seeds: 2000000 runs", root=tmp_path)
 
 
 @pytest.fixture(scope="module")
@@ -341,7 +341,8 @@ def test_readme_lists_every_range():
 
 
 STATUS = {"ok": ([0.1, 0.2], 5.0, 3, "ok"), "failed_last_update": ([0.1, 0.2], 5.0, 10, "all_failed"),
-          "policy_not_finite": ([0.1, np.nan], 5.0, 0, "diverged"), "cost_not_finite": ([0.1, 0.2], np.inf, 0, "diverged")}
+          "policy_not_finite": ([0.1, np.nan], 5.0, 0, "diverged"),
+          "cost_not_finite": ([0.1, 0.2], np.inf, 0, "diverged")}
 
 
 @pytest.mark.parametrize("case", STATUS)

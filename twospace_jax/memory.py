@@ -20,7 +20,7 @@ from twospace_jax import task as task_lib
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
 
-MJX_DATA_VALUES = 16 * 1024  # numbers in one MJX data pytree of the shipped robots, live per roll-out
+MJX_DATA_VALUES = 1024  # numbers of one MJX data pytree of the shipped robots live per roll-out
 HOST_BYTES_PER_ROW = 1024  # one (run, update) metrics row on the host: arrays + its metrics.jsonl line
 HEADROOM = 0.8  # use at most this share of the memory available
 
@@ -39,13 +39,14 @@ def estimate(cfg: Config) -> Estimate:
     n_dofs = len(cfg.task.joints)
     weights = d.n_basis * (2 if d.forcing == "ilwr" else 1)
     rollouts = p.n_rollouts + 1  # and the noise-free mean
-    # Measured against XLA (kinematic, float32): ~(M + 12..22) values per roll-out, step and joint.
+    # Measured against XLA on CPU (float32): kinematic ~(M + 12..22) values per roll-out, step and
+    # joint; MJX (NAO, 10 and 40 roll-outs) ~8 more per roll-out and step plus its data pytree.
     terms = {
         "pi2.n_rollouts x dmp.n_steps x dmp.n_basis": rollouts * d.n_steps * n_dofs * (weights + 16),
         "dmp.n_basis": 3 * n_dofs * weights * weights,  # covariance in the state, its update and output
     }
     if cfg.sim.backend == "mjx" or cfg.task.via.space == "task":
-        terms["pi2.n_rollouts x dmp.n_steps"] = rollouts * (d.n_steps * 40 + MJX_DATA_VALUES)
+        terms["pi2.n_rollouts x dmp.n_steps"] = rollouts * (d.n_steps * 8 + MJX_DATA_VALUES)
     if cfg.twospace.n_phases > 1:  # the elites' points s_t, y_t and their responsibilities
         terms["twospace.n_elites x dmp.n_steps"] = cfg.twospace.n_elites * (d.n_steps * n_dofs * (d.n_basis + 8)
                                                                               + n_dofs * weights)
