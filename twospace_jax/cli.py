@@ -134,8 +134,8 @@ def cmd_run(args) -> int:
     say = _say(args.quiet)
     say(f"tsjax run: {runner.method_name(cfg)} on {cfg.robot} ({cfg.sim.backend}), "
         f"imitation RMSE {problem.lfd_rmse:.4g} rad -> {out}")
-    if runner.demo_note(problem):
-        say(runner.demo_note(problem))
+    if note := runner.demo_note(problem):  # a short demonstration was time-scaled
+        say(note)
     _setup_jax()
     if not args.resume:
         rundir.create(out, cfg, overwrite=args.overwrite)

@@ -180,7 +180,8 @@ def seed_keys(seed: int, n_seeds: int) -> jax.Array:
 
     The seeds are int32: a seed beyond would wrap onto another run's key, so it is refused."""
     if not 0 <= seed <= seed + n_seeds - 1 < config_lib.SEED_LIMIT:
-        raise ConfigError(f"seed: expected seeds seed .. seed + N - 1 in [0, 2^31), got {seed} .. {seed + n_seeds - 1}")
+        raise ConfigError(f"seed: expected seeds seed .. seed + N - 1 in [0, 2^31), "
+                          f"got {seed} .. {seed + n_seeds - 1}")
     return jax.vmap(jax.random.key)(jnp.arange(seed, seed + n_seeds))
 
 
