@@ -51,3 +51,14 @@ def test_diverging_simulation_is_counted_and_the_run_fails(tmp_path, capsys):
     assert np.all(np.isfinite(weights))
     imitated = runner.prepare(_mjx_config()).weights
     np.testing.assert_array_equal(weights[0], imitated)  # every update skipped: the mean never moved
+
+
+def test_a_sweep_whose_every_setting_fails_exits_failed(tmp_path, capsys):
+    out = tmp_path / "sweep"
+    # The same diverging program as above (one setting: the compilation cache serves it).
+    code = cli.main(["sweep", str(CONFIGS / "nao.yaml"), "--grid", "sim.kp=1.0e+7", "--set", "sim.backend=mjx",
+                     "--set", "sim.n_substeps=1", "--set", "pi2.n_updates=3", "--out", str(out), "--quiet"])
+    assert code == errors.EXIT_FAILED
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "1/1 setting(s) failed or diverged" in err[0] and "sim.kp=1.0e+7" in err[0], err
+    assert json.loads((out / "settings" / "000" / "summary.json").read_text())["status"] == "all_failed"

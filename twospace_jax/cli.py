@@ -226,9 +226,18 @@ def cmd_sweep(args) -> int:
     if not args.resume and not args.config:
         raise ConfigError("tsjax sweep: a CONFIG file (or --resume SWEEP_DIR) is required")
     _setup_jax()
-    study.sweep_main(args.config, args.grid, args.overrides, args.seeds, args.out, args.overwrite,
-                     _max_batch(args.max_batch), _say(args.quiet), resume_dir=args.resume)
-    return 0
+    target, result = study.sweep_main(args.config, args.grid, args.overrides, args.seeds, args.out,
+                                      args.overwrite, _max_batch(args.max_batch), _say(args.quiet),
+                                      resume_dir=args.resume)
+    failed = study.failed_settings(result)
+    if not failed:
+        return 0
+    # Results are written either way; a sweep with nothing finite is a failure, a partly failed
+    # one (too much noise at one end of a grid) is a result, with one line saying where.
+    n = len(result.settings)
+    print(f"tsjax: {len(failed)}/{n} setting(s) failed or diverged ({target}/settings/NNN/summary.json: "
+          f"'status'; first: {result.settings[failed[0]].label()})", file=sys.stderr)
+    return EXIT_FAILED if len(failed) == n else 0
 
 
 def cmd_plot(args) -> int:

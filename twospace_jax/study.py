@@ -549,10 +549,10 @@ def sweep_main(
     max_batch: int | None,
     progress: Callable[[str], None] | None,
     resume_dir: str | None = None,
-) -> Path:
+) -> tuple[Path, Study]:
     """``tsjax sweep`` (``resume_dir``: ``tsjax sweep --resume``): :func:`sweep` or :func:`resume`,
     then print the best setting (lowest mean final cost) and, last, its re-runnable config; returns
-    the output folder. Bad input raises ConfigError (exit code 2) before anything is written."""
+    (output folder, study). Bad input raises ConfigError (exit code 2) before anything is written."""
     if resume_dir is not None:
         target, result = resume(resume_dir, max_batch=max_batch, progress=progress)
     else:
@@ -564,4 +564,9 @@ def sweep_main(
     best = sweepdir.setting_config(target, result.best, len(result.settings))
     print(f"best setting's config: {best} (re-run: tsjax run {best}"
           f"{f' --seeds {result.seeds}' if result.seeds > 1 else ''})", file=sys.stdout)
-    return target
+    return target, result
+
+
+def failed_settings(study: Study) -> list[int]:
+    """Indices of the settings whose run failed or diverged in some seed (``status`` not ok)."""
+    return [i for i, r in enumerate(study.results) if r.summary["status"] != "ok"]
