@@ -42,6 +42,7 @@ from report import write_report  # noqa: E402
 
 from twospace_jax import reference, runner, sharding, study  # noqa: E402
 from twospace_jax import config as config_lib  # noqa: E402
+from twospace_jax import problem as problem_lib  # noqa: E402
 from twospace_jax import robot as robot_lib  # noqa: E402
 from twospace_jax import task as task_lib  # noqa: E402
 
@@ -125,14 +126,14 @@ def sequential(args, cfgs, model, n_measure: int) -> dict:
 
 
 def _numpy_task(problem: runner.Problem) -> tuple[np.ndarray, dict]:
-    hyper, spec = problem.hyper, problem.spec
+    hyper, spec = problem.hyper.task, problem.spec.task
     s = np.arange(spec.dmp.n_steps) / spec.dmp.n_steps  # the reference's linear phase
     feats = reference.features(*(np.asarray(a, float) for a in problem.basis), s, spec.dmp.forcing)
     task = {
         "start": np.asarray(hyper.start, float), "goal": np.asarray(hyper.targets.goal, float),
         "via_point": np.asarray(hyper.targets.via_points[0], float),
         "via_step": int(np.argmax(np.asarray(hyper.targets.via_steps[0]))),
-        "weights": {k: float(getattr(hyper.weights, k)) for k in ("acc", "force", "via", "terminal")},
+        "weights": {k: float(getattr(hyper.cost_weights, k)) for k in ("acc", "force", "via", "terminal")},
     }
     return feats, task
 
@@ -145,14 +146,14 @@ class MujocoTracker:
 
         self.mujoco = mujoco
         robot = robot_lib.spec(cfg.robot)
-        self.model = robot_lib.mj_model(robot, kp=task_lib.gain(robot, cfg, "kp"), kd=task_lib.gain(robot, cfg, "kd"),
+        self.model = robot_lib.mj_model(robot, kp=problem_lib.gain(robot, cfg, "kp"), kd=problem_lib.gain(robot, cfg, "kd"),
                                         timestep=cfg.dmp.dt / cfg.sim.n_substeps,
                                         solver_iterations=cfg.sim.solver_iterations)
-        self.kp = robot_lib.gains(robot, task_lib.gain(robot, cfg, "kp"), "kp")
-        self.kd = robot_lib.gains(robot, task_lib.gain(robot, cfg, "kd"), "kd")
+        self.kp = robot_lib.gains(robot, problem_lib.gain(robot, cfg, "kp"), "kp")
+        self.kd = robot_lib.gains(robot, problem_lib.gain(robot, cfg, "kd"), "kd")
         self.spec, self.n_sub = spec, cfg.sim.n_substeps
-        self.idx = np.asarray(spec.joint_index)
-        self.lo, self.hi = (np.asarray(r) for r in zip(*spec.ranges))
+        self.idx = np.asarray(spec.sim.joint_index)
+        self.lo, self.hi = (np.asarray(r) for r in zip(*spec.sim.ranges))
         self.nthread = os.cpu_count()
         self.datas = [mujoco.MjData(self.model) for _ in range(self.nthread)]
         self.state_spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -194,7 +195,7 @@ def numpy_mujoco_learn(rng, problem, tracker, n_updates, n_rollouts, noise, deca
     feats, task = _numpy_task(problem)
     mean = np.asarray(problem.weights, float)
     sigma, history = noise, []
-    dt = problem.spec.dmp.dt
+    dt = problem.spec.task.dmp.dt
     for _ in range(n_updates):
         eps = sigma * rng.standard_normal((n_rollouts,) + mean.shape)
         policies = np.concatenate([mean[None], mean + eps])
@@ -222,7 +223,7 @@ def numpy_baseline(args, cfgs, n_measure: int) -> dict:
             _, history = reference.learn(rng, np.asarray(problem.weights, float), feats, task, n_updates=args.updates,
                             n_rollouts=p.n_rollouts, noise=p.noise, decay=p.decay, dt=cfg.dmp.dt, h=p.temperature)
         else:
-            tracker = tracker or MujocoTracker(cfg, problem.spec, p.n_rollouts + 1)
+            tracker = tracker or MujocoTracker(cfg, problem.spec.task, p.n_rollouts + 1)
             _, history = numpy_mujoco_learn(rng, problem, tracker, args.updates, p.n_rollouts, p.noise, p.decay, p.temperature)
         times.append(time.perf_counter() - t0)
         finals.append(float(history[-1]))

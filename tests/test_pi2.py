@@ -1,20 +1,35 @@
 """PI²: against the NumPy reference, scan = loop, determinism, learning, failures and masks."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 import pytest
 from conftest import nao_config
 
 from twospace_jax import basis as basis_lib
 from twospace_jax import learner, pi2, reference, runner
-from twospace_jax import task as task_lib
+from twospace_jax import problem as problem_lib
 
 
 def _problem(*overrides):
     cfg = nao_config(*overrides)
     return runner.prepare(cfg)
+
+
+def _search(n_rollouts=3, n_steps=5, **choices):
+    """A search of the given static choices (a constant noise schedule unless told)."""
+    spec = pi2.SearchSpec(n_rollouts=n_rollouts, **{"schedule": "constant", **choices})
+    return pi2.make(n_steps=n_steps, **dataclasses.asdict(spec))
+
+
+def _params(noise=1.0, noise_min=0.0, n_valid=100, temperature=10.0, control=0.0):
+    """Search parameters; by default every roll-out counts."""
+    scalar = lambda v: jnp.asarray(v, problem_lib.float_dtype())  # noqa: E731
+    return pi2.SearchParams(noise=scalar(noise), noise_min=scalar(noise_min), decay=scalar(1.0),
+                            temperature=scalar(temperature), step_size=scalar(1.0),
+                            n_valid=jnp.asarray(n_valid, jnp.int32), control=scalar(control))
 
 
 def test_one_update_equals_numpy_reference():
@@ -31,11 +46,9 @@ def test_one_update_equals_numpy_reference():
             mean = rng.normal(size=(dofs, m))
             eps = 3.0 * rng.normal(size=(7, dofs, m))
             costs = rng.exponential(size=(7, n_steps)) * 1e9  # raw costs as large as Eq. 9's
-            state = pi2.init(jnp.asarray(mean), jnp.asarray(3.0), 0, n_steps, optax.scale(1.0))
-            new, _ = pi2.update(
-                state, jnp.asarray(eps), jnp.asarray(costs), jnp.asarray(feats), temperature=10.0,
-                noise_schedule=optax.constant_schedule(3.0), optimizer=optax.scale(1.0),
-            )
+            search, params = _search(n_rollouts=7, n_steps=n_steps), _params(noise=3.0)
+            state = search.init(jnp.asarray(mean), params)
+            new, _ = search.update(state, jnp.asarray(eps), jnp.asarray(costs), jnp.asarray(feats), params)
             expected = reference.pi2_update(mean, eps, costs, feats, h=10.0)
             np.testing.assert_allclose(np.asarray(new.mean), expected, rtol=0, atol=1e-10)
 
@@ -44,17 +57,18 @@ def test_kinematic_rollout_and_cost_equal_numpy_reference():
     with jax.enable_x64(True):
         problem = _problem("pi2.n_updates=1")
         spec, hyper, basis = problem.spec, problem.hyper, problem.basis
-        assert problem.weights.dtype == hyper.start.dtype == jnp.float64
+        task = hyper.task
+        assert problem.weights.dtype == task.start.dtype == jnp.float64
         weights = problem.weights + 5.0
         components, traj, _ = learner.evaluate_mean(spec, hyper, None, basis, weights)
-        s = np.arange(spec.dmp.n_steps) / spec.dmp.n_steps
+        s = np.arange(spec.task.dmp.n_steps) / spec.task.dmp.n_steps
         feats = reference.features(*(np.asarray(a) for a in basis), s, "ilwr")
-        ref = reference.rollout(feats, np.asarray(weights), np.asarray(hyper.start),
-                                np.asarray(hyper.targets.goal), dt=spec.dmp.dt)
+        ref = reference.rollout(feats, np.asarray(weights), np.asarray(task.start),
+                                np.asarray(task.targets.goal), dt=spec.task.dmp.dt)
         np.testing.assert_allclose(np.asarray(traj.x), ref["x"], atol=1e-10)
-        via_step = int(np.argmax(hyper.targets.via_steps[0]))
-        w = {k: float(getattr(hyper.weights, k)) for k in ("acc", "force", "via", "terminal")}
-        q = reference.step_costs(ref, np.asarray(hyper.targets.goal), np.asarray(hyper.targets.via_points[0]),
+        via_step = int(np.argmax(task.targets.via_steps[0]))
+        w = {k: float(getattr(task.cost_weights, k)) for k in ("acc", "force", "via", "terminal")}
+        q = reference.step_costs(ref, np.asarray(task.targets.goal), np.asarray(task.targets.via_points[0]),
                                  via_step, w)
         np.testing.assert_allclose(np.asarray(components.sum(-1)), q, rtol=1e-10)
 
@@ -78,7 +92,7 @@ def _updates(iteration, hyper, model, state):
 def test_scan_equals_python_loop_of_single_updates(short_run):
     problem, step, hyper, state = short_run
     scanned, metrics = _updates(step, hyper, problem.model, state)
-    single = jax.jit(jax.vmap(lambda h, s: learner.pi2_step(problem.spec, h, None, s)))
+    single = jax.jit(jax.vmap(lambda h, s: learner.step(problem.spec, h, None, s)))
     looped, costs = state, []
     for _ in range(6):
         looped, m = single(hyper, looped)
@@ -102,7 +116,9 @@ def test_changing_noise_does_not_recompile(short_run):
     _updates(step, hyper, problem.model, state)
     before = step._cache_size()
     for noise in (1.0, 5.0, 40.0):
-        louder = hyper._replace(noise=jnp.full_like(hyper.noise, noise), temperature=hyper.temperature * 2)
+        search = hyper.search
+        louder = hyper._replace(search=search._replace(noise=jnp.full_like(search.noise, noise),
+                                                       temperature=search.temperature * 2))
         out, metrics = _updates(step, louder, problem.model, state._replace(pi2=state.pi2._replace(
             cov=state.pi2.cov * (noise / 20.0) ** 2)))
         assert np.isclose(metrics.sigma[0, 0], noise, rtol=1e-4)
@@ -133,14 +149,14 @@ def test_pibb_also_improves(nao_runs):
     assert result.summary["method"] == "iLWR-PI^BB"
 
 
-def _toy_state(n_reuse=0, noise=1.0):
-    return pi2.init(jnp.zeros((2, 4)), jnp.asarray(noise), n_reuse, 5, optax.scale(1.0))
+def _toy_state(search=None, noise=1.0):
+    return (search or _search()).init(jnp.zeros((2, 4)), _params(noise=noise))
 
 
-def _toy_update(state, eps, costs, **kw):
-    feats = jnp.ones((5, 2, 4))
-    kw.setdefault("noise_schedule", optax.constant_schedule(1.0))
-    return pi2.update(state, eps, costs, feats, temperature=10.0, optimizer=optax.scale(1.0), **kw)
+def _toy_update(state, eps, costs, search=None, params=None):
+    """One update of 2 joints x 4 weights over 5 steps; features all ones (M_t = identity)."""
+    search = search or _search(n_rollouts=eps.shape[0], n_reuse=state.reuse_params.shape[0])
+    return search.update(state, eps, costs, jnp.ones((5, 2, 4)), params or _params())
 
 
 def test_failed_rollouts_get_zero_probability_and_are_counted():
@@ -162,7 +178,7 @@ def test_all_rollouts_failing_leaves_the_mean_unchanged():
 def test_masked_rollouts_change_nothing():
     eps = jnp.stack([jnp.full((2, 4), v) for v in (1.0, -1.0, 7.0)])
     costs = jnp.array([[1.0] * 5, [2.0] * 5, [-50.0] * 5])  # the padded one would win
-    masked, _ = _toy_update(_toy_state(), eps, costs, valid=jnp.array([True, True, False]))
+    masked, _ = _toy_update(_toy_state(), eps, costs, params=_params(n_valid=2))
     plain, _ = _toy_update(_toy_state(), eps[:2], costs[:2])
     np.testing.assert_allclose(masked.mean, plain.mean, rtol=1e-6)
 
@@ -170,7 +186,7 @@ def test_masked_rollouts_change_nothing():
 def test_reuse_keeps_the_best_rollouts_relative_to_the_new_mean():
     eps = jnp.stack([jnp.full((2, 4), v) for v in (1.0, -1.0, 3.0)])
     costs = jnp.array([[2.0] * 5, [1.0] * 5, [3.0] * 5])
-    state, _ = _toy_update(_toy_state(n_reuse=2), eps, costs)
+    state, _ = _toy_update(_toy_state(_search(n_reuse=2)), eps, costs)
     np.testing.assert_allclose(state.reuse_params[:, 0, 0], [-1.0, 1.0])  # best two, absolute
     np.testing.assert_allclose(state.reuse_costs[:, 0], [1.0, 2.0])
     # Next update: every fresh roll-out is worse, so the kept ones decide: the new mean is their
@@ -185,19 +201,21 @@ def test_reuse_keeps_the_best_rollouts_relative_to_the_new_mean():
 
 def test_covariance_adaptation_stays_within_bounds():
     key = jax.random.key(0)
-    state = _toy_state(noise=2.0)
+    search, params = _search(n_rollouts=8, covariance="adapt"), _params(noise=2.0, noise_min=0.5)
+    state = search.init(jnp.zeros((2, 4)), params)
     for i in range(5):
-        eps = pi2.sample(jax.random.fold_in(key, i), state, 8)
+        eps = search.sample(jax.random.fold_in(key, i), state, params)
         costs = jnp.sum(eps**2, axis=(1, 2))[:, None] * jnp.ones((1, 5))
-        state, _ = _toy_update(state, eps, costs, covariance="adapt", cov_bounds=(0.25, 4.0))
+        state, _ = _toy_update(state, eps, costs, search, params)
         values = np.linalg.eigvalsh(np.asarray(state.cov))
+        # Bounds [max(σ_min, σ0/10)², σ0²] = [0.25, 4].
         assert values.min() >= 0.25 - 1e-5 and values.max() <= 4.0 + 1e-5
     assert np.all(np.isfinite(state.mean))
 
 
 @pytest.mark.parametrize("kind", ["constant", "exponential", "linear", "anneal"])
 def test_noise_schedules(kind):
-    sched = pi2.schedule(kind, jnp.asarray(10.0), jnp.asarray(1.0), jnp.asarray(0.9), 50)
+    sched = pi2.noise_schedule(kind, jnp.asarray(10.0), jnp.asarray(1.0), jnp.asarray(0.9), 50)
     values = np.array([float(sched(jnp.asarray(u))) for u in (0, 10, 25, 50)])
     assert values[0] == pytest.approx(10.0)
     expected = {
@@ -210,7 +228,7 @@ def test_noise_schedules(kind):
 
 
 def test_spec_and_hyper_split_static_from_traced(nao_kinematic):
-    spec = task_lib.spec_from_config(nao_kinematic)
+    spec = problem_lib.spec_from_config(nao_kinematic)
     hash(spec)  # a static jit argument
-    hyper = task_lib.hyper_from_config(nao_kinematic)
+    hyper = problem_lib.hyper_from_config(nao_kinematic)
     assert all(isinstance(x, jax.Array) for x in jax.tree.leaves(hyper))

@@ -19,7 +19,7 @@ def problem():
 @pytest.fixture(scope="module")
 def trained(problem):
     """State after 20 PI² updates (elites collected), unbatched."""
-    state = learner.init(problem.spec, problem.hyper, jax.random.key(0), problem.basis, problem.weights)
+    state = learner.init(jax.random.key(0), problem.spec, problem.hyper, problem.basis, problem.weights)
     run = jax.jit(lambda s: learner.run_updates(problem.spec, 20, problem.hyper, None, s))
     state, _ = run(state)
     return state
@@ -40,19 +40,21 @@ def test_elite_buffer_holds_the_best_rollouts(trained):
 def test_accepted_refit_keeps_the_forcing_profile_and_cost(problem, trained, refit):
     new, info = refit(trained)
     assert bool(info.accepted)
-    d = problem.spec.dmp
+    d = problem.spec.task.dmp
     before = jnp.einsum("ndm,dm->nd", dmp_lib.features(d, trained.basis), trained.best_weights)
     after = jnp.einsum("ndm,dm->nd", dmp_lib.features(d, new.basis), new.pi2.mean)
     scale = float(jnp.max(jnp.abs(before)))
     assert float(jnp.max(jnp.abs(after - before))) < 0.01 * scale  # within 1 % of the profile
-    assert float(info.cost_after) <= (1 + float(problem.hyper.tolerance)) * float(info.cost_before)
+    assert float(info.cost_after) <= (1 + float(problem.hyper.refit.tolerance)) * float(info.cost_before)
     assert not np.allclose(new.basis.centres, trained.basis.centres)  # the basis did move
     assert np.all(np.diff(np.asarray(new.basis.centres), axis=-1) >= 0)  # sorted by centre
     assert np.all(np.isinf(new.elites.costs))  # elites are collected anew
 
 
 def test_refit_that_raises_the_cost_is_rejected(problem, trained, refit):
-    strict = problem.hyper._replace(tolerance=jnp.asarray(-0.999, problem.hyper.tolerance.dtype))
+    refit_params = problem.hyper.refit
+    strict = problem.hyper._replace(refit=refit_params._replace(
+        tolerance=jnp.asarray(-0.999, refit_params.tolerance.dtype)))
     new, info = jax.jit(lambda s: twospace.refit(problem.spec, problem.refit, strict, None, s))(trained)
     assert not bool(info.accepted)
     np.testing.assert_array_equal(new.basis.centres, trained.basis.centres)
@@ -63,7 +65,7 @@ def test_refit_that_raises_the_cost_is_rejected(problem, trained, refit):
 
 
 def test_trajectory_mode_and_gmr_weights_give_finite_policies(problem, trained):
-    for changes in ({"mode": "trajectory"}, {"weights": "gmr"}):
+    for changes in ({"mode": "trajectory"}, {"weight_source": "gmr"}):
         spec = problem.refit.__class__(**{**problem.refit.__dict__, **changes})
         basis, weights, _ = jax.jit(lambda s: twospace.propose(jax.random.key(1), problem.spec, spec,
                                                                problem.hyper, None, s))(trained)
@@ -72,7 +74,7 @@ def test_trajectory_mode_and_gmr_weights_give_finite_policies(problem, trained):
 
 
 def test_function_projection_is_exact_when_the_basis_is_unchanged(problem, trained):
-    d = problem.spec.dmp
+    d = problem.spec.task.dmp
     feats = dmp_lib.features(d, trained.basis)
     w = twospace.project_profile(feats, trained.pi2.mean, feats, 1e-9)
     same = jnp.einsum("ndm,dm->nd", feats, w)

@@ -3,9 +3,11 @@
     q_t = 1/2 sum_j (w_acc x_j''(t)^2 + w_force a_f,j(t)^2)                 every step
         + w_via   sum_j (x_j(m) - x_v,j)^2   or   w_via ||p(m) - p_v||^2      at a via step m
         + w_term  sum_j (x_j'(N)^2 + (x_j(N) - g_j)^2)                       at the last step
-        + 1/2 (w + M_t eps)^T R_c (w + M_t eps)                              (optional control cost)
+        + w_control 1/2 theta_t^T theta_t                                    (control cost)
 
 Components are kept apart (``COMPONENTS`` order) so every one can be logged; PI² uses their sum.
+The control cost's parameters theta_t (PI²: w + M_t eps, the projected exploration) and its weight
+belong to the search method, which hands :func:`step_costs` the finished column.
 """
 
 from typing import NamedTuple
@@ -19,13 +21,15 @@ COMPONENTS = ("acc", "force", "via", "terminal", "control")
 
 
 class CostWeights(NamedTuple):
-    """Traced weights of Eq. 9 (arrays, so a sweep over them never recompiles)."""
+    """Traced weights of the task terms of Eq. 9 (arrays, so a sweep over them never recompiles).
+
+    The control cost's weight is the search's (``pi2.SearchParams.control``).
+    """
 
     acc: Float[Array, ""]
     force: Float[Array, ""]
     via: Float[Array, ""]
     terminal: Float[Array, ""]
-    control: Float[Array, ""]
 
 
 class Targets(NamedTuple):
@@ -43,27 +47,31 @@ def step_costs(
     motion: Motion,
     forcing: Float[Array, "steps dofs"],
     targets: Targets,
-    weights: CostWeights,
+    cost_weights: CostWeights,
     task_space: bool,
     control: Float[Array, "steps"],
 ) -> Float[Array, "steps components"]:
     """Per-step cost components [N, 5] (Eq. 9) in the order of ``COMPONENTS``.
 
-    ``control`` is the per-step control cost 1/2 (w + M_t eps)^T (w + M_t eps) before weighting.
+    ``control`` is the per-step control cost, weighted (see :func:`control_cost`).
     """
-    acc = 0.5 * weights.acc * jnp.sum(motion.qdd**2, axis=-1)
-    force = 0.5 * weights.force * jnp.sum(forcing**2, axis=-1)
+    w = cost_weights
+    acc = 0.5 * w.acc * jnp.sum(motion.qdd**2, axis=-1)
+    force = 0.5 * w.force * jnp.sum(forcing**2, axis=-1)
     position = motion.site if task_space else motion.q  # [N, P]
     miss = jnp.sum((position[None] - targets.via_points[:, None]) ** 2, axis=-1)  # [V, N]
-    via = weights.via * jnp.sum(targets.via_steps * miss, axis=0)
-    last = weights.terminal * (jnp.sum(motion.qd[-1] ** 2) + jnp.sum((motion.q[-1] - targets.goal) ** 2))
+    via = w.via * jnp.sum(targets.via_steps * miss, axis=0)
+    last = w.terminal * (jnp.sum(motion.qd[-1] ** 2) + jnp.sum((motion.q[-1] - targets.goal) ** 2))
     terminal = jnp.zeros_like(acc).at[-1].set(last)
-    return jnp.stack([acc, force, via, terminal, weights.control * control], axis=-1)
+    return jnp.stack([acc, force, via, terminal, control], axis=-1)
 
 
-def control_cost(theta: Float[Array, "steps dofs weights"]) -> Float[Array, "steps"]:
-    """1/2 theta_t^T theta_t per step, summed over joints, with theta_t = w + M_t eps (R_c = I)."""
-    return 0.5 * jnp.sum(theta**2, axis=(-2, -1))
+def control_cost(weight: Float[Array, ""], theta: Float[Array, "steps dofs weights"]) -> Float[Array, "steps"]:
+    """weight x 1/2 theta_t^T theta_t per step, summed over joints (R_c = weight x I).
+
+    Which parameters theta_t [N, D, M] a step is charged for is the search method's choice.
+    """
+    return weight * (0.5 * jnp.sum(theta**2, axis=(-2, -1)))
 
 
 def totals(components: Float[Array, "... steps components"]) -> Float[Array, "... components"]:

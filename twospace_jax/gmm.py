@@ -1,4 +1,4 @@
-"""Gaussian mixtures with full covariances: K-means++ seeding, EM, GMR and the basis refit.
+"""Gaussian mixtures with full covariances: K-means++ seeding, EM, GMR, and a mixture as a DMP basis.
 
 Everything here is a pure function of arrays with static sizes (``n_components``, ``n_iter``), so
 it jits and vmaps: one ``jax.vmap`` fits one mixture per joint, another one per seed.
@@ -12,6 +12,9 @@ w_i >= 0 normalised to sum to 1:
   ``pi_k = N_k``,  ``mu_k = sum_i w_i r_ik x_i / N_k``,
   ``Sigma_k = sum_i w_i r_ik (x_i - mu_k)(x_i - mu_k)^T / N_k + cov_floor * I``.
 
+Names: a ``weights`` argument holds the per-point weights w_i; ``GMM.weights`` holds the mixing
+proportions pi_k (both names are fixed by DESIGN §4; inside, ``proportions`` and ``w``).
+
 Per-point weights multiply the responsibilities, so a point of weight 0 has no influence at all
 (it is never a K-means++ seed either), and a weight of 2 counts like a duplicated point.
 
@@ -23,7 +26,7 @@ Failures are values, never NaN:
   from the data, or a duplicate seed at initialisation) is **re-seeded**: its mean moves to the
   worst-explained positive-weight point (lowest log-density under the current mixture; the j-th
   empty component takes the j-th worst point), its covariance becomes the weight-averaged
-  covariance of the non-empty components, its weight 1/C (then all weights are renormalised).
+  covariance of the non-empty components, its proportion 1/C (then all are renormalised).
   Re-seeding lets a component that would otherwise stay dead explain something; an iteration that
   re-seeds may lower the log-likelihood (ordinary EM iterations never do). ``FitInfo.n_empty``
   counts the components that were re-seeded at least once.
@@ -56,7 +59,7 @@ _EXACT = lax.Precision.HIGHEST
 class GMM(NamedTuple):
     """A Gaussian mixture with full covariances (a pytree; vmap adds leading axes)."""
 
-    weights: Float[Array, "components"]  # mixing proportions, sum 1
+    weights: Float[Array, "components"]  # mixing proportions, sum 1 (the name DESIGN §4 fixes)
     means: Float[Array, "components dim"]
     covariances: Float[Array, "components dim dim"]  # symmetric positive definite
 
@@ -85,13 +88,13 @@ def _float_dtype(x) -> jnp.dtype:
 
 
 def _prepare(
-    x: Float[Array, "points dim"], weights: Float[Array, "points"] | None
+    x: Float[Array, "points dim"], point_weights: Float[Array, "points"] | None
 ) -> tuple[Float[Array, "points dim"], Float[Array, "points"], Bool[Array, ""]]:
-    """Sanitised data, weights normalised to sum 1, and whether no positive weight was left."""
+    """Sanitised data, point weights normalised to sum 1, and whether no positive weight was left."""
     dtype = _float_dtype(x)
     x = jnp.asarray(x, dtype)
     n_points = x.shape[0]
-    w = jnp.ones(n_points, dtype) if weights is None else jnp.asarray(weights, dtype)
+    w = jnp.ones(n_points, dtype) if point_weights is None else jnp.asarray(point_weights, dtype)
     finite_x = jnp.all(jnp.isfinite(x), axis=-1)
     w = jnp.where(finite_x & jnp.isfinite(w) & (w > 0), w, 0.0)
     # Zeros instead of inf/NaN so that 0 * x stays 0 in every weighted sum.
@@ -236,10 +239,10 @@ def _component_log_prob_2d(gmm: GMM, x: Float[Array, "points 2"]) -> Float[Array
     return -0.5 * (2.0 * jnp.log(2.0 * jnp.pi) + jnp.log(det) + maha)
 
 
-def _log_weights(weights: Float[Array, "components"]) -> Float[Array, "components"]:
-    # A component of weight 0 gets a very negative but finite log-weight: -inf would give NaN
+def _log_proportions(proportions: Float[Array, "components"]) -> Float[Array, "components"]:
+    # A component of proportion 0 gets a very negative but finite log: -inf would give NaN
     # responsibilities for a point that every component rejects.
-    return jnp.log(jnp.maximum(weights, jnp.finfo(weights.dtype).tiny))
+    return jnp.log(jnp.maximum(proportions, jnp.finfo(proportions.dtype).tiny))
 
 
 def _e_step(
@@ -247,7 +250,7 @@ def _e_step(
 ) -> tuple[Float[Array, "points components"], Float[Array, "points"]]:
     """Responsibilities r_ik and per-point log-densities log p(x_i), in log space."""
     big = jnp.sqrt(jnp.finfo(x.dtype).max)
-    log_joint = _component_log_prob(gmm, x) + _log_weights(gmm.weights)
+    log_joint = _component_log_prob(gmm, x) + _log_proportions(gmm.weights)
     # A point so far away that its Mahalanobis distance overflows is "very unlikely", not NaN.
     log_joint = jnp.nan_to_num(log_joint, nan=-big, neginf=-big, posinf=big)
     log_p = jax.nn.logsumexp(log_joint, axis=-1)
@@ -299,8 +302,8 @@ def _m_step(
     pooled = pooled / jnp.maximum(jnp.sum(keep), jnp.finfo(dtype).tiny)
     means = jnp.where(empty[:, None], x[seed], means)
     cov = jnp.where(empty[:, None, None], pooled, cov)
-    weights = jnp.where(empty, 1.0 / n_components, nk)
-    weights = weights / jnp.sum(weights)
+    proportions = jnp.where(empty, 1.0 / n_components, nk)
+    proportions = proportions / jnp.sum(proportions)
 
     # Rounding can still make a near-singular covariance indefinite: fall back to its diagonal,
     # which is positive definite because every diagonal entry is at least the floor.
@@ -310,7 +313,7 @@ def _m_step(
         chol_ok = jnp.all(jnp.isfinite(jnp.linalg.cholesky(cov)), axis=(-2, -1))
     diagonal = jnp.diagonal(cov, axis1=-2, axis2=-1)[:, :, None] * eye
     cov = jnp.where(chol_ok[:, None, None], cov, diagonal)
-    return GMM(weights, means, cov), empty
+    return GMM(proportions, means, cov), empty
 
 
 def _largest(score: Float[Array, "points"], k: int) -> Int[Array, "k"]:
@@ -461,7 +464,7 @@ def fit(
 def log_prob(gmm: GMM, x: Float[Array, "points dim"]) -> Float[Array, "points"]:
     """Mixture log-density log p(x_i) = logsumexp_k(log pi_k + log N(x_i; mu_k, Sigma_k))."""
     x = jnp.asarray(x, _float_dtype(x))
-    return jax.nn.logsumexp(_component_log_prob(gmm, x) + _log_weights(gmm.weights), axis=-1)
+    return jax.nn.logsumexp(_component_log_prob(gmm, x) + _log_proportions(gmm.weights), axis=-1)
 
 
 def log_likelihood(
@@ -498,7 +501,7 @@ def gmr(gmm: GMM, s: Float[Array, "steps"]) -> Float[Array, "steps"]:
     """
     mu_s, var_s, slopes, offsets = _conditional(gmm)
     s = jnp.asarray(s, mu_s.dtype)[:, None]
-    logits = _log_weights(gmm.weights) - 0.5 * jnp.log(var_s) - 0.5 * (s - mu_s) ** 2 / var_s
+    logits = _log_proportions(gmm.weights) - 0.5 * jnp.log(var_s) - 0.5 * (s - mu_s) ** 2 / var_s
     h = jax.nn.softmax(logits, axis=-1)
     return jnp.sum(h * (slopes * s + offsets), axis=-1)
 
@@ -518,6 +521,6 @@ def to_basis(gmm: GMM, width_min: float) -> GMRBasis:
     """
     mu_s, var_s, slopes, offsets = _conditional(gmm)
     widths = jnp.maximum(jnp.asarray(width_min, mu_s.dtype), jnp.sqrt(var_s))
-    log_priors = _log_weights(gmm.weights) - jnp.log(widths)
+    log_priors = _log_proportions(gmm.weights) - jnp.log(widths)
     order = jnp.argsort(mu_s)
     return GMRBasis(*(a[order] for a in (mu_s, widths, log_priors, slopes, offsets)))

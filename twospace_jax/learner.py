@@ -1,20 +1,23 @@
-"""The weight-space learner: PI² updates of a DMP policy over an explicit :class:`RunState`.
+"""The weight-space learner: updates of a DMP policy by a search method over an explicit :class:`RunState`.
 
-Pure and unjitted. :func:`pi2_step` is one update (sample, roll out R noisy policies and the
-noise-free mean, update); :func:`run_updates` ``lax.scan``s it. The entry point jits the latter.
+Pure and unjitted. :func:`step` is one update (sample, roll out R noisy policies and the
+noise-free mean, update), written against the :class:`~twospace_jax.pi2.Search` shape only, so
+the roll-out and scoring side never knows which method runs; :func:`run_updates` ``lax.scan``s
+it. The entry point (``runner``) jits the two-space iteration that calls the latter.
 """
 
+import dataclasses
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import optax
 from jaxtyping import Array, Float, Int
 
 from twospace_jax import basis as basis_lib
 from twospace_jax import cost as cost_lib
 from twospace_jax import dmp as dmp_lib
 from twospace_jax import pi2 as pi2_lib
+from twospace_jax import problem as problem_lib
 from twospace_jax import task as task_lib
 
 
@@ -34,7 +37,7 @@ class RunState(NamedTuple):
     elites: Elites
 
 
-class Metrics(NamedTuple):
+class UpdateLog(NamedTuple):
     """One update's log line (stacked over updates by the scan)."""
 
     cost: Float[Array, ""]  # of the noise-free mean policy, before the update
@@ -44,20 +47,20 @@ class Metrics(NamedTuple):
     n_failed: Int[Array, ""]
 
 
-def optimizer(hyper: task_lib.Hyper) -> optax.GradientTransformation:
-    """The transformation the mean update passes through: a step size (1 is plain PI²)."""
-    return optax.scale(hyper.step_size)
+def searchmethod(spec: problem_lib.Spec) -> pi2_lib.Search:
+    """The problem's search method."""
+    return pi2_lib.make(n_steps=spec.task.dmp.n_steps, **dataclasses.asdict(spec.search))
 
 
 def init(
-    spec: task_lib.Spec,
-    hyper: task_lib.Hyper,
     key: jax.Array,
+    spec: problem_lib.Spec,
+    hyper: problem_lib.Hyper,
     basis: basis_lib.Basis,
     weights: Float[Array, "dofs weights"],
 ) -> RunState:
-    """Start from imitated weights with exploration Σ = noise² I."""
-    state = pi2_lib.init(weights, hyper.noise, spec.n_reuse, spec.dmp.n_steps, optimizer(hyper))
+    """Start from imitated weights, with the search's initial state and an empty elite buffer."""
+    state = searchmethod(spec).init(weights, hyper.search)
     inf = jnp.asarray(jnp.inf, weights.dtype)
     elites = Elites(jnp.zeros((spec.n_elites,) + weights.shape, weights.dtype), jnp.full((spec.n_elites,), inf))
     return RunState(state, basis, key, inf, weights, elites)
@@ -75,55 +78,64 @@ def keep_elites(elites: Elites, params, costs) -> Elites:
     return Elites(all_params[order], all_costs[order])
 
 
-def _evaluate_many(spec, hyper, model, basis, mean, eps):
-    """vmap of task.evaluate over the roll-out axis of eps [R, D, M]: the one place it is batched."""
-    evaluate = jax.vmap(task_lib.evaluate, in_axes=(None, None, None, None, None, 0))
-    components, _, _ = evaluate(spec, hyper, model, basis, mean, eps)
-    return components
+def track_best(best_cost, best_weights, policies, totals) -> tuple[Float[Array, ""], Float[Array, "dofs weights"]]:
+    """Best-so-far: the lowest of ``totals`` [R] (inf: unusable) if it beats ``best_cost``, with
+    its weights from ``policies`` [R, D, M]; else the old pair."""
+    best = jnp.argmin(totals)
+    improved = totals[best] < best_cost
+    return jnp.where(improved, totals[best], best_cost), jnp.where(improved, policies[best], best_weights)
 
 
-def pi2_step(spec: task_lib.Spec, hyper: task_lib.Hyper, model: Any, state: RunState) -> tuple[RunState, Metrics]:
-    """One PI² update: R noisy roll-outs plus the noise-free mean, then the update of Eqs. 5-8."""
+def _score_many(spec, hyper, model, basis, search, features, mean, eps):
+    """Cost components [R, N, 5] of the policies mean + eps[r] (eps [R, D, M]), each charged the
+    search's control cost: the one place task.evaluate is batched over roll-outs."""
+
+    def one(e):
+        control = search.control_cost(hyper.search, mean, e, features)
+        components, _, _ = task_lib.evaluate(spec.task, hyper.task, hyper.sim, model, basis, mean + e, control)
+        return components
+
+    return jax.vmap(one)(eps)
+
+
+def step(spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, state: RunState) -> tuple[RunState, UpdateLog]:
+    """One update: R noisy roll-outs plus the noise-free mean, then the search's update."""
+    search = searchmethod(spec)
     key, sample_key = jax.random.split(state.key)
     mean = state.pi2.mean
-    eps = pi2_lib.sample(sample_key, state.pi2, spec.n_rollouts)
+    features = dmp_lib.features(spec.task.dmp, state.basis)
+    eps = search.sample(sample_key, state.pi2, hyper.search)
     with_mean = jnp.concatenate([jnp.zeros_like(eps[:1]), eps], axis=0)
-    components = _evaluate_many(spec, hyper, model, state.basis, mean, with_mean)  # [R+1, N, 5]
+    components = _score_many(spec, hyper, model, state.basis, search, features, mean, with_mean)  # [R+1, N, 5]
     step_costs = jnp.sum(components, axis=-1)
-    valid = jnp.arange(spec.n_rollouts) < hyper.n_valid
-    pi2_state, info = pi2_lib.update(
-        state.pi2, eps, step_costs[1:], dmp_lib.features(spec.dmp, state.basis),
-        temperature=hyper.temperature, noise_schedule=task_lib.noise_schedule(spec, hyper),
-        optimizer=optimizer(hyper), valid=valid, method=spec.method,
-        projection=spec.projection, covariance=spec.covariance,
-        # PI²-CMA's eigenvalues stay within [max(σ_min, σ0/10)², σ0²]: with no floor the
-        # covariance collapses after a few updates and the search stalls (measured: 3e8 vs 1e6).
-        cov_bounds=(jnp.maximum(hyper.noise_min, 0.1 * hyper.noise) ** 2, hyper.noise**2),
-    )
+    pi2_state, info = search.update(state.pi2, eps, step_costs[1:], features, hyper.search)
     totals = jnp.sum(step_costs, axis=-1)
-    totals = jnp.where(jnp.concatenate([jnp.ones((1,), bool), valid]), totals, jnp.inf)
-    best = jnp.argmin(totals)
-    improved = totals[best] < state.best_cost
-    best_cost = jnp.where(improved, totals[best], state.best_cost)
-    best_weights = jnp.where(improved, mean + with_mean[best], state.best_weights)
-    elites = keep_elites(state.elites, mean + with_mean, totals)
-    metrics = Metrics(
+    counted = jnp.concatenate([jnp.ones((1,), bool), pi2_lib.valid(hyper.search, eps.shape[0])])
+    totals = jnp.where(counted, totals, jnp.inf)
+    policies = mean + with_mean
+    best_cost, best_weights = track_best(state.best_cost, state.best_weights, policies, totals)
+    elites = keep_elites(state.elites, policies, totals)
+    log = UpdateLog(
         cost=totals[0],
         components=cost_lib.totals(components[0]),
         best_cost=best_cost,
-        sigma=jnp.sqrt(jnp.mean(jnp.diagonal(state.pi2.cov, axis1=-2, axis2=-1))),
+        sigma=pi2_lib.exploration_std(state.pi2),
         n_failed=info.n_failed,
     )
-    return RunState(pi2_state, state.basis, key, best_cost, best_weights, elites), metrics
+    return RunState(pi2_state, state.basis, key, best_cost, best_weights, elites), log
 
 
 def run_updates(
-    spec: task_lib.Spec, n_updates: int, hyper: task_lib.Hyper, model: Any, state: RunState
-) -> tuple[RunState, Metrics]:
-    """``n_updates`` PI² updates in one ``lax.scan``; metrics are stacked [n_updates, ...]."""
-    return jax.lax.scan(lambda s, _: pi2_step(spec, hyper, model, s), state, None, length=n_updates)
+    spec: problem_lib.Spec, n_updates: int, hyper: problem_lib.Hyper, model: Any, state: RunState
+) -> tuple[RunState, UpdateLog]:
+    """``n_updates`` updates in one ``lax.scan``; the logs are stacked [n_updates, ...]."""
+    return jax.lax.scan(lambda s, _: step(spec, hyper, model, s), state, None, length=n_updates)
 
 
-def evaluate_mean(spec: task_lib.Spec, hyper: task_lib.Hyper, model: Any, basis, weights):
-    """Cost components [N, 5], DMP trajectory and motion of a noise-free policy."""
-    return task_lib.evaluate(spec, hyper, model, basis, weights, jnp.zeros_like(weights))
+def evaluate_mean(spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, basis, weights):
+    """Cost components [N, 5], DMP trajectory and motion of a noise-free policy (whatever the
+    search method: with no exploration every method charges the control cost of w itself)."""
+    eps = jnp.zeros_like(weights)
+    theta = jnp.broadcast_to(weights + eps, (spec.task.dmp.n_steps,) + weights.shape)
+    control = cost_lib.control_cost(hyper.search.control, theta)
+    return task_lib.evaluate(spec.task, hyper.task, hyper.sim, model, basis, weights + eps, control)

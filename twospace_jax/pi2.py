@@ -1,17 +1,27 @@
 """PI²: policy improvement with path integrals (Theodorou, Buchli and Schaal 2010; the paper's Eqs. 5-8).
 
-Pure functions over an explicit :class:`PI2State`, in the optax/evosax manner:
+Shaped like an ``optax.GradientTransformation`` (or an evosax strategy): :func:`make` closes over
+the static choices and returns a :class:`Search` of pure functions over an explicit
+:class:`PI2State`; the traced numbers come in as a :class:`SearchParams` pytree, so a sweep over
+them never recompiles::
 
-    state = init(mean, noise, ...)
-    eps = sample(key, state, n_rollouts, schedule)      # [R, D, M], constant over the movement
-    ... roll out mean + eps, get per-step costs [R, N] ...
-    state, info = update(state, eps, step_costs, features, ...)
+    search = make(method="pi2", projection=True, covariance="fixed", schedule="exponential",
+                  n_rollouts=R, n_reuse=0, n_updates=U, n_steps=N)
+    state = search.init(mean, params)
+    eps = search.sample(key, state, params)                      # [R, D, M], constant over the movement
+    control = search.control_cost(params, mean, eps[r], features)  # [N]: Eq. 9's control term, roll-out r
+    ... roll out mean + eps[r], add the task's per-step costs: q [R, N] ...
+    state, info = search.update(state, eps, q, features, params)
 
-Variants: per-time-step PI² (projection M_t, (N - i)-weighted temporal average), episodic PI^BB,
-PI²-CMA-style covariance adaptation, and importance re-use of the best roll-outs of the previous
-update. Failed (non-finite) roll-outs get probability 0; if all fail the mean stays where it is.
+Variants, one helper each: per-time-step PI² (projection M_t, (N - i)-weighted temporal average,
+:func:`_per_step`), episodic PI^BB (:func:`_episodic`), PI²-CMA-style covariance adaptation
+(:func:`_adapted_cov`), and importance re-use of the best roll-outs of the previous update
+(:func:`_with_reused`, :func:`_best_rollouts`). Failed (non-finite) roll-outs get probability 0;
+if all fail the mean stays where it is. The initial σ is read here only (:func:`_isotropic`).
 """
 
+import dataclasses
+import functools
 from typing import Callable, NamedTuple
 
 import jax
@@ -19,7 +29,36 @@ import jax.numpy as jnp
 import optax
 from jaxtyping import Array, Bool, Float, Int
 
+from twospace_jax import cost as cost_lib
+
 Schedule = Callable[[Array], Array]  # optax's signature: update count -> exploration std
+METHODS = ("pi2", "pibb")
+COVARIANCES = ("fixed", "adapt")
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchSpec:
+    """Static choices of the search (hashable: part of a jit static argument); see :func:`make`."""
+
+    method: str = "pi2"  # pi2 (per time step) | pibb (episodic)
+    projection: bool = True
+    covariance: str = "fixed"  # fixed (a noise schedule) | adapt (PI²-CMA)
+    schedule: str = "exponential"
+    n_rollouts: int = 10
+    n_reuse: int = 0
+    n_updates: int = 100  # of the whole run (the noise schedules' horizon)
+
+
+class SearchParams(NamedTuple):
+    """Traced numbers of the search (batchable over runs)."""
+
+    noise: Float[Array, ""]  # initial exploration std σ0
+    noise_min: Float[Array, ""]
+    decay: Float[Array, ""]
+    temperature: Float[Array, ""]
+    step_size: Float[Array, ""]
+    n_valid: Int[Array, ""]  # roll-outs that count (the rest are padding of a sweep)
+    control: Float[Array, ""]  # weight of the control cost (R_c = control x I)
 
 
 class PI2State(NamedTuple):
@@ -36,11 +75,20 @@ class UpdateInfo(NamedTuple):
     probabilities: Float[Array, "rollouts steps"]
 
 
+class Search(NamedTuple):
+    """A search method as pure functions (see the module docstring for their signatures)."""
+
+    init: Callable[..., PI2State]  # (mean [D, M], params) -> state
+    sample: Callable[..., Array]  # (key, state, params) -> eps [R, D, M]
+    control_cost: Callable[..., Array]  # (params, mean [D, M], eps [D, M], features [N, D, M]) -> [N]
+    update: Callable[..., tuple[PI2State, UpdateInfo]]  # (state, eps, step_costs [R, N], features, params)
+
+
 # --------------------------------------------------------------------------------------------
 # Noise schedules (optax signature). Built inside the traced program from traced values.
 
 
-def schedule(kind: str, noise, noise_min, decay, n_updates: int) -> Schedule:
+def noise_schedule(kind: str, noise, noise_min, decay, n_updates: int) -> Schedule:
     """Exploration std per update count: ``constant``, ``exponential`` max(σ_min, σ0·decay^u),
     ``linear`` (optax.linear_schedule from σ0 to σ_min over the run) or the reference's
     ``anneal`` σ0·max(0.1, (U - u)/U)."""
@@ -59,28 +107,94 @@ def schedule(kind: str, noise, noise_min, decay, n_updates: int) -> Schedule:
 # --------------------------------------------------------------------------------------------
 
 
-def init(
-    mean: Float[Array, "dofs weights"],
-    noise: Float[Array, ""],
-    n_reuse: int,
-    n_steps: int,
-    optimizer: optax.GradientTransformation,
-) -> PI2State:
-    """Initial state: Σ = noise² I, an empty re-use buffer."""
+def make(
+    *, method: str, projection: bool, covariance: str, schedule: str, n_rollouts: int, n_reuse: int,
+    n_updates: int, n_steps: int,
+) -> Search:
+    """The search the static choices name; ``n_steps`` (N) sizes the re-use buffer.
+
+    ``method``: ``pi2`` (per time step; ``projection`` applies M_t to the exploration, in the
+    update and in the control cost) or ``pibb`` (episodic). ``covariance``: ``fixed`` (σ by the
+    noise ``schedule`` over ``n_updates``) or ``adapt``. ``n_rollouts`` fresh roll-outs per update,
+    the best ``n_reuse`` of them re-used in the next.
+    """
+    if method not in METHODS:
+        raise ValueError(f"unknown PI² method {method!r}")
+    if covariance not in COVARIANCES:
+        raise ValueError(f"unknown covariance mode {covariance!r}")
+    direction = functools.partial(_per_step, projection=projection) if method == "pi2" else _episodic
+    projected = projection and method == "pi2"
+
+    def init(mean, params: SearchParams) -> PI2State:
+        """Initial state: Σ = σ0² I, an empty re-use buffer."""
+        return PI2State(
+            mean=mean,
+            cov=_isotropic(params.noise, mean),
+            count=jnp.zeros((), jnp.int32),
+            opt_state=_optimizer(params).init(mean),
+            reuse_params=jnp.zeros((n_reuse,) + mean.shape, mean.dtype),
+            reuse_costs=jnp.full((n_reuse, n_steps), jnp.inf, mean.dtype),
+        )
+
+    def sample(key, state: PI2State, params: SearchParams):
+        del params  # Σ is in the state
+        return _sample(key, state, n_rollouts)
+
+    def control_cost(params: SearchParams, mean, eps, features):
+        """Eq. 9's control term per step, charged for θ_t = w + M_t eps (or w + eps)."""
+        if projected:
+            theta = mean + project(features, eps)
+        else:
+            theta = jnp.broadcast_to(mean + eps, (features.shape[0],) + mean.shape)
+        return cost_lib.control_cost(params.control, theta)
+
+    def update(state: PI2State, eps, step_costs, features, params: SearchParams):
+        def covariance_after(count, p_episode, all_eps, any_usable):
+            if covariance == "adapt":
+                return _adapted_cov(state.cov, p_episode, all_eps, any_usable, params)
+            sigma = noise_schedule(schedule, params.noise, params.noise_min, params.decay, n_updates)(count)
+            return _isotropic(sigma, state.mean)
+
+        return _update(state, eps, step_costs, features, params, direction, covariance_after)
+
+    return Search(init, sample, control_cost, update)
+
+
+def _optimizer(params: SearchParams) -> optax.GradientTransformation:
+    """The transformation the mean update passes through: a step size (1 is plain PI²)."""
+    return optax.scale(params.step_size)
+
+
+def _isotropic(sigma: Float[Array, ""], mean: Float[Array, "dofs weights"]) -> Float[Array, "dofs weights weights"]:
+    """Σ = σ² I per joint, for the weights ``mean`` [D, M] (σ0 at the start, σ_u on a schedule)."""
     n_dofs, n_weights = mean.shape
     eye = jnp.eye(n_weights, dtype=mean.dtype)
-    cov = jnp.broadcast_to(noise**2 * eye, (n_dofs, n_weights, n_weights))
-    return PI2State(
-        mean=mean,
-        cov=cov,
-        count=jnp.zeros((), jnp.int32),
-        opt_state=optimizer.init(mean),
-        reuse_params=jnp.zeros((n_reuse, n_dofs, n_weights), mean.dtype),
-        reuse_costs=jnp.full((n_reuse, n_steps), jnp.inf, mean.dtype),
-    )
+    return jnp.broadcast_to(sigma**2 * eye, (n_dofs, n_weights, n_weights))
 
 
-def sample(key: jax.Array, state: PI2State, n_rollouts: int) -> Float[Array, "rollouts dofs weights"]:
+def valid(params: SearchParams, n_rollouts: int) -> Bool[Array, "rollouts"]:
+    """Which of the ``n_rollouts`` fresh roll-outs count (the rest pad a sweep to its largest R)."""
+    return jnp.arange(n_rollouts) < params.n_valid
+
+
+def exploration_std(state: PI2State) -> Float[Array, ""]:
+    """The exploration std of a state, rms over joints and weights (σ for Σ = σ² I)."""
+    return jnp.sqrt(jnp.mean(jnp.diagonal(state.cov, axis1=-2, axis2=-1)))
+
+
+def moved(state: PI2State, mean: Float[Array, "dofs weights"], params: SearchParams, reset_noise: bool) -> PI2State:
+    """The state once its mean moved to another basis (the two-space refit).
+
+    Re-used roll-outs were scored in the old basis: they no longer apply. ``reset_noise`` restarts
+    the exploration at Σ = σ0² I and the update count (the schedules' clock) at 0.
+    """
+    state = state._replace(mean=mean, reuse_costs=jnp.full_like(state.reuse_costs, jnp.inf))
+    if reset_noise:
+        state = state._replace(cov=_isotropic(params.noise, mean), count=jnp.zeros_like(state.count))
+    return state
+
+
+def _sample(key: jax.Array, state: PI2State, n_rollouts: int) -> Float[Array, "rollouts dofs weights"]:
     """ε_r ~ N(0, Σ) per roll-out and joint (Eq. 5's exploration), constant over the movement.
 
     Roll-out r draws from ``fold_in(key, r)``, so its noise does not depend on ``n_rollouts``: a
@@ -146,74 +260,29 @@ def time_average(
     return jnp.sum(weight * dw_t, axis=0) / (jnp.sum(weight, axis=0) + 1e-10)
 
 
-def update(
-    state: PI2State,
-    eps: Float[Array, "rollouts dofs weights"],
-    step_costs: Float[Array, "rollouts steps"],
-    features: Float[Array, "steps dofs weights"],
-    *,
-    temperature,
-    noise_schedule: Schedule,
-    optimizer: optax.GradientTransformation,
-    valid: Bool[Array, "rollouts"] | None = None,
-    method: str = "pi2",
-    projection: bool = True,
-    covariance: str = "fixed",
-    cov_bounds: tuple = (0.0, jnp.inf),
-) -> tuple[PI2State, UpdateInfo]:
-    """One PI² update from R fresh roll-outs (plus the re-use buffer of the state).
+def _update(state: PI2State, eps, step_costs, features, params: SearchParams, direction, covariance_after):
+    """One update from R fresh roll-outs (plus the re-use buffer of the state).
 
     eps: the roll-outs' exploration [R, D, M]; step_costs: their per-step costs q_t [R, N];
-    features: B̄(s_t) [N, D, M]. ``valid`` masks padded roll-outs (a sweep over roll-out counts):
-    a masked roll-out changes nothing. ``cov_bounds`` bounds the adapted covariance's eigenvalues.
+    features: B̄(s_t) [N, D, M]. Roll-outs past ``params.n_valid`` are padding: they change nothing.
+    ``direction`` is the variant's mean step (:func:`_per_step` or :func:`_episodic`);
+    ``covariance_after(count, p_episode, all_eps, any_usable)`` gives the next Σ.
     """
     n_fresh = eps.shape[0]
-    if valid is None:
-        valid = jnp.ones((n_fresh,), bool)
+    fresh_valid = valid(params, n_fresh)
     failed = ~jnp.all(jnp.isfinite(step_costs), axis=-1)
-    n_failed = jnp.sum(valid & failed)
+    n_failed = jnp.sum(fresh_valid & failed)
     # A roll-out that diverged anywhere has failed as a whole: no step of it gets probability.
     step_costs = jnp.where(failed[:, None], jnp.inf, step_costs)
+    all_eps, all_costs, all_valid = _with_reused(state, eps, step_costs, fresh_valid)
 
-    # Importance re-use: old samples enter relative to the current mean, with their old costs.
-    all_eps = jnp.concatenate([eps, state.reuse_params - state.mean], axis=0)
-    all_costs = jnp.concatenate([step_costs, state.reuse_costs], axis=0)
-    all_valid = jnp.concatenate([valid, jnp.isfinite(state.reuse_costs[:, 0])], axis=0)
-
-    if method == "pi2":
-        p, _ = probabilities(cost_to_go(all_costs), temperature, all_valid)  # [R', N]
-        if projection:
-            dw_t = jnp.einsum("rn,rndm->ndm", p, project(features, all_eps))  # Eq. 7
-        else:
-            dw_t = jnp.einsum("rn,rdm->ndm", p, all_eps)
-        dw = time_average(dw_t, features)  # Eq. 8
-        p_episode = p[:, 0]
-    elif method == "pibb":
-        p_episode, _ = probabilities(jnp.sum(all_costs, axis=-1), temperature, all_valid)
-        dw = jnp.einsum("r,rdm->dm", p_episode, all_eps)
-        p = jnp.broadcast_to(p_episode[:, None], all_costs.shape)
-    else:
-        raise ValueError(f"unknown PI² method {method!r}")
-
+    dw, p, p_episode = direction(all_eps, all_costs, all_valid, features, params.temperature)
     any_usable = jnp.any(p_episode > 0)
     dw = jnp.where(any_usable, dw, 0.0)  # every roll-out failed: skip the update
-    step, opt_state = optimizer.update(dw, state.opt_state, state.mean)
+    step, opt_state = _optimizer(params).update(dw, state.opt_state, state.mean)
     mean = optax.apply_updates(state.mean, step)
     count = state.count + 1
-
-    if covariance == "adapt":
-        # PI²-CMA: Σ <- Σ_r P_r ε_r ε_r^T, eigenvalues bounded so it neither collapses nor explodes.
-        cov = jnp.einsum("r,rdm,rdk->dmk", p_episode, all_eps, all_eps)
-        values, vectors = jnp.linalg.eigh(cov)
-        values = jnp.clip(values, cov_bounds[0], cov_bounds[1])
-        cov = jnp.einsum("dmk,dk,dnk->dmn", vectors, values, vectors)
-        cov = jnp.where(any_usable, cov, state.cov)
-    elif covariance == "fixed":
-        sigma = noise_schedule(count)
-        cov = sigma**2 * jnp.broadcast_to(jnp.eye(mean.shape[-1], dtype=mean.dtype), state.cov.shape)
-    else:
-        raise ValueError(f"unknown covariance mode {covariance!r}")
-
+    cov = covariance_after(count, p_episode, all_eps, any_usable)
     reuse_params, reuse_costs = _best_rollouts(
         state.mean + all_eps, all_costs, all_valid, state.reuse_params.shape[0]
     )
@@ -221,10 +290,52 @@ def update(
     return state, UpdateInfo(n_failed=n_failed, probabilities=p[:n_fresh])
 
 
-def _best_rollouts(params, step_costs, valid, n_keep: int):
-    """The n_keep lowest-total-cost usable roll-outs (params are absolute: mean + eps)."""
-    totals = jnp.where(valid, jnp.sum(step_costs, axis=-1), jnp.inf)
+def _with_reused(state: PI2State, eps, step_costs, fresh_valid):
+    """Importance re-use: the fresh roll-outs followed by the kept ones, which enter relative to
+    the current mean with their old costs. Returns eps [R', D, M], costs [R', N], valid [R']."""
+    all_eps = jnp.concatenate([eps, state.reuse_params - state.mean], axis=0)
+    all_costs = jnp.concatenate([step_costs, state.reuse_costs], axis=0)
+    all_valid = jnp.concatenate([fresh_valid, jnp.isfinite(state.reuse_costs[:, 0])], axis=0)
+    return all_eps, all_costs, all_valid
+
+
+def _per_step(all_eps, all_costs, all_valid, features, temperature, *, projection: bool):
+    """Per-time-step PI²: P_t from the cost-to-go, δw_t = Σ_r P_t,r M_t ε_r (Eq. 7), then the
+    temporal average (Eq. 8). Returns δw [D, M], P [R', N] and the episode's P [R'] (P at t = 0)."""
+    p, _ = probabilities(cost_to_go(all_costs), temperature, all_valid)  # [R', N]
+    if projection:
+        dw_t = jnp.einsum("rn,rndm->ndm", p, project(features, all_eps))  # Eq. 7
+    else:
+        dw_t = jnp.einsum("rn,rdm->ndm", p, all_eps)
+    return time_average(dw_t, features), p, p[:, 0]  # Eq. 8
+
+
+def _episodic(all_eps, all_costs, all_valid, features, temperature):
+    """PI^BB: one probability per roll-out from its total cost, δw = Σ_r P_r ε_r."""
+    del features  # the episodic update has no time structure
+    p_episode, _ = probabilities(jnp.sum(all_costs, axis=-1), temperature, all_valid)
+    dw = jnp.einsum("r,rdm->dm", p_episode, all_eps)
+    return dw, jnp.broadcast_to(p_episode[:, None], all_costs.shape), p_episode
+
+
+def _adapted_cov(cov, p_episode, all_eps, any_usable, params: SearchParams):
+    """PI²-CMA: Σ <- Σ_r P_r ε_r ε_r^T, eigenvalues bounded so it neither collapses nor explodes.
+
+    The bounds are [max(σ_min, σ0/10)², σ0²]: with no floor the covariance collapses after a few
+    updates and the search stalls (measured: 3e8 vs 1e6). Every roll-out failed: Σ stays.
+    """
+    low, high = jnp.maximum(params.noise_min, 0.1 * params.noise) ** 2, params.noise**2
+    adapted = jnp.einsum("r,rdm,rdk->dmk", p_episode, all_eps, all_eps)
+    values, vectors = jnp.linalg.eigh(adapted)
+    values = jnp.clip(values, low, high)
+    adapted = jnp.einsum("dmk,dk,dnk->dmn", vectors, values, vectors)
+    return jnp.where(any_usable, adapted, cov)
+
+
+def _best_rollouts(policies, step_costs, usable, n_keep: int):
+    """The n_keep lowest-total-cost usable roll-outs (policies are absolute: mean + eps)."""
+    totals = jnp.where(usable, jnp.sum(step_costs, axis=-1), jnp.inf)
     totals = jnp.where(jnp.isfinite(totals), totals, jnp.inf)
     order = jnp.argsort(totals)[:n_keep]
     kept_costs = jnp.where(jnp.isfinite(totals[order])[:, None], step_costs[order], jnp.inf)
-    return params[order], kept_costs
+    return policies[order], kept_costs

@@ -24,8 +24,8 @@ from twospace_jax import config as config_lib
 from twospace_jax import cost as cost_lib
 from twospace_jax import demo as demo_lib
 from twospace_jax import imitation, learner, sharding, twospace
+from twospace_jax import problem as problem_lib
 from twospace_jax import robot as robot_lib
-from twospace_jax import task as task_lib
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
 from twospace_jax.sim import mjx as mjx_sim
@@ -38,9 +38,9 @@ class Problem(NamedTuple):
     """Everything a run needs, validated and built on the host."""
 
     config: Config
-    spec: task_lib.Spec
+    spec: problem_lib.Spec
     refit: twospace.RefitSpec | None  # None: plain PI² (one phase)
-    hyper: task_lib.Hyper
+    hyper: problem_lib.Hyper
     model: Any  # MJX model, or None for a kinematic joint-space task
     basis: basis_lib.Basis
     weights: jax.Array  # imitated weights [D, M]
@@ -79,17 +79,17 @@ def prepare(cfg: Config, model: Any = _BUILD) -> Problem:
     ``model``: reuse a model that :func:`make_model` built for an equal robot and simulation
     setting (a sweep's problems share one; ``mjx.put_model`` is slow); by default it is built here.
     """
-    spec = task_lib.spec_from_config(cfg)
-    hyper = task_lib.hyper_from_config(cfg)
-    dmp_spec = spec.dmp
+    spec = problem_lib.spec_from_config(cfg)
+    hyper = problem_lib.hyper_from_config(cfg)
+    dmp_spec = spec.task.dmp
     if cfg.demo.kind == "file":
         path = demo_lib.resolve(cfg.demo.file, cfg.base_dir)
-        t, x = demo_lib.load(path, spec.n_dofs, dmp_spec.duration, 2 * dmp_spec.n_basis)
+        t, x = demo_lib.load(path, spec.task.n_dofs, dmp_spec.duration, 2 * dmp_spec.n_basis)
     else:
         t, x = demo_lib.minimum_jerk(cfg.task.start, cfg.task.goal, dmp_spec.duration, dmp_spec.n_steps + 1)
     demo = demo_lib.on_grid(t, x, dmp_spec.duration, dmp_spec.n_steps)
-    basis = basis_lib.init(spec.n_dofs, dmp_spec.n_basis, dmp_spec.width_scale)
-    weights, rmse = imitation.imitate(dmp_spec, basis, jnp.asarray(demo, task_lib.float_dtype()), cfg.dmp.ridge)
+    basis = basis_lib.init(spec.task.n_dofs, dmp_spec.n_basis, dmp_spec.width_scale)
+    weights, rmse = imitation.imitate(dmp_spec, basis, jnp.asarray(demo, problem_lib.float_dtype()), cfg.dmp.ridge)
     if model is _BUILD:
         model = make_model(cfg, spec)
     return Problem(cfg, spec, refit_spec(cfg), hyper, model, basis, weights, float(rmse), demo)
@@ -100,20 +100,20 @@ def refit_spec(cfg: Config) -> twospace.RefitSpec | None:
     if t.n_phases == 1:
         return None
     return twospace.RefitSpec(
-        n_iter=t.em_iters, mode=t.mode, weights=t.weights, weighted=t.weighted, width_min=t.width_min,
+        n_iter=t.em_iters, mode=t.mode, weight_source=t.weights, weighted=t.weighted, width_min=t.width_min,
         ridge=cfg.dmp.ridge, reset_noise=t.reset_noise,
     )
 
 
-def make_model(cfg: Config, spec: task_lib.Spec):
+def make_model(cfg: Config, spec: problem_lib.Spec):
     """The MJX model when the problem needs one (MJX backend or task-space via-points)."""
-    if spec.backend == "kinematic" and not spec.task_space:
+    if spec.task.sim.backend == "kinematic" and not spec.task.task_space:
         return None
     robot = robot_lib.spec(cfg.robot)
     mj_model = robot_lib.mj_model(
         robot,
-        kp=task_lib.gain(robot, cfg, "kp"),
-        kd=task_lib.gain(robot, cfg, "kd"),
+        kp=problem_lib.gain(robot, cfg, "kp"),
+        kd=problem_lib.gain(robot, cfg, "kd"),
         timestep=cfg.dmp.dt / cfg.sim.n_substeps,
         solver_iterations=cfg.sim.solver_iterations,
     )
@@ -137,7 +137,7 @@ def plan(cfg: Config) -> Plan:
     return Plan(n_phases, per_phase, tuple(p < n_phases - 1 for p in range(n_phases)), tuple(range(n_phases)))
 
 
-def batched_iteration(spec: task_lib.Spec, refit: twospace.RefitSpec | None, n_updates: int) -> Callable:
+def batched_iteration(spec: problem_lib.Spec, refit: twospace.RefitSpec | None, n_updates: int) -> Callable:
     """jit(vmap(two-space iteration)) over a leading batch axis of (hyper, state)."""
 
     def one(hyper, model, state, refit_enabled):
@@ -157,7 +157,7 @@ def stack(tree, n: int):
 
 
 def initial_state(problem: Problem, keys: jax.Array) -> learner.RunState:
-    return jax.vmap(lambda k: learner.init(problem.spec, problem.hyper, k, problem.basis, problem.weights))(keys)
+    return jax.vmap(lambda k: learner.init(k, problem.spec, problem.hyper, problem.basis, problem.weights))(keys)
 
 
 def seed_keys(seed: int, n_seeds: int) -> jax.Array:
@@ -193,13 +193,13 @@ def run(
     return run_many([problem or prepare(cfg)], seeds=seeds, **options)[0]
 
 
-def batch_spec(problems: list[Problem]) -> task_lib.Spec:
+def batch_spec(problems: list[Problem]) -> problem_lib.Spec:
     """The one static spec of a batch: all problems must agree but for their roll-out counts,
-    which are padded to the largest (the padded roll-outs are masked, see ``Hyper.n_valid``)."""
-    n_rollouts = max(p.spec.n_rollouts for p in problems)
-    spec = dataclasses.replace(problems[0].spec, n_rollouts=n_rollouts)
+    which are padded to the largest (the padded roll-outs are masked, see ``SearchParams.n_valid``)."""
+    n_rollouts = max(p.spec.search.n_rollouts for p in problems)
+    spec = problems[0].spec.with_rollouts(n_rollouts)
     for p in problems[1:]:
-        if (dataclasses.replace(p.spec, n_rollouts=n_rollouts) != spec or p.refit != problems[0].refit
+        if (p.spec.with_rollouts(n_rollouts) != spec or p.refit != problems[0].refit
                 or plan(p.config) != plan(problems[0].config)):  # e.g. twospace.n_phases, same total
             raise ConfigError("a batch of runs must share every value that fixes shapes or code paths "
                               "(only pi2.n_rollouts may differ)")
@@ -251,8 +251,8 @@ def run_many(
         first_call = int(meta["step"])
         say(f"resumed after call {first_call}/{schedule.n_calls}")
 
-    what = (f"{schedule.length} updates x {spec.n_rollouts} roll-outs x {n_runs} run(s)"
-            f"{f' in chunks of {chunk}' if len(chunks) > 1 else ''} ({spec.backend})")
+    what = (f"{schedule.length} updates x {spec.search.n_rollouts} roll-outs x {n_runs} run(s)"
+            f"{f' in chunks of {chunk}' if len(chunks) > 1 else ''} ({spec.task.sim.backend})")
     say(f"compiling {what}{' + basis refit' if first.refit else ''} on {device_name()} ...")
     t0 = time.perf_counter()
     placed = sharding.place(mesh, *(sharding.take(x, chunks[0], chunk) for x in (hyper, state)))
@@ -277,7 +277,7 @@ def run_many(
             chunk_state = sharding.reshard(mesh, chunk_state)  # several devices: see reshard
             chunk_state, (m, info) = compiled(chunk_hyper, model, chunk_state, jnp.asarray(schedule.refit_after[call]))
             rows = slice(call * schedule.length, (call + 1) * schedule.length)
-            for name in learner.Metrics._fields:
+            for name in learner.UpdateLog._fields:
                 metrics[name][runs, rows] = np.asarray(getattr(m, name))[: runs.size]
             metrics["wall_time"][runs, rows] = time.perf_counter() - t0
             if schedule.refit_after[call]:
@@ -328,11 +328,10 @@ def _evaluator():
     return jax.jit(batched, static_argnums=0, compiler_options=compiler_options())
 
 
-def _scoring_spec(spec: task_lib.Spec) -> task_lib.Spec:
+def _scoring_spec(spec: problem_lib.Spec) -> problem_lib.Spec:
     """The spec without what a noise-free evaluation ignores (search settings), so that studies
     which differ only in those (PI², PI^BB, PI²-CMA, two-space) share one compiled scorer."""
-    return dataclasses.replace(spec, n_rollouts=1, n_reuse=0, method="pi2", projection=False,
-                               covariance="fixed", schedule="exponential", n_updates=1, n_elites=0)
+    return problem_lib.Spec(task=spec.task)
 
 
 def _rows(metrics: dict[str, np.ndarray], runs) -> dict[str, np.ndarray]:
@@ -370,7 +369,7 @@ def _result(problem, schedule, state, metrics, final, initial, timing) -> Result
         "method": method_name(cfg),
         "n_updates": int(phases.size),
         "n_phases": cfg.twospace.n_phases,
-        "n_rollouts_total": int(phases.size) * problem.spec.n_rollouts,
+        "n_rollouts_total": int(phases.size) * problem.spec.search.n_rollouts,
         **timing,
         "device": device_name(),
         "versions": versions(),
@@ -393,7 +392,7 @@ def _result(problem, schedule, state, metrics, final, initial, timing) -> Result
 
 
 def _seed_summary(problem: Problem, final, metrics, i: int) -> dict:
-    spec, hyper = problem.spec, problem.hyper
+    spec, hyper = problem.spec.task, problem.hyper.task
     components, _, motion = final
     totals = np.asarray(cost_lib.totals(components))
     via_steps = np.asarray(hyper.targets.via_steps).argmax(axis=-1)
@@ -430,8 +429,8 @@ def _with_start(hyper, x) -> np.ndarray:
 
 def _trajectories(problem: Problem, initial, final) -> dict[str, np.ndarray]:
     """Demo, imitated and final movements (final: per seed [S, N + 1, D]), with time and sites."""
-    hyper = problem.hyper
-    n_steps, dt = problem.spec.dmp.n_steps, problem.spec.dmp.dt
+    hyper = problem.hyper.task
+    n_steps, dt = problem.spec.task.dmp.n_steps, problem.spec.task.dmp.dt
     _, init_traj, init_motion = initial
     _, final_traj, final_motion = final
     return {

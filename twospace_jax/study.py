@@ -30,7 +30,7 @@ import yaml
 
 from twospace_jax import config as config_lib
 from twospace_jax import rundir, runner
-from twospace_jax import task as task_lib
+from twospace_jax import problem as problem_lib
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
 
@@ -157,17 +157,17 @@ def _load(path, overrides: Sequence[str], what: str, key: str | None = None) -> 
         raise ConfigError(f"--grid {what}: {message}") from None
 
 
-def model_key(cfg: Config, spec: task_lib.Spec) -> tuple | None:
+def model_key(cfg: Config, spec: problem_lib.Spec) -> tuple | None:
     """What the MJX model depends on (None: no model). PD gains are traced, not part of it."""
-    if spec.backend == "kinematic" and not spec.task_space:
+    if spec.task.sim.backend == "kinematic" and not spec.task.task_space:
         return None
     return (cfg.robot, cfg.dmp.dt / cfg.sim.n_substeps, cfg.sim.solver_iterations)
 
 
 def static_signature(cfg: Config) -> tuple:
     """Everything that fixes shapes or code paths of the program, but the roll-out count."""
-    spec = task_lib.spec_from_config(cfg)
-    return dataclasses.replace(spec, n_rollouts=0), runner.refit_spec(cfg), runner.plan(cfg)
+    spec = problem_lib.spec_from_config(cfg)
+    return spec.with_rollouts(0), runner.refit_spec(cfg), runner.plan(cfg)
 
 
 def configs(path, grids: Sequence[Grid], overrides: Sequence[str] = ()) -> tuple[Config, list[Setting], list[Config]]:
@@ -181,7 +181,7 @@ def configs(path, grids: Sequence[Grid], overrides: Sequence[str] = ()) -> tuple
         for text in grid.texts:
             cfg = _load(path, [*overrides, f"{grid.key}={text}"], f"{grid.key}={text}", grid.key)
             sig = static_signature(cfg)
-            mkey = model_key(cfg, task_lib.spec_from_config(cfg))
+            mkey = model_key(cfg, problem_lib.spec_from_config(cfg))
             if signature is None:
                 signature, model = sig, mkey
             elif sig != signature:
@@ -192,7 +192,7 @@ def configs(path, grids: Sequence[Grid], overrides: Sequence[str] = ()) -> tuple
                                   "shares (set it with --set instead)")
     settings = product(grids)
     cfgs = [_load(path, [*overrides, *s.overrides], f"setting {s.label()!r}") for s in settings]
-    signatures = {(static_signature(c), model_key(c, task_lib.spec_from_config(c))) for c in cfgs}
+    signatures = {(static_signature(c), model_key(c, problem_lib.spec_from_config(c))) for c in cfgs}
     if len(signatures) > 1:  # single keys passed, so only a combination can do this
         raise ConfigError("--grid: together the grids change values that fix shapes or code paths "
                           f"(or the MJX model); only {SWEEPABLE_STATIC} may vary among such keys")

@@ -18,16 +18,12 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
 from twospace_jax import basis as basis_lib
-from twospace_jax import cost as cost_lib
 from twospace_jax import dmp as dmp_lib
 from twospace_jax import gmm as gmm_lib
 from twospace_jax import imitation
 from twospace_jax import learner
 from twospace_jax import pi2 as pi2_lib
-from twospace_jax import task as task_lib
-
-MODES = ("function", "trajectory")
-WEIGHTS = ("refit", "gmr")
+from twospace_jax import problem as problem_lib
 
 
 @dataclass(frozen=True)
@@ -36,7 +32,7 @@ class RefitSpec:
 
     n_iter: int = 20  # EM iterations
     mode: str = "function"  # function: project the best forcing profile; trajectory: the paper's LfD
-    weights: str = "refit"  # refit: fit to the best policy; gmr: take the GMR slopes/offsets
+    weight_source: str = "refit"  # new DMP weights; refit: fit to the best policy; gmr: the GMR slopes/offsets
     weighted: bool = True  # weight elite points by their PI² probability
     width_min: float = 0.01  # floor of the new widths (phase units)
     cov_floor: float = 1e-6
@@ -54,9 +50,10 @@ class RefitInfo(NamedTuple):
 def elite_data(
     spec: dmp_lib.DMPSpec, basis: basis_lib.Basis, elites: learner.Elites, temperature, weighted: bool
 ) -> tuple[Float[Array, "dofs points 2"], Float[Array, "dofs points"]]:
-    """Points (s_t, y_t = B̄(s_t)^T w_elite) per joint, and their weights (elite probabilities).
+    """Points (s_t, y_t = B̄(s_t)^T w_elite) per joint, and the EM point weights of them (elite
+    probabilities, or 1 with ``weighted`` off).
 
-    Empty elite slots (infinite cost) get weight 0, so they have no influence on the mixture.
+    Empty elite slots (infinite cost) get point weight 0, so they have no influence on the mixture.
     """
     s = dmp_lib.phase(spec, dmp_lib.times(spec))  # [N]
     feats = dmp_lib.features(spec, basis)  # [N, D, M]
@@ -67,8 +64,8 @@ def elite_data(
     else:
         p = jnp.isfinite(elites.costs).astype(y.dtype)
     points = jnp.stack([jnp.broadcast_to(s, y.shape), y], axis=-1).reshape(n_dofs, n_elites * n_steps, 2)
-    weights = jnp.broadcast_to(p[None, :, None], y.shape).reshape(n_dofs, n_elites * n_steps)
-    return points, weights
+    point_weights = jnp.broadcast_to(p[None, :, None], y.shape).reshape(n_dofs, n_elites * n_steps)
+    return points, point_weights
 
 
 def project_profile(
@@ -95,16 +92,16 @@ def project_profile(
 
 def propose(
     key: jax.Array,
-    spec: task_lib.Spec,
+    spec: problem_lib.Spec,
     refit_spec: RefitSpec,
-    hyper: task_lib.Hyper,
+    hyper: problem_lib.Hyper,
     model: Any,
     state: learner.RunState,
 ) -> tuple[basis_lib.Basis, Float[Array, "dofs weights"], Bool[Array, ""]]:
     """New basis from a mixture fit to the elites, and the best policy's weights in it."""
-    d = spec.dmp
-    points, point_weights = elite_data(d, state.basis, state.elites, hyper.temperature, refit_spec.weighted)
-    keys = jax.random.split(key, spec.n_dofs)
+    d = spec.task.dmp
+    points, point_weights = elite_data(d, state.basis, state.elites, hyper.search.temperature, refit_spec.weighted)
+    keys = jax.random.split(key, spec.task.n_dofs)
     fit = jax.vmap(lambda k, x, w: gmm_lib.fit_with_info(k, x, d.n_basis, refit_spec.n_iter, w,
                                                           cov_floor=refit_spec.cov_floor))
     mixtures, info = fit(keys, points, point_weights)
@@ -112,23 +109,24 @@ def propose(
     new_basis = basis_lib.Basis(gmr.centres, gmr.widths, gmr.log_priors)
     new_features = dmp_lib.features(d, new_basis)
 
-    if refit_spec.weights == "gmr" and d.forcing == "ilwr":
+    if refit_spec.weight_source == "gmr" and d.forcing == "ilwr":
         weights = jnp.concatenate([gmr.slopes, gmr.offsets], axis=-1)
     elif refit_spec.mode == "function":
         weights = project_profile(dmp_lib.features(d, state.basis), state.best_weights, new_features,
                                   refit_spec.ridge)
     else:  # trajectory: the paper's literal LfD on the best trajectory so far
         _, best, _ = learner.evaluate_mean(spec, hyper, model, state.basis, state.best_weights)
-        grid = jnp.concatenate([hyper.start[None], best.x], axis=0)
-        target = imitation.target_forcing(d, grid, goal=hyper.targets.goal)
-        weights = imitation.fit(d, new_basis, target, hyper.start, hyper.targets.goal, refit_spec.ridge)
+        start, goal = hyper.task.start, hyper.task.targets.goal
+        grid = jnp.concatenate([start[None], best.x], axis=0)
+        target = imitation.target_forcing(d, grid, goal=goal)
+        weights = imitation.fit(d, new_basis, target, start, goal, refit_spec.ridge)
     return new_basis, weights, jnp.any(info.degenerate)
 
 
 def refit(
-    spec: task_lib.Spec,
+    spec: problem_lib.Spec,
     refit_spec: RefitSpec,
-    hyper: task_lib.Hyper,
+    hyper: problem_lib.Hyper,
     model: Any,
     state: learner.RunState,
     enabled: Bool[Array, ""] = True,
@@ -142,21 +140,12 @@ def refit(
     new_basis, weights, degenerate = propose(fit_key, spec, refit_spec, hyper, model, state)
     components, _, _ = learner.evaluate_mean(spec, hyper, model, new_basis, weights)
     cost = jnp.sum(components)
-    accept = enabled & jnp.isfinite(cost) & (cost <= (1.0 + hyper.tolerance) * state.best_cost)
+    accept = enabled & jnp.isfinite(cost) & (cost <= (1.0 + hyper.refit.tolerance) * state.best_cost)
     choose = lambda new, old: jax.tree.map(lambda a, b: jnp.where(accept, a, b), new, old)  # noqa: E731
 
-    pi2_state = state.pi2
-    moved = pi2_state._replace(
-        mean=weights,
-        # Re-used roll-outs were scored in the old basis: they no longer apply.
-        reuse_costs=jnp.full_like(pi2_state.reuse_costs, jnp.inf),
-    )
-    if refit_spec.reset_noise:
-        eye = jnp.eye(weights.shape[-1], dtype=weights.dtype)
-        moved = moved._replace(cov=jnp.broadcast_to(hyper.noise**2 * eye, moved.cov.shape),
-                               count=jnp.zeros_like(moved.count))
+    moved = pi2_lib.moved(state.pi2, weights, hyper.search, refit_spec.reset_noise)
     new_state = state._replace(
-        pi2=choose(moved, pi2_state),
+        pi2=choose(moved, state.pi2),
         basis=choose(new_basis, state.basis),
         key=key,
         best_cost=jnp.where(accept, cost, state.best_cost),
@@ -168,14 +157,14 @@ def refit(
 
 
 def iteration(
-    spec: task_lib.Spec,
+    spec: problem_lib.Spec,
     refit_spec: RefitSpec | None,
     n_updates: int,
-    hyper: task_lib.Hyper,
+    hyper: problem_lib.Hyper,
     model: Any,
     state: learner.RunState,
     refit_enabled: Bool[Array, ""] = True,
-) -> tuple[learner.RunState, tuple[learner.Metrics, RefitInfo | None]]:
+) -> tuple[learner.RunState, tuple[learner.UpdateLog, RefitInfo | None]]:
     """One phase: ``n_updates`` PI² updates, then (unless ``refit_spec`` is None) one basis refit."""
     state, metrics = learner.run_updates(spec, n_updates, hyper, model, state)
     if refit_spec is None:

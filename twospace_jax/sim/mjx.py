@@ -31,6 +31,7 @@ with contextlib.redirect_stdout(io.StringIO()):
     from mujoco import mjx
 
 from twospace_jax import robot as robot_lib
+from twospace_jax import sim
 from twospace_jax.sim import Motion
 
 
@@ -172,3 +173,16 @@ def site_positions(
         return mjx.kinematics(model, data.replace(qpos=qpos)).site_xpos[site_id]
 
     return jax.vmap(one)(q)
+
+
+def track(spec: sim.SimSpec, params: sim.SimParams, model: mjx.Model, trajectory, start) -> Motion:
+    """The learned joints' motion when the robot's PD actuators track a ``dmp.Trajectory`` [N, D]
+    from rest at ``start`` [D]; the reference is clipped to the joint ranges and the other joints
+    are held at 0."""
+    lo, hi = (jnp.asarray(r, trajectory.x.dtype) for r in zip(*spec.ranges))
+    q_ref = sim.full_joints(spec, jnp.clip(trajectory.x, lo, hi))
+    qd_ref = sim.full_joints(spec, trajectory.xd, fill=0.0)
+    q0 = sim.full_joints(spec, start[None])[0]
+    motion = rollout(model, q0, q_ref, qd_ref, params.kp, params.kd, spec.n_substeps)
+    idx = jnp.asarray(spec.joint_index)
+    return Motion(motion.q[:, idx], motion.qd[:, idx], motion.qdd[:, idx], motion.site)
