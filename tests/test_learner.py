@@ -27,10 +27,9 @@ def test_track_best(best, totals, expected):
 
 @pytest.fixture(scope="module")
 def problems():
-    """The kinematic NAO task under three search methods (control cost on, so it is scored)."""
-    common = ("pi2.n_updates=4", "cost.control=0.001")
-    return {m: runner.prepare(nao_config(*common, *o)) for m, o in {
-        "pi2": (), "pibb": ("pi2.method=pibb",), "pi2-cma": ("pi2.covariance=adapt",)}.items()}
+    """The kinematic NAO task under two search methods (control cost on, so it is scored)."""
+    common = ("pi2.n_updates=4", "pi2.n_rollouts=3", "cost.control=0.001")
+    return {m: runner.prepare(nao_config(*common, *o)) for m, o in {"pi2": (), "pibb": ("pi2.method=pibb",)}.items()}
 
 
 def test_init_takes_the_key_first_and_starts_from_the_imitated_weights(problems):

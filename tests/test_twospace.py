@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from conftest import nao_config
 
-from twospace_jax import basis as basis_lib
 from twospace_jax import dmp as dmp_lib
 from twospace_jax import learner, runner, twospace
 

@@ -6,8 +6,8 @@
         + w_control 1/2 theta_t^T theta_t                                    (control cost)
 
 Components are kept apart (``COMPONENTS`` order) so every one can be logged; PI² uses their sum.
-The control cost's parameters theta_t (PI²: w + M_t eps, the projected exploration) and its weight
-belong to the search method, which hands :func:`step_costs` the finished column.
+The control cost (its weight, and which parameters theta_t a step is charged for: PI²'s w + M_t eps)
+belongs to the search method (``pi2.control_term``), which hands :func:`step_costs` the finished column.
 """
 
 from typing import NamedTuple
@@ -53,7 +53,7 @@ def step_costs(
 ) -> Float[Array, "steps components"]:
     """Per-step cost components [N, 5] (Eq. 9) in the order of ``COMPONENTS``.
 
-    ``control`` is the per-step control cost, weighted (see :func:`control_cost`).
+    ``control`` is the per-step control cost, weighted (see ``pi2.control_term``).
     """
     w = cost_weights
     acc = 0.5 * w.acc * jnp.sum(motion.qdd**2, axis=-1)
@@ -64,14 +64,6 @@ def step_costs(
     last = w.terminal * (jnp.sum(motion.qd[-1] ** 2) + jnp.sum((motion.q[-1] - targets.goal) ** 2))
     terminal = jnp.zeros_like(acc).at[-1].set(last)
     return jnp.stack([acc, force, via, terminal, control], axis=-1)
-
-
-def control_cost(weight: Float[Array, ""], theta: Float[Array, "steps dofs weights"]) -> Float[Array, "steps"]:
-    """weight x 1/2 theta_t^T theta_t per step, summed over joints (R_c = weight x I).
-
-    Which parameters theta_t [N, D, M] a step is charged for is the search method's choice.
-    """
-    return weight * (0.5 * jnp.sum(theta**2, axis=(-2, -1)))
 
 
 def totals(components: Float[Array, "... steps components"]) -> Float[Array, "... components"]:

@@ -29,8 +29,6 @@ import jax.numpy as jnp
 import optax
 from jaxtyping import Array, Bool, Float, Int
 
-from twospace_jax import cost as cost_lib
-
 Schedule = Callable[[Array], Array]  # optax's signature: update count -> exploration std
 METHODS = ("pi2", "pibb")
 COVARIANCES = ("fixed", "adapt")
@@ -146,7 +144,7 @@ def make(
             theta = mean + project(features, eps)
         else:
             theta = jnp.broadcast_to(mean + eps, (features.shape[0],) + mean.shape)
-        return cost_lib.control_cost(params.control, theta)
+        return control_term(params.control, theta)
 
     def update(state: PI2State, eps, step_costs, features, params: SearchParams):
         def covariance_after(count, p_episode, all_eps, any_usable):
@@ -158,6 +156,12 @@ def make(
         return _update(state, eps, step_costs, features, params, direction, covariance_after)
 
     return Search(init, sample, control_cost, update)
+
+
+def control_term(weight: Float[Array, ""], theta: Float[Array, "steps dofs weights"]) -> Float[Array, "steps"]:
+    """Eq. 9's control cost per step, weight x 1/2 θ_t^T θ_t summed over joints (R_c = weight x I),
+    for the parameters θ_t [N, D, M] a step is charged for (a noise-free policy: w at every step)."""
+    return weight * (0.5 * jnp.sum(theta**2, axis=(-2, -1)))
 
 
 def _optimizer(params: SearchParams) -> optax.GradientTransformation:
