@@ -47,7 +47,7 @@ class UpdateLog(NamedTuple):
     n_failed: Int[Array, ""]
 
 
-def searchmethod(spec: problem_lib.Spec) -> pi2_lib.Search:
+def search_method(spec: problem_lib.Spec) -> pi2_lib.Search:
     """The problem's search method."""
     return pi2_lib.make(n_steps=spec.task.dmp.n_steps, **dataclasses.asdict(spec.search))
 
@@ -60,7 +60,7 @@ def init(
     weights: Float[Array, "dofs weights"],
 ) -> RunState:
     """Start from imitated weights, with the search's initial state and an empty elite buffer."""
-    state = searchmethod(spec).init(weights, hyper.search)
+    state = search_method(spec).init(weights, hyper.search)
     inf = jnp.asarray(jnp.inf, weights.dtype)
     elites = Elites(jnp.zeros((spec.n_elites,) + weights.shape, weights.dtype), jnp.full((spec.n_elites,), inf))
     return RunState(state, basis, key, inf, weights, elites)
@@ -100,7 +100,7 @@ def _score_many(spec, hyper, model, basis, search, features, mean, eps):
 
 def step(spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, state: RunState) -> tuple[RunState, UpdateLog]:
     """One update: R noisy roll-outs plus the noise-free mean, then the search's update."""
-    search = searchmethod(spec)
+    search = search_method(spec)
     key, sample_key = jax.random.split(state.key)
     mean = state.pi2.mean
     features = dmp_lib.features(spec.task.dmp, state.basis)
