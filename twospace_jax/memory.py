@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numpy as np
 
 from twospace_jax import config as config_lib
-from twospace_jax import task as task_lib
+from twospace_jax import problem as problem_lib
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
 
@@ -52,7 +52,7 @@ def estimate(cfg: Config) -> Estimate:
                                                                               + n_dofs * weights)
     keys = max(terms, key=terms.get)
     host = cfg.n_updates * HOST_BYTES_PER_ROW + (d.n_steps + 1) * n_dofs * 8 * 8
-    itemsize = np.dtype(task_lib.float_dtype()).itemsize  # float32, or float64 under x64
+    itemsize = np.dtype(problem_lib.float_dtype()).itemsize  # float32, or float64 under x64
     return Estimate(itemsize * sum(terms.values()), host, keys)
 
 
