@@ -108,7 +108,7 @@ def shipped():
 def test_alpha_x_that_is_refused_really_diverges(shipped):
     """The Euler bound is real: the imitated policy stays bounded just below it and explodes beyond."""
     def peak(alpha_x):
-        spec = dataclasses.replace(shipped.spec.dmp, alpha_x=alpha_x)  # the unchecked library
+        spec = dataclasses.replace(shipped.spec.task.dmp, alpha_x=alpha_x)  # the unchecked library
         x = dmp_lib.rollout(spec, shipped.basis, shipped.weights, shipped.demo[0], shipped.demo[-1]).x
         return float(np.nanmax(np.abs(np.where(np.isfinite(x), x, np.inf))))
 
