@@ -1,12 +1,14 @@
 """Checkpoints of a run with orbax: the batched run state, the metrics so far and what produced them.
 
-A checkpoint is written after every compiled call (every phase of a two-space run). Orbax writes
-into a temporary folder and renames it when complete, and the previous checkpoint is kept until
-the next one is finished, so a crash during a save never leaves the last good one unusable.
-PRNG keys are stored as their raw key data.
+The runner decides when to save (``runner.run_many``). Orbax writes into a temporary folder and
+renames it when complete, and the previous checkpoint is kept until the next one is finished, so
+a crash during a save never leaves the last good one unusable. PRNG keys are stored as their raw
+key data. Orbax's own log lines and errors never reach the user: a failure is one exception here.
 """
 
+import contextlib
 import hashlib
+import logging
 from pathlib import Path
 
 import jax
@@ -17,15 +19,31 @@ import yaml
 
 from twospace_jax.errors import ConfigError
 
+NO_CHECKPOINT = "no checkpoint yet: start again with --overwrite"
+
+
+class SaveError(OSError):
+    """A checkpoint could not be written (e.g. a full disk); the previous one is untouched."""
+
 
 def fingerprint(config_dict: dict) -> str:
     """A hash of the resolved config: a checkpoint only resumes the run it came from."""
     return hashlib.sha256(yaml.safe_dump(config_dict, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def _manager(directory: Path) -> ocp.CheckpointManager:
-    options = ocp.CheckpointManagerOptions(max_to_keep=2, create=True)
-    return ocp.CheckpointManager(Path(directory).resolve(), options=options)
+@contextlib.contextmanager
+def _manager(directory: Path):
+    """An orbax manager of ``directory``, closed on leaving, with orbax's logging silenced: it
+    logs a damaged checkpoint as an error (with a traceback) although we fall back from it."""
+    absl = logging.getLogger("absl")
+    level = absl.level
+    absl.setLevel(logging.CRITICAL)
+    try:
+        options = ocp.CheckpointManagerOptions(max_to_keep=2, create=True)
+        with ocp.CheckpointManager(Path(directory).resolve(), options=options) as manager:
+            yield manager
+    finally:
+        absl.setLevel(level)
 
 
 def _to_disk(state) -> dict[str, np.ndarray]:
@@ -44,17 +62,33 @@ def _from_disk(flat: dict, like_state):
 
 
 def save(directory: Path, step: int, state, metrics: dict[str, np.ndarray], meta: dict) -> None:
-    """Save after ``step`` compiled calls; blocks until the checkpoint is complete on disk."""
-    with _manager(directory) as manager:
-        manager.save(
-            step,
-            args=ocp.args.Composite(
-                state=ocp.args.StandardSave(_to_disk(state)),
-                history=ocp.args.StandardSave(metrics),
-                meta=ocp.args.JsonSave({**meta, "step": step}),
-            ),
-        )
-        manager.wait_until_finished()
+    """Save after ``step`` compiled calls; blocks until the checkpoint is complete on disk.
+
+    Raises SaveError (naming the folder and the cause) if it cannot be written."""
+    try:
+        with _manager(directory) as manager:
+            for stale in (s for s in manager.all_steps() if s >= step):  # damaged ones a resume skipped:
+                manager.delete(stale)  # orbax would silently not save over (or after) them
+            manager.save(
+                step,
+                args=ocp.args.Composite(
+                    state=ocp.args.StandardSave(_to_disk(state)),
+                    history=ocp.args.StandardSave(metrics),
+                    meta=ocp.args.JsonSave({**meta, "step": step}),
+                ),
+            )
+            manager.wait_until_finished()
+    except Exception as err:  # noqa: BLE001 - orbax and tensorstore wrap OS errors in their own types
+        raise SaveError(f"{directory}: checkpoint {step} not saved ({_cause(err)})") from None
+
+
+def _cause(err: BaseException) -> str:
+    """The innermost OS error's text (e.g. 'No space left on device'), else the error's first line."""
+    while err is not None and not isinstance(err, OSError):
+        err = err.__cause__ or err.__context__
+    if err is not None and err.strerror:
+        return err.strerror
+    return str(err).splitlines()[0] if err is not None and str(err) else "unknown error"
 
 
 def _readable_steps(manager, directory: Path):
@@ -67,10 +101,12 @@ def _readable_steps(manager, directory: Path):
         yield step, meta
 
 
-def _open(directory: Path) -> ocp.CheckpointManager:
+def _open(directory: Path):
+    """The manager of a run's checkpoints; ConfigError if the run never completed one (it was
+    stopped before its first compiled call finished, or its first save never completed)."""
     directory = Path(directory)
-    if not directory.is_dir():
-        raise ConfigError(f"--resume: {directory} holds no checkpoints (expected a run directory of tsjax run)")
+    if not directory.is_dir() or not any(p.name.isdigit() for p in directory.iterdir()):
+        raise ConfigError(f"--resume {directory.parent}: {NO_CHECKPOINT}")
     return _manager(directory)
 
 
@@ -79,7 +115,7 @@ def read_meta(directory: Path) -> dict:
     with _open(directory) as manager:
         for _, meta in _readable_steps(manager, directory):
             return meta
-    raise ConfigError(f"--resume: {directory} holds no complete checkpoint")
+    raise ConfigError(f"--resume {directory.parent}: holds no complete checkpoint ({NO_CHECKPOINT})")
 
 
 def restore(directory: Path, like_state, like_metrics: dict, expected_fingerprint: str):

@@ -7,11 +7,11 @@ stderr naming what is wrong and exit code 2, before anything is written.
 import argparse
 import json
 import os
+import shlex
 import sys
-import time
 from pathlib import Path
 
-from twospace_jax.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, ConfigError
+from twospace_jax.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, ConfigError
 
 
 
@@ -30,7 +30,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="override a config value, e.g. --set pi2.noise=10 (repeatable)")
     run.add_argument("--out", help="run directory to write (default: runs/<config>-<time>)")
     run.add_argument("--overwrite", action="store_true", help="replace an existing --out directory")
-    run.add_argument("--seeds", type=int, default=1, help="independent seeds, batched into one program")
+    run.add_argument("--seeds", type=int, help="independent seeds, batched into one program (default 1)")
     run.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
     run.add_argument("--quiet", action="store_true", help="no progress output")
     run.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
@@ -103,43 +103,31 @@ def _max_batch(value):
     return value
 
 
-def _default_out(config_path: str) -> Path:
-    return Path("runs") / f"{Path(config_path).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
-
-
 def cmd_run(args) -> int:
     from twospace_jax import checkpoint, rundir, runner
-    from twospace_jax import config as config_lib
 
-    if args.resume:
-        out = Path(args.resume)
-        if args.config or args.overrides or args.out:
-            raise ConfigError("--resume RUN_DIR takes no CONFIG, --set or --out: the run directory has them")
-        if not rundir.is_run(out):
-            raise ConfigError(f"--resume {out}: not a run directory (no {rundir.CONFIG})")
-        cfg = config_lib.load_config(out / rundir.CONFIG)
-        seeds = checkpoint.read_meta(out / rundir.CHECKPOINTS).get("seeds", 1)
-    else:
-        if not args.config:
-            raise ConfigError("tsjax run: a CONFIG file (or --resume RUN_DIR) is required")
-        if args.seeds < 1:
-            raise ConfigError(f"--seeds: expected a positive integer, got {args.seeds}")
-        cfg = config_lib.load_config(args.config, args.overrides)
-        seeds = args.seeds
-        out = Path(args.out) if args.out else _default_out(args.config)
-        rundir.check_writable(out, args.overwrite)
-    max_batch = _max_batch(args.max_batch)
+    cfg, seeds, max_batch, out = _resumed(args) if args.resume else _new_run(args)
     problem = runner.prepare(cfg)  # demo and robot errors surface here, before any file exists
+    if not args.resume:  # the default name gets a suffix if another run took it
+        out = rundir.create(out, cfg, overwrite=args.overwrite, unique=args.out is None)
     say = _say(args.quiet)
     say(f"tsjax run: {runner.method_name(cfg)} on {cfg.robot} ({cfg.sim.backend}), "
         f"imitation RMSE {problem.lfd_rmse:.4g} rad -> {out}")
     _setup_jax()
-    if not args.resume:
-        rundir.create(out, cfg, overwrite=args.overwrite)
-    result = runner.run(cfg, seeds=seeds, problem=problem, progress=say,
-                        checkpoint_dir=out / rundir.CHECKPOINTS, resume=bool(args.resume), max_batch=max_batch)
-    rundir.finish(out, result)
-    say(f"plots: {', '.join(p.name for p in _plots(out))}")
+
+    def write(results):  # before the final checkpoint: a failing save cannot lose them
+        rundir.finish(out, results[0])
+        say(f"plots: {', '.join(p.name for p in _plots(out))}")
+
+    try:
+        result = runner.run(cfg, seeds=seeds, problem=problem, progress=say, checkpoint_dir=out / rundir.CHECKPOINTS,
+                            resume=bool(args.resume), max_batch=max_batch, finish=write)
+    except runner.Interrupted as stop:
+        print(_stopped_line(stop, out), file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except checkpoint.SaveError as err:
+        print(f"tsjax: error: {err}", file=sys.stderr)
+        return EXIT_FAILED
     s = result.summary
     if args.json:
         print(json.dumps(rundir.jsonable(s)))
@@ -147,6 +135,56 @@ def cmd_run(args) -> int:
         print(f"{s['method']}: final cost {s['final_cost']:.4g} (imitated {s['initial_cost']:.4g}), "
               f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {out}")
     return 0
+
+
+def _new_run(args):
+    """(config, seeds, max batch, output folder to make) of ``tsjax run CONFIG``; ConfigError on bad input."""
+    from twospace_jax import rundir
+    from twospace_jax import config as config_lib
+
+    if not args.config:
+        raise ConfigError("tsjax run: a CONFIG file (or --resume RUN_DIR) is required")
+    seeds = 1 if args.seeds is None else args.seeds
+    if seeds < 1:
+        raise ConfigError(f"--seeds: expected a positive integer, got {seeds}")
+    cfg = config_lib.load_config(args.config, args.overrides)
+    out = Path(args.out) if args.out else rundir.default_out(Path(args.config).stem)
+    rundir.check_writable(out, args.overwrite)
+    return cfg, seeds, _max_batch(args.max_batch), out
+
+
+def _resumed(args):
+    """(config, seeds, max batch, folder) of ``tsjax run --resume RUN_DIR``, as the run started;
+    ConfigError for anything that would change it or a folder with nothing to resume."""
+    from twospace_jax import checkpoint, rundir
+    from twospace_jax import config as config_lib
+
+    out = Path(args.resume)
+    if args.config or args.overrides or args.out or args.overwrite:
+        raise ConfigError("--resume RUN_DIR takes no CONFIG, --set, --out or --overwrite: the run directory has them")
+    if not rundir.is_run(out):
+        raise ConfigError(f"--resume {out}: not a run directory (no {rundir.CONFIG})")
+    cfg = config_lib.load_config(out / rundir.CONFIG)
+    meta = checkpoint.read_meta(out / rundir.CHECKPOINTS)
+    seeds = _as_started("--seeds", args.seeds, meta.get("seeds", 1), out)
+    return cfg, seeds, _as_started("--max-batch", args.max_batch, meta.get("max_batch"), out), out
+
+
+def _as_started(flag: str, given, started, out: Path):
+    """A run resumes as it started: ``flag``'s value then, or ConfigError if ``given`` differs."""
+    if given is not None and given != started:
+        was = f"{flag} {started}" if started is not None else f"no {flag}"
+        raise ConfigError(f"{flag} {given}: {out} was started with {was}; --resume continues it as it was "
+                          f"(leave {flag} out)")
+    return started
+
+
+def _stopped_line(stop, out: Path) -> str:
+    """The one line of a run stopped by a signal: how far it got and the exact command to go on."""
+    if stop.resumable:
+        return f"tsjax: {stop}; resume with: tsjax run --resume {shlex.quote(str(out))}"
+    return f"tsjax: interrupted before its first compiled call completed: nothing to resume in {out}; " \
+           "start again with --overwrite"
 
 
 def _plots(out: Path) -> list[Path]:

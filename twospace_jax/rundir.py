@@ -10,6 +10,7 @@ import math
 import os
 import shutil
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -23,13 +24,30 @@ CONFIG = "config.yaml"
 CHECKPOINTS = "checkpoints"
 
 
+MARKER = ".tsjax"  # in every run and sweep folder tsjax made: only those may be replaced
+_MARKER_TEXT = "This folder was made by tsjax; `--overwrite` may replace it.\n"
+
+
+def default_out(stem: str) -> Path:
+    """``runs/<stem>-<YYYYmmdd-HHMMSS>``: the default name of a run or sweep folder. Two runs
+    started in the same second share it; :func:`make` with ``unique=True`` then adds a suffix."""
+    return Path("runs") / f"{stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
 def check_writable(out: Path, overwrite: bool) -> None:
-    """Refuse (ConfigError) an output folder that exists, unless ``overwrite``, or cannot be made."""
+    """Refuse (ConfigError naming ``--out``) a folder that :func:`make` could not claim: a file,
+    a non-empty folder (with ``overwrite``: one tsjax did not make, or a protected one), or a
+    place that cannot be written. Reads only."""
     out = Path(out)
+    if out.is_symlink() and not out.exists():
+        raise ConfigError(f"--out {out}: is a broken symbolic link")
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out}: exists and is not a directory")
-    if out.exists() and any(out.iterdir()) and not overwrite:
-        raise ConfigError(f"--out {out}: directory exists and is not empty (pass --overwrite to replace it)")
+    if overwrite and out.exists():
+        _check_replaceable(out)
+    elif out.exists() and any(out.iterdir()):
+        hint = "pass --overwrite to replace it" if (out / MARKER).is_file() else "tsjax did not make it"
+        raise ConfigError(f"--out {out}: directory exists and is not empty ({hint}; choose another --out)")
     target = out.resolve() if out.exists() else out.resolve().parent
     while not target.exists():
         target = target.parent
@@ -39,12 +57,70 @@ def check_writable(out: Path, overwrite: bool) -> None:
         raise ConfigError(f"--out {out}: {target} is not writable ({err.strerror})") from None
 
 
-def create(out: Path, cfg, overwrite: bool = False) -> Path:
-    """Make the run directory with its resolved config (after validation, before the run)."""
+def _check_replaceable(out: Path) -> None:
+    """Refuse to replace anything but a real folder that tsjax made, away from cwd and home."""
+    if out.is_symlink():
+        raise ConfigError(f"--out {out}: is a symbolic link; --overwrite replaces only a folder tsjax made")
+    place = out.resolve()
+    cwd, home = Path.cwd().resolve(), Path.home().resolve()
+    if place == cwd or place in cwd.parents:
+        raise ConfigError(f"--out {out}: is the current folder or one of its parents; --overwrite refuses it")
+    if place == home or place in home.parents:
+        raise ConfigError(f"--out {out}: is the home folder or one of its parents; --overwrite refuses it")
+    if os.path.ismount(place):
+        raise ConfigError(f"--out {out}: is a filesystem root (mount point); --overwrite refuses it")
+    if any(out.iterdir()) and not (out / MARKER).is_file():
+        raise ConfigError(f"--out {out}: has no {MARKER} marker, so tsjax did not make it; "
+                          "--overwrite replaces only folders tsjax made")
+
+
+def make(out: Path, overwrite: bool = False, unique: bool = False) -> Path:
+    """Create a run or sweep folder exclusively and mark it as made by tsjax; returns it.
+
+    ``overwrite``: first replace a folder that tsjax made (refused as in :func:`check_writable`).
+    ``unique``: if another process claims ``out`` first, take ``out-2``, ``out-3``, ... instead
+    (default names); otherwise that is refused. ConfigError before anything is written.
+    """
     out = Path(out)
-    if out.exists() and overwrite:
-        shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
+    check_writable(out, overwrite)  # again: the folder may have changed since validation
+    if overwrite and out.is_dir() and (out / MARKER).is_file():
+        _remove(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    for n in range(1, 1000 if unique else 2):
+        folder = out if n == 1 else out.with_name(f"{out.name}-{n}")
+        if _claim(folder):
+            return folder
+    raise ConfigError(f"--out {out}: directory exists and is not empty (another run took it; choose another --out)")
+
+
+def _claim(folder: Path) -> bool:
+    """Make ``folder`` (atomic mkdir) or take an existing empty one, and write the marker
+    exclusively: of processes racing for one folder exactly one gets True."""
+    try:
+        folder.mkdir()
+    except FileExistsError:
+        if not folder.is_dir() or any(p.name != MARKER for p in folder.iterdir()):
+            return False
+    try:
+        with open(folder / MARKER, "x") as f:
+            f.write(_MARKER_TEXT)
+    except FileExistsError:
+        return False
+    return True
+
+
+def _remove(folder: Path) -> None:
+    """Delete a folder tsjax made: renamed aside first, so its name is free at once and a failure
+    halfway through leaves a hidden remnant, not a half-deleted run under the user's name."""
+    aside = folder.with_name(f".{folder.name}.removing-{os.getpid()}")
+    os.replace(folder, aside)
+    shutil.rmtree(aside)
+
+
+def create(out: Path, cfg, overwrite: bool = False, unique: bool = False) -> Path:
+    """Make the run directory (:func:`make`) with its resolved config (after validation, before
+    the run); returns the folder made."""
+    out = make(out, overwrite, unique)
     _atomic(out / CONFIG, lambda p: p.write_text(yaml.safe_dump(config_lib.to_dict(cfg), sort_keys=False)))
     return out
 

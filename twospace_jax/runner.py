@@ -4,12 +4,15 @@ Everything that can fail on bad input (config, demonstration, robot) happens in 
 before anything is compiled or written. :func:`run` then compiles ONE program — a vmapped
 two-space iteration (a ``lax.scan`` of PI² updates plus the basis refit) over a batch of runs
 (seeds) — times its compilation apart, and calls it once per phase (plain PI²: once per chunk of
-updates, so progress can be shown), checkpointing after every call.
+updates, so progress can be shown), checkpointing as :class:`_Checkpoints` says. SIGINT and
+SIGTERM stop it between two calls, saved (:class:`Interrupted`).
 """
 
+import contextlib
 import dataclasses
 import functools
 import platform
+import signal
 import time
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
@@ -213,17 +216,19 @@ def run_many(
     progress: Callable[[str], None] | None = None,
     checkpoint_dir: Path | None = None,
     resume: bool = False,
-    stop_after: int | None = None,
     checkpoint_every: float = 30.0,
     max_batch: int | None = None,
+    finish: Callable[[list[Result]], None] | None = None,
 ) -> list[Result]:
     """Run several problems x ``seeds`` seeds as ONE batched program; one Result per problem.
 
     The batch (problem-major, then seed) is sharded over every device; a batch larger than
     ``max_batch`` runs in chunks of that size through the same compiled program.
-    ``progress`` receives one-line status messages. With ``checkpoint_dir`` a checkpoint is saved
-    after every phase (plain PI²: every ``checkpoint_every`` seconds and at the end); ``resume``
-    continues from the latest one there. ``stop_after`` ends after that many calls (tests).
+    ``progress`` receives one-line status messages. With ``checkpoint_dir`` checkpoints are saved
+    as :class:`_Checkpoints` says; ``resume`` continues from the latest one there. ``finish``
+    receives the results before the final checkpoint is saved (the command line writes the run
+    directory there), so a failing final save (SaveError, raised after it) cannot lose them.
+    SIGINT or SIGTERM stops the run after the compiled call in flight, saved: :class:`Interrupted`.
     """
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
@@ -237,67 +242,170 @@ def run_many(
         initial_state(p, seed_keys(p.config.seed, seeds)) for p in problems))
     metrics = _empty_metrics(n_runs, schedule.n_calls * schedule.length, cfg.twospace.n_phases,
                              first.basis.centres.shape, np.asarray(first.weights).dtype)
+    mesh = sharding.mesh()
+    chunk = sharding.padded_size(min(n_runs, max_batch or n_runs), mesh.size)
+    chunks = [range(i, min(i + chunk, n_runs)) for i in range(0, n_runs, chunk)]
+    total = len(chunks) * schedule.n_calls  # compiled calls of the whole run
     fingerprint = checkpoint_lib.fingerprint({"configs": [config_lib.to_dict(p.config) for p in problems],
                                               "seeds": seeds})
-    mesh = sharding.mesh()
-    n_devices = mesh.size
-    chunk = sharding.padded_size(min(n_runs, max_batch or n_runs), n_devices)
-    chunks = [range(i, min(i + chunk, n_runs)) for i in range(0, n_runs, chunk)]
-    if len(chunks) > 1:
-        checkpoint_dir = None  # a chunked study is re-run, not resumed
-    first_call = 0
-    if resume:
-        state, metrics, meta = checkpoint_lib.restore(checkpoint_dir, state, metrics, fingerprint)
-        first_call = int(meta["step"])
-        say(f"resumed after call {first_call}/{schedule.n_calls}")
+    meta = {"fingerprint": fingerprint, "n_calls": schedule.n_calls, "seeds": seeds, "max_batch": max_batch,
+            "chunks": [[c.start, c.stop] for c in chunks]}
+    saves = _Checkpoints(checkpoint_dir, meta, checkpoint_every, first.refit is not None)
+    with stop_on_signals() as stopped:
+        done = 0  # compiled calls completed: the step of a checkpoint
+        if resume:
+            state, metrics, done = _restore(checkpoint_dir, state, metrics, meta)
+            say(f"resumed after call {done}/{total}")
+        what = (f"{schedule.length} updates x {spec.n_rollouts} roll-outs x {n_runs} run(s)"
+                f"{f' in chunks of {chunk}' if len(chunks) > 1 else ''} ({spec.backend})")
+        say(f"compiling {what}{' + basis refit' if first.refit else ''} on {device_name()} ...")
+        t0 = time.perf_counter()
+        placed = sharding.place(mesh, *(sharding.take(x, chunks[0], chunk) for x in (hyper, state)))
+        compiled = batched_iteration(spec, first.refit, schedule.length).lower(
+            placed[0], model, placed[1], jnp.asarray(True)).compile()
+        compile_time = time.perf_counter() - t0
+        say(f"compiled in {compile_time:.1f} s")
+        if stopped():  # during compilation: no call completed in this process
+            raise Interrupted(done, total, resumable=done > 0)
 
-    what = (f"{schedule.length} updates x {spec.n_rollouts} roll-outs x {n_runs} run(s)"
-            f"{f' in chunks of {chunk}' if len(chunks) > 1 else ''} ({spec.backend})")
-    say(f"compiling {what}{' + basis refit' if first.refit else ''} on {device_name()} ...")
-    t0 = time.perf_counter()
-    placed = sharding.place(mesh, *(sharding.take(x, chunks[0], chunk) for x in (hyper, state)))
-    compiled = batched_iteration(spec, first.refit, schedule.length).lower(
-        placed[0], model, placed[1], jnp.asarray(True)).compile()
-    compile_time = time.perf_counter() - t0
-    say(f"compiled in {compile_time:.1f} s")
+        t0 = time.perf_counter()
+        for index, rows_b in enumerate(chunks):
+            start = done - index * schedule.n_calls  # calls of this chunk already done (resume)
+            if start >= schedule.n_calls:
+                continue
+            runs = np.asarray(rows_b)
+            chunk_hyper, chunk_state = sharding.place(mesh, *(sharding.take(x, rows_b, chunk) for x in (hyper, state)))
+            calls = _calls(compiled, model, schedule, mesh, chunk_hyper, chunk_state, runs, metrics, start, t0)
+            for call, rows, chunk_state, info in calls:
+                done += 1
+                say(_progress_line(cfg, schedule, call, metrics, runs, rows, info))
+                chunk_end = call + 1 == schedule.n_calls
+                saving = saves.enabled and (stopped() or (done < total and saves.due(done, chunk_end)))
+                if chunk_end or saving:
+                    state = _merge(state, chunk_state, rows_b)
+                if saving:
+                    saves.save(done, state, metrics)
+                if stopped():
+                    raise Interrupted(done, total, resumable=saves.enabled)
+        run_time = time.perf_counter() - t0 - saves.seconds
 
-    t0 = last_save = time.perf_counter()
-    save_time = 0.0
-    final_states = []
-    for rows_b in chunks:
-        runs = np.asarray(rows_b)
-        chunk_hyper, chunk_state = sharding.place(mesh, *(sharding.take(x, rows_b, chunk) for x in (hyper, state)))
-        for call in range(first_call, schedule.n_calls):
-            if stop_after is not None and call >= stop_after:
+        results = _results(problems, seeds, spec, schedule, model, hyper, state, metrics,
+                           {"compile_time_s": compile_time, "run_time_s": run_time,
+                            "checkpoint_time_s": saves.seconds}, started)
+        if finish is not None:
+            finish(results)
+        saves.final(total, state, metrics, results_written=finish is not None, say=say)
+    return results
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM stopped a run between two compiled calls: ``done`` of ``total`` calls
+    completed; ``resumable``: a checkpoint holds them (or earlier ones), so ``--resume`` goes on."""
+
+    def __init__(self, done: int, total: int, resumable: bool):
+        super().__init__(f"interrupted after call {done}/{total}")
+        self.done, self.total, self.resumable = done, total, resumable
+
+
+@contextlib.contextmanager
+def stop_on_signals():
+    """Inside, a first SIGINT or SIGTERM only sets a flag, so a compiled call or a save in flight
+    completes (killing orbax mid-save leaves asyncio tracebacks and a partial checkpoint); a
+    second one stops at once (KeyboardInterrupt). Yields a function: has one come? The previous
+    handlers are restored on leaving. Outside the main thread nothing changes (Python allows
+    handlers only there)."""
+    caught = []
+
+    def handler(signum, _frame):
+        caught.append(signum)
+        if len(caught) > 1:
+            raise KeyboardInterrupt
+
+    previous = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                previous[sig] = signal.signal(sig, handler)
+            except ValueError:  # not the main thread
                 break
-            phase = schedule.phase_of_call[call]
-            if call == 0 or schedule.phase_of_call[call - 1] != phase:
-                for name in BASIS_FIELDS:
-                    metrics[f"phase_{name}"][runs, phase] = np.asarray(getattr(chunk_state.basis, name))[: runs.size]
-            chunk_state = sharding.reshard(mesh, chunk_state)  # several devices: see reshard
-            chunk_state, (m, info) = compiled(chunk_hyper, model, chunk_state, jnp.asarray(schedule.refit_after[call]))
-            rows = slice(call * schedule.length, (call + 1) * schedule.length)
-            for name in learner.Metrics._fields:
-                metrics[name][runs, rows] = np.asarray(getattr(m, name))[: runs.size]
-            metrics["wall_time"][runs, rows] = time.perf_counter() - t0
-            if schedule.refit_after[call]:
-                metrics["refit_accepted"][runs, rows.stop - 1] = np.asarray(info.accepted)[: runs.size]
-                metrics["refit_cost"][runs, rows.stop - 1] = np.asarray(info.cost_after)[: runs.size]
-            say(_progress_line(cfg, schedule, call, metrics, runs, rows, info))
-            # Two-space runs save after every phase; plain PI² (one phase, many small calls) at most
-            # every checkpoint_every seconds, and at its end.
-            due = (first.refit is not None or call + 1 == schedule.n_calls
-                   or time.perf_counter() - last_save > checkpoint_every)
-            if checkpoint_dir is not None and due:
-                t_save = time.perf_counter()
-                checkpoint_lib.save(checkpoint_dir, call + 1, sharding.unpad(chunk_state, n_runs), metrics,
-                                    {"fingerprint": fingerprint, "n_calls": schedule.n_calls, "seeds": seeds})
-                last_save = time.perf_counter()
-                save_time += last_save - t_save
-        final_states.append(sharding.unpad(jax.device_get(chunk_state), runs.size))
-    run_time = time.perf_counter() - t0 - save_time
+        yield lambda: bool(caught)
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, signal.SIG_DFL if old is None else old)
 
-    state = jax.tree.map(lambda *x: jnp.concatenate(x), *final_states)
+
+class _Checkpoints:
+    """When a run saves: a two-space run after every phase; plain PI² after its first call, at
+    most ``every`` seconds apart, and at the end of each ``--max-batch`` chunk; any run when it is
+    stopped by a signal, and finally after its results are written (``final``)."""
+
+    def __init__(self, directory: Path | None, meta: dict, every: float, two_space: bool):
+        self.directory, self.meta, self.every, self.two_space = directory, meta, every, two_space
+        self.enabled = directory is not None
+        self.last = time.perf_counter()
+        self.seconds = 0.0  # time spent saving (kept out of the run time)
+
+    def due(self, done: int, chunk_end: bool) -> bool:
+        return self.two_space or done == 1 or chunk_end or time.perf_counter() - self.last > self.every
+
+    def save(self, done: int, state, metrics) -> None:
+        t = time.perf_counter()
+        checkpoint_lib.save(self.directory, done, state, metrics, self.meta)
+        self.last = time.perf_counter()
+        self.seconds += self.last - t
+
+    def final(self, done: int, state, metrics, *, results_written: bool, say) -> None:
+        """The last checkpoint. Failing, it raises SaveError if the results are already on disk
+        (the caller must say so), and otherwise only reports, as the results are still to return."""
+        if not self.enabled:
+            return
+        try:
+            self.save(done, state, metrics)
+        except checkpoint_lib.SaveError as err:
+            if results_written:
+                raise checkpoint_lib.SaveError(f"{err}; the results are written") from None
+            say(f"warning: {err}")
+
+
+def _restore(directory: Path, state, metrics: dict, meta: dict):
+    """(state, metrics, calls done) from the latest checkpoint; ConfigError if it cut the batch
+    into other chunks than this run would (another --max-batch or device count)."""
+    state, metrics, saved = checkpoint_lib.restore(directory, state, metrics, meta["fingerprint"])
+    if saved.get("chunks", meta["chunks"][:1]) != meta["chunks"]:
+        raise ConfigError(f"--resume: {directory} ran in chunks {saved.get('chunks')} of the batch, this "
+                          f"machine would run {meta['chunks']} (another device count): resume it where it ran")
+    return state, metrics, int(saved["step"])
+
+
+def _calls(compiled, model, schedule: Plan, mesh, hyper, state, runs: np.ndarray, metrics, start: int, t0: float):
+    """The compiled calls ``start``.. of one chunk of runs, recorded into ``metrics``; yields
+    (call, its metric rows, the chunk's state, refit info) after each."""
+    for call in range(start, schedule.n_calls):
+        phase = schedule.phase_of_call[call]
+        if call == 0 or schedule.phase_of_call[call - 1] != phase:
+            for name in BASIS_FIELDS:
+                metrics[f"phase_{name}"][runs, phase] = np.asarray(getattr(state.basis, name))[: runs.size]
+        state = sharding.reshard(mesh, state)  # several devices: see reshard
+        state, (m, info) = compiled(hyper, model, state, jnp.asarray(schedule.refit_after[call]))
+        rows = slice(call * schedule.length, (call + 1) * schedule.length)
+        for name in learner.Metrics._fields:
+            metrics[name][runs, rows] = np.asarray(getattr(m, name))[: runs.size]
+        metrics["wall_time"][runs, rows] = time.perf_counter() - t0
+        if schedule.refit_after[call]:
+            metrics["refit_accepted"][runs, rows.stop - 1] = np.asarray(info.accepted)[: runs.size]
+            metrics["refit_cost"][runs, rows.stop - 1] = np.asarray(info.cost_after)[: runs.size]
+        yield call, rows, state, info
+
+
+def _merge(state, part, rows: range):
+    """The whole batch's state with rows [start, stop) taken from one chunk's (padded) state."""
+    part = jax.device_get(part)
+    return jax.tree.map(lambda whole, x: whole.at[rows.start : rows.stop].set(x[: len(rows)]), state, part)
+
+
+def _results(problems, seeds, spec, schedule, model, hyper, state, metrics, timing, started) -> list[Result]:
+    """Score the imitated and the final policy of every run and make one Result per problem."""
+    n_runs = len(problems) * seeds
     # The imitated and the final policy of every run, scored in ONE batched call: one compilation
     # (an MJX scorer compiles for ~10 s on a GPU), not one per batch shape.
     imitated = [jax.tree.map(lambda *x: jnp.concatenate(x), *(stack(getattr(p, f), seeds) for p in problems))
@@ -308,8 +416,7 @@ def run_many(
     jax.block_until_ready(scored)
     pick = lambda tree, index: jax.tree.map(lambda x: x[index], tree)  # noqa: E731
     initial, final = pick(scored, slice(0, n_runs)), pick(scored, slice(n_runs, None))
-    timing = {"compile_time_s": compile_time, "run_time_s": run_time, "checkpoint_time_s": save_time,
-              "wall_time_s": time.perf_counter() - started}  # scoring (and its compilation) included
+    timing = {**timing, "wall_time_s": time.perf_counter() - started}  # scoring (and its compilation) included
     results = []
     for i, p in enumerate(problems):
         runs = np.arange(i * seeds, (i + 1) * seeds)

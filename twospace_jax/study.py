@@ -19,9 +19,7 @@ import dataclasses
 import itertools
 import json
 import math
-import shutil
 import sys
-import time
 from pathlib import Path
 from typing import Any, Callable, NamedTuple, Sequence
 
@@ -408,7 +406,7 @@ def plot(study: Study, path: Path) -> Path:
 
 
 def _default_out(config_path: str) -> Path:
-    return Path("runs") / f"{Path(config_path).stem}-sweep-{time.strftime('%Y%m%d-%H%M%S')}"
+    return rundir.default_out(f"{Path(config_path).stem}-sweep")
 
 
 def describe_best(study: Study) -> str:
@@ -444,9 +442,7 @@ def sweep(
         f"on {base.robot} ({base.sim.backend}) -> {target}")
     problems = prepare(cfgs, say)  # demo and robot errors surface here, before any file exists
 
-    if target.exists() and overwrite:
-        shutil.rmtree(target)
-    target.mkdir(parents=True, exist_ok=True)
+    target = rundir.make(target, overwrite, unique=out is None)
     write_config(target, base, parsed, overrides, seeds)
     result = run(config, parsed, overrides, seeds=seeds, max_batch=max_batch, progress=say,
                  prepared=(base, settings, cfgs, problems))
