@@ -1,15 +1,21 @@
 """Helpers for bad-input tests: run ``tsjax`` in-process and assert the whole contract — the exit
 code, exactly one stderr line naming the key or file, no traceback, and what is on disk afterwards."""
 
+import os
 from pathlib import Path
 
 from twospace_jax import cli
 
 
-def snapshot(root: Path) -> dict[str, bytes | None]:
-    """Every path under ``root``: relative path -> file bytes (None for a directory)."""
+def snapshot(root: Path) -> dict[str, bytes | str | None]:
+    """Every path under ``root``: relative path -> file bytes (None for a directory, the target's
+    name for a symbolic link, which is not followed)."""
     root = Path(root)
-    return {str(p.relative_to(root)): (None if p.is_dir() else p.read_bytes()) for p in sorted(root.rglob("*"))}
+
+    def content(p: Path):
+        return os.readlink(p) if p.is_symlink() else None if p.is_dir() else p.read_bytes()
+
+    return {str(p.relative_to(root)): content(p) for p in sorted(root.rglob("*"))}
 
 
 def call(capsys, argv) -> tuple[int, str, str]:

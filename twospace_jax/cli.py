@@ -149,7 +149,7 @@ def _new_run(args):
         raise ConfigError(f"--seeds: expected a positive integer, got {seeds}")
     cfg = config_lib.load_config(args.config, args.overrides)
     out = Path(args.out) if args.out else rundir.default_out(Path(args.config).stem)
-    rundir.check_writable(out, args.overwrite)
+    rundir.check_writable(out, args.overwrite, unique=args.out is None)
     return cfg, seeds, _max_batch(args.max_batch), out
 
 

@@ -34,11 +34,26 @@ def default_out(stem: str) -> Path:
     return Path("runs") / f"{stem}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
-def check_writable(out: Path, overwrite: bool) -> None:
+def check_writable(out: Path, overwrite: bool, unique: bool = False) -> None:
     """Refuse (ConfigError naming ``--out``) a folder that :func:`make` could not claim: a file,
     a non-empty folder (with ``overwrite``: one tsjax did not make, or a protected one), or a
-    place that cannot be written. Reads only."""
+    place that cannot be written. ``unique`` (a default name): only the last, as a taken name
+    gets a suffix. Reads only."""
     out = Path(out)
+    if not unique:
+        _check_claimable(out, overwrite)
+    target = out.resolve() if out.exists() and not unique else out.resolve().parent
+    while not target.exists():
+        target = target.parent
+    try:  # a real probe: permission bits say nothing to root or on read-only file systems
+        tempfile.TemporaryDirectory(dir=target).cleanup()
+    except OSError as err:
+        raise ConfigError(f"--out {out}: {target} is not writable ({err.strerror})") from None
+
+
+def _check_claimable(out: Path, overwrite: bool) -> None:
+    """Refuse what is at ``out`` unless it is nothing, an empty folder or (``overwrite``) a
+    replaceable one."""
     if out.is_symlink() and not out.exists():
         raise ConfigError(f"--out {out}: is a broken symbolic link")
     if out.exists() and not out.is_dir():
@@ -48,13 +63,6 @@ def check_writable(out: Path, overwrite: bool) -> None:
     elif out.exists() and any(out.iterdir()):
         hint = "pass --overwrite to replace it" if (out / MARKER).is_file() else "tsjax did not make it"
         raise ConfigError(f"--out {out}: directory exists and is not empty ({hint}; choose another --out)")
-    target = out.resolve() if out.exists() else out.resolve().parent
-    while not target.exists():
-        target = target.parent
-    try:  # a real probe: permission bits say nothing to root or on read-only file systems
-        tempfile.TemporaryDirectory(dir=target).cleanup()
-    except OSError as err:
-        raise ConfigError(f"--out {out}: {target} is not writable ({err.strerror})") from None
 
 
 def _check_replaceable(out: Path) -> None:
@@ -82,9 +90,9 @@ def make(out: Path, overwrite: bool = False, unique: bool = False) -> Path:
     (default names); otherwise that is refused. ConfigError before anything is written.
     """
     out = Path(out)
-    check_writable(out, overwrite)  # again: the folder may have changed since validation
-    if overwrite and out.is_dir() and (out / MARKER).is_file():
-        _remove(out)
+    check_writable(out, overwrite, unique)  # again: the folder may have changed since validation
+    if overwrite and not unique and out.is_dir() and (out / MARKER).is_file():
+        _remove(out)  # never a default name: that one is another run's, started in the same second
     out.parent.mkdir(parents=True, exist_ok=True)
     for n in range(1, 1000 if unique else 2):
         folder = out if n == 1 else out.with_name(f"{out.name}-{n}")

@@ -437,7 +437,7 @@ def sweep(
     parsed = parse_grids(grids)
     base, settings, cfgs = configs(config, parsed, overrides)
     target = Path(out) if out else _default_out(config)
-    rundir.check_writable(target, overwrite)
+    rundir.check_writable(target, overwrite, unique=out is None)
     say(f"tsjax sweep: {len(settings)} setting(s) x {seeds} seed(s) of {runner.method_name(base)} "
         f"on {base.robot} ({base.sim.backend}) -> {target}")
     problems = prepare(cfgs, say)  # demo and robot errors surface here, before any file exists
