@@ -7,8 +7,11 @@ key data. Orbax's own log lines and errors never reach the user: a failure is on
 """
 
 import contextlib
+import gc
 import hashlib
 import logging
+import sys
+import threading
 from pathlib import Path
 
 import jax
@@ -33,17 +36,24 @@ def fingerprint(config_dict: dict) -> str:
 
 @contextlib.contextmanager
 def _manager(directory: Path):
-    """An orbax manager of ``directory``, closed on leaving, with orbax's logging silenced: it
-    logs a damaged checkpoint as an error (with a traceback) although we fall back from it."""
+    """An orbax manager of ``directory``, closed on leaving, with orbax's own reports silenced.
+
+    Orbax logs a damaged checkpoint as an error although we fall back from it, and a failed write
+    (a full disk) also escapes as tracebacks from its worker threads and, when its closed event
+    loops are collected, as "Event loop is closed"; the failure itself reaches the caller as the
+    save's exception, which this module turns into one message."""
     absl = logging.getLogger("absl")
-    level = absl.level
+    level, thread_hook, unraisable_hook = absl.level, threading.excepthook, sys.unraisablehook
     absl.setLevel(logging.CRITICAL)
+    threading.excepthook = sys.unraisablehook = lambda _report: None
     try:
         options = ocp.CheckpointManagerOptions(max_to_keep=2, create=True)
         with ocp.CheckpointManager(Path(directory).resolve(), options=options) as manager:
             yield manager
     finally:
+        gc.collect()  # orbax's dead event loops go now, while their complaints are still ignored
         absl.setLevel(level)
+        threading.excepthook, sys.unraisablehook = thread_hook, unraisable_hook
 
 
 def _to_disk(state) -> dict[str, np.ndarray]:

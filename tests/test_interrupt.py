@@ -1,0 +1,194 @@
+"""Ctrl-C, SIGTERM and a full disk: a stopped run saves its last completed call and prints the exact
+command that resumes it to the uninterrupted result; a run stopped before any call completed says
+so; chunked (--max-batch) runs checkpoint and resume; a failing final checkpoint loses no results."""
+
+import errno
+import json
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import orbax.checkpoint as ocp
+import pytest
+from badinput import call, refused
+from conftest import CONFIGS
+
+from twospace_jax import cli
+
+SCARA = str(CONFIGS / "scara.yaml")  # the Quick-start run, as shipped
+NAO = str(CONFIGS / "nao.yaml")
+TINY = ["--set", "sim.backend=kinematic", "--set", "pi2.n_updates=4", "--quiet"]
+CHUNKED = ["--set", "sim.backend=kinematic", "--set", "pi2.n_updates=400", "--seeds", "3", "--max-batch", "1",
+           "--quiet"]
+
+
+def _tsjax(*args, env=None) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path), **(env or {})}
+    return subprocess.Popen([sys.executable, "-m", "twospace_jax.cli", *map(str, args)], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _steps(run: Path) -> list[int]:
+    """The completed checkpoints (orbax names a step's folder only once it is complete)."""
+    folder = run / "checkpoints"
+    return sorted(int(p.name) for p in folder.iterdir() if p.name.isdigit()) if folder.is_dir() else []
+
+
+def _stop_when(proc: subprocess.Popen, ready, sig, timeout: float = 600.0) -> tuple[int, str]:
+    """Send ``sig`` as soon as ``ready()``; (exit code, stderr)."""
+    deadline = time.time() + timeout
+    while not ready() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.005)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=timeout)
+    return proc.returncode, err
+
+
+def _resume_from(err: str) -> list[str]:
+    """The resume command of the stop line, as argv for cli.main (without the leading 'tsjax')."""
+    line = err.strip().splitlines()[-1]
+    assert "; resume with: tsjax run --resume " in line, line
+    command = shlex.split(line.split("; resume with: ", 1)[1])
+    assert command[:3] == ["tsjax", "run", "--resume"] and len(command) == 4, command
+    return command[1:]
+
+
+def _assert_same_run(a: Path, b: Path) -> None:
+    """Bit-identical learning: final weights and basis, and every update's cost (not wall times)."""
+    pa, pb = np.load(a / "policy.npz"), np.load(b / "policy.npz")
+    assert sorted(pa.files) == sorted(pb.files)
+    for name in pa.files:
+        np.testing.assert_array_equal(pa[name], pb[name], err_msg=name)
+    rows = [[json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()] for run in (a, b)]
+    assert [[r.get("seed"), r["update"], r["cost"], r["best_cost"], r["sigma"]] for r in rows[0]] == \
+           [[r.get("seed"), r["update"], r["cost"], r["best_cost"], r["sigma"]] for r in rows[1]]
+    costs = [json.loads((run / "summary.json").read_text())["final_cost"] for run in (a, b)]
+    assert costs[0] == costs[1]
+
+
+@pytest.fixture(scope="module")
+def scara_uninterrupted(tmp_path_factory):
+    out = tmp_path_factory.mktemp("scara") / "run"
+    proc = _tsjax("run", SCARA, "--out", out, "--quiet")
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err
+    return out
+
+
+def test_sigint_saves_and_prints_the_resume_command(tmp_path, scara_uninterrupted, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    proc = _tsjax("run", SCARA, "--quiet")  # the default --out, as in the Quick start
+    runs = tmp_path / "runs"
+    first = lambda: runs.is_dir() and any(_steps(r) for r in runs.iterdir())  # noqa: E731
+    code, err = _stop_when(proc, first, signal.SIGINT)
+    assert code == 130, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    (out,) = runs.iterdir()
+    done = max(_steps(out))
+    assert err.strip() == f"tsjax: interrupted after call {done}/20; resume with: tsjax run --resume {out.relative_to(tmp_path)}"
+    assert done < 20 and not (out / "summary.json").exists()
+    code, _, err = call(capsys, _resume_from(err))
+    assert code == 0, err
+    _assert_same_run(out, scara_uninterrupted)
+
+
+def test_sigint_during_compilation_leaves_nothing_to_resume(tmp_path, capsys):
+    out = tmp_path / "run"
+    cache = tmp_path / "cache"  # empty: the program really compiles (seconds), no cache hit
+    proc = _tsjax("run", NAO, *TINY[:-1], "--set", "twospace.n_phases=2", "--set", "twospace.n_elites=5",
+                  "--out", out, env={"TSJAX_CACHE_DIR": str(cache)})
+    seen = []
+    while not (seen and seen[-1].startswith("compiling ")) and proc.poll() is None:
+        seen.append(proc.stderr.readline())
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 130, "".join(seen) + err
+    assert "Traceback" not in err and "[" not in err, err  # no call ran
+    assert err.strip().splitlines()[-1] == (f"tsjax: interrupted before its first compiled call completed: "
+                                            f"nothing to resume in {out}; start again with --overwrite")
+    assert _steps(out) == [] and (out / "config.yaml").is_file()
+    refused(capsys, ["run", "--resume", out], f"--resume {out}: no checkpoint yet: start again with --overwrite",
+            root=tmp_path)
+
+
+@pytest.fixture(scope="module")
+def chunked_uninterrupted(tmp_path_factory):
+    out = tmp_path_factory.mktemp("chunked") / "run"
+    assert cli.main(["run", NAO, *CHUNKED, "--out", str(out)]) == 0
+    return out
+
+
+def test_sigterm_in_a_chunked_run_resumes_across_chunks(tmp_path, chunked_uninterrupted, capsys):
+    """--max-batch 1 over 3 seeds: 3 chunks of 20 calls (of 20 updates); each chunk's end is checkpointed. Stopped
+    in the second chunk, the resumed run equals the uninterrupted one."""
+    out = tmp_path / "run"
+    proc = _tsjax("run", NAO, *CHUNKED, "--out", out)
+    code, err = _stop_when(proc, lambda: any(s >= 20 for s in _steps(out)), signal.SIGTERM)
+    assert code == 130, err
+    done = max(_steps(out))
+    assert 20 <= done < 60 and f"interrupted after call {done}/60" in err, (done, err)
+    code, _, err = call(capsys, _resume_from(err))
+    assert code == 0, err
+    _assert_same_run(out, chunked_uninterrupted)
+
+
+@pytest.fixture
+def full_disk(tmp_path, monkeypatch):
+    """(folder, fill): a folder on a 16 MB tmpfs, and a function that fills that disk up. Where
+    this machine cannot mount one (not root), writes of orbax checkpoints fail with ENOSPC instead."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mounted = os.geteuid() == 0 and subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(disk)], capture_output=True).returncode == 0
+
+    def fill():
+        if not mounted:
+            def no_space(*_args, **_kw):
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            monkeypatch.setattr(ocp.CheckpointManager, "save", no_space)
+            return
+        with open(disk / "filler", "wb") as f:
+            try:
+                while True:
+                    f.write(b"\0" * (1 << 16))
+                    f.flush()
+            except OSError as err:
+                assert err.errno == errno.ENOSPC
+
+    yield disk, fill
+    if mounted:
+        subprocess.run(["umount", "-l", str(disk)], check=True)
+
+
+@pytest.mark.filterwarnings("error::pytest.PytestUnraisableExceptionWarning")
+@pytest.mark.filterwarnings("error::pytest.PytestUnhandledThreadExceptionWarning")
+@pytest.mark.parametrize("when", ["final", "first"])
+def test_a_full_disk_during_a_checkpoint(when, full_disk, capsys, monkeypatch):
+    """``final``: the disk fills after the results were written; they survive, and the one line
+    says the checkpoint failed. ``first``: it fills before the first checkpoint; the run stops.
+    Orbax's tracebacks from its threads and closed event loops never show (they fail the test)."""
+    disk, fill = full_disk
+    out = disk / "run"
+    hook = "_plots" if when == "final" else "_setup_jax"  # just after the results / just before the run
+    original = getattr(cli, hook)
+    monkeypatch.setattr(cli, hook, lambda *a: (original(*a), fill())[0])
+    code, _, err = call(capsys, ["run", NAO, *TINY, "--out", out])
+    lines = err.strip().splitlines()
+    assert code == 3 and len(lines) == 1 and "Traceback" not in err, err
+    step = 4 if when == "final" else 1
+    assert lines[0].startswith(f"tsjax: error: {out / 'checkpoints'}: checkpoint {step} not saved (")
+    assert "No space left on device" in lines[0]
+    if when == "final":
+        assert lines[0].endswith("; the results are written")
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["n_updates"] == 4 and np.isfinite(summary["final_cost"])
+        assert len((out / "metrics.jsonl").read_text().splitlines()) == 4
+        assert np.isfinite(np.load(out / "policy.npz")["weights"]).all()
+        assert _steps(out) == [1]  # the earlier checkpoint is intact
+    else:
+        assert not (out / "summary.json").exists() and _steps(out) == []
