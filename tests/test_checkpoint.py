@@ -86,7 +86,7 @@ def test_resume_refuses_what_it_cannot_use(tmp_path, uninterrupted, capsys):
     shutil.copytree(uninterrupted, no_ckpt)
     shutil.rmtree(no_ckpt / "checkpoints")
     assert cli.main(["run", "--resume", str(no_ckpt)]) == 2
-    assert "no checkpoints" in capsys.readouterr().err
+    assert "no checkpoint yet: start again with --overwrite" in capsys.readouterr().err
 
     other = tmp_path / "other"
     shutil.copytree(uninterrupted, other)

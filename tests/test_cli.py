@@ -184,6 +184,7 @@ def test_user_demo_npy_is_accepted(tmp_path, capsys):
 def test_existing_output_directory_is_refused_unless_overwrite(tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()
+    (out / ".tsjax").write_text("made by tsjax\n")  # --overwrite replaces only a folder tsjax made
     (out / "keep.txt").write_text("precious")
     code, _, stderr = run_cli(capsys, "run", NAO, *FAST, "--out", str(out))
     assert code == 2 and "--overwrite" in stderr
