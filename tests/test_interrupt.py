@@ -18,7 +18,7 @@ import pytest
 from badinput import call, refused
 from conftest import CONFIGS
 
-from twospace_jax import cli
+from twospace_jax import checkpoint, cli, rundir
 
 SCARA = str(CONFIGS / "scara.yaml")  # the Quick-start run, as shipped
 NAO = str(CONFIGS / "nao.yaml")
@@ -140,7 +140,8 @@ def test_sigterm_in_a_chunked_run_resumes_across_chunks(tmp_path, chunked_uninte
 @pytest.fixture
 def full_disk(tmp_path, monkeypatch):
     """(folder, fill): a folder on a 16 MB tmpfs, and a function that fills that disk up. Where
-    this machine cannot mount one (not root), writes of orbax checkpoints fail with ENOSPC instead."""
+    this machine cannot mount one (not root), orbax's saves and tsjax's result writes fail with
+    ENOSPC instead."""
     disk = tmp_path / "disk"
     disk.mkdir()
     mounted = os.geteuid() == 0 and subprocess.run(
@@ -148,9 +149,10 @@ def full_disk(tmp_path, monkeypatch):
 
     def fill():
         if not mounted:
-            def no_space(*_args, **_kw):
-                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            def no_space(path=disk, *_args, **_kw):
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
             monkeypatch.setattr(ocp.CheckpointManager, "save", no_space)
+            monkeypatch.setattr(rundir, "_atomic", no_space)
             return
         with open(disk / "filler", "wb") as f:
             try:
@@ -165,24 +167,41 @@ def full_disk(tmp_path, monkeypatch):
         subprocess.run(["umount", "-l", str(disk)], check=True)
 
 
+def _fill_after(monkeypatch, module, name: str, fill) -> None:
+    """Make the disk full right after ``module.name`` returns."""
+    original = getattr(module, name)
+
+    def then_fill(*args, **kw):
+        result = original(*args, **kw)
+        fill()
+        return result
+
+    monkeypatch.setattr(module, name, then_fill)
+
+
 @pytest.mark.filterwarnings("error::pytest.PytestUnraisableExceptionWarning")
 @pytest.mark.filterwarnings("error::pytest.PytestUnhandledThreadExceptionWarning")
-@pytest.mark.parametrize("when", ["final", "first"])
-def test_a_full_disk_during_a_checkpoint(when, full_disk, capsys, monkeypatch):
+@pytest.mark.parametrize("when", ["final", "first", "results"])
+def test_a_full_disk(when, full_disk, capsys, monkeypatch):
     """``final``: the disk fills after the results were written; they survive, and the one line
-    says the checkpoint failed. ``first``: it fills before the first checkpoint; the run stops.
-    Orbax's tracebacks from its threads and closed event loops never show (they fail the test)."""
+    says the final checkpoint failed. ``first``: it fills before the first checkpoint; the run
+    stops. ``results``: it fills after the first checkpoint; no result file is half-written and
+    the line says how to resume. Orbax's thread tracebacks and closed event loops never show
+    (they would fail the test)."""
     disk, fill = full_disk
     out = disk / "run"
-    hook = "_plots" if when == "final" else "_setup_jax"  # just after the results / just before the run
-    original = getattr(cli, hook)
-    monkeypatch.setattr(cli, hook, lambda *a: (original(*a), fill())[0])
+    hooks = {"final": (cli, "_plots"), "first": (cli, "_setup_jax"), "results": (checkpoint, "save")}
+    _fill_after(monkeypatch, *hooks[when], fill)
     code, _, err = call(capsys, ["run", NAO, *TINY, "--out", out])
     lines = err.strip().splitlines()
     assert code == 3 and len(lines) == 1 and "Traceback" not in err, err
+    assert "No space left on device" in lines[0]
+    if when == "results":
+        assert lines[0].endswith(f"; once there is room: tsjax run --resume {out}")
+        assert _steps(out) == [1] and sorted(p.name for p in out.iterdir()) == [".tsjax", "checkpoints", "config.yaml"]
+        return
     step = 4 if when == "final" else 1
     assert lines[0].startswith(f"tsjax: error: {out / 'checkpoints'}: checkpoint {step} not saved (")
-    assert "No space left on device" in lines[0]
     if when == "final":
         assert lines[0].endswith("; the results are written")
         summary = json.loads((out / "summary.json").read_text())

@@ -128,6 +128,10 @@ def cmd_run(args) -> int:
     except checkpoint.SaveError as err:
         print(f"tsjax: error: {err}", file=sys.stderr)
         return EXIT_FAILED
+    except OSError as err:  # writing the results (a full disk): each file is complete or absent
+        print(f"tsjax: error: {err.filename or out}: not written ({err.strerror or err}); once there is room: "
+              f"tsjax run --resume {shlex.quote(str(out))}", file=sys.stderr)
+        return EXIT_FAILED
     s = result.summary
     if args.json:
         print(json.dumps(rundir.jsonable(s)))
