@@ -41,17 +41,17 @@ def _tsjax_folder(path: Path) -> Path:
 
 
 # Each scenario builds its case under tmp_path (the cwd) and returns (argv tail, what the one line says).
-def _cwd(tmp):
+def _cwd(tmp, _monkeypatch):
     _user_folder(tmp)
     return [".", "--overwrite"], "--out .: is the current folder"
 
 
-def _cwd_made_by_tsjax(tmp):
+def _cwd_made_by_tsjax(tmp, _monkeypatch):
     (tmp / rundir.MARKER).write_text("made by tsjax\n")
     return [".", "--overwrite"], "--out .: is the current folder"
 
 
-def _cwd_by_another_name(tmp):
+def _cwd_by_another_name(tmp, _monkeypatch):
     _user_folder(tmp)
     return ["notes/..", "--overwrite"], "--out notes/..: is the current folder"
 
@@ -85,68 +85,68 @@ def _above_home(tmp, monkeypatch):
     return [str(tmp / "users"), "--overwrite"], f"--out {tmp / 'users'}: is the home folder or one of its parents"
 
 
-def _root(tmp):
+def _root(tmp, _monkeypatch):
     return ["/", "--overwrite"], "--out /: is the current folder or one of its parents"
 
 
-def _mount_point(tmp):
+def _mount_point(tmp, _monkeypatch):
     return ["/dev/shm", "--overwrite"], "--out /dev/shm: is a filesystem root"
 
 
-def _user_files(tmp):
+def _user_files(tmp, _monkeypatch):
     _user_folder(tmp / "results")
     return ["results", "--overwrite"], "--out results: has no .tsjax marker, so tsjax did not make it"
 
 
-def _marker_is_a_folder(tmp):
+def _marker_is_a_folder(tmp, _monkeypatch):
     _user_folder(tmp / "results")
     (tmp / "results" / rundir.MARKER).mkdir()
     return ["results", "--overwrite"], "--out results: has no .tsjax marker"
 
 
-def _a_file(tmp):
+def _a_file(tmp, _monkeypatch):
     (tmp / "data.csv").write_text("1,2,3\n")
     return ["data.csv", "--overwrite"], "--out data.csv: exists and is not a directory"
 
 
-def _a_file_without_overwrite(tmp):
+def _a_file_without_overwrite(tmp, _monkeypatch):
     (tmp / "data.csv").write_text("1,2,3\n")
     return ["data.csv"], "--out data.csv: exists and is not a directory"
 
 
-def _below_a_file(tmp):
+def _below_a_file(tmp, _monkeypatch):
     (tmp / "data.csv").write_text("1,2,3\n")
-    return ["data.csv/run"], "--out data.csv/run: "
+    return ["data.csv/run"], f"--out data.csv/run: {tmp.resolve() / 'data.csv'} is not writable (Not a directory)"
 
 
-def _symlink_to_tsjax_folder(tmp):
+def _symlink_to_tsjax_folder(tmp, _monkeypatch):
     _tsjax_folder(tmp / "real")
     (tmp / "link").symlink_to(tmp / "real")
     return ["link", "--overwrite"], "--out link: is a symbolic link"
 
 
-def _symlink_to_user_folder(tmp):
+def _symlink_to_user_folder(tmp, _monkeypatch):
     _user_folder(tmp / "real")
     (tmp / "link").symlink_to(tmp / "real")
     return ["link", "--overwrite"], "--out link: is a symbolic link"
 
 
-def _symlink_to_cwd(tmp):
+def _symlink_to_cwd(tmp, _monkeypatch):
     (tmp / "here").symlink_to(tmp)
     return ["here", "--overwrite"], "--out here: is a symbolic link"
 
 
-def _broken_symlink(tmp):
+def _broken_symlink(tmp, _monkeypatch):
     (tmp / "gone").symlink_to(tmp / "nowhere")
     return ["gone"], "--out gone: is a broken symbolic link"
 
 
-def _not_empty_without_overwrite(tmp):
+def _not_empty_without_overwrite(tmp, _monkeypatch):
     _user_folder(tmp / "results")
     return ["results"], "--out results: directory exists and is not empty (tsjax did not make it"
 
 
-def _tsjax_folder_without_overwrite(tmp):
+def _tsjax_folder_without_overwrite(tmp, _monkeypatch):
     _tsjax_folder(tmp / "runs" / "old")
     return ["runs/old"], "--out runs/old: directory exists and is not empty (pass --overwrite to replace it"
 
@@ -178,8 +178,7 @@ SWEEP_CASES = ["cwd", "parent-of-cwd", "home", "user-files-no-marker", "a-file",
 
 def _build(name, tmp, monkeypatch):
     monkeypatch.chdir(tmp)
-    case = CASES[name]
-    return case(tmp, monkeypatch) if "monkeypatch" in case.__code__.co_varnames else case(tmp)
+    return CASES[name](tmp, monkeypatch)
 
 
 @pytest.mark.parametrize("name", list(CASES))
