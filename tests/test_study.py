@@ -126,7 +126,7 @@ def test_masked_rollouts_change_nothing(swept):
 
 def test_sweep_files(swept):
     folder, result, _, _ = swept
-    assert sorted(p.name for p in folder.iterdir()) == sorted(study.FILES)
+    assert sorted(p.name for p in folder.iterdir()) == sorted([*study.FILES, ".tsjax"])  # .tsjax: made by tsjax
     rows = (folder / "sweep.csv").read_text().strip().splitlines()
     assert rows[0].startswith("setting,pi2.noise,pi2.n_rollouts,final_cost_mean,final_cost_min,final_cost_max,")
     assert len(rows) == 1 + 6
