@@ -137,32 +137,38 @@ def test_sigterm_in_a_chunked_run_resumes_across_chunks(tmp_path, chunked_uninte
     _assert_same_run(out, chunked_uninterrupted)
 
 
+def _mount_tmpfs(folder: Path) -> bool:
+    """Mount a 16 MB tmpfs on ``folder`` if this machine lets us (root); did it?"""
+    return os.geteuid() == 0 and subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(folder)], capture_output=True).returncode == 0
+
+
+def fill_disk(disk: Path, mounted: bool, patch=setattr) -> None:
+    """Make the disk of ``disk`` full: a filler file up to ENOSPC on a mounted tmpfs; else make
+    orbax's saves and tsjax's result writes fail with ENOSPC (``patch``: setattr or monkeypatch's)."""
+    if not mounted:
+        def no_space(path=disk, *_args, **_kw):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+        patch(ocp.CheckpointManager, "save", no_space)
+        patch(rundir, "_atomic", no_space)
+        return
+    with open(Path(disk) / "filler", "wb") as f:
+        try:
+            while True:
+                f.write(b"\0" * (1 << 16))
+                f.flush()
+        except OSError as err:
+            assert err.errno == errno.ENOSPC
+
+
 @pytest.fixture
 def full_disk(tmp_path, monkeypatch):
-    """(folder, fill): a folder on a 16 MB tmpfs, and a function that fills that disk up. Where
-    this machine cannot mount one (not root), orbax's saves and tsjax's result writes fail with
-    ENOSPC instead."""
+    """(folder, fill, mounted): a folder on a 16 MB tmpfs (where it can be mounted), and a function
+    that makes its disk full (:func:`fill_disk`)."""
     disk = tmp_path / "disk"
     disk.mkdir()
-    mounted = os.geteuid() == 0 and subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(disk)], capture_output=True).returncode == 0
-
-    def fill():
-        if not mounted:
-            def no_space(path=disk, *_args, **_kw):
-                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
-            monkeypatch.setattr(ocp.CheckpointManager, "save", no_space)
-            monkeypatch.setattr(rundir, "_atomic", no_space)
-            return
-        with open(disk / "filler", "wb") as f:
-            try:
-                while True:
-                    f.write(b"\0" * (1 << 16))
-                    f.flush()
-            except OSError as err:
-                assert err.errno == errno.ENOSPC
-
-    yield disk, fill
+    mounted = _mount_tmpfs(disk)
+    yield disk, lambda: fill_disk(disk, mounted, monkeypatch.setattr), mounted
     if mounted:
         subprocess.run(["umount", "-l", str(disk)], check=True)
 
@@ -188,7 +194,7 @@ def test_a_full_disk(when, full_disk, capsys, monkeypatch):
     stops. ``results``: it fills after the first checkpoint; no result file is half-written and
     the line says how to resume. Orbax's thread tracebacks and closed event loops never show
     (they would fail the test)."""
-    disk, fill = full_disk
+    disk, fill, _ = full_disk
     out = disk / "run"
     hooks = {"final": (cli, "_plots"), "first": (cli, "_setup_jax"), "results": (checkpoint, "save")}
     _fill_after(monkeypatch, *hooks[when], fill)
@@ -211,3 +217,27 @@ def test_a_full_disk(when, full_disk, capsys, monkeypatch):
         assert _steps(out) == [1]  # the earlier checkpoint is intact
     else:
         assert not (out / "summary.json").exists() and _steps(out) == []
+
+
+# The disk fills just before the run's first checkpoint, in a process of its own: orbax's worker
+# and tensorstore threads report the failure late, after the save raised, on the real stderr.
+_FULL_BEFORE_FIRST_SAVE = """
+import sys
+from pathlib import Path
+import test_interrupt
+from twospace_jax import cli
+setup = cli._setup_jax
+cli._setup_jax = lambda: (setup(), test_interrupt.fill_disk(Path(sys.argv[1]), sys.argv[2] == "1"))[0]
+sys.exit(cli.main(sys.argv[3:]))
+"""
+
+
+def test_a_full_disk_prints_one_line_and_no_orbax_traceback(full_disk):
+    disk, _, mounted = full_disk
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    done = subprocess.run([sys.executable, "-c", _FULL_BEFORE_FIRST_SAVE, str(disk), str(int(mounted)),
+                           "run", NAO, *TINY, "--out", str(disk / "run")],
+                          env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 3, done.stderr
+    assert done.stderr == (f"tsjax: error: {disk / 'run' / 'checkpoints'}: checkpoint 1 not saved "
+                           "(No space left on device)\n")

@@ -7,11 +7,12 @@ key data. Orbax's own log lines and errors never reach the user: a failure is on
 """
 
 import contextlib
-import gc
 import hashlib
 import logging
+import re
 import sys
 import threading
+import traceback
 from pathlib import Path
 
 import jax
@@ -36,24 +37,58 @@ def fingerprint(config_dict: dict) -> str:
 
 @contextlib.contextmanager
 def _manager(directory: Path):
-    """An orbax manager of ``directory``, closed on leaving, with orbax's own reports silenced.
+    """An orbax manager of ``directory``, closed on leaving; orbax's own reports are dropped."""
+    _drop_orbax_reports()
+    options = ocp.CheckpointManagerOptions(max_to_keep=2, create=True)
+    with ocp.CheckpointManager(Path(directory).resolve(), options=options) as manager:
+        yield manager
 
-    Orbax logs a damaged checkpoint as an error although we fall back from it, and a failed write
-    (a full disk) also escapes as tracebacks from its worker threads and, when its closed event
-    loops are collected, as "Event loop is closed"; the failure itself reaches the caller as the
-    save's exception, which this module turns into one message."""
+
+def _drop_orbax_reports() -> None:
+    """Keep orbax's own reports from the user; the failure itself reaches the caller of
+    :func:`save` or :func:`restore` as one exception, which this module turns into one message.
+
+    Orbax logs a damaged checkpoint as an error although we fall back from it; a failed write (a
+    full disk) also escapes from its worker threads and, seconds later, from tensorstore's threads
+    calling back into orbax's closed event loops ("Event loop is closed"). So the process's error
+    hooks are wrapped, for good, to drop just those (see :func:`_from_orbax`); once per hook in place.
+    """
     absl = logging.getLogger("absl")
-    level, thread_hook, unraisable_hook = absl.level, threading.excepthook, sys.unraisablehook
-    absl.setLevel(logging.CRITICAL)
-    threading.excepthook = sys.unraisablehook = lambda _report: None
-    try:
-        options = ocp.CheckpointManagerOptions(max_to_keep=2, create=True)
-        with ocp.CheckpointManager(Path(directory).resolve(), options=options) as manager:
-            yield manager
-    finally:
-        gc.collect()  # orbax's dead event loops go now, while their complaints are still ignored
-        absl.setLevel(level)
-        threading.excepthook, sys.unraisablehook = thread_hook, unraisable_hook
+    if _not_orbax_record not in absl.filters:
+        absl.addFilter(_not_orbax_record)
+    hooks = ((threading, "excepthook", lambda a: (a.exc_value, a.exc_traceback)),
+             (sys, "unraisablehook", lambda u: (u.exc_value, u.exc_traceback)),
+             (sys, "excepthook", lambda _type, value, tb: (value, tb)))
+    for owner, name, exception_of in hooks:
+        hook = getattr(owner, name)
+        if not getattr(hook, "drops_orbax", False):
+            setattr(owner, name, _dropping(hook, exception_of))
+
+
+def _dropping(hook, exception_of):
+    """``hook``, except for reports of an exception of orbax's (:func:`_from_orbax`)."""
+
+    def filtered(*args):
+        if not _from_orbax(*exception_of(*args)):
+            hook(*args)
+
+    filtered.drops_orbax = True
+    return filtered
+
+
+def _from_orbax(exc, tb) -> bool:
+    """Raised in orbax's or tensorstore's code, or asyncio's complaint about a closed event loop."""
+    if isinstance(exc, RuntimeError) and str(exc) == "Event loop is closed":
+        return True
+    return any(_ORBAX_CODE.search(frame.filename) for frame in traceback.extract_tb(tb))
+
+
+_ORBAX_CODE = re.compile(r"[/\\](orbax|tensorstore)[/\\]")
+
+
+def _not_orbax_record(record: logging.LogRecord) -> bool:
+    """A logging filter: drop orbax's own log records."""
+    return not _ORBAX_CODE.search(record.pathname)
 
 
 def _to_disk(state) -> dict[str, np.ndarray]:

@@ -1,8 +1,9 @@
 """The run directory (DESIGN §4): config.yaml, metrics.jsonl, summary.json, trajectories.npz,
-basis.npz, policy.npz, plots/ and checkpoints/.
+basis.npz, policy.npz, plots/ and checkpoints/, and the ``.tsjax`` marker of a folder tsjax made.
 
-Host code. :func:`create` runs only after every input was validated; each result file is written
-to a temporary name and renamed, so a file is either complete or absent.
+Host code. :func:`make` (run and sweep folders) and :func:`create` run only after every input was
+validated; a folder is claimed exclusively, and ``--overwrite`` replaces only a marked one. Each
+result file is written to a temporary name and renamed, so a file is either complete or absent.
 """
 
 import json
