@@ -1,12 +1,18 @@
 """Checkpoints of a run with orbax: the batched run state, the metrics so far and what produced them.
 
-A checkpoint is written after every compiled call (every phase of a two-space run). Orbax writes
-into a temporary folder and renames it when complete, and the previous checkpoint is kept until
-the next one is finished, so a crash during a save never leaves the last good one unusable.
-PRNG keys are stored as their raw key data.
+The runner decides when to save (``runner.run_many``). Orbax writes into a temporary folder and
+renames it when complete, and the previous checkpoint is kept until the next one is finished, so
+a crash during a save never leaves the last good one unusable. PRNG keys are stored as their raw
+key data. Orbax's own log lines and errors never reach the user: a failure is one exception here.
 """
 
+import contextlib
 import hashlib
+import logging
+import re
+import sys
+import threading
+import traceback
 from pathlib import Path
 
 import jax
@@ -17,15 +23,72 @@ import yaml
 
 from twospace_jax.errors import ConfigError
 
+NO_CHECKPOINT = "no checkpoint yet: start again with --overwrite"
+
+
+class SaveError(OSError):
+    """A checkpoint could not be written (e.g. a full disk); the previous one is untouched."""
+
 
 def fingerprint(config_dict: dict) -> str:
     """A hash of the resolved config: a checkpoint only resumes the run it came from."""
     return hashlib.sha256(yaml.safe_dump(config_dict, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def _manager(directory: Path) -> ocp.CheckpointManager:
+@contextlib.contextmanager
+def _manager(directory: Path):
+    """An orbax manager of ``directory``, closed on leaving; orbax's own reports are dropped."""
+    _drop_orbax_reports()
     options = ocp.CheckpointManagerOptions(max_to_keep=2, create=True)
-    return ocp.CheckpointManager(Path(directory).resolve(), options=options)
+    with ocp.CheckpointManager(Path(directory).resolve(), options=options) as manager:
+        yield manager
+
+
+def _drop_orbax_reports() -> None:
+    """Keep orbax's own reports from the user; the failure itself reaches the caller of
+    :func:`save` or :func:`restore` as one exception, which this module turns into one message.
+
+    Orbax logs a damaged checkpoint as an error although we fall back from it; a failed write (a
+    full disk) also escapes from its worker threads and, seconds later, from tensorstore's threads
+    calling back into orbax's closed event loops ("Event loop is closed"). So the process's error
+    hooks are wrapped, for good, to drop just those (see :func:`_from_orbax`); once per hook in place.
+    """
+    absl = logging.getLogger("absl")
+    if _not_orbax_record not in absl.filters:
+        absl.addFilter(_not_orbax_record)
+    hooks = ((threading, "excepthook", lambda a: (a.exc_value, a.exc_traceback)),
+             (sys, "unraisablehook", lambda u: (u.exc_value, u.exc_traceback)),
+             (sys, "excepthook", lambda _type, value, tb: (value, tb)))
+    for owner, name, exception_of in hooks:
+        hook = getattr(owner, name)
+        if not getattr(hook, "drops_orbax", False):
+            setattr(owner, name, _dropping(hook, exception_of))
+
+
+def _dropping(hook, exception_of):
+    """``hook``, except for reports of an exception of orbax's (:func:`_from_orbax`)."""
+
+    def filtered(*args):
+        if not _from_orbax(*exception_of(*args)):
+            hook(*args)
+
+    filtered.drops_orbax = True
+    return filtered
+
+
+def _from_orbax(exc, tb) -> bool:
+    """Raised in orbax's or tensorstore's code, or asyncio's complaint about a closed event loop."""
+    if isinstance(exc, RuntimeError) and str(exc) == "Event loop is closed":
+        return True
+    return any(_ORBAX_CODE.search(frame.filename) for frame in traceback.extract_tb(tb))
+
+
+_ORBAX_CODE = re.compile(r"[/\\](orbax|tensorstore)[/\\]")
+
+
+def _not_orbax_record(record: logging.LogRecord) -> bool:
+    """A logging filter: drop orbax's own log records."""
+    return not _ORBAX_CODE.search(record.pathname)
 
 
 def _to_disk(state) -> dict[str, np.ndarray]:
@@ -44,17 +107,33 @@ def _from_disk(flat: dict, like_state):
 
 
 def save(directory: Path, step: int, state, metrics: dict[str, np.ndarray], meta: dict) -> None:
-    """Save after ``step`` compiled calls; blocks until the checkpoint is complete on disk."""
-    with _manager(directory) as manager:
-        manager.save(
-            step,
-            args=ocp.args.Composite(
-                state=ocp.args.StandardSave(_to_disk(state)),
-                history=ocp.args.StandardSave(metrics),
-                meta=ocp.args.JsonSave({**meta, "step": step}),
-            ),
-        )
-        manager.wait_until_finished()
+    """Save after ``step`` compiled calls; blocks until the checkpoint is complete on disk.
+
+    Raises SaveError (naming the folder and the cause) if it cannot be written."""
+    try:
+        with _manager(directory) as manager:
+            for stale in (s for s in manager.all_steps() if s >= step):  # damaged ones a resume skipped:
+                manager.delete(stale)  # orbax would silently not save over (or after) them
+            manager.save(
+                step,
+                args=ocp.args.Composite(
+                    state=ocp.args.StandardSave(_to_disk(state)),
+                    history=ocp.args.StandardSave(metrics),
+                    meta=ocp.args.JsonSave({**meta, "step": step}),
+                ),
+            )
+            manager.wait_until_finished()
+    except Exception as err:  # noqa: BLE001 - orbax and tensorstore wrap OS errors in their own types
+        raise SaveError(f"{directory}: checkpoint {step} not saved ({_cause(err)})") from None
+
+
+def _cause(err: BaseException) -> str:
+    """The innermost OS error's text (e.g. 'No space left on device'), else the error's first line."""
+    while err is not None and not isinstance(err, OSError):
+        err = err.__cause__ or err.__context__
+    if err is not None and err.strerror:
+        return err.strerror
+    return str(err).splitlines()[0] if err is not None and str(err) else "unknown error"
 
 
 def _readable_steps(manager, directory: Path):
@@ -67,10 +146,12 @@ def _readable_steps(manager, directory: Path):
         yield step, meta
 
 
-def _open(directory: Path) -> ocp.CheckpointManager:
+def _open(directory: Path):
+    """The manager of a run's checkpoints; ConfigError if the run never completed one (it was
+    stopped before its first compiled call finished, or its first save never completed)."""
     directory = Path(directory)
-    if not directory.is_dir():
-        raise ConfigError(f"--resume: {directory} holds no checkpoints (expected a run directory of tsjax run)")
+    if not directory.is_dir() or not any(p.name.isdigit() for p in directory.iterdir()):
+        raise ConfigError(f"--resume {directory.parent}: {NO_CHECKPOINT}")
     return _manager(directory)
 
 
@@ -79,7 +160,7 @@ def read_meta(directory: Path) -> dict:
     with _open(directory) as manager:
         for _, meta in _readable_steps(manager, directory):
             return meta
-    raise ConfigError(f"--resume: {directory} holds no complete checkpoint")
+    raise ConfigError(f"--resume {directory.parent}: holds no complete checkpoint ({NO_CHECKPOINT})")
 
 
 def restore(directory: Path, like_state, like_metrics: dict, expected_fingerprint: str):

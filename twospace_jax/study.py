@@ -22,9 +22,7 @@ import dataclasses
 import itertools
 import json
 import math
-import shutil
 import sys
-import time
 from pathlib import Path
 from typing import Any, Callable, NamedTuple, Sequence
 
@@ -448,7 +446,7 @@ def plot(study: Study, path: Path) -> Path:
 
 
 def _default_out(config_path: str) -> Path:
-    return Path("runs") / f"{Path(config_path).stem}-sweep-{time.strftime('%Y%m%d-%H%M%S')}"
+    return rundir.default_out(f"{Path(config_path).stem}-sweep")
 
 
 def describe_best(study: Study) -> str:
@@ -492,15 +490,13 @@ def sweep(
     _check_counts(seeds, max_batch)
     base, settings, cfgs = configs(config, parsed, overrides)
     target = Path(out) if out else _default_out(config)
-    rundir.check_writable(target, overwrite)
+    rundir.check_writable(target, overwrite, unique=out is None)
     say(f"tsjax sweep: {len(settings)} setting(s) x {seeds} seed(s) of {runner.method_name(base)} "
         f"on {base.robot} ({base.sim.backend}) -> {target}")
     problems = prepare(cfgs, say)  # demo and robot errors surface here, before any file exists
     memory.check_batch(cfgs, seeds, max_batch)  # and a batch that cannot fit
 
-    if target.exists() and overwrite:
-        shutil.rmtree(target)
-    target.mkdir(parents=True, exist_ok=True)
+    target = rundir.make(target, overwrite, unique=out is None)
     write_config(target, base, parsed, recorded, seeds)
     sweepdir.create_settings(target, cfgs)
     return target, _run_into(target, config, parsed, recorded, seeds, (base, settings, cfgs, problems),
@@ -531,9 +527,14 @@ def resume(
 
 
 def _run_into(target: Path, config, grids, overrides, seeds, prepared, max_batch, say, resume=False) -> Study:
-    """Run a validated sweep, checkpointing into ``target``, then write every result there."""
-    result = run(config, grids, overrides, seeds=seeds, max_batch=max_batch, progress=say, prepared=prepared,
-                 checkpoint_dir=target / rundir.CHECKPOINTS, resume=resume)
+    """Run a validated sweep, checkpointing into ``target``, then write every result there.
+    Stopped by a signal: :class:`runner.Interrupted` with ``folder`` set to ``target``."""
+    try:
+        result = run(config, grids, overrides, seeds=seeds, max_batch=max_batch, progress=say, prepared=prepared,
+                     checkpoint_dir=target / rundir.CHECKPOINTS, resume=resume)
+    except runner.Interrupted as stop:
+        stop.folder = target
+        raise
     sweepdir.finish_settings(target, result.results)
     write(target, result)
     return result
