@@ -196,7 +196,7 @@ def test_a_full_disk(when, full_disk, capsys, monkeypatch):
     (they would fail the test)."""
     disk, fill, _ = full_disk
     out = disk / "run"
-    hooks = {"final": (cli, "_plots"), "first": (cli, "_setup_jax"), "results": (checkpoint, "save")}
+    hooks = {"final": (rundir, "finish"), "first": (cli, "_setup_jax"), "results": (checkpoint, "save")}
     _fill_after(monkeypatch, *hooks[when], fill)
     code, _, err = call(capsys, ["run", NAO, *TINY, "--out", out])
     lines = err.strip().splitlines()
