@@ -7,8 +7,8 @@ __version__ = "0.1.0"  # pyproject.toml reads it from here
 # Public name -> the module that defines it. Imported on first use, not with the package: the command
 # line must see the environment (MUJOCO_GL) before anything imports mujoco, and `tsjax --version`
 # or a usage error should not wait for JAX.
-_EXPORTS = {"Config": "config", "ConfigError": "errors", "Result": "runner", "gmm": None,
-            "load_config": "config", "run": "runner"}
+_EXPORTS = {"Config": "config", "ConfigError": "errors", "Motion": "policy", "Policy": "policy", "Result": "api",
+            "gmm": None, "load_config": "api", "load_policy": "api", "run": "api", "sweep": "api"}
 __all__ = sorted(_EXPORTS)
 
 

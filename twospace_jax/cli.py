@@ -77,6 +77,19 @@ def _parser() -> argparse.ArgumentParser:
     render.add_argument("--seed", type=int, default=0, help="which seed of the run (index)")
     render.add_argument("--fps", type=int, default=20)
 
+    evaluate = sub.add_parser("eval", help="replay a run's learned policy at a new start and goal")
+    evaluate.add_argument("run_dir")
+    evaluate.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                          help="a task.* or cost.* value, e.g. --set task.goal=[0,0.5,1.2] (repeatable)")
+    evaluate.add_argument("--out", help="folder to write (default: RUN_DIR-eval-<time> beside the run)")
+    evaluate.add_argument("--quiet", action="store_true", help="no progress output")
+
+    export = sub.add_parser("export", help="write a run's policy and joint trajectory for a controller")
+    export.add_argument("run_dir")
+    export.add_argument("--rate", type=float, metavar="HZ", help="samples per second (default: 1 / dmp.dt)")
+    export.add_argument("--format", default="json", help="json (one file) or csv (table + .policy.json)")
+    export.add_argument("--out", help="file to write (default: RUN_DIR/export.json or export.csv)")
+
     sub.add_parser("info", help="devices, versions and the compilation cache")
     return parser
 
@@ -303,6 +316,27 @@ def cmd_render(args) -> int:
     return 0
 
 
+def cmd_eval(args) -> int:
+    from twospace_jax import replay
+
+    say = _say(args.quiet)
+    out, summary = replay.main(args.run_dir, args.overrides, args.out, say)
+    _plots(out, say)
+    print(f"final cost {summary['final_cost']:.4g} (imitated {summary['initial_cost']:.4g}) -> {out}")
+    if summary["status"] != "ok":  # results are written; the exit code says they are not finite
+        print(f"tsjax: the replayed policy's cost is not finite ({out}/summary.json: 'status')", file=sys.stderr)
+        return EXIT_FAILED
+    return 0
+
+
+def cmd_export(args) -> int:
+    from twospace_jax import export
+
+    for path in export.main(args.run_dir, args.out, args.format, args.rate):
+        print(path)
+    return 0
+
+
 def cmd_info(args) -> int:
     import jax
 
@@ -339,7 +373,8 @@ def main(argv=None) -> int:
         return EXIT_BAD_INPUT
     try:
         _check_gl(args.command)
-        commands = {"run": cmd_run, "sweep": cmd_sweep, "plot": cmd_plot, "render": cmd_render, "info": cmd_info}
+        commands = {"run": cmd_run, "sweep": cmd_sweep, "plot": cmd_plot, "render": cmd_render, "eval": cmd_eval,
+                    "export": cmd_export, "info": cmd_info}
         return commands[args.command](args)
     except ConfigError as err:
         return _error(f"error: {err}", EXIT_BAD_INPUT)

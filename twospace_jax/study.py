@@ -198,13 +198,17 @@ def static_signature(cfg: Config) -> tuple:
     return spec.with_rollouts(0), runner.refit_spec(cfg), runner.plan(cfg)
 
 
-def configs(path, grids: Sequence[Grid], overrides: Sequence[str] = ()) -> tuple[Config, list[Setting], list[Config]]:
+def configs(path, grids: Sequence[Grid], overrides: Sequence[str] = (),
+            raw: dict | None = None) -> tuple[Config, list[Setting], list[Config]]:
     """Validate the base config, every grid value and every setting; refuse static grid keys.
 
     ``path`` may be a sweep's config.yaml: its base config is swept (its ``sweep`` section is not
-    read here). Returns (base config, settings, one config per setting). Raises ConfigError naming the key.
+    read here). ``raw``: the config's mapping instead of the file's (the Python API's sweep of a
+    Config; ``path`` then only says where relative files resolve). Returns (base config,
+    settings, one config per setting). Raises ConfigError naming the key.
     """
-    raw, _ = sweepdir.read(path)
+    if raw is None:
+        raw, _ = sweepdir.read(path)
     base = config_lib.load_config(path, overrides, raw=raw)  # --set / file errors as they are
     for grid in grids:
         signature = model = None

@@ -1,0 +1,119 @@
+"""The Python API (``import twospace_jax as tsj``); the ``tsjax`` command line is a thin layer over
+the same library calls.
+
+    cfg = tsj.load_config("configs/nao.yaml", overrides={"pi2.noise": 10})
+    result = tsj.run(cfg, seeds=3)
+    study = tsj.sweep(cfg, grid={"pi2.noise": [5, 10, 20]}, seeds=5)
+    policy = tsj.load_policy("runs/nao-...")
+    motion = policy.rollout(start=[...], goal=[...])
+
+Every function raises :class:`~twospace_jax.errors.ConfigError` on bad input (never ``sys.exit``)
+and writes nothing unless asked (:meth:`Result.save`).
+"""
+
+import dataclasses
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from twospace_jax import config as config_lib
+from twospace_jax import plots, rundir, runner, study
+from twospace_jax import policy as policy_lib
+from twospace_jax.config import Config
+from twospace_jax.errors import ConfigError
+
+
+def _override_texts(overrides: Mapping | Sequence[str]) -> list[str]:
+    """``{key: value}`` -> ``["key=value", ...]`` (values as YAML that parses back to them); a
+    list of "key=value" strings is kept as it is."""
+    if isinstance(overrides, Mapping):
+        return [f"{key}={study.value_text(value)}" for key, value in overrides.items()]
+    if isinstance(overrides, str):
+        raise ConfigError(f"overrides: expected a mapping {{key: value}} or a list of 'key=value', got {overrides!r}")
+    return list(overrides)
+
+
+def load_config(path, overrides: Mapping | Sequence[str] = ()) -> Config:
+    """Read, override and validate a YAML config; ``overrides`` is a mapping ``{"pi2.noise": 10}``
+    or a list of ``"key=value"`` strings (as ``--set`` takes). ConfigError naming the key or file."""
+    return config_lib.load_config(path, _override_texts(overrides))
+
+
+@dataclasses.dataclass
+class Result:
+    """A finished run as Python objects: ``summary`` (summary.json's mapping), ``metrics`` (per
+    seed and update [S, U], components [S, U, 5]), ``trajectories`` (trajectories.npz's arrays),
+    ``policy`` (the learned DMP of every seed) and ``raw``, the runner's own result."""
+
+    config: Config
+    summary: dict
+    metrics: dict[str, np.ndarray]
+    trajectories: dict[str, np.ndarray]
+    policy: policy_lib.Policy
+    raw: runner.Result
+
+    def save(self, out, overwrite: bool = False, plot: bool = True) -> Path:
+        """Write the run directory ``out`` (as ``tsjax run --out`` does, the same safe-folder rules:
+        a new or empty folder, or with ``overwrite`` one tsjax made), with its plots unless
+        ``plot`` is False; returns it. ConfigError before anything is written for a folder it may not use."""
+        out = rundir.create(Path(out), self.config, overwrite=overwrite)
+        rundir.finish(out, self.raw)
+        if plot:
+            plots.write_all(out)
+        return out
+
+
+def _result(raw: runner.Result) -> Result:
+    return Result(raw.config, raw.summary, raw.metrics, raw.trajectories,
+                  policy_lib.from_config(raw.config, raw.policy), raw)
+
+
+def run(cfg: Config, seeds: int = 1, *, max_batch: int | None = None,
+        progress: Callable[[str], None] | None = None) -> Result:
+    """Learn ``cfg``'s movement with ``seeds`` seeds (seed, seed + 1, ...) batched into one program;
+    ``progress`` receives one-line messages. Nothing is written (see :meth:`Result.save`)."""
+    _check_count("seeds", seeds)
+    if max_batch is not None:
+        _check_count("max_batch", max_batch)
+    return _result(runner.run(cfg, seeds=seeds, max_batch=max_batch, progress=progress))
+
+
+def _check_count(name: str, value) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ConfigError(f"{name}: expected a positive integer, got {value!r}")
+
+
+def _grids(grid: Mapping) -> list[study.Grid]:
+    """``{key: [v1, v2, ...]}`` -> the sweep's grids; ConfigError for an empty or malformed one."""
+    if not isinstance(grid, Mapping) or not grid:
+        raise ConfigError(f"grid: expected a mapping {{key: [values]}} with at least one key, got {grid!r}")
+    grids = []
+    for key, values in grid.items():
+        if isinstance(values, (str, bytes)) or not isinstance(values, Sequence) or not values:
+            raise ConfigError(f"grid {key}: expected a non-empty list of values, got {values!r}")
+        if len(set(map(repr, values))) != len(values):
+            raise ConfigError(f"grid {key}: a value appears twice in {list(values)!r}")
+        grids.append(study.Grid(key, tuple(map(study.value_text, values)), tuple(values), "grid "))
+    return grids
+
+
+def sweep(cfg: Config, grid: Mapping, seeds: int = 1, *, max_batch: int | None = None,
+          progress: Callable[[str], None] | None = None) -> study.Study:
+    """Every setting of ``grid`` (``{key: [values]}``, their product) x ``seeds`` seeds, from the
+    config ``cfg``, as ONE batched program. Returns the study: ``settings``, ``results`` (one
+    runner result per setting), ``rows`` (one summary row each) and ``best`` (the index of the
+    lowest mean final cost). Nothing is written."""
+    grids = _grids(grid)
+    _check_count("seeds", seeds)
+    path = Path(cfg.base_dir) / rundir.CONFIG  # where relative files of cfg resolve; never read
+    base, settings, cfgs = study.configs(path, grids, raw=config_lib.to_dict(cfg))
+    return study.run(path, grids, seeds=seeds, max_batch=max_batch, progress=progress,
+                     prepared=(base, settings, cfgs, study.prepare(cfgs, progress)))
+
+
+def load_policy(run_dir) -> policy_lib.Policy:
+    """The learned DMP of a finished run directory (every seed): ``policy.rollout(start, goal, seed=0)``
+    replays it. ConfigError for a folder that is not a finished run's, or a run that failed."""
+    return policy_lib.load(run_dir)

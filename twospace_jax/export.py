@@ -1,0 +1,103 @@
+"""``tsjax export``: a learned policy and its joint trajectory as files another program can load.
+
+JSON (``--format json``, default): one object, every field documented in the README ("Replay and
+export"): the format and the version of the DMP formulas, the joints, the DMP's settings on the
+exported time grid, start, goal, basis and weights, and the trajectory (time, q, q', q'') at the
+controller's rate. CSV (``--format csv``): the trajectory as a table (``time``, then ``q:<joint>``,
+``qd:<joint>``, ``qdd:<joint>`` per joint) and the rest beside it in ``<name>.policy.json``.
+Host code; every file is complete or absent, and nothing that exists is overwritten.
+"""
+
+import csv
+import io
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from twospace_jax import policy as policy_lib
+from twospace_jax import rundir
+from twospace_jax.errors import ConfigError
+
+FORMAT = "tsjax-policy"
+VERSION = 1
+FORMATS = ("json", "csv")
+DMP_FIELDS = ("n_steps", "dt", "n_substeps", "forcing", "n_basis", "alpha_x", "phase", "alpha_s", "gating",
+              "alpha_h")
+
+
+def document(policy: policy_lib.Policy, rate: float | None, seed: int = 0, source: str = "") -> dict:
+    """The exported object of seed index ``seed`` at ``rate`` Hz (default: the learned grid, 1 / dmp.dt)."""
+    spec = policy.spec if rate is None else policy_lib.at_rate(policy.spec, rate, "--rate")
+    motion = policy.rollout(seed=seed, rate=rate)
+    return {
+        "format": FORMAT,
+        "version": VERSION,
+        "formulas": policy_lib.FORMULAS,
+        "source": {"run": source, "seed_index": seed},
+        "joints": list(policy.joints),
+        "dmp": {"duration": spec.duration, **{name: getattr(spec, name) for name in DMP_FIELDS}},
+        "start": policy.start.tolist(),
+        "goal": policy.goal.tolist(),
+        "basis": {name: np.asarray(getattr(policy.basis, name)[seed]).tolist() for name in policy.basis._fields},
+        "weights": policy.weights[seed].tolist(),
+        "trajectory": {"rate": 1.0 / spec.dt, **{name: getattr(motion, name).tolist() for name in motion._fields}},
+    }
+
+
+def csv_text(doc: dict) -> str:
+    """The trajectory of an exported object as CSV: time, then q, qd, qdd of every joint."""
+    trajectory, joints = doc["trajectory"], doc["joints"]
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(["time", *(f"{kind}:{j}" for kind in ("q", "qd", "qdd") for j in joints)])
+    for n, t in enumerate(trajectory["time"]):
+        writer.writerow([repr(t), *(repr(v) for kind in ("q", "qd", "qdd") for v in trajectory[kind][n])])
+    return out.getvalue()
+
+
+def targets(run_dir: Path, out: str | None, fmt: str) -> dict[str, Path]:
+    """What ``tsjax export`` writes: {"json": path} or {"csv": path, "json": <name>.policy.json};
+    ConfigError for an unknown format, an existing file or a missing folder."""
+    if fmt not in FORMATS:
+        raise ConfigError(f"--format: expected one of {list(FORMATS)}, got {fmt!r}")
+    main = Path(out) if out else run_dir / f"export.{fmt}"
+    paths = {"json": main} if fmt == "json" else {"csv": main, "json": main.with_suffix(".policy.json")}
+    for path in paths.values():
+        if path.exists() or path.is_symlink():
+            raise ConfigError(f"--out {path}: exists (tsjax export never replaces a file; choose another --out)")
+        if not path.parent.is_dir():
+            raise ConfigError(f"--out {path}: no folder {path.parent}")
+        if not os.access(path.parent, os.W_OK):
+            raise ConfigError(f"--out {path}: {path.parent} is not writable")
+    return paths
+
+
+def write(paths: dict[str, Path], doc: dict) -> list[Path]:
+    """Write the exported object (and its CSV table); each file complete or absent."""
+    texts = {}
+    if "csv" in paths:
+        texts[paths["csv"]] = csv_text(doc)
+        doc = {**doc, "trajectory": {"rate": doc["trajectory"]["rate"], "file": paths["csv"].name}}
+    texts[paths["json"]] = json.dumps(doc, indent=1) + "\n"
+    written = []
+    try:
+        for path, text in texts.items():
+            rundir._atomic(path, lambda p, t=text: p.write_text(t))
+            written.append(path)
+    except OSError as err:  # a full disk: none of them stays
+        for path in written:
+            path.unlink(missing_ok=True)
+        raise ConfigError(f"--out {paths['json']}: not written ({err.strerror or err})") from None
+    return list(texts)
+
+
+def main(run_dir: str, out: str | None, fmt: str, rate: float | None) -> list[Path]:
+    """``tsjax export RUN_DIR``: check everything, then write; returns the files written."""
+    if rate is not None and not (math.isfinite(rate) and rate > 0):
+        raise ConfigError(f"--rate: expected a positive finite number of samples per second, got {rate!r}")
+    policy = policy_lib.load(run_dir)
+    paths = targets(Path(run_dir), out, fmt)
+    return write(paths, document(policy, rate, source=str(run_dir)))
