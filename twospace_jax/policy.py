@@ -142,7 +142,6 @@ def at_rate(spec: dmp_lib.DMPSpec, rate: float, key: str = "rate") -> dmp_lib.DM
 def from_config(cfg: Config, arrays: dict[str, np.ndarray]) -> Policy:
     """The policy of a run of ``cfg`` whose final basis and weights are ``arrays`` (policy.npz's)."""
     spec = problem_lib.spec_from_config(cfg).task.dmp
-    dtype = np.asarray(arrays["weights"]).dtype
     return Policy(spec, cfg.task.joints, basis_lib.Basis(*(np.asarray(arrays[f]) for f in basis_lib.Basis._fields)),
                   np.asarray(arrays["weights"]), np.asarray(cfg.task.start, float), np.asarray(cfg.task.goal, float),
                   cfg)
