@@ -11,6 +11,7 @@ import pytest
 
 from badinput import call, refused, snapshot
 from conftest import CONFIGS
+import twospace_jax as tsj
 from twospace_jax import cli
 from twospace_jax import policy as policy_lib
 
@@ -76,6 +77,12 @@ def test_export_json_reproduced_by_numpy(base, capsys):
     for name, mine in (("q", q), ("qd", qd), ("qdd", qdd)):
         scale = np.abs(mine).max()
         np.testing.assert_allclose(np.array(traj[name]), mine, atol=1e-4 * scale, err_msg=name)
+    exported = tsj.load_policy(out)  # the file alone is a policy again
+    np.testing.assert_allclose(exported.rollout().q, traj["q"], atol=1e-6)
+    with pytest.raises(tsj.ConfigError, match="simulate: this policy has no robot"):
+        exported.rollout(simulate=True)
+    with pytest.raises(tsj.ConfigError, match="config.yaml: not an exported policy"):
+        tsj.load_policy(base / "run" / "config.yaml")
 
 
 def test_export_at_the_learned_rate_is_the_runs_final_reference(base, capsys):
@@ -152,6 +159,7 @@ def test_eval_replays_at_a_new_start_and_goal(base, capsys):
     (["export", "{base}/run", "--rate", "inf"], "--rate: expected a positive finite number"),
     (["export", "{base}/run", "--rate", "fast"], "argument --rate: invalid float value: 'fast'"),
     (["export", "{base}/run", "--rate", "3.3"], "--rate: expected a rate giving a whole number"),
+    (["export", "{base}/run", "--rate", "1e9"], "--rate: expected a rate giving a whole number of steps in [2, "),
     (["export", "{base}/run", "--format", "xml"], "--format: expected one of ['json', 'csv'], got 'xml'"),
     (["export", "{base}/run", "--out", "{base}/run/config.yaml"], "config.yaml: exists (tsjax export never"),
     (["export", "{base}/run", "--out", "{base}/nowhere/x.json"], "x.json: no folder"),
@@ -160,7 +168,7 @@ def test_eval_replays_at_a_new_start_and_goal(base, capsys):
 ], ids=["eval-missing", "export-missing", "eval-not-run", "export-not-run", "eval-failed", "export-failed",
         "eval-search-key", "eval-joints", "eval-unknown-task-key", "eval-goal-range", "eval-cost-range",
         "eval-out-is-run", "eval-out-holds-run", "eval-out-not-empty", "rate-negative", "rate-zero", "rate-nan",
-        "rate-inf", "rate-text", "rate-not-whole-steps", "format", "export-out-exists", "export-out-no-folder",
+        "rate-inf", "rate-text", "rate-not-whole-steps", "rate-too-fine", "format", "export-out-exists", "export-out-no-folder",
         "export-csv-policy-exists"])
 def test_bad_input(base, capsys, argv, message):
     (base / "empty").mkdir(exist_ok=True)

@@ -113,7 +113,12 @@ def sweep(cfg: Config, grid: Mapping, seeds: int = 1, *, max_batch: int | None =
                      prepared=(base, settings, cfgs, study.prepare(cfgs, progress)))
 
 
-def load_policy(run_dir) -> policy_lib.Policy:
-    """The learned DMP of a finished run directory (every seed): ``policy.rollout(start, goal, seed=0)``
-    replays it. ConfigError for a folder that is not a finished run's, or a run that failed."""
-    return policy_lib.load(run_dir)
+def load_policy(path) -> policy_lib.Policy:
+    """The learned DMP of a finished run directory (every seed), or of a file ``tsjax export``
+    wrote (one seed, no robot): ``policy.rollout(start, goal, seed=0)`` replays it. ConfigError
+    for a folder that is not a finished run's, a run that failed, or a file that is not an export."""
+    if Path(path).is_file():
+        from twospace_jax import export
+
+        return export.read(path)
+    return policy_lib.load(path)

@@ -17,8 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
+from twospace_jax import basis as basis_lib
+from twospace_jax import dmp as dmp_lib
+from twospace_jax import plots, rundir
 from twospace_jax import policy as policy_lib
-from twospace_jax import rundir
 from twospace_jax.errors import ConfigError
 
 FORMAT = "tsjax-policy"
@@ -92,6 +94,27 @@ def write(paths: dict[str, Path], doc: dict) -> list[Path]:
             path.unlink(missing_ok=True)
         raise ConfigError(f"--out {paths['json']}: not written ({err.strerror or err})") from None
     return list(texts)
+
+
+def read(path: Path) -> policy_lib.Policy:
+    """The policy of an exported JSON file (the trajectory's grid is its time grid); ConfigError
+    naming the file if it is not one this version wrote."""
+    try:
+        doc = json.loads(Path(path).read_text())
+        if doc.get("format") != FORMAT or doc.get("version") != VERSION or doc.get("formulas") != policy_lib.FORMULAS:
+            raise ValueError(f"not a {FORMAT} file of version {VERSION} with formulas {policy_lib.FORMULAS}")
+        spec = dmp_lib.DMPSpec(**{name: doc["dmp"][name] for name in DMP_FIELDS})
+        if spec.phase not in dmp_lib.PHASES or spec.gating not in dmp_lib.GATINGS:
+            raise ValueError(f"dmp.phase {spec.phase!r} or dmp.gating {spec.gating!r} unknown")
+        basis = basis_lib.Basis(*(np.asarray(doc["basis"][name], float)[None] for name in basis_lib.Basis._fields))
+        policy = policy_lib.Policy(spec, tuple(doc["joints"]), basis, np.asarray(doc["weights"], float)[None],
+                                   np.asarray(doc["start"], float), np.asarray(doc["goal"], float))
+        shapes = {"weights": ("S", "D", "M"), **{name: ("S", "D", "K") for name in basis_lib.Basis._fields}}
+        plots.check_shapes(Path(path), {"weights": policy.weights, **policy.basis._asdict()}, shapes,
+                           {"D": len(policy.joints), "M": spec.n_weights, "K": spec.n_basis})
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
+        raise ConfigError(f"{path}: not an exported policy ({err})") from None
+    return policy
 
 
 def main(run_dir: str, out: str | None, fmt: str, rate: float | None) -> list[Path]:

@@ -90,17 +90,16 @@ class Policy:
         from twospace_jax import runner, sim
 
         if self.config is None:
-            raise ConfigError("simulate: this policy has no robot (read from an exported file); "
+            raise ConfigError("simulate: this policy has no robot (it was read from an exported file); "
                               "load it from its run directory")
         cfg = _with_task(self.config, start, goal, spec)
+        cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, backend="mjx"))
         problem_spec = problem_lib.spec_from_config(cfg)
-        sim_spec = dataclasses.replace(problem_spec.task.sim, backend="mjx")
-        sim_params = problem_lib.hyper_from_config(cfg).sim
-        model = runner.make_model(dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, backend="mjx")),
-                                  problem_spec)
+        model = runner.make_model(cfg, problem_spec)
         trajectory = _rollout(spec, basis, jnp.asarray(weights), jnp.asarray(start), jnp.asarray(goal))
-        tracked = jax.jit(sim.simulate, static_argnums=(0, 5))(sim_spec, sim_params, model, trajectory,
-                                                                jnp.asarray(start), False)
+        track = jax.jit(sim.simulate, static_argnums=(0, 5), compiler_options=runner.compiler_options())
+        tracked = track(problem_spec.task.sim, problem_lib.hyper_from_config(cfg).sim, model, trajectory,
+                        jnp.asarray(start), False)
         return motion(spec, start, tracked.q, tracked.qd, tracked.qdd)
 
 
@@ -128,9 +127,9 @@ def at_rate(spec: dmp_lib.DMPSpec, rate: float, key: str = "rate") -> dmp_lib.DM
     naming ``key`` unless T x rate is a whole number of steps at which the Euler steps are stable."""
     if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
         raise ConfigError(f"{key}: expected a positive finite number of samples per second, got {rate!r}")
-    steps = round(spec.duration * rate)
-    if steps < 2 or abs(steps - spec.duration * rate) > 1e-6 * steps:
-        raise ConfigError(f"{key}: expected a rate giving a whole number (at least 2) of steps over the "
+    steps, most = round(spec.duration * rate), int(config_lib.RANGES["dmp.n_steps"].high)
+    if not 2 <= steps <= most or abs(steps - spec.duration * rate) > 1e-6 * steps:
+        raise ConfigError(f"{key}: expected a rate giving a whole number of steps in [2, {most:_}] over the "
                           f"movement's T = {spec.duration:g} s, got {rate!r} Hz")
     sub_steps = spec.n_substeps * max(1, math.ceil(spec.n_steps / steps))  # keep the step h = dt / n_substeps
     if spec.alpha_x >= config_lib.EULER_LIMIT * steps * sub_steps:
