@@ -94,6 +94,17 @@ def test_rollout_at_a_new_start_and_goal(example):
     np.testing.assert_allclose(fine.q[::10], motion.q, atol=0.05)  # the same movement, sampled finer
 
 
+def test_rollout_simulated_in_mjx_tracks_the_reference(example):
+    _, ns = example
+    policy, start, goal = ns["policy"], [0.0, -0.6, 1.2], [-0.1, 0.6, 1.4]
+    reference = policy.rollout(start, goal, seed=1)
+    tracked = policy.rollout(start, goal, seed=1, simulate=True)  # the run was kinematic: NAO's PD in MJX
+    assert tracked.q.shape == reference.q.shape
+    np.testing.assert_allclose(tracked.q[0], start, atol=1e-6)
+    error = np.abs(tracked.q - reference.q).max()
+    assert 0 < error < 0.05, error  # PD tracking lags a little, never by much
+
+
 def test_load_config_mapping_equals_texts():
     path = CONFIGS / "nao.yaml"
     mapping = tsj.load_config(path, {"pi2.noise": 10, "task.goal": [-0.1, 0.6, 1.4], "sim.backend": "kinematic",

@@ -136,6 +136,11 @@ def test_eval_replays_at_a_new_start_and_goal(base, capsys):
     assert np.linalg.norm(final[-1] - NEW_GOAL) < np.linalg.norm(final[-1] - old_goal)
     # and the new folder reads as a run: it can be exported in turn
     assert call(capsys, ["export", out, "--out", base / "replayed.json"])[0] == 0
+    # by default the replay goes beside the run
+    assert call(capsys, argv[:-3] + ["--quiet"])[0] == 0
+    (default,) = base.glob("run-eval-*")
+    assert json.loads((default / "summary.json").read_text())["final_cost"] == summary["final_cost"]
+    shutil.rmtree(default)
 
 
 @pytest.mark.parametrize("argv, message", [
