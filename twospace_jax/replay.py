@@ -43,8 +43,10 @@ def check_overrides(overrides) -> None:
 
 @functools.cache
 def _scorer():
-    """learner.evaluate_mean jitted (spec static) and batched over policies."""
-    return jax.jit(jax.vmap(learner.evaluate_mean, in_axes=(None, None, None, 0, 0)), static_argnums=0)
+    """learner.evaluate_mean jitted (spec static) and batched over policies (made on first use: the
+    compiler options initialise the backend)."""
+    return jax.jit(jax.vmap(learner.evaluate_mean, in_axes=(None, None, None, 0, 0)), static_argnums=0,
+                   compiler_options=runner.compiler_options())
 
 
 def evaluate(problem: runner.Problem, policy: policy_lib.Policy):
