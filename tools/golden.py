@@ -138,13 +138,14 @@ def max_abs_diff(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def differences(expected: dict[str, np.ndarray], actual: dict[str, np.ndarray]) -> list[str]:
-    """One phrase per array that is missing, new, of another dtype or shape, or not equal."""
+    """One phrase per recorded array that is missing, of another dtype or shape, or not equal.
+
+    Arrays the code produces beyond the record (a summary key added later) are not differences:
+    the record is what must not change. :func:`check` counts them."""
     found = []
-    for key in sorted(expected.keys() | actual.keys()):
+    for key in sorted(expected):
         if key not in actual:
             found.append(f"{key} missing")
-        elif key not in expected:
-            found.append(f"{key} new")
         elif (expected[key].dtype, expected[key].shape) != (actual[key].dtype, actual[key].shape):
             found.append(f"{key} {expected[key].dtype}{list(expected[key].shape)} -> "
                          f"{actual[key].dtype}{list(actual[key].shape)}")
@@ -198,22 +199,24 @@ def check(folder: Path, only: str | None) -> int:
     for name, case in cases.items():
         if only is None or name == only:
             t0 = time.perf_counter()
-            found = check_case(folder, name, case)
-            took = f"{time.perf_counter() - t0:.1f} s"
+            found, n_new = check_case(folder, name, case)
+            took = f"{time.perf_counter() - t0:.1f} s" + (f"; {n_new} outputs beyond the record" if n_new else "")
             print(f"{name}: " + (f"identical ({took})" if not found else f"DIFFERS ({took}): " + "; ".join(found)),
                   flush=True)
             failed += bool(found)
     return 1 if failed else 0
 
 
-def check_case(folder: Path, name: str, case: Case) -> list[str]:
-    """Re-run one case and compare it with ``folder/NAME.npz``: the differences (none: identical)."""
+def check_case(folder: Path, name: str, case: Case) -> tuple[list[str], int]:
+    """Re-run one case and compare it with ``folder/NAME.npz``: (the differences (none: identical),
+    the number of outputs that are not in the record)."""
     path = folder / f"{name}.npz"
     if not path.is_file():
-        return [f"{path.name} missing"]
+        return [f"{path.name} missing"], 0
     with np.load(path) as stored:
         expected = dict(stored)
-    return differences(expected, compute(case))
+    actual = compute(case)
+    return differences(expected, actual), len(actual.keys() - expected.keys())
 
 
 def main(argv: list[str] | None = None) -> int:
