@@ -16,7 +16,13 @@ from typing import Any, Sequence
 
 import yaml
 
+from twospace_jax import basis as basis_lib
+from twospace_jax import demo as demo_lib
+from twospace_jax import dmp as dmp_lib
+from twospace_jax import pi2 as pi2_lib
 from twospace_jax import robot as robot_lib
+from twospace_jax import sim as sim_lib
+from twospace_jax import task as task_lib
 from twospace_jax.errors import ConfigError
 
 
@@ -116,7 +122,7 @@ class SimConfig:
     solver_iterations: int = 1
 
     def validate(self) -> None:
-        _choice("sim.backend", self.backend, ("kinematic", "mjx"))
+        _choice("sim.backend", self.backend, sim_lib.BACKENDS)
         _check_ranges("sim", self)
 
 
@@ -136,9 +142,9 @@ class DMPConfig:
     ridge: float = 1e-6
 
     def validate(self) -> None:
-        _choice("dmp.forcing", self.forcing, ("lwr", "ilwr"))
-        _choice("dmp.phase", self.phase, ("linear", "exponential"))
-        _choice("dmp.gating", self.gating, ("sigmoid", "phase", "none"))
+        _choice("dmp.forcing", self.forcing, basis_lib.FORCINGS)
+        _choice("dmp.phase", self.phase, dmp_lib.PHASES)
+        _choice("dmp.gating", self.gating, dmp_lib.GATINGS)
         _check_ranges("dmp", self)
         if self.n_basis > self.n_steps:  # more basis functions than samples of the movement
             _fail("dmp.n_basis", f"at most dmp.n_steps = {self.n_steps} basis functions", self.n_basis)
@@ -160,24 +166,22 @@ class DemoConfig:
     file: str | None = None  # CSV/NPY: time column + one column per joint
 
     def validate(self) -> None:
-        _choice("demo.kind", self.kind, ("file", "minimum_jerk"))
+        _choice("demo.kind", self.kind, demo_lib.KINDS)
         if self.kind == "file" and not self.file:
             _fail("demo.file", "a CSV or NPY file when demo.kind is 'file'", self.file)
 
 
 @dataclass(frozen=True)
 class ViaConfig:
+    """A via-point: where (``point``, in ``space``) and when (``time``)."""
+
     point: tuple[float, ...] = ()  # joint values (space: joint) or an xyz site position (space: task)
     time: float = 2.5  # seconds, in (0, T]
     space: str = "joint"  # joint | task
 
 
-@dataclass(frozen=True)
-class PointConfig:
-    """A further via-point: where (in task.via.space) and when."""
-
-    point: tuple[float, ...] = ()
-    time: float = 2.5
+# A field's metadata key: the names its records take from elsewhere, never from their own keys.
+SHARED = "shared"
 
 
 @dataclass(frozen=True)
@@ -186,7 +190,12 @@ class TaskConfig:
     start: tuple[float, ...] = ()
     goal: tuple[float, ...] = ()
     via: ViaConfig = field(default_factory=ViaConfig)
-    extra_vias: tuple[PointConfig, ...] = ()  # more via-points (each point + time), in via.space
+    # More via-points, each {point, time}: their space is task.via.space (set by __post_init__).
+    extra_vias: tuple[ViaConfig, ...] = field(default=(), metadata={SHARED: ("space",)})
+
+    def __post_init__(self):
+        extras = tuple(dataclasses.replace(v, space=self.via.space) for v in self.extra_vias)
+        object.__setattr__(self, "extra_vias", extras)
 
     @property
     def vias(self) -> tuple:
@@ -223,9 +232,9 @@ class PI2Config:
     step_size: float = 1.0
 
     def validate(self) -> None:
-        _choice("pi2.method", self.method, ("pi2", "pibb"))
-        _choice("pi2.schedule", self.schedule, ("constant", "exponential", "linear", "anneal"))
-        _choice("pi2.covariance", self.covariance, ("fixed", "adapt"))
+        _choice("pi2.method", self.method, pi2_lib.METHODS)
+        _choice("pi2.schedule", self.schedule, pi2_lib.SCHEDULES)
+        _choice("pi2.covariance", self.covariance, pi2_lib.COVARIANCES)
         _check_ranges("pi2", self)
         if self.n_reuse >= self.n_rollouts:
             _fail("pi2.n_reuse", f"an integer in [0, pi2.n_rollouts = {self.n_rollouts})", self.n_reuse)
@@ -247,8 +256,10 @@ class TwoSpaceConfig:
     reset_noise: bool = False
 
     def validate(self, pi2: "PI2Config") -> None:
-        _choice("twospace.mode", self.mode, ("function", "trajectory"))
-        _choice("twospace.weights", self.weights, ("refit", "gmr"))
+        from twospace_jax import twospace  # here, not at the top: twospace -> problem imports this module
+
+        _choice("twospace.mode", self.mode, twospace.MODES)
+        _choice("twospace.weights", self.weights, twospace.WEIGHT_SOURCES)
         _check_ranges("twospace", self)
         if self.n_updates is None and pi2.n_updates % self.n_phases:
             _fail("twospace.n_phases", f"a divisor of pi2.n_updates = {pi2.n_updates} (or set twospace.n_updates)",
@@ -309,10 +320,10 @@ def _validate_task(cfg: Config) -> None:
     ranges = {name: r for name, r in zip(spec.joints, spec.ranges)}
     for key in ("start", "goal"):
         _joint_values(f"task.{key}", getattr(task, key), task.joints, ranges)
-    _choice("task.via.space", task.via.space, ("joint", "task"))
+    _choice("task.via.space", task.via.space, task_lib.VIA_SPACES)
     for i, via in enumerate(task.vias):
         key = "task.via" if i == 0 else f"task.extra_vias[{i - 1}]"
-        if task.via.space == "joint":
+        if via.space == "joint":
             _joint_values(f"{key}.point", via.point, task.joints, ranges)
         elif len(via.point) != 3 or not all(math.isfinite(v) for v in via.point):
             _fail(f"{key}.point", "3 finite coordinates (x, y, z) in metres for a task-space via-point", via.point)
@@ -344,10 +355,16 @@ def from_dict(raw: dict, base_dir: str = ".") -> Config:
     return Config(**values, base_dir=base_dir)
 
 
-def _build(cls, raw, prefix: str) -> dict:
+def _keys(cls, shared: tuple[str, ...] = ()) -> dict[str, dataclasses.Field]:
+    """The fields of a config record that its mapping spells out (not base_dir, not ``shared``)."""
+    return {f.name: f for f in dataclasses.fields(cls) if f.name != "base_dir" and f.name not in shared}
+
+
+def _build(cls, raw, prefix: str, shared: tuple[str, ...] = ()) -> dict:
+    """Keyword arguments of ``cls`` from the mapping ``raw`` (its keys under ``prefix``), type-checked."""
     if not isinstance(raw, dict):
         _fail(prefix.rstrip(".") or "config", "a mapping of keys", raw)
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.name != "base_dir"}
+    fields = _keys(cls, shared)
     unknown = sorted(set(raw) - set(fields))
     if unknown:
         key = f"{prefix}{unknown[0]}"
@@ -355,27 +372,28 @@ def _build(cls, raw, prefix: str) -> dict:
     hints = typing.get_type_hints(cls)
     out = {}
     for name, value in raw.items():
-        out[name] = _coerce(hints[name], value, f"{prefix}{name}")
+        out[name] = _coerce(hints[name], value, f"{prefix}{name}", fields[name].metadata.get(SHARED, ()))
     return out
 
 
-def _coerce(tp, value, key: str):
+def _coerce(tp, value, key: str, shared: tuple[str, ...] = ()):
+    """``value`` checked against the type ``tp`` (records built, numbers widened); ``shared``: see SHARED."""
     if dataclasses.is_dataclass(tp):
-        return tp(**_build(tp, value if value is not None else {}, f"{key}."))
+        return tp(**_build(tp, value if value is not None else {}, f"{key}.", shared))
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
         (inner,) = [a for a in args if a is not type(None)]
-        return _coerce(inner, value, key)
+        return _coerce(inner, value, key, shared)
     if origin is tuple:
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             value = [value]
         if not isinstance(value, (list, tuple)):
             _fail(key, f"a list of {args[0].__name__}", value)
         if dataclasses.is_dataclass(args[0]):
-            return tuple(_coerce(args[0], v, f"{key}[{i}]") for i, v in enumerate(value))
+            return tuple(_coerce(args[0], v, f"{key}[{i}]", shared) for i, v in enumerate(value))
         return tuple(_coerce(args[0], v, key) for v in value)
     if tp is bool:
         if not isinstance(value, bool):
@@ -399,11 +417,12 @@ def _coerce(tp, value, key: str):
 def to_dict(cfg: Config) -> dict:
     """The resolved config as a plain mapping (what ``config.yaml`` of a run holds)."""
 
-    def plain(value):
+    def plain(value, shared=()):
         if dataclasses.is_dataclass(value):
-            return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value) if f.name != "base_dir"}
+            return {name: plain(getattr(value, name), f.metadata.get(SHARED, ()))
+                    for name, f in _keys(type(value), shared).items()}
         if isinstance(value, tuple):
-            return [plain(v) for v in value]
+            return [plain(v, shared) for v in value]
         return value
 
     return plain(cfg)

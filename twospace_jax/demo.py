@@ -12,6 +12,7 @@ import numpy as np
 from twospace_jax.errors import ConfigError
 
 PACKAGE_DATA = Path(__file__).parent / "data"
+KINDS = ("file", "minimum_jerk")  # a file (load) or generated (minimum_jerk)
 
 
 def resolve(file: str, base_dir: str) -> Path:

@@ -17,6 +17,8 @@ from twospace_jax import cost as cost_lib
 from twospace_jax import dmp as dmp_lib
 from twospace_jax import sim as sim_lib
 
+VIA_SPACES = ("joint", "task")  # via-points are joint values, or positions of the end-effector site
+
 
 @dataclass(frozen=True)
 class Spec:

@@ -25,6 +25,9 @@ from twospace_jax import learner
 from twospace_jax import pi2 as pi2_lib
 from twospace_jax import problem as problem_lib
 
+MODES = ("function", "trajectory")  # what the refit projects, see RefitSpec.mode
+WEIGHT_SOURCES = ("refit", "gmr")  # where the new weights come from, see RefitSpec.weight_source
+
 
 @dataclass(frozen=True)
 class RefitSpec:

@@ -12,6 +12,8 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+BACKENDS = ("kinematic", "mjx")  # see simulate
+
 
 class Motion(NamedTuple):
     """Joint states of the learned joints at t_1..t_N and the end-effector site position."""
@@ -62,4 +64,4 @@ def simulate(
         return kinematic.follow(spec, model, trajectory, sites)
     if spec.backend == "mjx":
         return mjx.track(spec, params, model, trajectory, start)
-    raise ValueError(f"unknown sim.backend {spec.backend!r}")
+    raise ValueError(f"sim.backend must be one of {BACKENDS}, got {spec.backend!r}")
