@@ -9,7 +9,9 @@
   via-point (joint-space tasks) and the goal;
 * ``end_effector.png``: top and side view of the end-effector path (only when the run recorded one:
   MJX or task-space runs);
-* ``basis.png``: the basis activations gamma_i(s) (Eq. 3) of every phase, seed 0.
+* ``basis.png``: the basis activations gamma_i(s) (Eq. 3) of every phase, seed 0;
+
+and :func:`sweep` the figure of a sweep folder, ``sweep.png`` (mean final cost per setting).
 
 Figures are built on :class:`matplotlib.figure.Figure` directly, never through ``pyplot``: no global
 backend is chosen, no display is needed (``savefig`` renders with Agg) and nothing leaks between calls.
@@ -29,7 +31,9 @@ from typing import Any
 import numpy as np
 import yaml
 from matplotlib import colormaps
+from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
 from matplotlib.transforms import blended_transform_factory
 
 from twospace_jax.errors import ConfigError
@@ -38,6 +42,7 @@ PLOTS = "plots"
 REQUIRED = ("config.yaml", "summary.json", "metrics.jsonl")  # what makes a folder a run directory
 RESULTS = ("trajectories.npz", "basis.npz")  # written by the end of a run
 DPI = 100
+SWEEP_DPI = 120
 COMPONENT_COLOURS = {"acc": "tab:orange", "force": "tab:green", "via": "tab:red",
                      "terminal": "tab:purple", "control": "tab:brown"}
 COLOURS = {"demo": "0.25", "initial": "tab:blue", "final": "tab:red", "via": "black", "goal": "black"}
@@ -519,6 +524,89 @@ def basis(run: Run, seed: int = 0) -> Figure:
     fig.suptitle(f"normalised basis activations per phase (seed {run.seed_id(seed)}, "
                  f"K = {run.bases['phase0_centres'].shape[-1]} per joint)", fontsize=12)
     return fig
+
+
+def sweep_costs(study) -> np.ndarray:
+    """Mean final cost of a ``study.Study`` over its first two swept axes [len(a0), len(a1)] (one
+    axis: [len(a0)]); with more axes, the best (lowest) over the others. Non-finite costs are NaN."""
+    shape = tuple(len(g.values) for g in study.grids)
+    means = np.array([r["final_cost_mean"] for r in study.rows], float).reshape(shape)
+    means = np.where(np.isfinite(means), means, np.nan)
+    if len(shape) > 2:
+        with np.errstate(all="ignore"):
+            filled = np.where(np.isnan(means), np.inf, means)
+            means = filled.min(axis=tuple(range(2, len(shape))))
+            means = np.where(np.isfinite(means), means, np.nan)
+    return means
+
+
+def sweep(study) -> Figure:
+    """``sweep.png`` of a ``study.Study``: a heatmap of the mean final cost (log colours, annotated,
+    best boxed) over the first two swept axes; for one axis a line with the seeds' min-max band.
+    Tick labels are the grid values as written."""
+    table = sweep_costs(study)
+    shown = study.grids[:2]
+    if table.ndim == 1:
+        fig = Figure(figsize=(6, 4), layout="tight")
+        ax = fig.add_subplot()
+        lows, highs = ([r[k] for r in study.rows] for k in ("final_cost_min", "final_cost_max"))
+        _sweep_line(ax, table, np.array(lows, float), np.array(highs, float))
+        ax.set_xticks(np.arange(table.size), shown[0].texts)
+        ax.set_xlabel(shown[0].key)
+    else:
+        fig = Figure(figsize=(1.2 * table.shape[1] + 3, 0.8 * table.shape[0] + 2), layout="tight")
+        ax = fig.add_subplot()
+        _sweep_heatmap(fig, ax, table)
+        ax.set_yticks(range(table.shape[0]), shown[0].texts)
+        ax.set_xticks(range(table.shape[1]), shown[1].texts)
+        ax.set_ylabel(shown[0].key)
+        ax.set_xlabel(shown[1].key)
+    title = f"{study.config_path.stem}: mean final cost over {study.seeds} seed(s)"
+    if len(study.grids) > 2:
+        title += f"\n(best over {', '.join(g.key for g in study.grids[2:])})"
+    ax.set_title(title, fontsize=10)
+    return fig
+
+
+def _sweep_line(ax, table: np.ndarray, lows: np.ndarray, highs: np.ndarray) -> None:
+    """One swept axis: mean final cost per value [V], min-max over seeds, failed values marked."""
+    x = np.arange(table.size)
+    ax.plot(x, table, "o-")
+    ax.fill_between(x, np.where(np.isfinite(lows), lows, np.nan), np.where(np.isfinite(highs), highs, np.nan),
+                    alpha=0.2, label="min-max over seeds")
+    finite = np.isfinite(table)
+    if finite.any() and np.nanmin(table) > 0:
+        ax.set_yscale("log")
+    for xi, value in zip(x, table):
+        if np.isfinite(value):
+            ax.annotate(f"{value:.3g}", (xi, value), textcoords="offset points", xytext=(0, 6),
+                        ha="center", fontsize=8)
+        else:
+            ax.axvline(xi, color="red", ls=":", lw=1)
+            ax.annotate("failed", (xi, 0.02), xycoords=("data", "axes fraction"), ha="center",
+                        color="red", fontsize=8)
+    if finite.any():
+        i = int(np.nanargmin(table))
+        ax.plot([x[i]], [table[i]], "r*", ms=12, label="best")
+    ax.set_ylabel("final cost")
+    ax.legend()
+
+
+def _sweep_heatmap(fig: Figure, ax, table: np.ndarray) -> None:
+    """Two swept axes: mean final cost [V0, V1] in log colours, each cell annotated, the best boxed."""
+    finite = table[np.isfinite(table) & (table > 0)]
+    norm = LogNorm(finite.min(), max(finite.max(), finite.min() * 1.0001)) if finite.size else None
+    image = ax.imshow(np.ma.masked_invalid(table), norm=norm, cmap="viridis_r", aspect="auto")
+    fig.colorbar(image, ax=ax, label="mean final cost")
+    best = np.unravel_index(np.nanargmin(table), table.shape) if finite.size else None
+    for (i, j), value in np.ndenumerate(table):
+        text = f"{value:.3g}" if np.isfinite(value) else "failed"
+        bright = norm is not None and np.isfinite(value) and norm(value) < 0.5  # viridis_r: low is yellow
+        colour = "red" if not np.isfinite(value) else "black" if bright else "white"  # failed: on white
+        ax.text(j, i, text, ha="center", va="center", fontsize=8, color=colour,
+                fontweight="bold" if (i, j) == best else "normal")
+    if best is not None:
+        ax.add_patch(Rectangle((best[1] - 0.5, best[0] - 0.5), 1, 1, fill=False, edgecolor="red", linewidth=2))
 
 
 # Entry points -----------------------------------------------------------------------------------

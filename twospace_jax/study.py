@@ -32,7 +32,7 @@ import numpy as np
 import yaml
 
 from twospace_jax import config as config_lib
-from twospace_jax import memory, rundir, runner, sweepdir
+from twospace_jax import memory, plots, rundir, runner, sweepdir
 from twospace_jax import problem as problem_lib
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
@@ -364,87 +364,7 @@ def write(out: Path, study: Study) -> None:
         "rows": [{"setting": i, "config": config_of(i), **row} for i, row in enumerate(study.rows)],
     }
     (out / "sweep.json").write_text(json.dumps(rundir.jsonable(payload), indent=2) + "\n")
-    plot(study, out / "sweep.png")
-
-
-def cost_table(study: Study) -> tuple[np.ndarray, list[Grid]]:
-    """Mean final cost over the first two swept axes [len(a0), len(a1)] (one axis: [len(a0)]);
-    with more axes, the best (lowest) over the others. Non-finite costs are NaN."""
-    shape = tuple(len(g.values) for g in study.grids)
-    means = np.array([r["final_cost_mean"] for r in study.rows], float).reshape(shape)
-    means = np.where(np.isfinite(means), means, np.nan)
-    shown = study.grids[:2]
-    if len(shape) > 2:
-        with np.errstate(all="ignore"):
-            filled = np.where(np.isnan(means), np.inf, means)
-            means = filled.min(axis=tuple(range(2, len(shape))))
-            means = np.where(np.isfinite(means), means, np.nan)
-    return means, shown
-
-
-def plot(study: Study, path: Path) -> Path:
-    """Heatmap of mean final cost (log colours, annotated) over the first two axes; a line for one."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.colors import LogNorm
-
-    table, shown = cost_table(study)
-    title = f"{study.config_path.stem}: mean final cost over {study.seeds} seed(s)"
-    if len(study.grids) > 2:
-        title += f"\n(best over {', '.join(g.key for g in study.grids[2:])})"
-    labels = [[_text(v) for v in g.values] for g in shown]
-    if table.ndim == 1:
-        fig, ax = plt.subplots(figsize=(6, 4))
-        x = np.arange(table.size)
-        ax.plot(x, table, "o-")
-        lo = np.array([r["final_cost_min"] for r in study.rows], float)
-        hi = np.array([r["final_cost_max"] for r in study.rows], float)
-        ax.fill_between(x, np.where(np.isfinite(lo), lo, np.nan), np.where(np.isfinite(hi), hi, np.nan),
-                        alpha=0.2, label="min-max over seeds")
-        finite = np.isfinite(table)
-        if finite.any() and np.nanmin(table) > 0:
-            ax.set_yscale("log")
-        for xi, value in zip(x, table):
-            if np.isfinite(value):
-                ax.annotate(f"{value:.3g}", (xi, value), textcoords="offset points", xytext=(0, 6),
-                            ha="center", fontsize=8)
-            else:
-                ax.axvline(xi, color="red", ls=":", lw=1)
-                ax.annotate("failed", (xi, 0.02), xycoords=("data", "axes fraction"), ha="center",
-                            color="red", fontsize=8)
-        if finite.any():
-            i = int(np.nanargmin(table))
-            ax.plot([x[i]], [table[i]], "r*", ms=12, label="best")
-        ax.set_xticks(x, labels[0])
-        ax.set_xlabel(shown[0].key)
-        ax.set_ylabel("final cost")
-        ax.legend()
-    else:
-        fig, ax = plt.subplots(figsize=(1.2 * table.shape[1] + 3, 0.8 * table.shape[0] + 2))
-        finite = table[np.isfinite(table) & (table > 0)]
-        norm = LogNorm(finite.min(), max(finite.max(), finite.min() * 1.0001)) if finite.size else None
-        image = ax.imshow(np.ma.masked_invalid(table), norm=norm, cmap="viridis_r", aspect="auto")
-        fig.colorbar(image, ax=ax, label="mean final cost")
-        best = np.unravel_index(np.nanargmin(table), table.shape) if finite.size else None
-        for (i, j), value in np.ndenumerate(table):
-            text = f"{value:.3g}" if np.isfinite(value) else "failed"
-            bright = norm is not None and np.isfinite(value) and norm(value) < 0.5  # viridis_r: low is yellow
-            ax.text(j, i, text, ha="center", va="center", fontsize=8,
-                    color="black" if bright else "white", fontweight="bold" if (i, j) == best else "normal")
-        if best is not None:
-            ax.add_patch(matplotlib.patches.Rectangle((best[1] - 0.5, best[0] - 0.5), 1, 1, fill=False,
-                                                      edgecolor="red", linewidth=2))
-        ax.set_yticks(range(table.shape[0]), labels[0])
-        ax.set_xticks(range(table.shape[1]), labels[1])
-        ax.set_ylabel(shown[0].key)
-        ax.set_xlabel(shown[1].key)
-    ax.set_title(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    plots.sweep(study).savefig(out / "sweep.png", dpi=plots.SWEEP_DPI)
 
 
 def _default_out(config_path: str) -> Path:
