@@ -112,17 +112,20 @@ def test_same_seed_gives_identical_results(short_run):
 
 
 def test_changing_noise_does_not_recompile(short_run):
-    problem, step, hyper, state = short_run
-    _updates(step, hyper, problem.model, state)
-    before = step._cache_size()
+    """σ0 is a traced number: the initial state and the schedule read it from the parameters."""
+    problem, step, hyper, _ = short_run
+    keys = runner.seed_keys(3, 1)
+    means = []
     for noise in (1.0, 5.0, 40.0):
         search = hyper.search
-        louder = hyper._replace(search=search._replace(noise=jnp.full_like(search.noise, noise),
-                                                       temperature=search.temperature * 2))
-        out, metrics = _updates(step, louder, problem.model, state._replace(pi2=state.pi2._replace(
-            cov=state.pi2.cov * (noise / 20.0) ** 2)))
-        assert np.isclose(metrics.sigma[0, 0], noise, rtol=1e-4)
-    assert step._cache_size() == before == 1
+        louder = hyper._replace(search=search._replace(noise=jnp.full_like(search.noise, noise)))
+        state = jax.vmap(lambda k, h: learner.init(k, problem.spec, h, problem.basis, problem.weights))(keys, louder)
+        out, metrics = _updates(step, louder, problem.model, state)
+        decay = float(search.decay[0])  # the config's exponential schedule: σ_u = σ0 decay^u
+        np.testing.assert_allclose(metrics.sigma[0], noise * decay ** np.arange(6), rtol=1e-5)
+        means.append(np.asarray(out.pi2.mean))
+    assert not np.allclose(means[0], means[2])  # the noise did change the search
+    assert step._cache_size() == 1
 
 
 @pytest.fixture(scope="module")

@@ -95,9 +95,15 @@ def test_a_run_of_several_phases_compiles_one_program_without_host_callbacks(pro
 
 
 def test_one_phase_equals_plain_pi2():
-    plain = runner.run(nao_config("pi2.n_updates=20"))
-    one = runner.run(nao_config("pi2.n_updates=20", "twospace.n_phases=1", "twospace.n_elites=5"))
-    np.testing.assert_array_equal(plain.policy["weights"], one.policy["weights"])
+    """A one-phase run through the runner is the plain PI² scan of the learner: no refit, no basis move."""
+    one = runner.run(nao_config("pi2.n_updates=20", "twospace.n_elites=5"))
+    problem = runner.prepare(one.config)
+    state = learner.init(jax.random.key(0), problem.spec, problem.hyper, problem.basis, problem.weights)
+    plain, log = jax.jit(lambda s: learner.run_updates(problem.spec, 20, problem.hyper, None, s))(state)
+    np.testing.assert_allclose(one.policy["weights"][0], plain.pi2.mean, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(one.metrics["cost"][0], log.cost, rtol=1e-6)
+    np.testing.assert_array_equal(one.policy["centres"][0], problem.basis.centres)
+    assert not one.metrics["refit_accepted"].any() and one.summary["method"] == "iLWR-PI²"
 
 
 def test_two_space_run_reports_phases_and_bases(problem):
