@@ -129,3 +129,58 @@ def test_non_finite_costs_are_gaps_not_errors(runs, tmp_path):
     assert np.isnan(loaded.metrics.cost[0, 1]) and np.isfinite(loaded.metrics.cost[0, 0])
     plots.learning_curve(loaded).savefig(tmp_path / "curve.png", dpi=plots.DPI)
     check_png(tmp_path / "curve.png")
+
+
+# The sweep figure (sweep.png) ---------------------------------------------------------------------
+
+
+def _study(values: dict[str, list], means: list[float], seeds: int = 2):
+    """A finished study of the grids ``values`` (key -> values) whose settings had ``means``."""
+    from twospace_jax import study
+
+    grids = [study.Grid(key, tuple(map(str, vs)), tuple(vs)) for key, vs in values.items()]
+    rows = [{"final_cost_mean": m, "final_cost_min": 0.5 * m, "final_cost_max": 2 * m} for m in means]
+    return study.Study(Path("configs/nao.yaml"), None, grids, [], seeds, [], [], rows)
+
+
+def test_sweep_costs_show_the_best_over_the_axes_beyond_two():
+    rng = np.random.default_rng(0)
+    means = rng.uniform(1, 100, 2 * 3 * 2)
+    means[[1, 4, 5]] = [np.nan, np.inf, np.nan]  # settings (0, 2, *) all failed, (0, 0, 1) alone
+    table = plots.sweep_costs(_study({"a": [1, 2], "b": [1, 2, 3], "c": [1, 2]}, list(means)))
+    assert table.shape == (2, 3)
+    for i in range(2):
+        for j in range(3):
+            finite = [m for k, m in enumerate(means) if k // 6 == i and k // 2 % 3 == j and np.isfinite(m)]
+            assert table[i, j] == min(finite) if finite else np.isnan(table[i, j])
+    assert np.isnan(table[0, 2]) and table[0, 0] == means[0]
+
+
+@pytest.mark.parametrize("values, means", [
+    ({"pi2.noise": [10, 30, 90]}, [3.0, np.nan, 1.0]),
+    ({"pi2.noise": [10, 30, 90], "pi2.temperature": [5, 10]}, [3.0, 2.0, np.nan, 4.0, 1.0, 6.0]),
+], ids=["one-axis", "two-axes"])
+def test_sweep_figure_names_the_axes_marks_failures_and_saves(values, means, tmp_path):
+    fig = plots.sweep(_study(values, means))
+    ax = fig.axes[0]
+    keys = list(values)
+    labels = [t.get_text() for t in (ax.get_yticklabels() if len(keys) == 2 else ax.get_xticklabels())]
+    assert labels == [str(v) for v in values[keys[0]]]
+    assert (ax.get_ylabel() if len(keys) == 2 else ax.get_xlabel()) == keys[0]
+    texts = [t.get_text() for t in ax.texts]
+    assert "failed" in texts and f"{min(m for m in means if np.isfinite(m)):.3g}" in texts
+    assert "mean final cost over 2 seed(s)" in ax.get_title()
+    fig.savefig(tmp_path / "sweep.png", dpi=plots.SWEEP_DPI)
+    check_png(tmp_path / "sweep.png", min_size=(400, 300))
+
+
+def test_figures_never_load_pyplot(tmp_path):
+    import subprocess
+    import sys
+
+    code = ("import sys; from test_plots import _study; from twospace_jax import plots; "
+            f"plots.sweep(_study({{'a': [1, 2]}}, [1.0, 2.0])).savefig({str(tmp_path / 's.png')!r}); "
+            "print('matplotlib.pyplot' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).parent)
+    assert out.stdout.strip() == "False"

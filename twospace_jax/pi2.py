@@ -100,7 +100,7 @@ def noise_schedule(kind: str, noise, noise_min, decay, n_updates: int) -> Schedu
         return optax.linear_schedule(noise, noise_min, n_updates)
     if kind == "anneal":
         return lambda count: noise * jnp.maximum(0.1, (n_updates - count) / n_updates)
-    raise ValueError(f"noise schedule must be one of {SCHEDULES}, got {kind!r}")
+    raise ValueError(f"unknown noise schedule {kind!r}")
 
 
 # --------------------------------------------------------------------------------------------

@@ -64,4 +64,4 @@ def simulate(
         return kinematic.follow(spec, model, trajectory, sites)
     if spec.backend == "mjx":
         return mjx.track(spec, params, model, trajectory, start)
-    raise ValueError(f"sim.backend must be one of {BACKENDS}, got {spec.backend!r}")
+    raise ValueError(f"unknown sim.backend {spec.backend!r}")
