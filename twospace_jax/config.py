@@ -173,7 +173,8 @@ class DemoConfig:
 
 @dataclass(frozen=True)
 class ViaConfig:
-    """A via-point: where (``point``, in ``space``) and when (``time``)."""
+    """A via-point: where (``point``, in ``space``) and when (``time``); task.via and every entry of
+    task.extra_vias (whose space is task.via's: their mappings have no ``space`` key)."""
 
     point: tuple[float, ...] = ()  # joint values (space: joint) or an xyz site position (space: task)
     time: float = 2.5  # seconds, in (0, T]
