@@ -96,9 +96,10 @@ def test_a_run_of_several_phases_compiles_one_program_without_host_callbacks(pro
 
 def test_one_phase_equals_plain_pi2():
     """A one-phase run through the runner is the plain PI² scan of the learner: no refit, no basis move."""
-    one = runner.run(nao_config("pi2.n_updates=20", "twospace.n_elites=5"))
+    one = runner.run(nao_config("pi2.n_updates=20", "twospace.n_elites=5"))  # elites unused in one phase
     problem = runner.prepare(one.config)
-    state = learner.init(jax.random.key(0), problem.spec, problem.hyper, problem.basis, problem.weights)
+    key = runner.seed_keys(one.config.seed, 1)[0]
+    state = learner.init(key, problem.spec, problem.hyper, problem.basis, problem.weights)
     plain, log = jax.jit(lambda s: learner.run_updates(problem.spec, 20, problem.hyper, None, s))(state)
     np.testing.assert_allclose(one.policy["weights"][0], plain.pi2.mean, rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(one.metrics["cost"][0], log.cost, rtol=1e-6)
