@@ -32,6 +32,7 @@ from jaxtyping import Array, Bool, Float, Int
 Schedule = Callable[[Array], Array]  # optax's signature: update count -> exploration std
 METHODS = ("pi2", "pibb")
 COVARIANCES = ("fixed", "adapt")
+SCHEDULES = ("constant", "exponential", "linear", "anneal")  # of the noise, see noise_schedule
 
 
 @dataclasses.dataclass(frozen=True)

@@ -12,6 +12,8 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+BACKENDS = ("kinematic", "mjx")  # see simulate
+
 
 class Motion(NamedTuple):
     """Joint states of the learned joints at t_1..t_N and the end-effector site position."""
