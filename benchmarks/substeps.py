@@ -87,15 +87,15 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args(argv)
     jax.config.update("jax_enable_compilation_cache", False)
+    meta = {"task": "configs/<robot>.yaml with sim.backend=mjx", "updates": args.updates,
+            "timed_updates": args.timed_updates, "device": runner.device_name()}
     rows = []
     for robot in args.robots.split(","):
         for substeps in (int(s) for s in args.substeps.split(",")):
             rows.append(measure(robot, substeps, args))
             print(rows[-1], flush=True)
-    meta = {"task": "configs/<robot>.yaml with sim.backend=mjx", "updates": args.updates,
-            "timed_updates": args.timed_updates, "device": runner.device_name()}
-    for path in write_report(args.out, "substeps", rows, meta):
-        print(f"wrote {path}")
+            paths = write_report(args.out, "substeps", rows, meta)  # after every row: a cut-off run keeps them
+    print(f"wrote {', '.join(map(str, paths))}")
     return 0
 
 
