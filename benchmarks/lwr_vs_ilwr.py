@@ -43,7 +43,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from report import _jsonable, environment, markdown_table, write_report  # noqa: E402
 
-from twospace_jax import runner, study  # noqa: E402
+from twospace_jax import runner, summary  # noqa: E402
 from twospace_jax import config as config_lib  # noqa: E402
 
 CONFIG = ROOT / "configs" / "nao.yaml"
@@ -116,7 +116,7 @@ def run_method(args, method: str, noises: list[float], model, say) -> dict:
         f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s")
     per_noise = {}
     for noise, result in zip(noises, results):
-        seeds = study.per_seed(result)
+        seeds = summary.per_seed(result)
         per_noise[noise] = {
             "noise": noise,
             "final_costs": [x["final_cost"] for x in seeds],
@@ -292,7 +292,7 @@ def main(argv=None) -> int:
     } for key, e in data.items()}
     meta = {"config": "configs/nao.yaml", "backend": args.backend, "seeds": args.seeds, "updates": args.updates,
             "noise_same": noise, "noises": noises, "overrides": args.overrides, "programs": len(data),
-            "programs_in_threads": not args.sequential, "total_wall_s": total, "device": runner.device_name()}
+            "programs_in_threads": not args.sequential, "total_wall_s": total, "device": summary.device_name()}
     json_path, md_path = write_report(out, "lwr_vs_ilwr", same, meta)
     payload = json.loads(json_path.read_text())
     payload.update(methods=_jsonable(methods_json), table_best_noise=_jsonable(best), timing=_jsonable(timing))

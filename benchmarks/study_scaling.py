@@ -40,7 +40,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from report import write_report  # noqa: E402
 
-from twospace_jax import reference, runner, sharding, study  # noqa: E402
+from twospace_jax import reference, runner, sharding, study, summary  # noqa: E402
 from twospace_jax import config as config_lib  # noqa: E402
 from twospace_jax import problem as problem_lib  # noqa: E402
 from twospace_jax import robot as robot_lib  # noqa: E402
@@ -104,7 +104,7 @@ def one_program(args, n_settings: int, model, n_devices: int | None = None) -> d
         else:
             os.environ[sharding.DEVICES_ENV] = old
     s = results[0].summary
-    finals = np.array([x["final_cost"] for r in results for x in study.per_seed(r)])
+    finals = np.array([x["final_cost"] for r in results for x in summary.per_seed(r)])
     return {"prepare_s": prepare_s, "compile_s": s["compile_time_s"], "run_s": s["run_time_s"],
             "wall_s": s["wall_time_s"], "mean_final_cost": float(np.mean(finals)), "cfgs": cfgs}
 
@@ -125,7 +125,7 @@ def sequential(args, cfgs, model, n_measure: int) -> dict:
 # NumPy baselines.
 
 
-def _numpy_task(problem: runner.Problem) -> tuple[np.ndarray, dict]:
+def _numpy_task(problem: problem_lib.Problem) -> tuple[np.ndarray, dict]:
     hyper, spec = problem.hyper.task, problem.spec.task
     s = np.arange(spec.dmp.n_steps) / spec.dmp.n_steps  # the reference's linear phase
     feats = reference.features(*(np.asarray(a, float) for a in problem.basis), s, spec.dmp.forcing)
@@ -238,7 +238,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     say = lambda msg: print(msg, flush=True)  # noqa: E731
     n_dev = jax.device_count()
-    say(f"study scaling on {runner.device_name()} ({args.backend}): S = {args.settings} x {args.seeds} seed(s), "
+    say(f"study scaling on {summary.device_name()} ({args.backend}): S = {args.settings} x {args.seeds} seed(s), "
         f"{args.updates} updates")
     first = config_lib.load_config(CONFIG, overrides(args))
     model = runner.prepare(first).model  # one MJX model for everything (None: kinematic)
@@ -288,7 +288,7 @@ def main(argv=None) -> int:
         devices[-1]["speedup_vs_1_device"] = devices[0]["run_s"] / devices[-1]["run_s"]
 
     meta = {"config": "configs/nao.yaml", "backend": args.backend, "updates": args.updates,
-            "rollouts": first.pi2.n_rollouts, "seeds": args.seeds, "device": runner.device_name(),
+            "rollouts": first.pi2.n_rollouts, "seeds": args.seeds, "device": summary.device_name(),
             "sequential": (f"runner.run per run, each compiling (no persistent cache); measured on "
                            f"{seq['measured']} run(s), extrapolated linearly"),
             "numpy": ("twospace_jax.reference.learn (kinematic)" if args.backend == "kinematic" else

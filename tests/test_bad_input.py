@@ -16,7 +16,9 @@ from conftest import CONFIGS, ROOT, nao_config
 from twospace_jax import config as config_lib
 from twospace_jax import demo as demo_lib
 from twospace_jax import dmp as dmp_lib
-from twospace_jax import memory, runner, study
+from twospace_jax import batch, memory, runner, study
+from twospace_jax import problem as problem_lib
+from twospace_jax import summary as summary_lib
 
 NAO = CONFIGS / "nao.yaml"
 KIN = ["--set", "sim.backend=kinematic", "--set", "pi2.n_updates=4"]
@@ -224,7 +226,7 @@ def test_demo_outside_the_joint_ranges_is_refused(tmp_path, capsys, case):
 
 def test_shipped_demos_are_not_time_scaled(shipped):
     data = _shipped()
-    assert shipped.demo_time_scale == 1.0 and runner.demo_note(shipped) is None
+    assert shipped.demo_time_scale == 1.0 and problem_lib.demo_note(shipped) is None
     np.testing.assert_array_equal(shipped.demo, demo_lib.on_grid(data[:, 0], data[:, 1:], 5.0, 100))
     scara = demo_lib._read_csv(demo_lib.PACKAGE_DATA / "scara_demo.csv")
     assert demo_lib.fit_duration(scara[:, 0], 5.0, 0.05)[1] == 1.0
@@ -312,7 +314,7 @@ def measured(shipped):
         p = runner.prepare(nao_config("pi2.n_updates=4", *overrides)) if overrides else shipped
         cfg = p.config
         state = runner.initial_state(p, runner.seed_keys(0, 1))
-        compiled = runner.batched_iteration(p.spec, p.refit, runner.plan(cfg).length).lower(
+        compiled = runner.batched_iteration(p.spec, p.refit, batch.plan(cfg).length).lower(
             runner.stack(p.hyper, 1), p.model, state, jnp.asarray(True)).compile()
         m = compiled.memory_analysis()
         out.append((cfg, m.temp_size_in_bytes + m.argument_size_in_bytes + m.output_size_in_bytes))
@@ -348,14 +350,14 @@ STATUS = {"ok": ([0.1, 0.2], 5.0, 3, "ok"), "failed_last_update": ([0.1, 0.2], 5
 @pytest.mark.parametrize("case", STATUS)
 def test_status_of_a_seed(case):
     weights, cost, failed, status = STATUS[case]
-    assert runner._status(np.array(weights), cost, failed, 10) == status
+    assert summary_lib._status(np.array(weights), cost, failed, 10) == status
 
 
 def test_status_line_names_what_failed_and_the_key_to_change(shipped):
     seeds = [{"status": "ok"}, {"status": "diverged"}, {"status": "all_failed"}]
-    summary = {"status": runner.overall_status(seeds), "seeds": seeds}
+    summary = {"status": summary_lib.overall_status(seeds), "seeds": seeds}
     assert summary["status"] == "diverged"
-    assert "in 1/3 seed(s); lower pi2.step_size or pi2.noise" in runner.status_line(shipped.config, summary)
-    kinematic = runner.status_line(shipped.config, {"status": "all_failed"})
+    assert "in 1/3 seed(s); lower pi2.step_size or pi2.noise" in summary_lib.status_line(shipped.config, summary)
+    kinematic = summary_lib.status_line(shipped.config, {"status": "all_failed"})
     assert "every roll-out of the last update failed in 1/1" in kinematic and "pi2.noise" in kinematic
-    assert runner.status_line(shipped.config, {"status": "ok"}) is None
+    assert summary_lib.status_line(shipped.config, {"status": "ok"}) is None

@@ -17,7 +17,7 @@ import pytest
 import yaml
 from conftest import CONFIGS, ROOT
 
-from twospace_jax import cli, learner, runner, study
+from twospace_jax import cli, learner, runner, study, summary
 from twospace_jax import config as config_lib
 from twospace_jax.errors import ConfigError
 
@@ -34,7 +34,7 @@ SHARDED = textwrap.dedent("""
     import sys
     import numpy as np
     import jax
-    from twospace_jax import sharding, study
+    from twospace_jax import sharding, study, summary
 
     device_sets = []
     place = sharding.place
@@ -48,7 +48,7 @@ SHARDED = textwrap.dedent("""
                        seeds=2)
     np.savez(sys.argv[2], n_devices=jax.device_count(), device_sets=np.array(device_sets),
              weights=np.stack([r.policy["weights"] for r in result.results]),
-             final=np.array([[s["final_cost"] for s in study.per_seed(r)] for r in result.results]))
+             final=np.array([[s["final_cost"] for s in summary.per_seed(r)] for r in result.results]))
 """)
 
 
@@ -118,8 +118,8 @@ def test_masked_rollouts_change_nothing(swept):
     alone = runner.run(cfg, seeds=SEEDS)
     np.testing.assert_allclose(padded.policy["weights"], alone.policy["weights"], rtol=RTOL,
                                atol=RTOL * np.abs(alone.policy["weights"]).max())
-    np.testing.assert_allclose([s["final_cost"] for s in study.per_seed(padded)],
-                               [s["final_cost"] for s in study.per_seed(alone)], rtol=RTOL)
+    np.testing.assert_allclose([s["final_cost"] for s in summary.per_seed(padded)],
+                               [s["final_cost"] for s in summary.per_seed(alone)], rtol=RTOL)
     np.testing.assert_allclose(padded.metrics["cost"], alone.metrics["cost"], rtol=RTOL)
     assert padded.summary["n_rollouts_total"] == alone.summary["n_rollouts_total"] == 4 * 4
 
@@ -134,7 +134,7 @@ def test_sweep_files(swept):
     assert data["n_settings"] == 6 and data["n_runs"] == 12 and data["seeds"] == SEEDS
     assert len(data["rows"]) == 6
     for row, res in zip(data["rows"], result.results):
-        finals = [s["final_cost"] for s in study.per_seed(res)]
+        finals = [s["final_cost"] for s in summary.per_seed(res)]
         assert row["final_costs"] == pytest.approx(finals)
         assert row["final_cost_mean"] == pytest.approx(np.mean(finals))
         assert row["final_cost_min"] <= row["final_cost_mean"] <= row["final_cost_max"]
@@ -164,7 +164,7 @@ def test_chunked_equals_unchunked(swept):
     for got, (want, seed) in zip(chunked, expected):
         w = want.policy["weights"][seed]
         np.testing.assert_allclose(got.policy["weights"][0], w, rtol=RTOL, atol=RTOL * np.abs(w).max())
-        np.testing.assert_allclose(got.summary["final_cost"], study.per_seed(want)[seed]["final_cost"], rtol=RTOL)
+        np.testing.assert_allclose(got.summary["final_cost"], summary.per_seed(want)[seed]["final_cost"], rtol=RTOL)
 
 
 def test_sharded_sweep_equals_one_device(swept, sharded_run):
@@ -176,7 +176,7 @@ def test_sharded_sweep_equals_one_device(swept, sharded_run):
     # Every placed array of the 4-device run was spread over all 4 devices (6 runs padded to 8).
     assert four["device_sets"].size > 0 and set(four["device_sets"].tolist()) == {4}
     one = [r for r, s in zip(swept[1].results, swept[1].settings) if s.values["pi2.n_rollouts"] == 8]
-    final = np.array([[s["final_cost"] for s in study.per_seed(r)] for r in one])
+    final = np.array([[s["final_cost"] for s in summary.per_seed(r)] for r in one])
     weights = np.stack([r.policy["weights"] for r in one])
     assert four["final"].shape == final.shape == (3, 2)
     np.testing.assert_allclose(four["final"], final, rtol=RTOL)
@@ -200,30 +200,22 @@ BAD_GRIDS = [
     (["=1,2"], "expected a dotted key"),
     (["pi2.noise=1,2", "pi2.noise=3"], "--grid pi2.noise: given more than once"),
     (["pi2.noise=[1,2"], "--grid pi2.noise: value '[1,2' is not valid YAML"),
-    ([], "--grid"),  # the CLI: argparse requires one; sweep_main: "at least one --grid"
+    ([], "tsjax sweep: at least one --grid KEY=v1,v2,... is required"),
 ]
 
 
-def _cli_has_sweep() -> bool:
-    return "sweep" in cli._parser()._subparsers._group_actions[0].choices
-
-
 def _sweep_error(capsys, grids, out, extra=()):
-    """The error of a bad sweep: through ``tsjax sweep`` when the CLI has it, else sweep_main."""
-    if _cli_has_sweep():
-        argv = ["sweep", NAO, *(a for g in grids for a in ("--grid", g)),
-                *(a for s in (*FAST, *extra) for a in ("--set", s)), "--out", str(out)]
-        try:
-            code = cli.main(argv)
-        except SystemExit as exit_:  # argparse's own usage errors (e.g. no --grid at all)
-            code = exit_.code
-        err = capsys.readouterr().err
-        assert code == cli.EXIT_BAD_INPUT, err
-        assert err.strip().splitlines() == [err.strip()]  # one line
-        return err
-    with pytest.raises(ConfigError) as info:
-        study.sweep_main(NAO, list(grids), [*FAST, *extra], 1, str(out), False, None, None)
-    return str(info.value)
+    """The one stderr line of a bad ``tsjax sweep`` (asserted: exit 2, one line)."""
+    argv = ["sweep", NAO, *(a for g in grids for a in ("--grid", g)),
+            *(a for s in (*FAST, *extra) for a in ("--set", s)), "--out", str(out)]
+    try:
+        code = cli.main(argv)
+    except SystemExit as exit_:  # argparse's own usage errors
+        code = exit_.code
+    err = capsys.readouterr().err
+    assert code == cli.EXIT_BAD_INPUT, err
+    assert err.strip().splitlines() == [err.strip()]  # one line
+    return err
 
 
 @pytest.mark.parametrize("grids,message", BAD_GRIDS)
@@ -267,7 +259,7 @@ def test_traced_keys_are_sweepable_and_values_are_yaml():
 def test_search_settings_share_one_scorer():
     """PI² (with projection) and PI^BB score their final policies with one compiled scorer, and
     the score equals a noise-free evaluation under the run's own, full spec."""
-    scorer = runner._evaluator()
+    scorer = summary._evaluator()
     before = scorer._cache_size()
     for extra in ([], ["pi2.method=pibb"]):
         cfg = config_lib.load_config(NAO, FAST + ["pi2.n_rollouts=8", "pi2.noise=30"] + extra)

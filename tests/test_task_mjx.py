@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from conftest import CONFIGS
 
-from twospace_jax import cli, errors, learner, runner
+from twospace_jax import batch, cli, errors, learner, runner
 from twospace_jax import config as config_lib
 
 
@@ -22,7 +22,7 @@ def mjx_problem():
 
 def test_simulated_joints_track_the_imitated_reference(mjx_problem):
     p = mjx_problem
-    evaluate = jax.jit(learner.evaluate_mean, static_argnums=0, compiler_options=runner.compiler_options())
+    evaluate = jax.jit(learner.evaluate_mean, static_argnums=0, compiler_options=batch.compiler_options())
     _, reference, motion = evaluate(p.spec, p.hyper, p.model, p.basis, p.weights)
     error = np.max(np.abs(np.asarray(motion.q) - np.asarray(reference.x)))
     assert error < 0.01  # rad: PD tracking with gravity compensation and a first-order hold

@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 
 import twospace_jax
 from badinput import call, refused, snapshot
-from twospace_jax import cli, render, runner
+from twospace_jax import batch, cli, render, runner
 from twospace_jax.errors import EXIT_FAILED
 
 NAO = Path(__file__).parents[1] / "configs" / "nao.yaml"
@@ -128,7 +128,7 @@ def test_run_on_a_terminal(tty_run):
 
 
 def test_time_left_counts_earlier_chunks_and_a_resumed_start():
-    schedule = runner.Plan(4, 2, (False,) * 4, (0,) * 4)
+    schedule = batch.Plan(4, 2, (False,) * 4, (0,) * 4)
     metrics = {"wall_time": np.full((4, 8), 12.0), "cost": np.zeros((4, 8))}
     # Second chunk (runs 2, 3) of 4 runs after its 2nd call: 8 + 4 of 16 run-calls in 12 s -> 4 s left.
     assert runner._timing(schedule, 1, metrics, np.array([2, 3]), 0) == "0:12 elapsed, ~0:04 left"

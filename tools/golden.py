@@ -32,7 +32,7 @@ jax.config.update("jax_enable_x64", True)  # before the library makes any array:
 
 import numpy as np  # noqa: E402
 
-from twospace_jax import load_config, runner, study  # noqa: E402
+from twospace_jax import load_config, runner, study, summary  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES_FILE = "cases.json"
@@ -93,7 +93,7 @@ def sweep_case(case: Case) -> dict[str, np.ndarray]:
 RUNNERS = {"run": run_case, "sweep": sweep_case}
 
 
-def result_arrays(result: runner.Result) -> dict[str, np.ndarray]:
+def result_arrays(result: summary.Result) -> dict[str, np.ndarray]:
     """Everything numeric of a Result, by ``group/name``: metrics (not wall times), trajectories,
     bases, policy and the summary's numeric leaves (not timing, device or versions)."""
     arrays = {f"metrics/{k}": np.asarray(v) for k, v in result.metrics.items() if k not in SKIPPED_METRICS}
@@ -172,7 +172,7 @@ def record(folder: Path, names: list[str], overwrite: bool) -> int:
         print(f"{name}: recorded {len(arrays)} arrays in {time.perf_counter() - t0:.1f} s", flush=True)
     listed = read_cases(folder) if (folder / CASES_FILE).exists() else {}
     listed.update({name: CASES[name] for name in names})
-    payload = {"float64": True, "recorded_with": runner.versions(), "device": runner.device_name(),
+    payload = {"float64": True, "recorded_with": summary.versions(), "device": summary.device_name(),
                "cases": {name: case._asdict() for name, case in sorted(listed.items())}}
     (folder / CASES_FILE).write_text(json.dumps(payload, indent=2) + "\n")
     return 0

@@ -1,6 +1,6 @@
 """Checkpoints of a run with orbax: the batched run state, the metrics so far and what produced them.
 
-The runner decides when to save (``runner.run_many``). Orbax writes into a temporary folder and
+The runner's host loop decides when to save (``runner._Checkpoints``). Orbax writes into a temporary folder and
 renames it when complete, and the previous checkpoint is kept until the next one is finished, so
 a crash during a save never leaves the last good one unusable. PRNG keys are stored as their raw
 key data. Orbax's own log lines and errors never reach the user: a failure is one exception here.

@@ -147,17 +147,18 @@ def _max_batch(value):
 
 
 def cmd_run(args) -> int:
-    from twospace_jax import checkpoint, memory, rundir, runner
+    from twospace_jax import checkpoint, memory, rundir, runner, summary
+    from twospace_jax import problem as problem_lib
 
     cfg, seeds, max_batch, out = _resumed(args) if args.resume else _new_run(args)
-    problem = runner.prepare(cfg)  # demo and robot errors surface here, before any file exists
+    problem = problem_lib.prepare(cfg)  # demo and robot errors surface here, before any file exists
     memory.check_batch([cfg], seeds, max_batch)  # and a batch that cannot fit
     if not args.resume:  # the default name gets a suffix if another run took it
         out = rundir.create(out, cfg, overwrite=args.overwrite, unique=args.out is None)
     say = _say(args.quiet)
-    say(f"tsjax run: {runner.method_name(cfg)} on {cfg.robot} ({cfg.sim.backend}), "
+    say(f"tsjax run: {summary.method_name(cfg)} on {cfg.robot} ({cfg.sim.backend}), "
         f"imitation RMSE {problem.lfd_rmse:.4g} rad -> {out}")
-    if note := runner.demo_note(problem):  # a short demonstration was time-scaled
+    if note := problem_lib.demo_note(problem):  # a short demonstration was time-scaled
         say(note)
     _setup_jax()
 
@@ -184,7 +185,7 @@ def cmd_run(args) -> int:
     elif not args.quiet:
         print(f"{s['method']}: final cost {s['final_cost']:.4g} (imitated {s['initial_cost']:.4g}), "
               f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {out}")
-    failure = runner.status_line(cfg, s)  # results are written; the exit code says they failed
+    failure = summary.status_line(cfg, s)  # results are written; the exit code says they failed
     if failure:
         print(f"tsjax: {failure}", file=sys.stderr)
         return EXIT_FAILED
@@ -277,6 +278,8 @@ def cmd_sweep(args) -> int:
     except runner.Interrupted as stop:
         print(_stopped_line(stop, stop.folder, "sweep"), file=sys.stderr)
         return EXIT_INTERRUPTED
+    for line in study.report(target, result):
+        print(line)
     failed = study.failed_settings(result)
     if not failed:
         return 0
@@ -306,11 +309,11 @@ def cmd_render(args) -> int:
 def cmd_info(args) -> int:
     import jax
 
-    from twospace_jax import runner
+    from twospace_jax import summary
 
     print(f"devices: {', '.join(str(d) for d in jax.devices())}")
     print(f"default backend: {jax.default_backend()}")
-    for name, version in runner.versions().items():
+    for name, version in summary.versions().items():
         print(f"{name}: {version}")
     print(f"compilation cache: {_cache_dir()}")
     return 0

@@ -7,23 +7,32 @@ the maths modules meet it).
 * ``Hyper`` (arrays, so changing them never recompiles): the task's numbers (start, targets, cost
   weights), the search's (noise, temperature, step size, ...), the refit's and the simulator's
   (PD gains), batched together over the runs of a sweep for the ``vmap``.
+* ``Problem`` (host side): a validated config with its spec, hyperparameters, initial basis and
+  imitated weights, and the MJX model, built by :func:`prepare` before anything is compiled.
 """
 
 import dataclasses
-from typing import NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from twospace_jax import basis as basis_lib
 from twospace_jax import cost as cost_lib
+from twospace_jax import demo as demo_lib
 from twospace_jax import dmp as dmp_lib
+from twospace_jax import imitation, memory
 from twospace_jax import pi2 as pi2_lib
 from twospace_jax import robot as robot_lib
 from twospace_jax import sim as sim_lib
 from twospace_jax import task as task_lib
 from twospace_jax.config import Config
+from twospace_jax.sim import mjx as mjx_sim
+
+if TYPE_CHECKING:  # twospace imports this module: at run time it is imported where it is used
+    from twospace_jax import twospace
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,3 +132,96 @@ def gain(robot: robot_lib.RobotSpec, cfg: Config, name: str):
     if value is None:
         return getattr(robot, name)
     return value[0] if len(value) == 1 else value
+
+
+# --------------------------------------------------------------------------------------------
+# The host side: config -> Problem.
+
+
+class Problem(NamedTuple):
+    """Everything a run needs, validated and built on the host."""
+
+    config: Config
+    spec: Spec
+    refit: "twospace.RefitSpec | None"  # None: plain PI² (one phase)
+    hyper: Hyper
+    model: Any  # MJX model, or None for a kinematic joint-space task
+    basis: basis_lib.Basis
+    weights: jax.Array  # imitated weights [D, M]
+    lfd_rmse: float
+    demo: np.ndarray  # demonstration on the DMP grid [N + 1, D]
+    demo_time_scale: float = 1.0  # > 1: a demonstration shorter than the movement was stretched to T
+
+
+_BUILD = object()  # prepare()'s default: build the model
+
+
+def prepare(cfg: Config, model: Any = _BUILD) -> Problem:
+    """Validate data files and build the problem: demo, initial basis, imitated weights, model.
+
+    ``model``: reuse a model that :func:`make_model` built for an equal robot and simulation
+    setting (a sweep's problems share one; ``mjx.put_model`` is slow); by default it is built here.
+    A config of which one run cannot fit in memory is refused first (see :mod:`memory`).
+    """
+    memory.check_run(cfg)
+    spec = spec_from_config(cfg)
+    hyper = hyper_from_config(cfg)
+    dmp_spec = spec.task.dmp
+    scale = 1.0
+    if cfg.demo.kind == "file":
+        path = demo_lib.resolve(cfg.demo.file, cfg.base_dir)
+        t, x = demo_lib.load(path, spec.task.n_dofs, dmp_spec.duration, 2 * dmp_spec.n_basis)
+        demo_lib.check_ranges(path, x, cfg.task.joints, spec.task.sim.ranges)
+        t, scale = demo_lib.fit_duration(t, dmp_spec.duration, dmp_spec.dt)
+    else:
+        t, x = demo_lib.minimum_jerk(cfg.task.start, cfg.task.goal, dmp_spec.duration, dmp_spec.n_steps + 1)
+    demo = demo_lib.on_grid(t, x, dmp_spec.duration, dmp_spec.n_steps)
+    basis = basis_lib.init(spec.task.n_dofs, dmp_spec.n_basis, dmp_spec.width_scale)
+    weights, rmse = imitation.imitate(dmp_spec, basis, jnp.asarray(demo, float_dtype()), cfg.dmp.ridge)
+    if model is _BUILD:
+        model = make_model(cfg, spec)
+    return Problem(cfg, spec, refit_spec(cfg), hyper, model, basis, weights, float(rmse), demo, scale)
+
+
+def demo_note(problem: Problem) -> str | None:
+    """The line that says a demonstration was time-scaled (None if it was not)."""
+    if problem.demo_time_scale == 1.0:
+        return None
+    duration = problem.config.dmp.duration
+    return (f"demo.file: the {duration / problem.demo_time_scale:g} s demonstration is time-scaled "
+            f"x{problem.demo_time_scale:.4g} to the movement's T = {duration:g} s (dmp.n_steps * dmp.dt)")
+
+
+def refit_spec(cfg: Config) -> "twospace.RefitSpec | None":
+    """The basis refit's static settings (None: one phase, plain PI²)."""
+    from twospace_jax import twospace  # noqa: F811 - see the TYPE_CHECKING import
+
+    t = cfg.twospace
+    if t.n_phases == 1:
+        return None
+    return twospace.RefitSpec(
+        n_iter=t.em_iters, mode=t.mode, weight_source=t.weights, weighted=t.weighted, width_min=t.width_min,
+        ridge=cfg.dmp.ridge, reset_noise=t.reset_noise,
+    )
+
+
+def model_key(cfg: Config, spec: Spec) -> tuple | None:
+    """What the MJX model depends on (None: no model). PD gains are traced, not part of it."""
+    if spec.task.sim.backend == "kinematic" and not spec.task.task_space:
+        return None
+    return (cfg.robot, cfg.dmp.dt / cfg.sim.n_substeps, cfg.sim.solver_iterations)
+
+
+def make_model(cfg: Config, spec: Spec):
+    """The MJX model when the problem needs one (MJX backend or task-space via-points)."""
+    if model_key(cfg, spec) is None:
+        return None
+    robot = robot_lib.spec(cfg.robot)
+    mj_model = robot_lib.mj_model(
+        robot,
+        kp=gain(robot, cfg, "kp"),
+        kd=gain(robot, cfg, "kd"),
+        timestep=cfg.dmp.dt / cfg.sim.n_substeps,
+        solver_iterations=cfg.sim.solver_iterations,
+    )
+    return mjx_sim.make_model(mj_model)

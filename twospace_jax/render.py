@@ -23,12 +23,11 @@ from typing import NamedTuple
 
 import mujoco
 import numpy as np
-import yaml
 
 from twospace_jax import robot as robot_lib
+from twospace_jax import rundir
 from twospace_jax.errors import ConfigError
 from twospace_jax.gl_backend import BACKENDS, backend
-from twospace_jax.plots import check_shapes, read_npz, require_run_dir
 
 NO_GL_HELP = ("set MUJOCO_GL=egl with an NVIDIA or Mesa EGL driver (apt-get install libegl1), or install "
               "OSMesa (apt-get install libosmesa6) and set MUJOCO_GL=osmesa")
@@ -173,19 +172,18 @@ class Movement(NamedTuple):
 
 def movement(run_dir: Path, seed: int = 0) -> Movement:
     """Read seed ``seed``'s final movement (ConfigError for a bad folder, seed or config)."""
-    run_dir = require_run_dir(run_dir, results=("trajectories.npz",))
-    tr = read_npz(run_dir / "trajectories.npz")
+    run_dir = rundir.require_run_dir(run_dir, results=(rundir.TRAJECTORIES,))
+    tr = rundir.read_npz(run_dir / rundir.TRAJECTORIES)
+    cfg = rundir.read_config(run_dir / rundir.CONFIG)
     try:
-        cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
         spec = robot_lib.spec(cfg["robot"])
         model = robot_lib.mj_model(spec, timestep=0.01)
         joints = list(robot_lib.joint_indices(spec, cfg["task"]["joints"]))
-        task_space = cfg["task"].get("via", {}).get("space", "joint") == "task"
-    except (OSError, ValueError, KeyError, TypeError, AttributeError, yaml.YAMLError) as err:
+    except (ValueError, KeyError, TypeError, AttributeError) as err:  # e.g. no robot, an unknown joint
         raise ConfigError(f"{run_dir}: unreadable run directory ({err})") from None
-    check_shapes(run_dir / "trajectories.npz", tr, {"time": ("T",), "final": ("S", "T", "D"), "via_times": ("V",),
-                                                    "via_points": ("V", "P")},
-                 {"D": len(joints), "P": 3 if task_space else len(joints)})
+    task_space = cfg["task"].get("via", {}).get("space", "joint") == "task"
+    shapes = {"time": ("T",), "final": ("S", "T", "D"), "via_times": ("V",), "via_points": ("V", "P")}
+    rundir.check_shapes(run_dir / rundir.TRAJECTORIES, tr, shapes, {"D": len(joints), "P": 3 if task_space else len(joints)})
     time, final, via, via_times = (tr[k] for k in ("time", "final", "via_points", "via_times"))
     n_seeds = final.shape[0]
     if not (isinstance(seed, (int, np.integer)) and 0 <= seed < n_seeds):
@@ -312,7 +310,7 @@ def render(run_dir: Path, out: Path | None = None, *, seed: int = 0, fps: int = 
     that is not a run directory, a seed out of range, a bad fps/size, an unwritable ``out`` or no
     OpenGL backend.
     """
-    run_dir = require_run_dir(run_dir, results=("trajectories.npz",))
+    run_dir = rundir.require_run_dir(run_dir, results=(rundir.TRAJECTORIES,))
     if not (isinstance(fps, (int, np.integer)) and 1 <= fps <= MAX_FPS):
         raise ConfigError(f"fps {fps}: expected an integer in 1..{MAX_FPS}")
     for name, value in (("width", width), ("height", height)):

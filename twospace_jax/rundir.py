@@ -1,10 +1,14 @@
 """The run directory (DESIGN §4): config.yaml, metrics.jsonl, summary.json, trajectories.npz,
 basis.npz, policy.npz, plots/ and checkpoints/, and the ``.tsjax`` marker of a folder tsjax made.
+The one owner of its file names, of the metrics' schema, and of writing and reading a run.
 
 Host code. :func:`make` (run and sweep folders) and :func:`create` run only after every input was
 validated; a folder is claimed exclusively, and ``--overwrite`` replaces only a marked one. Each
 result file is written to a temporary name and renamed, so a file is either complete or absent.
+:func:`load` reads a finished run back (:class:`Run`), checked, for the figures and the renderer.
 """
+
+from __future__ import annotations
 
 import json
 import math
@@ -12,17 +16,31 @@ import os
 import shutil
 import tempfile
 import time
+import zipfile
+import zlib
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
 
+from twospace_jax import basis as basis_lib
 from twospace_jax import config as config_lib
 from twospace_jax import cost as cost_lib
 from twospace_jax.errors import ConfigError
 
 CONFIG = "config.yaml"
+METRICS = "metrics.jsonl"
+SUMMARY = "summary.json"
+TRAJECTORIES = "trajectories.npz"
+BASIS = "basis.npz"
+POLICY = "policy.npz"
+PLOTS = "plots"
 CHECKPOINTS = "checkpoints"
+REQUIRED = (CONFIG, SUMMARY, METRICS)  # what makes a folder a run directory
+RESULTS = (TRAJECTORIES, BASIS)  # written by the end of a run
+BASIS_FIELDS = basis_lib.Basis._fields
 
 
 MARKER = ".tsjax"  # in every run and sweep folder tsjax made: only those may be replaced
@@ -154,9 +172,36 @@ def jsonable(value):
     return value
 
 
+# --------------------------------------------------------------------------------------------
+# The metrics: their schema in memory and their lines in metrics.jsonl.
+
+
+def empty_metrics(n_seeds: int, n_updates: int, n_phases: int, basis_shape, dtype) -> dict[str, np.ndarray]:
+    """The host-side record of a run, preallocated (so a checkpoint of it has fixed shapes)."""
+    shape = (n_seeds, n_updates)
+    bases = {f"phase_{name}": np.full((n_seeds, n_phases) + basis_shape, np.nan, dtype) for name in BASIS_FIELDS}
+    return {
+        **bases,  # the basis each phase started from
+        "cost": np.full(shape, np.nan, dtype),
+        "components": np.full(shape + (len(cost_lib.COMPONENTS),), np.nan, dtype),
+        "best_cost": np.full(shape, np.nan, dtype),
+        "sigma": np.full(shape, np.nan, dtype),
+        "n_failed": np.zeros(shape, np.int32),
+        "wall_time": np.full(shape, np.nan, np.float64),
+        # The refit after a phase, set on the phase's last update (see twospace.RefitInfo):
+        "refit_accepted": np.zeros(shape, bool),
+        "refit_cost": np.full(shape, np.nan, dtype),  # cost of the refit policy in the new basis
+        "refit_cost_before": np.full(shape, np.nan, dtype),  # best cost in the old basis
+        "refit_degenerate": np.zeros(shape, bool),  # some joint's mixture met degenerate data
+        "refit_n_empty": np.zeros(shape, np.int32),  # mixture components re-seeded, all joints
+    }
+
+
 def metrics_lines(metrics: dict[str, np.ndarray], first_seed: int = 0) -> list[str]:
     """One JSON line per update (and seed): phase, update, cost and each component, best cost, σ,
-    failed roll-outs, wall time; the last update of a phase also says whether its refit was kept."""
+    failed roll-outs, wall time; the last update of a phase also says whether its refit was kept,
+    its cost and the best cost before it, whether its mixture met degenerate data and how many
+    components were re-seeded."""
     n_seeds, n_updates = metrics["cost"].shape
     lines = []
     for i in range(n_seeds):
@@ -170,26 +215,249 @@ def metrics_lines(metrics: dict[str, np.ndarray], first_seed: int = 0) -> list[s
                        n_failed=int(metrics["n_failed"][i, u]), wall_time=metrics["wall_time"][i, u])
             if np.isfinite(metrics["refit_cost"][i, u]):
                 row.update(refit_accepted=bool(metrics["refit_accepted"][i, u]),
-                           refit_cost=metrics["refit_cost"][i, u])
+                           refit_cost=metrics["refit_cost"][i, u],
+                           refit_cost_before=metrics["refit_cost_before"][i, u],
+                           refit_degenerate=bool(metrics["refit_degenerate"][i, u]),
+                           refit_n_empty=int(metrics["refit_n_empty"][i, u]))
             lines.append(json.dumps(jsonable(row)))
     return lines
 
 
 def finish(out: Path, result) -> Path:
-    """Write a :class:`twospace_jax.runner.Result` into its run directory."""
+    """Write a :class:`twospace_jax.summary.Result` into its run directory."""
     out = Path(out)
     lines = metrics_lines(result.metrics, result.config.seed)
-    _atomic(out / "metrics.jsonl", lambda p: p.write_text("\n".join(lines) + "\n"))
-    _atomic(out / "summary.json", lambda p: p.write_text(json.dumps(jsonable(result.summary), indent=2) + "\n"))
-    for name, arrays in (("trajectories", result.trajectories), ("basis", result.bases), ("policy", result.policy)):
-        _atomic(out / f"{name}.npz", lambda p, a=arrays: np.savez(p, **a))
+    _atomic(out / METRICS, lambda p: p.write_text("\n".join(lines) + "\n"))
+    _atomic(out / SUMMARY, lambda p: p.write_text(json.dumps(jsonable(result.summary), indent=2) + "\n"))
+    for name, arrays in ((TRAJECTORIES, result.trajectories), (BASIS, result.bases), (POLICY, result.policy)):
+        _atomic(out / name, lambda p, a=arrays: np.savez(p, **a))
     return out
 
 
 def _atomic(path: Path, write) -> None:
+    """``write(tmp)`` to a temporary name beside ``path``, then rename: complete or absent."""
     tmp = path.with_name(f".{path.name}.tmp{path.suffix}")
     try:
         write(tmp)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """metrics.jsonl as arrays: S seeds (in file order of their ids) by U updates."""
+
+    seeds: tuple[int, ...]
+    phase: np.ndarray  # [U] 0-based phase of every update
+    cost: np.ndarray  # [S, U]
+    best_cost: np.ndarray  # [S, U]
+    sigma: np.ndarray  # [S, U]
+    n_failed: np.ndarray  # [S, U]
+    components: dict[str, np.ndarray]  # name -> [S, U]
+    refit_accepted: np.ndarray  # [S, U] float: 1 kept, 0 rejected, NaN no refit at that update
+    refit_cost: np.ndarray  # [S, U], NaN where no refit
+
+
+@dataclass(frozen=True)
+class Run:
+    """Everything the figures need, read and checked before any file is written."""
+
+    path: Path
+    config: dict[str, Any]
+    summary: dict[str, Any]
+    metrics: Metrics
+    trajectories: dict[str, np.ndarray]
+    bases: dict[str, np.ndarray]
+
+    @property
+    def joints(self) -> tuple[str, ...]:
+        return tuple(self.config["task"]["joints"])
+
+    @property
+    def via_space(self) -> str:
+        return self.config["task"].get("via", {}).get("space", "joint")
+
+    @property
+    def n_seeds(self) -> int:
+        return self.trajectories["final"].shape[0]
+
+    def seed_id(self, index: int) -> int:
+        """The seed number of seed ``index`` (the run's seeds are config seed + 0, 1, ...)."""
+        return int(self.config.get("seed") or 0) + index
+
+    @property
+    def n_phases(self) -> int:
+        return sum(1 for k in self.bases if k.startswith("phase") and k.endswith("_centres"))
+
+
+# Reading ----------------------------------------------------------------------------------------
+
+
+def require_run_dir(run_dir: str | os.PathLike, results: tuple[str, ...] = RESULTS) -> Path:
+    """``run_dir`` as a Path if it is a finished run directory; ConfigError naming what is missing."""
+    path = Path(run_dir)
+    if not path.is_dir():
+        raise ConfigError(f"{run_dir}: not a run directory (no such directory)")
+    missing = [name for name in REQUIRED if not (path / name).is_file()]
+    if missing:
+        raise ConfigError(f"{run_dir}: not a run directory (no {', '.join(missing)})")
+    missing = [name for name in results if not (path / name).is_file()]
+    if missing:
+        raise ConfigError(f"{run_dir}: unfinished run directory (no {', '.join(missing)}); "
+                          f"resume it with tsjax run --resume {run_dir}")
+    return path
+
+
+def _metrics_row(line: str) -> tuple[int, int, int, dict[str, float]]:
+    """One line of metrics.jsonl: (seed, update, phase, {name: value}); values None/absent -> NaN.
+    ValueError, KeyError or TypeError for anything else."""
+    row = json.loads(line)
+    if not isinstance(row, dict):
+        raise TypeError(f"expected a JSON object, got {type(row).__name__}")
+    seed, update, phase = int(row.get("seed", 0)), int(row["update"]), int(row["phase"])
+    if update < 0 or phase < 0:
+        raise ValueError(f"update {update} and phase {phase} must be at least 0")
+    values = {k: np.nan if v is None else float(v) for k, v in row.items()
+              if k.startswith("cost") or k in ("best_cost", "sigma", "n_failed", "refit_cost")}
+    if "refit_accepted" in row:
+        values["refit_accepted"] = float(bool(row["refit_accepted"]))
+    return seed, update, phase, values
+
+
+def _read_metrics(path: Path) -> Metrics:
+    """metrics.jsonl as arrays; ConfigError naming the file (and line) for anything malformed."""
+    try:
+        text = path.read_text()
+    except (OSError, ValueError) as err:  # ValueError: not UTF-8
+        raise ConfigError(f"{path}: unreadable ({err})") from None
+    rows = []
+    for number, line in enumerate(text.splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            rows.append(_metrics_row(line))
+        except (ValueError, KeyError, TypeError) as err:
+            raise ConfigError(f"{path}:{number}: not a metrics line ({err})") from None
+    if not rows:
+        raise ConfigError(f"{path}: no metrics (empty file)")
+    seeds = tuple(sorted({seed for seed, *_ in rows}))
+    n_updates = 1 + max(update for _, update, *_ in rows)
+    if len({(seed, update) for seed, update, *_ in rows}) != len(rows) or len(rows) != len(seeds) * n_updates:
+        raise ConfigError(f"{path}: expected one line per seed and update 0..{n_updates - 1}, "
+                          f"got {len(rows)} lines for {len(seeds)} seed(s)")
+    names = [k[len("cost_"):] for k in rows[0][3] if k.startswith("cost_")]
+
+    def grid():
+        return np.full((len(seeds), n_updates), np.nan)
+
+    cost, best, sigma, failed, acc, refit = grid(), grid(), grid(), grid(), grid(), grid()
+    comps = {name: grid() for name in names}
+    phase = np.zeros(n_updates, int)
+    for seed, u, p, row in rows:
+        i = seeds.index(seed)
+        phase[u] = p
+        cost[i, u], best[i, u] = row.get("cost", np.nan), row.get("best_cost", np.nan)
+        sigma[i, u], failed[i, u] = row.get("sigma", np.nan), row.get("n_failed", 0.0)
+        for name in names:
+            comps[name][i, u] = row.get(f"cost_{name}", np.nan)
+        if "refit_accepted" in row:
+            acc[i, u], refit[i, u] = row["refit_accepted"], row.get("refit_cost", np.nan)
+    return Metrics(seeds, phase, cost, best, sigma, failed, comps, acc, refit)
+
+
+def read_npz(path: Path) -> dict[str, np.ndarray]:
+    """Every array of an .npz file; ConfigError naming it if it is not a complete, plain archive."""
+    try:
+        with np.load(path) as f:  # allow_pickle stays off: object arrays are refused
+            return {name: f[name] for name in f.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as err:
+        reason = " ".join(str(err).split()) or type(err).__name__
+    except (AttributeError, TypeError):  # np.load gave one array (.npy), which is no context manager
+        reason = "a single array, not an archive of named arrays"
+    raise ConfigError(f"{path}: not a readable .npz archive ({reason})")
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        value = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise ConfigError(f"{path}: not valid JSON ({err})") from None
+    if not isinstance(value, dict):
+        raise ConfigError(f"{path}: expected a JSON object, got {type(value).__name__}")
+    return value
+
+
+def read_config(path: Path) -> dict:
+    """The parts of config.yaml the figures read, checked: task.joints (names), task.via.space,
+    sim, robot and seed."""
+    try:
+        config = yaml.safe_load(path.read_text())
+    except (OSError, ValueError, yaml.YAMLError) as err:
+        raise ConfigError(f"{path}: not valid YAML ({' '.join(str(err).split())})") from None
+    task = config.get("task") if isinstance(config, dict) else None
+    joints = task.get("joints") if isinstance(task, dict) else None
+    if not (isinstance(joints, list) and joints and all(isinstance(j, str) for j in joints)):
+        raise ConfigError(f"{path}: task.joints: expected a list of joint names")
+    via = task.get("via", {})
+    if not (isinstance(via, dict) and via.get("space", "joint") in ("joint", "task")):
+        raise ConfigError(f"{path}: task.via: expected a mapping with space joint or task")
+    for key, kind in (("sim", dict), ("robot", str), ("seed", int)):
+        if config.get(key) is not None and not isinstance(config[key], kind):
+            raise ConfigError(f"{path}: {key}: expected a {kind.__name__}")
+    return config
+
+
+def check_shapes(path: Path, arrays: dict[str, np.ndarray], shapes: dict[str, tuple], sizes: dict) -> dict:
+    """Check that each array of ``shapes`` is there, numeric, and of that shape, whose letters are
+    sizes shared by all arrays (``sizes`` gives some; the others are set where first seen).
+    Returns the sizes; ConfigError naming the file and the array otherwise."""
+    sizes = dict(sizes)
+    for name, shape in shapes.items():
+        if name not in arrays:
+            raise ConfigError(f"{path}: no array {name!r}")
+        array = arrays[name]
+        if not (np.issubdtype(array.dtype, np.number) or array.dtype == bool):
+            raise ConfigError(f"{path}: array {name!r} holds {array.dtype}, expected numbers")
+        if array.ndim == len(shape):
+            for letter, n in zip(shape, array.shape):
+                if isinstance(letter, str):  # a number is a fixed size
+                    sizes.setdefault(letter, n)
+        want = tuple(sizes.get(letter, letter) for letter in shape)
+        if array.shape != want or 0 in array.shape:
+            raise ConfigError(f"{path}: array {name!r} has shape {array.shape}, "
+                              f"expected ({', '.join(map(str, want))}), none of them 0")
+    return sizes
+
+
+def _check_arrays(path: Path, config: dict, trajectories: dict, bases: dict) -> None:
+    """The shapes the figures rely on: T times, D = len(task.joints) joints, S seeds, V via-points
+    of P = D (joint space) or 3 (task space) values, N end-effector positions, K basis functions."""
+    task = config["task"]
+    via_size = 3 if task.get("via", {}).get("space", "joint") == "task" else len(task["joints"])
+    shapes = {"time": ("T",), "demo": ("T", "D"), "initial": ("T", "D"), "final": ("S", "T", "D"),
+              "goal": ("D",), "via_points": ("V", "P"), "via_times": ("V",)}
+    shapes.update({k: v for k, v in (("initial_site", ("N", 3)), ("final_site", ("S", "N", 3))) if k in trajectories})
+    sizes = check_shapes(path / TRAJECTORIES, trajectories, shapes, {"D": len(task["joints"]), "P": via_size})
+    time = trajectories["time"]
+    if sizes["T"] < 2 or not np.all(np.diff(time) > 0):
+        raise ConfigError(f"{path / TRAJECTORIES}: array 'time': expected at least 2 increasing times")
+    n_phases = sum(1 for k in bases if k.startswith("phase") and k.endswith("_centres"))
+    fields = [f"phase{p}_{k}" for p in range(max(n_phases, 1)) for k in BASIS_FIELDS]
+    check_shapes(path / BASIS, bases, {k: ("S", "D", "K") for k in fields},
+                  {"S": sizes["S"], "D": sizes["D"]})
+
+
+def load(run_dir: str | os.PathLike) -> Run:
+    """Read and check a run directory; ConfigError naming the file for anything missing or malformed."""
+    path = require_run_dir(run_dir)
+    config = read_config(path / CONFIG)
+    summary = _read_json(path / SUMMARY)
+    trajectories = read_npz(path / TRAJECTORIES)
+    bases = read_npz(path / BASIS)
+    _check_arrays(path, config, trajectories, bases)
+    metrics = _read_metrics(path / METRICS)
+    if len(metrics.seeds) != trajectories["final"].shape[0]:
+        raise ConfigError(f"{path / METRICS}: {len(metrics.seeds)} seed(s), but trajectories.npz "
+                          f"has {trajectories['final'].shape[0]}")
+    return Run(path, config, summary, metrics, trajectories, bases)

@@ -4,11 +4,11 @@
 
 Host code. A grid is ``KEY=v1,v2,...`` (each value parsed as YAML, like ``--set``); the study is
 the cartesian product of the grids. Every setting becomes one validated config and one prepared
-:class:`~twospace_jax.runner.Problem` (one MJX model shared by all), and ONE
+:class:`~twospace_jax.problem.Problem` (one MJX model shared by all), and ONE
 :func:`~twospace_jax.runner.run_many` call runs all settings x seeds: the swept values are traced
-(``Hyper``), so nothing recompiles per value. Keys that fix shapes or code paths (the static
-``Spec``/``RefitSpec``, the update plan, the MJX model) cannot be swept, except
-``pi2.n_rollouts``, which is padded to the largest count and masked.
+(``Hyper``), so nothing recompiles per value. Keys that change the batch's
+:class:`~twospace_jax.batch.Signature` (the static ``Spec``/``RefitSpec``, the update plan, the
+MJX model) cannot be swept, except ``pi2.n_rollouts``, which is padded to the largest count and masked.
 
 Output folder: ``config.yaml`` (the base resolved config plus a ``sweep`` section with the grid,
 re-runnable with ``tsjax sweep``), ``sweep.csv`` and ``sweep.json`` (one row per setting; the JSON
@@ -22,7 +22,6 @@ import dataclasses
 import itertools
 import json
 import math
-import sys
 from pathlib import Path
 from typing import Any, Callable, NamedTuple, Sequence
 
@@ -30,13 +29,13 @@ import numpy as np
 import yaml
 
 from twospace_jax import config as config_lib
-from twospace_jax import memory, rundir, runner, sweepdir
+from twospace_jax import batch, memory, rundir, runner, summary, sweepdir
 from twospace_jax import problem as problem_lib
+from twospace_jax.batch import SWEEPABLE_STATIC
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
 
-SWEEPABLE_STATIC = "pi2.n_rollouts"  # the one shape-fixing key a sweep may vary (padded + masked)
-FILES = ("config.yaml", "sweep.csv", "sweep.json", "sweep.png", sweepdir.SETTINGS, rundir.CHECKPOINTS)
+FILES = (rundir.CONFIG, "sweep.csv", sweepdir.SUMMARY, "sweep.png", sweepdir.SETTINGS, rundir.CHECKPOINTS)
 
 
 class Grid(NamedTuple):
@@ -79,7 +78,7 @@ class Study:
     overrides: list[str]
     seeds: int
     settings: list[Setting]
-    results: list[runner.Result]
+    results: list[summary.Result]
     rows: list[dict]  # one per setting, see :func:`summarise`
 
     @property
@@ -185,19 +184,6 @@ def _load(path, raw: dict, overrides: Sequence[str], what: str, grid: Grid | Non
         raise ConfigError(f"{what}: {message}") from None
 
 
-def model_key(cfg: Config, spec: problem_lib.Spec) -> tuple | None:
-    """What the MJX model depends on (None: no model). PD gains are traced, not part of it."""
-    if spec.task.sim.backend == "kinematic" and not spec.task.task_space:
-        return None
-    return (cfg.robot, cfg.dmp.dt / cfg.sim.n_substeps, cfg.sim.solver_iterations)
-
-
-def static_signature(cfg: Config) -> tuple:
-    """Everything that fixes shapes or code paths of the program, but the roll-out count."""
-    spec = problem_lib.spec_from_config(cfg)
-    return spec.with_rollouts(0), runner.refit_spec(cfg), runner.plan(cfg)
-
-
 def configs(path, grids: Sequence[Grid], overrides: Sequence[str] = ()) -> tuple[Config, list[Setting], list[Config]]:
     """Validate the base config, every grid value and every setting; refuse static grid keys.
 
@@ -207,73 +193,41 @@ def configs(path, grids: Sequence[Grid], overrides: Sequence[str] = ()) -> tuple
     raw, _ = sweepdir.read(path)
     base = config_lib.load_config(path, overrides, raw=raw)  # --set / file errors as they are
     for grid in grids:
-        signature = model = None
+        first = None
         for text in grid.texts:
             cfg = _load(path, raw, [*overrides, f"{grid.key}={text}"], f"{grid.name}={text}", grid)
-            sig = static_signature(cfg)
-            mkey = model_key(cfg, problem_lib.spec_from_config(cfg))
-            if signature is None:
-                signature, model = sig, mkey
-            elif sig != signature:
+            signature = batch.signature(cfg)
+            first = first or signature
+            if signature.program != first.program:
                 raise ConfigError(f"{grid.name}: fixes shapes or code paths; only {SWEEPABLE_STATIC} "
                                   "may vary among such keys (set it with --set instead)")
-            elif mkey != model:
+            if signature.model != first.model:
                 raise ConfigError(f"{grid.name}: changes the MJX model, which every run of a sweep "
                                   "shares (set it with --set instead)")
     settings = product(grids)
     where = grids[0].where.strip(" .")
     cfgs = [_load(path, raw, [*overrides, *s.overrides], f"{where} setting {s.label()!r}") for s in settings]
-    signatures = {(static_signature(c), model_key(c, problem_lib.spec_from_config(c))) for c in cfgs}
-    if len(signatures) > 1:  # single keys passed, so only a combination can do this
+    if len({batch.signature(c) for c in cfgs}) > 1:  # single keys passed, so only a combination can do this
         raise ConfigError(f"{where}: together the grids change values that fix shapes or code paths "
                           f"(or the MJX model); only {SWEEPABLE_STATIC} may vary among such keys")
     return base, settings, cfgs
 
 
-def prepare(cfgs: Sequence[Config], progress: Callable[[str], None] | None = None) -> list[runner.Problem]:
-    """runner.prepare every config, building the MJX model once (``put_model`` is slow)."""
+def prepare(cfgs: Sequence[Config], progress: Callable[[str], None] | None = None) -> list[problem_lib.Problem]:
+    """problem.prepare every config, building the MJX model once (``put_model`` is slow)."""
     say = progress or (lambda _msg: None)
-    first = runner.prepare(cfgs[0])
+    first = problem_lib.prepare(cfgs[0])
     problems = [first]
     for i, cfg in enumerate(cfgs[1:], 2):
-        problems.append(runner.prepare(cfg, model=first.model))
+        problems.append(problem_lib.prepare(cfg, model=first.model))
         if i % 25 == 0:
             say(f"prepared {i}/{len(cfgs)} settings")
-    runner.batch_spec(problems)  # the same check run_many makes, before anything is written
+    batch.spec_of(problems)  # the same check run_many makes, before anything is written
     return problems
 
 
 # --------------------------------------------------------------------------------------------
 # Running and summarising.
-
-
-def per_seed(result: runner.Result) -> list[dict]:
-    """Per-seed summaries of a Result (a one-seed Result is its own)."""
-    return result.summary["seeds"] if "seeds" in result.summary else [result.summary]
-
-
-def summarise(setting: Setting, result: runner.Result) -> dict:
-    """One row: the swept values, final cost mean/min/max over seeds, best cost, via error max,
-    failed roll-outs in total; plus (JSON only) the per-seed final costs and the mean curve."""
-    seeds = per_seed(result)
-    final = np.array([s["final_cost"] for s in seeds], float)
-    finite = final[np.isfinite(final)]
-    via = max((float(np.max(s["via_error"])) for s in seeds), default=math.nan)
-    cost = np.asarray(result.metrics["cost"], float)
-    with np.errstate(invalid="ignore"):
-        curve = np.where(np.all(np.isfinite(cost), axis=0), cost.mean(axis=0), np.inf)
-    return {
-        **setting.values,
-        "final_cost_mean": float(final.mean()),
-        "final_cost_min": float(finite.min()) if finite.size else math.inf,
-        "final_cost_max": float(final.max()),
-        "best_cost": float(np.min([s["best_cost"] for s in seeds])),
-        "via_error_max": via,
-        "n_failed": int(np.sum(result.metrics["n_failed"])),
-        "n_seeds": len(seeds),
-        "final_costs": final.tolist(),
-        "curve": curve.tolist(),
-    }
 
 
 def run(
@@ -300,7 +254,7 @@ def run(
     base, settings, cfgs, problems = prepared
     results = runner.run_many(list(problems), seeds=seeds, max_batch=max_batch, progress=progress,
                               checkpoint_dir=checkpoint_dir, resume=resume)
-    rows = [summarise(s, r) for s, r in zip(settings, results)]
+    rows = [summary.sweep_row(s.values, r) for s, r in zip(settings, results)]
     return Study(Path(path), base, list(grids), list(overrides), seeds, settings, results, rows)
 
 
@@ -328,7 +282,7 @@ def write_config(out: Path, base: Config, grids: Sequence[Grid], overrides, seed
     raw = config_lib.to_dict(base)
     raw[sweepdir.SECTION] = {"grid": {g.key: list(g.values) for g in grids}, "overrides": list(overrides),
                              "seeds": seeds}
-    (out / "config.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
+    (out / rundir.CONFIG).write_text(yaml.safe_dump(raw, sort_keys=False))
 
 
 def write(out: Path, study: Study) -> None:
@@ -361,7 +315,7 @@ def write(out: Path, study: Study) -> None:
                  "final_cost_mean": study.rows[best]["final_cost_mean"]},
         "rows": [{"setting": i, "config": config_of(i), **row} for i, row in enumerate(study.rows)],
     }
-    (out / "sweep.json").write_text(json.dumps(rundir.jsonable(payload), indent=2) + "\n")
+    (out / sweepdir.SUMMARY).write_text(json.dumps(rundir.jsonable(payload), indent=2) + "\n")
     plot(study, out / "sweep.png")
 
 
@@ -491,7 +445,7 @@ def sweep(
     base, settings, cfgs = configs(config, parsed, overrides)
     target = Path(out) if out else _default_out(config)
     rundir.check_writable(target, overwrite, unique=out is None)
-    say(f"tsjax sweep: {len(settings)} setting(s) x {seeds} seed(s) of {runner.method_name(base)} "
+    say(f"tsjax sweep: {len(settings)} setting(s) x {seeds} seed(s) of {summary.method_name(base)} "
         f"on {base.robot} ({base.sim.backend}) -> {target}")
     problems = prepare(cfgs, say)  # demo and robot errors surface here, before any file exists
     memory.check_batch(cfgs, seeds, max_batch)  # and a batch that cannot fit
@@ -551,21 +505,24 @@ def sweep_main(
     progress: Callable[[str], None] | None,
     resume_dir: str | None = None,
 ) -> tuple[Path, Study]:
-    """``tsjax sweep`` (``resume_dir``: ``tsjax sweep --resume``): :func:`sweep` or :func:`resume`,
-    then print the best setting (lowest mean final cost) and, last, its re-runnable config; returns
-    (output folder, study). Bad input raises ConfigError (exit code 2) before anything is written."""
+    """``tsjax sweep`` (``resume_dir``: ``tsjax sweep --resume``): :func:`sweep` or :func:`resume`;
+    returns (output folder, study), whose lines to print :func:`report` gives. Bad input raises
+    ConfigError (exit code 2) before anything is written."""
     if resume_dir is not None:
-        target, result = resume(resume_dir, max_batch=max_batch, progress=progress)
-    else:
-        target, result = sweep(config, grids, overrides, seeds=seeds, out=out, overwrite=overwrite,
-                               max_batch=max_batch, progress=progress)
-    s = result.results[0].summary
-    print(f"{describe_best(result)}; {len(result.settings) * result.seeds} runs in one program: compile "
-          f"{s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {target}", file=sys.stdout)
-    best = sweepdir.setting_config(target, result.best, len(result.settings))
-    print(f"best setting's config: {best} (re-run: tsjax run {best}"
-          f"{f' --seeds {result.seeds}' if result.seeds > 1 else ''})", file=sys.stdout)
-    return target, result
+        return resume(resume_dir, max_batch=max_batch, progress=progress)
+    return sweep(config, grids, overrides, seeds=seeds, out=out, overwrite=overwrite, max_batch=max_batch,
+                 progress=progress)
+
+
+def report(target: Path, study: Study) -> list[str]:
+    """What ``tsjax sweep`` prints when done: the best setting (lowest mean final cost) with the
+    timing and, last, its re-runnable config."""
+    s = study.results[0].summary
+    best = sweepdir.setting_config(target, study.best, len(study.settings))
+    return [f"{describe_best(study)}; {len(study.settings) * study.seeds} runs in one program: compile "
+            f"{s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {target}",
+            f"best setting's config: {best} (re-run: tsjax run {best}"
+            f"{f' --seeds {study.seeds}' if study.seeds > 1 else ''})"]
 
 
 def failed_settings(study: Study) -> list[int]:

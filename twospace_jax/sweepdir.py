@@ -99,7 +99,7 @@ def create_settings(folder: Path, cfgs: Sequence[config_lib.Config]) -> None:
 
 
 def finish_settings(folder: Path, results: Sequence) -> None:
-    """Write each setting's :class:`~twospace_jax.runner.Result` (every seed) into its directory.
+    """Write each setting's :class:`~twospace_jax.summary.Result` (every seed) into its directory.
     No plots: a 100-setting sweep stays fast; ``tsjax plot SWEEP_DIR/settings/NNN`` draws one."""
     for i, result in enumerate(results):
         rundir.finish(setting_dir(folder, i, len(results)), result)

@@ -15,7 +15,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Bool, Float
+from jaxtyping import Array, Bool, Float, Int
 
 from twospace_jax import basis as basis_lib
 from twospace_jax import dmp as dmp_lib
@@ -45,6 +45,7 @@ class RefitInfo(NamedTuple):
     cost_before: Float[Array, ""]  # best cost in the old basis
     cost_after: Float[Array, ""]  # cost of the refit policy in the new basis
     degenerate: Bool[Array, ""]  # some joint's mixture fit met degenerate data
+    n_empty: Int[Array, ""]  # mixture components re-seeded (empty), summed over the joints
 
 
 def elite_data(
@@ -97,8 +98,9 @@ def propose(
     hyper: problem_lib.Hyper,
     model: Any,
     state: learner.RunState,
-) -> tuple[basis_lib.Basis, Float[Array, "dofs weights"], Bool[Array, ""]]:
-    """New basis from a mixture fit to the elites, and the best policy's weights in it."""
+) -> tuple[basis_lib.Basis, Float[Array, "dofs weights"], gmm_lib.FitInfo]:
+    """New basis from a mixture fit to the elites, the best policy's weights in it, and the fit's
+    info per joint (``FitInfo`` batched over joints [D])."""
     d = spec.task.dmp
     points, point_weights = elite_data(d, state.basis, state.elites, hyper.search.temperature, refit_spec.weighted)
     keys = jax.random.split(key, spec.task.n_dofs)
@@ -120,7 +122,7 @@ def propose(
         grid = jnp.concatenate([start[None], best.x], axis=0)
         target = imitation.target_forcing(d, grid, goal=goal)
         weights = imitation.fit(d, new_basis, target, start, goal, refit_spec.ridge)
-    return new_basis, weights, jnp.any(info.degenerate)
+    return new_basis, weights, info
 
 
 def refit(
@@ -137,7 +139,7 @@ def refit(
     computes it but never accepts it.
     """
     key, fit_key = jax.random.split(state.key)
-    new_basis, weights, degenerate = propose(fit_key, spec, refit_spec, hyper, model, state)
+    new_basis, weights, fit = propose(fit_key, spec, refit_spec, hyper, model, state)
     components, _, _ = learner.evaluate_mean(spec, hyper, model, new_basis, weights)
     cost = jnp.sum(components)
     accept = enabled & jnp.isfinite(cost) & (cost <= (1.0 + hyper.refit.tolerance) * state.best_cost)
@@ -153,7 +155,7 @@ def refit(
         # Elites are collected anew after every accepted refit (old ones live in the old basis).
         elites=choose(learner.empty_elites(state.elites), state.elites),
     )
-    return new_state, RefitInfo(accept, state.best_cost, cost, degenerate)
+    return new_state, RefitInfo(accept, state.best_cost, cost, jnp.any(fit.degenerate), jnp.sum(fit.n_empty))
 
 
 def iteration(

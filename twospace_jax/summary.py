@@ -1,0 +1,293 @@
+"""What a run produced: :class:`Result` and every summary of it (per seed, over seeds, per sweep
+setting), scored on the host after the learning loop.
+
+Host code. :func:`results` scores the imitated and the final policy of every run of a batch in
+ONE batched call and cuts the batch into one Result per problem; the summaries' keys are those of
+``summary.json`` (DESIGN §4) and of a sweep's rows.
+"""
+
+import dataclasses
+import functools
+import math
+import platform
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from twospace_jax import batch
+from twospace_jax import cost as cost_lib
+from twospace_jax import learner
+from twospace_jax import problem as problem_lib
+from twospace_jax import rundir
+from twospace_jax.config import Config
+from twospace_jax.problem import Problem
+
+
+@dataclasses.dataclass
+class Result:
+    """What a run produced (host arrays), as written to the run directory."""
+
+    config: Config
+    metrics: dict[str, np.ndarray]  # per seed and update: [S, U] (components [S, U, 5]), phase [U]
+    summary: dict
+    trajectories: dict[str, np.ndarray]
+    bases: dict[str, np.ndarray]
+    policy: dict[str, np.ndarray]  # final weights and basis of every seed
+    state: learner.RunState  # batched over seeds
+
+
+def results(problems, seeds, spec, schedule, model, hyper, state, metrics, timing, started) -> list[Result]:
+    """Score the imitated and the final policy of every run and make one Result per problem."""
+    n_runs = len(problems) * seeds
+    # The imitated and the final policy of every run, scored in ONE batched call: one compilation
+    # (an MJX scorer compiles for ~10 s on a GPU), not one per batch shape.
+    imitated = [batch.concatenate([batch.stack(getattr(p, f), seeds) for p in problems]) for f in ("basis", "weights")]
+    joined = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)  # noqa: E731
+    scored = _evaluator()(_scoring_spec(spec), joined(hyper, hyper), model, joined(imitated[0], state.basis),
+                          joined(imitated[1], state.pi2.mean))
+    jax.block_until_ready(scored)
+    pick = lambda tree, index: jax.tree.map(lambda x: x[index], tree)  # noqa: E731
+    initial, final = pick(scored, slice(0, n_runs)), pick(scored, slice(n_runs, None))
+    timing = {**timing, "wall_time_s": time.perf_counter() - started}  # scoring (and its compilation) included
+    out = []
+    for i, p in enumerate(problems):
+        runs = np.arange(i * seeds, (i + 1) * seeds)
+        out.append(_result(p, schedule, pick(state, runs), _rows(metrics, runs), pick(final, runs),
+                           pick(initial, i * seeds), timing))
+    return out
+
+
+@functools.cache
+def _evaluator():
+    """The policy scorer of the entry point, jitted once (spec static), batched over runs.
+
+    Made on first use, not at import: asking for the backend's compiler options initialises it,
+    which must wait for ``jax.distributed.initialize()`` on a cluster."""
+    batched = jax.vmap(learner.evaluate_mean, in_axes=(None, 0, None, 0, 0))
+    return jax.jit(batched, static_argnums=0, compiler_options=batch.compiler_options())
+
+
+def _scoring_spec(spec: problem_lib.Spec) -> problem_lib.Spec:
+    """The spec without what a noise-free evaluation ignores (search settings), so that studies
+    which differ only in those (PI², PI^BB, PI²-CMA, two-space) share one compiled scorer."""
+    return problem_lib.Spec(task=spec.task)
+
+
+def _rows(metrics: dict[str, np.ndarray], runs) -> dict[str, np.ndarray]:
+    """The metrics of some runs of the batch."""
+    return {k: v[runs] for k, v in metrics.items()}
+
+
+def _result(problem, schedule, state, metrics, final, initial, timing) -> Result:
+    """One problem's Result: its seeds' summaries, trajectories, bases and policy."""
+    cfg = problem.config
+    seeds = metrics["cost"].shape[0]
+    weights = np.asarray(state.pi2.mean)
+    per_seed = [_seed_summary(problem, jax.tree.map(lambda x: x[i], final), weights[i], metrics, i)
+                for i in range(seeds)]
+    for i, s in enumerate(per_seed):
+        s["seed"] = cfg.seed + i
+    phases = np.repeat(np.asarray(schedule.phase_of_call), schedule.length)
+    common = {
+        "lfd_rmse": problem.lfd_rmse,
+        "initial_cost": float(jnp.sum(initial[0])),
+        "method": method_name(cfg),
+        "n_updates": int(phases.size),
+        "n_phases": cfg.twospace.n_phases,
+        "n_rollouts_total": int(phases.size) * problem.spec.search.n_rollouts,
+        "demo_time_scale": problem.demo_time_scale,
+        **timing,
+        "device": device_name(),
+        "versions": versions(),
+    }
+    summary = {**per_seed[0], **common} if seeds == 1 else _seeds_summary(cfg, per_seed, common)
+    metrics = {**metrics, "phase": phases}
+    return Result(cfg, metrics, summary, _trajectories(problem, initial, final),
+                  _bases(problem, state, metrics), _policy(problem, state), state)
+
+
+def _seeds_summary(cfg: Config, per_seed: list[dict], common: dict) -> dict:
+    """The top level of a several-seed summary: every per-seed key as a list over seeds (costs as
+    their mean, with ``*_stats`` mean/min/max), the worst status, and the per-seed entries."""
+    summary = {**common, "seed": cfg.seed, "n_seeds": len(per_seed), "seeds": per_seed,
+               "status": overall_status(per_seed)}
+    for key in ("final_cost", "best_cost"):
+        values = np.array([s[key] for s in per_seed])
+        summary[key] = float(values.mean())
+        summary[f"{key}_stats"] = {"mean": float(values.mean()), "min": float(values.min()),
+                                   "max": float(values.max())}
+    summary["cost_components"] = {
+        name: float(np.mean([s["cost_components"][name] for s in per_seed])) for name in cost_lib.COMPONENTS
+    }
+    for key in per_seed[0]:
+        summary.setdefault(key, [s[key] for s in per_seed])  # via_error, terminal_error, phase_costs, ...
+    return summary
+
+
+STATUSES = ("ok", "all_failed", "diverged")  # best to worst
+
+
+def overall_status(per_seed: list[dict]) -> str:
+    """The worst status of the seeds."""
+    return max((s["status"] for s in per_seed), key=STATUSES.index)
+
+
+def status_line(cfg: Config, summary: dict) -> str | None:
+    """What went wrong and which key to change, in one line (None for a run that is ok)."""
+    status = summary["status"]
+    if status == "ok":
+        return None
+    per_seed = summary.get("seeds", [summary])
+    n = sum(s["status"] == status for s in per_seed)
+    of = f"in {n}/{len(per_seed)} seed(s)"
+    if status == "diverged":
+        return (f"run diverged: the final policy or its cost is not finite {of}; "
+                f"lower pi2.step_size or pi2.noise")
+    fix = "raise sim.n_substeps or lower sim.kp" if cfg.sim.backend == "mjx" else "lower pi2.noise"
+    return f"run failed: every roll-out of the last update failed {of}; {fix}"
+
+
+def _seed_summary(problem: Problem, final, weights: np.ndarray, metrics, i: int) -> dict:
+    spec, hyper = problem.spec.task, problem.hyper.task
+    components, _, motion = final
+    totals = np.asarray(cost_lib.totals(components))
+    via_steps = np.asarray(hyper.targets.via_steps).argmax(axis=-1)
+    reached = np.asarray(motion.site if spec.task_space else motion.q)[via_steps]
+    via_error = np.abs(reached - np.asarray(hyper.targets.via_points))
+    q = np.asarray(motion.q)
+    final_cost = float(totals.sum())
+    phase_end = [float(c) for c in metrics["cost"][i, _phase_ends(problem, metrics)]]
+    return {
+        "final_cost": final_cost,
+        "best_cost": float(np.nanmin(np.append(metrics["best_cost"][i], final_cost))),
+        "cost_components": {name: float(v) for name, v in zip(cost_lib.COMPONENTS, totals)},
+        "via_error": via_error[0].tolist() if via_error.shape[0] == 1 else via_error.tolist(),
+        "terminal_error": np.abs(q[-1] - np.asarray(hyper.targets.goal)).tolist(),
+        "terminal_velocity": np.abs(np.asarray(motion.qd)[-1]).tolist(),
+        "phase_costs": phase_end,
+        "refits_accepted": int(metrics["refit_accepted"][i].sum()),
+        "status": _status(weights, final_cost, int(metrics["n_failed"][i, -1]), int(problem.hyper.search.n_valid)),
+    }
+
+
+def _status(weights: np.ndarray, final_cost: float, last_failed: int, n_rollouts: int) -> str:
+    """``all_failed``: every roll-out of the last update failed (no update could be made);
+    ``diverged``: the final policy or its cost is not finite; else ``ok``."""
+    if last_failed >= n_rollouts:
+        return "all_failed"
+    return "ok" if np.all(np.isfinite(weights)) and np.isfinite(final_cost) else "diverged"
+
+
+def _phase_ends(problem: Problem, metrics) -> list[int]:
+    n_updates = metrics["cost"].shape[1]
+    n_phases = problem.config.twospace.n_phases
+    per_phase = n_updates // n_phases
+    return [(p + 1) * per_phase - 1 for p in range(n_phases)]
+
+
+def _with_start(hyper, x) -> np.ndarray:
+    """Prepend the start state (t = 0) to recorded trajectories (t_1..t_N): [..., N + 1, D]."""
+    x = np.asarray(x)
+    start = np.broadcast_to(np.asarray(hyper.start), x.shape[:-2] + (1, x.shape[-1]))
+    return np.concatenate([start, x], axis=-2)
+
+
+def _trajectories(problem: Problem, initial, final) -> dict[str, np.ndarray]:
+    """Demo, imitated and final movements (final: per seed [S, N + 1, D]), with time and sites."""
+    hyper = problem.hyper.task
+    n_steps, dt = problem.spec.task.dmp.n_steps, problem.spec.task.dmp.dt
+    _, init_traj, init_motion = initial
+    _, final_traj, final_motion = final
+    return {
+        "time": np.arange(n_steps + 1) * dt,
+        "demo": problem.demo,
+        "initial": _with_start(hyper, init_motion.q),
+        "initial_reference": _with_start(hyper, init_traj.x),
+        "initial_site": np.asarray(init_motion.site),
+        "final": _with_start(hyper, final_motion.q),
+        "final_reference": _with_start(hyper, final_traj.x),
+        "final_site": np.asarray(final_motion.site),
+        "via_points": np.asarray(hyper.targets.via_points),
+        "via_times": (np.asarray(hyper.targets.via_steps).argmax(-1) + 1) * dt,
+        "goal": np.asarray(hyper.targets.goal),
+    }
+
+
+def _bases(problem: Problem, state, metrics) -> dict[str, np.ndarray]:
+    """Every basis used: ``phase{p}_{field}`` [S, D, K] (the one phase p started from; a rejected
+    refit leaves it unchanged), ``final_{field}``, and which refits were accepted [S, P - 1]."""
+    out = {}
+    for p in range(problem.config.twospace.n_phases):
+        out.update({f"phase{p}_{k}": metrics[f"phase_{k}"][:, p] for k in rundir.BASIS_FIELDS})
+    out.update({f"final_{k}": np.asarray(v) for k, v in state.basis._asdict().items()})
+    ends = _phase_ends(problem, metrics)[:-1]
+    out["refit_accepted"] = metrics["refit_accepted"][:, ends]
+    return out
+
+
+def _policy(problem: Problem, state) -> dict[str, np.ndarray]:
+    return {"weights": np.asarray(state.pi2.mean), **{k: np.asarray(v) for k, v in state.basis._asdict().items()}}
+
+
+def method_name(cfg: Config) -> str:
+    forcing = {"lwr": "LWR", "ilwr": "iLWR"}[cfg.dmp.forcing]
+    algorithm = {"pi2": "PI²", "pibb": "PI^BB"}[cfg.pi2.method]
+    suffix = "-CMA" if cfg.pi2.covariance == "adapt" else ""
+    two = f" + {cfg.twospace.n_phases - 1} refits" if cfg.twospace.n_phases > 1 else ""
+    return f"{forcing}-{algorithm}{suffix}{two}"
+
+
+def device_name() -> str:
+    device = jax.devices()[0]
+    kind = getattr(device, "device_kind", "")
+    return f"{device.platform}:{kind} x{jax.device_count()}"
+
+
+def versions() -> dict:
+    import mujoco
+    import optax
+    import orbax.checkpoint
+
+    return {
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+        "mujoco": mujoco.__version__,
+        "optax": optax.__version__,
+        "orbax": getattr(orbax.checkpoint, "__version__", "?"),
+        "numpy": np.__version__,
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# A sweep's setting.
+
+
+def per_seed(result: Result) -> list[dict]:
+    """Per-seed summaries of a Result (a one-seed Result is its own)."""
+    return result.summary["seeds"] if "seeds" in result.summary else [result.summary]
+
+
+def sweep_row(values: dict, result: Result) -> dict:
+    """One sweep row: the swept ``values``, final cost mean/min/max over seeds, best cost, via
+    error max, failed roll-outs in total; plus (JSON only) the per-seed final costs and the mean curve."""
+    seeds = per_seed(result)
+    final = np.array([s["final_cost"] for s in seeds], float)
+    finite = final[np.isfinite(final)]
+    via = max((float(np.max(s["via_error"])) for s in seeds), default=math.nan)
+    cost = np.asarray(result.metrics["cost"], float)
+    with np.errstate(invalid="ignore"):
+        curve = np.where(np.all(np.isfinite(cost), axis=0), cost.mean(axis=0), np.inf)
+    return {
+        **values,
+        "final_cost_mean": float(final.mean()),
+        "final_cost_min": float(finite.min()) if finite.size else math.inf,
+        "final_cost_max": float(final.max()),
+        "best_cost": float(np.min([s["best_cost"] for s in seeds])),
+        "via_error_max": via,
+        "n_failed": int(np.sum(result.metrics["n_failed"])),
+        "n_seeds": len(seeds),
+        "final_costs": final.tolist(),
+        "curve": curve.tolist(),
+    }
