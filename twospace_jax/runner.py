@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from twospace_jax import batch, learner, rundir, sharding, summary
+from twospace_jax import batch, learner, rundir, sharding, summary, twospace
 from twospace_jax import checkpoint as checkpoint_lib
 from twospace_jax import config as config_lib
 from twospace_jax import problem as problem_lib
@@ -42,9 +42,9 @@ class Job(NamedTuple):
     spec: problem_lib.Spec  # the batch's (roll-outs padded to the largest count)
     schedule: batch.Plan
     model: Any  # the MJX model every run shares (None: kinematic)
-    refit: Any  # twospace.RefitSpec | None
+    refit: twospace.RefitSpec | None
     hyper: problem_lib.Hyper  # [runs]
-    state: Any  # learner.RunState [runs], initial
+    state: learner.RunState  # [runs], initial
     metrics: dict[str, np.ndarray]  # the record, empty (rundir.empty_metrics)
     mesh: Any
     chunk: int  # runs per compiled call (padded to a multiple of the device count)
@@ -205,7 +205,6 @@ def _merge(state, part, rows: range):
     """The whole batch's state with rows [start, stop) taken from one chunk's (padded) state."""
     part = jax.device_get(part)
     return jax.tree.map(lambda whole, x: whole.at[rows.start : rows.stop].set(x[: len(rows)]), state, part)
-
 
 
 def _clock(seconds: float) -> str:

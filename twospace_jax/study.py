@@ -79,7 +79,7 @@ class Study:
     seeds: int
     settings: list[Setting]
     results: list[summary.Result]
-    rows: list[dict]  # one per setting, see :func:`summarise`
+    rows: list[dict]  # one per setting, see :func:`summary.sweep_row`
 
     @property
     def best(self) -> int:
