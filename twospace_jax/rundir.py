@@ -176,6 +176,11 @@ def jsonable(value):
 # The metrics: their schema in memory and their lines in metrics.jsonl.
 
 
+# metrics column -> the twospace.RefitInfo field it records, on the last update of a phase with a refit
+REFIT_COLUMNS = {"refit_accepted": "accepted", "refit_cost": "cost_after", "refit_cost_before": "cost_before",
+                 "refit_degenerate": "degenerate", "refit_n_empty": "n_empty"}
+
+
 def empty_metrics(n_seeds: int, n_updates: int, n_phases: int, basis_shape, dtype) -> dict[str, np.ndarray]:
     """The host-side record of a run, preallocated (so a checkpoint of it has fixed shapes)."""
     shape = (n_seeds, n_updates)
@@ -214,11 +219,7 @@ def metrics_lines(metrics: dict[str, np.ndarray], first_seed: int = 0) -> list[s
             row.update(best_cost=metrics["best_cost"][i, u], sigma=metrics["sigma"][i, u],
                        n_failed=int(metrics["n_failed"][i, u]), wall_time=metrics["wall_time"][i, u])
             if np.isfinite(metrics["refit_cost"][i, u]):
-                row.update(refit_accepted=bool(metrics["refit_accepted"][i, u]),
-                           refit_cost=metrics["refit_cost"][i, u],
-                           refit_cost_before=metrics["refit_cost_before"][i, u],
-                           refit_degenerate=bool(metrics["refit_degenerate"][i, u]),
-                           refit_n_empty=int(metrics["refit_n_empty"][i, u]))
+                row.update({column: metrics[column][i, u] for column in REFIT_COLUMNS})
             lines.append(json.dumps(jsonable(row)))
     return lines
 
@@ -378,7 +379,7 @@ def read_npz(path: Path) -> dict[str, np.ndarray]:
     raise ConfigError(f"{path}: not a readable .npz archive ({reason})")
 
 
-def _read_json(path: Path) -> dict:
+def read_json(path: Path) -> dict:
     try:
         value = json.loads(path.read_text())
     except (OSError, ValueError) as err:
@@ -452,7 +453,7 @@ def load(run_dir: str | os.PathLike) -> Run:
     """Read and check a run directory; ConfigError naming the file for anything missing or malformed."""
     path = require_run_dir(run_dir)
     config = read_config(path / CONFIG)
-    summary = _read_json(path / SUMMARY)
+    summary = read_json(path / SUMMARY)
     trajectories = read_npz(path / TRAJECTORIES)
     bases = read_npz(path / BASIS)
     _check_arrays(path, config, trajectories, bases)

@@ -30,11 +30,6 @@ from twospace_jax.errors import ConfigError
 from twospace_jax.problem import Problem, prepare  # noqa: F401 - re-exported: runner.prepare is public
 from twospace_jax.summary import Result  # noqa: F401 - re-exported: twospace_jax.Result
 
-# metrics column -> twospace.RefitInfo field, recorded on the last update of a phase with a refit
-REFIT_COLUMNS = {"refit_accepted": "accepted", "refit_cost": "cost_after", "refit_cost_before": "cost_before",
-                 "refit_degenerate": "degenerate", "refit_n_empty": "n_empty"}
-
-
 class Job(NamedTuple):
     """A batch laid out for the host loop: what runs, in which chunks, and its record."""
 
@@ -196,7 +191,7 @@ def _calls(compiled, job: Job, hyper, state, runs: np.ndarray, metrics, start: i
             metrics[name][runs, rows] = np.asarray(getattr(m, name))[: runs.size]
         metrics["wall_time"][runs, rows] = time.perf_counter() - t0
         if schedule.refit_after[call]:
-            for column, field in REFIT_COLUMNS.items():
+            for column, field in rundir.REFIT_COLUMNS.items():
                 metrics[column][runs, rows.stop - 1] = np.asarray(getattr(info, field))[: runs.size]
         yield call, rows, state, info
 

@@ -315,7 +315,7 @@ def write(out: Path, study: Study) -> None:
                  "final_cost_mean": study.rows[best]["final_cost_mean"]},
         "rows": [{"setting": i, "config": config_of(i), **row} for i, row in enumerate(study.rows)],
     }
-    (out / sweepdir.SUMMARY).write_text(json.dumps(rundir.jsonable(payload), indent=2) + "\n")
+    (out / "sweep.json").write_text(json.dumps(rundir.jsonable(payload), indent=2) + "\n")
     plot(study, out / "sweep.png")
 
 

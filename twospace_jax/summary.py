@@ -104,7 +104,7 @@ def _result(problem, schedule, state, metrics, final, initial, timing) -> Result
     }
     summary = {**per_seed[0], **common} if seeds == 1 else _seeds_summary(cfg, per_seed, common)
     metrics = {**metrics, "phase": phases}
-    return Result(cfg, metrics, summary, _trajectories(problem, initial, final),
+    return Result(cfg, metrics, summary, trajectories(problem, initial, final),
                   _bases(problem, state, metrics), _policy(problem, state), state)
 
 
@@ -194,7 +194,7 @@ def _with_start(hyper, x) -> np.ndarray:
     return np.concatenate([start, x], axis=-2)
 
 
-def _trajectories(problem: Problem, initial, final) -> dict[str, np.ndarray]:
+def trajectories(problem: Problem, initial, final) -> dict[str, np.ndarray]:
     """Demo, imitated and final movements (final: per seed [S, N + 1, D]), with time and sites."""
     hyper = problem.hyper.task
     n_steps, dt = problem.spec.task.dmp.n_steps, problem.spec.task.dmp.dt
