@@ -31,14 +31,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from report import best_time, write_report  # noqa: E402
 
 from twospace_jax import config as config_lib  # noqa: E402
-from twospace_jax import learner, runner  # noqa: E402
+from twospace_jax import batch, learner, runner, summary  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
 def tracking_error(problem) -> float:
     """Largest |q - q_ref| [rad or m] of the imitated policy simulated in MJX."""
-    evaluate = jax.jit(learner.evaluate_mean, static_argnums=0, compiler_options=runner.compiler_options())
+    evaluate = jax.jit(learner.evaluate_mean, static_argnums=0, compiler_options=batch.compiler_options())
     _, reference, motion = evaluate(problem.spec, problem.hyper, problem.model, problem.basis, problem.weights)
     return float(np.max(np.abs(np.asarray(motion.q) - np.asarray(reference.x))))
 
@@ -88,7 +88,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     jax.config.update("jax_enable_compilation_cache", False)
     meta = {"task": "configs/<robot>.yaml with sim.backend=mjx", "updates": args.updates,
-            "timed_updates": args.timed_updates, "device": runner.device_name()}
+            "timed_updates": args.timed_updates, "device": summary.device_name()}
     rows = []
     for robot in args.robots.split(","):
         for substeps in (int(s) for s in args.substeps.split(",")):

@@ -19,7 +19,7 @@ import numpy as np
 
 from twospace_jax import basis as basis_lib
 from twospace_jax import dmp as dmp_lib
-from twospace_jax import plots, rundir
+from twospace_jax import rundir
 from twospace_jax import policy as policy_lib
 from twospace_jax.errors import ConfigError
 
@@ -110,7 +110,7 @@ def read(path: Path) -> policy_lib.Policy:
         policy = policy_lib.Policy(spec, tuple(doc["joints"]), basis, np.asarray(doc["weights"], float)[None],
                                    np.asarray(doc["start"], float), np.asarray(doc["goal"], float))
         shapes = {"weights": ("S", "D", "M"), **{name: ("S", "D", "K") for name in basis_lib.Basis._fields}}
-        plots.check_shapes(Path(path), {"weights": policy.weights, **policy.basis._asdict()}, shapes,
+        rundir.check_shapes(Path(path), {"weights": policy.weights, **policy.basis._asdict()}, shapes,
                            {"D": len(policy.joints), "M": spec.n_weights, "K": spec.n_basis})
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
         raise ConfigError(f"{path}: not an exported policy ({err})") from None

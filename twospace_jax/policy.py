@@ -17,7 +17,7 @@ import numpy as np
 from twospace_jax import basis as basis_lib
 from twospace_jax import config as config_lib
 from twospace_jax import dmp as dmp_lib
-from twospace_jax import plots, rundir
+from twospace_jax import batch, rundir
 from twospace_jax import problem as problem_lib
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
@@ -95,9 +95,9 @@ class Policy:
         cfg = _with_task(self.config, start, goal, spec)
         cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, backend="mjx"))
         problem_spec = problem_lib.spec_from_config(cfg)
-        model = runner.make_model(cfg, problem_spec)
+        model = problem_lib.make_model(cfg, problem_spec)
         trajectory = _rollout(spec, basis, jnp.asarray(weights), jnp.asarray(start), jnp.asarray(goal))
-        track = jax.jit(sim.simulate, static_argnums=(0, 5), compiler_options=runner.compiler_options())
+        track = jax.jit(sim.simulate, static_argnums=(0, 5), compiler_options=batch.compiler_options())
         tracked = track(problem_spec.task.sim, problem_lib.hyper_from_config(cfg).sim, model, trajectory,
                         jnp.asarray(start), False)
         return motion(spec, start, tracked.q, tracked.qd, tracked.qdd)
@@ -149,15 +149,15 @@ def from_config(cfg: Config, arrays: dict[str, np.ndarray]) -> Policy:
 def load(run_dir) -> Policy:
     """The policy of a finished, successful run directory. ConfigError naming the folder or file for
     a missing folder, one that is not a run's, a corrupt policy.npz, or a run that failed."""
-    path = plots.require_run_dir(run_dir, (POLICY,))
-    status = plots._read_json(path / "summary.json").get("status")
+    path = rundir.require_run_dir(run_dir, (POLICY,))
+    status = rundir.read_json(path / "summary.json").get("status")
     if status != "ok":
         raise ConfigError(f"{run_dir}: the run failed (status {status!r} in summary.json); it has no usable policy")
     cfg = config_lib.load_config(path / rundir.CONFIG)
     spec = problem_lib.spec_from_config(cfg).task
-    arrays = plots.read_npz(path / POLICY)
+    arrays = rundir.read_npz(path / POLICY)
     shapes = {"weights": ("S", "D", "M"), **{f: ("S", "D", "K") for f in basis_lib.Basis._fields}}
-    plots.check_shapes(path / POLICY, arrays, shapes, {"D": spec.n_dofs, "M": spec.dmp.n_weights,
+    rundir.check_shapes(path / POLICY, arrays, shapes, {"D": spec.n_dofs, "M": spec.dmp.n_weights,
                                                         "K": spec.dmp.n_basis})
     return from_config(cfg, arrays)
 

@@ -22,9 +22,10 @@ import numpy as np
 from twospace_jax import basis as basis_lib
 from twospace_jax import config as config_lib
 from twospace_jax import cost as cost_lib
-from twospace_jax import learner, plots, rundir, runner
+from twospace_jax import batch, learner, plots, rundir
 from twospace_jax import policy as policy_lib
 from twospace_jax import problem as problem_lib
+from twospace_jax import summary as summary_lib
 from twospace_jax.errors import ConfigError
 
 ALLOWED = ("task.", "cost.")  # what a replay may change: the learned policy fixes everything else
@@ -46,10 +47,10 @@ def _scorer():
     """learner.evaluate_mean jitted (spec static) and batched over policies (made on first use: the
     compiler options initialise the backend)."""
     return jax.jit(jax.vmap(learner.evaluate_mean, in_axes=(None, None, None, 0, 0)), static_argnums=0,
-                   compiler_options=runner.compiler_options())
+                   compiler_options=batch.compiler_options())
 
 
-def evaluate(problem: runner.Problem, policy: policy_lib.Policy):
+def evaluate(problem: problem_lib.Problem, policy: policy_lib.Policy):
     """(imitated, learned) scored on ``problem``'s task: each (components [N, 5], DMP trajectory,
     motion), the learned ones with a leading seed axis [S, ...]."""
     basis = basis_lib.Basis(*(jnp.asarray(np.concatenate([np.asarray(i)[None], b]))
@@ -60,7 +61,7 @@ def evaluate(problem: runner.Problem, policy: policy_lib.Policy):
     return pick(0), pick(slice(1, None))
 
 
-def seed_summary(problem: runner.Problem, scored) -> dict:
+def seed_summary(problem: problem_lib.Problem, scored) -> dict:
     """Cost, its components, via-point, terminal errors and status of one scored policy."""
     hyper = problem.hyper.task
     components, _, motion = scored
@@ -79,7 +80,7 @@ def seed_summary(problem: runner.Problem, scored) -> dict:
     }
 
 
-def summary(problem: runner.Problem, imitated, learned, run_dir: Path, method: str) -> dict:
+def summary(problem: problem_lib.Problem, imitated, learned, run_dir: Path, method: str) -> dict:
     """summary.json of a replay: the per-seed scores (several seeds: ``seeds`` and their mean cost)."""
     n = learned[0].shape[0]
     per_seed = [seed_summary(problem, jax.tree.map(lambda x: x[i], learned)) for i in range(n)]
@@ -92,7 +93,7 @@ def summary(problem: runner.Problem, imitated, learned, run_dir: Path, method: s
     for i, s in enumerate(per_seed):
         s["seed"] = cfg.seed + i
     return {**common, "final_cost": float(np.mean([s["final_cost"] for s in per_seed])), "seeds": per_seed,
-            "status": runner.overall_status(per_seed)}
+            "status": summary_lib.overall_status(per_seed)}
 
 
 def default_out(run_dir: Path) -> Path:
@@ -118,16 +119,16 @@ def main(run_dir: str, overrides, out: str | None, say) -> tuple[Path, dict]:
     target = Path(out) if out else default_out(source)
     _check_out(source, target)
     rundir.check_writable(target, False, unique=out is None)
-    problem = runner.prepare(cfg)  # demo and robot errors surface here
+    problem = problem_lib.prepare(cfg)  # demo and robot errors surface here
     say(f"tsjax eval: {source} at start {list(cfg.task.start)}, goal {list(cfg.task.goal)} -> {target}")
     imitated, learned = evaluate(problem, policy)
-    method = plots._read_json(source / "summary.json").get("method", "?")
+    method = rundir.read_json(source / "summary.json").get("method", "?")
     result = summary(problem, imitated, learned, source, method)
     target = rundir.create(target, cfg, unique=out is None)
     for name in COPIED:
         rundir._atomic(target / name, lambda p, n=name: shutil.copyfile(source / n, p))
     text = json.dumps(rundir.jsonable(result), indent=2) + "\n"
     rundir._atomic(target / "summary.json", lambda p: p.write_text(text))
-    trajectories = runner._trajectories(problem, imitated, learned)
+    trajectories = summary_lib.trajectories(problem, imitated, learned)
     rundir._atomic(target / "trajectories.npz", lambda p: np.savez(p, **trajectories))
     return target, result
