@@ -27,7 +27,7 @@ from twospace_jax.errors import EXIT_FAILED
 NAO = Path(__file__).parents[1] / "configs" / "nao.yaml"
 TINY = ["--set", "sim.backend=kinematic", "--set", "pi2.n_updates=4", "--set", "pi2.n_rollouts=4",
         "--set", "twospace.n_phases=2", "--set", "twospace.em_iters=2", "--set", "twospace.n_elites=5"]
-AFTER_100 = ["saving the checkpoint ...", "scoring the imitated and the final policies ...", "writing plots ..."]
+AFTER_100 = ["scoring the imitated and the final policies ...", "saving the checkpoint ...", "writing plots ..."]
 
 
 class FakeTTY(io.StringIO):
