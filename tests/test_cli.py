@@ -159,7 +159,6 @@ def test_demo_file_errors(tmp_path, capsys):
         (with_nan, "non-finite value in row 21"),
         (_csv(_demo_rows(joints=2)), "expected 4 columns"),
         (_csv(rows[:10]), "need at least 20"),
-        (_csv(_demo_rows(t_step=0.1)), "longer than the movement"),
     ]
     for text, message in cases:
         cfg = _demo_config(tmp_path, text)

@@ -16,7 +16,7 @@ GOAL = jnp.array([-0.15, 0.70, 1.46])
 
 @pytest.fixture(scope="module")
 def nao_demo():
-    t, x = demo_lib.load(demo_lib.PACKAGE_DATA / "nao_demo.csv", 3, 5.0, 20)
+    t, x = demo_lib.load(demo_lib.PACKAGE_DATA / "nao_demo.csv", 3, 20)
     return demo_lib.on_grid(t, x, 5.0, 100)
 
 

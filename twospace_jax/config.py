@@ -114,10 +114,35 @@ class SimConfig:
     kp: tuple[float, ...] | None = None  # PD gains: one value, one per robot joint, or None (the robot's)
     kd: tuple[float, ...] | None = None
     solver_iterations: int = 1
+    limits: str = "model"  # model (keep the model's joint limits) | off
+    contacts: str = "model"  # model (keep the model's contacts) | off
 
     def validate(self) -> None:
         _choice("sim.backend", self.backend, ("kinematic", "mjx"))
+        _choice("sim.limits", self.limits, ("model", "off"))
+        _choice("sim.contacts", self.contacts, ("model", "off"))
         _check_ranges("sim", self)
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """``robot``: a shipped robot's name or an MJCF file (relative to the config file), given as
+    that string or as ``model`` with the options of an MJCF robot (see ``robot.from_file``)."""
+
+    model: str = "nao"
+    joints: tuple[str, ...] = ()  # the joints a task may learn; () = every hinge and slide joint
+    site: str | None = None  # end-effector site, or a body; None = the site 'ee' or the only site
+    kp: tuple[float, ...] | None = None  # default PD gains: one value or one per joint; None = 30 rad/s
+    kd: tuple[float, ...] | None = None
+    ranges: tuple[tuple[float, ...], ...] = ()  # [lo, hi] per joint; () = the model's limits
+
+    def __str__(self) -> str:
+        return self.model if self.model in robot_lib.ROBOTS else Path(self.model).name
+
+    def raw(self):
+        """The value to write back: the model alone when no option is set."""
+        options = {k: getattr(self, k) for k in robot_lib.OPTIONS if getattr(self, k) not in (None, ())}
+        return {"model": self.model, **options} if options else self.model
 
 
 @dataclass(frozen=True)
@@ -183,10 +208,11 @@ class PointConfig:
 @dataclass(frozen=True)
 class TaskConfig:
     joints: tuple[str, ...] = ()  # the learned joints, in the order of start/goal/via
-    start: tuple[float, ...] = ()
-    goal: tuple[float, ...] = ()
+    start: tuple[float, ...] = ()  # () = the demonstration's first sample (demo.kind file)
+    goal: tuple[float, ...] = ()  # () = its last sample
     via: ViaConfig = field(default_factory=ViaConfig)
     extra_vias: tuple[PointConfig, ...] = ()  # more via-points (each point + time), in via.space
+    hold: tuple[float, ...] = ()  # one value per robot joint: where the unlearned ones are held; () = qpos0
 
     @property
     def vias(self) -> tuple:
@@ -266,7 +292,7 @@ class TwoSpaceConfig:
 @dataclass(frozen=True)
 class Config:
     seed: int = 0
-    robot: str = "nao"
+    robot: RobotConfig = field(default_factory=RobotConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     dmp: DMPConfig = field(default_factory=DMPConfig)
     demo: DemoConfig = field(default_factory=DemoConfig)
@@ -293,9 +319,7 @@ class Config:
 
 
 def _validate_task(cfg: Config) -> None:
-    if cfg.robot not in robot_lib.ROBOTS:
-        _fail("robot", f"one of {sorted(robot_lib.ROBOTS)}", cfg.robot)
-    spec = robot_lib.spec(cfg.robot)
+    spec = robot_lib.spec(cfg.robot, cfg.base_dir)
     for name in ("kp", "kd"):
         value = getattr(cfg.sim, name)
         if value is not None and len(value) not in (1, len(spec.joints)):
@@ -309,6 +333,8 @@ def _validate_task(cfg: Config) -> None:
     ranges = {name: r for name, r in zip(spec.joints, spec.ranges)}
     for key in ("start", "goal"):
         _joint_values(f"task.{key}", getattr(task, key), task.joints, ranges)
+    if task.hold:
+        _joint_values("task.hold", task.hold, spec.joints, ranges, "robot joint")
     _choice("task.via.space", task.via.space, ("joint", "task"))
     for i, via in enumerate(task.vias):
         key = "task.via" if i == 0 else f"task.extra_vias[{i - 1}]"
@@ -320,9 +346,9 @@ def _validate_task(cfg: Config) -> None:
             _fail(f"{key}.time", f"a time in (0, T = {cfg.dmp.duration:g}] s", via.time)
 
 
-def _joint_values(key, values, joints, ranges) -> None:
+def _joint_values(key, values, joints, ranges, which="joint of task.joints") -> None:
     if len(values) != len(joints):
-        _fail(key, f"{len(joints)} values, one per joint of task.joints {list(joints)}", list(values))
+        _fail(key, f"{len(joints)} values, one per {which} {list(joints)}", list(values))
     for name, value in zip(joints, values):
         lo, hi = ranges[name]
         if not (math.isfinite(value) and lo <= value <= hi):
@@ -341,7 +367,21 @@ def _choice(key, value, choices) -> None:
 def from_dict(raw: dict, base_dir: str = ".") -> Config:
     """Build a validated :class:`Config` from a plain mapping (e.g. parsed YAML)."""
     values = _build(Config, raw, "")
-    return Config(**values, base_dir=base_dir)
+    return Config(**_with_demo_ends(values, base_dir), base_dir=base_dir)
+
+
+def _with_demo_ends(values: dict, base_dir: str) -> dict:
+    """``values`` with task.start / task.goal, where left out, set to the first / last sample of
+    the demonstration file (ConfigError naming the file if it cannot be read)."""
+    task, demo, dmp = (values.get(k, cls()) for k, cls in (("task", TaskConfig), ("demo", DemoConfig),
+                                                             ("dmp", DMPConfig)))
+    if (task.start and task.goal) or not task.joints or demo.kind != "file" or not demo.file:
+        return values
+    from twospace_jax import demo as demo_lib  # here: demo.py is host I/O that configs rarely need
+
+    _, x = demo_lib.load(demo_lib.resolve(demo.file, base_dir), len(task.joints), 2 * dmp.n_basis, task.joints)
+    ends = {"start": task.start or tuple(map(float, x[0])), "goal": task.goal or tuple(map(float, x[-1]))}
+    return {**values, "task": dataclasses.replace(task, **ends)}
 
 
 def _build(cls, raw, prefix: str) -> dict:
@@ -360,6 +400,8 @@ def _build(cls, raw, prefix: str) -> dict:
 
 
 def _coerce(tp, value, key: str):
+    if tp is RobotConfig and isinstance(value, str):
+        value = {"model": value}  # robot: nao, or robot: arm.xml
     if dataclasses.is_dataclass(tp):
         return tp(**_build(tp, value if value is not None else {}, f"{key}."))
     origin = typing.get_origin(tp)
@@ -406,7 +448,7 @@ def to_dict(cfg: Config) -> dict:
             return [plain(v) for v in value]
         return value
 
-    return plain(cfg)
+    return {**plain(cfg), "robot": cfg.robot.raw()}
 
 
 # --------------------------------------------------------------------------------------------
@@ -528,8 +570,10 @@ def load_config(path: str | Path, overrides: Sequence[str] = (), raw: dict | Non
     raw = apply_overrides(raw, overrides)
     base_dir = Path(path).resolve().parent
     cfg = from_dict(raw, base_dir=str(base_dir))
-    demo_file = cfg.demo.file
+    demo_file, robot_file = cfg.demo.file, cfg.robot.model
+    # Keep the resolved config of a run usable from anywhere (resume, re-run).
     if demo_file and not Path(demo_file).is_absolute() and (base_dir / demo_file).exists():
-        # Keep the resolved config of a run usable from anywhere (resume, re-run).
         cfg = dataclasses.replace(cfg, demo=dataclasses.replace(cfg.demo, file=str(base_dir / demo_file)))
+    if robot_file not in robot_lib.ROBOTS and not Path(robot_file).is_absolute():
+        cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, model=str(base_dir / robot_file)))
     return cfg

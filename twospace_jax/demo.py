@@ -2,7 +2,10 @@
 
 A demonstration file is CSV (comma or whitespace separated, an optional header line) or NPY, with a
 time column (seconds) followed by one column per learned joint, in the order of ``task.joints``.
-This is host code (NumPy): it runs once, before anything is compiled.
+A CSV header that names the joints maps columns by name instead (any order, extra columns ignored;
+the time column is the one named ``time`` or ``t``, else the first). Any sample rate and duration
+work: :func:`fit_duration` time-scales the demonstration to the movement, :func:`on_grid`
+resamples it. This is host code (NumPy): it runs once, before anything is compiled.
 """
 
 from pathlib import Path
@@ -25,11 +28,16 @@ def resolve(file: str, base_dir: str) -> Path:
     return Path(base_dir) / path
 
 
-def load(path: Path, n_dofs: int, duration: float, min_samples: int) -> tuple[np.ndarray, np.ndarray]:
-    """Read and validate a demonstration: returns times [P] (starting at 0) and positions [P, D]."""
+def load(path: Path, n_dofs: int, min_samples: int, joints=()) -> tuple[np.ndarray, np.ndarray]:
+    """Read and validate a demonstration of ``n_dofs`` joints named ``joints`` (the names are needed
+    only for a CSV header naming columns): returns times [P] (starting at 0) and positions [P, D]."""
     if not path.is_file():
         raise ConfigError(f"demo.file: {path} not found")
-    data = _read_npy(path) if path.suffix == ".npy" else _read_csv(path)
+    if path.suffix == ".npy":
+        data = _read_npy(path)
+    else:
+        header, data = _read_csv(path)
+        data = _by_name(path, header, data, joints)
     if data.ndim != 2 or data.shape[0] == 0:
         raise ConfigError(f"{path}: expected a table of rows (time, one value per joint), got shape {data.shape}")
     if data.shape[1] != n_dofs + 1:
@@ -46,9 +54,23 @@ def load(path: Path, n_dofs: int, duration: float, min_samples: int) -> tuple[np
     if np.any(steps <= 0):
         row = int(np.argmax(steps <= 0)) + 2
         raise ConfigError(f"{path}: time column must increase strictly, row {row} does not")
-    if t[-1] > duration + 1e-9:
-        raise ConfigError(f"{path}: lasts {t[-1]:g} s, longer than the movement (dmp.n_steps * dmp.dt = {duration:g} s)")
     return t, data[:, 1:]
+
+
+def _by_name(path: Path, header: list[str] | None, data: np.ndarray, joints) -> np.ndarray:
+    """The time column and the columns of ``joints``, in that order, when the header names every
+    one of them; the table as it is when it names none (columns in task.joints order)."""
+    named = [j for j in joints if header and j in header]
+    if not named:
+        return data
+    missing = [j for j in joints if j not in named]
+    if missing:
+        raise ConfigError(f"{path}: the header names joints {named} but not {missing} of task.joints")
+    lower = [h.lower() for h in header]
+    time = next((lower.index(k) for k in ("time", "t") if k in lower), 0)
+    if len(header) != data.shape[1]:
+        raise ConfigError(f"{path}: the header names {len(header)} columns, the rows have {data.shape[1]}")
+    return data[:, [time] + [header.index(j) for j in joints]]
 
 
 def check_ranges(path: Path, x: np.ndarray, joints, ranges) -> None:
@@ -62,11 +84,12 @@ def check_ranges(path: Path, x: np.ndarray, joints, ranges) -> None:
 
 
 def fit_duration(t: np.ndarray, duration: float, dt: float) -> tuple[np.ndarray, float]:
-    """Times stretched to end at T when the demonstration ends clearly short of the movement:
-    more than one DMP step and one of its own sample intervals before T (holding its last sample
-    that long would teach the DMP to stand still). Returns (times, scale); scale 1: unchanged."""
+    """Times scaled to end at T when the demonstration is longer than the movement (a recording
+    of any duration: compressed), or ends clearly short of it: more than one DMP step and one of
+    its own sample intervals before T (holding its last sample that long would teach the DMP to
+    stand still: stretched). Returns (times, scale); scale 1: unchanged."""
     interval = t[-1] / (t.size - 1)
-    if duration - t[-1] <= dt + interval + 1e-9:
+    if t[-1] <= duration + 1e-9 and duration - t[-1] <= dt + interval + 1e-9:
         return t, 1.0
     scale = duration / t[-1]
     return t * scale, float(scale)
@@ -82,12 +105,13 @@ def _read_npy(path: Path) -> np.ndarray:
     return np.asarray(data, dtype=np.float64)
 
 
-def _read_csv(path: Path) -> np.ndarray:
+def _read_csv(path: Path) -> tuple[list[str] | None, np.ndarray]:
+    """(the header's cells or None, the numeric rows)."""
     try:
         lines = path.read_text().splitlines()
     except UnicodeDecodeError:
         raise ConfigError(f"{path}: not a text file (expected CSV or .npy)") from None
-    rows = []
+    header, rows = None, []
     for number, line in enumerate(lines, start=1):
         line = line.strip()
         if not line or line.startswith("#"):
@@ -97,14 +121,15 @@ def _read_csv(path: Path) -> np.ndarray:
             rows.append([float(c) for c in cells])
         except ValueError:
             if not rows and number == _first_content_line(lines):
-                continue  # a header line
+                header = cells  # a header line
+                continue
             raise ConfigError(f"{path}: line {number} is not numeric: {line[:60]!r}") from None
     if not rows:
         raise ConfigError(f"{path}: no data rows")
     widths = {len(r) for r in rows}
     if len(widths) != 1:
         raise ConfigError(f"{path}: rows have different numbers of columns {sorted(widths)}")
-    return np.array(rows, dtype=np.float64)
+    return header, np.array(rows, dtype=np.float64)
 
 
 def _first_content_line(lines) -> int:

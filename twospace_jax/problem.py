@@ -55,7 +55,7 @@ class Hyper(NamedTuple):
 
 
 def spec_from_config(cfg: Config) -> Spec:
-    robot = robot_lib.spec(cfg.robot)
+    robot = robot_lib.spec(cfg.robot, cfg.base_dir)
     d, p = cfg.dmp, cfg.pi2
     joint_index = robot_lib.joint_indices(robot, cfg.task.joints)
     sim = sim_lib.SimSpec(
@@ -64,6 +64,9 @@ def spec_from_config(cfg: Config) -> Spec:
         ranges=tuple(robot.ranges[i] for i in joint_index),
         n_joints=len(robot.joints),
         n_substeps=cfg.sim.n_substeps,
+        qpos_index=robot.qpos_index,
+        dof_index=robot.dof_index,
+        site=robot.site,
     )
     dmp = dmp_lib.DMPSpec(
         n_steps=d.n_steps, dt=d.dt, forcing=d.forcing, n_basis=d.n_basis, alpha_x=d.alpha_x,
@@ -84,7 +87,7 @@ def spec_from_config(cfg: Config) -> Spec:
 def hyper_from_config(cfg: Config, dtype=None) -> Hyper:
     """Traced values of a config; ``dtype`` defaults to JAX's float (float64 under x64)."""
     dtype = dtype or float_dtype()
-    robot = robot_lib.spec(cfg.robot)
+    robot = robot_lib.spec(cfg.robot, cfg.base_dir)
     p, task, c = cfg.pi2, cfg.task, cfg.cost
     n_steps = cfg.dmp.n_steps
     via_steps = [int(np.clip(round(v.time / cfg.dmp.dt) - 1, 0, n_steps - 1)) for v in task.vias]
@@ -100,10 +103,9 @@ def hyper_from_config(cfg: Config, dtype=None) -> Hyper:
         temperature=scalar(p.temperature), step_size=scalar(p.step_size),
         n_valid=jnp.asarray(p.n_rollouts, jnp.int32), control=scalar(c.control),
     )
-    sim = sim_lib.SimParams(
-        kp=jnp.asarray(robot_lib.gains(robot, gain(robot, cfg, "kp"), "sim.kp"), dtype),
-        kd=jnp.asarray(robot_lib.gains(robot, gain(robot, cfg, "kd"), "sim.kd"), dtype),
-    )
+    kp, kd = robot_lib.pd_gains(robot, cfg.sim.kp, cfg.sim.kd)
+    sim = sim_lib.SimParams(kp=jnp.asarray(kp, dtype), kd=jnp.asarray(kd, dtype),
+                            hold=jnp.asarray(hold(cfg, robot), dtype))
     return Hyper(
         task=task_lib.TaskParams(start=jnp.asarray(task.start, dtype), targets=targets, cost_weights=cost_weights),
         search=search,
@@ -112,14 +114,13 @@ def hyper_from_config(cfg: Config, dtype=None) -> Hyper:
     )
 
 
+def hold(cfg: Config, robot: robot_lib.RobotSpec) -> np.ndarray:
+    """[J] where the robot's joints that are not learned are held: task.hold, else the model's
+    qpos0 (0 for the shipped robots)."""
+    return np.asarray(cfg.task.hold or robot.qpos0 or np.zeros(robot.n_joints), float)
+
+
 def float_dtype():
     """JAX's default float: float32, or float64 when x64 is enabled."""
     return jax.dtypes.canonicalize_dtype(jnp.float64)
 
-
-def gain(robot: robot_lib.RobotSpec, cfg: Config, name: str):
-    """sim.kp / sim.kd as given (one value or one per joint), else the robot's default."""
-    value = getattr(cfg.sim, name)
-    if value is None:
-        return getattr(robot, name)
-    return value[0] if len(value) == 1 else value

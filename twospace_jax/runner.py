@@ -88,7 +88,7 @@ def prepare(cfg: Config, model: Any = _BUILD) -> Problem:
     scale = 1.0
     if cfg.demo.kind == "file":
         path = demo_lib.resolve(cfg.demo.file, cfg.base_dir)
-        t, x = demo_lib.load(path, spec.task.n_dofs, dmp_spec.duration, 2 * dmp_spec.n_basis)
+        t, x = demo_lib.load(path, spec.task.n_dofs, 2 * dmp_spec.n_basis, cfg.task.joints)
         demo_lib.check_ranges(path, x, cfg.task.joints, spec.task.sim.ranges)
         t, scale = demo_lib.fit_duration(t, dmp_spec.duration, dmp_spec.dt)
     else:
@@ -124,15 +124,7 @@ def make_model(cfg: Config, spec: problem_lib.Spec):
     """The MJX model when the problem needs one (MJX backend or task-space via-points)."""
     if spec.task.sim.backend == "kinematic" and not spec.task.task_space:
         return None
-    robot = robot_lib.spec(cfg.robot)
-    mj_model = robot_lib.mj_model(
-        robot,
-        kp=problem_lib.gain(robot, cfg, "kp"),
-        kd=problem_lib.gain(robot, cfg, "kd"),
-        timestep=cfg.dmp.dt / cfg.sim.n_substeps,
-        solver_iterations=cfg.sim.solver_iterations,
-    )
-    return mjx_sim.make_model(mj_model)
+    return mjx_sim.make_model(robot_lib.build(cfg))
 
 
 def chunk_length(n_updates: int, target_chunks: int = 20) -> int:

@@ -29,8 +29,13 @@ class SimSpec:
     backend: str = "kinematic"  # kinematic | mjx
     joint_index: tuple[int, ...] = ()  # learned joints inside the robot's joint vector
     ranges: tuple[tuple[float, float], ...] = ()  # of the learned joints (references are clipped)
-    n_joints: int = 0  # all joints of the robot
+    n_joints: int = 0  # all PD-driven joints of the robot
     n_substeps: int = 1  # physics steps per DMP step
+    # Where the robot's joints live in the model (empty: joint i is qpos i and qvel i, as in the
+    # shipped robots) and the end-effector site.
+    qpos_index: tuple[int, ...] = ()
+    dof_index: tuple[int, ...] = ()
+    site: str = "ee"
 
 
 class SimParams(NamedTuple):
@@ -38,11 +43,13 @@ class SimParams(NamedTuple):
 
     kp: Float[Array, "joints"]  # PD gains of every robot joint (mjx)
     kd: Float[Array, "joints"]
+    hold: Float[Array, "joints"]  # where the joints that are not learned are held (task.hold)
 
 
-def full_joints(spec: SimSpec, learned: Float[Array, "... dofs"], fill: float = 0.0) -> Float[Array, "... joints"]:
-    """Learned-joint values [..., D] -> all robot joints [..., J]; the other joints are held at ``fill``."""
-    out = jnp.full(learned.shape[:-1] + (spec.n_joints,), fill, learned.dtype)
+def full_joints(spec: SimSpec, learned: Float[Array, "... dofs"], fill=0.0) -> Float[Array, "... joints"]:
+    """Learned-joint values [..., D] -> all robot joints [..., J]; the other joints are held at
+    ``fill`` (a number or [J] values, e.g. ``SimParams.hold``)."""
+    out = jnp.broadcast_to(jnp.asarray(fill, learned.dtype), learned.shape[:-1] + (spec.n_joints,))
     return out.at[..., jnp.asarray(spec.joint_index)].set(learned)
 
 
@@ -59,7 +66,7 @@ def simulate(
     compute the end-effector site (task-space via-points; MJX always records it).
     """
     if spec.backend == "kinematic":
-        return kinematic.follow(spec, model, trajectory, sites)
+        return kinematic.follow(spec, params, model, trajectory, sites)
     if spec.backend == "mjx":
         return mjx.track(spec, params, model, trajectory, start)
     raise ValueError(f"unknown sim.backend {spec.backend!r}")

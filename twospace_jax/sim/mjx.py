@@ -29,9 +29,11 @@ from jaxtyping import Array, Float
 # we use the JAX implementation, and stdout must stay clean for `tsjax run --json`.
 with contextlib.redirect_stdout(io.StringIO()):
     from mujoco import mjx
+    from mujoco.mjx._src import collision_driver  # which geom pairs MJX can collide
 
 from twospace_jax import robot as robot_lib
 from twospace_jax import sim
+from twospace_jax.errors import ConfigError
 from twospace_jax.sim import Motion
 
 
@@ -54,8 +56,30 @@ def make_model(mj_model: mujoco.MjModel) -> mjx.Model:
 
     The JAX implementation is chosen explicitly: it is the one that ``vmap``s over roll-outs with
     traced gains, on CPU and GPU alike (MJX-Warp batches differently and is not differentiable).
+    What MJX cannot simulate is a ConfigError naming the feature (and the geoms of a pair it
+    cannot collide), raised before anything is compiled.
     """
-    return mjx.put_model(mj_model, impl="jax")
+    check_collisions(mj_model)
+    try:
+        return mjx.put_model(mj_model, impl="jax")
+    except NotImplementedError as err:
+        raise ConfigError(f"robot: MJX cannot simulate this model: {' '.join(str(err).split())}") from None
+
+
+def check_collisions(mj_model: mujoco.MjModel) -> None:
+    """ConfigError naming the first pair of geoms that may touch and that MJX has no collision
+    function for (``mjx.put_model`` would only name their types)."""
+    for g1, g2, _ in collision_driver.geom_pairs(mj_model):
+        types = mj_model.geom_type[[g1, g2]]
+        if not collision_driver.has_collision_fn(*types):
+            a, b = (f"geom {_name(mj_model, g)!r} ({mujoco.mjtGeom(t).name[len('mjGEOM_'):].lower()}, "
+                    f"body {mj_model.body(mj_model.geom_bodyid[g]).name!r})" for g, t in zip((g1, g2), types))
+            raise ConfigError(f"robot: MJX cannot collide {a} with {b}; change a geom's type, exclude the pair "
+                              "(contype/conaffinity, <exclude>) or set sim.contacts: off")
+
+
+def _name(mj_model: mujoco.MjModel, geom: int) -> str:
+    return mj_model.geom(geom).name or f"#{geom}"
 
 
 def _site_id(model: mjx.Model, name: str = "ee") -> int:
@@ -112,22 +136,27 @@ def rollout(
     kd: Float[Array, "*joints"],
     n_substeps: int,
     interpolate: bool = True,
+    qpos_index: tuple[int, ...] = (),
+    dof_index: tuple[int, ...] = (),
+    site: str = "ee",
 ) -> Motion:
     """Track (q_ref, qd_ref) from rest at q0 with PD actuators; return the simulated motion.
 
     Args:
-      model: from :func:`make_model`; all J joints are actuated, actuator i drives joint i.
-      q0: [J] initial joint positions (velocities start at 0).
+      model: from :func:`make_model`; J joints are actuated, actuator i drives joint i.
+      q0: [J] initial joint positions (velocities start at 0; the rest of qpos at qpos0).
       q_ref, qd_ref: [N, J] position and velocity references at t_1..t_N, already clipped to
         the joint ranges by the caller (the model has no joint-limit constraints).
       kp, kd: scalar or [J] PD gains (traced: a gain sweep does not recompile).
       n_substeps: physics steps per reference step (static).
       interpolate: first-order (default) or zero-order hold of the reference over the
         substeps (static), see :func:`controls`.
+      qpos_index, dof_index: the joints' qpos / qvel addresses (static; empty: joint i is qpos
+        i and qvel i, the shipped robots); site: the end-effector site's name (static).
 
     Returns:
       Motion with q, qd, qdd: [N, J] for all J joints and site: [N, 3], the world position of
-      the ``ee`` site, recorded after the n_substeps physics steps of DMP step n.
+      ``site``, recorded after the n_substeps physics steps of DMP step n.
       ``qdd_n = (qd_n - qd_{n-1}) / dt`` with ``qd_{-1} = 0``. A diverging simulation is not an
       error: it shows up as huge or non-finite values for the cost to reject.
     """
@@ -141,7 +170,7 @@ def rollout(
     model = _with_gains(model, kp, kd)
     q0 = jnp.asarray(q0, dtype)
     u = controls(q0, jnp.asarray(q_ref, dtype), qd_ref, kp, kd, n_substeps, interpolate)
-    data = data.replace(qpos=q0, qvel=jnp.zeros_like(data.qvel))
+    data = data.replace(qpos=configuration(model, q0, qpos_index), qvel=jnp.zeros_like(data.qvel))
 
     def substep(d, u_k):
         return mjx.step(model, d.replace(ctrl=u_k)), None
@@ -151,20 +180,34 @@ def rollout(
         # Keep only what the cost needs, never the whole Data per step.
         return d, (d.qpos, d.qvel)
 
-    _, (q, qd) = jax.lax.scan(ref_step, data, u)
+    _, (qpos, qvel) = jax.lax.scan(ref_step, data, u)
+    q, qd = _pick(qpos, qpos_index), _pick(qvel, dof_index)
     dt = model.opt.timestep * n_substeps
     qd_prev = jnp.concatenate([jnp.zeros_like(qd[:1]), qd[:-1]], axis=0)
     qdd = (qd - qd_prev) / dt
     # d.site_xpos after a step belongs to the state *before* it, so recompute at the recorded q:
     # one batched kinematics pass over N, cheap next to N * n_substeps dynamics steps.
-    site = site_positions(model, q)
-    return Motion(q=q, qd=qd, qdd=qdd, site=site)
+    return Motion(q=q, qd=qd, qdd=qdd, site=site_positions(model, qpos, site))
+
+
+def configuration(model: mjx.Model, joints: Float[Array, "... joints"], qpos_index: tuple[int, ...]):
+    """The whole qpos [..., nq] for the robot's joint values [..., J]: ``model.qpos0`` with the
+    joints at their addresses (no addresses: the joint vector is qpos, as in the shipped robots)."""
+    if not qpos_index:
+        return joints
+    qpos0 = jnp.asarray(model.qpos0, joints.dtype)
+    return jnp.broadcast_to(qpos0, joints.shape[:-1] + qpos0.shape).at[..., jnp.asarray(qpos_index)].set(joints)
+
+
+def _pick(values: Float[Array, "steps n"], index: tuple[int, ...]) -> Float[Array, "steps joints"]:
+    """The joints' columns of recorded qpos or qvel (no addresses: all of them)."""
+    return values[:, jnp.asarray(index)] if index else values
 
 
 def site_positions(
-    model: mjx.Model, q: Float[Array, "steps joints"], site: str = "ee"
+    model: mjx.Model, q: Float[Array, "steps nq"], site: str = "ee"
 ) -> Float[Array, "steps 3"]:
-    """World position of ``site`` at each joint configuration (forward kinematics only)."""
+    """World position of ``site`` at each configuration qpos (forward kinematics only)."""
     site_id = _site_id(model, site)
     data = mjx.make_data(model)
     q = jnp.asarray(q, data.qpos.dtype)
@@ -178,11 +221,12 @@ def site_positions(
 def track(spec: sim.SimSpec, params: sim.SimParams, model: mjx.Model, trajectory, start) -> Motion:
     """The learned joints' motion when the robot's PD actuators track a ``dmp.Trajectory`` [N, D]
     from rest at ``start`` [D]; the reference is clipped to the joint ranges and the other joints
-    are held at 0."""
+    are held at ``params.hold``."""
     lo, hi = (jnp.asarray(r, trajectory.x.dtype) for r in zip(*spec.ranges))
-    q_ref = sim.full_joints(spec, jnp.clip(trajectory.x, lo, hi))
+    q_ref = sim.full_joints(spec, jnp.clip(trajectory.x, lo, hi), params.hold)
     qd_ref = sim.full_joints(spec, trajectory.xd, fill=0.0)
-    q0 = sim.full_joints(spec, start[None])[0]
-    motion = rollout(model, q0, q_ref, qd_ref, params.kp, params.kd, spec.n_substeps)
+    q0 = sim.full_joints(spec, start[None], params.hold)[0]
+    motion = rollout(model, q0, q_ref, qd_ref, params.kp, params.kd, spec.n_substeps,
+                     qpos_index=spec.qpos_index, dof_index=spec.dof_index, site=spec.site)
     idx = jnp.asarray(spec.joint_index)
     return Motion(motion.q[:, idx], motion.qd[:, idx], motion.qdd[:, idx], motion.site)
