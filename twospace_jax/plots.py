@@ -201,9 +201,9 @@ def _read_config(path: Path) -> dict:
     via = task.get("via", {})
     if not (isinstance(via, dict) and via.get("space", "joint") in ("joint", "task")):
         raise ConfigError(f"{path}: task.via: expected a mapping with space joint or task")
-    for key, kind in (("sim", dict), ("robot", str), ("seed", int)):
+    for key, kind, what in (("sim", dict, "a dict"), ("robot", (str, dict), "a str or a dict"), ("seed", int, "an int")):
         if config.get(key) is not None and not isinstance(config[key], kind):
-            raise ConfigError(f"{path}: {key}: expected a {kind.__name__}")
+            raise ConfigError(f"{path}: {key}: expected {what}")
     return config
 
 
@@ -414,8 +414,8 @@ def _forward_sites(run: Run, qs: np.ndarray) -> np.ndarray:
 
     try:
         spec = robot_lib.spec(run.config["robot"])
-        model = mujoco.MjModel.from_xml_path(str(spec.path))
-        idx = list(robot_lib.joint_indices(spec, run.joints))
+        model = robot_lib.mj_model(spec, timestep=0.01)  # a user's robot: with the site it was given
+        idx = list(robot_lib.qpos_indices(spec, run.joints))
     except (ValueError, KeyError):
         return np.zeros((0, 3))
     data = mujoco.MjData(model)

@@ -179,7 +179,7 @@ def movement(run_dir: Path, seed: int = 0) -> Movement:
         cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
         spec = robot_lib.spec(cfg["robot"])
         model = robot_lib.mj_model(spec, timestep=0.01)
-        joints = list(robot_lib.joint_indices(spec, cfg["task"]["joints"]))
+        joints = list(robot_lib.qpos_indices(spec, cfg["task"]["joints"]))
         task_space = cfg["task"].get("via", {}).get("space", "joint") == "task"
     except (OSError, ValueError, KeyError, TypeError, AttributeError, yaml.YAMLError) as err:
         raise ConfigError(f"{run_dir}: unreadable run directory ({err})") from None

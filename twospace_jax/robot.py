@@ -276,6 +276,12 @@ def joint_indices(spec: RobotSpec, names: Sequence[str]) -> tuple[int, ...]:
     return tuple(spec.joints.index(n) for n in names)
 
 
+def qpos_indices(spec: RobotSpec, names: Sequence[str]) -> tuple[int, ...]:
+    """qpos addresses of the joints ``names`` of the robot."""
+    idx = joint_indices(spec, names)
+    return tuple(spec.qpos_index[i] for i in idx) if spec.qpos_index else idx
+
+
 def gains(spec: RobotSpec, value: Gain | Sequence[float] | np.ndarray, what: str) -> np.ndarray:
     """A gain as a [J] float array: a scalar or a single value is broadcast, a sequence must have
     one per joint."""
