@@ -432,6 +432,8 @@ def _coerce(tp, value, key: str):
             _fail(key, "a number", value)
         return float(value)
     if tp is str:
+        if value is False and key in ("sim.limits", "sim.contacts"):
+            return "off"  # YAML reads a bare `off` as false
         if not isinstance(value, str):
             _fail(key, "a string", value)
         return value
