@@ -28,4 +28,5 @@ task:
 pi2:
   n_rollouts: 10
   n_updates: 100
-  noise: 20.0
+  noise: 60.0                 # exploration of the forcing weights
+  temperature: 30.0

@@ -79,7 +79,7 @@ def rig(request):
     return setup(request.param)
 
 
-def c_rollout(mj_model, q0, controls, site="ee"):
+def c_rollout(mj_model, q0, controls, site_name="ee"):
     """The same controls through MuJoCo C: mj_step in a Python loop. q0: the whole qpos,
     controls: [N, S, nu]; returns qpos [N, nq], qvel [N, nv] and the site's position [N, 3]."""
     data = mujoco.MjData(mj_model)
@@ -92,7 +92,7 @@ def c_rollout(mj_model, q0, controls, site="ee"):
         q.append(data.qpos.copy())
         qd.append(data.qvel.copy())
         mujoco.mj_kinematics(mj_model, data)
-        site.append(data.site(mj_model.site(site).id).xpos.copy())
+        site.append(data.site(mj_model.site(site_name).id).xpos.copy())
     return np.array(q), np.array(qd), np.array(site)
 
 

@@ -31,7 +31,7 @@ def spec_and_model(request):
 
 
 def test_unknown_robot_names_the_valid_ones():
-    with pytest.raises(ValueError, match=r"foo.*nao.*scara"):
+    with pytest.raises(ValueError, match=r"nao.*scara.*MJCF file.*foo"):
         robot.spec("foo")
 
 

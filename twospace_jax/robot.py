@@ -381,7 +381,8 @@ def _user_model(spec: RobotSpec, contacts: str) -> mujoco.MjModel:
     for name in spec.joints:
         s.add_actuator(name=f"tsjax_pd_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
                        gaintype=mujoco.mjtGain.mjGAIN_FIXED, biastype=mujoco.mjtBias.mjBIAS_AFFINE,
-                       dyntype=mujoco.mjtDyn.mjDYN_NONE, ctrllimited=0, forcelimited=0, actlimited=0)
+                       dyntype=mujoco.mjtDyn.mjDYN_NONE, ctrllimited=0, forcelimited=0, actlimited=0,
+                       gear=[1, 0, 0, 0, 0, 0])  # not the file's default class's gear
     try:
         return s.compile()
     except ValueError as err:
