@@ -42,7 +42,6 @@ from report import write_report  # noqa: E402
 
 from twospace_jax import reference, runner, sharding, study  # noqa: E402
 from twospace_jax import config as config_lib  # noqa: E402
-from twospace_jax import problem as problem_lib  # noqa: E402
 from twospace_jax import robot as robot_lib  # noqa: E402
 from twospace_jax import task as task_lib  # noqa: E402
 
@@ -145,12 +144,8 @@ class MujocoTracker:
         import mujoco
 
         self.mujoco = mujoco
-        robot = robot_lib.spec(cfg.robot)
-        self.model = robot_lib.mj_model(robot, kp=problem_lib.gain(robot, cfg, "kp"), kd=problem_lib.gain(robot, cfg, "kd"),
-                                        timestep=cfg.dmp.dt / cfg.sim.n_substeps,
-                                        solver_iterations=cfg.sim.solver_iterations)
-        self.kp = robot_lib.gains(robot, problem_lib.gain(robot, cfg, "kp"), "kp")
-        self.kd = robot_lib.gains(robot, problem_lib.gain(robot, cfg, "kd"), "kd")
+        self.model = robot_lib.build(cfg)
+        self.kp, self.kd = robot_lib.pd_gains(robot_lib.spec(cfg.robot, cfg.base_dir), cfg.sim.kp, cfg.sim.kd)
         self.spec, self.n_sub = spec, cfg.sim.n_substeps
         self.idx = np.asarray(spec.sim.joint_index)
         self.lo, self.hi = (np.asarray(r) for r in zip(*spec.sim.ranges))

@@ -303,6 +303,8 @@ class Config:
     base_dir: str = field(default=".", compare=False, repr=False)  # where relative files resolve
 
     def __post_init__(self):
+        if isinstance(self.robot, str):  # Config(robot="scara") from Python
+            object.__setattr__(self, "robot", RobotConfig(model=self.robot))
         RANGES["seed"].check("seed", self.seed)
         self.sim.validate()
         self.dmp.validate()

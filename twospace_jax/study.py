@@ -191,7 +191,7 @@ def model_key(cfg: Config, spec: problem_lib.Spec) -> tuple | None:
     """What the MJX model depends on (None: no model). PD gains are traced, not part of it."""
     if spec.task.sim.backend == "kinematic" and not spec.task.task_space:
         return None
-    return (cfg.robot, cfg.dmp.dt / cfg.sim.n_substeps, cfg.sim.solver_iterations)
+    return (cfg.robot, cfg.dmp.dt / cfg.sim.n_substeps, cfg.sim.solver_iterations, cfg.sim.limits, cfg.sim.contacts)
 
 
 def static_signature(cfg: Config) -> tuple:
