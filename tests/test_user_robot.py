@@ -1,11 +1,12 @@
 """Your own robot: MJCF files from the config, learned through MJX, and their bad inputs.
 
-Three MJX programs are compiled here (a learning run on the 7-DoF arm with limits and a table,
-one on gymnasium's reacher, loaded unedited, and one roll-out of the planar arm against MuJoCo C);
-everything else is host code or the kinematic backend.
+Four MJX programs are compiled here (learning runs on the 7-DoF arm with limits and a table, on
+the planar arm and on gymnasium's reacher, loaded unedited, and one roll-out of the planar arm
+against MuJoCo C); everything else is host code or the kinematic backend.
 """
 
 import importlib.util
+import json
 import shutil
 from pathlib import Path
 
@@ -132,15 +133,19 @@ def test_planar_rollout_matches_mujoco_c_with_held_passive_and_free_parts(tmp_pa
     assert np.abs(motion.q[:, 2] - 0.5).max() < 0.05  # the wrist is held at task.hold
 
 
-def test_planar_run_through_the_cli_writes_a_rerunnable_config(tmp_path, capsys, monkeypatch):
+def test_planar_arm_learns_through_mjx_in_the_cli_and_writes_a_rerunnable_config(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    code, _, err = call(capsys, ["run", str(_write(tmp_path, PLANAR)), "--out", "out"])
+    sets = [a for text in QUICK for a in ("--set", text)]
+    path = _write(tmp_path, _with(PLANAR, "sim", backend="mjx"))
+    code, _, err = call(capsys, ["run", str(path), "--out", "out", *sets])
     assert code == 0, err
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["final_cost"] < summary["initial_cost"] / 10, summary
     saved = yaml.safe_load((tmp_path / "out" / "config.yaml").read_text())
     assert saved["robot"]["model"] == str(tmp_path / "planar2.xml")  # absolute: usable from anywhere
     assert (tmp_path / "out" / "plots").is_dir()
     rerun = config_lib.load_config(tmp_path / "out" / "config.yaml")
-    assert rerun == config_lib.load_config(tmp_path / "task.yaml")
+    assert rerun == config_lib.load_config(tmp_path / "task.yaml", QUICK)
 
 
 # --- one place for PD gains; limits and contacts ------------------------------------------------
@@ -224,6 +229,8 @@ BAD = {
     "option_of_shipped": ({"robot": {"model": "nao", "site": "ee"}}, "robot.site: only for a robot given as an MJCF"),
     "kp_count": ({"robot": {"model": "planar2.xml", "site": "tip", "joints": ["shoulder", "elbow"], "kp": [1, 2]}},
                  "robot.kp: expected one gain or 3"),
+    "kp_negative": ({"robot": {"model": "planar2.xml", "site": "tip", "kp": -5}},
+                    "robot.kp: expected a finite number in [0, 1e+09]"),
     "range_beyond_limit": ({"robot": {"model": "planar2.xml", "site": "tip", "joints": ["shoulder", "elbow"],
                                       "ranges": [[-3, 1], [-1, 1], [-1, 1]]}}, "robot.ranges: expected shoulder"),
     "passive_joint_learned": ({"task": {**PLANAR["task"], "joints": ["shoulder", "swing"]}}, "task.joints"),
@@ -232,8 +239,10 @@ BAD = {
     "hold_count": ({"task": {**PLANAR["task"], "hold": [0, 0]}}, "task.hold: expected 3 values"),
     "limits_value": ({"sim": {"limits": "soft"}}, "sim.limits: expected one of ['model', 'off']"),
     "mjx_cannot_collide": ({"robot": str(MODELS / "cylinder_table.xml"), "sim": {"backend": "mjx"},
-                            "task": {"joints": ["pitch"], "start": [0.0], "goal": [0.5], "via": {"point": [0.2], "time": 1.0}}},
-                           "MJX cannot collide geom 'rod' (cylinder, body 'arm') with geom 'table' (box, body 'world')"),
+                            "task": {"joints": ["pitch"], "start": [0.0], "goal": [0.5],
+                                     "via": {"point": [0.2], "time": 1.0}}},
+                           "MJX cannot collide geom 'rod' (cylinder, body 'arm') with geom 'table' "
+                           "(box, body 'world')"),
     "demo_header_misses_a_joint": ({"demo": {"kind": "file", "file": "part.csv"}}, "but not ['elbow'] of task.joints"),
 }
 

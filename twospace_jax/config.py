@@ -65,6 +65,8 @@ RANGES: dict[str, Range] = {
     "sim.solver_iterations": Range(1, 1000, integer=True),
     "sim.kp": Range(0, 1e9),
     "sim.kd": Range(0, 1e9),
+    "robot.kp": Range(0, 1e9),
+    "robot.kd": Range(0, 1e9),
     "dmp.n_basis": Range(1, 1000, integer=True),
     "dmp.n_steps": Range(2, 1_000_000, integer=True),
     "dmp.dt": Range(1e-4, 1),
@@ -306,6 +308,7 @@ class Config:
         if isinstance(self.robot, str):  # Config(robot="scara") from Python
             object.__setattr__(self, "robot", RobotConfig(model=self.robot))
         RANGES["seed"].check("seed", self.seed)
+        _check_ranges("robot", self.robot)
         self.sim.validate()
         self.dmp.validate()
         self.demo.validate()

@@ -178,11 +178,13 @@ def _from_file(path: str, mtime_ns: int, joints, site, kp, kd, ranges) -> RobotS
     names = tuple(model.joint(i).name for i in ids)
     for key, value in (("robot.kp", kp), ("robot.kd", kd)):
         if len(value) not in (1, len(ids)):
-            raise ConfigError(f"{key}: expected one gain or {len(ids)} (one per joint {list(names)}), got {list(value)}")
+            raise ConfigError(f"{key}: expected one gain or {len(ids)} (one per joint {list(names)}), "
+                              f"got {list(value)}")
     return RobotSpec(
         name=pathlib.Path(path).stem, xml=path, joints=names, ranges=_ranges(model, ids, ranges, names),
         site=site_name, kp=kp[0] if len(kp) == 1 else kp, kd=kd[0] if len(kd) == 1 else kd, user=True,
-        qpos_index=tuple(int(model.jnt_qposadr[i]) for i in ids), dof_index=tuple(int(model.jnt_dofadr[i]) for i in ids),
+        qpos_index=tuple(int(model.jnt_qposadr[i]) for i in ids),
+        dof_index=tuple(int(model.jnt_dofadr[i]) for i in ids),
         qpos0=tuple(float(model.qpos0[model.jnt_qposadr[i]]) for i in ids), site_body=site_body,
     )
 

@@ -146,7 +146,7 @@ def rollout(
       model: from :func:`make_model`; J joints are actuated, actuator i drives joint i.
       q0: [J] initial joint positions (velocities start at 0; the rest of qpos at qpos0).
       q_ref, qd_ref: [N, J] position and velocity references at t_1..t_N, already clipped to
-        the joint ranges by the caller (the model has no joint-limit constraints).
+        the joint ranges by the caller (the shipped models have no joint-limit constraints).
       kp, kd: scalar or [J] PD gains (traced: a gain sweep does not recompile).
       n_substeps: physics steps per reference step (static).
       interpolate: first-order (default) or zero-order hold of the reference over the
