@@ -36,8 +36,8 @@ def load(path: Path, n_dofs: int, min_samples: int, joints=()) -> tuple[np.ndarr
     if path.suffix == ".npy":
         data = _read_npy(path)
     else:
-        header, data = _read_csv(path)
-        data = _by_name(path, header, data, joints)
+        data = _read_csv(path)  # first: it names the file if it is not text
+        data = _by_name(path, _csv_header(path), data, joints)
     if data.ndim != 2 or data.shape[0] == 0:
         raise ConfigError(f"{path}: expected a table of rows (time, one value per joint), got shape {data.shape}")
     if data.shape[1] != n_dofs + 1:
@@ -105,13 +105,12 @@ def _read_npy(path: Path) -> np.ndarray:
     return np.asarray(data, dtype=np.float64)
 
 
-def _read_csv(path: Path) -> tuple[list[str] | None, np.ndarray]:
-    """(the header's cells or None, the numeric rows)."""
+def _read_csv(path: Path) -> np.ndarray:
     try:
         lines = path.read_text().splitlines()
     except UnicodeDecodeError:
         raise ConfigError(f"{path}: not a text file (expected CSV or .npy)") from None
-    header, rows = None, []
+    rows = []
     for number, line in enumerate(lines, start=1):
         line = line.strip()
         if not line or line.startswith("#"):
@@ -121,15 +120,27 @@ def _read_csv(path: Path) -> tuple[list[str] | None, np.ndarray]:
             rows.append([float(c) for c in cells])
         except ValueError:
             if not rows and number == _first_content_line(lines):
-                header = cells  # a header line
-                continue
+                continue  # a header line
             raise ConfigError(f"{path}: line {number} is not numeric: {line[:60]!r}") from None
     if not rows:
         raise ConfigError(f"{path}: no data rows")
     widths = {len(r) for r in rows}
     if len(widths) != 1:
         raise ConfigError(f"{path}: rows have different numbers of columns {sorted(widths)}")
-    return header, np.array(rows, dtype=np.float64)
+    return np.array(rows, dtype=np.float64)
+
+
+def _csv_header(path: Path) -> list[str] | None:
+    """The cells of a CSV's header line (its first content line, when not numeric), else None.
+    Called after :func:`_read_csv` has checked that the file is readable text."""
+    lines = path.read_text().splitlines()
+    number = _first_content_line(lines)
+    cells = lines[number - 1].replace(",", " ").split() if number else []
+    try:
+        [float(c) for c in cells]
+        return None
+    except ValueError:
+        return cells
 
 
 def _first_content_line(lines) -> int:
