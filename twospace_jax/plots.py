@@ -201,7 +201,8 @@ def _read_config(path: Path) -> dict:
     via = task.get("via", {})
     if not (isinstance(via, dict) and via.get("space", "joint") in ("joint", "task")):
         raise ConfigError(f"{path}: task.via: expected a mapping with space joint or task")
-    for key, kind, what in (("sim", dict, "a dict"), ("robot", (str, dict), "a str or a dict"), ("seed", int, "an int")):
+    for key, kind, what in (("sim", dict, "a dict"), ("robot", (str, dict), "a str or a dict"),
+                            ("seed", int, "an int")):
         if config.get(key) is not None and not isinstance(config[key], kind):
             raise ConfigError(f"{path}: {key}: expected {what}")
     return config
