@@ -190,8 +190,8 @@ def _forward_sites(run: Run, qs: np.ndarray) -> np.ndarray:
 
     try:
         spec = robot_lib.spec(run.config["robot"])
-        model = mujoco.MjModel.from_xml_path(str(spec.path))
-        idx = list(robot_lib.joint_indices(spec, run.joints))
+        model = robot_lib.mj_model(spec, timestep=0.01)  # a user's robot: with the site it was given
+        idx = list(robot_lib.qpos_indices(spec, run.joints))
     except (ValueError, KeyError):
         return np.zeros((0, 3))
     data = mujoco.MjData(model)

@@ -178,7 +178,7 @@ def movement(run_dir: Path, seed: int = 0) -> Movement:
     try:
         spec = robot_lib.spec(cfg["robot"])
         model = robot_lib.mj_model(spec, timestep=0.01)
-        joints = list(robot_lib.joint_indices(spec, cfg["task"]["joints"]))
+        joints = list(robot_lib.qpos_indices(spec, cfg["task"]["joints"]))
     except (ValueError, KeyError, TypeError, AttributeError) as err:  # e.g. no robot, an unknown joint
         raise ConfigError(f"{run_dir}: unreadable run directory ({err})") from None
     task_space = cfg["task"].get("via", {}).get("space", "joint") == "task"
