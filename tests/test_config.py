@@ -27,7 +27,7 @@ def _raw(*overrides):
 
 def test_from_dict_fills_every_unnamed_key_with_its_default():
     cfg = config_lib.from_dict(MINIMAL)
-    assert cfg.seed == 0 and cfg.robot == "nao"
+    assert cfg.seed == 0 and cfg.robot.model == "nao"
     for name, cls in SECTIONS.items():
         assert getattr(cfg, name) == cls(), name
     assert cfg.task.via == config_lib.ViaConfig(point=(0.8,), time=2.5, space="joint")

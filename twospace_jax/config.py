@@ -73,6 +73,7 @@ RANGES: dict[str, Range] = {
     "sim.kd": Range(0, 1e9),
     "robot.kp": Range(0, 1e9),
     "robot.kd": Range(0, 1e9),
+    "robot.ranges": Range(-1e9, 1e9),  # joint limits [rad or m], within the model's own
     "dmp.n_basis": Range(1, 1000, integer=True),
     "dmp.n_steps": Range(2, 1_000_000, integer=True),
     "dmp.dt": Range(1e-4, 1),
@@ -111,8 +112,13 @@ def _check_ranges(section: str, values) -> None:
         value = getattr(values, f.name)
         if key not in RANGES or value is None:
             continue
-        for v in value if isinstance(value, tuple) else (value,):
+        for v in _flat(value):
             RANGES[key].check(key, v)
+
+
+def _flat(value) -> list:
+    """The numbers of a value, a list or a list of lists (robot.ranges)."""
+    return [x for v in value for x in _flat(v)] if isinstance(value, tuple) else [value]
 
 
 @dataclass(frozen=True)
