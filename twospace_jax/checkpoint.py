@@ -4,6 +4,8 @@ The runner decides when to save (``runner.run_many``). Orbax writes into a tempo
 renames it when complete, and the previous checkpoint is kept until the next one is finished, so
 a crash during a save never leaves the last good one unusable. PRNG keys are stored as their raw
 key data. Orbax's own log lines and errors never reach the user: a failure is one exception here.
+In a job of several processes every process holds the same host arrays: process 0 alone saves,
+each process restores alone, and orbax is told so (it would otherwise wait for all of them).
 """
 
 import contextlib
@@ -21,6 +23,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 import yaml
 
+from twospace_jax import cluster
 from twospace_jax.errors import ConfigError
 
 NO_CHECKPOINT = "no checkpoint yet: start again with --overwrite"
@@ -39,7 +42,9 @@ def fingerprint(config_dict: dict) -> str:
 def _manager(directory: Path):
     """An orbax manager of ``directory``, closed on leaving; orbax's own reports are dropped."""
     _drop_orbax_reports()
-    options = ocp.CheckpointManagerOptions(max_to_keep=2, create=True)
+    me = jax.process_index()  # this process alone (see the module's docstring)
+    alone = ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
+    options = ocp.CheckpointManagerOptions(max_to_keep=2, create=True, multiprocessing_options=alone)
     with ocp.CheckpointManager(Path(directory).resolve(), options=options) as manager:
         yield manager
 
@@ -109,7 +114,10 @@ def _from_disk(flat: dict, like_state):
 def save(directory: Path, step: int, state, metrics: dict[str, np.ndarray], meta: dict) -> None:
     """Save after ``step`` compiled calls; blocks until the checkpoint is complete on disk.
 
-    Raises SaveError (naming the folder and the cause) if it cannot be written."""
+    Raises SaveError (naming the folder and the cause) if it cannot be written. Only the
+    writing process (:func:`cluster.is_writer`) saves."""
+    if not cluster.is_writer():
+        return
     try:
         with _manager(directory) as manager:
             for stale in (s for s in manager.all_steps() if s >= step):  # damaged ones a resume skipped:

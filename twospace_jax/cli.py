@@ -103,9 +103,9 @@ def _setup_jax() -> None:
     repeated run starts warm (DESIGN §5)."""
     import jax
 
-    from twospace_jax import sharding
+    from twospace_jax import cluster
 
-    sharding.initialize()
+    cluster.initialize()
     jax.config.update("jax_compilation_cache_dir", str(_cache_dir()))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
@@ -160,22 +160,26 @@ def _max_batch(value):
 
 
 def cmd_run(args) -> int:
-    from twospace_jax import checkpoint, memory, rundir, runner
+    from twospace_jax import checkpoint, cluster, memory, rundir, runner
 
+    _setup_jax()  # before any JAX computation (prepare's): a job of several processes starts here
     cfg, seeds, max_batch, out = _resumed(args) if args.resume else _new_run(args)
     problem = runner.prepare(cfg)  # demo and robot errors surface here, before any file exists
     memory.check_batch([cfg], seeds, max_batch)  # and a batch that cannot fit
-    if not args.resume:  # the default name gets a suffix if another run took it
+    cluster.agree_configs([cfg], seeds, max_batch)  # every process of a job runs the same
+    writer = cluster.is_writer()  # only process 0 of a job writes (and reports)
+    if not args.resume and writer:  # the default name gets a suffix if another run took it
         out = rundir.create(out, cfg, overwrite=args.overwrite, unique=args.out is None)
-    say = _say(args.quiet)
+    quiet = args.quiet or not writer
+    say = _say(quiet)
     say(f"tsjax run: {runner.method_name(cfg)} on {cfg.robot} ({cfg.sim.backend}), "
         f"imitation RMSE {problem.lfd_rmse:.4g} rad -> {out}")
     if note := runner.demo_note(problem):  # a short demonstration was time-scaled
         say(note)
-    _setup_jax()
 
     def write(results):  # before the final checkpoint: a failing save cannot lose them
-        rundir.finish(out, results[0])
+        if writer:
+            rundir.finish(out, results[0])
 
     try:
         result = runner.run(cfg, seeds=seeds, problem=problem, progress=say, checkpoint_dir=out / rundir.CHECKPOINTS,
@@ -190,11 +194,12 @@ def cmd_run(args) -> int:
         print(f"tsjax: error: {err.filename or out}: not written ({err.strerror or err}); once there is room: "
               f"tsjax run --resume {shlex.quote(str(out))}", file=sys.stderr)
         return EXIT_FAILED
-    _plots(out, say)
+    if writer:
+        _plots(out, say)
     s = result.summary
-    if args.json:
+    if args.json and writer:
         print(json.dumps(rundir.jsonable(s)))
-    elif not args.quiet:
+    elif not quiet:
         print(f"{s['method']}: final cost {s['final_cost']:.4g} (imitated {s['initial_cost']:.4g}), "
               f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {out}")
     failure = runner.status_line(cfg, s)  # results are written; the exit code says they failed
@@ -281,11 +286,12 @@ def cmd_sweep(args) -> int:
     if not args.resume and not args.config:
         raise ConfigError("tsjax sweep: a CONFIG file (or --resume SWEEP_DIR) is required")
     _setup_jax()
-    from twospace_jax import runner
+    from twospace_jax import cluster, runner
 
     try:
         target, result = study.sweep_main(args.config, args.grid, args.overrides, args.seeds, args.out,
-                                          args.overwrite, _max_batch(args.max_batch), _say(args.quiet),
+                                          args.overwrite, _max_batch(args.max_batch),
+                                          _say(args.quiet or not cluster.is_writer()),
                                           resume_dir=args.resume)
     except runner.Interrupted as stop:
         print(_stopped_line(stop, stop.folder, "sweep"), file=sys.stderr)

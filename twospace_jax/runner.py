@@ -26,7 +26,7 @@ from twospace_jax import checkpoint as checkpoint_lib
 from twospace_jax import config as config_lib
 from twospace_jax import cost as cost_lib
 from twospace_jax import demo as demo_lib
-from twospace_jax import imitation, learner, memory, sharding, twospace
+from twospace_jax import cluster, imitation, learner, memory, sharding, twospace
 from twospace_jax import problem as problem_lib
 from twospace_jax import robot as robot_lib
 from twospace_jax.config import Config
@@ -285,7 +285,7 @@ def run_many(
             placed[0], model, placed[1], jnp.asarray(True)).compile()
         compile_time = time.perf_counter() - t0
         say(f"compiled in {compile_time:.1f} s")
-        if stopped():  # during compilation: no call completed in this process
+        if cluster.anywhere(stopped()):  # during compilation: no call completed in this process
             raise Interrupted(done, total, resumable=done > 0)
 
         t0 = time.perf_counter()
@@ -300,12 +300,13 @@ def run_many(
                 done += 1
                 say(_progress_line(cfg, schedule, call, metrics, runs, rows, info, start))
                 chunk_end = call + 1 == schedule.n_calls
-                saving = saves.enabled and (stopped() or (done < total and saves.due(done, chunk_end)))
+                stop = cluster.anywhere(stopped())  # every process gathers and stops, or none
+                saving = saves.enabled and (stop or (done < total and cluster.anywhere(saves.due(done, chunk_end))))
                 if chunk_end or saving:
                     state = _merge(state, chunk_state, rows_b)
                 if saving:
                     saves.save(done, state, metrics)
-                if stopped():
+                if stop:
                     raise Interrupted(done, total, resumable=saves.enabled)
         run_time = time.perf_counter() - t0 - saves.seconds
 
@@ -406,22 +407,22 @@ def _calls(compiled, model, schedule: Plan, mesh, hyper, state, runs: np.ndarray
         phase = schedule.phase_of_call[call]
         if call == 0 or schedule.phase_of_call[call - 1] != phase:
             for name in BASIS_FIELDS:
-                metrics[f"phase_{name}"][runs, phase] = np.asarray(getattr(state.basis, name))[: runs.size]
+                metrics[f"phase_{name}"][runs, phase] = sharding.gather(getattr(state.basis, name))[: runs.size]
         state = sharding.reshard(mesh, state)  # several devices: see reshard
         state, (m, info) = compiled(hyper, model, state, jnp.asarray(schedule.refit_after[call]))
         rows = slice(call * schedule.length, (call + 1) * schedule.length)
         for name in learner.UpdateLog._fields:
-            metrics[name][runs, rows] = np.asarray(getattr(m, name))[: runs.size]
+            metrics[name][runs, rows] = sharding.gather(getattr(m, name))[: runs.size]
         metrics["wall_time"][runs, rows] = time.perf_counter() - t0
         if schedule.refit_after[call]:
-            metrics["refit_accepted"][runs, rows.stop - 1] = np.asarray(info.accepted)[: runs.size]
-            metrics["refit_cost"][runs, rows.stop - 1] = np.asarray(info.cost_after)[: runs.size]
+            metrics["refit_accepted"][runs, rows.stop - 1] = sharding.gather(info.accepted)[: runs.size]
+            metrics["refit_cost"][runs, rows.stop - 1] = sharding.gather(info.cost_after)[: runs.size]
         yield call, rows, state, info
 
 
 def _merge(state, part, rows: range):
     """The whole batch's state with rows [start, stop) taken from one chunk's (padded) state."""
-    part = jax.device_get(part)
+    part = sharding.gather(part)
     return jax.tree.map(lambda whole, x: whole.at[rows.start : rows.stop].set(x[: len(rows)]), state, part)
 
 

@@ -3,8 +3,9 @@
 Runs are independent, so the leading batch axis of (hyper, state) is sharded over a 1-D device
 mesh and the model is replicated; XLA then runs each device's share with no communication. A
 batch that does not divide the device count is padded by repeating its last run (padding is
-computed and thrown away). Multi-host: call :func:`initialize` first; ``jax.devices()`` then
-lists every host's devices and the same code shards across all of them.
+computed and thrown away). Multi-host: call ``cluster.initialize`` first; ``jax.devices()`` then
+lists every process's devices and the same code shards across all of them: :func:`place` puts
+host copies (every process holds the whole batch), :func:`gather` brings results back to each.
 """
 
 import os
@@ -13,16 +14,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
-
-def initialize() -> None:
-    """``jax.distributed.initialize()`` when a cluster launcher set the coordinator address.
-
-    JAX reads JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES and JAX_PROCESS_ID (or detects SLURM,
-    Open MPI and Cloud TPU environments itself).
-    """
-    if os.environ.get("JAX_COORDINATOR_ADDRESS") or os.environ.get("SLURM_JOB_ID"):
-        jax.distributed.initialize()
 
 
 DEVICES_ENV = "TSJAX_DEVICES"  # use only the first N devices (benchmarks: 1 device vs all)
@@ -72,7 +63,37 @@ def place(device_mesh: Mesh, *batched):
     n = jax.tree.leaves(batched[0])[0].shape[0]
     size = padded_size(n, device_mesh.size)
     split = NamedSharding(device_mesh, PartitionSpec("batch"))
-    return tuple(jax.device_put(pad(tree, n, size), split) for tree in batched)
+    return tuple(jax.tree.map(lambda x: _put(x, split), pad(tree, n, size)) for tree in batched)
+
+
+def _put(x, split: NamedSharding):
+    """``x`` with its leading axis sharded. Across processes only host arrays can be put (each
+    process passes the same whole array and keeps its rows), so a device array goes via the host,
+    a typed PRNG key as its raw key data."""
+    if jax.process_count() == 1:
+        return jax.device_put(x, split)
+    if jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
+        return jax.random.wrap_key_data(_put(jax.random.key_data(x), split), impl=jax.random.key_impl(x))
+    return jax.device_put(np.asarray(x), split)
+
+
+def gather(tree):
+    """A pytree of (batched) results as host NumPy arrays, whole, in every process. Across
+    processes a result that spans other processes' devices is all-gathered (every process must
+    call this); typed PRNG keys come back as typed keys on the default device."""
+    return jax.tree.map(_gather, tree)
+
+
+def _gather(x):
+    if jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
+        return jax.random.wrap_key_data(_gather(jax.random.key_data(x)), impl=jax.random.key_impl(x))
+    if not isinstance(x, jax.Array) or x.is_fully_addressable:
+        return np.asarray(jax.device_get(x))
+    if x.is_fully_replicated:  # every process holds all of it
+        return np.asarray(x.addressable_data(0))
+    from jax.experimental import multihost_utils
+
+    return np.asarray(multihost_utils.process_allgather(x, tiled=True))
 
 
 def reshard(device_mesh: Mesh, tree):
@@ -80,6 +101,10 @@ def reshard(device_mesh: Mesh, tree):
 
     XLA returns zero-size leaves (an empty re-use or elite buffer: ``[B, 0, ...]``) replicated,
     and a program lowered with them batch-sharded refuses them on the next call. Leaves that are
-    already batch-sharded are not copied.
+    already batch-sharded are not copied. Across processes a leaf cannot be put to another
+    sharding on the devices: it goes via the host (:func:`gather`).
     """
-    return jax.device_put(tree, NamedSharding(device_mesh, PartitionSpec("batch")))
+    split = NamedSharding(device_mesh, PartitionSpec("batch"))
+    if jax.process_count() == 1:
+        return jax.device_put(tree, split)
+    return jax.tree.map(lambda x: x if x.sharding == split else _put(_gather(x), split), tree)

@@ -30,7 +30,7 @@ import numpy as np
 import yaml
 
 from twospace_jax import config as config_lib
-from twospace_jax import memory, rundir, runner, sweepdir
+from twospace_jax import cluster, memory, rundir, runner, sweepdir
 from twospace_jax import problem as problem_lib
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
@@ -499,10 +499,12 @@ def sweep(
         f"on {base.robot} ({base.sim.backend}) -> {target}")
     problems = prepare(cfgs, say)  # demo and robot errors surface here, before any file exists
     memory.check_batch(cfgs, seeds, max_batch)  # and a batch that cannot fit
+    cluster.agree_configs(cfgs, seeds, max_batch)  # every process of a job runs the same sweep
 
-    target = rundir.make(target, overwrite, unique=out is None)
-    write_config(target, base, parsed, recorded, seeds)
-    sweepdir.create_settings(target, cfgs)
+    if cluster.is_writer():  # only process 0 of a job writes
+        target = rundir.make(target, overwrite, unique=out is None)
+        write_config(target, base, parsed, recorded, seeds)
+        sweepdir.create_settings(target, cfgs)
     return target, _run_into(target, config, parsed, recorded, seeds, (base, settings, cfgs, problems),
                              max_batch, say)
 
@@ -539,8 +541,9 @@ def _run_into(target: Path, config, grids, overrides, seeds, prepared, max_batch
     except runner.Interrupted as stop:
         stop.folder = target
         raise
-    sweepdir.finish_settings(target, result.results)
-    write(target, result)
+    if cluster.is_writer():
+        sweepdir.finish_settings(target, result.results)
+        write(target, result)
     return result
 
 
