@@ -2,6 +2,7 @@
 
     python benchmarks/study_scaling.py [--out DIR] [--quick] [--backend auto|kinematic|mjx]
         [--settings 1,4,16,64] [--seeds 1] [--updates 100] [--sequential-max 3] [--numpy-max 2]
+        [--processes N]
 
 A study is S settings (noise values, log-spaced over [5, 50]) x ``--seeds`` seeds of the NAO
 via-point task (configs/nao.yaml), every run ``--updates`` PI² updates of R roll-outs. For each S:
@@ -21,6 +22,12 @@ via-point task (configs/nao.yaml), every run ``--updates`` PI² updates of R rol
 
 With several devices the largest study also runs on 1 device and on all (``TSJAX_DEVICES``, read
 by ``sharding.mesh``): throughput in runs x updates per second of run time.
+
+``--processes N`` starts N processes of this script on this machine as one job (what
+``cluster.initialize`` reads: JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES, JAX_PROCESS_ID), so the
+one program spans every process's devices (on CPU: ``XLA_FLAGS=--xla_force_host_platform_device_count=K``
+gives each K); under ``srun`` or with those variables set, every task runs the script itself and
+``--processes`` is not needed. Process 0 prints and writes the report.
 """
 
 from __future__ import annotations
@@ -28,6 +35,8 @@ from __future__ import annotations
 import argparse
 import os
 import pathlib
+import socket
+import subprocess
 import sys
 import time
 
@@ -40,7 +49,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from report import write_report  # noqa: E402
 
-from twospace_jax import reference, runner, sharding, study  # noqa: E402
+from twospace_jax import cluster, reference, runner, sharding, study  # noqa: E402
 from twospace_jax import config as config_lib  # noqa: E402
 from twospace_jax import problem as problem_lib  # noqa: E402
 from twospace_jax import robot as robot_lib  # noqa: E402
@@ -62,7 +71,9 @@ def parse_args(argv=None):
     p.add_argument("--max-batch", type=int, default=None, help="runner's max_batch for the one program")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--quick", action="store_true", help="S = 1, 4; 10 updates; 1 run each measured")
+    p.add_argument("--processes", type=int, default=1, help="processes of one job on this machine")
     args = p.parse_args(argv)
+    cluster.initialize()  # before any JAX computation: a job's processes (and srun's tasks) join here
     gpu = jax.default_backend() != "cpu"
     if args.backend == "auto":
         args.backend = "mjx" if gpu else "kinematic"
@@ -234,9 +245,27 @@ def numpy_baseline(args, cfgs, n_measure: int) -> dict:
 # --------------------------------------------------------------------------------------------
 
 
+def launch(argv: list[str], n_processes: int) -> int:
+    """Run this script as a job of ``n_processes`` processes on localhost; the worst exit code."""
+    with socket.socket() as s:  # a free port for the coordinator (process 0)
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    job = {cluster.COORDINATOR: f"127.0.0.1:{port}", cluster.N_PROCESSES: str(n_processes)}
+    processes = [subprocess.Popen([sys.executable, __file__, *argv],
+                                  env={**os.environ, **job, cluster.PROCESS_ID: str(i)})
+                 for i in range(n_processes)]
+    return max(p.wait() for p in processes)
+
+
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    first = argparse.ArgumentParser(add_help=False)
+    first.add_argument("--processes", type=int, default=1)
+    n_processes = first.parse_known_args(argv)[0].processes
+    if n_processes > 1 and not os.environ.get(cluster.COORDINATOR):  # not yet a process of the job
+        return launch(argv, n_processes)
     args = parse_args(argv)
-    say = lambda msg: print(msg, flush=True)  # noqa: E731
+    say = lambda msg: print(msg, flush=True) if cluster.is_writer() else None  # noqa: E731
     n_dev = jax.device_count()
     say(f"study scaling on {runner.device_name()} ({args.backend}): S = {args.settings} x {args.seeds} seed(s), "
         f"{args.updates} updates")
@@ -278,7 +307,7 @@ def main(argv=None) -> int:
             f"NumPy {numpy_s:.1f} s ({rows[-1]['speedup_vs_numpy']:.1f}x)")
 
     devices = []
-    if n_dev > 1:
+    if n_dev > 1 and jax.process_count() == 1:  # TSJAX_DEVICES=1 would leave other processes no device
         n = max(args.settings)
         for count in (1, n_dev):
             one = one_program(args, n, model, n_devices=count)
@@ -294,7 +323,10 @@ def main(argv=None) -> int:
             "numpy": ("twospace_jax.reference.learn (kinematic)" if args.backend == "kinematic" else
                       f"reference PI² loop + mujoco.rollout on {os.cpu_count()} threads")
                      + f"; one process, measured on {npy['measured']} run(s), extrapolated linearly",
-            "sequential_per_run": seq, "numpy_per_run": npy, "devices": devices, "overrides": args.overrides}
+            "sequential_per_run": seq, "numpy_per_run": npy, "devices": devices, "overrides": args.overrides,
+            "processes": jax.process_count()}
+    if not cluster.is_writer():
+        return 0
     json_path, md_path = write_report(args.out, "study_scaling", rows, meta)
     if devices:
         from report import markdown_table
