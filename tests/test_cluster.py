@@ -137,6 +137,8 @@ START_FAILURES = {
     "process-id-too-large": ({"JAX_NUM_PROCESSES": 2, "JAX_PROCESS_ID": 2}, "JAX_PROCESS_ID: expected an integer 0..1"),
     "malformed-address": ({"JAX_NUM_PROCESSES": 1, "JAX_PROCESS_ID": 0, "JAX_COORDINATOR_ADDRESS": "localhost"},
                           "JAX_COORDINATOR_ADDRESS: expected host:port of process 0, got 'localhost'"),
+    "missing-coordinator": ({"JAX_COORDINATOR_ADDRESS": None, "JAX_NUM_PROCESSES": 2, "JAX_PROCESS_ID": 1},
+                            "JAX_COORDINATOR_ADDRESS: not set but JAX_NUM_PROCESSES is; expected host:port"),
     "malformed-timeout": ({"JAX_NUM_PROCESSES": 2, "JAX_PROCESS_ID": 1, cluster.TIMEOUT: "soon"},
                           "TSJAX_CLUSTER_TIMEOUT: expected an integer >= 1, got 'soon'"),
 }
@@ -149,7 +151,10 @@ def test_a_job_that_cannot_start_is_one_line(capsys, monkeypatch, tmp_path, argv
     """In this process: every check comes before JAX's runtime starts (which would abort it)."""
     monkeypatch.chdir(tmp_path)
     for name, value in {"JAX_COORDINATOR_ADDRESS": f"127.0.0.1:{free_port()}", **variables}.items():
-        monkeypatch.setenv(name, str(value))
+        if value is None:
+            monkeypatch.delenv(name, raising=False)
+        else:
+            monkeypatch.setenv(name, str(value))
     started = time.monotonic()
     refused(capsys, argv + ["--out", tmp_path / "out"], message, root=tmp_path)
     assert time.monotonic() - started < 30

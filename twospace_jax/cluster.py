@@ -1,8 +1,9 @@
 """A job of several processes (hosts): start-up, agreement on the config, and who writes.
 
-Every process runs the same command. ``JAX_COORDINATOR_ADDRESS`` (host:port of process 0),
-``JAX_NUM_PROCESSES`` and ``JAX_PROCESS_ID`` start a job by hand; under SLURM (``SLURM_JOB_ID``
-with more than one task) JAX reads ``srun``'s variables itself. The devices of every process then
+Every process runs the same command with ``JAX_COORDINATOR_ADDRESS`` (host:port of process 0),
+``JAX_NUM_PROCESSES`` and ``JAX_PROCESS_ID`` set (under SLURM: from ``srun``'s SLURM_NTASKS and
+SLURM_PROCID, see the README). Only these start a job: a command inside a SLURM allocation but not
+started by ``srun`` for every task stays one process. The devices of every process then
 form one mesh (:mod:`twospace_jax.sharding`), every process computes the same host-side results,
 and only process 0 writes files (:func:`is_writer`). Each failure to start is one ConfigError
 within ``TSJAX_CLUSTER_TIMEOUT`` seconds, never a hang or a crash of the runtime.
@@ -66,20 +67,19 @@ def initialize() -> None:
     """``jax.distributed.initialize`` where a job of several processes was set up, else nothing.
 
     Must come before any JAX computation. On CPU the processes exchange results through gloo."""
-    timeout = _integer(TIMEOUT, 1) if os.environ.get(TIMEOUT) else DEFAULT_TIMEOUT
-    if os.environ.get(COORDINATOR):
-        n = _integer(N_PROCESSES, 1)
-        rank = _integer(PROCESS_ID, 0, n - 1)
-        host, port = _address(os.environ[COORDINATOR])
-        if rank > 0:
-            _wait_for(host, port, timeout)
-        options = dict(coordinator_address=os.environ[COORDINATOR], num_processes=n, process_id=rank)
-    elif int(os.environ.get("SLURM_NTASKS", "1") or 1) > 1 and os.environ.get("SLURM_JOB_ID"):
-        options = {}  # JAX reads srun's variables
-    else:
+    given = [name for name in (COORDINATOR, N_PROCESSES, PROCESS_ID) if os.environ.get(name)]
+    if not given:
         return
+    if given[0] != COORDINATOR:  # each process would run alone, and every one would write
+        raise ConfigError(f"{COORDINATOR}: not set but {given[0]} is; expected host:port of process 0")
+    timeout = _integer(TIMEOUT, 1) if os.environ.get(TIMEOUT) else DEFAULT_TIMEOUT
+    n = _integer(N_PROCESSES, 1)
+    rank = _integer(PROCESS_ID, 0, n - 1)
+    host, port = _address(os.environ[COORDINATOR])
+    if rank > 0:
+        _wait_for(host, port, timeout)
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
-    jax.distributed.initialize(**options, initialization_timeout=timeout)
+    jax.distributed.initialize(os.environ[COORDINATOR], n, rank, initialization_timeout=timeout)
 
 
 def is_writer() -> bool:
