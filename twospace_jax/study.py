@@ -566,6 +566,8 @@ def sweep_main(
     else:
         target, result = sweep(config, grids, overrides, seeds=seeds, out=out, overwrite=overwrite,
                                max_batch=max_batch, progress=progress)
+    if not cluster.is_writer():  # process 0 of a job reports
+        return target, result
     s = result.results[0].summary
     print(f"{describe_best(result)}; {len(result.settings) * result.seeds} runs in one program: compile "
           f"{s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {target}", file=sys.stdout)
