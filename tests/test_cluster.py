@@ -8,6 +8,7 @@ one-process reference; 3 settings x 1 seed on 4 devices, a batch that does not d
 
 import json
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -121,6 +122,28 @@ def test_only_process_0_writes(swept):
     out, process_1, reference, _ = swept
     assert sorted(p.name for p in out.iterdir()) == sorted(p.name for p in reference.iterdir())
     assert [p.relative_to(process_1) for p in process_1.rglob("*")] == [Path("home")]  # its --out never made
+
+
+def test_resumed_across_processes_equals_one_process(swept, tmp_path):
+    """Process 0 alone saved the checkpoints; each process restores the one after the first call
+    (the later one removed) and the job goes on to the one-process result."""
+    out, _, reference, _ = swept
+    copy = tmp_path / "sweep"
+    shutil.copytree(out, copy)
+    steps = sorted(int(p.name) for p in (copy / "checkpoints").iterdir() if p.name.isdigit())
+    assert steps[0] == 1 and steps[-1] == 4, steps
+    for step in steps[1:]:
+        shutil.rmtree(copy / "checkpoints" / str(step))
+    for policy in copy.glob("settings/*/policy.npz"):
+        policy.unlink()
+    outcome = job(tmp_path, [["sweep", "--resume", str(copy)]] * 2)
+    assert [code for code, _ in outcome] == [0, 0], [err for _, err in outcome]
+    assert "resumed after call 1/4" in outcome[0][1] and outcome[1][1] == ""  # process 1 is quiet
+    for name in ("000", "001", "002"):
+        a, b = np.load(copy / "settings" / name / "policy.npz"), np.load(reference / "settings" / name / "policy.npz")
+        for key in b:
+            np.testing.assert_allclose(a[key], b[key], rtol=0, atol=1e-12, err_msg=f"{name}:{key}")
+    assert not (tmp_path / "p1" / "sweep").exists()
 
 
 def line_of(err: str) -> str:
