@@ -95,7 +95,11 @@ def agree(digest: str) -> None:
     from jax.experimental import multihost_utils
 
     mine = np.frombuffer(digest.encode(), np.uint8)
-    every = np.asarray(multihost_utils.process_allgather(mine))
+    try:
+        every = np.asarray(multihost_utils.process_allgather(mine))
+    except jax.errors.JaxRuntimeError:  # gloo's deadline (30 s): another process stopped before it
+        raise ConfigError(f"{N_PROCESSES}={jax.process_count()}: another process of the job stopped before "
+                          f"the config check; its own output says why") from None
     differ = [p for p in range(every.shape[0]) if not np.array_equal(every[p], every[0])]
     if differ:
         raise ConfigError(f"{PROCESS_ID}={differ[0]}: resolved another config than process 0 (hash "
