@@ -162,7 +162,7 @@ def _max_batch(value):
 def cmd_run(args) -> int:
     from twospace_jax import checkpoint, cluster, memory, rundir, runner
 
-    _setup_jax()  # before any JAX computation (prepare's): a job of several processes starts here
+    cluster.initialize()  # before any JAX computation (prepare's): a job of several processes starts here
     cfg, seeds, max_batch, out = _resumed(args) if args.resume else _new_run(args)
     problem = runner.prepare(cfg)  # demo and robot errors surface here, before any file exists
     memory.check_batch([cfg], seeds, max_batch)  # and a batch that cannot fit
@@ -176,6 +176,7 @@ def cmd_run(args) -> int:
         f"imitation RMSE {problem.lfd_rmse:.4g} rad -> {out}")
     if note := runner.demo_note(problem):  # a short demonstration was time-scaled
         say(note)
+    _setup_jax()
 
     def write(results):  # before the final checkpoint: a failing save cannot lose them
         if writer:

@@ -66,9 +66,10 @@ def _wait_for(host: str, port: int, timeout: float) -> None:
 def initialize() -> None:
     """``jax.distributed.initialize`` where a job of several processes was set up, else nothing.
 
-    Must come before any JAX computation. On CPU the processes exchange results through gloo."""
+    Must come before any JAX computation; a second call does nothing. On CPU the processes
+    exchange results through gloo."""
     given = [name for name in (COORDINATOR, N_PROCESSES, PROCESS_ID) if os.environ.get(name)]
-    if not given:
+    if not given or jax.distributed.is_initialized():
         return
     if given[0] != COORDINATOR:  # each process would run alone, and every one would write
         raise ConfigError(f"{COORDINATOR}: not set but {given[0]} is; expected host:port of process 0")
