@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from twospace_jax import batch, learner, rundir, sharding, summary, twospace
+from twospace_jax import batch, cluster, learner, rundir, sharding, summary, twospace
 from twospace_jax import checkpoint as checkpoint_lib
 from twospace_jax import config as config_lib
 from twospace_jax import problem as problem_lib
@@ -120,7 +120,7 @@ def run_many(
             state, metrics, done = _restore(checkpoint_dir, state, metrics, job.meta)
             say(f"resumed after call {done}/{job.total}")
         compiled, compile_time = _compile(job, state, say)
-        if stopped():  # during compilation: no call completed in this process
+        if cluster.anywhere(stopped()):  # during compilation: no call completed in this process
             raise Interrupted(done, job.total, resumable=done > 0)
         t0 = time.perf_counter()
         state = _loop(job, compiled, state, metrics, done, saves, stopped, say, t0)
@@ -165,12 +165,13 @@ def _loop(job: Job, compiled, state, metrics, done: int, saves, stopped, say, t0
             done += 1
             say(_progress_line(job.config, schedule, call, metrics, runs, rows, info, start))
             chunk_end = call + 1 == schedule.n_calls
-            saving = saves.enabled and (stopped() or (done < job.total and saves.due(done, chunk_end)))
+            stop = cluster.anywhere(stopped())  # every process gathers and stops, or none
+            saving = saves.enabled and (stop or (done < job.total and cluster.anywhere(saves.due(done, chunk_end))))
             if chunk_end or saving:
                 state = _merge(state, chunk_state, rows_b)
             if saving:
                 saves.save(done, state, metrics)
-            if stopped():
+            if stop:
                 raise Interrupted(done, job.total, resumable=saves.enabled)
     return state
 
@@ -183,22 +184,22 @@ def _calls(compiled, job: Job, hyper, state, runs: np.ndarray, metrics, start: i
         phase = schedule.phase_of_call[call]
         if call == 0 or schedule.phase_of_call[call - 1] != phase:
             for name in rundir.BASIS_FIELDS:
-                metrics[f"phase_{name}"][runs, phase] = np.asarray(getattr(state.basis, name))[: runs.size]
+                metrics[f"phase_{name}"][runs, phase] = sharding.gather(getattr(state.basis, name))[: runs.size]
         state = sharding.reshard(job.mesh, state)  # several devices: see reshard
         state, (m, info) = compiled(hyper, job.model, state, jnp.asarray(schedule.refit_after[call]))
         rows = slice(call * schedule.length, (call + 1) * schedule.length)
         for name in learner.UpdateLog._fields:
-            metrics[name][runs, rows] = np.asarray(getattr(m, name))[: runs.size]
+            metrics[name][runs, rows] = sharding.gather(getattr(m, name))[: runs.size]
         metrics["wall_time"][runs, rows] = time.perf_counter() - t0
         if schedule.refit_after[call]:
             for column, field in rundir.REFIT_COLUMNS.items():
-                metrics[column][runs, rows.stop - 1] = np.asarray(getattr(info, field))[: runs.size]
+                metrics[column][runs, rows.stop - 1] = sharding.gather(getattr(info, field))[: runs.size]
         yield call, rows, state, info
 
 
 def _merge(state, part, rows: range):
     """The whole batch's state with rows [start, stop) taken from one chunk's (padded) state."""
-    part = jax.device_get(part)
+    part = sharding.gather(part)
     return jax.tree.map(lambda whole, x: whole.at[rows.start : rows.stop].set(x[: len(rows)]), state, part)
 
 
