@@ -29,7 +29,7 @@ import numpy as np
 import yaml
 
 from twospace_jax import config as config_lib
-from twospace_jax import batch, cluster, memory, plots, rundir, runner, summary, sweepdir
+from twospace_jax import batch, cluster, memory, rundir, runner, summary, sweepdir
 from twospace_jax import problem as problem_lib
 from twospace_jax.batch import SWEEPABLE_STATIC
 from twospace_jax.config import Config
@@ -320,6 +320,8 @@ def write(out: Path, study: Study) -> None:
         "rows": [{"setting": i, "config": config_of(i), **row} for i, row in enumerate(study.rows)],
     }
     (out / "sweep.json").write_text(json.dumps(rundir.jsonable(payload), indent=2) + "\n")
+    from twospace_jax import plots  # here: matplotlib loads (and caches fonts) only where a figure is drawn
+
     plots.sweep(study).savefig(out / "sweep.png", dpi=plots.SWEEP_DPI)
 
 
