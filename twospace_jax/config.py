@@ -16,6 +16,7 @@ from typing import Any, Sequence
 
 import yaml
 
+from twospace_jax import gradient, pi2, strategies
 from twospace_jax import robot as robot_lib
 from twospace_jax.errors import ConfigError
 
@@ -209,7 +210,7 @@ class CostConfig:
 
 @dataclass(frozen=True)
 class PI2Config:
-    method: str = "pi2"  # pi2 (per time step) | pibb (episodic)
+    method: str = "pi2"  # pi2 (per time step) | pibb (episodic) | cma_es | sep_cma_es | snes (evosax) | adam
     n_rollouts: int = 10
     n_updates: int = 100
     noise: float = 20.0  # initial exploration standard deviation of the weights
@@ -223,12 +224,17 @@ class PI2Config:
     step_size: float = 1.0
 
     def validate(self) -> None:
-        _choice("pi2.method", self.method, ("pi2", "pibb"))
+        _choice("pi2.method", self.method, pi2.METHODS + strategies.METHODS + gradient.METHODS)
         _choice("pi2.schedule", self.schedule, ("constant", "exponential", "linear", "anneal"))
         _choice("pi2.covariance", self.covariance, ("fixed", "adapt"))
         _check_ranges("pi2", self)
         if self.n_reuse >= self.n_rollouts:
             _fail("pi2.n_reuse", f"an integer in [0, pi2.n_rollouts = {self.n_rollouts})", self.n_reuse)
+        # Re-use and covariance adaptation are PI²'s; an evosax strategy adapts its own, Adam samples none.
+        if self.method not in pi2.METHODS and self.n_reuse:
+            _fail("pi2.n_reuse", f"0 with pi2.method = {self.method}", self.n_reuse)
+        if self.method not in pi2.METHODS and self.covariance != "fixed":
+            _fail("pi2.covariance", f"fixed with pi2.method = {self.method}", self.covariance)
 
 
 @dataclass(frozen=True)

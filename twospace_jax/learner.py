@@ -16,8 +16,10 @@ from jaxtyping import Array, Float, Int
 from twospace_jax import basis as basis_lib
 from twospace_jax import cost as cost_lib
 from twospace_jax import dmp as dmp_lib
+from twospace_jax import gradient
 from twospace_jax import pi2 as pi2_lib
 from twospace_jax import problem as problem_lib
+from twospace_jax import strategies
 from twospace_jax import task as task_lib
 
 
@@ -29,7 +31,7 @@ class Elites(NamedTuple):
 
 
 class RunState(NamedTuple):
-    pi2: pi2_lib.PI2State
+    pi2: Any  # the search method's state (pi2.PI2State, strategies.StrategyState, ...): has .mean
     basis: basis_lib.Basis
     key: jax.Array
     best_cost: Float[Array, ""]  # lowest total cost of any policy evaluated in the current basis
@@ -48,8 +50,20 @@ class UpdateLog(NamedTuple):
 
 
 def search_method(spec: problem_lib.Spec) -> pi2_lib.Search:
-    """The problem's search method."""
-    return pi2_lib.make(n_steps=spec.task.dmp.n_steps, **dataclasses.asdict(spec.search))
+    """The problem's search method: PI² (its variants), an evosax strategy or Adam."""
+    method = spec.search.method
+    make = pi2_lib.make
+    if method in strategies.METHODS:
+        make = strategies.make
+    elif method in gradient.METHODS:
+        make = gradient.make
+    return make(n_steps=spec.task.dmp.n_steps, **dataclasses.asdict(spec.search))
+
+
+def rollouts_per_update(spec: problem_lib.Spec) -> int:
+    """Roll-outs an update consumes, the noise-free mean's not counted: R, or for a gradient
+    method its one gradient evaluation (a roll-out and its reverse pass) counted as one."""
+    return 1 if spec.search.method in gradient.METHODS else spec.search.n_rollouts
 
 
 def init(
@@ -99,16 +113,20 @@ def _score_many(spec, hyper, model, basis, search, features, mean, eps):
 
 
 def step(spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, state: RunState) -> tuple[RunState, UpdateLog]:
-    """One update: R noisy roll-outs plus the noise-free mean, then the search's update."""
+    """One update: R noisy roll-outs plus the noise-free mean, then the search's update (a
+    gradient method: the mean's roll-out and its gradient, :func:`_gradient_update`)."""
     search = search_method(spec)
     key, sample_key = jax.random.split(state.key)
     mean = state.pi2.mean
     features = dmp_lib.features(spec.task.dmp, state.basis)
-    eps = search.sample(sample_key, state.pi2, hyper.search)
-    with_mean = jnp.concatenate([jnp.zeros_like(eps[:1]), eps], axis=0)
-    components = _score_many(spec, hyper, model, state.basis, search, features, mean, with_mean)  # [R+1, N, 5]
+    eps = search.sample(sample_key, state.pi2, hyper.search)  # a gradient method: none, [0, D, M]
+    with_mean = jnp.concatenate([jnp.zeros_like(mean)[None], eps], axis=0)
+    if search.gradient:
+        components, pi2_state, info = _gradient_update(spec, hyper, model, state, search, features)
+    else:
+        components = _score_many(spec, hyper, model, state.basis, search, features, mean, with_mean)  # [R+1, N, 5]
+        pi2_state, info = search.update(state.pi2, eps, jnp.sum(components, axis=-1)[1:], features, hyper.search)
     step_costs = jnp.sum(components, axis=-1)
-    pi2_state, info = search.update(state.pi2, eps, step_costs[1:], features, hyper.search)
     totals = jnp.sum(step_costs, axis=-1)
     counted = jnp.concatenate([jnp.ones((1,), bool), pi2_lib.valid(hyper.search, eps.shape[0])])
     totals = jnp.where(counted, totals, jnp.inf)
@@ -119,10 +137,24 @@ def step(spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, state: Ru
         cost=totals[0],
         components=cost_lib.totals(components[0]),
         best_cost=best_cost,
-        sigma=pi2_lib.exploration_std(state.pi2),
+        sigma=search.std(state.pi2),
         n_failed=info.n_failed,
     )
     return RunState(pi2_state, state.basis, key, best_cost, best_weights, elites), log
+
+
+def _gradient_update(spec, hyper, model, state: RunState, search: pi2_lib.Search, features):
+    """The mean's cost components [1, N, 5] and the search's update on the gradient of its
+    total cost through the roll-out (DMP, simulator, cost)."""
+
+    def total(weights):
+        components = _score_many(spec, hyper, model, state.basis, search, features, weights,
+                                 jnp.zeros_like(weights)[None])
+        return jnp.sum(components), components
+
+    (_, components), grad = jax.value_and_grad(total, has_aux=True)(state.pi2.mean)
+    pi2_state, info = search.update(state.pi2, grad[None], jnp.sum(components, axis=-1), features, hyper.search)
+    return components, pi2_state, info
 
 
 def run_updates(

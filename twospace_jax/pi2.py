@@ -12,6 +12,12 @@ them never recompiles::
     control = search.control_cost(params, mean, eps[r], features)  # [N]: Eq. 9's control term, roll-out r
     ... roll out mean + eps[r], add the task's per-step costs: q [R, N] ...
     state, info = search.update(state, eps, q, features, params)
+    sigma = search.std(state)                                    # the log's σ
+    state = search.moved(state, new_mean, params, reset_noise)   # the two-space refit
+
+The other methods share the shape: evosax strategies (:mod:`~twospace_jax.strategies`) and Adam
+through the simulator (:mod:`~twospace_jax.gradient`, ``gradient=True``: it samples no roll-outs
+and its update takes the cost's gradient at the mean, [1, D, M], in the place of eps).
 
 Variants, one helper each: per-time-step PI² (projection M_t, (N - i)-weighted temporal average,
 :func:`_per_step`), episodic PI^BB (:func:`_episodic`), PI²-CMA-style covariance adaptation
@@ -38,7 +44,7 @@ COVARIANCES = ("fixed", "adapt")
 class SearchSpec:
     """Static choices of the search (hashable: part of a jit static argument); see :func:`make`."""
 
-    method: str = "pi2"  # pi2 (per time step) | pibb (episodic)
+    method: str = "pi2"  # pi2 (per time step) | pibb (episodic) | strategies.METHODS | gradient.METHODS
     projection: bool = True
     covariance: str = "fixed"  # fixed (a noise schedule) | adapt (PI²-CMA)
     schedule: str = "exponential"
@@ -80,6 +86,9 @@ class Search(NamedTuple):
     sample: Callable[..., Array]  # (key, state, params) -> eps [R, D, M]
     control_cost: Callable[..., Array]  # (params, mean [D, M], eps [D, M], features [N, D, M]) -> [N]
     update: Callable[..., tuple[PI2State, UpdateInfo]]  # (state, eps, step_costs [R, N], features, params)
+    std: Callable[..., Array]  # (state) -> the exploration std the next sample uses (rms over weights)
+    moved: Callable[..., PI2State]  # (state, mean [D, M], params, reset_noise) -> state (a basis refit)
+    gradient: bool = False  # update takes the gradient of the cost at the mean instead of eps
 
 
 # --------------------------------------------------------------------------------------------
@@ -141,10 +150,8 @@ def make(
     def control_cost(params: SearchParams, mean, eps, features):
         """Eq. 9's control term per step, charged for θ_t = w + M_t eps (or w + eps)."""
         if projected:
-            theta = mean + project(features, eps)
-        else:
-            theta = jnp.broadcast_to(mean + eps, (features.shape[0],) + mean.shape)
-        return control_term(params.control, theta)
+            return control_term(params.control, mean + project(features, eps))
+        return constant_control(params, mean, eps, features)
 
     def update(state: PI2State, eps, step_costs, features, params: SearchParams):
         def covariance_after(count, p_episode, all_eps, any_usable):
@@ -155,13 +162,20 @@ def make(
 
         return _update(state, eps, step_costs, features, params, direction, covariance_after)
 
-    return Search(init, sample, control_cost, update)
+    return Search(init, sample, control_cost, update, exploration_std, moved)
 
 
 def control_term(weight: Float[Array, ""], theta: Float[Array, "steps dofs weights"]) -> Float[Array, "steps"]:
     """Eq. 9's control cost per step, weight x 1/2 θ_t^T θ_t summed over joints (R_c = weight x I),
     for the parameters θ_t [N, D, M] a step is charged for (a noise-free policy: w at every step)."""
     return weight * (0.5 * jnp.sum(theta**2, axis=(-2, -1)))
+
+
+def constant_control(params: SearchParams, mean, eps, features) -> Float[Array, "steps"]:
+    """Eq. 9's control term per step for a policy held at θ = w + eps over the whole movement
+    (episodic methods: PI^BB, the evosax strategies, the noise-free gradient method)."""
+    theta = jnp.broadcast_to(mean + eps, (features.shape[0],) + mean.shape)
+    return control_term(params.control, theta)
 
 
 def _optimizer(params: SearchParams) -> optax.GradientTransformation:

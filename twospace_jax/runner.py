@@ -520,7 +520,7 @@ def _result(problem, schedule, state, metrics, final, initial, timing) -> Result
         "method": method_name(cfg),
         "n_updates": int(phases.size),
         "n_phases": cfg.twospace.n_phases,
-        "n_rollouts_total": int(phases.size) * problem.spec.search.n_rollouts,
+        "n_rollouts_total": int(phases.size) * learner.rollouts_per_update(problem.spec),
         "demo_time_scale": problem.demo_time_scale,
         **timing,
         "device": device_name(),
@@ -657,7 +657,8 @@ def _policy(problem: Problem, state) -> dict[str, np.ndarray]:
 
 def method_name(cfg: Config) -> str:
     forcing = {"lwr": "LWR", "ilwr": "iLWR"}[cfg.dmp.forcing]
-    algorithm = {"pi2": "PI²", "pibb": "PI^BB"}[cfg.pi2.method]
+    algorithm = {"pi2": "PI²", "pibb": "PI^BB", "cma_es": "CMA-ES", "sep_cma_es": "sep-CMA-ES", "snes": "SNES",
+                 "adam": "Adam"}[cfg.pi2.method]
     suffix = "-CMA" if cfg.pi2.covariance == "adapt" else ""
     two = f" + {cfg.twospace.n_phases - 1} refits" if cfg.twospace.n_phases > 1 else ""
     return f"{forcing}-{algorithm}{suffix}{two}"

@@ -143,7 +143,7 @@ def refit(
     accept = enabled & jnp.isfinite(cost) & (cost <= (1.0 + hyper.refit.tolerance) * state.best_cost)
     choose = lambda new, old: jax.tree.map(lambda a, b: jnp.where(accept, a, b), new, old)  # noqa: E731
 
-    moved = pi2_lib.moved(state.pi2, weights, hyper.search, refit_spec.reset_noise)
+    moved = learner.search_method(spec).moved(state.pi2, weights, hyper.search, refit_spec.reset_noise)
     new_state = state._replace(
         pi2=choose(moved, state.pi2),
         basis=choose(new_basis, state.basis),

@@ -1,0 +1,119 @@
+"""Black-box evolution strategies from evosax on the DMP weights, in PI²'s :class:`~twospace_jax.pi2.Search` shape.
+
+The strategy searches the same weights [D, M] (flattened by evosax) with ``n_rollouts`` as its
+population, on the episodic cost: a roll-out's fitness is its total cost (the sum of its per-step
+costs, control term included). Its state is the evosax state (a flax struct dataclass whose
+leaves are arrays, so ``vmap`` over runs and the orbax checkpoints see plain arrays) next to the
+mean as DMP weights. The search's traced numbers come from :class:`~twospace_jax.pi2.SearchParams`:
+``noise`` is the initial std, ``noise_min`` CMA's floor on it; the rest is evosax's defaults.
+
+Failed (non-finite) roll-outs rank last; if every roll-out failed the state stays. Roll-outs a
+sweep pads past ``n_valid`` also rank last (the population size is static).
+"""
+
+import functools
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from twospace_jax import pi2 as pi2_lib
+
+METHODS = ("cma_es", "sep_cma_es", "snes")
+_CLASSES = {"cma_es": "CMA_ES", "sep_cma_es": "Sep_CMA_ES", "snes": "SNES"}
+# evosax's init and tell take a key that these strategies never use; ask's is the sampling key.
+_UNUSED_KEY = 0
+
+
+class StrategyState(NamedTuple):
+    mean: Float[Array, "dofs weights"]  # the strategy's mean as DMP weights (the noise-free policy)
+    inner: Any  # the evosax state
+
+
+@functools.lru_cache(maxsize=None)
+def algorithm(method: str, n_rollouts: int, shape: tuple[int, ...], dtype: str):
+    """The evosax strategy ``method`` with population ``n_rollouts`` over weights of ``shape``.
+
+    evosax is imported here, not at the top: config validation reads :data:`METHODS` only. The
+    strategy is cached and built outside any trace (its constructor computes arrays it keeps).
+    """
+    if method not in METHODS:
+        raise ValueError(f"unknown evosax strategy {method!r}")
+    from evosax import algorithms
+
+    with jax.ensure_compile_time_eval():
+        return getattr(algorithms, _CLASSES[method])(population_size=n_rollouts, solution=jnp.zeros(shape, dtype))
+
+
+def strategy_params(algo, params: pi2_lib.SearchParams):
+    """evosax's default parameters with our initial std (and CMA's std floor) in them."""
+    es = algo.default_params.replace(std_init=params.noise)
+    if hasattr(es, "std_min"):
+        es = es.replace(std_min=params.noise_min)
+    return es
+
+
+def make(*, method: str, n_rollouts: int, **unused) -> pi2_lib.Search:
+    """The evosax strategy ``method`` as a :class:`~twospace_jax.pi2.Search`; the PI²-only static
+    choices (projection, covariance, schedule, re-use) do not apply and are ignored."""
+    algo_of = lambda mean: algorithm(method, n_rollouts, mean.shape, jnp.dtype(mean.dtype).name)  # noqa: E731
+
+    def init(mean, params: pi2_lib.SearchParams) -> StrategyState:
+        algo = algo_of(mean)
+        inner = algo.init(jax.random.key(_UNUSED_KEY), mean, strategy_params(algo, params))
+        return StrategyState(mean, _strong(inner))
+
+    def sample(key, state: StrategyState, params: pi2_lib.SearchParams):
+        algo = algo_of(state.mean)
+        population, _ = algo.ask(key, state.inner, strategy_params(algo, params))
+        return population - state.mean
+
+    def update(state: StrategyState, eps, step_costs, features, params: pi2_lib.SearchParams):
+        del features  # episodic: a roll-out is scored by its total cost
+        algo = algo_of(state.mean)
+        es = strategy_params(algo, params)
+        valid = pi2_lib.valid(params, eps.shape[0])
+        fitness = jnp.where(valid, jnp.sum(step_costs, axis=-1), jnp.inf)
+        usable = jnp.isfinite(fitness)
+        # ask's change of the state (CMA's eigendecomposition of C) does not depend on its key:
+        # re-deriving it here lets sample keep PI²'s signature (tests/test_strategies.py checks).
+        _, asked = algo.ask(jax.random.key(_UNUSED_KEY), state.inner, es)
+        inner, _ = algo.tell(jax.random.key(_UNUSED_KEY), state.mean + eps, fitness, asked, es)
+        new = StrategyState(algo.get_mean(inner), _strong(inner))
+        keep = jnp.any(usable)  # every roll-out failed: the state stays
+        state = jax.tree.map(lambda a, b: jnp.where(keep, a, b), new, state)
+        info = pi2_lib.UpdateInfo(n_failed=jnp.sum(valid & ~usable), probabilities=_uniform(usable, step_costs))
+        return state, info
+
+    def moved(state: StrategyState, mean, params: pi2_lib.SearchParams, reset_noise: bool) -> StrategyState:
+        """The strategy re-centred at the refit weights; ``reset_noise`` restarts it there (σ0,
+        no paths, identity covariance)."""
+        if reset_noise:
+            return init(mean, params)
+        inner = state.inner.replace(mean=algo_of(mean)._ravel_solution(mean))
+        return StrategyState(mean, inner)
+
+    return pi2_lib.Search(init, sample, pi2_lib.constant_control, update, std, moved)
+
+
+def std(state: StrategyState) -> Float[Array, ""]:
+    """The exploration std of the next sample, rms over the weights (σ·sqrt(diag C) for CMA)."""
+    inner = state.inner
+    variance = jnp.square(inner.std)
+    if hasattr(inner, "C"):  # CMA: a matrix, sep-CMA: its diagonal
+        variance = variance * (jnp.diagonal(inner.C) if inner.C.ndim == 2 else inner.C)
+    return jnp.sqrt(jnp.mean(variance))
+
+
+def _uniform(usable, step_costs) -> Float[Array, "rollouts steps"]:
+    """Uniform probabilities over the usable roll-outs, per step (evosax weighs them by rank)."""
+    p = usable / jnp.maximum(jnp.sum(usable), 1)
+    return jnp.broadcast_to(p[:, None], step_costs.shape).astype(step_costs.dtype)
+
+
+def _strong(tree):
+    """The evosax state with every leaf a strongly typed array (its init leaves Python numbers,
+    which a jit returns weakly typed; a ``lax.scan`` carry and a restored checkpoint must not
+    change type)."""
+    return jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.asarray(x).dtype), tree)
