@@ -144,17 +144,23 @@ def step(spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, state: Ru
 
 
 def _gradient_update(spec, hyper, model, state: RunState, search: pi2_lib.Search, features):
-    """The mean's cost components [1, N, 5] and the search's update on the gradient of its
-    total cost through the roll-out (DMP, simulator, cost)."""
+    """The mean's cost components [1, N, 5] and the search's update on the gradient of its cost."""
+    components, grad = cost_gradient(spec, hyper, model, state.basis, state.pi2.mean)
+    pi2_state, info = search.update(state.pi2, grad[None], jnp.sum(components, axis=-1)[None], features, hyper.search)
+    return components[None], pi2_state, info
 
-    def total(weights):
-        components = _score_many(spec, hyper, model, state.basis, search, features, weights,
-                                 jnp.zeros_like(weights)[None])
+
+def cost_gradient(spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, basis, weights):
+    """Cost components [N, 5] of the noise-free policy ``weights`` (as :func:`evaluate_mean`
+    scores it) and the gradient of their sum with respect to the weights, through the DMP, the
+    simulator (kinematic or MJX) and the cost."""
+
+    def total(w):
+        components, _, _ = evaluate_mean(spec, hyper, model, basis, w)
         return jnp.sum(components), components
 
-    (_, components), grad = jax.value_and_grad(total, has_aux=True)(state.pi2.mean)
-    pi2_state, info = search.update(state.pi2, grad[None], jnp.sum(components, axis=-1), features, hyper.search)
-    return components, pi2_state, info
+    (_, components), grad = jax.value_and_grad(total, has_aux=True)(weights)
+    return components, grad
 
 
 def run_updates(
