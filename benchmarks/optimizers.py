@@ -9,8 +9,9 @@ Per task and method, ONE batched program runs every setting of the method's main
 seeds choose the setting (lowest mean final cost); only the other ``--seeds`` seeds of that setting
 are reported: final cost mean/min/max, roll-outs until the seed-mean cost of the mean policy first
 reaches 2x the task's best final cost (best over methods), and the program's wall time (compile
-included; ``compile_s`` apart). Roll-outs are counted as ``n_rollouts_total`` counts them: R per sampling update, and one
-per gradient evaluation for Adam, which therefore gets ``--updates`` x R steps: the same budget.
+included; ``compile_s`` apart). Roll-outs are counted as ``n_rollouts_total`` counts them: R per
+sampling update, and one per gradient evaluation for Adam, which therefore gets ``--updates`` x R
+steps: the same budget.
 Writes optimizers.json / optimizers.md and optimizers_curves.png (cost against roll-outs).
 """
 

@@ -42,7 +42,8 @@ def test_a_non_finite_gradient_skips_the_step_and_is_counted():
     costs = jnp.ones((1, 100))
     moved, info = search.update(state, jnp.ones((1, 3, 20)), costs, None, params)
     assert int(info.n_failed) == 0 and int(moved.count) == 1 and not np.array_equal(moved.mean, mean)
-    for grads, step_costs in [(jnp.full((1, 3, 20), jnp.nan), costs), (jnp.ones((1, 3, 20)), costs.at[0, 5].set(jnp.inf))]:
+    nan_gradient, diverged = (jnp.full((1, 3, 20), jnp.nan), costs), (jnp.ones((1, 3, 20)), costs.at[0, 5].set(jnp.inf))
+    for grads, step_costs in (nan_gradient, diverged):
         kept, info = search.update(moved, grads, step_costs, None, params)
         assert int(info.n_failed) == 1
         jax.tree.map(np.testing.assert_array_equal, kept, moved)  # moments, count and mean unchanged

@@ -12,7 +12,7 @@ from badinput import call, refused
 from conftest import CONFIGS, nao_config
 from test_interrupt import _assert_same_run, _resume_from
 
-from twospace_jax import learner, pi2, runner, strategies
+from twospace_jax import learner, runner, strategies
 
 COMMON = ("pi2.n_updates=8", "pi2.n_rollouts=8", "pi2.noise=10")
 
