@@ -13,11 +13,16 @@ included; ``compile_s`` apart). Roll-outs are counted as ``n_rollouts_total`` co
 sampling update, and one per gradient evaluation for Adam, which therefore gets ``--updates`` x R
 steps: the same budget.
 Writes optimizers.json / optimizers.md and optimizers_curves.png (cost against roll-outs).
+
+On a CPU run it with ``XLA_FLAGS=--xla_cpu_multi_thread_eigen=false``: without it, the CMA-ES
+program of a 52-run batch hung on a 2-core machine (every XLA thread waiting, none running).
 """
 
 import argparse
+import os
 import sys
 import time
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -132,16 +137,21 @@ def main(argv=None) -> int:
         for method in args.methods.split(","):
             rows.append(run_method(task, method, args))
             print({k: v for k, v in rows[-1].items() if not k.startswith("_")}, flush=True)
+        write(rows, args)  # after every task: a long run leaves the tasks it finished
+    return 0
+
+
+def write(rows: list[dict], args) -> None:
+    """The report and the plot of the rows so far."""
     rollouts_to_reach(rows)
     plot(rows, Path(args.out) / "optimizers_curves.png")
     meta = {"budget": f"{args.updates} updates x 10 roll-outs per run (Adam: as many gradient evaluations)",
             "seeds": f"{args.tune_seeds} tuning seeds from {args.seed}, then {args.seeds} reported",
             "wall_s": "the whole batched program (every setting x every seed), compile included",
-            "run": "once, on a 2-core CPU shared with other jobs: wall times are indicative only"}
+            "evosax": metadata.version("evosax"), "xla_flags": os.environ.get("XLA_FLAGS", "")}
     table = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]
     for path in write_report(args.out, "optimizers", table, meta):
         print(f"wrote {path}")
-    return 0
 
 
 if __name__ == "__main__":
