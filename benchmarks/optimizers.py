@@ -12,7 +12,8 @@ reaches 2x the task's best final cost (best over methods), and the program's wal
 included; ``compile_s`` apart). Roll-outs are counted as ``n_rollouts_total`` counts them: R per
 sampling update, and one per gradient evaluation for Adam, which therefore gets ``--updates`` x R
 steps: the same budget.
-Writes optimizers.json / optimizers.md and optimizers_curves.png (cost against roll-outs).
+Writes optimizers.json / optimizers.md, optimizers_curves.png (cost against roll-outs) and the
+curves themselves (optimizers_curves.npz).
 
 On a CPU run it with ``XLA_FLAGS=--xla_cpu_multi_thread_eigen=false``: without it, the CMA-ES
 program of a 52-run batch hung on a 2-core machine (every XLA thread waiting, none running).
@@ -111,7 +112,7 @@ def plot(rows: list[dict], path: Path) -> None:
     fig, axes = plt.subplots(1, len(tasks), figsize=(6 * len(tasks), 4.2), squeeze=False)
     for ax, task in zip(axes[0], tasks):
         for r in (r for r in rows if r["task"] == task):
-            ax.plot(r["_rollouts"], r["_curve"], label=f"{r['method']} ({r['setting'].split('.')[-1]})")
+            ax.plot(r["_rollouts"], r["_curve"], label=f"{r['method']} ({r['setting'].split('.', 1)[-1]})")
         ax.set(title=task, xlabel="roll-outs consumed (Adam: gradient evaluations)", ylabel="cost of the mean policy",
                yscale="log")
         ax.grid(alpha=0.3)
@@ -145,6 +146,8 @@ def write(rows: list[dict], args) -> None:
     """The report and the plot of the rows so far."""
     rollouts_to_reach(rows)
     plot(rows, Path(args.out) / "optimizers_curves.png")
+    np.savez(Path(args.out) / "optimizers_curves.npz", **{  # the plotted curves, to plot them again
+        f"{r['task']}/{r['method']}/{name}": r[f"_{name}"] for r in rows for name in ("rollouts", "curve")})
     meta = {"budget": f"{args.updates} updates x 10 roll-outs per run (Adam: as many gradient evaluations)",
             "seeds": f"{args.tune_seeds} tuning seeds from {args.seed}, then {args.seeds} reported",
             "wall_s": "the whole batched program (every setting x every seed), compile included",
