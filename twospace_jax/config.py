@@ -19,6 +19,7 @@ import yaml
 from twospace_jax import basis as basis_lib
 from twospace_jax import demo as demo_lib
 from twospace_jax import dmp as dmp_lib
+from twospace_jax import gradient, strategies
 from twospace_jax import pi2 as pi2_lib
 from twospace_jax import robot as robot_lib
 from twospace_jax import sim as sim_lib
@@ -254,7 +255,7 @@ class CostConfig:
 
 @dataclass(frozen=True)
 class PI2Config:
-    method: str = "pi2"  # pi2 (per time step) | pibb (episodic)
+    method: str = "pi2"  # pi2 (per time step) | pibb (episodic) | cma_es | sep_cma_es | snes (evosax) | adam
     n_rollouts: int = 10
     n_updates: int = 100
     noise: float = 20.0  # initial exploration standard deviation of the weights
@@ -268,12 +269,17 @@ class PI2Config:
     step_size: float = 1.0
 
     def validate(self) -> None:
-        _choice("pi2.method", self.method, pi2_lib.METHODS)
+        _choice("pi2.method", self.method, pi2_lib.METHODS + strategies.METHODS + gradient.METHODS)
         _choice("pi2.schedule", self.schedule, pi2_lib.SCHEDULES)
         _choice("pi2.covariance", self.covariance, pi2_lib.COVARIANCES)
         _check_ranges("pi2", self)
         if self.n_reuse >= self.n_rollouts:
             _fail("pi2.n_reuse", f"an integer in [0, pi2.n_rollouts = {self.n_rollouts})", self.n_reuse)
+        # Re-use and covariance adaptation are PI²'s; an evosax strategy adapts its own, Adam samples none.
+        if self.method not in pi2_lib.METHODS and self.n_reuse:
+            _fail("pi2.n_reuse", f"0 with pi2.method = {self.method}", self.n_reuse)
+        if self.method not in pi2_lib.METHODS and self.covariance != "fixed":
+            _fail("pi2.covariance", f"fixed with pi2.method = {self.method}", self.covariance)
 
 
 @dataclass(frozen=True)
