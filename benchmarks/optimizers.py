@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from report import write_report  # noqa: E402
 
 from twospace_jax import config as config_lib  # noqa: E402
-from twospace_jax import learner, runner  # noqa: E402
+from twospace_jax import learner, runner, summary  # noqa: E402
 from twospace_jax import problem as problem_lib  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -69,7 +69,7 @@ def configs(task: str, method: str, updates: int, seed: int) -> list[config_lib.
 def run_method(task: str, method: str, args) -> dict:
     """All settings x seeds of one method in one program; the chosen setting's reported seeds."""
     cfgs = configs(task, method, args.updates, args.seed)
-    model = runner.make_model(cfgs[0], problem_lib.spec_from_config(cfgs[0]))  # one for every setting
+    model = problem_lib.make_model(cfgs[0], problem_lib.spec_from_config(cfgs[0]))  # one for every setting
     problems = [runner.prepare(c, model=model) for c in cfgs]
     t0 = time.perf_counter()
     results = runner.run_many(problems, seeds=args.tune_seeds + args.seeds)
@@ -132,7 +132,7 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="the first seed")
     parser.add_argument("--out", default="bench_out")
     args = parser.parse_args(argv)
-    print(f"device {runner.device_name()}; versions {runner.versions()}", flush=True)
+    print(f"device {summary.device_name()}; versions {summary.versions()}", flush=True)
     rows = []
     for task in args.tasks.split(","):
         for method in args.methods.split(","):

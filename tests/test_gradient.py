@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from conftest import CONFIGS, nao_config
 
-from twospace_jax import cli, config as config_lib, gradient, learner, runner
+from twospace_jax import batch, cli, config as config_lib, gradient, learner, runner
 
 N_UPDATES = 12
 
@@ -58,7 +58,7 @@ def test_mjx_gradient_matches_central_differences():
             "demo.kind=minimum_jerk", "pi2.method=adam", "pi2.n_updates=1"))
         p = runner.prepare(cfg)
         assert p.weights.dtype == jnp.float64
-        options = runner.compiler_options()
+        options = batch.compiler_options()
         if jax.default_backend() == "cpu":  # half the compile time; the run is milliseconds either way
             options = {**options, "xla_backend_optimization_level": 0}
         evaluate = jax.jit(learner.cost_gradient, static_argnums=0, compiler_options=options)
