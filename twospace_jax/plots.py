@@ -128,11 +128,10 @@ def _joint_units(run: Run) -> list[str]:
     try:
         spec = robot_lib.spec(run.config["robot"])
         model = mujoco.MjModel.from_xml_path(str(spec.path))
-        idx = robot_lib.joint_indices(spec, run.joints)
+        types = [int(model.joint(name).type[0]) for name in run.joints]  # by name: a user's model's order
     except (ValueError, KeyError):
         return ["rad"] * len(run.joints)
-    slide = mujoco.mjtJoint.mjJNT_SLIDE
-    return ["m" if model.jnt_type[i] == slide else "rad" for i in idx]
+    return ["m" if kind == mujoco.mjtJoint.mjJNT_SLIDE else "rad" for kind in types]
 
 
 def joints(run: Run) -> Figure:

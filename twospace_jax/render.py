@@ -207,7 +207,7 @@ def frames(run_dir: Path, *, seed: int = 0, fps: int = 20, width: int = 480, hei
     site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, spec.site)
     seen, path = [], []
     for qf in q_frames:  # forward kinematics of every frame: the path and what the camera must see
-        data.qpos[:] = 0.0
+        data.qpos[:] = model.qpos0  # the other joints as the model starts (a free joint's unit quaternion)
         data.qpos[idx] = qf
         mujoco.mj_kinematics(model, data)
         seen.append(_geom_boxes(model, data))
@@ -237,7 +237,7 @@ def frames(run_dir: Path, *, seed: int = 0, fps: int = 20, width: int = 480, hei
     images = []
     with Offscreen(model, width, height) as gl:
         for k, qf in enumerate(q_frames):
-            data.qpos[:] = 0.0
+            data.qpos[:] = model.qpos0  # the other joints as the model starts (a free joint's unit quaternion)
             data.qpos[idx] = qf
             mujoco.mj_kinematics(model, data)
             mujoco.mj_camlight(model, data)  # lights follow their bodies; kinematics alone leaves them at 0
