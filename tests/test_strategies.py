@@ -49,12 +49,19 @@ def test_the_state_is_strongly_typed_arrays_and_ask_changes_it_whatever_the_key(
     jax.tree.map(np.testing.assert_array_equal, a, b)
 
 
-def test_failed_rollouts_rank_last_and_all_failed_keeps_the_state(problems):
-    p = problems["cma_es"]
+def _sampled(p, seed: int):
+    """A CMA-ES search of problem ``p``: (search, initial state, one population's eps, a per-step
+    cost that prefers small eps)."""
     search = learner.search_method(p.spec)
     state = search.init(p.weights, p.hyper.search)
-    eps = search.sample(jax.random.key(3), state, p.hyper.search)
+    eps = search.sample(jax.random.key(seed), state, p.hyper.search)
     costs = jnp.sum(eps**2, axis=(1, 2))[:, None] * jnp.ones((1, p.spec.task.dmp.n_steps))
+    return search, state, eps, costs
+
+
+def test_failed_rollouts_rank_last_and_all_failed_keeps_the_state(problems):
+    p = problems["cma_es"]
+    search, state, eps, costs = _sampled(p, 3)
     some, info = search.update(state, eps, costs.at[:3].set(jnp.inf), None, p.hyper.search)
     assert int(info.n_failed) == 3 and not np.array_equal(some.mean, state.mean)
     kept, info = search.update(state, eps, jnp.full_like(costs, jnp.inf), None, p.hyper.search)
@@ -64,10 +71,7 @@ def test_failed_rollouts_rank_last_and_all_failed_keeps_the_state(problems):
 
 def test_a_refit_recentres_the_strategy_and_a_reset_restarts_it(problems):
     p = problems["cma_es"]
-    search = learner.search_method(p.spec)
-    state = search.init(p.weights, p.hyper.search)
-    eps = search.sample(jax.random.key(4), state, p.hyper.search)
-    costs = jnp.sum(eps**2, axis=(1, 2))[:, None] * jnp.ones((1, p.spec.task.dmp.n_steps))
+    search, state, eps, costs = _sampled(p, 4)
     trained, _ = search.update(state, eps, costs, None, p.hyper.search)
     new_mean = p.weights + 1.0
     kept = search.moved(trained, new_mean, p.hyper.search, False)
