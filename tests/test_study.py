@@ -259,7 +259,7 @@ def test_traced_keys_are_sweepable_and_values_are_yaml():
 def test_search_settings_share_one_scorer():
     """PI² (with projection) and PI^BB score their final policies with one compiled scorer, and
     the score equals a noise-free evaluation under the run's own, full spec."""
-    scorer = summary._evaluator()
+    scorer = runner.scorer()
     before = scorer._cache_size()
     for extra in ([], ["pi2.method=pibb"]):
         cfg = config_lib.load_config(NAO, FAST + ["pi2.n_rollouts=8", "pi2.noise=30"] + extra)

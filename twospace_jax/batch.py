@@ -105,13 +105,14 @@ def stacked(problems: list[problem_lib.Problem], seeds: int) -> tuple[problem_li
     return hyper, state
 
 
-def batched_iteration(spec: problem_lib.Spec, refit: twospace.RefitSpec | None, n_updates: int) -> Callable:
-    """jit(vmap(two-space iteration)) over a leading batch axis of (hyper, state)."""
+def iteration(spec: problem_lib.Spec, refit: twospace.RefitSpec | None, n_updates: int) -> Callable:
+    """vmap(two-space iteration) over a leading batch axis of (hyper, state); the model and the
+    refit switch are shared. Unjitted: the host loop (``runner.batched_iteration``) jits it."""
 
     def one(hyper, model, state, refit_enabled):
         return twospace.iteration(spec, refit, n_updates, hyper, model, state, refit_enabled)
 
-    return jax.jit(jax.vmap(one, in_axes=(0, None, 0, None)), compiler_options=compiler_options())
+    return jax.vmap(one, in_axes=(0, None, 0, None))
 
 
 def compiler_options() -> dict:

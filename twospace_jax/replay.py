@@ -9,7 +9,6 @@ the run's ``metrics.jsonl``, ``basis.npz`` and ``policy.npz`` copied (they say h
 learned), so that ``tsjax plot``, ``export`` and ``eval`` read it like any run. Host code.
 """
 
-import functools
 import json
 import shutil
 import time
@@ -22,7 +21,7 @@ import numpy as np
 from twospace_jax import basis as basis_lib
 from twospace_jax import config as config_lib
 from twospace_jax import cost as cost_lib
-from twospace_jax import batch, learner, plots, rundir
+from twospace_jax import batch, plots, rundir, runner
 from twospace_jax import policy as policy_lib
 from twospace_jax import problem as problem_lib
 from twospace_jax import summary as summary_lib
@@ -42,21 +41,14 @@ def check_overrides(overrides) -> None:
                               "...) and cost.*; the learned policy fixes the rest")
 
 
-@functools.cache
-def _scorer():
-    """learner.evaluate_mean jitted (spec static) and batched over policies (made on first use: the
-    compiler options initialise the backend)."""
-    return jax.jit(jax.vmap(learner.evaluate_mean, in_axes=(None, None, None, 0, 0)), static_argnums=0,
-                   compiler_options=batch.compiler_options())
-
-
 def evaluate(problem: problem_lib.Problem, policy: policy_lib.Policy):
     """(imitated, learned) scored on ``problem``'s task: each (components [N, 5], DMP trajectory,
     motion), the learned ones with a leading seed axis [S, ...]."""
     basis = basis_lib.Basis(*(jnp.asarray(np.concatenate([np.asarray(i)[None], b]))
                               for i, b in zip(problem.basis, policy.basis)))
     weights = jnp.concatenate([problem.weights[None], jnp.asarray(policy.weights, problem.weights.dtype)])
-    scored = _scorer()(problem_lib.Spec(task=problem.spec.task), problem.hyper, problem.model, basis, weights)
+    hyper = batch.stack(problem.hyper, weights.shape[0])  # the run's scorer: one task, many policies
+    scored = runner.scorer()(problem_lib.Spec(task=problem.spec.task), hyper, problem.model, basis, weights)
     pick = lambda index: jax.tree.map(lambda x: np.asarray(x[index]), scored)  # noqa: E731
     return pick(0), pick(slice(1, None))
 

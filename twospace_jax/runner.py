@@ -11,6 +11,7 @@ per phase (plain PI²: once per chunk of updates, so progress can be shown), che
 """
 
 import contextlib
+import functools
 import signal
 import time
 from pathlib import Path
@@ -24,7 +25,7 @@ from twospace_jax import batch, cluster, learner, rundir, sharding, summary, two
 from twospace_jax import checkpoint as checkpoint_lib
 from twospace_jax import config as config_lib
 from twospace_jax import problem as problem_lib
-from twospace_jax.batch import batched_iteration, initial_state, seed_keys, stack  # noqa: F401 - re-exported
+from twospace_jax.batch import initial_state, seed_keys, stack  # noqa: F401 - re-exported
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
 from twospace_jax.problem import Problem, prepare  # noqa: F401 - re-exported: runner.prepare is public
@@ -65,6 +66,22 @@ def run(
 ) -> Result:
     """Run the config's learning for ``seeds`` seeds batched into one program (see :func:`run_many`)."""
     return run_many([problem or prepare(cfg)], seeds=seeds, **options)[0]
+
+
+def batched_iteration(spec: problem_lib.Spec, refit: twospace.RefitSpec | None, n_updates: int) -> Callable:
+    """The batch's program: jit of :func:`batch.iteration` (a vmapped two-space iteration), with
+    the compiler options our programs need (``batch.compiler_options``)."""
+    return jax.jit(batch.iteration(spec, refit, n_updates), compiler_options=batch.compiler_options())
+
+
+@functools.cache
+def scorer() -> Callable:
+    """learner.evaluate_mean jitted (spec static) and batched over runs (hyper, basis, weights):
+    scores noise-free policies — a run's imitated and final ones, a replay's. Made on first use,
+    not at import: asking for the compiler options initialises the backend, which must wait for
+    ``jax.distributed.initialize()`` in a job of several processes."""
+    batched = jax.vmap(learner.evaluate_mean, in_axes=(None, 0, None, 0, 0))
+    return jax.jit(batched, static_argnums=0, compiler_options=batch.compiler_options())
 
 
 def layout(problems: list[Problem], seeds: int, max_batch: int | None) -> Job:
@@ -129,7 +146,7 @@ def run_many(
         say("scoring the imitated and the final policies ...")
         timing = {"compile_time_s": compile_time, "run_time_s": run_time, "checkpoint_time_s": saves.seconds}
         results = summary.results(problems, seeds, job.spec, job.schedule, job.model, job.hyper, state, metrics,
-                                  timing, started)
+                                  timing, started, scorer())
         if finish is not None:
             finish(results)
         saves.final(job.total, state, metrics, results_written=finish is not None, say=say)
@@ -143,7 +160,7 @@ def _compile(job: Job, state, say) -> tuple[Any, float]:
     say(f"compiling {what}{' + basis refit' if job.refit else ''} on {summary.device_name()} ...")
     t0 = time.perf_counter()
     placed = sharding.place(job.mesh, *(sharding.take(x, job.chunks[0], job.chunk) for x in (job.hyper, state)))
-    compiled = batch.batched_iteration(job.spec, job.refit, job.schedule.length).lower(
+    compiled = batched_iteration(job.spec, job.refit, job.schedule.length).lower(
         placed[0], job.model, placed[1], jnp.asarray(True)).compile()
     seconds = time.perf_counter() - t0
     say(f"compiled in {seconds:.1f} s")

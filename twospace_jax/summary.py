@@ -7,7 +7,6 @@ ONE batched call and cuts the batch into one Result per problem; the summaries' 
 """
 
 import dataclasses
-import functools
 import math
 import platform
 import time
@@ -38,14 +37,15 @@ class Result:
     state: learner.RunState  # batched over seeds
 
 
-def results(problems, seeds, spec, schedule, model, hyper, state, metrics, timing, started) -> list[Result]:
-    """Score the imitated and the final policy of every run and make one Result per problem."""
+def results(problems, seeds, spec, schedule, model, hyper, state, metrics, timing, started, scorer) -> list[Result]:
+    """Score the imitated and the final policy of every run with ``scorer`` (``runner.scorer()``:
+    learner.evaluate_mean batched over runs) and make one Result per problem."""
     n_runs = len(problems) * seeds
     # The imitated and the final policy of every run, scored in ONE batched call: one compilation
     # (an MJX scorer compiles for ~10 s on a GPU), not one per batch shape.
     imitated = [batch.concatenate([batch.stack(getattr(p, f), seeds) for p in problems]) for f in ("basis", "weights")]
     joined = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)  # noqa: E731
-    scored = _evaluator()(_scoring_spec(spec), joined(hyper, hyper), model, joined(imitated[0], state.basis),
+    scored = scorer(_scoring_spec(spec), joined(hyper, hyper), model, joined(imitated[0], state.basis),
                           joined(imitated[1], state.pi2.mean))
     jax.block_until_ready(scored)
     pick = lambda tree, index: jax.tree.map(lambda x: x[index], tree)  # noqa: E731
@@ -57,16 +57,6 @@ def results(problems, seeds, spec, schedule, model, hyper, state, metrics, timin
         out.append(_result(p, schedule, pick(state, runs), _rows(metrics, runs), pick(final, runs),
                            pick(initial, i * seeds), timing))
     return out
-
-
-@functools.cache
-def _evaluator():
-    """The policy scorer of the entry point, jitted once (spec static), batched over runs.
-
-    Made on first use, not at import: asking for the backend's compiler options initialises it,
-    which must wait for ``jax.distributed.initialize()`` on a cluster."""
-    batched = jax.vmap(learner.evaluate_mean, in_axes=(None, 0, None, 0, 0))
-    return jax.jit(batched, static_argnums=0, compiler_options=batch.compiler_options())
 
 
 def _scoring_spec(spec: problem_lib.Spec) -> problem_lib.Spec:
