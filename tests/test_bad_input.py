@@ -296,8 +296,14 @@ def too_many_seeds():
 
 
 @pytest.mark.parametrize("max_batch", [None, "all"])
-def test_batch_that_cannot_fit_suggests_a_max_batch_that_does(tmp_path, capsys, too_many_seeds, max_batch):
+def test_batch_that_cannot_fit_suggests_a_max_batch_that_does(tmp_path, capsys, monkeypatch, too_many_seeds,
+                                                             max_batch):
     cfg, seeds = too_many_seeds
+    # The free memory as it is now, for both checks: other processes (the suite's other worker)
+    # change it between two readings, and the suggestion only has to fit the memory it was made for.
+    device, host = memory.device_available(), memory.host_available()
+    monkeypatch.setattr(memory, "device_available", lambda: device)
+    monkeypatch.setattr(memory, "host_available", lambda: host)
     flags = ["--seeds", seeds] + (["--max-batch", seeds] if max_batch else [])
     line = refused(capsys, _run(tmp_path, *flags), "--max-batch: ", root=tmp_path)
     fits = int(line.split("use --max-batch ")[1].split()[0])
