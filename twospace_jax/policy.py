@@ -10,14 +10,13 @@ import dataclasses
 import math
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from twospace_jax import basis as basis_lib
 from twospace_jax import config as config_lib
 from twospace_jax import dmp as dmp_lib
-from twospace_jax import batch, rundir
+from twospace_jax import rundir, runner
 from twospace_jax import problem as problem_lib
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
@@ -73,7 +72,8 @@ class Policy:
         basis = basis_lib.Basis(*(np.asarray(b[seed]) for b in self.basis))
         if simulate:
             return self._simulated(spec, basis, self.weights[seed], start, goal)
-        trajectory = _rollout(spec, basis, jnp.asarray(self.weights[seed]), jnp.asarray(start), jnp.asarray(goal))
+        trajectory = runner.dmp_rollout()(spec, basis, jnp.asarray(self.weights[seed]), jnp.asarray(start),
+                                          jnp.asarray(goal))
         return motion(spec, start, trajectory.x, trajectory.xd, trajectory.xdd)
 
     def _joint_values(self, name: str, value, default: np.ndarray) -> np.ndarray:
@@ -87,8 +87,6 @@ class Policy:
 
     def _simulated(self, spec, basis, weights, start, goal) -> Motion:
         """The MJX motion of the run's robot tracking the DMP from ``start`` to ``goal``."""
-        from twospace_jax import runner, sim
-
         if self.config is None:
             raise ConfigError("simulate: this policy has no robot (it was read from an exported file); "
                               "load it from its run directory")
@@ -96,9 +94,8 @@ class Policy:
         cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, backend="mjx"))
         problem_spec = problem_lib.spec_from_config(cfg)
         model = problem_lib.make_model(cfg, problem_spec)
-        trajectory = _rollout(spec, basis, jnp.asarray(weights), jnp.asarray(start), jnp.asarray(goal))
-        track = jax.jit(sim.simulate, static_argnums=(0, 5), compiler_options=batch.compiler_options())
-        tracked = track(problem_spec.task.sim, problem_lib.hyper_from_config(cfg).sim, model, trajectory,
+        trajectory = runner.dmp_rollout()(spec, basis, jnp.asarray(weights), jnp.asarray(start), jnp.asarray(goal))
+        tracked = runner.tracking()(problem_spec.task.sim, problem_lib.hyper_from_config(cfg).sim, model, trajectory,
                         jnp.asarray(start), False)
         return motion(spec, start, tracked.q, tracked.qd, tracked.qdd)
 
@@ -108,9 +105,6 @@ def _with_task(cfg: Config, start, goal, spec: dmp_lib.DMPSpec) -> Config:
     task = dataclasses.replace(cfg.task, start=tuple(map(float, start)), goal=tuple(map(float, goal)))
     dmp = dataclasses.replace(cfg.dmp, n_steps=spec.n_steps, dt=spec.dt, n_substeps=spec.n_substeps)
     return dataclasses.replace(cfg, task=task, dmp=dmp)
-
-
-_rollout = jax.jit(dmp_lib.rollout, static_argnums=0)
 
 
 def motion(spec: dmp_lib.DMPSpec, start, q, qd, qdd) -> Motion:

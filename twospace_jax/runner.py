@@ -23,6 +23,8 @@ import numpy as np
 
 from twospace_jax import batch, cluster, learner, rundir, sharding, summary, twospace
 from twospace_jax import checkpoint as checkpoint_lib
+from twospace_jax import dmp as dmp_lib
+from twospace_jax import sim as sim_lib
 from twospace_jax import config as config_lib
 from twospace_jax import problem as problem_lib
 from twospace_jax.batch import initial_state, seed_keys, stack  # noqa: F401 - re-exported
@@ -82,6 +84,19 @@ def scorer() -> Callable:
     ``jax.distributed.initialize()`` in a job of several processes."""
     batched = jax.vmap(learner.evaluate_mean, in_axes=(None, 0, None, 0, 0))
     return jax.jit(batched, static_argnums=0, compiler_options=batch.compiler_options())
+
+
+@functools.cache
+def dmp_rollout() -> Callable:
+    """dmp.rollout jitted (spec static): a learned policy's own movement (``Policy.rollout``)."""
+    return jax.jit(dmp_lib.rollout, static_argnums=0)
+
+
+@functools.cache
+def tracking() -> Callable:
+    """sim.simulate jitted (sim spec and the sites flag static): what the robot's PD controllers
+    make of a movement (``Policy.rollout(simulate=True)``), compiled once, not per call."""
+    return jax.jit(sim_lib.simulate, static_argnums=(0, 5), compiler_options=batch.compiler_options())
 
 
 def layout(problems: list[Problem], seeds: int, max_batch: int | None) -> Job:
