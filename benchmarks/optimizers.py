@@ -138,7 +138,7 @@ def main(argv=None) -> int:
         for method in args.methods.split(","):
             rows.append(run_method(task, method, args))
             print({k: v for k, v in rows[-1].items() if not k.startswith("_")}, flush=True)
-        write(rows, args)  # after every task: a long run leaves the tasks it finished
+            write(rows, args)  # after every method: a cut-off run leaves the methods it finished
     return 0
 
 
