@@ -114,3 +114,28 @@ def test_two_space_run_reports_phases_and_bases(problem):
     assert s["method"] == "iLWR-PI² + 1 refits"
     assert result.bases["final_centres"].shape == (1, 3, 10)
     assert set(np.unique(result.metrics["phase"])) == {0, 1}
+
+
+@pytest.mark.parametrize("method", ["pi2", "adam"])
+def test_a_two_space_program_holds_one_simulation_like_plain_pi2(monkeypatch, method):
+    """The refit's candidate is scored by the phase's batched roll-out: lowering the two-space MJX
+    program traces MuJoCo's physics step as often as lowering the plain PI² program (once: one
+    simulation subgraph), where scoring the candidate apart made it twice."""
+    from twospace_jax.sim import mjx as mjx_sim
+
+    traced = []
+    step = mjx_sim.mjx.step
+    monkeypatch.setattr(mjx_sim.mjx, "step", lambda *a, **k: traced.append(1) or step(*a, **k))
+
+    def physics_steps(*overrides):
+        cfg = nao_config("sim.backend=mjx", "dmp.n_steps=20", "dmp.dt=0.25", "pi2.n_updates=4", "pi2.n_rollouts=2",
+                         f"pi2.method={method}", *overrides)
+        problem = runner.prepare(cfg)
+        state = runner.initial_state(problem, runner.seed_keys(0, 1))
+        traced.clear()
+        runner.batched_iteration(problem.spec, problem.refit, 2).lower(
+            runner.stack(problem.hyper, 1), problem.model, state, jnp.asarray(True))
+        return len(traced)
+
+    assert physics_steps() == 1
+    assert physics_steps("twospace.n_phases=2", "twospace.n_elites=4") == 1

@@ -1,9 +1,9 @@
 """The weight-space learner: updates of a DMP policy by a search method over an explicit :class:`RunState`.
 
-Pure and unjitted. :func:`step` is one update (sample, roll out R noisy policies and the
-noise-free mean, update), written against the :class:`~twospace_jax.pi2.Search` shape only, so
-the roll-out and scoring side never knows which method runs; :func:`run_updates` ``lax.scan``s
-it. The entry point (``runner``) jits the two-space iteration that calls the latter.
+Pure and unjitted. :func:`step` is one update — :func:`explore` (sample), :func:`roll_out` (R
+noisy policies and the noise-free mean), :func:`learn` (the update) — written against the
+:class:`~twospace_jax.pi2.Search` shape only, so the roll-out and scoring side never knows which
+method runs; :func:`run_updates` ``lax.scan``s it. The entry point (``runner``) jits the two-space iteration that calls the latter.
 """
 
 import dataclasses
@@ -112,21 +112,50 @@ def _score_many(spec, hyper, model, basis, search, features, mean, eps):
     return jax.vmap(one)(eps)
 
 
+def roll_out(
+    spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, search: pi2_lib.Search, basis: basis_lib.Basis,
+    mean: Float[Array, "dofs weights"], with_mean: Float[Array, "rollouts dofs weights"],
+) -> tuple[Float[Array, "rollouts steps 5"], Float[Array, "dofs weights"] | None]:
+    """The roll-outs of one update: cost components [R+1, N, 5] of the policies mean + with_mean[r]
+    (row 0 is zero: the noise-free mean) and, for a gradient method (with_mean [1, D, M]), the
+    gradient [D, M] of the mean's cost (None otherwise). The one simulation of a program: a refit's
+    candidate is scored through it too (``twospace.iteration``)."""
+    if search.gradient:
+        components, grad = cost_gradient(spec, hyper, model, basis, mean)
+        return components[None], grad
+    features = dmp_lib.features(spec.task.dmp, basis)
+    return _score_many(spec, hyper, model, basis, search, features, mean, with_mean), None
+
+
+def explore(spec: problem_lib.Spec, hyper: problem_lib.Hyper, state: RunState, key: jax.Array):
+    """An update's exploration eps [R, D, M] (a gradient method: [0, D, M]) drawn with ``key``,
+    and with_mean [R+1, D, M]: eps after a zero row for the noise-free mean."""
+    eps = search_method(spec).sample(key, state.pi2, hyper.search)
+    return eps, jnp.concatenate([jnp.zeros_like(state.pi2.mean)[None], eps], axis=0)
+
+
 def step(spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, state: RunState) -> tuple[RunState, UpdateLog]:
-    """One update: R noisy roll-outs plus the noise-free mean, then the search's update (a
-    gradient method: the mean's roll-out and its gradient, :func:`_gradient_update`)."""
-    search = search_method(spec)
+    """One update: R noisy roll-outs plus the noise-free mean (:func:`roll_out`), then the
+    search's update (:func:`learn`)."""
     key, sample_key = jax.random.split(state.key)
+    eps, with_mean = explore(spec, hyper, state, sample_key)
+    components, grad = roll_out(spec, hyper, model, search_method(spec), state.basis, state.pi2.mean, with_mean)
+    return learn(spec, hyper, state._replace(key=key), eps, with_mean, components, grad)
+
+
+def learn(
+    spec: problem_lib.Spec, hyper: problem_lib.Hyper, state: RunState, eps, with_mean, components, grad,
+) -> tuple[RunState, UpdateLog]:
+    """The search's update from an update's roll-outs (:func:`roll_out`: components [R+1, N, 5],
+    the gradient for a gradient method), the best-so-far and elites, and the update's log line."""
+    search = search_method(spec)
     mean = state.pi2.mean
     features = dmp_lib.features(spec.task.dmp, state.basis)
-    eps = search.sample(sample_key, state.pi2, hyper.search)  # a gradient method: none, [0, D, M]
-    with_mean = jnp.concatenate([jnp.zeros_like(mean)[None], eps], axis=0)
-    if search.gradient:
-        components, pi2_state, info = _gradient_update(spec, hyper, model, state, search, features)
-    else:
-        components = _score_many(spec, hyper, model, state.basis, search, features, mean, with_mean)  # [R+1, N, 5]
-        pi2_state, info = search.update(state.pi2, eps, jnp.sum(components, axis=-1)[1:], features, hyper.search)
     step_costs = jnp.sum(components, axis=-1)
+    if search.gradient:
+        pi2_state, info = search.update(state.pi2, grad[None], step_costs, features, hyper.search)
+    else:
+        pi2_state, info = search.update(state.pi2, eps, step_costs[1:], features, hyper.search)
     totals = jnp.sum(step_costs, axis=-1)
     counted = jnp.concatenate([jnp.ones((1,), bool), pi2_lib.valid(hyper.search, eps.shape[0])])
     totals = jnp.where(counted, totals, jnp.inf)
@@ -140,14 +169,7 @@ def step(spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, state: Ru
         sigma=search.std(state.pi2),
         n_failed=info.n_failed,
     )
-    return RunState(pi2_state, state.basis, key, best_cost, best_weights, elites), log
-
-
-def _gradient_update(spec, hyper, model, state: RunState, search: pi2_lib.Search, features):
-    """The mean's cost components [1, N, 5] and the search's update on the gradient of its cost."""
-    components, grad = cost_gradient(spec, hyper, model, state.basis, state.pi2.mean)
-    pi2_state, info = search.update(state.pi2, grad[None], jnp.sum(components, axis=-1)[None], features, hyper.search)
-    return components[None], pi2_state, info
+    return RunState(pi2_state, state.basis, state.key, best_cost, best_weights, elites), log
 
 
 def cost_gradient(spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, basis, weights):

@@ -6,7 +6,8 @@ basis (centres, widths, log-priors) and its regression (GMR) the new iLWR slopes
 weights are refit to the best policy so far under the new basis. The refit is kept only if that
 policy is not worse than (1 + tolerance) x the best cost — a traced decision (``jnp.where``).
 
-:func:`iteration` = ``n_updates`` PI² updates (a ``lax.scan``) followed by one :func:`refit`: pure,
+:func:`iteration` = ``n_updates`` PI² updates followed by one refit (:func:`propose`, the candidate
+scored in the same batched roll-out as the updates, :func:`accept`) in one ``lax.scan``: pure,
 unjitted, and compiled once by the entry point for every phase of a run.
 """
 
@@ -119,9 +120,9 @@ def propose(
     elif refit_spec.mode == "function":
         weights = project_profile(dmp_lib.features(d, state.basis), state.best_weights, new_features,
                                   refit_spec.ridge)
-    else:  # trajectory: the paper's literal LfD on the best trajectory so far
-        _, best, _ = learner.evaluate_mean(spec, hyper, model, state.basis, state.best_weights)
+    else:  # trajectory: the paper's literal LfD on the best DMP trajectory so far (no simulation)
         start, goal = hyper.task.start, hyper.task.targets.goal
+        best = dmp_lib.rollout(d, state.basis, state.best_weights, start, goal)
         grid = jnp.concatenate([start[None], best.x], axis=0)
         target = imitation.target_forcing(d, grid, goal=goal)
         weights = imitation.fit(d, new_basis, target, start, goal, refit_spec.ridge)
@@ -136,29 +137,45 @@ def refit(
     state: learner.RunState,
     enabled: Bool[Array, ""] = True,
 ) -> tuple[learner.RunState, RefitInfo]:
-    """The basis-space step: propose, evaluate, accept if cost <= (1 + tolerance) best cost.
+    """The basis-space step on its own: propose, score the candidate, accept (see :func:`accept`).
 
-    ``enabled`` (traced) switches the refit off without another program: the last phase of a run
-    computes it but never accepts it.
+    ``enabled`` (traced) switches the refit off without another program. A phase does not call
+    this: :func:`iteration` scores the candidate in the phase's batched roll-out instead.
     """
     key, fit_key = jax.random.split(state.key)
     new_basis, weights, fit = propose(fit_key, spec, refit_spec, hyper, model, state)
-    components, _, _ = learner.evaluate_mean(spec, hyper, model, new_basis, weights)
+    search = learner.search_method(spec)
+    components, _ = learner.roll_out(spec, hyper, model, search, new_basis, weights, jnp.zeros_like(weights)[None])
+    return accept(spec, refit_spec, hyper, state._replace(key=key), (new_basis, weights, fit), components[0], enabled)
+
+
+def accept(
+    spec: problem_lib.Spec,
+    refit_spec: RefitSpec,
+    hyper: problem_lib.Hyper,
+    state: learner.RunState,
+    proposal: tuple[basis_lib.Basis, Float[Array, "dofs weights"], gmm_lib.FitInfo],
+    components: Float[Array, "steps 5"],
+    enabled: Bool[Array, ""],
+) -> tuple[learner.RunState, RefitInfo]:
+    """Keep a proposal (:func:`propose`) whose policy, scored ``components`` [N, 5], costs at most
+    (1 + tolerance) x the best cost, and ``enabled`` (traced): the last phase of a run computes a
+    refit but never accepts it. A kept refit moves the search's mean and empties the elites."""
+    new_basis, weights, fit = proposal
     cost = jnp.sum(components)
-    accept = enabled & jnp.isfinite(cost) & (cost <= (1.0 + hyper.refit.tolerance) * state.best_cost)
-    choose = lambda new, old: jax.tree.map(lambda a, b: jnp.where(accept, a, b), new, old)  # noqa: E731
+    accepted = enabled & jnp.isfinite(cost) & (cost <= (1.0 + hyper.refit.tolerance) * state.best_cost)
+    choose = lambda new, old: jax.tree.map(lambda a, b: jnp.where(accepted, a, b), new, old)  # noqa: E731
 
     moved = learner.search_method(spec).moved(state.pi2, weights, hyper.search, refit_spec.reset_noise)
     new_state = state._replace(
         pi2=choose(moved, state.pi2),
         basis=choose(new_basis, state.basis),
-        key=key,
-        best_cost=jnp.where(accept, cost, state.best_cost),
+        best_cost=jnp.where(accepted, cost, state.best_cost),
         best_weights=choose(weights, state.best_weights),
         # Elites are collected anew after every accepted refit (old ones live in the old basis).
         elites=choose(learner.empty_elites(state.elites), state.elites),
     )
-    return new_state, RefitInfo(accept, state.best_cost, cost, jnp.any(fit.degenerate), jnp.sum(fit.n_empty))
+    return new_state, RefitInfo(accepted, state.best_cost, cost, jnp.any(fit.degenerate), jnp.sum(fit.n_empty))
 
 
 def iteration(
@@ -170,9 +187,51 @@ def iteration(
     state: learner.RunState,
     refit_enabled: Bool[Array, ""] = True,
 ) -> tuple[learner.RunState, tuple[learner.UpdateLog, RefitInfo | None]]:
-    """One phase: ``n_updates`` PI² updates, then (unless ``refit_spec`` is None) one basis refit."""
-    state, metrics = learner.run_updates(spec, n_updates, hyper, model, state)
+    """One phase: ``n_updates`` PI² updates, then (unless ``refit_spec`` is None) one basis refit.
+
+    With a refit the phase is ONE ``lax.scan`` of n_updates + 1 rounds (:func:`_round`): the last
+    round scores the refit's candidate through the same batched roll-out as the updates, so the
+    program holds one simulation, as plain PI²'s does (half the MJX compile time).
+    """
     if refit_spec is None:
+        state, metrics = learner.run_updates(spec, n_updates, hyper, model, state)
         return state, (metrics, None)
-    state, info = refit(spec, refit_spec, hyper, model, state, refit_enabled)
-    return state, (metrics, info)
+
+    def one(s, i):
+        return _round(spec, refit_spec, n_updates, hyper, model, s, refit_enabled, i)
+
+    state, (logs, infos) = jax.lax.scan(one, state, jnp.arange(n_updates + 1))
+    return state, (jax.tree.map(lambda x: x[:n_updates], logs), jax.tree.map(lambda x: x[-1], infos))
+
+
+def _round(spec, refit_spec, n_updates, hyper, model, state, enabled, i):
+    """Round ``i`` of a phase: a PI² update (i < n_updates) or the refit (i = n_updates).
+
+    Both roll out through :func:`learner.roll_out`, the refit with every row its candidate (only
+    row 0 is read); what differs around it sits in ``lax.cond``s on the round index, which is not
+    batched, so under ``vmap`` only the taken branch runs (the EM fit once per phase).
+    Returns the state, an update log (zeros in the refit round) and a refit info (zeros in updates).
+    """
+    search = learner.search_method(spec)
+    refitting = i == n_updates
+    key, sub = jax.random.split(state.key)  # sub: an update's sample key, or the refit's fit key
+    proposed = lambda: propose(sub, spec, refit_spec, hyper, model, state)  # noqa: E731
+    proposal = jax.lax.cond(refitting, proposed, lambda: _idle(proposed))
+    eps, with_mean = learner.explore(spec, hyper, state, sub)
+    basis = jax.tree.map(lambda a, b: jnp.where(refitting, a, b), proposal[0], state.basis)
+    mean = jnp.where(refitting, proposal[1], state.pi2.mean)
+    components, grad = learner.roll_out(spec, hyper, model, search, basis, mean, jnp.where(refitting, 0.0, with_mean))
+    state = state._replace(key=key)
+    learned = lambda: learner.learn(spec, hyper, state, eps, with_mean, components, grad)  # noqa: E731
+    accepted = lambda: accept(spec, refit_spec, hyper, state, proposal, components[0], enabled)  # noqa: E731
+    new_state, log, info = jax.lax.cond(
+        refitting,
+        lambda: (accepted()[0], _idle(learned)[1], accepted()[1]),
+        lambda: (*learned(), _idle(accepted)[1]),
+    )
+    return new_state, (log, info)
+
+
+def _idle(f):
+    """Zeros shaped as the output of ``f()`` (traced abstractly, never run): a cond's idle value."""
+    return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(f))
