@@ -7,7 +7,10 @@ and time per PI² update for 1, 2 and 5 substeps on both shipped robots (issue 1
 Per robot and substep count (MJX backend, the robot's shipped gains, implicitfast integrator):
 
 * ``tracking_rad``: the largest |q - q_ref| of the imitated policy's simulated movement, over joints
-  and steps (q_ref: the DMP reference the PD actuators track);
+  and steps (q_ref: the DMP reference the PD actuators track); ``tracking_at_gains_x4`` the same
+  with stiffer PD gains (kp x 4, kd x 2), and ``stable_up_to_gains_x`` the largest scale s of
+  ``GAIN_SCALES`` (kp x s, kd x sqrt(s)) up to which the simulation stays finite and tracks within
+  10x the nominal error: the implicitfast integrator's stability margin at that physics step;
 * ``final_cost`` / ``via_error`` / ``n_failed``: after a whole run of ``--updates`` PI² updates
   (10 roll-outs; the same seed for every setting); a failed roll-out is a diverged simulation;
 * ``ms_per_update``: one compiled PI² update of ``pi2.n_rollouts`` roll-outs, timed as the best of
@@ -36,11 +39,31 @@ from twospace_jax import batch, learner, runner, summary  # noqa: E402
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
-def tracking_error(problem) -> float:
-    """Largest |q - q_ref| [rad or m] of the imitated policy simulated in MJX."""
+GAIN_SCALES = (1, 2, 4, 8, 16, 32)  # kp x s, kd x sqrt(s): stiffer, with the same damping ratio
+
+
+def tracking_errors(problem) -> dict[float, float]:
+    """Largest |q - q_ref| [rad or m] of the imitated policy simulated in MJX, per PD gain scale
+    (inf: the simulation diverged). The gains are traced: one program for every scale."""
     evaluate = jax.jit(learner.evaluate_mean, static_argnums=0, compiler_options=batch.compiler_options())
-    _, reference, motion = evaluate(problem.spec, problem.hyper, problem.model, problem.basis, problem.weights)
-    return float(np.max(np.abs(np.asarray(motion.q) - np.asarray(reference.x))))
+    errors = {}
+    for scale in GAIN_SCALES:
+        sim = problem.hyper.sim._replace(kp=problem.hyper.sim.kp * scale, kd=problem.hyper.sim.kd * scale**0.5)
+        _, reference, motion = evaluate(problem.spec, problem.hyper._replace(sim=sim), problem.model,
+                                        problem.basis, problem.weights)
+        error = float(np.max(np.abs(np.asarray(motion.q) - np.asarray(reference.x))))
+        errors[scale] = error if np.isfinite(error) else float("inf")
+    return errors
+
+
+def stable_scale(errors: dict[float, float], nominal: float) -> float:
+    """The largest gain scale up to which every scale tracks (finite, within 10x the nominal error)."""
+    stable = 0
+    for scale, error in errors.items():
+        if not error <= 10 * nominal:
+            break
+        stable = scale
+    return stable
 
 
 def update_time(problem, n_updates: int, repeats: int) -> tuple[float, float]:
@@ -61,12 +84,15 @@ def measure(robot: str, substeps: int, args) -> dict:
     timed = runner.prepare(config_lib.load_config(CONFIGS / f"{robot}.yaml", overrides[:2]))
     compile_s, per_update = update_time(timed, args.timed_updates, args.repeats)
     result = runner.run(cfg, problem=problem)
+    errors = tracking_errors(problem)
     summary = result.summary
     return {
         "robot": robot,
         "n_substeps": substeps,
         "physics_dt_ms": 1e3 * cfg.dmp.dt / substeps,
-        "tracking_rad": tracking_error(problem),
+        "tracking_rad": errors[1],
+        "tracking_at_gains_x4": errors[4],
+        "stable_up_to_gains_x": stable_scale(errors, errors[1]),
         "initial_cost": summary["initial_cost"],
         "final_cost": summary["final_cost"],
         "via_error_max": float(np.max(summary["via_error"])),

@@ -5,7 +5,7 @@ seed: 0
 robot: scara
 sim:
   backend: mjx
-  n_substeps: 5               # physics steps (10 ms) per DMP step (50 ms)
+  n_substeps: 1               # physics steps per DMP step: one of 50 ms (benchmarks/substeps.py chose it)
 dmp:
   forcing: ilwr
   n_basis: 10

@@ -49,7 +49,7 @@ class Case(NamedTuple):
 
 
 KINEMATIC = ("sim.backend=kinematic", "pi2.n_updates=30")
-MJX = ("pi2.n_updates=6",)  # the configs as shipped simulate in MJX
+MJX = ("pi2.n_updates=6", "sim.n_substeps=5")  # the configs as shipped simulate in MJX; 5: as recorded
 CASES = {
     "nao_lwr": Case("run", "configs/nao.yaml", (*KINEMATIC, "dmp.forcing=lwr")),
     "nao_ilwr": Case("run", "configs/nao.yaml", KINEMATIC),

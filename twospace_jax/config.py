@@ -125,7 +125,7 @@ def _flat(value) -> list:
 @dataclass(frozen=True)
 class SimConfig:
     backend: str = "kinematic"  # kinematic | mjx
-    n_substeps: int = 5  # physics steps per DMP step (mjx)
+    n_substeps: int = 1  # physics steps per DMP step (mjx); measured in benchmarks/substeps.py
     kp: tuple[float, ...] | None = None  # PD gains: one value, one per robot joint, or None (the robot's)
     kd: tuple[float, ...] | None = None
     solver_iterations: int = 1
