@@ -296,6 +296,7 @@ class TwoSpaceConfig:
     width_min: float = 0.01
     tolerance: float = 0.01
     reset_noise: bool = False
+    refit: bool = True  # off: the same phases, but no refit is ever accepted (traced: sweepable)
 
     def validate(self, pi2: "PI2Config") -> None:
         from twospace_jax import twospace  # here, not at the top: twospace -> problem imports this module

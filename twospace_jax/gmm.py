@@ -41,6 +41,11 @@ GMR (Calinon et al. 2007; the paper's Sec. 4, step 5 of its Fig. 2), input dimen
 output dimension 1 (forcing f): ``E[f | s] = sum_k h_k(s) (mu_k^f + Sigma_k^fs / Sigma_k^ss
 (s - mu_k^s))`` with ``h_k(s) ∝ pi_k N(s; mu_k^s, Sigma_k^ss)``. ``to_basis`` turns a mixture into
 the normalised-Gaussian iLWR basis whose forcing equals that regression.
+
+Masked components (``active``, traced [C] of :func:`fit_with_info` and :func:`to_basis`): a batch of
+refits with different component counts runs with the largest C; the inactive components are never
+seeded, get no responsibility, are never re-seeded and sort last, so the active ones are fitted as
+a mixture of their own count would be (the same random draws: see :func:`_kmeans_plus_plus`).
 """
 
 import math
@@ -164,12 +169,17 @@ def _kmeans_plus_plus(
     w: Float[Array, "points"],
     n_components: int,
     n_local_trials: int | None,
+    active: Bool[Array, "components"] | None = None,
 ) -> Float[Array, "components dim"]:
-    """``kmeans_plus_plus`` on prepared data (``_prepare``)."""
+    """``kmeans_plus_plus`` on prepared data (``_prepare``); ``active``: seed those only (see
+    :func:`_masked_uniforms`), the others' centres are placeholders."""
     if n_local_trials is None:
         n_local_trials = 2 + int(math.log(n_components))
     # All uniforms up front, then inverse-CDF draws: one random call instead of one per seed.
-    u = jax.random.uniform(key, (n_components, n_local_trials), x.dtype)
+    if active is None:
+        u, trial_ok = jax.random.uniform(key, (n_components, n_local_trials), x.dtype), None
+    else:
+        u, trial_ok = _masked_uniforms(key, active, n_local_trials, x.dtype)
     big = jnp.finfo(x.dtype).max
 
     def body(i, carry):
@@ -182,12 +192,32 @@ def _kmeans_plus_plus(
         p = w * (d2 / jnp.maximum(d2_max, jnp.finfo(x.dtype).tiny))
         trials = _draw(jnp.where(jnp.any(p > 0), p, w), u[i])
         d2_trials = jnp.minimum(d2, jnp.sum((x[None] - x[trials][:, None]) ** 2, axis=-1))  # [T, P]
-        best = jnp.argmin(jnp.matmul(d2_trials, w, precision=_EXACT))
-        return centres.at[i].set(x[trials[best]]), d2_trials[best]
+        potential = jnp.matmul(d2_trials, w, precision=_EXACT)
+        if active is None:
+            best = jnp.argmin(potential)
+            return centres.at[i].set(x[trials[best]]), d2_trials[best]
+        best = jnp.argmin(jnp.where(trial_ok[i], potential, jnp.inf))  # trials past the run's count: none
+        return centres.at[i].set(x[trials[best]]), jnp.where(active[i], d2_trials[best], d2)
 
     init = (jnp.zeros((n_components, x.shape[1]), x.dtype), jnp.full(x.shape[0], big))
     centres, _ = lax.fori_loop(0, n_components, body, init)
     return centres
+
+
+def _masked_uniforms(
+    key: Key[Array, ""], active: Bool[Array, "components"], n_trials: int, dtype
+) -> tuple[Float[Array, "components trials"], Bool[Array, "components trials"]]:
+    """The uniforms [C, T] a fit of the ``active`` count K of components draws (K x T(K), T(K) =
+    2 + floor(log K) trials), laid out in the [C, T(C)] grid, and which trials are real.
+
+    With ``jax_threefry_partitionable`` (JAX's default) the first K T(K) values of a longer draw
+    are the shorter draw's, row-major: the active components see the dedicated fit's trials.
+    """
+    n_active = jnp.sum(active)
+    trials = 2 + jnp.floor(jnp.log(n_active.astype(dtype))).astype(jnp.int32)
+    flat = jax.random.uniform(key, (active.size * n_trials,), dtype)
+    row, col = jnp.arange(active.size)[:, None], jnp.arange(n_trials)[None, :]
+    return flat[jnp.minimum(row * trials + col, flat.size - 1)], active[:, None] & (col < trials)
 
 
 def _draw(p: Float[Array, "points"], u: Float[Array, "draws"]) -> Int[Array, "draws"]:
@@ -246,13 +276,16 @@ def _log_proportions(proportions: Float[Array, "components"]) -> Float[Array, "c
 
 
 def _e_step(
-    gmm: GMM, x: Float[Array, "points dim"]
+    gmm: GMM, x: Float[Array, "points dim"], active: Bool[Array, "components"] | None = None
 ) -> tuple[Float[Array, "points components"], Float[Array, "points"]]:
-    """Responsibilities r_ik and per-point log-densities log p(x_i), in log space."""
+    """Responsibilities r_ik and per-point log-densities log p(x_i), in log space (an inactive
+    component: responsibility exactly 0)."""
     big = jnp.sqrt(jnp.finfo(x.dtype).max)
     log_joint = _component_log_prob(gmm, x) + _log_proportions(gmm.weights)
     # A point so far away that its Mahalanobis distance overflows is "very unlikely", not NaN.
     log_joint = jnp.nan_to_num(log_joint, nan=-big, neginf=-big, posinf=big)
+    if active is not None:
+        log_joint = jnp.where(active, log_joint, -jnp.inf)
     log_p = jax.nn.logsumexp(log_joint, axis=-1)
     return jnp.exp(log_joint - log_p[:, None]), log_p
 
@@ -263,10 +296,12 @@ def _m_step(
     w: Float[Array, "points"],
     badness: Float[Array, "points"],
     cov_floor: Float[Array, ""],
+    active: Bool[Array, "components"] | None = None,
 ) -> tuple[GMM, Bool[Array, "components"]]:
     """Weighted M-step with floored covariances and re-seeding of empty components.
 
     ``badness`` ranks the points for re-seeding (higher = worse explained); ``w`` sums to 1.
+    ``active``: the inactive components are never empty (never re-seeded) and get proportion 0.
     """
     n_points, dim = x.shape
     n_components = resp.shape[1]
@@ -276,6 +311,8 @@ def _m_step(
     r = resp * w[:, None]  # [P, C]
     nk = jnp.sum(r, axis=0)  # [C], sums to 1
     empty = nk < 10.0 * jnp.finfo(dtype).eps
+    if active is not None:
+        empty = empty & active
     # r / N_k is a convex combination, so it stays bounded even for a nearly empty component.
     r_norm = r / jnp.maximum(nk, jnp.finfo(dtype).tiny)
     means = jnp.matmul(r_norm.T, x, precision=_EXACT)  # [C, d]
@@ -302,7 +339,10 @@ def _m_step(
     pooled = pooled / jnp.maximum(jnp.sum(keep), jnp.finfo(dtype).tiny)
     means = jnp.where(empty[:, None], x[seed], means)
     cov = jnp.where(empty[:, None, None], pooled, cov)
-    proportions = jnp.where(empty, 1.0 / n_components, nk)
+    if active is None:
+        proportions = jnp.where(empty, 1.0 / n_components, nk)
+    else:
+        proportions = jnp.where(active, jnp.where(empty, 1.0 / jnp.sum(active), nk), 0.0)
     proportions = proportions / jnp.sum(proportions)
 
     # Rounding can still make a near-singular covariance indefinite: fall back to its diagonal,
@@ -343,6 +383,7 @@ def _run_em(
     w: Float[Array, "points"],
     n_steps: int,
     cov_floor: Float[Array, ""],
+    active: Bool[Array, "components"] | None = None,
 ) -> tuple[GMM, Float[Array, "steps"], Bool[Array, "components"]]:
     """``n_steps`` rounds of M-step then E-step, starting from responsibilities ``resp``.
 
@@ -354,8 +395,8 @@ def _run_em(
 
     def step(carry, _):
         _, resp, badness, ever_empty = carry
-        gmm, empty = _m_step(resp, x, w, badness, cov_floor)
-        resp, log_p = _e_step(gmm, x)
+        gmm, empty = _m_step(resp, x, w, badness, cov_floor, active)
+        resp, log_p = _e_step(gmm, x, active)
         return (gmm, resp, -log_p, ever_empty | empty), jnp.sum(w * log_p)
 
     placeholder = GMM(
@@ -385,9 +426,12 @@ def _info(
     x: Float[Array, "points dim"],
     w: Float[Array, "points"],
     no_weight: Bool[Array, ""],
+    active: Bool[Array, "components"] | None = None,
 ) -> FitInfo:
     cap = max(ever_empty.shape[0], 2)  # "all points equal" is degenerate even for one component
-    degenerate = no_weight | (_n_distinct(x, w, cap) < cap)
+    # Counted up to the static cap, compared with the active count: fewer distinct points than it.
+    needed = cap if active is None else jnp.maximum(jnp.sum(active), 2)
+    degenerate = no_weight | (_n_distinct(x, w, cap) < needed)
     return FitInfo(trace, jnp.sum(ever_empty).astype(jnp.int32), degenerate)
 
 
@@ -422,6 +466,7 @@ def fit_with_info(
     weights: Float[Array, "points"] | None = None,
     *,
     cov_floor: float = 1e-6,
+    active: Bool[Array, "components"] | None = None,
 ) -> tuple[GMM, FitInfo]:
     """Fit a C-component mixture: K-means++ seeds, then ``n_iter`` EM iterations (both static).
 
@@ -430,18 +475,22 @@ def fit_with_info(
     nearest seed and one M-step gives the starting mixture; a seed left without points (a duplicate,
     only possible for degenerate data) is re-seeded like any empty component and counted in
     ``n_empty``. Returns the mixture after the last iteration and its ``FitInfo``.
+    ``active`` (traced [C], a prefix): fit only those components, as a fit of their count would
+    (the others are masked, see the module docstring).
     """
     x, w, no_weight = _prepare(x, weights)
     ref = _centre(x, w)
     x_c = x - ref
-    centres = _kmeans_plus_plus(key, x_c, w, n_components, None)
+    centres = _kmeans_plus_plus(key, x_c, w, n_components, None, active)
     d2 = jnp.sum((x_c[:, None, :] - centres[None, :, :]) ** 2, axis=-1)  # [P, C]
+    if active is not None:
+        d2 = jnp.where(active, d2, jnp.inf)
     resp = jax.nn.one_hot(jnp.argmin(d2, axis=-1), n_components, dtype=x.dtype)
     floor = _effective_floor(cov_floor, x.dtype)
     # The initial M-step is the first round of the same scan (one copy of the M-step to compile);
     # its log-likelihood, that of the initial mixture, is not an EM iteration and is dropped.
-    out, trace, ever_empty = _run_em(resp, jnp.min(d2, axis=-1), x_c, w, n_iter + 1, floor)
-    return out._replace(means=out.means + ref), _info(trace[1:], ever_empty, x_c, w, no_weight)
+    out, trace, ever_empty = _run_em(resp, jnp.min(d2, axis=-1), x_c, w, n_iter + 1, floor, active)
+    return out._replace(means=out.means + ref), _info(trace[1:], ever_empty, x_c, w, no_weight, active)
 
 
 def fit(
@@ -506,7 +555,7 @@ def gmr(gmm: GMM, s: Float[Array, "steps"]) -> Float[Array, "steps"]:
     return jnp.sum(h * (slopes * s + offsets), axis=-1)
 
 
-def to_basis(gmm: GMM, width_min: float) -> GMRBasis:
+def to_basis(gmm: GMM, width_min: float, active: Bool[Array, "components"] | None = None) -> GMRBasis:
     """The mixture as a normalised-Gaussian iLWR basis, sorted by centre (DESIGN §2, refit step 4).
 
     ``c_k = mu_k^s``, ``sigma_k = max(width_min, sqrt(Sigma_k^ss))``,
@@ -516,11 +565,12 @@ def to_basis(gmm: GMM, width_min: float) -> GMRBasis:
     The log-prior carries the Gaussian's normaliser 1/sigma_k on top of DESIGN's ``log pi_k``: only
     then is the basis forcing ``sum_k softmax_k(l_k - (s - c_k)^2 / (2 sigma_k^2)) (A_k s + B_k)``
     exactly ``gmr(gmm, s)`` (when no width is floored; with floored widths it is the GMR of the
-    mixture whose input variances are the floored ones). Each output is ``[C]``; vmapped over joints
+    mixture whose input variances are the floored ones). ``active``: the inactive components sort
+    last, so the active ones stay a prefix. Each output is ``[C]``; vmapped over joints
     they are the ``[D, K]`` fields of ``basis.Basis`` plus the iLWR weights ``[slopes, offsets]``.
     """
     mu_s, var_s, slopes, offsets = _conditional(gmm)
     widths = jnp.maximum(jnp.asarray(width_min, mu_s.dtype), jnp.sqrt(var_s))
     log_priors = _log_proportions(gmm.weights) - jnp.log(widths)
-    order = jnp.argsort(mu_s)
+    order = jnp.argsort(mu_s if active is None else jnp.where(active, mu_s, jnp.inf))
     return GMRBasis(*(a[order] for a in (mu_s, widths, log_priors, slopes, offsets)))

@@ -7,6 +7,7 @@ derivatives come from central finite differences, and the forcing it needs is
 
 Each basis function then gets its own locally weighted regression with weights gamma_i(s_t):
 LWR fits y = w_i s through the origin, iLWR fits y = A_i s + B_i (a 2x2 ridge least squares).
+A masked basis (``basis.MaskedBasis``) fits each run's own forcing and leaves its masked weights 0.
 """
 
 import jax.numpy as jnp
@@ -52,8 +53,9 @@ def fit(
     gamma = basis_lib.activations(basis, s) * usable[:, None, None]  # [N, D, K]
     y = y[:, :, None]
     s = s[:, None, None]
+    lwr = lambda: jnp.sum(gamma * s * y, axis=0) / (jnp.sum(gamma * s**2, axis=0) + ridge)  # noqa: E731
     if spec.forcing == "lwr":
-        return jnp.sum(gamma * s * y, axis=0) / (jnp.sum(gamma * s**2, axis=0) + ridge)
+        return basis_lib.masked(basis, lwr())
     # iLWR: normal equations [[Σγs², Σγs], [Σγs, Σγ]] [A, B] = [Σγsy, Σγy] per basis.
     a = jnp.sum(gamma * s**2, axis=0) + ridge
     b = jnp.sum(gamma * s, axis=0)
@@ -63,7 +65,11 @@ def fit(
     det = a * c - b * b
     slopes = (c * p - b * q) / det
     offsets = (a * q - b * p) / det
-    return jnp.concatenate([slopes, offsets], axis=-1)
+    mask = basis_lib.weight_mask(basis)
+    if mask is not None:  # a masked basis (basis.MaskedBasis): LWR where the run has no offsets
+        has_offsets = mask[..., slopes.shape[-1]:] > 0
+        slopes, offsets = jnp.where(has_offsets, slopes, lwr()), jnp.where(has_offsets, offsets, 0.0)
+    return basis_lib.masked(basis, jnp.concatenate([slopes, offsets], axis=-1))
 
 
 def imitate(

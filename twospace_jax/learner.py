@@ -175,5 +175,5 @@ def evaluate_mean(spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, 
     search method: with no exploration every method charges the control cost of w itself)."""
     eps = jnp.zeros_like(weights)
     theta = jnp.broadcast_to(weights + eps, (spec.task.dmp.n_steps,) + weights.shape)
-    control = pi2_lib.control_term(hyper.search.control, theta)
+    control = pi2_lib.control_term(hyper.search.control, theta, pi2_lib.mask_of(hyper.search))
     return task_lib.evaluate(spec.task, hyper.task, hyper.sim, model, basis, weights + eps, control)

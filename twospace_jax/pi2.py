@@ -24,6 +24,12 @@ Variants, one helper each: per-time-step PI² (projection M_t, (N - i)-weighted 
 (:func:`_adapted_cov`), and importance re-use of the best roll-outs of the previous update
 (:func:`_with_reused`, :func:`_best_rollouts`). Failed (non-finite) roll-outs get probability 0;
 if all fail the mean stays where it is. The initial σ is read here only (:func:`_isotropic`).
+
+A batch that mixes PI² and PI^BB, fixed and adapted covariance, LWR and iLWR or basis sizes is one
+program (``SearchSpec.switchable``): each run's choices are traced (:class:`Switch`, in its
+parameters), both variants are computed and one is selected (the update maths is tiny next to the
+roll-outs), and the weights a run does not have (``Switch.weight_mask``) get no exploration, no
+control cost and no update. Its noise is the dedicated program's (:func:`_masked_normal`).
 """
 
 import dataclasses
@@ -52,6 +58,15 @@ class SearchSpec:
     n_rollouts: int = 10
     n_reuse: int = 0
     n_updates: int = 100  # of the whole run (the noise schedules' horizon)
+    switchable: bool = False  # method (pi2|pibb) and covariance are traced: SearchParams.switch
+
+
+class Switch(NamedTuple):
+    """Traced choices of one run of a switchable batch (see the module docstring)."""
+
+    episodic: Bool[Array, ""]  # PI^BB (else PI²)
+    adapt: Bool[Array, ""]  # PI²-CMA covariance (else the noise schedule)
+    weight_mask: Float[Array, "dofs weights"]  # 1: a weight of the run in the batch's layout
 
 
 class SearchParams(NamedTuple):
@@ -64,6 +79,7 @@ class SearchParams(NamedTuple):
     step_size: Float[Array, ""]
     n_valid: Int[Array, ""]  # roll-outs that count (the rest are padding of a sweep)
     control: Float[Array, ""]  # weight of the control cost (R_c = control x I)
+    switch: Switch | None = None  # a switchable batch's choices (None: the static ones)
 
 
 class PI2State(NamedTuple):
@@ -73,6 +89,7 @@ class PI2State(NamedTuple):
     opt_state: optax.OptState  # of the step-size transformation of the mean update
     reuse_params: Float[Array, "reuse dofs weights"]  # mean + eps of the kept roll-outs
     reuse_costs: Float[Array, "reuse steps"]  # their per-step costs (inf: empty slot)
+    weight_mask: Float[Array, "dofs weights"] | None = None  # Switch.weight_mask (None: all weights)
 
 
 class UpdateInfo(NamedTuple):
@@ -117,21 +134,29 @@ def noise_schedule(kind: str, noise, noise_min, decay, n_updates: int) -> Schedu
 
 def make(
     *, method: str, projection: bool, covariance: str, schedule: str, n_rollouts: int, n_reuse: int,
-    n_updates: int, n_steps: int,
+    n_updates: int, n_steps: int, switchable: bool = False,
 ) -> Search:
     """The search the static choices name; ``n_steps`` (N) sizes the re-use buffer.
 
     ``method``: ``pi2`` (per time step; ``projection`` applies M_t to the exploration, in the
     update and in the control cost) or ``pibb`` (episodic). ``covariance``: ``fixed`` (σ by the
     noise ``schedule`` over ``n_updates``) or ``adapt``. ``n_rollouts`` fresh roll-outs per update,
-    the best ``n_reuse`` of them re-used in the next.
+    the best ``n_reuse`` of them re-used in the next. ``switchable``: ``method`` and ``covariance``
+    are read from ``SearchParams.switch`` (traced) instead.
     """
     if method not in METHODS:
         raise ValueError(f"unknown PI² method {method!r}")
     if covariance not in COVARIANCES:
         raise ValueError(f"unknown covariance mode {covariance!r}")
-    direction = functools.partial(_per_step, projection=projection) if method == "pi2" else _episodic
-    projected = projection and method == "pi2"
+    per_step = functools.partial(_per_step, projection=projection)
+
+    def episodic(params: SearchParams):
+        return params.switch.episodic if switchable else method == "pibb"
+
+    def direction(params: SearchParams):
+        if not switchable:
+            return per_step if method == "pi2" else _episodic
+        return functools.partial(_either, params.switch.episodic, _episodic, per_step)
 
     def init(mean, params: SearchParams) -> PI2State:
         """Initial state: Σ = σ0² I, an empty re-use buffer."""
@@ -142,6 +167,7 @@ def make(
             opt_state=_optimizer(params).init(mean),
             reuse_params=jnp.zeros((n_reuse,) + mean.shape, mean.dtype),
             reuse_costs=jnp.full((n_reuse, n_steps), jnp.inf, mean.dtype),
+            weight_mask=mask_of(params),
         )
 
     def sample(key, state: PI2State, params: SearchParams):
@@ -150,25 +176,45 @@ def make(
 
     def control_cost(params: SearchParams, mean, eps, features):
         """Eq. 9's control term per step, charged for θ_t = w + M_t eps (or w + eps)."""
-        if projected:
-            return control_term(params.control, mean + project(features, eps))
-        return constant_control(params, mean, eps, features)
+        constant = lambda: constant_control(params, mean, eps, features)  # noqa: E731
+        if not projection:
+            return constant()
+        projected = lambda: control_term(params.control, mean + project(features, eps), mask_of(params))  # noqa: E731
+        return _either(episodic(params), constant, projected)
 
     def update(state: PI2State, eps, step_costs, features, params: SearchParams):
         def covariance_after(count, p_episode, all_eps, any_usable):
-            if covariance == "adapt":
-                return _adapted_cov(state.cov, p_episode, all_eps, any_usable, params)
-            sigma = noise_schedule(schedule, params.noise, params.noise_min, params.decay, n_updates)(count)
-            return _isotropic(sigma, state.mean)
+            adapted = lambda: _adapted_cov(state.cov, p_episode, all_eps, any_usable, params)  # noqa: E731
+            sigma = lambda: noise_schedule(schedule, params.noise, params.noise_min, params.decay, n_updates)(count)  # noqa: E731
+            scheduled = lambda: _isotropic(sigma(), state.mean)  # noqa: E731
+            return _either(params.switch.adapt if switchable else covariance == "adapt", adapted, scheduled)
 
-        return _update(state, eps, step_costs, features, params, direction, covariance_after)
+        return _update(state, eps, step_costs, features, params, direction(params), covariance_after)
 
     return Search(init, sample, control_cost, update, exploration_std, moved)
 
 
-def control_term(weight: Float[Array, ""], theta: Float[Array, "steps dofs weights"]) -> Float[Array, "steps"]:
+def _either(flag, if_true: Callable, if_false: Callable, *args):
+    """``if_true(*args)`` where ``flag``, else ``if_false(*args)``: a Python bool calls one of them
+    (a dedicated program), a traced one computes both and selects (a switchable batch)."""
+    if isinstance(flag, bool):
+        return if_true(*args) if flag else if_false(*args)
+    return jax.tree.map(lambda a, b: jnp.where(flag, a, b), if_true(*args), if_false(*args))
+
+
+def mask_of(params: SearchParams) -> Float[Array, "dofs weights"] | None:
+    """The run's weight mask in a switchable batch (None: every weight is the run's)."""
+    return None if params.switch is None else params.switch.weight_mask
+
+
+def control_term(
+    weight: Float[Array, ""], theta: Float[Array, "steps dofs weights"], mask: Float[Array, "dofs weights"] | None = None
+) -> Float[Array, "steps"]:
     """Eq. 9's control cost per step, weight x 1/2 θ_t^T θ_t summed over joints (R_c = weight x I),
-    for the parameters θ_t [N, D, M] a step is charged for (a noise-free policy: w at every step)."""
+    for the parameters θ_t [N, D, M] a step is charged for (a noise-free policy: w at every step);
+    ``mask`` (:func:`mask_of`): only the run's own weights are charged."""
+    if mask is not None:
+        theta = theta * mask
     return weight * (0.5 * jnp.sum(theta**2, axis=(-2, -1)))
 
 
@@ -176,7 +222,7 @@ def constant_control(params: SearchParams, mean, eps, features) -> Float[Array, 
     """Eq. 9's control term per step for a policy held at θ = w + eps over the whole movement
     (episodic methods: PI^BB, the evosax strategies, the noise-free gradient method)."""
     theta = jnp.broadcast_to(mean + eps, (features.shape[0],) + mean.shape)
-    return control_term(params.control, theta)
+    return control_term(params.control, theta, mask_of(params))
 
 
 def _optimizer(params: SearchParams) -> optax.GradientTransformation:
@@ -197,8 +243,12 @@ def valid(params: SearchParams, n_rollouts: int) -> Bool[Array, "rollouts"]:
 
 
 def exploration_std(state: PI2State) -> Float[Array, ""]:
-    """The exploration std of a state, rms over joints and weights (σ for Σ = σ² I)."""
-    return jnp.sqrt(jnp.mean(jnp.diagonal(state.cov, axis1=-2, axis2=-1)))
+    """The exploration std of a state, rms over joints and weights (σ for Σ = σ² I); over the
+    run's own weights only in a switchable batch."""
+    variances = jnp.diagonal(state.cov, axis1=-2, axis2=-1)
+    if state.weight_mask is None:
+        return jnp.sqrt(jnp.mean(variances))
+    return jnp.sqrt(jnp.sum(variances * state.weight_mask) / jnp.sum(state.weight_mask))
 
 
 def moved(state: PI2State, mean: Float[Array, "dofs weights"], params: SearchParams, reset_noise: bool) -> PI2State:
@@ -221,14 +271,35 @@ def _sample(key: jax.Array, state: PI2State, n_rollouts: int) -> Float[Array, "r
     unpadded run, whatever ``jax_threefry_partitionable`` says.
     """
     n_dofs, n_weights = state.mean.shape
+    mask = state.weight_mask
     draw = lambda r: jax.random.normal(jax.random.fold_in(key, r), (n_dofs, n_weights), state.mean.dtype)  # noqa: E731
+    if mask is not None:
+        draw = lambda r: _masked_normal(jax.random.fold_in(key, r), mask, state.mean.dtype)  # noqa: E731
     z = jax.vmap(draw)(jnp.arange(n_rollouts))
     # Square root by eigendecomposition, not Cholesky: PI²-CMA's adapted covariance has rank <= R
     # and zero eigenvalues when its floor noise_min² is 0, where Cholesky returns NaN (every
     # roll-out would fail). For Σ = σ² I the root is σ I, as Cholesky's.
     values, vectors = jnp.linalg.eigh(state.cov)
     root = vectors * jnp.sqrt(jnp.clip(values, 0.0))[..., None, :]
-    return jnp.einsum("dmk,rdk->rdm", root, z)
+    eps = jnp.einsum("dmk,rdk->rdm", root, z)
+    return eps if mask is None else eps * mask
+
+
+def _masked_normal(key: jax.Array, mask: Float[Array, "dofs weights"], dtype) -> Float[Array, "dofs weights"]:
+    """The standard normals a dedicated program of the run's own weights draws from ``key``,
+    placed at its weights' positions in the wider layout (0 elsewhere).
+
+    With ``jax_threefry_partitionable`` (JAX's default) a draw of n values starts with the values of
+    any shorter draw from the same key, row-major: the first D x M_own of a D x M draw are the
+    dedicated [D, M_own] ones, and the own weights keep their order in the wider layout. (For an
+    adapted covariance of a run with fewer weights than the layout, Σ's eigenvectors may still
+    differ: that run's noise is then statistically equal, not identical.)
+    """
+    active = mask > 0
+    flat = jax.random.normal(key, (mask.size,), dtype)
+    own = jnp.sum(active, axis=-1)  # [D] weights of the run per joint
+    index = (jnp.cumsum(own) - own)[:, None] + jnp.cumsum(active, axis=-1) - 1
+    return jnp.where(active, flat[jnp.clip(index, 0, mask.size - 1)], 0.0)
 
 
 def probabilities(
@@ -305,7 +376,7 @@ def _update(state: PI2State, eps, step_costs, features, params: SearchParams, di
     reuse_params, reuse_costs = _best_rollouts(
         state.mean + all_eps, all_costs, all_valid, state.reuse_params.shape[0]
     )
-    state = PI2State(mean, cov, count, opt_state, reuse_params, reuse_costs)
+    state = PI2State(mean, cov, count, opt_state, reuse_params, reuse_costs, state.weight_mask)
     return state, UpdateInfo(n_failed=n_failed, probabilities=p[:n_fresh])
 
 

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, Bool, Float
 
 from twospace_jax import basis as basis_lib
 from twospace_jax import cost as cost_lib
@@ -52,6 +52,7 @@ class RefitParams(NamedTuple):
     """Traced numbers of the basis refit."""
 
     tolerance: Float[Array, ""]  # a refit is kept if its cost <= (1 + tolerance) x the best cost
+    enabled: Bool[Array, ""]  # twospace.refit: off, no refit is ever accepted (the same phases run)
 
 
 class Hyper(NamedTuple):
@@ -118,7 +119,7 @@ def hyper_from_config(cfg: Config, dtype=None) -> Hyper:
     return Hyper(
         task=task_lib.TaskParams(start=jnp.asarray(task.start, dtype), targets=targets, cost_weights=cost_weights),
         search=search,
-        refit=RefitParams(tolerance=scalar(cfg.twospace.tolerance)),
+        refit=RefitParams(tolerance=scalar(cfg.twospace.tolerance), enabled=jnp.asarray(cfg.twospace.refit)),
         sim=sim,
     )
 

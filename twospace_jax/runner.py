@@ -108,9 +108,9 @@ def layout(problems: list[Problem], seeds: int, max_batch: int | None) -> Job:
     spec = batch.spec_of(problems)
     schedule = batch.plan(cfg)
     n_runs = len(problems) * seeds
-    hyper, state = batch.stacked(problems, seeds)
+    hyper, state = batch.stacked(problems, seeds, spec)
     metrics = rundir.empty_metrics(n_runs, schedule.n_calls * schedule.length, cfg.twospace.n_phases,
-                                   first.basis.centres.shape, np.asarray(first.weights).dtype)
+                                   state.basis.centres.shape[1:], np.asarray(first.weights).dtype)
     mesh = sharding.mesh()
     chunk = sharding.padded_size(min(n_runs, max_batch or n_runs), mesh.size)
     chunks = [range(i, min(i + chunk, n_runs)) for i in range(0, n_runs, chunk)]

@@ -39,11 +39,13 @@ class Result:
 
 def results(problems, seeds, spec, schedule, model, hyper, state, metrics, timing, started, scorer) -> list[Result]:
     """Score the imitated and the final policy of every run with ``scorer`` (``runner.scorer()``:
-    learner.evaluate_mean batched over runs) and make one Result per problem."""
+    learner.evaluate_mean batched over runs) and make one Result per problem, in its own shapes
+    (``spec``: the batch's, see ``batch.widen``)."""
     n_runs = len(problems) * seeds
     # The imitated and the final policy of every run, scored in ONE batched call: one compilation
     # (an MJX scorer compiles for ~10 s on a GPU), not one per batch shape.
-    imitated = [batch.concatenate([batch.stack(getattr(p, f), seeds) for p in problems]) for f in ("basis", "weights")]
+    widened = [batch.widen(p, spec) for p in problems]
+    imitated = [batch.concatenate([batch.stack(getattr(p, f), seeds) for p in widened]) for f in ("basis", "weights")]
     joined = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)  # noqa: E731
     scored = scorer(_scoring_spec(spec), joined(hyper, hyper), model, joined(imitated[0], state.basis),
                           joined(imitated[1], state.pi2.mean))
@@ -54,8 +56,9 @@ def results(problems, seeds, spec, schedule, model, hyper, state, metrics, timin
     out = []
     for i, p in enumerate(problems):
         runs = np.arange(i * seeds, (i + 1) * seeds)
-        out.append(_result(p, schedule, pick(state, runs), _rows(metrics, runs), pick(final, runs),
-                           pick(initial, i * seeds), timing))
+        own_state = batch.narrow_state(pick(state, runs), p.spec, spec)
+        own_metrics = batch.narrow_metrics(_rows(metrics, runs), p.spec, spec)
+        out.append(_result(p, schedule, own_state, own_metrics, pick(final, runs), pick(initial, i * seeds), timing))
     return out
 
 

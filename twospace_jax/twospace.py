@@ -77,18 +77,23 @@ def project_profile(
     weights: Float[Array, "dofs weights"],
     new_features: Float[Array, "steps dofs new_weights"],
     ridge: float,
+    mask: Float[Array, "dofs new_weights"] | None = None,
 ) -> Float[Array, "dofs new_weights"]:
     """``function`` mode: ridge least squares of the new B̄ against the profile B̄_old(s_t)^T w.
 
     A projection in function space; gating and (g - x0) are common to both bases, so matching the
-    profile matches the forcing term. The ridge is relative to the mean diagonal of the Gram matrix.
+    profile matches the forcing term. The ridge is relative to the mean diagonal of the Gram matrix
+    (over the run's own weights: ``mask``, a masked basis's; its masked features are 0).
     """
     target = jnp.einsum("ndm,dm->dn", old_features, weights)  # [D, N]
     phi = jnp.moveaxis(new_features, 0, 1)  # [D, N, M']
     n_weights = phi.shape[-1]
     # Ridge as extra rows [sqrt(λ) I | 0], solved by SVD (lstsq): the normal equations would
     # square the condition number, which float32 cannot afford.
-    scale = jnp.sqrt(ridge * jnp.mean(jnp.sum(phi**2, axis=1), axis=-1))[:, None, None]
+    gram_diagonal = jnp.sum(phi**2, axis=1)  # [D, M']
+    mean_diagonal = (jnp.mean(gram_diagonal, axis=-1) if mask is None
+                     else jnp.sum(gram_diagonal * mask, axis=-1) / jnp.sum(mask, axis=-1))
+    scale = jnp.sqrt(ridge * mean_diagonal)[:, None, None]
     rows = jnp.concatenate([phi, scale * jnp.eye(n_weights, dtype=phi.dtype)], axis=1)
     rhs = jnp.concatenate([target, jnp.zeros(target.shape[:1] + (n_weights,), target.dtype)], axis=1)
     return jax.vmap(lambda a, b: jnp.linalg.lstsq(a, b)[0])(rows, rhs)
@@ -107,25 +112,30 @@ def propose(
     d = spec.task.dmp
     points, point_weights = elite_data(d, state.basis, state.elites, hyper.search.temperature, refit_spec.weighted)
     keys = jax.random.split(key, spec.task.n_dofs)
-    fit = jax.vmap(lambda k, x, w: gmm_lib.fit_with_info(k, x, d.n_basis, refit_spec.n_iter, w,
-                                                          cov_floor=refit_spec.cov_floor))
-    mixtures, info = fit(keys, points, point_weights)
-    gmr = jax.vmap(lambda g: gmm_lib.to_basis(g, refit_spec.width_min))(mixtures)
-    new_basis = basis_lib.Basis(gmr.centres, gmr.widths, gmr.log_priors)
+    active = basis_lib.function_mask(state.basis)  # a masked basis: the run's own functions [D, K]
+    fit = jax.vmap(lambda k, x, w, a: gmm_lib.fit_with_info(k, x, d.n_basis, refit_spec.n_iter, w,
+                                                             cov_floor=refit_spec.cov_floor, active=a))
+    mixtures, info = fit(keys, points, point_weights, active)
+    gmr = jax.vmap(lambda g, a: gmm_lib.to_basis(g, refit_spec.width_min, a))(mixtures, active)
+    new_basis = state.basis._replace(centres=gmr.centres, widths=gmr.widths, log_priors=gmr.log_priors)
     new_features = dmp_lib.features(d, new_basis)
+    mask = basis_lib.weight_mask(state.basis)
 
+    project = lambda: project_profile(dmp_lib.features(d, state.basis), state.best_weights,  # noqa: E731
+                                      new_features, refit_spec.ridge, mask)
     if refit_spec.weight_source == "gmr" and d.forcing == "ilwr":
         weights = jnp.concatenate([gmr.slopes, gmr.offsets], axis=-1)
+        if mask is not None:  # a masked basis: a run without offsets (LWR) projects
+            weights = jnp.where(jnp.any(mask[..., d.n_basis:] > 0), weights, project())
     elif refit_spec.mode == "function":
-        weights = project_profile(dmp_lib.features(d, state.basis), state.best_weights, new_features,
-                                  refit_spec.ridge)
+        weights = project()
     else:  # trajectory: the paper's literal LfD on the best trajectory so far
         _, best, _ = learner.evaluate_mean(spec, hyper, model, state.basis, state.best_weights)
         start, goal = hyper.task.start, hyper.task.targets.goal
         grid = jnp.concatenate([start[None], best.x], axis=0)
         target = imitation.target_forcing(d, grid, goal=goal)
         weights = imitation.fit(d, new_basis, target, start, goal, refit_spec.ridge)
-    return new_basis, weights, info
+    return new_basis, basis_lib.masked(new_basis, weights), info
 
 
 def refit(
