@@ -1,0 +1,190 @@
+"""One program for a comparison: the choices it varies are masks and switches (batch.widen).
+
+float64 (x64 for this module only), the kinematic NAO task, one two-space iteration (an update and
+a refit that is accepted): each run of a batch that mixes forcing, basis size, method, covariance
+and refit on/off must give what its own dedicated program gives on the same noise. One mixed
+batch serves every comparison; each dedicated program is compiled once.
+"""
+
+import functools
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import CONFIGS, nao_config
+
+from twospace_jax import basis as basis_lib
+from twospace_jax import batch, cli, runner
+from twospace_jax import config as config_lib
+
+BASE = ("pi2.n_updates=2", "pi2.n_rollouts=6", "twospace.n_phases=2", "twospace.n_elites=6",
+        "twospace.tolerance=100", "dmp.n_basis=5")  # tolerance: the refit is accepted, its result counts
+# Per phase: one iteration is 1 update and the refit. One update, because PI²-CMA's second sample
+# is not reproducible to rounding even in its dedicated program (pi2._sample's root of an adapted
+# Σ with repeated eigenvalues): seed 0 of a 1- and a 2-seed run differ by ~1e-3 after 2 updates.
+N_UPDATES = 1
+RTOL = 1e-10
+# One run per switch, each differing from the base in one choice (the base: iLWR, 5 functions,
+# PI², fixed covariance, refits on).
+VARIANTS = {
+    "base": (),
+    "forcing": ("dmp.forcing=lwr",),
+    "n_basis": ("dmp.n_basis=3",),
+    "method": ("pi2.method=pibb",),
+    "covariance": ("pi2.covariance=adapt",),
+    "refit": ("twospace.refit=off",),
+}
+
+
+@pytest.fixture(scope="module")
+def x64():
+    with jax.enable_x64(True):
+        yield
+
+
+@functools.cache
+def program(spec, refit):
+    """One two-space iteration over a batch, jitted once per spec (LLVM -O0 on CPU: half the
+    compile time, and the masked and the dedicated programs are compiled alike)."""
+    options = batch.compiler_options()
+    if jax.default_backend() == "cpu":
+        options = {**options, "xla_backend_optimization_level": 0}
+    return jax.jit(batch.iteration(spec, refit, N_UPDATES), compiler_options=options)
+
+
+def iterate(problems, spec, hyper=None, state=None):
+    """(state, (update logs, refit info)) after one iteration of the batch of ``problems`` in ``spec``."""
+    if hyper is None:
+        hyper, state = batch.stacked(problems, 1, spec)
+    return program(spec, problems[0].refit)(hyper, problems[0].model, state, jnp.asarray(True))
+
+
+@pytest.fixture(scope="module")
+def problems(x64):
+    return {name: runner.prepare(nao_config(*BASE, *extra)) for name, extra in VARIANTS.items()}
+
+
+@pytest.fixture(scope="module")
+def mixed(problems):
+    """The batch of every variant as ONE program: its spec, inputs and output."""
+    batch_problems = list(problems.values())
+    spec = batch.spec_of(batch_problems)
+    hyper, state = batch.stacked(batch_problems, 1, spec)
+    return spec, hyper, state, iterate(batch_problems, spec, hyper, state)
+
+
+def own(problem, spec, out, i):
+    """Run ``i`` of a batch's output, in ``problem``'s own shapes."""
+    state, (logs, info) = jax.tree.map(lambda x: x[i : i + 1], out)
+    return batch.narrow_state(state, problem.spec, spec), logs, info
+
+
+def assert_same(a, b, rtol=RTOL):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        if jnp.issubdtype(x.dtype, jnp.floating):
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=rtol, atol=rtol * max(1.0, float(
+                np.max(np.abs(np.asarray(y)[np.isfinite(np.asarray(y))]), initial=0.0))))
+        elif not jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_mixed_batch_is_one_widened_program(problems, mixed):
+    spec = mixed[0]
+    assert spec.search.switchable and spec.task.dmp.forcing == "ilwr" and spec.task.dmp.n_basis == 5
+    assert [batch.signature(p.config) for p in problems.values()].count(batch.signature(problems["base"].config)) == 6
+    # A batch of one choice keeps its dedicated program (no masks, no switches).
+    alone = batch.spec_of([problems["base"]])
+    assert alone == problems["base"].spec and not alone.search.switchable
+
+
+@pytest.mark.parametrize("name", [n for n in VARIANTS if n != "base"] + ["base"])
+def test_masked_form_gives_the_dedicated_update(problems, mixed, name):
+    """On the same noise (the same seed), the run's state after the updates and the refit, its
+    logs and its refit info equal those of its dedicated program, to 1e-10 in float64."""
+    spec, _, _, out = mixed
+    problem = problems[name]
+    i = list(problems).index(name)
+    masked = own(problem, spec, out, i)
+    dedicated_state, (logs, info) = iterate([problem], batch.spec_of([problem]))
+    assert_same(masked, (dedicated_state, logs, info))
+    assert bool(info.accepted[0]) == (name != "refit")  # the refit really ran (and counts) when on
+
+
+def test_refit_off_is_the_call_switch(problems, mixed):
+    """``twospace.refit=off`` (a run's traced RefitParams.enabled) is the call's refit switch off."""
+    spec, _, _, out = mixed
+    base = problems["base"]
+    hyper, state = batch.stacked([base], 1, base.spec)
+    plain = program(base.spec, base.refit)(hyper, base.model, state, jnp.asarray(False))
+    assert_same(own(problems["refit"], spec, out, list(problems).index("refit")), (plain[0], *plain[1]))
+
+
+def test_a_masked_basis_function_changes_nothing(problems, mixed):
+    """Perturb the 3-function run's two masked functions (centres, widths, log-priors) and its
+    masked weights: its costs, update, refit and every other run stay bit for bit the same."""
+    spec, hyper, state, out = mixed
+    i = list(problems).index("n_basis")
+    index = np.setdiff1d(np.arange(spec.task.dmp.n_weights), batch.weight_index(problems["n_basis"].spec.task.dmp,
+                                                                               spec.task.dmp))
+    basis = state.basis
+    basis = basis._replace(centres=basis.centres.at[i, :, 3:].set(0.3), widths=basis.widths.at[i, :, 3:].set(1e-3),
+                           log_priors=basis.log_priors.at[i, :, 3:].set(7.0))
+    mean = state.pi2.mean.at[i, :, index].set(123.0)
+    perturbed = state._replace(basis=basis, pi2=state.pi2._replace(mean=mean))
+    changed = iterate(list(problems.values()), spec, hyper, perturbed)
+    narrow = lambda o: own(problems["n_basis"], spec, o, i)  # noqa: E731
+    assert_same(narrow(changed), narrow(out), rtol=0.0)
+    others = [j for j in range(len(problems)) if j != i]
+    assert_same(jax.tree.map(lambda x: x[np.array(others)], changed[1]), jax.tree.map(lambda x: x[np.array(others)],
+                                                                                       out[1]), rtol=0.0)
+
+
+def test_a_masked_basis_has_no_features_there(x64):
+    """The masked basis function gets activation 0 (the softmax is over the active ones only) and
+    a run without offsets (LWR) gets offset features 0."""
+    basis = basis_lib.init(1, 4)
+    mask = jnp.asarray([[1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])  # 3 functions, no offsets
+    masked = basis_lib.MaskedBasis(*basis, mask)
+    s = jnp.linspace(0.0, 1.0, 7)
+    own = basis_lib.Basis(*(x[:, :3] for x in basis))
+    np.testing.assert_allclose(basis_lib.features(masked, s, "ilwr")[..., :3], basis_lib.features(own, s, "lwr"),
+                               rtol=1e-14)
+    np.testing.assert_array_equal(basis_lib.features(masked, s, "ilwr")[..., 3:], 0.0)
+
+
+def test_sweep_over_every_switch_compiles_once(tmp_path, capsys, monkeypatch):
+    """``tsjax sweep`` over forcing x n_basis x method x covariance x refit (32 settings) is ONE
+    program, lowered and compiled once; each setting's run directory holds its own shapes."""
+    lowered = []
+    made = runner.batched_iteration
+
+    class Counting:
+        def __init__(self, *args):
+            self.jitted = made(*args)
+            self.spec = args[0]
+
+        def lower(self, *args):
+            lowered.append(self.spec)
+            return self.jitted.lower(*args)
+
+    monkeypatch.setattr(runner, "batched_iteration", Counting)
+    out = tmp_path / "sweep"
+    argv = ["sweep", str(CONFIGS / "nao.yaml"), "--set", "sim.backend=kinematic", *sum((["--set", o] for o in BASE), []),
+            "--grid", "dmp.forcing=lwr,ilwr", "--grid", "dmp.n_basis=3,5", "--grid", "pi2.method=pi2,pibb",
+            "--grid", "pi2.covariance=fixed,adapt", "--grid", "twospace.refit=off,on", "--out", str(out)]
+    assert cli.main(argv) == 0
+    capsys.readouterr()
+    assert len(lowered) == 1 and lowered[0].search.switchable
+    rows = (out / "sweep.csv").read_text().splitlines()[1:]
+    assert len(rows) == 32
+    for i in (0, 13, 31):
+        setting = out / "settings" / f"{i:03d}"
+        cfg = config_lib.load_config(setting / "config.yaml")
+        policy = np.load(setting / "policy.npz")
+        k = cfg.dmp.n_basis
+        assert policy["weights"].shape == (1, 3, k if cfg.dmp.forcing == "lwr" else 2 * k)
+        assert policy["centres"].shape == (1, 3, k)
+        if not cfg.twospace.refit:
+            assert json.loads((setting / "summary.json").read_text())["refits_accepted"] == 0
