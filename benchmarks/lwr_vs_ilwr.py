@@ -2,6 +2,7 @@
 
     python benchmarks/lwr_vs_ilwr.py --seeds 10 --out results/lwr_vs_ilwr [--backend kinematic|mjx]
         [--updates 99] [--noise 20] [--noises 5,10,20,50,100] [--methods lwr,ilwr,...] [--quick]
+        [--per-method [--sequential]]
 
 Methods, the same roll-out budget each (R roll-outs x U updates, R and U from the config/flags):
 
@@ -12,11 +13,13 @@ Methods, the same roll-out budget each (R roll-outs x U updates, R and U from th
 * ``cma``       iLWR-PI² with PI²-CMA covariance adaptation (``pi2.covariance=adapt``; the library
                 floors its eigenvalues at (σ0/10)²).
 
-Every method is ONE program (``runner.run_many``): all its seeds and all the noise levels of the
-sweep are one batch (the noise is traced). Methods differ in what is static (forcing form,
-algorithm, covariance, refit), so they are separate programs — five compilations in all. They run
-in one thread each (``--sequential``: one after another), so their compilations, which dominate
-the wall time with MJX, overlap on the host's cores.
+All methods, seeds and noise levels are ONE program (``runner.run_many``, one compilation): the
+noise is traced, and the forcing form, algorithm and covariance are masks and switches of one
+widened program (``batch.widen``). With ``twospace`` among the methods every method runs its
+three phases, the others with ``twospace.refit=off`` (no refit is ever accepted: the same
+updates, a statistically equal run). ``--per-method``: the old way, one program per method (their
+static specs differ; plain PI² in one phase), in one thread each (``--sequential``: one after
+another) so that their compilations overlap on the host's cores — to measure against.
 
 Table (a): every method at the same noise (the paper's setting; the config's ``pi2.noise``
 unless --noise). Table (b): every method at its best noise of the sweep (lowest mean final cost).
@@ -73,8 +76,10 @@ def parse_args(argv=None):
     p.add_argument("--methods", default=",".join(METHODS))
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--quick", action="store_true", help="2 seeds, 6 updates, noises 10,20: a smoke test")
+    p.add_argument("--per-method", action="store_true",
+                   help="one program per method, as before the masks (default: one program for all)")
     p.add_argument("--sequential", action="store_true",
-                   help="one method after another (default: the methods' programs run in threads)")
+                   help="with --per-method: one method after another (default: in threads)")
     args = p.parse_args(argv)
     if args.quick:
         args.seeds, args.updates, args.noises = min(args.seeds, 2), 6, "10,20"
@@ -87,14 +92,16 @@ def parse_args(argv=None):
     return args
 
 
-def method_configs(args, method: str, noises: list[float]) -> list[config_lib.Config]:
+def method_configs(args, method: str, noises: list[float], phases: bool = False) -> list[config_lib.Config]:
+    """One config per noise; ``phases``: a method without refits runs the two-space method's
+    three phases with refits off (one program's phase plan)."""
     base = [f"sim.backend={args.backend}", f"pi2.n_updates={args.updates}", *args.overrides]
     if args.rollouts:
         base.append(f"pi2.n_rollouts={args.rollouts}")
-    cfgs = []
-    for n in noises:
-        cfgs.append(config_lib.load_config(CONFIG, base + METHODS[method][1] + [f"pi2.noise={float(n)!r}"]))
-    return cfgs
+    extra = METHODS[method][1]
+    if phases and method != "twospace":
+        extra = [*extra, *METHODS["twospace"][1], "twospace.refit=off"]
+    return [config_lib.load_config(CONFIG, base + extra + [f"pi2.noise={float(n)!r}"]) for n in noises]
 
 
 def curve_stats(cost: np.ndarray) -> dict:
@@ -104,16 +111,27 @@ def curve_stats(cost: np.ndarray) -> dict:
             "max": np.nanmax(cost, 0).tolist()}
 
 
-def run_method(args, method: str, noises: list[float], model, say) -> dict:
-    """One program: all noises x seeds of one method. Returns per-noise results and timings."""
-    cfgs = method_configs(args, method, noises)
+def run_methods(args, methods: list[str], noises: list[float], model, say) -> dict:
+    """One program: all noises x seeds of ``methods``. Returns per method its per-noise results
+    and the program's timings."""
+    phases = len(methods) > 1 and "twospace" in methods
+    cfgs = {m: method_configs(args, m, noises, phases) for m in methods}
     t0 = time.perf_counter()
-    problems = [runner.prepare(c, model=model) for c in cfgs]
+    problems = [runner.prepare(c, model=model) for m in methods for c in cfgs[m]]
     prepare_time = time.perf_counter() - t0
     results = runner.run_many(problems, seeds=args.seeds, progress=None)
     s = results[0].summary
-    say(f"{METHODS[method][0]:34s} {len(noises)} noise(s) x {args.seeds} seeds in one program: "
-        f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s")
+    say(f"{', '.join(METHODS[m][0] for m in methods)}: {len(noises)} noise(s) x {args.seeds} seeds in one "
+        f"program: compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s")
+    n = len(noises)
+    return {m: method_entry(m, noises, results[i * n : (i + 1) * n], prepare_time, len(problems) * args.seeds)
+            for i, m in enumerate(methods)}
+
+
+def method_entry(method: str, noises: list[float], results, prepare_time: float, n_runs: int) -> dict:
+    """A method's per-noise results (one Result per noise) and the timings of its program, which
+    ran ``n_runs`` runs."""
+    s = results[0].summary
     per_noise = {}
     for noise, result in zip(noises, results):
         seeds = summary.per_seed(result)
@@ -132,7 +150,7 @@ def run_method(args, method: str, noises: list[float], model, say) -> dict:
         "n_rollouts": results[0].summary["n_rollouts_total"] // s["n_updates"],
         "n_updates": s["n_updates"],
         "rollouts_per_run": s["n_rollouts_total"],
-        "n_runs": len(noises) * args.seeds,
+        "n_runs": n_runs,
         "prepare_time_s": prepare_time,
         "compile_time_s": s["compile_time_s"],
         "run_time_s": s["run_time_s"],
@@ -268,13 +286,16 @@ def main(argv=None) -> int:
     started = time.perf_counter()
     # One MJX model for every program (put_model is slow); None for the kinematic task.
     model = runner.prepare(method_configs(args, "ilwr", [noise])[0]).model
-    if args.sequential:
-        data = {m: run_method(args, m, noises, model, say) for m in args.methods}
+    if not args.per_method:
+        data = run_methods(args, args.methods, noises, model, say)
+    elif args.sequential:
+        data = {m: e for m in args.methods for e in run_methods(args, [m], noises, model, say).values()}
     else:  # XLA compiles outside the GIL: the methods' compilations overlap on the host's cores
         with concurrent.futures.ThreadPoolExecutor(len(args.methods)) as pool:
-            futures = {m: pool.submit(run_method, args, m, noises, model, say) for m in args.methods}
-            data = {m: f.result() for m, f in futures.items()}
+            futures = {m: pool.submit(run_methods, args, [m], noises, model, say) for m in args.methods}
+            data = {m: f.result()[m] for m, f in futures.items()}
     total = time.perf_counter() - started
+    n_programs = len(data) if args.per_method else 1
 
     same, best, per_seed = tables(data, noise, args.seeds)
     timing = [{"method": e["label"], "runs_in_program": e["n_runs"], "rollouts_per_run": e["rollouts_per_run"],
@@ -291,8 +312,8 @@ def main(argv=None) -> int:
                            "n_failed": r["n_failed"]} for n, r in e["per_noise"].items()},
     } for key, e in data.items()}
     meta = {"config": "configs/nao.yaml", "backend": args.backend, "seeds": args.seeds, "updates": args.updates,
-            "noise_same": noise, "noises": noises, "overrides": args.overrides, "programs": len(data),
-            "programs_in_threads": not args.sequential, "total_wall_s": total, "device": summary.device_name()}
+            "noise_same": noise, "noises": noises, "overrides": args.overrides, "programs": n_programs,
+            "programs_in_threads": args.per_method and not args.sequential, "total_wall_s": total, "device": summary.device_name()}
     json_path, md_path = write_report(out, "lwr_vs_ilwr", same, meta)
     payload = json.loads(json_path.read_text())
     payload.update(methods=_jsonable(methods_json), table_best_noise=_jsonable(best), timing=_jsonable(timing))
@@ -306,9 +327,11 @@ def main(argv=None) -> int:
         f"device(s); CPUs: {env['cpu_count']} ({env.get('cpu_model', '?')}); {versions}",
         f"- task: configs/nao.yaml, backend {args.backend}, {args.seeds} seeds, {args.updates} updates x "
         f"{data[args.methods[0]]['n_rollouts']} roll-outs (the same budget for every method), overrides {args.overrides}",
-        f"- programs: one per method ({len(data)}; their static specs differ), each batching all "
-        f"{len(noises)} noise levels x {args.seeds} seeds, "
-        f"{'one after another' if args.sequential else 'in one thread each'}; total wall {total:.1f} s",
+        (f"- programs: one per method ({len(data)}, --per-method), each batching all {len(noises)} noise levels "
+         f"x {args.seeds} seeds, {'one after another' if args.sequential else 'in one thread each'}"
+         if args.per_method else f"- programs: one for all {len(data)} methods x {len(noises)} noise levels x "
+         f"{args.seeds} seeds (methods without refits run 3 phases with twospace.refit=off)")
+        + f"; total wall {total:.1f} s",
         "- paper (Fu et al. 2019, Table 1): mean final cost 1.75e8 (LWR-PI²) vs 2.16e7 (iLWR-PI²); "
         "its updates, roll-outs and noise are not given, and its acceleration weight is illegible "
         "(ours: 1e3), so compare ratios, not absolute values", "",
@@ -316,7 +339,8 @@ def main(argv=None) -> int:
         f"## (a) every method at the same noise σ = {noise:g}", "", markdown_table(same),
         f"## Per seed at σ = {noise:g} (the paper's runs beside ours for reference)", "", markdown_table(per_seed),
         f"## (b) every method at its best noise of {noises}", "", markdown_table(best),
-        "## Timing (compile and run of each method's one program)", "", markdown_table(timing),
+        "## Timing (compile and run of each method's program; one shared program unless --per-method)", "",
+        markdown_table(timing),
     ]
     md_path.write_text("\n".join(md))
     plot_curves(data, noise, out / "learning_curves.png")

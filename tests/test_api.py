@@ -121,7 +121,7 @@ def test_load_config_mapping_equals_texts():
     (lambda ns: tsj.sweep(ns["cfg"], grid={}), "grid: expected a mapping"),
     (lambda ns: tsj.sweep(ns["cfg"], grid={"pi2.noise": 5}), "grid pi2.noise: expected a non-empty list"),
     (lambda ns: tsj.sweep(ns["cfg"], grid={"pi2.noise": [5, 5]}), "grid pi2.noise: a value appears twice"),
-    (lambda ns: tsj.sweep(ns["cfg"], grid={"dmp.n_basis": [5, 6]}), "grid dmp.n_basis: fixes shapes"),
+    (lambda ns: tsj.sweep(ns["cfg"], grid={"dmp.n_steps": [90, 100]}), "grid dmp.n_steps: fixes shapes"),
     (lambda ns: tsj.sweep(ns["cfg"], grid={"pi2.noise": [-1, 5]}), "pi2.noise: expected a finite number"),
     (lambda ns: tsj.load_policy("no/such/run"), "no/such/run: not a run directory"),
     (lambda ns: ns["policy"].rollout(goal=[0.0, 0.0]), "goal: expected 3 finite joint values"),

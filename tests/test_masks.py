@@ -44,14 +44,19 @@ def x64():
         yield
 
 
-@functools.cache
-def program(spec, refit):
-    """One two-space iteration over a batch, jitted once per spec (LLVM -O0 on CPU: half the
-    compile time, and the masked and the dedicated programs are compiled alike)."""
+def quick_jit(spec, refit, n_updates):
+    """batch.iteration jitted as runner.batched_iteration does, but at LLVM -O0 on CPU: half the
+    compile time, and the masked and the dedicated programs are compiled alike."""
     options = batch.compiler_options()
     if jax.default_backend() == "cpu":
         options = {**options, "xla_backend_optimization_level": 0}
-    return jax.jit(batch.iteration(spec, refit, N_UPDATES), compiler_options=options)
+    return jax.jit(batch.iteration(spec, refit, n_updates), compiler_options=options)
+
+
+@functools.cache
+def program(spec, refit):
+    """One two-space iteration over a batch, jitted once per spec."""
+    return quick_jit(spec, refit, N_UPDATES)
 
 
 def iterate(problems, spec, hyper=None, state=None):
@@ -158,11 +163,10 @@ def test_sweep_over_every_switch_compiles_once(tmp_path, capsys, monkeypatch):
     """``tsjax sweep`` over forcing x n_basis x method x covariance x refit (32 settings) is ONE
     program, lowered and compiled once; each setting's run directory holds its own shapes."""
     lowered = []
-    made = runner.batched_iteration
 
     class Counting:
         def __init__(self, *args):
-            self.jitted = made(*args)
+            self.jitted = quick_jit(*args)
             self.spec = args[0]
 
         def lower(self, *args):

@@ -79,10 +79,13 @@ def test_the_record_follows_the_schema(two_phase_run):
 @pytest.mark.parametrize("overrides,part", [
     (["pi2.noise=30"], None),  # traced: the same program
     (["pi2.n_rollouts=12"], None),  # padded and masked: the same program
-    (["dmp.n_basis=7"], "program"),
+    (["dmp.n_basis=7", "dmp.forcing=lwr"], None),  # masked: the same (widened) program
+    (["pi2.method=pibb", "pi2.covariance=adapt"], None),  # switched: the same (widened) program
+    (["twospace.refit=false"], None),  # traced
+    (["dmp.n_steps=90"], "program"),
     (["twospace.n_phases=2"], "program"),
     (["sim.backend=mjx", "sim.solver_iterations=3"], "model"),
-], ids=["noise", "rollouts", "n-basis", "phases", "mjx-model"])
+], ids=["noise", "rollouts", "n-basis-forcing", "method-covariance", "refit", "n-steps", "phases", "mjx-model"])
 def test_one_signature_says_what_a_program_serves(overrides, part):
     base = nao_config("pi2.n_updates=4", *(["sim.backend=mjx"] if part == "model" else []))
     other = nao_config("pi2.n_updates=4", *overrides)
@@ -94,7 +97,7 @@ def test_one_signature_says_what_a_program_serves(overrides, part):
 
 
 def test_a_run_batch_is_refused_by_the_signature_a_sweep_uses():
-    cfgs = [nao_config("pi2.n_updates=4"), nao_config("pi2.n_updates=4", "dmp.n_basis=7")]
+    cfgs = [nao_config("pi2.n_updates=4"), nao_config("pi2.n_updates=4", "dmp.gating=none")]
     assert batch.signature(cfgs[0]) != batch.signature(cfgs[1])
     problems = [problem_lib.prepare(c) for c in cfgs]
     with pytest.raises(ConfigError, match="a batch of runs must share every value that fixes shapes"):

@@ -190,9 +190,10 @@ BAD_GRIDS = [
     (["pi2.nosie=1,2"], "--grid pi2.nosie: unknown key"),
     (["pi2.noise=loud,2"], "--grid pi2.noise: expected a number"),
     (["pi2.n_rollouts=1,4"], "--grid pi2.n_rollouts: expected an integer in [2, 1_000_000]"),
-    (["dmp.n_basis=5,10"], "--grid dmp.n_basis: fixes shapes or code paths; only pi2.n_rollouts may vary"),
+    (["dmp.n_steps=90,100"], "--grid dmp.n_steps: fixes shapes or code paths; only pi2.n_rollouts, dmp.forcing, "
+                             "dmp.n_basis, pi2.method (pi2, pibb) and pi2.covariance may vary"),
     (["pi2.n_updates=4,8"], "--grid pi2.n_updates: fixes shapes or code paths"),
-    (["pi2.method=pi2,pibb"], "--grid pi2.method: fixes shapes or code paths"),
+    (["pi2.method=pi2,cma_es"], "--grid pi2.method: fixes shapes or code paths"),  # evosax stays static
     (["pi2.noise"], "--grid 'pi2.noise': expected KEY=v1,v2"),
     (["pi2.noise="], "--grid pi2.noise: expected at least one value"),
     (["pi2.noise=1,,2"], "--grid pi2.noise: empty value"),

@@ -181,7 +181,7 @@ BAD_SECTIONS = [  # (id, sweep section, message)
     ("grid-value-wrong-type", _section(grid={"pi2.noise": ["loud", 2]}), "sweep.grid.pi2.noise: expected a number"),
     ("grid-value-twice", _section(grid={"pi2.noise": [1, 1]}), "sweep.grid.pi2.noise: a value appears twice"),
     ("grid-unknown-key", _section(grid={"pi2.nosie": [1, 2]}), "sweep.grid.pi2.nosie: unknown key"),
-    ("grid-static-key", _section(grid={"dmp.n_basis": [5, 10]}), "sweep.grid.dmp.n_basis: fixes shapes or code"),
+    ("grid-static-key", _section(grid={"dmp.n_steps": [90, 100]}), "sweep.grid.dmp.n_steps: fixes shapes or code"),
     ("seeds-zero", _section(seeds=0), "sweep.seeds: expected a positive integer, got 0"),
     ("seeds-text", _section(seeds="two"), "sweep.seeds: expected a positive integer"),
     ("overrides-not-text", _section(overrides=[3]), "sweep.overrides: expected a list of KEY=VALUE strings"),

@@ -230,6 +230,8 @@ def method_name(cfg: Config) -> str:
                  "adam": "Adam"}[cfg.pi2.method]
     suffix = "-CMA" if cfg.pi2.covariance == "adapt" else ""
     two = f" + {cfg.twospace.n_phases - 1} refits" if cfg.twospace.n_phases > 1 else ""
+    if two and not cfg.twospace.refit:
+        two += " (off)"
     return f"{forcing}-{algorithm}{suffix}{two}"
 
 
