@@ -16,7 +16,7 @@ import pytest
 from conftest import CONFIGS, nao_config
 
 from twospace_jax import basis as basis_lib
-from twospace_jax import batch, cli, runner
+from twospace_jax import batch, cli, imitation, runner
 from twospace_jax import config as config_lib
 
 BASE = ("pi2.n_updates=2", "pi2.n_rollouts=6", "twospace.n_phases=2", "twospace.n_elites=6",
@@ -146,6 +146,23 @@ def test_a_masked_basis_function_changes_nothing(problems, mixed):
                                                                                        out[1]), rtol=0.0)
 
 
+@pytest.mark.parametrize("name", ["forcing", "n_basis"])
+def test_masked_imitation_fits_the_run_own_weights(problems, mixed, name):
+    """imitation.fit (the trajectory-mode refit's) on a masked basis gives the run's own LWR or
+    iLWR fit of its own functions, and 0 at its masked weights."""
+    spec, _, state, _ = mixed
+    problem = problems[name]
+    i = list(problems).index(name)
+    basis = jax.tree.map(lambda x: x[i], state.basis)
+    demo = jnp.asarray(problem.demo)
+    target = imitation.target_forcing(spec.task.dmp, demo)
+    masked = imitation.fit(spec.task.dmp, basis, target, demo[0], demo[-1])
+    dedicated = imitation.fit(problem.spec.task.dmp, problem.basis, target, demo[0], demo[-1])
+    index = batch.weight_index(problem.spec.task.dmp, spec.task.dmp)
+    np.testing.assert_allclose(masked[:, index], dedicated, rtol=RTOL)
+    np.testing.assert_array_equal(np.delete(np.asarray(masked), index, axis=1), 0.0)
+
+
 def test_a_masked_basis_has_no_features_there(x64):
     """The masked basis function gets activation 0 (the softmax is over the active ones only) and
     a run without offsets (LWR) gets offset features 0."""
@@ -153,8 +170,8 @@ def test_a_masked_basis_has_no_features_there(x64):
     mask = jnp.asarray([[1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])  # 3 functions, no offsets
     masked = basis_lib.MaskedBasis(*basis, mask)
     s = jnp.linspace(0.0, 1.0, 7)
-    own = basis_lib.Basis(*(x[:, :3] for x in basis))
-    np.testing.assert_allclose(basis_lib.features(masked, s, "ilwr")[..., :3], basis_lib.features(own, s, "lwr"),
+    plain = basis_lib.Basis(*(x[:, :3] for x in basis))
+    np.testing.assert_allclose(basis_lib.features(masked, s, "ilwr")[..., :3], basis_lib.features(plain, s, "lwr"),
                                rtol=1e-14)
     np.testing.assert_array_equal(basis_lib.features(masked, s, "ilwr")[..., 3:], 0.0)
 
