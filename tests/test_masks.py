@@ -16,7 +16,7 @@ import pytest
 from conftest import CONFIGS, nao_config
 
 from twospace_jax import basis as basis_lib
-from twospace_jax import batch, cli, imitation, runner
+from twospace_jax import batch, cli, imitation, runner, twospace
 from twospace_jax import config as config_lib
 
 BASE = ("pi2.n_updates=2", "pi2.n_rollouts=6", "twospace.n_phases=2", "twospace.n_elites=6",
@@ -144,6 +144,37 @@ def test_a_masked_basis_function_changes_nothing(problems, mixed):
     others = [j for j in range(len(problems)) if j != i]
     assert_same(jax.tree.map(lambda x: x[np.array(others)], changed[1]), jax.tree.map(lambda x: x[np.array(others)],
                                                                                        out[1]), rtol=0.0)
+
+
+def quick(fn):
+    """jax.jit at LLVM -O0 on CPU (see quick_jit)."""
+    return jax.jit(fn, compiler_options={"xla_backend_optimization_level": 0} if jax.default_backend() == "cpu"
+                   else None)
+
+
+def test_masked_refit_proposes_the_dedicated_basis(problems, mixed):
+    """The refit's other weight sources on a masked basis give the dedicated proposal: GMR's
+    slopes/offsets for an iLWR run, the trajectory-mode imitation fit for an LWR run (which has
+    no offsets to take from GMR)."""
+    refit = twospace.RefitSpec(weight_source="gmr", mode="trajectory")
+    spec, hyper, state, _ = mixed
+    mask = state.pi2.weight_mask[:, None]
+    noise = 20.0 * jax.random.normal(jax.random.key(5), state.elites.params.shape, state.pi2.mean.dtype)
+    n_elites = state.elites.costs.shape[-1]
+    elites = state.elites._replace(params=state.pi2.mean[:, None] + noise * mask,
+                                   costs=jnp.broadcast_to(jnp.arange(n_elites, dtype=noise.dtype), state.elites.costs.shape))
+    state = state._replace(elites=elites)
+    propose = lambda sp: quick(jax.vmap(lambda h, s: twospace.propose(jax.random.key(1), sp, refit, h, None, s)))  # noqa: E731
+    basis, weights, info = propose(spec)(hyper, state)
+    for name in ("forcing", "n_basis"):
+        problem = problems[name]
+        i = list(problems).index(name)
+        own_state = batch.narrow_state(jax.tree.map(lambda x: x[i : i + 1], state), problem.spec, spec)
+        dedicated = propose(problem.spec)(batch.stack(problem.hyper, 1), own_state)
+        k = problem.spec.task.dmp.n_basis
+        index = batch.weight_index(problem.spec.task.dmp, spec.task.dmp)
+        assert_same((*(x[i : i + 1, :, :k] for x in basis[:3]), weights[i : i + 1][..., index],
+                     jax.tree.map(lambda x: x[i : i + 1], info)), (*dedicated[0], *dedicated[1:]))
 
 
 @pytest.mark.parametrize("name", ["forcing", "n_basis"])

@@ -151,12 +151,11 @@ def make(
     per_step = functools.partial(_per_step, projection=projection)
 
     def episodic(params: SearchParams):
+        """PI^BB? A Python bool (one variant is compiled), traced where switchable (both are)."""
         return params.switch.episodic if switchable else method == "pibb"
 
-    def direction(params: SearchParams):
-        if not switchable:
-            return per_step if method == "pi2" else _episodic
-        return functools.partial(_either, params.switch.episodic, _episodic, per_step)
+    def adapt(params: SearchParams):
+        return params.switch.adapt if switchable else covariance == "adapt"
 
     def init(mean, params: SearchParams) -> PI2State:
         """Initial state: Σ = σ0² I, an empty re-use buffer."""
@@ -176,20 +175,24 @@ def make(
 
     def control_cost(params: SearchParams, mean, eps, features):
         """Eq. 9's control term per step, charged for θ_t = w + M_t eps (or w + eps)."""
-        constant = lambda: constant_control(params, mean, eps, features)  # noqa: E731
-        if not projection:
-            return constant()
-        projected = lambda: control_term(params.control, mean + project(features, eps), mask_of(params))  # noqa: E731
-        return _either(episodic(params), constant, projected)
+        constant = functools.partial(constant_control, params, mean, eps, features)
+
+        def projected():
+            return control_term(params.control, mean + project(features, eps), mask_of(params))
+
+        return _either(episodic(params), constant, projected) if projection else constant()
 
     def update(state: PI2State, eps, step_costs, features, params: SearchParams):
-        def covariance_after(count, p_episode, all_eps, any_usable):
-            adapted = lambda: _adapted_cov(state.cov, p_episode, all_eps, any_usable, params)  # noqa: E731
-            sigma = lambda: noise_schedule(schedule, params.noise, params.noise_min, params.decay, n_updates)(count)  # noqa: E731
-            scheduled = lambda: _isotropic(sigma(), state.mean)  # noqa: E731
-            return _either(params.switch.adapt if switchable else covariance == "adapt", adapted, scheduled)
+        def adapted(count, p_episode, all_eps, any_usable):
+            return _adapted_cov(state.cov, p_episode, all_eps, any_usable, params)
 
-        return _update(state, eps, step_costs, features, params, direction(params), covariance_after)
+        def scheduled(count, *_):
+            sigma = noise_schedule(schedule, params.noise, params.noise_min, params.decay, n_updates)(count)
+            return _isotropic(sigma, state.mean)
+
+        direction = functools.partial(_either, episodic(params), _episodic, per_step)
+        covariance_after = functools.partial(_either, adapt(params), adapted, scheduled)
+        return _update(state, eps, step_costs, features, params, direction, covariance_after)
 
     return Search(init, sample, control_cost, update, exploration_std, moved)
 

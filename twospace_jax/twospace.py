@@ -121,20 +121,23 @@ def propose(
     new_features = dmp_lib.features(d, new_basis)
     mask = basis_lib.weight_mask(state.basis)
 
-    project = lambda: project_profile(dmp_lib.features(d, state.basis), state.best_weights,  # noqa: E731
-                                      new_features, refit_spec.ridge, mask)
-    if refit_spec.weight_source == "gmr" and d.forcing == "ilwr":
-        weights = jnp.concatenate([gmr.slopes, gmr.offsets], axis=-1)
-        if mask is not None:  # a masked basis: a run without offsets (LWR) projects
-            weights = jnp.where(jnp.any(mask[..., d.n_basis:] > 0), weights, project())
-    elif refit_spec.mode == "function":
-        weights = project()
-    else:  # trajectory: the paper's literal LfD on the best trajectory so far
+    def refit_weights():
+        if refit_spec.mode == "function":
+            return project_profile(dmp_lib.features(d, state.basis), state.best_weights, new_features,
+                                   refit_spec.ridge, mask)
+        # trajectory: the paper's literal LfD on the best trajectory so far
         _, best, _ = learner.evaluate_mean(spec, hyper, model, state.basis, state.best_weights)
         start, goal = hyper.task.start, hyper.task.targets.goal
         grid = jnp.concatenate([start[None], best.x], axis=0)
         target = imitation.target_forcing(d, grid, goal=goal)
-        weights = imitation.fit(d, new_basis, target, start, goal, refit_spec.ridge)
+        return imitation.fit(d, new_basis, target, start, goal, refit_spec.ridge)
+
+    if refit_spec.weight_source == "gmr" and d.forcing == "ilwr":
+        weights = jnp.concatenate([gmr.slopes, gmr.offsets], axis=-1)
+        if mask is not None:  # a masked basis: a run without offsets (LWR) refits its weights
+            weights = jnp.where(jnp.any(mask[..., d.n_basis:] > 0), weights, refit_weights())
+    else:
+        weights = refit_weights()
     return new_basis, basis_lib.masked(new_basis, weights), info
 
 
