@@ -8,7 +8,9 @@ the cartesian product of the grids. Every setting becomes one validated config a
 :func:`~twospace_jax.runner.run_many` call runs all settings x seeds: the swept values are traced
 (``Hyper``), so nothing recompiles per value. Keys that change the batch's
 :class:`~twospace_jax.batch.Signature` (the static ``Spec``/``RefitSpec``, the update plan, the
-MJX model) cannot be swept, except ``pi2.n_rollouts``, which is padded to the largest count and masked.
+MJX model) cannot be swept; ``pi2.n_rollouts`` (padded to the largest count and masked) and, for PI²
+and PI^BB, ``dmp.forcing``, ``dmp.n_basis``, ``pi2.method`` and ``pi2.covariance`` (masks and switches
+of one widened program, see :mod:`batch`) are not part of it, nor is the traced ``twospace.refit``.
 
 Output folder: ``config.yaml`` (the base resolved config plus a ``sweep`` section with the grid,
 re-runnable with ``tsjax sweep``), ``sweep.csv`` and ``sweep.json`` (one row per setting; the JSON
