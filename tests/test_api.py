@@ -13,7 +13,7 @@ from conftest import CONFIGS, ROOT
 from twospace_jax import cli, plots
 
 TINY = {"sim.backend": "kinematic", "pi2.n_updates": 4, "pi2.n_rollouts": 4, "dmp.n_steps": 20, "dmp.dt": 0.25,
-        "pi2.noise": 10}
+        "pi2.noise": 10, "sim.n_substeps": 5}  # 5: the shipped 50 ms physics step on this coarse 250 ms grid
 
 
 def readme_example() -> str:
