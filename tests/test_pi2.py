@@ -235,3 +235,18 @@ def test_spec_and_hyper_split_static_from_traced(nao_kinematic):
     hash(spec)  # a static jit argument
     hyper = problem_lib.hyper_from_config(nao_kinematic)
     assert all(isinstance(x, jax.Array) for x in jax.tree.leaves(hyper))
+
+
+def test_an_adapted_covariance_seed_runs_the_same_in_any_batch():
+    """PI²-CMA's noise comes from the symmetric root of Σ, which is unique: seed 0 alone and seed 0
+    of a 3-seed batch agree to rounding after updates whose Σ has repeated (clipped) eigenvalues.
+    With the root V √Λ, eigh's choice of eigenvectors for the repeated eigenvalues differed with the
+    batch, and so did the noise (1e-3 relative after 2 updates)."""
+    problem = runner.prepare(nao_config("pi2.n_updates=6", "pi2.covariance=adapt"))
+    iteration = runner.batched_iteration(problem.spec, None, 6)
+    means = []
+    for seeds in (1, 3):
+        state = runner.initial_state(problem, runner.seed_keys(0, seeds))
+        out, _ = _updates(iteration, runner.stack(problem.hyper, seeds), problem.model, state)
+        means.append(np.asarray(out.pi2.mean[0]))
+    np.testing.assert_allclose(means[0], means[1], rtol=1e-4, atol=1e-4 * np.abs(means[0]).max())

@@ -279,11 +279,14 @@ def _sample(key: jax.Array, state: PI2State, n_rollouts: int) -> Float[Array, "r
     if mask is not None:
         draw = lambda r: _masked_normal(jax.random.fold_in(key, r), mask, state.mean.dtype)  # noqa: E731
     z = jax.vmap(draw)(jnp.arange(n_rollouts))
-    # Square root by eigendecomposition, not Cholesky: PI²-CMA's adapted covariance has rank <= R
-    # and zero eigenvalues when its floor noise_min² is 0, where Cholesky returns NaN (every
-    # roll-out would fail). For Σ = σ² I the root is σ I, as Cholesky's.
+    # The symmetric square root V √Λ V^T, by eigendecomposition, not Cholesky: PI²-CMA's adapted
+    # covariance has rank <= R and zero eigenvalues when its floor noise_min² is 0, where Cholesky
+    # returns NaN (every roll-out would fail). Symmetric, because it is unique: V √Λ alone depends
+    # on which eigenvectors eigh picks for a repeated eigenvalue (the clipped ones repeat), so the
+    # noise of a seed changed with the batch it ran in, and a masked (block-diagonal) Σ mixed its
+    # active weights with masked ones. For Σ = σ² I the root is σ I.
     values, vectors = jnp.linalg.eigh(state.cov)
-    root = vectors * jnp.sqrt(jnp.clip(values, 0.0))[..., None, :]
+    root = jnp.einsum("dmk,dk,dnk->dmn", vectors, jnp.sqrt(jnp.clip(values, 0.0)), vectors)
     eps = jnp.einsum("dmk,rdk->rdm", root, z)
     return eps if mask is None else eps * mask
 
