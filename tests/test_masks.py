@@ -19,12 +19,11 @@ from twospace_jax import basis as basis_lib
 from twospace_jax import batch, cli, imitation, runner, twospace
 from twospace_jax import config as config_lib
 
-BASE = ("pi2.n_updates=2", "pi2.n_rollouts=6", "twospace.n_phases=2", "twospace.n_elites=6",
+BASE = ("pi2.n_updates=6", "pi2.n_rollouts=6", "twospace.n_phases=2", "twospace.n_elites=6",
         "twospace.tolerance=100", "dmp.n_basis=5")  # tolerance: the refit is accepted, its result counts
-# Per phase: one iteration is 1 update and the refit. One update, because PI²-CMA's second sample
-# is not reproducible to rounding even in its dedicated program (pi2._sample's root of an adapted
-# Σ with repeated eigenvalues): seed 0 of a 1- and a 2-seed run differ by ~1e-3 after 2 updates.
-N_UPDATES = 1
+# Per phase: one iteration is 3 updates and the refit (PI²-CMA's later samples come from an
+# adapted Σ with repeated, clipped eigenvalues: its symmetric root is what keeps them equal).
+N_UPDATES = 3
 RTOL = 1e-10
 # One run per switch, each differing from the base in one choice (the base: iLWR, 5 functions,
 # PI², fixed covariance, refits on).
