@@ -2,7 +2,7 @@
 and time per PI² update for 1, 2 and 5 substeps on both shipped robots (issue 13, section 3).
 
     python benchmarks/substeps.py --out bench_out [--substeps 1,2,5] [--robots nao,scara]
-        [--updates 100] [--timed-updates 20] [--repeats 3]
+        [--updates 100] [--timed-updates 20] [--repeats 3] [--timing-only]
 
 Per robot and substep count (MJX backend, the robot's shipped gains, implicitfast integrator):
 
@@ -83,6 +83,9 @@ def measure(robot: str, substeps: int, args) -> dict:
     problem = runner.prepare(cfg)
     timed = runner.prepare(config_lib.load_config(CONFIGS / f"{robot}.yaml", overrides[:2]))
     compile_s, per_update = update_time(timed, args.timed_updates, args.repeats)
+    timing = {"robot": robot, "n_substeps": substeps, "compile_s": compile_s, "ms_per_update": 1e3 * per_update}
+    if args.timing_only:
+        return timing
     result = runner.run(cfg, problem=problem)
     errors = tracking_errors(problem)
     summary = result.summary
@@ -111,6 +114,8 @@ def main(argv=None) -> int:
     parser.add_argument("--updates", type=int, default=100, help="PI² updates of the learning run")
     parser.add_argument("--timed-updates", type=int, default=20, help="updates of the timed scan")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--timing-only", action="store_true",
+                        help="only compile_s and ms_per_update (the learning and tracking columns are device-independent)")
     args = parser.parse_args(argv)
     jax.config.update("jax_enable_compilation_cache", False)
     meta = {"task": "configs/<robot>.yaml with sim.backend=mjx", "updates": args.updates,
