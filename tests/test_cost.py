@@ -82,7 +82,7 @@ def test_control_cost_charges_the_parameters_the_method_explores(method, project
         search = pi2.make(n_steps=N_STEPS, **settings)
         weight = 0.3
         params = pi2.SearchParams(*(jnp.asarray(1.0) for _ in pi2.SearchParams._fields))._replace(
-            control=jnp.asarray(weight))
+            control=jnp.asarray(weight), switch=None)  # a dedicated program: no switches
         charged = search.control_cost(params, jnp.asarray(mean), jnp.asarray(eps), jnp.asarray(features))
         theta = _projected(features, mean, eps) if method == "pi2" and projection else np.broadcast_to(
             mean + eps, features.shape)
