@@ -107,7 +107,7 @@ def _setup_jax() -> None:
 
     cluster.initialize()
     jax.config.update("jax_compilation_cache_dir", str(_cache_dir()))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", float(os.environ.get("MINC", "0")))
 
 
 _BAR = {}  # "stream": the stream whose last line is a progress bar not yet ended by a newline
@@ -163,7 +163,7 @@ def cmd_run(args) -> int:
     from twospace_jax import checkpoint, cluster, memory, rundir, runner, summary
     from twospace_jax import problem as problem_lib
 
-    cluster.initialize()  # before any JAX computation (prepare's): a job of several processes starts here
+    _setup_jax()  # before any JAX computation (prepare's): a job of several processes starts here
     cfg, seeds, max_batch, out = _resumed(args) if args.resume else _new_run(args)
     problem = problem_lib.prepare(cfg)  # demo and robot errors surface here, before any file exists
     memory.check_batch([cfg], seeds, max_batch)  # and a batch that cannot fit
@@ -177,7 +177,6 @@ def cmd_run(args) -> int:
         f"imitation RMSE {problem.lfd_rmse:.4g} rad -> {out}")
     if note := problem_lib.demo_note(problem):  # a short demonstration was time-scaled
         say(note)
-    _setup_jax()
 
     def write(results):  # before the final checkpoint: a failing save cannot lose them
         if writer:

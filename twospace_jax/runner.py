@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from twospace_jax import batch, cluster, learner, rundir, sharding, summary, twospace
+from twospace_jax import aot, batch, cluster, learner, rundir, sharding, summary, twospace
 from twospace_jax import checkpoint as checkpoint_lib
 from twospace_jax import dmp as dmp_lib
 from twospace_jax import sim as sim_lib
@@ -84,6 +84,12 @@ def scorer() -> Callable:
     ``jax.distributed.initialize()`` in a job of several processes."""
     batched = jax.vmap(learner.evaluate_mean, in_axes=(None, 0, None, 0, 0))
     return jax.jit(batched, static_argnums=0, compiler_options=batch.compiler_options())
+
+
+def _scorer_compiled(spec: problem_lib.Spec, *args):
+    """:func:`scorer` called for a run's results, compiled through :mod:`aot` (a repeated run
+    reads the traced program back instead of tracing it again)."""
+    return aot.compiled(scorer(), args, static=(spec,), options=batch.compiler_options(), name="scorer")(*args)
 
 
 @functools.cache
@@ -161,7 +167,7 @@ def run_many(
         say("scoring the imitated and the final policies ...")
         timing = {"compile_time_s": compile_time, "run_time_s": run_time, "checkpoint_time_s": saves.seconds}
         results = summary.results(problems, seeds, job.spec, job.schedule, job.model, job.hyper, state, metrics,
-                                  timing, started, scorer())
+                                  timing, started, _scorer_compiled)
         if finish is not None:
             finish(results)
         saves.final(job.total, state, metrics, results_written=finish is not None, say=say)
@@ -175,8 +181,10 @@ def _compile(job: Job, state, say) -> tuple[Any, float]:
     say(f"compiling {what}{' + basis refit' if job.refit else ''} on {summary.device_name()} ...")
     t0 = time.perf_counter()
     placed = sharding.place(job.mesh, *(sharding.take(x, job.chunks[0], job.chunk) for x in (job.hyper, state)))
-    compiled = batched_iteration(job.spec, job.refit, job.schedule.length).lower(
-        placed[0], job.model, placed[1], jnp.asarray(True)).compile()
+    compiled = aot.compiled(batched_iteration(job.spec, job.refit, job.schedule.length),
+                            (placed[0], job.model, placed[1], jnp.asarray(True)),
+                            static=(), options=batch.compiler_options(), name="iteration",
+                            key=(job.spec, job.refit, job.schedule.length))
     seconds = time.perf_counter() - t0
     say(f"compiled in {seconds:.1f} s")
     return compiled, seconds

@@ -1,0 +1,170 @@
+"""Compiled programs that a repeated run does not trace again (issue 13): the program's StableHLO,
+exported (``jax.export``) and kept beside JAX's persistent compilation cache.
+
+The persistent cache saves a program's XLA compilation, but every new process still traces and
+lowers it: for an MJX program on the 2-core CPU that is ~4 s of Python each for the batch's
+program and for the scorer, more than their warm compile. :func:`compiled` exports the program
+the first time (tracing and lowering once), stores it under a key of everything that can change
+what tracing makes of it, and compiles the exported program; a later process with the same key
+reads it back and compiles it, which the persistent cache serves. Both runs compile the exported
+form, so the second one hits the first one's cache entry.
+
+The key (:func:`_key`): the program's name and static arguments (their ``repr``), the argument
+tree with every static leaf of it (an ``mjx.Model``'s NumPy fields by content) and every array's
+type and sharding, the source of this package, the versions of JAX, jaxlib and MuJoCo and JAX's
+configuration. Whatever cannot be keyed safely (a ``repr`` that shows an address), no cache folder
+(``jax_compilation_cache_dir`` unset: the library used outside the command line) or a program
+JAX cannot export or read back takes the ordinary path, ``jitted.lower(...).compile()``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+from pathlib import Path
+from typing import Any, Callable
+
+import jax
+import numpy as np
+
+FOLDER = "tsjax-exported"  # inside the compilation cache folder
+# JAX options that change no program (where it logs, where its cache is).
+_CONFIG_IGNORED = ("jax_compilation_cache_dir", "jax_log_compiles", "jax_explain_cache_misses",
+                   "jax_logging_level", "jax_debug_log_modules", "jax_persistent_cache_min_compile_time_secs")
+
+
+class _Unkeyable(Exception):
+    """Something that a key cannot name by content (its repr shows an address)."""
+
+
+def compiled(jitted, args: tuple, static: tuple = (), options: dict | None = None, name: str = "",
+             key: tuple = ()) -> Callable:
+    """``jitted(*static, *args)`` compiled for ``args``: a callable of ``args`` alone.
+
+    ``jitted``: a ``jax.jit`` function whose static arguments are ``static`` (its first ones);
+    ``options``: its compiler options (an exported program is compiled with them again);
+    ``name``: the program's (file names); ``key``: whatever else made ``jitted`` (the values
+    a closure holds), each with a ``repr`` that shows its content.
+    """
+    folder = _folder()
+    if folder is None:
+        return jitted.lower(*static, *args).compile()
+    leaves, in_tree = jax.tree.flatten(args)
+    try:
+        path = folder / f"{name}-{_key(name, static + key, in_tree, leaves, options)}.bin"
+    except _Unkeyable:
+        return jitted.lower(*static, *args).compile()
+    loaded = _read(path)
+    if loaded is None:
+        loaded = _export(jitted, static, in_tree, leaves)
+        if loaded is None:  # JAX cannot export this program (a host callback, ...)
+            return jitted.lower(*static, *args).compile()
+        _write(path, *loaded)
+    exported, out_tree = loaded
+    program = jax.jit(exported.call).lower(*leaves).compile(options or None)
+    return lambda *a: jax.tree.unflatten(out_tree, program(*jax.tree.leaves(a)))
+
+
+def _folder() -> Path | None:
+    cache = jax.config.jax_compilation_cache_dir
+    return Path(cache) / FOLDER if cache else None
+
+
+def _export(jitted, static: tuple, in_tree, leaves) -> tuple[Any, Any] | None:
+    """(exported program of the flat leaves, the output tree), or None where JAX cannot export it."""
+    out_tree = []
+    function = jitted.__wrapped__  # the jitted Python function: a nested jit may take no compiler options
+
+    def flat(*xs):
+        out = function(*static, *jax.tree.unflatten(in_tree, xs))
+        out_leaves, tree = jax.tree.flatten(out)
+        out_tree.append(tree)
+        return out_leaves
+
+    try:
+        exported = jax.export.export(jax.jit(flat))(*leaves)
+        exported.serialize()  # what cannot be serialised fails here, not in the next process
+    except Exception:  # noqa: BLE001 - any reason export refuses it: the ordinary path serves
+        return None
+    return exported, out_tree[0]
+
+
+def _read(path: Path) -> tuple[Any, Any] | None:
+    """(exported program, output tree) stored at ``path``; None if absent or unreadable."""
+    try:
+        blob, out_tree = pickle.loads(path.read_bytes())
+        return jax.export.deserialize(bytearray(blob)), out_tree
+    except Exception:  # noqa: BLE001 - a missing, partial or foreign file is a miss, not an error
+        return None
+
+
+def _write(path: Path, exported, out_tree) -> None:
+    """Store an exported program atomically (a temporary name, then rename); a cache that cannot
+    be written costs the next run its tracing, nothing else."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_bytes(pickle.dumps((bytes(exported.serialize()), out_tree)))
+        os.replace(tmp, path)
+    except OSError:
+        pass
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _key(name: str, static: tuple, in_tree, leaves: list, options: dict | None) -> str:
+    """The hex digest of everything that can change what tracing ``name`` for these arguments makes."""
+    import mujoco
+
+    parts = [name, _text(static), _tree_text(in_tree), [_leaf_text(x) for x in leaves], sorted((options or {}).items()),
+             _source_digest(), jax.__version__, jax.lib.__version__, mujoco.__version__,
+             sorted((k, repr(v)) for k, v in jax.config.values.items() if k not in _CONFIG_IGNORED),
+             [str(d) for d in jax.devices()]]
+    return hashlib.sha256(repr(parts).encode()).hexdigest()[:32]
+
+
+def _text(value) -> str:
+    """``repr(value)``, refused where it names an object by its address rather than its content."""
+    text = repr(value)
+    if " at 0x" in text or "object at" in text:
+        raise _Unkeyable(text[:80])
+    return text
+
+
+def _tree_text(tree) -> list:
+    """A pytree structure by content: every node's type and static data, NumPy arrays by their bytes."""
+    node = tree.node_data()
+    here = None if node is None else (f"{node[0].__module__}.{node[0].__qualname__}", _static_text(node[1]))
+    return [here, tree.num_leaves, [_tree_text(child) for child in tree.children()]]
+
+
+def _static_text(data) -> Any:
+    """A node's static data by content (mjx keeps NumPy fields in wrappers with an ``array``)."""
+    if isinstance(data, (tuple, list)):
+        return [_static_text(x) for x in data]
+    if isinstance(data, dict):
+        return [(_text(k), _static_text(v)) for k, v in sorted(data.items(), key=lambda kv: repr(kv[0]))]
+    array = data if isinstance(data, np.ndarray) else getattr(data, "array", None)
+    if isinstance(array, np.ndarray):
+        return [str(array.dtype), array.shape, hashlib.sha256(np.ascontiguousarray(array).tobytes()).hexdigest()]
+    return _text(data)
+
+
+def _leaf_text(x) -> str:
+    """An argument leaf's type (shape, dtype, weak type) and placement."""
+    return f"{jax.typeof(x)} {_text(getattr(x, 'sharding', type(x).__name__))}"
+
+
+_SOURCE = {}
+
+
+def _source_digest() -> str:
+    """Digest of this package's Python source: a changed program is a new key."""
+    if "digest" not in _SOURCE:
+        h = hashlib.sha256()
+        root = Path(__file__).resolve().parent
+        for path in sorted(root.rglob("*.py")):
+            h.update(str(path.relative_to(root)).encode() + path.read_bytes())
+        _SOURCE["digest"] = h.hexdigest()
+    return _SOURCE["digest"]
