@@ -40,8 +40,10 @@ ROOT = Path(__file__).resolve().parents[1]
 STAGES = (("tsjax run:", "start_to_first_line_s"), ("compiling", "setup_s"), ("compiled in", "compile_s"),
           ("scoring", "run_s"), ("saving the checkpoint", "score_and_write_s"), ("writing plots", "checkpoint_s"),
           ("plots:", "plots_s"))
-COMPILE_EVENTS = {"Finished tracing": "trace_s", "Finished jaxpr to MLIR": "lower_s",
-                  "Finished XLA compilation": "xla_s"}
+# jax_log_compiles lines (jax 0.10) -> (the program's name as jit(NAME), seconds), per kind of work.
+COMPILE_EVENTS = {"trace_s": r"Finished tracing (\S+) for jit in ([\d.]+) sec",
+                  "lower_s": r"Finished jaxpr to MLIR module conversion jit\((\S+)\) in ([\d.]+) sec",
+                  "xla_s": r"Finished XLA compilation of jit\((\S+)\) in ([\d.]+) sec"}
 
 
 # The profiled process ---------------------------------------------------------------------------
@@ -107,13 +109,13 @@ def compiles(stamped: list[tuple[float, str]]) -> list[dict]:
     """Every program JAX traced, lowered, compiled or took from the persistent cache."""
     programs: dict[str, dict] = {}
     for _, text in stamped:
-        for prefix, key in COMPILE_EVENTS.items():
-            match = re.search(prefix + r".* (?:of )?(\S+?)(?: for jit)? in ([\d.]+) sec", text)
+        for key, pattern in COMPILE_EVENTS.items():
+            match = re.search(pattern, text)
             if match:
                 row = programs.setdefault(match.group(1), {"program": match.group(1)})
                 row[key] = round(row.get(key, 0.0) + float(match.group(2)), 3)
                 row[f"n_{key[:-2]}"] = row.get(f"n_{key[:-2]}", 0) + 1
-        if hit := re.search(r"Persistent compilation cache hit for '(\S+)'", text):
+        if hit := re.search(r"Persistent compilation cache hit for 'jit_(\S+)'", text):
             row = programs.setdefault(hit.group(1), {"program": hit.group(1)})
             row["cache_hits"] = row.get("cache_hits", 0) + 1
     return sorted(programs.values(), key=lambda r: -(r.get("xla_s", 0) + r.get("lower_s", 0) + r.get("trace_s", 0)))

@@ -14,7 +14,9 @@ tree with every static leaf of it (an ``mjx.Model``'s NumPy fields by content) a
 type and sharding, the source of this package, the versions of JAX, jaxlib and MuJoCo and JAX's
 configuration. Whatever cannot be keyed safely (a ``repr`` that shows an address), no cache folder
 (``jax_compilation_cache_dir`` unset: the library used outside the command line) or a program
-JAX cannot export or read back takes the ordinary path, ``jitted.lower(...).compile()``.
+JAX cannot export or read back takes the ordinary path, ``jitted.lower(...).compile()``. The
+source digest does not see code changed while the process runs (a test's monkeypatch of traced
+code): such code needs ``jax_compilation_cache_dir`` unset.
 """
 
 from __future__ import annotations
@@ -62,13 +64,20 @@ def compiled(jitted, args: tuple, static: tuple = (), options: dict | None = Non
             return jitted.lower(*static, *args).compile()
         _write(path, *loaded)
     exported, out_tree = loaded
-    program = jax.jit(exported.call).lower(*leaves).compile(options or None)
-    return lambda *a: jax.tree.unflatten(out_tree, program(*jax.tree.leaves(a)))
+
+    def program(*xs):
+        return exported.call(*xs)
+
+    program.__name__ = name or "program"  # jit(NAME) in JAX's logs and cache entries
+    executable = jax.jit(program).lower(*leaves).compile(options or None)
+    return lambda *a: jax.tree.unflatten(out_tree, executable(*jax.tree.leaves(a)))
 
 
 def _folder() -> Path | None:
+    """Where exported programs live: none without a compilation cache folder, or in a job of
+    several processes (each would export for its own devices)."""
     cache = jax.config.jax_compilation_cache_dir
-    return Path(cache) / FOLDER if cache else None
+    return Path(cache) / FOLDER if cache and jax.process_count() == 1 else None
 
 
 def _export(jitted, static: tuple, in_tree, leaves) -> tuple[Any, Any] | None:
@@ -118,7 +127,7 @@ def _key(name: str, static: tuple, in_tree, leaves: list, options: dict | None) 
     import mujoco
 
     parts = [name, _text(static), _tree_text(in_tree), [_leaf_text(x) for x in leaves], sorted((options or {}).items()),
-             _source_digest(), jax.__version__, jax.lib.__version__, mujoco.__version__,
+             _source_digest(), jax.__version__, jax.lib.__version__, mujoco.__version__, np.__version__,
              sorted((k, repr(v)) for k, v in jax.config.values.items() if k not in _CONFIG_IGNORED),
              [str(d) for d in jax.devices()]]
     return hashlib.sha256(repr(parts).encode()).hexdigest()[:32]

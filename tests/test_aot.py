@@ -1,0 +1,155 @@
+"""Programs exported once and read back untraced (aot.py): a repeated run gives the same numbers
+as a run without the cache, without tracing again; anything the key cannot name takes the
+ordinary path."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import nao_config
+
+from twospace_jax import aot, runner
+
+
+def _cache_folder(folder):
+    """Use ``folder`` as the compilation cache for a while, the previous setting restored after."""
+    before = jax.config.jax_compilation_cache_dir
+    jax.config.update("jax_compilation_cache_dir", None if folder is None else str(folder))
+    try:
+        yield None if folder is None else folder / aot.FOLDER
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before)
+
+
+@pytest.fixture
+def cache(tmp_path):
+    """A compilation cache folder of the test's own."""
+    yield from _cache_folder(tmp_path / "xla")
+
+
+def no_export(*_args):
+    raise AssertionError("traced and exported again instead of reading the stored program")
+
+
+def numbers(result) -> dict[str, np.ndarray]:
+    """Everything numeric of a run but its wall times."""
+    out = {f"metrics/{k}": v for k, v in result.metrics.items() if k != "wall_time"}
+    out.update({f"trajectories/{k}": v for k, v in result.trajectories.items()})
+    out.update({f"policy/{k}": v for k, v in result.policy.items()})
+    return out
+
+
+def assert_same(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for key in a:
+        assert np.array_equal(a[key], b[key], equal_nan=True), key
+
+
+@pytest.fixture(scope="module")
+def config():
+    return nao_config("pi2.n_updates=4", "pi2.n_rollouts=4")
+
+
+@pytest.fixture(scope="module")
+def uncached(config):
+    """The run without a cache folder: the ordinary path (jit, lower, compile)."""
+    for _ in _cache_folder(None):
+        return numbers(runner.run(config))
+
+
+@pytest.fixture(scope="module")
+def shared(tmp_path_factory, config):
+    """A cache folder shared by this module's runs, filled by a first (cold) run: (folder, its numbers)."""
+    for folder in _cache_folder(tmp_path_factory.mktemp("aot") / "xla"):
+        yield folder, numbers(runner.run(config))
+
+
+def test_a_cold_run_stores_both_programs_and_gives_the_same_numbers(shared, uncached):
+    folder, cold = shared
+    assert sorted(p.name.split("-")[0] for p in folder.iterdir()) == ["iteration", "scorer"]
+    assert_same(cold, uncached)
+
+
+def test_a_repeated_run_reads_its_programs_untraced(config, shared, uncached, monkeypatch):
+    read, original = [], aot._read
+    monkeypatch.setattr(aot, "_read", lambda path: read.append(original(path)) or read[-1])
+    monkeypatch.setattr(aot, "_export", no_export)
+    assert_same(numbers(runner.run(config)), uncached)
+    assert len(read) == 2 and None not in read  # the iteration and the scorer, both from the folder
+
+
+def test_an_unreadable_stored_program_is_exported_again(config, shared, uncached):
+    folder, _ = shared
+    for path in folder.iterdir():
+        path.write_bytes(b"not a program")
+    assert_same(numbers(runner.run(config)), uncached)
+    assert all(path.stat().st_size > 1000 for path in folder.iterdir())  # rewritten whole
+
+
+def test_another_shape_or_static_value_is_another_program(cache, monkeypatch):
+    scaled = jax.jit(lambda factor, x: x * factor, static_argnums=0)
+    for factor, x in ((2.0, jnp.ones(3)), (3.0, jnp.ones(3)), (2.0, jnp.ones(4)), (2.0, jnp.ones(3, jnp.int32))):
+        assert np.array_equal(aot.compiled(scaled, (x,), static=(factor,), name="scaled")(x), x * factor)
+    assert len(list(cache.iterdir())) == 4
+    monkeypatch.setattr(aot, "_export", no_export)
+    assert np.array_equal(aot.compiled(scaled, (jnp.ones(3),), static=(3.0,), name="scaled")(jnp.ones(3)), 3 * jnp.ones(3))
+
+
+class _Static:
+    """A pytree node whose static data is an array in a wrapper (as mjx.Model keeps NumPy fields)."""
+
+    def __init__(self, value, table):
+        self.value, self.table = value, table
+
+
+class _Wrapped:
+    def __init__(self, array):
+        self.array = array
+
+    def __eq__(self, other):
+        return np.array_equal(self.array, other.array)
+
+    def __hash__(self):
+        return hash(self.array.tobytes())
+
+
+jax.tree_util.register_pytree_node(_Static, lambda s: ((s.value,), _Wrapped(s.table)),
+                                   lambda aux, children: _Static(children[0], aux.array))
+
+
+def test_static_arrays_of_the_argument_tree_are_keyed_by_content(cache):
+    lookup = jax.jit(lambda s: s.value * jnp.asarray(s.table).sum())
+    for table in (np.arange(3.0), np.arange(3.0) + 1, np.arange(3.0)):
+        arg = _Static(jnp.ones(2), table)
+        assert np.array_equal(aot.compiled(lookup, (arg,), name="lookup")(arg), jnp.ones(2) * table.sum())
+    assert len(list(cache.iterdir())) == 2  # the third table is the first one's content
+
+
+class _Opaque:
+    """A static argument whose repr shows only its address: the key cannot name it."""
+
+    def __init__(self, factor):
+        self.factor = factor
+
+    def __hash__(self):
+        return hash(self.factor)
+
+    def __eq__(self, other):
+        return self.factor == other.factor
+
+
+def test_what_the_key_cannot_name_takes_the_ordinary_path(cache):
+    scaled = jax.jit(lambda s, x: x * s.factor, static_argnums=0)
+    assert np.array_equal(aot.compiled(scaled, (jnp.ones(2),), static=(_Opaque(5.0),))(jnp.ones(2)), 5 * jnp.ones(2))
+    assert not cache.exists()
+
+
+def test_without_a_cache_folder_nothing_is_exported(monkeypatch):
+    before = jax.config.jax_compilation_cache_dir
+    jax.config.update("jax_compilation_cache_dir", None)
+    try:
+        monkeypatch.setattr(aot, "_export", no_export)
+        scaled = jax.jit(lambda x: x * 2)
+        assert np.array_equal(aot.compiled(scaled, (jnp.ones(2),), name="scaled")(jnp.ones(2)), 2 * jnp.ones(2))
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before)
