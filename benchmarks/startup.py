@@ -178,19 +178,28 @@ def measure(config: str, substeps: int, tmp: Path) -> list[dict]:
     return rows
 
 
+def _program_text(p: dict) -> str:
+    """One program's compile seconds: "name: trace + lower + XLA" (XLA: a cache read on a hit)."""
+    text = f"{p['program']}: {p.get('trace_s', 0):.2f} + {p.get('lower_s', 0):.2f} + {p.get('xla_s', 0):.2f}"
+    return text + (" (hit)" if p.get("cache_hits") else "")
+
+
 def table(rows: list[dict]) -> list[dict]:
-    """The flat rows of the Markdown table: one per run, stages and the programs' compile seconds."""
+    """The Markdown table: one line per run; a profiled one with its imports, stages, its two
+    largest programs (trace + lower + XLA seconds) and all the others (the eager ops of host code)
+    summed."""
     flat = []
     for row in rows:
         line = {k: row[k] for k in ("n_substeps", "cache", "kind", "wall_s")}
         if "stages" in row:
             line["imports_s"] = row["imports_s"]
             line.update(row["stages"])
-            for p in row["programs"][:3]:
-                name = p["program"]
-                line[f"{name} trace+lower+xla s"] = (f"{p.get('trace_s', 0):.2f}+{p.get('lower_s', 0):.2f}+"
-                                                     f"{p.get('xla_s', 0):.2f}"
-                                                     + (" (cache hit)" if p.get("cache_hits") else ""))
+            programs = row["programs"]
+            for i, p in enumerate(programs[:2]):
+                line[f"program {i + 1} (trace + lower + XLA s)"] = _program_text(p)
+            rest = programs[2:]
+            line["other programs"] = (f"{len(rest)}: {sum(p.get(k, 0) for p in rest for k in COMPILE_EVENTS):.2f} s, "
+                                      f"{sum(p.get('cache_hits', 0) for p in rest)} hits")
         flat.append(line)
     return flat
 
@@ -209,9 +218,13 @@ def main() -> None:
         for substeps in (int(s) for s in args.substeps.split(",")):
             rows += measure(args.config, substeps, Path(tmp))
     meta = {"config": args.config, "command": "python -m twospace_jax.cli run CONFIG --set sim.n_substeps=N --quiet",
-            "profiles": json.dumps([r for r in rows if r["kind"] == "profiled"])}
-    for path in write_report(args.out, "startup", table(rows), meta):
-        print(path)
+            "stages": "first line: imports, config, demo, imitation, mjx.put_model; compile: the batch's program; "
+                      "score_and_write: the scorer's compile and call, summaries, the run directory's files"}
+    json_path, md_path = write_report(args.out, "startup", table(rows), meta)
+    report = json.loads(json_path.read_text())
+    report["profiles"] = [r for r in rows if r["kind"] == "profiled"]  # every program and import, in full
+    json_path.write_text(json.dumps(report, indent=2) + "\n")
+    print(json_path, md_path, sep="\n")
 
 
 if __name__ == "__main__":

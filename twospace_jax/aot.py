@@ -59,7 +59,7 @@ def compiled(jitted, args: tuple, static: tuple = (), options: dict | None = Non
         return jitted.lower(*static, *args).compile()
     loaded = _read(path)
     if loaded is None:
-        loaded = _export(jitted, static, in_tree, leaves)
+        loaded = _export(jitted, static, in_tree, leaves, name)
         if loaded is None:  # JAX cannot export this program (a host callback, ...)
             return jitted.lower(*static, *args).compile()
         _write(path, *loaded)
@@ -80,7 +80,7 @@ def _folder() -> Path | None:
     return Path(cache) / FOLDER if cache and jax.process_count() == 1 else None
 
 
-def _export(jitted, static: tuple, in_tree, leaves) -> tuple[Any, Any] | None:
+def _export(jitted, static: tuple, in_tree, leaves, name: str) -> tuple[Any, Any] | None:
     """(exported program of the flat leaves, the output tree), or None where JAX cannot export it."""
     out_tree = []
     function = jitted.__wrapped__  # the jitted Python function: a nested jit may take no compiler options
@@ -90,6 +90,8 @@ def _export(jitted, static: tuple, in_tree, leaves) -> tuple[Any, Any] | None:
         out_leaves, tree = jax.tree.flatten(out)
         out_tree.append(tree)
         return out_leaves
+
+    flat.__name__ = name or "program"  # jit(NAME) in JAX's logs, as the compiled program below
 
     try:
         exported = jax.export.export(jax.jit(flat))(*leaves)
