@@ -100,14 +100,19 @@ def _cache_dir() -> Path:
 
 def _setup_jax() -> None:
     """Multi-host start-up where a cluster set it up, and the persistent compilation cache, so a
-    repeated run starts warm (DESIGN §5)."""
+    repeated run starts warm (DESIGN §5); before anything compiles (``tsjax run``: before prepare).
+
+    Every program is cached, however fast it compiled: the ~170 eager operations of a SCARA run's
+    host code (prepare, scoring) compile in ~25 ms each on the 2-core CPU and read back in ~2
+    (benchmarks/startup.py: ~3 s of a warm run). The traced form of the two large programs is
+    kept there too (:mod:`twospace_jax.aot`)."""
     import jax
 
     from twospace_jax import cluster
 
     cluster.initialize()
     jax.config.update("jax_compilation_cache_dir", str(_cache_dir()))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", float(os.environ.get("MINC", "0")))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
 _BAR = {}  # "stream": the stream whose last line is a progress bar not yet ended by a newline
