@@ -59,15 +59,33 @@ def uncached(config):
 
 @pytest.fixture(scope="module")
 def shared(tmp_path_factory, config):
-    """A cache folder shared by this module's runs, filled by a first (cold) run: (folder, its numbers)."""
-    for folder in _cache_folder(tmp_path_factory.mktemp("aot") / "xla"):
-        yield folder, numbers(runner.run(config))
+    """A cache folder shared by this module's runs, filled by a first (cold) run: (folder, its
+    numbers, the names of the programs XLA compiled)."""
+    names = []
+
+    def compiled_names(event, _duration, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration":
+            names.append(str(kwargs.get("fun_name")))
+
+    # JAX's own persistent cache off for this run (it may serve XLA's part from an earlier one):
+    # every program is compiled, and its name reported.
+    jax.config.update("jax_enable_compilation_cache", False)
+    jax.monitoring.register_event_duration_secs_listener(compiled_names)
+    try:
+        for folder in _cache_folder(tmp_path_factory.mktemp("aot") / "xla"):
+            cold = numbers(runner.run(config))
+            jax.monitoring.unregister_event_duration_listener(compiled_names)
+            jax.config.update("jax_enable_compilation_cache", True)
+            yield folder, cold, names
+    finally:
+        jax.config.update("jax_enable_compilation_cache", True)
 
 
 def test_a_cold_run_stores_both_programs_and_gives_the_same_numbers(shared, uncached):
-    folder, cold = shared
+    folder, cold, names = shared
     assert sorted(p.name.split("-")[0] for p in folder.iterdir()) == ["iteration", "scorer"]
     assert_same(cold, uncached)
+    assert {"jit(one)", "jit(evaluate_mean)"} <= set(names)  # the jitted functions' names, as without it
 
 
 def test_a_repeated_run_reads_its_programs_untraced(config, shared, uncached, monkeypatch):
@@ -79,7 +97,7 @@ def test_a_repeated_run_reads_its_programs_untraced(config, shared, uncached, mo
 
 
 def test_an_unreadable_stored_program_is_exported_again(config, shared, uncached):
-    folder, _ = shared
+    folder = shared[0]
     for path in folder.iterdir():
         path.write_bytes(b"not a program")
     assert_same(numbers(runner.run(config)), uncached)

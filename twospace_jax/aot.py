@@ -31,9 +31,9 @@ import jax
 import numpy as np
 
 FOLDER = "tsjax-exported"  # inside the compilation cache folder
-# JAX options that change no program (where it logs, where its cache is).
-_CONFIG_IGNORED = ("jax_compilation_cache_dir", "jax_log_compiles", "jax_explain_cache_misses",
-                   "jax_logging_level", "jax_debug_log_modules", "jax_persistent_cache_min_compile_time_secs")
+# JAX options that change no program: its caches' settings (JAX sets one of them itself when its
+# cache starts) and what it logs.
+_CONFIG_IGNORED = ("cache", "jax_log_compiles", "jax_logging_level", "jax_debug_log_modules")
 
 
 class _Unkeyable(Exception):
@@ -46,7 +46,7 @@ def compiled(jitted, args: tuple, static: tuple = (), options: dict | None = Non
 
     ``jitted``: a ``jax.jit`` function whose static arguments are ``static`` (its first ones);
     ``options``: its compiler options (an exported program is compiled with them again);
-    ``name``: the program's (file names); ``key``: whatever else made ``jitted`` (the values
+    ``name``: the stored file's prefix; ``key``: whatever else made ``jitted`` (the values
     a closure holds), each with a ``repr`` that shows its content.
     """
     folder = _folder()
@@ -59,7 +59,7 @@ def compiled(jitted, args: tuple, static: tuple = (), options: dict | None = Non
         return jitted.lower(*static, *args).compile()
     loaded = _read(path)
     if loaded is None:
-        loaded = _export(jitted, static, in_tree, leaves, name)
+        loaded = _export(jitted, static, in_tree, leaves)
         if loaded is None:  # JAX cannot export this program (a host callback, ...)
             return jitted.lower(*static, *args).compile()
         _write(path, *loaded)
@@ -68,7 +68,7 @@ def compiled(jitted, args: tuple, static: tuple = (), options: dict | None = Non
     def program(*xs):
         return exported.call(*xs)
 
-    program.__name__ = name or "program"  # jit(NAME) in JAX's logs and cache entries
+    program.__name__ = _function_name(jitted)  # jit(NAME) in JAX's logs and compile events, as before
     executable = jax.jit(program).lower(*leaves).compile(options or None)
     return lambda *a: jax.tree.unflatten(out_tree, executable(*jax.tree.leaves(a)))
 
@@ -80,7 +80,7 @@ def _folder() -> Path | None:
     return Path(cache) / FOLDER if cache and jax.process_count() == 1 else None
 
 
-def _export(jitted, static: tuple, in_tree, leaves, name: str) -> tuple[Any, Any] | None:
+def _export(jitted, static: tuple, in_tree, leaves) -> tuple[Any, Any] | None:
     """(exported program of the flat leaves, the output tree), or None where JAX cannot export it."""
     out_tree = []
     function = jitted.__wrapped__  # the jitted Python function: a nested jit may take no compiler options
@@ -91,7 +91,7 @@ def _export(jitted, static: tuple, in_tree, leaves, name: str) -> tuple[Any, Any
         out_tree.append(tree)
         return out_leaves
 
-    flat.__name__ = name or "program"  # jit(NAME) in JAX's logs, as the compiled program below
+    flat.__name__ = _function_name(jitted)
 
     try:
         exported = jax.export.export(jax.jit(flat))(*leaves)
@@ -99,6 +99,12 @@ def _export(jitted, static: tuple, in_tree, leaves, name: str) -> tuple[Any, Any
     except Exception:  # noqa: BLE001 - any reason export refuses it: the ordinary path serves
         return None
     return exported, out_tree[0]
+
+
+def _function_name(jitted) -> str:
+    """The jitted function's name: the exported program keeps it (``jit(one)``), so what counts
+    compilations by name sees the same program with or without the cache folder."""
+    return getattr(jitted.__wrapped__, "__name__", "program")
 
 
 def _read(path: Path) -> tuple[Any, Any] | None:
@@ -130,7 +136,7 @@ def _key(name: str, static: tuple, in_tree, leaves: list, options: dict | None) 
 
     parts = [name, _text(static), _tree_text(in_tree), [_leaf_text(x) for x in leaves], sorted((options or {}).items()),
              _source_digest(), jax.__version__, jax.lib.__version__, mujoco.__version__, np.__version__,
-             sorted((k, repr(v)) for k, v in jax.config.values.items() if k not in _CONFIG_IGNORED),
+             sorted((k, repr(v)) for k, v in jax.config.values.items() if not any(i in k for i in _CONFIG_IGNORED)),
              [str(d) for d in jax.devices()]]
     return hashlib.sha256(repr(parts).encode()).hexdigest()[:32]
 
