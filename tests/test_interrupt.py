@@ -152,7 +152,7 @@ def fill_disk(disk: Path, mounted: bool, patch=setattr) -> None:
         patch(ocp.CheckpointManager, "save", no_space)
         patch(rundir, "_atomic", no_space)
         return
-    with open(Path(disk) / "filler", "wb") as f:
+    with open(Path(disk) / "filler", "wb", buffering=0) as f:  # unbuffered: closing it has nothing left to write
         try:
             while True:
                 f.write(b"\0" * (1 << 16))
@@ -196,7 +196,7 @@ def test_a_full_disk(when, full_disk, capsys, monkeypatch):
     (they would fail the test)."""
     disk, fill, _ = full_disk
     out = disk / "run"
-    hooks = {"final": (rundir, "finish"), "first": (cli, "_setup_jax"), "results": (checkpoint, "save")}
+    hooks = {"final": (rundir, "finish"), "first": (rundir, "create"), "results": (checkpoint, "save")}
     _fill_after(monkeypatch, *hooks[when], fill)
     code, _, err = call(capsys, ["run", NAO, *TINY, "--out", out])
     lines = err.strip().splitlines()
@@ -225,9 +225,9 @@ _FULL_BEFORE_FIRST_SAVE = """
 import sys
 from pathlib import Path
 import test_interrupt
-from twospace_jax import cli
-setup = cli._setup_jax
-cli._setup_jax = lambda: (setup(), test_interrupt.fill_disk(Path(sys.argv[1]), sys.argv[2] == "1"))[0]
+from twospace_jax import cli, rundir
+create = rundir.create
+rundir.create = lambda *a, **k: (create(*a, **k), test_interrupt.fill_disk(Path(sys.argv[1]), sys.argv[2] == "1"))[0]
 sys.exit(cli.main(sys.argv[3:]))
 """
 
