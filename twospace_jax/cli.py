@@ -402,5 +402,21 @@ def main(argv=None) -> int:
         _end_bar()
 
 
+def entry() -> None:
+    """The ``tsjax`` command as a process: :func:`main`, then a process that ran alone ends at
+    once, its output flushed. The interpreter's teardown (freeing JAX's and MJX's objects, atexit
+    hooks) took ~0.7 s of a ~10 s warm run (benchmarks/startup.py), and by then everything the
+    command wrote is complete (result files are renamed into place, checkpoints saved blocking,
+    JAX's cache written synchronously). A job of several processes exits the ordinary way: JAX's
+    distributed client takes its leave of the others at exit."""
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    jax = sys.modules.get("jax")
+    if jax is not None and jax.distributed.is_initialized():
+        sys.exit(code)
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -1,12 +1,17 @@
-"""Programs exported once and read back untraced (aot.py): a repeated run gives the same numbers
-as a run without the cache, without tracing again; anything the key cannot name takes the
-ordinary path."""
+"""Start-up (issue 13): programs exported once and read back untraced (aot.py) give the same
+numbers as a run without the cache; anything the key cannot name takes the ordinary path; the
+command as a process, cold and then warm, ends with all its output written."""
+
+import json
+import os
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import nao_config
+from conftest import CONFIGS, ROOT, nao_config
 
 from twospace_jax import aot, runner
 
@@ -171,3 +176,21 @@ def test_without_a_cache_folder_nothing_is_exported(monkeypatch):
         assert np.array_equal(aot.compiled(scaled, (jnp.ones(2),), name="scaled")(jnp.ones(2)), 2 * jnp.ones(2))
     finally:
         jax.config.update("jax_compilation_cache_dir", before)
+
+
+def test_the_command_as_a_process_cold_then_warm(tmp_path):
+    """``python -m twospace_jax.cli`` ends at once after main (cli.entry): its piped stdout (the
+    JSON summary) is complete, and the warm run, reading the stored programs, repeats the cold one."""
+    env = {**os.environ, "TSJAX_CACHE_DIR": str(tmp_path / "cache"),
+           "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    finals = []
+    for name in ("cold", "warm"):
+        done = subprocess.run([sys.executable, "-m", "twospace_jax.cli", "run", str(CONFIGS / "nao.yaml"), "--set",
+                               "sim.backend=kinematic", "--set", "pi2.n_updates=4", "--quiet", "--json",
+                               "--out", str(tmp_path / name)], env=env, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        printed = json.loads(done.stdout)
+        assert printed["final_cost"] == json.loads((tmp_path / name / "summary.json").read_text())["final_cost"]
+        finals.append(printed["final_cost"])
+    assert finals[0] == finals[1]
+    assert len(list((tmp_path / "cache" / aot.FOLDER).iterdir())) == 2
