@@ -4,17 +4,17 @@ filled by the cold run) goes.
 
     python benchmarks/startup.py --out benchmarks/results [--substeps 5,2,1] [--config configs/scara.yaml]
 
-Per ``sim.n_substeps`` value, in a fresh HOME and cache folder (``TSJAX_CACHE_DIR``):
+Per ``sim.n_substeps`` value, each pair in a fresh HOME and cache folder (``TSJAX_CACHE_DIR``):
 
-* ``cold_s`` / ``warm_s``: wall time of ``python -m twospace_jax.cli run CONFIG --quiet`` as a real
-  subprocess, first with the empty cache, then again with the cache the first run filled;
-* a profiled cold and warm run (the same command under ``python -X importtime``, with
-  ``JAX_LOG_COMPILES=1`` and every stderr line time-stamped by :func:`child`), broken down into
-  ``imports_s`` (self time of every imported module, ``-X importtime``: jax, mujoco, matplotlib,
-  orbax, ... apart in ``imports``), the stages between the command's own progress lines (config,
-  demo, imitation and ``mjx.put_model`` before the first line; compile; run; scoring and writing
-  the results; checkpoint; plots; exit), and per compiled program the seconds of tracing, lowering
-  to MLIR and XLA compilation, or whether the persistent cache served it.
+* ``plain`` rows: ``wall_s`` of ``python -m twospace_jax.cli run CONFIG --quiet`` as a real
+  subprocess, first with the empty cache (``cold``), then again with the cache it filled (``warm``);
+* ``profiled`` rows: the same command under ``python -X importtime``, with ``JAX_LOG_COMPILES=1``
+  and every stderr line time-stamped (:func:`child`), broken down into ``imports_s`` (the self time
+  of every imported module; per package in the JSON's ``profiles``), the stages between the
+  command's own progress lines (config, demo, imitation and ``mjx.put_model`` before the first
+  line; compile; run; scoring and writing the results; checkpoint; plots; exit), and per compiled
+  program the seconds of tracing, lowering to MLIR and XLA compilation, or whether the persistent
+  cache served it (the two largest programs named, the eager operations of host code summed).
 
 The profiled runs are slower than the plain ones (``-X importtime`` and the logging cost a little);
 their stages say where the time goes, the plain runs say how long it takes. Writes
@@ -70,15 +70,15 @@ class _Stamped:
         return False
 
 
-def child(argv: list[str]) -> int:
-    """Run ``tsjax ARGV`` in this process with every stderr line time-stamped (the profiled run)."""
+def child(argv: list[str]) -> None:
+    """Run ``tsjax ARGV`` in this process as the command does (``cli.entry``), with every stderr
+    line time-stamped (the profiled run)."""
     t0 = time.perf_counter()
     sys.stderr = _Stamped(sys.stderr, t0)
+    sys.argv = [sys.argv[0], *argv]
     from twospace_jax import cli
 
-    code = cli.main(argv)
-    print(f"exit {code}", file=sys.stderr, flush=True)
-    return code
+    cli.entry()
 
 
 # Reading a profiled run -------------------------------------------------------------------------
@@ -229,5 +229,5 @@ def main() -> None:
 
 if __name__ == "__main__":
     if sys.argv[1:2] == ["--child"]:
-        sys.exit(child(sys.argv[2:]))
+        child(sys.argv[2:])
     main()

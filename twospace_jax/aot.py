@@ -13,8 +13,9 @@ The key (:func:`_key`): the program's name and static arguments (their ``repr``)
 tree with every static leaf of it (an ``mjx.Model``'s NumPy fields by content) and every array's
 type and sharding, the source of this package, the versions of JAX, jaxlib and MuJoCo and JAX's
 configuration. Whatever cannot be keyed safely (a ``repr`` that shows an address), no cache folder
-(``jax_compilation_cache_dir`` unset: the library used outside the command line) or a program
-JAX cannot export or read back takes the ordinary path, ``jitted.lower(...).compile()``. The
+(``jax_compilation_cache_dir`` unset: the library used outside the command line; or a job of
+several processes) or a program JAX cannot export takes the ordinary path,
+``jitted.lower(...).compile()``; a stored file that cannot be read is exported again. The
 source digest does not see code changed while the process runs (a test's monkeypatch of traced
 code): such code needs ``jax_compilation_cache_dir`` unset.
 """
