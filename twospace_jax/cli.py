@@ -100,14 +100,19 @@ def _cache_dir() -> Path:
 
 def _setup_jax() -> None:
     """Multi-host start-up where a cluster set it up, and the persistent compilation cache, so a
-    repeated run starts warm (DESIGN §5)."""
+    repeated run starts warm (DESIGN §5); before anything compiles (``tsjax run``: before prepare).
+
+    Every program is cached, however fast it compiled: the ~170 eager operations of a SCARA run's
+    host code (prepare, scoring) compile in ~25 ms each on the 2-core CPU and read back in ~2
+    (benchmarks/startup.py: ~3 s of a warm run). The traced form of the two large programs is
+    kept there too (:mod:`twospace_jax.aot`)."""
     import jax
 
     from twospace_jax import cluster
 
     cluster.initialize()
     jax.config.update("jax_compilation_cache_dir", str(_cache_dir()))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
 _BAR = {}  # "stream": the stream whose last line is a progress bar not yet ended by a newline
@@ -163,7 +168,7 @@ def cmd_run(args) -> int:
     from twospace_jax import checkpoint, cluster, memory, rundir, runner, summary
     from twospace_jax import problem as problem_lib
 
-    cluster.initialize()  # before any JAX computation (prepare's): a job of several processes starts here
+    _setup_jax()  # before any JAX computation (prepare's): a job of several processes starts here
     cfg, seeds, max_batch, out = _resumed(args) if args.resume else _new_run(args)
     problem = problem_lib.prepare(cfg)  # demo and robot errors surface here, before any file exists
     memory.check_batch([cfg], seeds, max_batch)  # and a batch that cannot fit
@@ -177,7 +182,6 @@ def cmd_run(args) -> int:
         f"imitation RMSE {problem.lfd_rmse:.4g} rad -> {out}")
     if note := problem_lib.demo_note(problem):  # a short demonstration was time-scaled
         say(note)
-    _setup_jax()
 
     def write(results):  # before the final checkpoint: a failing save cannot lose them
         if writer:
@@ -398,5 +402,21 @@ def main(argv=None) -> int:
         _end_bar()
 
 
+def entry() -> None:
+    """The ``tsjax`` command as a process: :func:`main`, then a process that ran alone ends at
+    once, its output flushed. The interpreter's teardown (freeing JAX's and MJX's objects, atexit
+    hooks) took ~0.7 s of a ~10 s warm run (benchmarks/startup.py), and by then everything the
+    command wrote is complete (result files are renamed into place, checkpoints saved blocking,
+    JAX's cache written synchronously). A job of several processes exits the ordinary way: JAX's
+    distributed client takes its leave of the others at exit."""
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    jax = sys.modules.get("jax")
+    if jax is not None and jax.distributed.is_initialized():
+        sys.exit(code)
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()
