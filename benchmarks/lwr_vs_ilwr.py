@@ -46,7 +46,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from report import _jsonable, environment, markdown_table, write_report  # noqa: E402
 
-from twospace_jax import runner, summary  # noqa: E402
+from twospace_jax import cli, runner, summary  # noqa: E402
 from twospace_jax import config as config_lib  # noqa: E402
 
 CONFIG = ROOT / "configs" / "nao.yaml"
@@ -78,6 +78,7 @@ def parse_args(argv=None):
     p.add_argument("--quick", action="store_true", help="2 seeds, 6 updates, noises 10,20: a smoke test")
     p.add_argument("--per-method", action="store_true",
                    help="one program per method, as before the masks (default: one program for all)")
+    p.add_argument("--no-cache", action="store_true", help="no persistent compilation cache (default: tsjax's)")
     p.add_argument("--sequential", action="store_true",
                    help="with --per-method: one method after another (default: in threads)")
     args = p.parse_args(argv)
@@ -275,6 +276,8 @@ def plot_via_point(data: dict, noise: float, path: pathlib.Path, joints) -> None
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    if not args.no_cache:
+        cli.setup_jax()  # the persistent cache, as `tsjax` has it (TSJAX_CACHE_DIR: its folder)
     out = pathlib.Path(args.out)
     say = lambda msg: print(msg, flush=True)  # noqa: E731
     base = config_lib.load_config(CONFIG, [f"sim.backend={args.backend}", *args.overrides])

@@ -98,7 +98,7 @@ def _cache_dir() -> Path:
     return Path(os.environ.get("TSJAX_CACHE_DIR", Path.home() / ".cache" / "twospace_jax" / "xla"))
 
 
-def _setup_jax() -> None:
+def setup_jax() -> None:
     """Multi-host start-up where a cluster set it up, and the persistent compilation cache, so a
     repeated run starts warm (DESIGN §5); before anything compiles (``tsjax run``: before prepare).
 
@@ -168,7 +168,7 @@ def cmd_run(args) -> int:
     from twospace_jax import checkpoint, cluster, memory, rundir, runner, summary
     from twospace_jax import problem as problem_lib
 
-    _setup_jax()  # before any JAX computation (prepare's): a job of several processes starts here
+    setup_jax()  # before any JAX computation (prepare's): a job of several processes starts here
     cfg, seeds, max_batch, out = _resumed(args) if args.resume else _new_run(args)
     problem = problem_lib.prepare(cfg)  # demo and robot errors surface here, before any file exists
     memory.check_batch([cfg], seeds, max_batch)  # and a batch that cannot fit
@@ -291,7 +291,7 @@ def cmd_sweep(args) -> int:
                           "grid and seeds)")
     if not args.resume and not args.config:
         raise ConfigError("tsjax sweep: a CONFIG file (or --resume SWEEP_DIR) is required")
-    _setup_jax()
+    setup_jax()
     from twospace_jax import cluster, runner
 
     try:
