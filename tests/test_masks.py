@@ -16,7 +16,7 @@ import pytest
 from conftest import CONFIGS, nao_config
 
 from twospace_jax import basis as basis_lib
-from twospace_jax import batch, cli, imitation, runner, twospace
+from twospace_jax import aot, batch, cli, imitation, runner, twospace
 from twospace_jax import config as config_lib
 
 BASE = ("pi2.n_updates=6", "pi2.n_rollouts=6", "twospace.n_phases=2", "twospace.n_elites=6",
@@ -221,6 +221,7 @@ def test_sweep_over_every_switch_compiles_once(tmp_path, capsys, monkeypatch):
             return self.jitted.lower(*args)
 
     monkeypatch.setattr(runner, "batched_iteration", Counting)
+    monkeypatch.setattr(aot, "_folder", lambda: None)  # no saved traced programs: every program is lowered
     out = tmp_path / "sweep"
     argv = ["sweep", str(CONFIGS / "nao.yaml"), "--set", "sim.backend=kinematic", *sum((["--set", o] for o in BASE), []),
             "--grid", "dmp.forcing=lwr,ilwr", "--grid", "dmp.n_basis=3,5", "--grid", "pi2.method=pi2,pibb",
