@@ -221,7 +221,7 @@ def test_sweep_over_every_switch_compiles_once(tmp_path, capsys, monkeypatch):
             return self.jitted.lower(*args)
 
     monkeypatch.setattr(runner, "batched_iteration", Counting)
-    monkeypatch.setattr(aot, "_folder", lambda: None)  # no saved traced programs: every program is lowered
+    monkeypatch.setattr(aot, "folder", lambda: None)  # no saved traced programs: every program is lowered
     out = tmp_path / "sweep"
     argv = ["sweep", str(CONFIGS / "nao.yaml"), "--set", "sim.backend=kinematic", *sum((["--set", o] for o in BASE), []),
             "--grid", "dmp.forcing=lwr,ilwr", "--grid", "dmp.n_basis=3,5", "--grid", "pi2.method=pi2,pibb",

@@ -1,20 +1,21 @@
-"""Compiled programs that a repeated run does not trace again (issue 13): the program's StableHLO,
-exported (``jax.export``) and kept beside JAX's persistent compilation cache.
+"""The store of programs that a repeated run does not trace again (issue 13): a program's
+StableHLO, exported (``jax.export``) and kept beside JAX's persistent compilation cache.
 
 The persistent cache saves a program's XLA compilation, but every new process still traces and
 lowers it: for an MJX program on the 2-core CPU that is ~4 s of Python each for the batch's
-program and for the scorer, more than their warm compile. :func:`compiled` exports the program
-the first time (tracing and lowering once), stores it under a key of everything that can change
-what tracing makes of it, and compiles the exported program; a later process with the same key
-reads it back and compiles it, which the persistent cache serves. Both runs compile the exported
-form, so the second one hits the first one's cache entry.
+program and for the scorer, more than their warm compile. The runner's compile step
+(``runner.compiled``) exports a program the first time (tracing and lowering once), stores it
+here (:func:`write`) at the :func:`path` of a key of everything that can change what tracing
+makes of it, and compiles the exported program; a later process with the same key reads it back
+(:func:`read`) and compiles it, which the persistent cache serves. Both runs compile the exported
+form, so the second one hits the first one's cache entry. Host code only: nothing here traces.
 
 The key (:func:`_key`): the program's name and static arguments (their ``repr``), the argument
 tree with every static leaf of it (an ``mjx.Model``'s NumPy fields by content) and every array's
 type and sharding, the source of this package, the versions of JAX, jaxlib and MuJoCo and JAX's
-configuration. Whatever cannot be keyed safely (a ``repr`` that shows an address), no cache folder
-(``jax_compilation_cache_dir`` unset: the library used outside the command line; or a job of
-several processes) or a program JAX cannot export takes the ordinary path,
+configuration. Whatever cannot be keyed safely (a ``repr`` that shows an address: :class:`Unkeyable`),
+no cache folder (``jax_compilation_cache_dir`` unset: the library used outside the command line;
+or a job of several processes) or a program JAX cannot export takes the ordinary path,
 ``jitted.lower(...).compile()``; a stored file that cannot be read is exported again. The
 source digest does not see code changed while the process runs (a test's monkeypatch of traced
 code): such code needs ``jax_compilation_cache_dir`` unset.
@@ -26,7 +27,7 @@ import hashlib
 import os
 import pickle
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import jax
 import numpy as np
@@ -37,78 +38,27 @@ FOLDER = "tsjax-exported"  # inside the compilation cache folder
 _CONFIG_IGNORED = ("cache", "jax_log_compiles", "jax_logging_level", "jax_debug_log_modules")
 
 
-class _Unkeyable(Exception):
+class Unkeyable(Exception):
     """Something that a key cannot name by content (its repr shows an address)."""
 
 
-def compiled(jitted, args: tuple, static: tuple = (), options: dict | None = None, name: str = "",
-             key: tuple = ()) -> Callable:
-    """``jitted(*static, *args)`` compiled for ``args``: a callable of ``args`` alone.
-
-    ``jitted``: a ``jax.jit`` function whose static arguments are ``static`` (its first ones);
-    ``options``: its compiler options (an exported program is compiled with them again);
-    ``name``: the stored file's prefix; ``key``: whatever else made ``jitted`` (the values
-    a closure holds), each with a ``repr`` that shows its content.
-    """
-    folder = _folder()
-    if folder is None:
-        return jitted.lower(*static, *args).compile()
-    leaves, in_tree = jax.tree.flatten(args)
-    try:
-        path = folder / f"{name}-{_key(name, static + key, in_tree, leaves, options)}.bin"
-    except _Unkeyable:
-        return jitted.lower(*static, *args).compile()
-    loaded = _read(path)
-    if loaded is None:
-        loaded = _export(jitted, static, in_tree, leaves)
-        if loaded is None:  # JAX cannot export this program (a host callback, ...)
-            return jitted.lower(*static, *args).compile()
-        _write(path, *loaded)
-    exported, out_tree = loaded
-
-    def program(*xs):
-        return exported.call(*xs)
-
-    program.__name__ = _function_name(jitted)  # jit(NAME) in JAX's logs and compile events, as before
-    executable = jax.jit(program).lower(*leaves).compile(options or None)
-    return lambda *a: jax.tree.unflatten(out_tree, executable(*jax.tree.leaves(a)))
-
-
-def _folder() -> Path | None:
+def folder() -> Path | None:
     """Where exported programs live: none without a compilation cache folder, or in a job of
     several processes (each would export for its own devices)."""
     cache = jax.config.jax_compilation_cache_dir
     return Path(cache) / FOLDER if cache and jax.process_count() == 1 else None
 
 
-def _export(jitted, static: tuple, in_tree, leaves) -> tuple[Any, Any] | None:
-    """(exported program of the flat leaves, the output tree), or None where JAX cannot export it."""
-    out_tree = []
-    function = jitted.__wrapped__  # the jitted Python function: a nested jit may take no compiler options
-
-    def flat(*xs):
-        out = function(*static, *jax.tree.unflatten(in_tree, xs))
-        out_leaves, tree = jax.tree.flatten(out)
-        out_tree.append(tree)
-        return out_leaves
-
-    flat.__name__ = _function_name(jitted)
-
-    try:
-        exported = jax.export.export(jax.jit(flat))(*leaves)
-        exported.serialize()  # what cannot be serialised fails here, not in the next process
-    except Exception:  # noqa: BLE001 - any reason export refuses it: the ordinary path serves
+def path(name: str, static: tuple, in_tree, leaves: list, options: dict | None) -> Path | None:
+    """The stored file of program ``name`` for these static values and argument leaves (None: no
+    folder, see :func:`folder`). :class:`Unkeyable` where the key cannot name them by content."""
+    where = folder()
+    if where is None:
         return None
-    return exported, out_tree[0]
+    return where / f"{name}-{_key(name, static, in_tree, leaves, options)}.bin"
 
 
-def _function_name(jitted) -> str:
-    """The jitted function's name: the exported program keeps it (``jit(one)``), so what counts
-    compilations by name sees the same program with or without the cache folder."""
-    return getattr(jitted.__wrapped__, "__name__", "program")
-
-
-def _read(path: Path) -> tuple[Any, Any] | None:
+def read(path: Path) -> tuple[Any, Any] | None:
     """(exported program, output tree) stored at ``path``; None if absent or unreadable."""
     try:
         blob, out_tree = pickle.loads(path.read_bytes())
@@ -117,7 +67,7 @@ def _read(path: Path) -> tuple[Any, Any] | None:
         return None
 
 
-def _write(path: Path, exported, out_tree) -> None:
+def write(path: Path, exported, out_tree) -> None:
     """Store an exported program atomically (a temporary name, then rename); a cache that cannot
     be written costs the next run its tracing, nothing else."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
@@ -146,7 +96,7 @@ def _text(value) -> str:
     """``repr(value)``, refused where it names an object by its address rather than its content."""
     text = repr(value)
     if " at 0x" in text or "object at" in text:
-        raise _Unkeyable(text[:80])
+        raise Unkeyable(text[:80])
     return text
 
 

@@ -87,9 +87,69 @@ def scorer() -> Callable:
 
 
 def _scorer_compiled(spec: problem_lib.Spec, *args):
-    """:func:`scorer` called for a run's results, compiled through :mod:`aot` (a repeated run
+    """:func:`scorer` called for a run's results, compiled by :func:`compiled_program` (a repeated run
     reads the traced program back instead of tracing it again)."""
-    return aot.compiled(scorer(), args, static=(spec,), options=batch.compiler_options(), name="scorer")(*args)
+    return compiled_program(scorer(), args, static=(spec,), options=batch.compiler_options(), name="scorer")(*args)
+
+
+def compiled_program(jitted, args: tuple, static: tuple = (), options: dict | None = None, name: str = "",
+                     key: tuple = ()) -> Callable:
+    """``jitted(*static, *args)`` compiled for ``args``: a callable of ``args`` alone, traced once
+    per key across processes (:mod:`aot` stores the exported program; without a store, or for a
+    program it cannot key or export, ``jitted.lower(...).compile()``).
+
+    ``jitted``: a ``jax.jit`` function whose static arguments are ``static`` (its first ones);
+    ``options``: its compiler options (an exported program is compiled with them again);
+    ``name``: the stored file's prefix; ``key``: whatever else made ``jitted`` (the values
+    a closure holds), each with a ``repr`` that shows its content.
+    """
+    leaves, in_tree = jax.tree.flatten(args)
+    try:
+        path = aot.path(name, static + key, in_tree, leaves, options)
+    except aot.Unkeyable:
+        path = None
+    loaded = None if path is None else aot.read(path)
+    if path is not None and loaded is None:
+        loaded = _export(jitted, static, in_tree, leaves)
+        if loaded is not None:
+            aot.write(path, *loaded)
+    if loaded is None:  # no store, unkeyable, or JAX cannot export it (a host callback, ...)
+        return jitted.lower(*static, *args).compile()
+    exported, out_tree = loaded
+
+    def program(*xs):
+        return exported.call(*xs)
+
+    program.__name__ = _function_name(jitted)  # jit(NAME) in JAX's logs and compile events, as before
+    executable = jax.jit(program).lower(*leaves).compile(options or None)
+    return lambda *a: jax.tree.unflatten(out_tree, executable(*jax.tree.leaves(a)))
+
+
+def _export(jitted, static: tuple, in_tree, leaves) -> tuple[Any, Any] | None:
+    """(exported program of the flat leaves, the output tree), or None where JAX cannot export it."""
+    out_tree = []
+    function = jitted.__wrapped__  # the jitted Python function: a nested jit may take no compiler options
+
+    def flat(*xs):
+        out = function(*static, *jax.tree.unflatten(in_tree, xs))
+        out_leaves, tree = jax.tree.flatten(out)
+        out_tree.append(tree)
+        return out_leaves
+
+    flat.__name__ = _function_name(jitted)
+
+    try:
+        exported = jax.export.export(jax.jit(flat))(*leaves)
+        exported.serialize()  # what cannot be serialised fails here, not in the next process
+    except Exception:  # noqa: BLE001 - any reason export refuses it: the ordinary path serves
+        return None
+    return exported, out_tree[0]
+
+
+def _function_name(jitted) -> str:
+    """The jitted function's name: the exported program keeps it (``jit(one)``), so what counts
+    compilations by name sees the same program with or without the store."""
+    return getattr(jitted.__wrapped__, "__name__", "program")
 
 
 @functools.cache
@@ -181,10 +241,10 @@ def _compile(job: Job, state, say) -> tuple[Any, float]:
     say(f"compiling {what}{' + basis refit' if job.refit else ''} on {summary.device_name()} ...")
     t0 = time.perf_counter()
     placed = sharding.place(job.mesh, *(sharding.take(x, job.chunks[0], job.chunk) for x in (job.hyper, state)))
-    compiled = aot.compiled(batched_iteration(job.spec, job.refit, job.schedule.length),
-                            (placed[0], job.model, placed[1], jnp.asarray(True)),
-                            static=(), options=batch.compiler_options(), name="iteration",
-                            key=(job.spec, job.refit, job.schedule.length))
+    compiled = compiled_program(batched_iteration(job.spec, job.refit, job.schedule.length),
+                                (placed[0], job.model, placed[1], jnp.asarray(True)),
+                                static=(), options=batch.compiler_options(), name="iteration",
+                                key=(job.spec, job.refit, job.schedule.length))
     seconds = time.perf_counter() - t0
     say(f"compiled in {seconds:.1f} s")
     return compiled, seconds
