@@ -13,6 +13,7 @@ per phase (plain PI²: once per chunk of updates, so progress can be shown), che
 import contextlib
 import functools
 import signal
+import threading
 import time
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
@@ -86,17 +87,56 @@ def scorer() -> Callable:
     return jax.jit(batched, static_argnums=0, compiler_options=batch.compiler_options())
 
 
-def _scorer_compiled(spec: problem_lib.Spec, *args):
-    """:func:`scorer` called for a run's results, compiled by :func:`compiled_program` (a repeated run
-    reads the traced program back instead of tracing it again)."""
-    return compiled_program(scorer(), args, static=(spec,), options=batch.compiler_options(), name="scorer")(*args)
+class _Background(threading.Thread):
+    """``make()`` run in a thread of its own; :meth:`result` waits for its value (or raises its
+    error). A daemon: a run stopped by a signal does not wait for it to finish."""
+
+    def __init__(self, make: Callable[[], Any]):
+        super().__init__(daemon=True)
+        self.make, self.value, self.error = make, None, None
+        self.start()
+
+    def run(self) -> None:
+        try:
+            self.value = self.make()
+        except BaseException as err:  # noqa: BLE001 - handed to the caller of result()
+            self.error = err
+
+    def result(self) -> Any:
+        self.join()
+        if self.error is not None:
+            raise self.error
+        return self.value
+
+
+def _early_scorer(job: Job, problems: list[Problem], seeds: int) -> _Background:
+    """The scorer compiled for the batch's results (:func:`summary.scoring_args` of its initial
+    state: the final one has the same shapes) in a thread, by :func:`compiled_program` (a repeated
+    run reads the traced program back): started while XLA compiles the batch's program, which
+    leaves the other core and the GIL free, its tracing and compilation cost a cold run no
+    wall time of their own. Its ``result()`` is a scorer for ``summary.results``."""
+
+    def make():
+        spec, *args = summary.scoring_args(problems, seeds, job.spec, job.model, job.hyper, job.state)
+        compiled = compiled_program(scorer(), tuple(args), static=(spec,), options=batch.compiler_options(),
+                                    name="scorer")
+        return lambda _spec, *a: compiled(*a)
+
+    return _Background(make)
 
 
 def compiled_program(jitted, args: tuple, static: tuple = (), options: dict | None = None, name: str = "",
                      key: tuple = ()) -> Callable:
-    """``jitted(*static, *args)`` compiled for ``args``: a callable of ``args`` alone, traced once
-    per key across processes (:mod:`aot` stores the exported program; without a store, or for a
-    program it cannot key or export, ``jitted.lower(...).compile()``).
+    """``jitted(*static, *args)`` compiled for ``args`` (see :func:`lowered_program`)."""
+    return lowered_program(jitted, args, static, options, name, key)()
+
+
+def lowered_program(jitted, args: tuple, static: tuple = (), options: dict | None = None, name: str = "",
+                    key: tuple = ()) -> Callable[[], Callable]:
+    """``jitted(*static, *args)`` traced and lowered for ``args``; returns the step left, XLA's
+    compilation (which releases the GIL): a function of no arguments that returns a callable of
+    ``args`` alone. Traced once per key across processes (:mod:`aot` stores the exported program;
+    without a store, or for a program it cannot key or export, ``jitted.lower(...).compile``).
 
     ``jitted``: a ``jax.jit`` function whose static arguments are ``static`` (its first ones);
     ``options``: its compiler options (an exported program is compiled with them again);
@@ -114,15 +154,20 @@ def compiled_program(jitted, args: tuple, static: tuple = (), options: dict | No
         if loaded is not None:
             aot.write(path, *loaded)
     if loaded is None:  # no store, unkeyable, or JAX cannot export it (a host callback, ...)
-        return jitted.lower(*static, *args).compile()
+        return jitted.lower(*static, *args).compile
     exported, out_tree = loaded
 
     def program(*xs):
         return exported.call(*xs)
 
     program.__name__ = _function_name(jitted)  # jit(NAME) in JAX's logs and compile events, as before
-    executable = jax.jit(program).lower(*leaves).compile(options or None)
-    return lambda *a: jax.tree.unflatten(out_tree, executable(*jax.tree.leaves(a)))
+    lowered = jax.jit(program).lower(*leaves)
+
+    def compiled():
+        executable = lowered.compile(options or None)
+        return lambda *a: jax.tree.unflatten(out_tree, executable(*jax.tree.leaves(a)))
+
+    return compiled
 
 
 def _export(jitted, static: tuple, in_tree, leaves) -> tuple[Any, Any] | None:
@@ -217,7 +262,7 @@ def run_many(
         if resume:
             state, metrics, done = _restore(checkpoint_dir, state, metrics, job.meta)
             say(f"resumed after call {done}/{job.total}")
-        compiled, compile_time = _compile(job, state, say)
+        compiled, compile_time, scoring = _compile(job, state, say, lambda: _early_scorer(job, problems, seeds))
         if cluster.anywhere(stopped()):  # during compilation: no call completed in this process
             raise Interrupted(done, job.total, resumable=done > 0)
         t0 = time.perf_counter()
@@ -227,27 +272,30 @@ def run_many(
         say("scoring the imitated and the final policies ...")
         timing = {"compile_time_s": compile_time, "run_time_s": run_time, "checkpoint_time_s": saves.seconds}
         results = summary.results(problems, seeds, job.spec, job.schedule, job.model, job.hyper, state, metrics,
-                                  timing, started, _scorer_compiled)
+                                  timing, started, scoring.result())
         if finish is not None:
             finish(results)
         saves.final(job.total, state, metrics, results_written=finish is not None, say=say)
     return results
 
 
-def _compile(job: Job, state, say) -> tuple[Any, float]:
-    """The batch's program compiled for one chunk (every chunk's shape): (compiled, seconds)."""
+def _compile(job: Job, state, say, meanwhile: Callable[[], Any]) -> tuple[Any, float, Any]:
+    """The batch's program compiled for one chunk (every chunk's shape): (compiled, seconds, what
+    ``meanwhile()`` returned, called between its lowering and its XLA compilation)."""
     what = (f"{job.schedule.length} updates x {job.spec.search.n_rollouts} roll-outs x {job.n_runs} run(s)"
             f"{f' in chunks of {job.chunk}' if len(job.chunks) > 1 else ''} ({job.spec.task.sim.backend})")
     say(f"compiling {what}{' + basis refit' if job.refit else ''} on {summary.device_name()} ...")
     t0 = time.perf_counter()
     placed = sharding.place(job.mesh, *(sharding.take(x, job.chunks[0], job.chunk) for x in (job.hyper, state)))
-    compiled = compiled_program(batched_iteration(job.spec, job.refit, job.schedule.length),
-                                (placed[0], job.model, placed[1], jnp.asarray(True)),
-                                static=(), options=batch.compiler_options(), name="iteration",
-                                key=(job.spec, job.refit, job.schedule.length))
+    lowered = lowered_program(batched_iteration(job.spec, job.refit, job.schedule.length),
+                              (placed[0], job.model, placed[1], jnp.asarray(True)),
+                              static=(), options=batch.compiler_options(), name="iteration",
+                              key=(job.spec, job.refit, job.schedule.length))
+    started = meanwhile()
+    compiled = lowered()
     seconds = time.perf_counter() - t0
     say(f"compiled in {seconds:.1f} s")
-    return compiled, seconds
+    return compiled, seconds, started
 
 
 def _loop(job: Job, compiled, state, metrics, done: int, saves, stopped, say, t0: float):

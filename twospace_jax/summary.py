@@ -37,18 +37,24 @@ class Result:
     state: learner.RunState  # batched over seeds
 
 
-def results(problems, seeds, spec, schedule, model, hyper, state, metrics, timing, started, scorer) -> list[Result]:
-    """Score the imitated and the final policy of every run with ``scorer`` (``runner.scorer()``:
-    learner.evaluate_mean batched over runs) and make one Result per problem, in its own shapes
-    (``spec``: the batch's, see ``batch.widen``)."""
-    n_runs = len(problems) * seeds
-    # The imitated and the final policy of every run, scored in ONE batched call: one compilation
-    # (an MJX scorer compiles for ~10 s on a GPU), not one per batch shape.
+def scoring_args(problems, seeds, spec, model, hyper, state) -> tuple:
+    """The scorer's arguments (``runner.scorer()``: learner.evaluate_mean batched over runs) for
+    the imitated and the final policy of every run, in ONE batched call: one compilation (an MJX
+    scorer compiles for ~10 s on a GPU), not one per batch shape. ``state``: the batch's final
+    one; its initial one gives the same shapes (the runner compiles the scorer early with them)."""
     widened = [batch.widen(p, spec) for p in problems]
     imitated = [batch.concatenate([batch.stack(getattr(p, f), seeds) for p in widened]) for f in ("basis", "weights")]
     joined = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)  # noqa: E731
-    scored = scorer(_scoring_spec(spec), joined(hyper, hyper), model, joined(imitated[0], state.basis),
-                          joined(imitated[1], state.pi2.mean))
+    return (_scoring_spec(spec), joined(hyper, hyper), model, joined(imitated[0], state.basis),
+            joined(imitated[1], state.pi2.mean))
+
+
+def results(problems, seeds, spec, schedule, model, hyper, state, metrics, timing, started, scorer) -> list[Result]:
+    """Score the imitated and the final policy of every run with ``scorer`` (called with
+    :func:`scoring_args`) and make one Result per problem, in its own shapes (``spec``: the
+    batch's, see ``batch.widen``)."""
+    n_runs = len(problems) * seeds
+    scored = scorer(*scoring_args(problems, seeds, spec, model, hyper, state))
     jax.block_until_ready(scored)
     pick = lambda tree, index: jax.tree.map(lambda x: x[index], tree)  # noqa: E731
     initial, final = pick(scored, slice(0, n_runs)), pick(scored, slice(n_runs, None))
