@@ -16,6 +16,7 @@ run's results back to its own shapes. A batch of one choice keeps its dedicated 
 """
 
 import dataclasses
+import functools
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -188,7 +189,14 @@ def seed_keys(seed: int, n_seeds: int) -> jax.Array:
 
 def initial_state(problem: problem_lib.Problem, keys: jax.Array) -> learner.RunState:
     """The learner's initial state of one problem, one per key [S]."""
-    return jax.vmap(lambda k: learner.init(k, problem.spec, problem.hyper, problem.basis, problem.weights))(keys)
+    return _initial_states(problem.spec, problem.hyper, problem.basis, problem.weights, keys)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _initial_states(spec, hyper, basis, weights, keys) -> learner.RunState:
+    """:func:`initial_state` as ONE program: run op by op, its ~20 device operations would each be
+    compiled by a cold run (~40 ms apiece on the 2-core CPU)."""
+    return jax.vmap(lambda k: learner.init(k, spec, hyper, basis, weights))(keys)
 
 
 def stacked(problems: list[problem_lib.Problem], seeds: int,

@@ -346,8 +346,12 @@ def _calls(compiled, job: Job, hyper, state, runs: np.ndarray, metrics, start: i
 
 
 def _merge(state, part, rows: range):
-    """The whole batch's state with rows [start, stop) taken from one chunk's (padded) state."""
+    """The whole batch's state with rows [start, stop) taken from one chunk's (padded) state; a
+    chunk of the whole batch is that state, unpadded (host arrays: no device operation, each of
+    which a cold run would compile)."""
     part = sharding.gather(part)
+    if rows.start == 0 and rows.stop == jax.tree.leaves(state)[0].shape[0]:
+        return jax.tree.map(lambda x: x[: len(rows)], part)
     return jax.tree.map(lambda whole, x: whole.at[rows.start : rows.stop].set(x[: len(rows)]), state, part)
 
 

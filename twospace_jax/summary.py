@@ -54,14 +54,14 @@ def results(problems, seeds, spec, schedule, model, hyper, state, metrics, timin
     :func:`scoring_args`) and make one Result per problem, in its own shapes (``spec``: the
     batch's, see ``batch.widen``)."""
     n_runs = len(problems) * seeds
-    scored = scorer(*scoring_args(problems, seeds, spec, model, hyper, state))
-    jax.block_until_ready(scored)
+    # Host arrays: cutting them below is no device operation (a cold run compiles each one).
+    scored = jax.tree.map(np.asarray, scorer(*scoring_args(problems, seeds, spec, model, hyper, state)))
     pick = lambda tree, index: jax.tree.map(lambda x: x[index], tree)  # noqa: E731
     initial, final = pick(scored, slice(0, n_runs)), pick(scored, slice(n_runs, None))
     timing = {**timing, "wall_time_s": time.perf_counter() - started}  # scoring (and its compilation) included
     out = []
     for i, p in enumerate(problems):
-        runs = np.arange(i * seeds, (i + 1) * seeds)
+        runs = slice(i * seeds, (i + 1) * seeds)  # a slice: of a whole device array, no operation
         own_state = batch.narrow_state(pick(state, runs), p.spec, spec)
         own_metrics = batch.narrow_metrics(_rows(metrics, runs), p.spec, spec)
         out.append(_result(p, schedule, own_state, own_metrics, pick(final, runs), pick(initial, i * seeds), timing))
