@@ -58,9 +58,10 @@ def _drop_orbax_reports() -> None:
     calling back into orbax's closed event loops ("Event loop is closed"). So the process's error
     hooks are wrapped, for good, to drop just those (see :func:`_from_orbax`); once per hook in place.
     """
-    absl = logging.getLogger("absl")
-    if _not_orbax_record not in absl.filters:
-        absl.addFilter(_not_orbax_record)
+    for name in ("absl", "asyncio"):  # asyncio: an orbax future's failure, reported when it is collected
+        log = logging.getLogger(name)
+        if _not_orbax_record not in log.filters:
+            log.addFilter(_not_orbax_record)
     hooks = ((threading, "excepthook", lambda a: (a.exc_value, a.exc_traceback)),
              (sys, "unraisablehook", lambda u: (u.exc_value, u.exc_traceback)),
              (sys, "excepthook", lambda _type, value, tb: (value, tb)))
@@ -92,7 +93,9 @@ _ORBAX_CODE = re.compile(r"[/\\](orbax|tensorstore)[/\\]")
 
 
 def _not_orbax_record(record: logging.LogRecord) -> bool:
-    """A logging filter: drop orbax's own log records."""
+    """A logging filter: drop orbax's own log records, and reports of an exception of orbax's."""
+    if record.exc_info and record.exc_info[1] is not None and _from_orbax(*record.exc_info[1:]):
+        return False
     return not _ORBAX_CODE.search(record.pathname)
 
 

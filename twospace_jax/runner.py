@@ -89,10 +89,11 @@ def scorer() -> Callable:
 
 class _Background(threading.Thread):
     """``make()`` run in a thread of its own; :meth:`result` waits for its value (or raises its
-    error). A daemon: a run stopped by a signal does not wait for it to finish."""
+    error). Not a daemon: a run that stops early exits once it is done (the interpreter must not
+    tear down under XLA compiling: that aborts the process)."""
 
     def __init__(self, make: Callable[[], Any]):
-        super().__init__(daemon=True)
+        super().__init__()
         self.make, self.value, self.error = make, None, None
         self.start()
 
