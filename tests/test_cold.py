@@ -53,8 +53,8 @@ def _assert_same_tree(a, b) -> None:
 
 
 def test_the_scorer_compiles_in_its_own_thread_and_scores_as_before(problem):
-    """The batch's program compiles in the calling thread, the scorer in another one; the final
-    cost is the scorer's (learner.evaluate_mean) of the final policy, exactly."""
+    """XLA compiles the batch's program in the calling thread and the scorer in another one; the
+    final cost is the scorer's (learner.evaluate_mean) of the final policy, exactly."""
     with Compiled() as compiled:
         result = runner.run(problem.config, problem=problem)
     threads = dict(compiled.seen)
@@ -63,6 +63,15 @@ def test_the_scorer_compiles_in_its_own_thread_and_scores_as_before(problem):
     score = jax.jit(learner.evaluate_mean, static_argnums=0)
     components, _, _ = score(problem.spec, problem.hyper, None, problem.basis, result.state.pi2.mean[0])
     assert result.summary["final_cost"] == float(np.asarray(summary.cost_lib.totals(components)).sum())
+
+
+def test_the_calling_threads_jax_settings_hold_for_both_programs():
+    """``jax.enable_x64`` holds for the calling thread only: the programs are traced there, so a
+    float64 run scores in float64 (traced in the compiling threads, float32 would meet float64)."""
+    with jax.enable_x64(True):
+        p = runner.prepare(nao_config(*TINY))
+        result = runner.run(p.config, problem=p)
+    assert result.trajectories["final"].dtype == np.float64 and result.metrics["cost"].dtype == np.float64
 
 
 def test_a_scorer_that_cannot_be_made_fails_the_run_with_its_error(problem, monkeypatch):

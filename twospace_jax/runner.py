@@ -88,18 +88,25 @@ def scorer() -> Callable:
 
 
 class _Background(threading.Thread):
-    """``make()`` run in a thread of its own; :meth:`result` waits for its value (or raises its
-    error). Not a daemon: a run that stops early exits once it is done (the interpreter must not
-    tear down under XLA compiling: that aborts the process)."""
+    """``make()`` run in a thread of its own, under the JAX settings of the thread that started it
+    (``with jax.enable_x64(True)`` and the like hold per thread); :meth:`result` waits for its
+    value (or raises its error). Not a daemon: a run that stops early exits once it is done (the
+    interpreter must not tear down under XLA compiling: that aborts the process)."""
 
     def __init__(self, make: Callable[[], Any]):
         super().__init__()
         self.make, self.value, self.error = make, None, None
+        self.settings = jax.config.values  # this thread's, thread-local ones included
         self.start()
 
     def run(self) -> None:
         try:
-            self.value = self.make()
+            with contextlib.ExitStack() as stack:
+                here = jax.config.values
+                for name, value in self.settings.items():
+                    if here[name] != value:  # set for the starting thread alone
+                        stack.enter_context(jax.config._value_holders[name](value))
+                self.value = self.make()
         except BaseException as err:  # noqa: BLE001 - handed to the caller of result()
             self.error = err
 
@@ -114,8 +121,8 @@ def _early_scorer(job: Job, problems: list[Problem], seeds: int) -> _Background:
     """The scorer compiled for the batch's results (:func:`summary.scoring_args` of its initial
     state: the final one has the same shapes) in a thread, by :func:`compiled_program` (a repeated
     run reads the traced program back): started while XLA compiles the batch's program, which
-    leaves the other core and the GIL free, its tracing and compilation cost a cold run no
-    wall time of their own. Its ``result()`` is a scorer for ``summary.results``."""
+    holds no GIL, its tracing costs a cold run little wall time of its own (on 2 cores, a cold
+    SCARA run ~2 s shorter). Its ``result()`` is a scorer for ``summary.results``."""
 
     def make():
         spec, *args = summary.scoring_args(problems, seeds, job.spec, job.model, job.hyper, job.state)
