@@ -218,8 +218,9 @@ def main() -> None:
         for substeps in (int(s) for s in args.substeps.split(",")):
             rows += measure(args.config, substeps, Path(tmp))
     meta = {"config": args.config, "command": "python -m twospace_jax.cli run CONFIG --set sim.n_substeps=N --quiet",
-            "stages": "first line: imports, config, demo, imitation, mjx.put_model; compile: the batch's program; "
-                      "score_and_write: the scorer's compile and call, summaries, the run directory's files"}
+            "stages": "first line: imports, config, demo, imitation, mjx.put_model; compile: the batch's program (the "
+                      "scorer traced and compiled beside it, in a thread); score_and_write: the rest of the scorer's "
+                      "compilation, its call, summaries, the run directory's files"}
     json_path, md_path = write_report(args.out, "startup", table(rows), meta)
     report = json.loads(json_path.read_text())
     report["profiles"] = [r for r in rows if r["kind"] == "profiled"]  # every program and import, in full
