@@ -104,8 +104,9 @@ class _Background(threading.Thread):
             with contextlib.ExitStack() as stack:
                 here = jax.config.values
                 for name, value in self.settings.items():
-                    if here[name] != value:  # set for the starting thread alone
-                        stack.enter_context(jax.config._value_holders[name](value))
+                    holder = jax.config._value_holders[name]
+                    if here[name] != value and callable(holder):  # a setting's context: for a thread alone
+                        stack.enter_context(holder(value))
                 self.value = self.make()
         except BaseException as err:  # noqa: BLE001 - handed to the caller of result()
             self.error = err
