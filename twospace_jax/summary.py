@@ -37,25 +37,31 @@ class Result:
     state: learner.RunState  # batched over seeds
 
 
-def results(problems, seeds, spec, schedule, model, hyper, state, metrics, timing, started, scorer) -> list[Result]:
-    """Score the imitated and the final policy of every run with ``scorer`` (``runner.scorer()``:
-    learner.evaluate_mean batched over runs) and make one Result per problem, in its own shapes
-    (``spec``: the batch's, see ``batch.widen``)."""
-    n_runs = len(problems) * seeds
-    # The imitated and the final policy of every run, scored in ONE batched call: one compilation
-    # (an MJX scorer compiles for ~10 s on a GPU), not one per batch shape.
+def scoring_args(problems, seeds, spec, model, hyper, state) -> tuple:
+    """The scorer's arguments (``runner.scorer()``: learner.evaluate_mean batched over runs) for
+    the imitated and the final policy of every run, in ONE batched call: one compilation (an MJX
+    scorer compiles for ~10 s on a GPU), not one per batch shape. ``state``: the batch's final
+    one; its initial one gives the same shapes (the runner compiles the scorer early with them)."""
     widened = [batch.widen(p, spec) for p in problems]
     imitated = [batch.concatenate([batch.stack(getattr(p, f), seeds) for p in widened]) for f in ("basis", "weights")]
     joined = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)  # noqa: E731
-    scored = scorer(_scoring_spec(spec), joined(hyper, hyper), model, joined(imitated[0], state.basis),
-                          joined(imitated[1], state.pi2.mean))
-    jax.block_until_ready(scored)
+    return (_scoring_spec(spec), joined(hyper, hyper), model, joined(imitated[0], state.basis),
+            joined(imitated[1], state.pi2.mean))
+
+
+def results(problems, seeds, spec, schedule, model, hyper, state, metrics, timing, started, scorer) -> list[Result]:
+    """Score the imitated and the final policy of every run with ``scorer`` (called with
+    :func:`scoring_args`) and make one Result per problem, in its own shapes (``spec``: the
+    batch's, see ``batch.widen``)."""
+    n_runs = len(problems) * seeds
+    # Host arrays: cutting them below is no device operation (a cold run compiles each one).
+    scored = jax.tree.map(np.asarray, scorer(*scoring_args(problems, seeds, spec, model, hyper, state)))
     pick = lambda tree, index: jax.tree.map(lambda x: x[index], tree)  # noqa: E731
     initial, final = pick(scored, slice(0, n_runs)), pick(scored, slice(n_runs, None))
     timing = {**timing, "wall_time_s": time.perf_counter() - started}  # scoring (and its compilation) included
     out = []
     for i, p in enumerate(problems):
-        runs = np.arange(i * seeds, (i + 1) * seeds)
+        runs = slice(i * seeds, (i + 1) * seeds)  # a slice: of a whole device array, no operation
         own_state = batch.narrow_state(pick(state, runs), p.spec, spec)
         own_metrics = batch.narrow_metrics(_rows(metrics, runs), p.spec, spec)
         out.append(_result(p, schedule, own_state, own_metrics, pick(final, runs), pick(initial, i * seeds), timing))
