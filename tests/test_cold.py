@@ -83,6 +83,18 @@ def test_a_scorer_that_cannot_be_made_fails_the_run_with_its_error(problem, monk
         runner.run(problem.config, problem=problem)
 
 
+def test_without_jaxs_settings_holders_the_scorer_compiles_in_the_calling_thread(problem, monkeypatch):
+    """JAX's holders of its settings are private: where a JAX has none, the scorer is made in the
+    calling thread (no settings to carry over), and scores as in its own thread."""
+    expected = runner.run(problem.config, problem=problem).summary["final_cost"]
+    with Compiled() as compiled:
+        monkeypatch.delattr(jax.config, "_value_holders")
+        result = runner.run(problem.config, problem=problem)
+        monkeypatch.undo()  # before Compiled's exit, which sets a JAX setting back
+    assert set(dict(compiled.seen).values()) == {threading.current_thread().name}
+    assert result.summary["final_cost"] == expected
+
+
 @pytest.mark.parametrize("method", ["pi2", "pibb", "cma_es", "adam"])
 def test_the_initial_state_equals_the_op_by_op_one(method):
     p = runner.prepare(nao_config(*TINY, f"pi2.method={method}"))

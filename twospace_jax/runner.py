@@ -96,23 +96,28 @@ class _Background(threading.Thread):
     def __init__(self, make: Callable[[], Any]):
         super().__init__()
         self.make, self.value, self.error = make, None, None
-        self.settings = jax.config.values  # this thread's, thread-local ones included
-        self.start()
+        # JAX's holders of its settings are not public: a JAX without them gets the work done here
+        self.holders = getattr(jax.config, "_value_holders", None)
+        self.settings = {} if self.holders is None else jax.config.values  # thread-local ones included
+        if self.holders is None:
+            self.run()
+        else:
+            self.start()
 
     def run(self) -> None:
         try:
             with contextlib.ExitStack() as stack:
-                here = jax.config.values
+                here = self.settings and jax.config.values
                 for name, value in self.settings.items():
-                    holder = jax.config._value_holders[name]
-                    if here[name] != value and callable(holder):  # a setting's context: for a thread alone
-                        stack.enter_context(holder(value))
+                    if here[name] != value and callable(self.holders[name]):  # a context: for a thread alone
+                        stack.enter_context(self.holders[name](value))
                 self.value = self.make()
         except BaseException as err:  # noqa: BLE001 - handed to the caller of result()
             self.error = err
 
     def result(self) -> Any:
-        self.join()
+        if self.ident is not None:
+            self.join()
         if self.error is not None:
             raise self.error
         return self.value
