@@ -87,10 +87,9 @@ def test_without_jaxs_settings_holders_the_scorer_compiles_in_the_calling_thread
     """JAX's holders of its settings are private: where a JAX has none, the scorer is made in the
     calling thread (no settings to carry over), and scores as in its own thread."""
     expected = runner.run(problem.config, problem=problem).summary["final_cost"]
+    monkeypatch.setattr(runner, "_setting_holders", lambda: None)
     with Compiled() as compiled:
-        monkeypatch.delattr(jax.config, "_value_holders")
         result = runner.run(problem.config, problem=problem)
-        monkeypatch.undo()  # before Compiled's exit, which sets a JAX setting back
     assert set(dict(compiled.seen).values()) == {threading.current_thread().name}
     assert result.summary["final_cost"] == expected
 

@@ -96,8 +96,7 @@ class _Background(threading.Thread):
     def __init__(self, make: Callable[[], Any]):
         super().__init__()
         self.make, self.value, self.error = make, None, None
-        # JAX's holders of its settings are not public: a JAX without them gets the work done here
-        self.holders = getattr(jax.config, "_value_holders", None)
+        self.holders = _setting_holders()
         self.settings = {} if self.holders is None else jax.config.values  # thread-local ones included
         if self.holders is None:
             self.run()
@@ -121,6 +120,12 @@ class _Background(threading.Thread):
         if self.error is not None:
             raise self.error
         return self.value
+
+
+def _setting_holders() -> dict | None:
+    """JAX's holders of its settings by name, or None: they are not public, and a JAX without
+    them gets a :class:`_Background`'s work done in the calling thread."""
+    return getattr(jax.config, "_value_holders", None)
 
 
 def _early_scorer(job: Job, problems: list[Problem], seeds: int) -> _Background:
