@@ -100,15 +100,15 @@ def test_the_initial_state_equals_the_op_by_op_one(method):
     keys = runner.seed_keys(0, 2)
     with jax.disable_jit():
         op_by_op = jax.vmap(lambda k: learner.init(k, p.spec, p.hyper, p.basis, p.weights))(keys)
-    _assert_same_tree(batch.initial_state(p, keys), op_by_op)
+    _assert_same_tree(runner.initial_state(p, keys), op_by_op)
 
 
 def test_the_initial_state_is_one_program(problem):
     """Not one compiled program per operation (~20 for PI²)."""
     keys = runner.seed_keys(5, 3)
     with Compiled() as compiled:
-        batch.initial_state(problem, keys)
-    assert compiled.names() == ["jit(_initial_states)"]
+        runner.initial_state(problem, keys)
+    assert compiled.names() == ["jit(initial_states)"]
 
 
 def test_a_one_chunk_merge_is_the_chunk_state_with_no_device_operation(problem):

@@ -16,7 +16,6 @@ run's results back to its own shapes. A batch of one choice keeps its dedicated 
 """
 
 import dataclasses
-import functools
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -187,26 +186,23 @@ def seed_keys(seed: int, n_seeds: int) -> jax.Array:
     return jax.vmap(jax.random.key)(jnp.arange(seed, seed + n_seeds))
 
 
-def initial_state(problem: problem_lib.Problem, keys: jax.Array) -> learner.RunState:
-    """The learner's initial state of one problem, one per key [S]."""
-    return _initial_states(problem.spec, problem.hyper, problem.basis, problem.weights, keys)
-
-
-@functools.partial(jax.jit, static_argnums=0)
-def _initial_states(spec, hyper, basis, weights, keys) -> learner.RunState:
-    """:func:`initial_state` as ONE program: run op by op, its ~20 device operations would each be
-    compiled by a cold run (~40 ms apiece on the 2-core CPU)."""
+def initial_states(spec: problem_lib.Spec, hyper: problem_lib.Hyper, basis, weights,
+                   keys: jax.Array) -> learner.RunState:
+    """The learner's initial state of one problem, one per key [S]. Unjitted: ``runner.initial_state``
+    jits it (run op by op, its ~20 device operations would each be compiled by a cold run)."""
     return jax.vmap(lambda k: learner.init(k, spec, hyper, basis, weights))(keys)
 
 
-def stacked(problems: list[problem_lib.Problem], seeds: int,
-            spec: problem_lib.Spec | None = None) -> tuple[problem_lib.Hyper, learner.RunState]:
+def stacked(problems: list[problem_lib.Problem], seeds: int, spec: problem_lib.Spec | None = None,
+            init: Callable = initial_states) -> tuple[problem_lib.Hyper, learner.RunState]:
     """(hyper, initial state) of the whole batch [len(problems) x seeds], problem-major, in the
-    batch's ``spec`` (:func:`spec_of`; None: the problems' own)."""
+    batch's ``spec`` (:func:`spec_of`; None: the problems' own); ``init``: :func:`initial_states`
+    or its jitted form."""
     if spec is not None:
         problems = [widen(p, spec) for p in problems]
     hyper = concatenate([stack(p.hyper, seeds) for p in problems])
-    state = concatenate([initial_state(p, seed_keys(p.config.seed, seeds)) for p in problems])
+    state = concatenate([init(p.spec, p.hyper, p.basis, p.weights, seed_keys(p.config.seed, seeds))
+                         for p in problems])
     return hyper, state
 
 

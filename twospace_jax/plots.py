@@ -257,10 +257,10 @@ def _refit_accepted(run: Run, seed: int = 0) -> np.ndarray:
 
 def basis(run: Run, seed: int = 0) -> Figure:
     """Activations gamma_i(s), s in [0, 1], of the basis every phase started from (rows) per joint."""
-    import jax
     import jax.numpy as jnp
 
     from twospace_jax import basis as basis_lib
+    from twospace_jax import runner
 
     s = np.linspace(0.0, 1.0, 301)
     names, n_phases = run.joints, run.n_phases
@@ -270,7 +270,7 @@ def basis(run: Run, seed: int = 0) -> Figure:
     rows = np.atleast_1d(fig.subfigures(n_phases, 1))
     for p, sub in enumerate(rows):
         b = basis_lib.Basis(*(jnp.asarray(run.bases[f"phase{p}_{k}"][seed]) for k in basis_lib.Basis._fields))
-        gamma = np.asarray(jax.jit(basis_lib.activations)(b, jnp.asarray(s)))  # [T, D, K]; one program, not ~10 ops
+        gamma = np.asarray(runner.activations()(b, jnp.asarray(s)))  # [T, D, K]
         if p == 0:
             how = "initial basis (evenly spaced)"
         elif np.isnan(accepted[p - 1]):

@@ -24,11 +24,12 @@ import numpy as np
 
 from twospace_jax import aot, batch, cluster, learner, rundir, sharding, summary, twospace
 from twospace_jax import checkpoint as checkpoint_lib
+from twospace_jax import basis as basis_lib
 from twospace_jax import dmp as dmp_lib
 from twospace_jax import sim as sim_lib
 from twospace_jax import config as config_lib
 from twospace_jax import problem as problem_lib
-from twospace_jax.batch import initial_state, seed_keys, stack  # noqa: F401 - re-exported
+from twospace_jax.batch import seed_keys, stack  # noqa: F401 - re-exported
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
 from twospace_jax.problem import Problem, prepare  # noqa: F401 - re-exported: runner.prepare is public
@@ -85,6 +86,24 @@ def scorer() -> Callable:
     ``jax.distributed.initialize()`` in a job of several processes."""
     batched = jax.vmap(learner.evaluate_mean, in_axes=(None, 0, None, 0, 0))
     return jax.jit(batched, static_argnums=0, compiler_options=batch.compiler_options())
+
+
+@functools.cache
+def _initializer() -> Callable:
+    """:func:`batch.initial_states` jitted (spec static): ONE program, not ~20 device operations
+    that a cold run would each compile (~40 ms apiece on the 2-core CPU)."""
+    return jax.jit(batch.initial_states, static_argnums=0)
+
+
+def initial_state(problem: Problem, keys: jax.Array) -> learner.RunState:
+    """The learner's initial state of one problem, one per key [S] (:func:`batch.initial_states`)."""
+    return _initializer()(problem.spec, problem.hyper, problem.basis, problem.weights, keys)
+
+
+@functools.cache
+def activations() -> Callable:
+    """:func:`basis.activations` jitted, for a plot of a basis: one program, not ~10 operations."""
+    return jax.jit(basis_lib.activations)
 
 
 class _Background(threading.Thread):
@@ -238,7 +257,7 @@ def layout(problems: list[Problem], seeds: int, max_batch: int | None) -> Job:
     spec = batch.spec_of(problems)
     schedule = batch.plan(cfg)
     n_runs = len(problems) * seeds
-    hyper, state = batch.stacked(problems, seeds, spec)
+    hyper, state = batch.stacked(problems, seeds, spec, init=_initializer())
     metrics = rundir.empty_metrics(n_runs, schedule.n_calls * schedule.length, cfg.twospace.n_phases,
                                    state.basis.centres.shape[1:], np.asarray(first.weights).dtype)
     mesh = sharding.mesh()
