@@ -12,7 +12,7 @@ Per ``sim.n_substeps`` value, each pair in a fresh HOME and cache folder (``TSJA
   and every stderr line time-stamped (:func:`child`), broken down into ``imports_s`` (the self time
   of every imported module; per package in the JSON's ``profiles``), the stages between the
   command's own progress lines (config, demo, imitation and ``mjx.put_model`` before the first
-  line; compile; run; scoring and writing the results; checkpoint; plots; exit), and per compiled
+  line; compile; run and writing the results; checkpoint; plots; exit), and per compiled
   program the seconds of tracing, lowering to MLIR and XLA compilation, or whether the persistent
   cache served it (the two largest programs named, the eager operations of host code summed).
 
@@ -38,7 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # Progress lines of `tsjax run` (cli.py, runner.py) -> the stage that ends when it is printed.
 STAGES = (("tsjax run:", "start_to_first_line_s"), ("compiling", "setup_s"), ("compiled in", "compile_s"),
-          ("scoring", "run_s"), ("saving the checkpoint", "score_and_write_s"), ("writing plots", "checkpoint_s"),
+          ("saving the checkpoint", "run_and_write_s"), ("writing plots", "checkpoint_s"),
           ("plots:", "plots_s"))
 # jax_log_compiles lines (jax 0.10) -> (the program's name as jit(NAME), seconds), per kind of work.
 COMPILE_EVENTS = {"trace_s": r"Finished tracing (\S+) for jit in ([\d.]+) sec",
@@ -218,9 +218,9 @@ def main() -> None:
         for substeps in (int(s) for s in args.substeps.split(",")):
             rows += measure(args.config, substeps, Path(tmp))
     meta = {"config": args.config, "command": "python -m twospace_jax.cli run CONFIG --set sim.n_substeps=N --quiet",
-            "stages": "first line: imports, config, demo, imitation, mjx.put_model; compile: the batch's program (the "
-                      "scorer traced and compiled beside it, in a thread); score_and_write: the rest of the scorer's "
-                      "compilation, its call, summaries, the run directory's files"}
+            "stages": "first line: imports, config, demo, imitation, mjx.put_model; compile: the batch's program "
+                      "(it scores the imitated and final policies too); run_and_write: its calls, the summaries, "
+                      "the run directory's files"}
     json_path, md_path = write_report(args.out, "startup", table(rows), meta)
     report = json.loads(json_path.read_text())
     report["profiles"] = [r for r in rows if r["kind"] == "profiled"]  # every program and import, in full

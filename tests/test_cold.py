@@ -1,22 +1,21 @@
-"""A cold start (issue 13): the scorer is compiled in a thread of its own while the batch's program
-compiles, and host code between the programs runs as few device operations as it can (a cold run
-compiles each one), with the numbers of the op-by-op code."""
-
-import threading
+"""A cold start (issue 13): a run compiles one program, which scores its policies too, and host
+code around it runs as few device operations as it can (a cold run compiles each one), with the
+numbers of the op-by-op code."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import nao_config
 
-from twospace_jax import batch, learner, runner, summary
+from twospace_jax import imitation, learner, runner
 
 TINY = ("pi2.n_updates=4", "pi2.n_rollouts=4")
 
 
 class Compiled:
-    """The programs XLA compiled inside the ``with`` block: (name, thread name) each, JAX's
-    persistent cache off so that every program is really compiled."""
+    """The names of the programs XLA compiled inside the ``with`` block, JAX's persistent cache off
+    so that every program is really compiled."""
 
     def __enter__(self):
         self.seen = []
@@ -27,14 +26,14 @@ class Compiled:
 
     def _listen(self, event, _duration, **kwargs):
         if event == "/jax/core/compile/backend_compile_duration":
-            self.seen.append((str(kwargs.get("fun_name")), threading.current_thread().name))
+            self.seen.append(str(kwargs.get("fun_name")))
 
     def __exit__(self, *_exc):
         jax.monitoring.unregister_event_duration_listener(self._listen)
         jax.config.update("jax_enable_compilation_cache", self.cache)
 
     def names(self) -> list[str]:
-        return [name for name, _ in self.seen]
+        return list(self.seen)
 
 
 @pytest.fixture(scope="module")
@@ -52,46 +51,31 @@ def _assert_same_tree(a, b) -> None:
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 
-def test_the_scorer_compiles_in_its_own_thread_and_scores_as_before(problem):
-    """XLA compiles the batch's program in the calling thread and the scorer in another one; the
-    final cost is the scorer's (learner.evaluate_mean) of the final policy, exactly."""
-    with Compiled() as compiled:
-        result = runner.run(problem.config, problem=problem)
-    threads = dict(compiled.seen)
-    main = threading.current_thread().name
-    assert threads["jit(one)"] == main and threads["jit(evaluate_mean)"] != main
-    score = jax.jit(learner.evaluate_mean, static_argnums=0)
-    components, _, _ = score(problem.spec, problem.hyper, None, problem.basis, result.state.pi2.mean[0])
-    assert result.summary["final_cost"] == float(np.asarray(summary.cost_lib.totals(components)).sum())
-
-
-def test_the_calling_threads_jax_settings_hold_for_both_programs():
-    """``jax.enable_x64`` holds for the calling thread only: the programs are traced there, so a
-    float64 run scores in float64 (traced in the compiling threads, float32 would meet float64)."""
+@pytest.mark.parametrize("method, overrides", [
+    ("pi2", ()), ("pibb", ()), ("adam", ()), ("two-space", ("twospace.n_phases=2", "twospace.n_elites=4"))])
+def test_a_run_compiles_one_program_that_scores_its_imitated_and_final_policies(method, overrides):
+    """No second program scores a run's policies: its first call's noise-free roll-out is the
+    imitated policy's, its last call's extra round the final one's, and both are what
+    learner.evaluate_mean makes of those policies (float64, to rounding)."""
     with jax.enable_x64(True):
-        p = runner.prepare(nao_config(*TINY))
-        result = runner.run(p.config, problem=p)
-    assert result.trajectories["final"].dtype == np.float64 and result.metrics["cost"].dtype == np.float64
-
-
-def test_a_scorer_that_cannot_be_made_fails_the_run_with_its_error(problem, monkeypatch):
-    def broken(*_args):
-        raise RuntimeError("no scorer here")
-
-    monkeypatch.setattr(summary, "scoring_args", broken)
-    with pytest.raises(RuntimeError, match="no scorer here"):
-        runner.run(problem.config, problem=problem)
-
-
-def test_without_jaxs_settings_holders_the_scorer_compiles_in_the_calling_thread(problem, monkeypatch):
-    """JAX's holders of its settings are private: where a JAX has none, the scorer is made in the
-    calling thread (no settings to carry over), and scores as in its own thread."""
-    expected = runner.run(problem.config, problem=problem).summary["final_cost"]
-    monkeypatch.setattr(runner, "_setting_holders", lambda: None)
-    with Compiled() as compiled:
-        result = runner.run(problem.config, problem=problem)
-    assert set(dict(compiled.seen).values()) == {threading.current_thread().name}
-    assert result.summary["final_cost"] == expected
+        p = runner.prepare(nao_config(*TINY, *overrides, f"pi2.method={'pi2' if method == 'two-space' else method}"))
+        with Compiled() as compiled:
+            result = runner.run(p.config, problem=p, seeds=2)
+        score = jax.jit(jax.vmap(learner.evaluate_mean, in_axes=(None, None, None, 0, 0)), static_argnums=0)
+        final = result.state
+        components, trajectory, motion = score(p.spec, p.hyper, None, final.basis, final.pi2.mean)
+        imitated, _, imitated_motion = score(p.spec, p.hyper, None, jax.tree.map(lambda x: x[None], p.basis),
+                                             p.weights[None])
+        components, imitated, q, x, imitated_q = map(np.asarray, (components, imitated, motion.q, trajectory.x,
+                                                                  imitated_motion.q))
+    assert [n for n in compiled.names() if n in ("jit(one)", "jit(evaluate_mean)")] == ["jit(one)"]
+    assert result.trajectories["final"].dtype == np.float64
+    totals = components.sum(axis=(1, 2))
+    np.testing.assert_allclose([s["final_cost"] for s in result.summary["seeds"]], totals, rtol=1e-12)
+    np.testing.assert_allclose(result.summary["initial_cost"], float(np.sum(imitated)), rtol=1e-12)
+    np.testing.assert_allclose(result.trajectories["final"][:, 1:], q, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(result.trajectories["final_reference"][:, 1:], x, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(result.trajectories["initial"][1:], imitated_q[0], rtol=1e-12, atol=1e-14)
 
 
 @pytest.mark.parametrize("method", ["pi2", "pibb", "cma_es", "adam"])
@@ -120,3 +104,17 @@ def test_a_one_chunk_merge_is_the_chunk_state_with_no_device_operation(problem):
         merged = runner._merge(state, part, range(0, 3))
     assert compiled.names() == []
     _assert_same_tree(merged, jax.tree.map(lambda whole, x: whole.at[0:3].set(x), state, part))
+
+
+def test_the_imitation_is_one_program_with_the_op_by_op_numbers():
+    """problem.prepare imitates with ONE program (runner.imitator), not ~60 device operations;
+    its weights and error are the op-by-op ones to rounding (XLA fuses multiply-adds)."""
+    with jax.enable_x64(True):
+        with Compiled() as compiled:
+            p = runner.prepare(nao_config(*TINY, "dmp.n_basis=7"))  # a shape no other test compiles
+        with jax.disable_jit():
+            weights, rmse = imitation.imitate(p.spec.task.dmp, p.basis, jnp.asarray(p.demo), p.config.dmp.ridge)
+    assert "jit(imitate)" in compiled.names() and "jit(gradient)" not in compiled.names()  # target_forcing's
+    np.testing.assert_allclose(np.asarray(p.weights), np.asarray(weights), rtol=1e-10,
+                               atol=1e-10 * float(np.abs(np.asarray(weights)).max()))
+    np.testing.assert_allclose(p.lfd_rmse, float(rmse), rtol=1e-10)

@@ -62,7 +62,7 @@ def test_mjx_gradient_matches_central_differences():
         if jax.default_backend() == "cpu":  # half the compile time; the run is milliseconds either way
             options = {**options, "xla_backend_optimization_level": 0}
         evaluate = jax.jit(learner.cost_gradient, static_argnums=0, compiler_options=options)
-        total = lambda w: float(jnp.sum(evaluate(p.spec, p.hyper, p.model, p.basis, w)[0]))  # noqa: E731
+        total = lambda w: float(jnp.sum(evaluate(p.spec, p.hyper, p.model, p.basis, w)[0].components))  # noqa: E731
         _, grad = evaluate(p.spec, p.hyper, p.model, p.basis, p.weights)
         h = 1e-4
         for v in jax.random.normal(jax.random.key(0), (3,) + p.weights.shape, jnp.float64):

@@ -45,8 +45,8 @@ def test_init_takes_the_key_first_and_starts_from_the_imitated_weights(problems)
 
 
 def test_the_mean_policy_is_scored_alike_under_every_search_method(problems):
-    """The first update logs the imitated policy's cost: the same, bit for bit, whatever the method,
-    and equal to evaluate_mean's (the scorer of the entry point)."""
+    """The first update logs the imitated policy's cost: the same whatever the method (to float32
+    rounding: XLA fuses each method's program its own way), and equal to evaluate_mean's."""
     logs = {}
     for method, p in problems.items():
         state = learner.init(jax.random.key(0), p.spec, p.hyper, p.basis, p.weights)
@@ -55,7 +55,7 @@ def test_the_mean_policy_is_scored_alike_under_every_search_method(problems):
     p = problems["pi2"]
     components, _, _ = jax.jit(learner.evaluate_mean, static_argnums=0)(p.spec, p.hyper, None, p.basis, p.weights)
     for log in logs.values():
-        np.testing.assert_array_equal(log.components[0], logs["pi2"].components[0])
+        np.testing.assert_allclose(log.components[0], logs["pi2"].components[0], rtol=1e-6)
         np.testing.assert_allclose(log.cost[0], jnp.sum(components), rtol=1e-6)
     assert float(logs["pi2"].components[0, -1]) > 0  # the control cost is charged
 

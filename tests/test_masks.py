@@ -59,10 +59,11 @@ def program(spec, refit):
 
 
 def iterate(problems, spec, hyper=None, state=None):
-    """(state, (update logs, refit info)) after one iteration of the batch of ``problems`` in ``spec``."""
+    """(state, (update logs, refit info, ends)) after one iteration (not a run's last: its refit
+    fitted) of the batch of ``problems`` in ``spec``."""
     if hyper is None:
         hyper, state = batch.stacked(problems, 1, spec)
-    return program(spec, problems[0].refit)(hyper, problems[0].model, state, jnp.asarray(True))
+    return program(spec, problems[0].refit)(hyper, problems[0].model, state, jnp.asarray(False))
 
 
 @pytest.fixture(scope="module")
@@ -81,8 +82,8 @@ def mixed(problems):
 
 def own(problem, spec, out, i):
     """Run ``i`` of a batch's output, in ``problem``'s own shapes."""
-    state, (logs, info) = jax.tree.map(lambda x: x[i : i + 1], out)
-    return batch.narrow_state(state, problem.spec, spec), logs, info
+    state, (logs, info, ends) = jax.tree.map(lambda x: x[i : i + 1], out)
+    return batch.narrow_state(state, problem.spec, spec), logs, info, ends
 
 
 def assert_same(a, b, rtol=RTOL):
@@ -111,18 +112,21 @@ def test_masked_form_gives_the_dedicated_update(problems, mixed, name):
     problem = problems[name]
     i = list(problems).index(name)
     masked = own(problem, spec, out, i)
-    dedicated_state, (logs, info) = iterate([problem], batch.spec_of([problem]))
-    assert_same(masked, (dedicated_state, logs, info))
+    dedicated_state, (logs, info, ends) = iterate([problem], batch.spec_of([problem]))
+    assert_same(masked, (dedicated_state, logs, info, ends))
     assert bool(info.accepted[0]) == (name != "refit")  # the refit really ran (and counts) when on
 
 
 def test_refit_off_is_the_call_switch(problems, mixed):
-    """``twospace.refit=off`` (a run's traced RefitParams.enabled) is the call's refit switch off."""
+    """``twospace.refit=off`` (a run's traced RefitParams.enabled) keeps what a run's last call
+    (no refit fitted) keeps: the same state and update logs, no refit accepted."""
     spec, _, _, out = mixed
     base = problems["base"]
     hyper, state = batch.stacked([base], 1, base.spec)
-    plain = program(base.spec, base.refit)(hyper, base.model, state, jnp.asarray(False))
-    assert_same(own(problems["refit"], spec, out, list(problems).index("refit")), (plain[0], *plain[1]))
+    last_state, (last_logs, last_info, _) = program(base.spec, base.refit)(hyper, base.model, state, jnp.asarray(True))
+    off_state, off_logs, off_info, _ = own(problems["refit"], spec, out, list(problems).index("refit"))
+    assert_same((off_state, off_logs), (last_state, last_logs))
+    assert not bool(off_info.accepted[0]) and not bool(last_info.accepted[0])
 
 
 def test_a_masked_basis_function_changes_nothing(problems, mixed):

@@ -84,7 +84,7 @@ def short_run():
 
 
 def _updates(iteration, hyper, model, state):
-    state, (metrics, refit_info) = iteration(hyper, model, state, True)
+    state, (metrics, refit_info, _) = iteration(hyper, model, state, True)
     assert refit_info is None  # plain PI²
     return state, metrics
 

@@ -86,11 +86,11 @@ def shared(tmp_path_factory, config):
         jax.config.update("jax_enable_compilation_cache", True)
 
 
-def test_a_cold_run_stores_both_programs_and_gives_the_same_numbers(shared, uncached):
+def test_a_cold_run_stores_its_program_and_gives_the_same_numbers(shared, uncached):
     folder, cold, names = shared
-    assert sorted(p.name.split("-")[0] for p in folder.iterdir()) == ["iteration", "scorer"]
+    assert [p.name.split("-")[0] for p in folder.iterdir()] == ["iteration"]  # it scores its policies too
     assert_same(cold, uncached)
-    assert {"jit(one)", "jit(evaluate_mean)"} <= set(names)  # the jitted functions' names, as without it
+    assert "jit(one)" in names and "jit(evaluate_mean)" not in names  # the jitted function's name, as without it
 
 
 def test_a_repeated_run_reads_its_programs_untraced(config, shared, uncached, monkeypatch):
@@ -98,7 +98,7 @@ def test_a_repeated_run_reads_its_programs_untraced(config, shared, uncached, mo
     monkeypatch.setattr(aot, "read", lambda path: read.append(original(path)) or read[-1])
     monkeypatch.setattr(runner, "_export", no_export)
     assert_same(numbers(runner.run(config)), uncached)
-    assert len(read) == 2 and None not in read  # the iteration and the scorer, both from the folder
+    assert len(read) == 1 and None not in read  # the iteration, from the folder
 
 
 def test_an_unreadable_stored_program_is_exported_again(config, shared, uncached):
@@ -193,4 +193,4 @@ def test_the_command_as_a_process_cold_then_warm(tmp_path):
         assert printed["final_cost"] == json.loads((tmp_path / name / "summary.json").read_text())["final_cost"]
         finals.append(printed["final_cost"])
     assert finals[0] == finals[1]
-    assert len(list((tmp_path / "cache" / aot.FOLDER).iterdir())) == 2
+    assert len(list((tmp_path / "cache" / aot.FOLDER).iterdir())) == 1

@@ -27,7 +27,7 @@ from twospace_jax.errors import EXIT_FAILED
 NAO = Path(__file__).parents[1] / "configs" / "nao.yaml"
 TINY = ["--set", "sim.backend=kinematic", "--set", "pi2.n_updates=4", "--set", "pi2.n_rollouts=4",
         "--set", "twospace.n_phases=2", "--set", "twospace.em_iters=2", "--set", "twospace.n_elites=5"]
-AFTER_100 = ["scoring the imitated and the final policies ...", "saving the checkpoint ...", "writing plots ..."]
+AFTER_100 = ["saving the checkpoint ...", "writing plots ..."]
 
 
 class FakeTTY(io.StringIO):
@@ -123,8 +123,8 @@ def test_run_on_a_terminal(tty_run):
     drawn = re.findall(r"\r\x1b\[K(\[[^\r\n]*)", text)
     assert len(drawn) == 2 and re.search(r"\d+:\d\d elapsed, ~\d+:\d\d left", drawn[0])  # phase 1 of 2
     after = shown[shown.index(bars[0]) + 1:]
-    assert after[:3] == AFTER_100
-    assert after[3] == "plots: learning_curve.png, joints.png, basis.png"
+    assert after[:2] == AFTER_100
+    assert after[2] == "plots: learning_curve.png, joints.png, basis.png"
 
 
 def test_time_left_counts_earlier_chunks_and_a_resumed_start():
@@ -163,7 +163,7 @@ def test_run_whose_plots_fail_keeps_its_results(tmp_path, monkeypatch, capsys):
     lines = err.splitlines()
     assert code == EXIT_FAILED and stdout == ""
     assert "\r" not in err and "\x1b" not in err and "Traceback" not in err
-    assert lines[-4:-1] == AFTER_100
+    assert lines[-3:-1] == AFTER_100
     assert lines[-1] == (f"tsjax: error: {out / 'plots'}: cannot write the plots ({os.strerror(errno.ENOSPC)}); "
                          f"the run's results are in {out} (tsjax plot {out} draws them again)")
     for name in ("summary.json", "metrics.jsonl", "trajectories.npz", "basis.npz", "policy.npz"):

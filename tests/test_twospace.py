@@ -89,7 +89,7 @@ def test_a_run_of_several_phases_compiles_one_program_without_host_callbacks(pro
     text = iteration.lower(hyper, None, state, jnp.asarray(True)).as_text()
     assert "callback" not in text.lower() and "host" not in text.lower()
     for phase in range(3):
-        state, (metrics, info) = iteration(hyper, None, state, jnp.asarray(phase < 2))
+        state, (metrics, info, _) = iteration(hyper, None, state, jnp.asarray(phase == 2))
     assert iteration._cache_size() == 1
     assert metrics.cost.shape == (2, 20) and info.accepted.shape == (2,)
 
@@ -101,8 +101,8 @@ def test_one_phase_equals_plain_pi2():
     key = runner.seed_keys(one.config.seed, 1)[0]
     state = learner.init(key, problem.spec, problem.hyper, problem.basis, problem.weights)
     plain, log = jax.jit(lambda s: learner.run_updates(problem.spec, 20, problem.hyper, None, s))(state)
-    np.testing.assert_allclose(one.policy["weights"][0], plain.pi2.mean, rtol=1e-6, atol=1e-6)
-    np.testing.assert_allclose(one.metrics["cost"][0], log.cost, rtol=1e-6)
+    np.testing.assert_allclose(one.policy["weights"][0], plain.pi2.mean, rtol=1e-5, atol=1e-6 * np.abs(plain.pi2.mean).max())
+    np.testing.assert_allclose(one.metrics["cost"][0], log.cost, rtol=1e-5)  # float32: two programs' rounding
     np.testing.assert_array_equal(one.policy["centres"][0], problem.basis.centres)
     assert not one.metrics["refit_accepted"].any() and one.summary["method"] == "iLWR-PI²"
 

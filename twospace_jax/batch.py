@@ -208,12 +208,11 @@ def stacked(problems: list[problem_lib.Problem], seeds: int, spec: problem_lib.S
 
 def iteration(spec: problem_lib.Spec, refit: twospace.RefitSpec | None, n_updates: int) -> Callable:
     """vmap(two-space iteration) over a leading batch axis of (hyper, state); the model and the
-    call's refit switch are shared, and a run's own ``twospace.refit`` (``RefitParams.enabled``)
-    joins it. Unjitted: the host loop (``runner.batched_iteration``) jits it."""
+    call's ``last`` switch (the runs' last call: no refit, the final policies scored) are shared.
+    Unjitted: the host loop (``runner.batched_iteration``) jits it."""
 
-    def one(hyper, model, state, refit_enabled):
-        enabled = refit_enabled & hyper.refit.enabled
-        return twospace.iteration(spec, refit, n_updates, hyper, model, state, enabled)
+    def one(hyper, model, state, last):
+        return twospace.iteration(spec, refit, n_updates, hyper, model, state, last)
 
     return jax.vmap(one, in_axes=(0, None, 0, None))
 

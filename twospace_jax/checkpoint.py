@@ -93,8 +93,12 @@ _ORBAX_CODE = re.compile(r"[/\\](orbax|tensorstore)[/\\]")
 
 
 def _not_orbax_record(record: logging.LogRecord) -> bool:
-    """A logging filter: drop orbax's own log records, and reports of an exception of orbax's."""
+    """A logging filter: drop orbax's own log records, reports of an exception of orbax's, and
+    asyncio's of a future nobody awaited (only orbax runs event loops here; tensorstore fails
+    them with errors that carry no Python frames)."""
     if record.exc_info and record.exc_info[1] is not None and _from_orbax(*record.exc_info[1:]):
+        return False
+    if record.name == "asyncio" and record.getMessage().startswith("Future exception was never retrieved"):
         return False
     return not _ORBAX_CODE.search(record.pathname)
 

@@ -39,6 +39,28 @@ class RunState(NamedTuple):
     elites: Elites
 
 
+class Evaluation(NamedTuple):
+    """One noise-free roll-out as a run's summaries read it: its cost and its movement."""
+
+    components: Float[Array, "steps components"]  # per-step cost components (Eq. 9) [N, 5]
+    reference: Float[Array, "steps dofs"]  # the DMP's positions x at t_1..t_N
+    q: Float[Array, "steps dofs"]  # the learned joints' positions and velocities
+    qd: Float[Array, "steps dofs"]
+    site: Float[Array, "steps 3"]  # the end-effector site
+
+
+def evaluation(components, trajectory: dmp_lib.Trajectory, motion) -> Evaluation:
+    """The :class:`Evaluation` of one roll-out from ``task.evaluate``'s outputs."""
+    return Evaluation(components, trajectory.x, motion.q, motion.qd, motion.site)
+
+
+def no_evaluation(spec: problem_lib.Spec, dtype) -> Evaluation:
+    """An :class:`Evaluation` of zeros: a slot that no roll-out filled."""
+    n, d = spec.task.dmp.n_steps, spec.task.n_dofs
+    zeros = lambda *shape: jnp.zeros(shape, dtype)  # noqa: E731
+    return Evaluation(zeros(n, len(cost_lib.COMPONENTS)), zeros(n, d), zeros(n, d), zeros(n, d), zeros(n, 3))
+
+
 class UpdateLog(NamedTuple):
     """One update's log line (stacked over updates by the scan)."""
 
@@ -102,29 +124,43 @@ def track_best(best_cost, best_weights, policies, totals) -> tuple[Float[Array, 
 
 def _score_many(spec, hyper, model, basis, search, features, mean, eps):
     """Cost components [R, N, 5] of the policies mean + eps[r] (eps [R, D, M]), each charged the
-    search's control cost: the one place task.evaluate is batched over roll-outs."""
+    search's control cost, and the :class:`Evaluation` of the first: the one place task.evaluate
+    is batched over roll-outs."""
 
     def one(e):
         control = search.control_cost(hyper.search, mean, e, features)
-        components, _, _ = task_lib.evaluate(spec.task, hyper.task, hyper.sim, model, basis, mean + e, control)
-        return components
+        components, trajectory, motion = task_lib.evaluate(spec.task, hyper.task, hyper.sim, model, basis, mean + e,
+                                                           control)
+        return components, evaluation(components, trajectory, motion)
 
-    return jax.vmap(one)(eps)
+    components, evaluations = jax.vmap(one)(eps)
+    return components, jax.tree.map(lambda x: x[0], evaluations)
 
 
 def roll_out(
     spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, search: pi2_lib.Search, basis: basis_lib.Basis,
     mean: Float[Array, "dofs weights"], with_mean: Float[Array, "rollouts dofs weights"],
-) -> tuple[Float[Array, "rollouts steps 5"], Float[Array, "dofs weights"] | None]:
+) -> tuple[Float[Array, "rollouts steps 5"], Float[Array, "dofs weights"] | None, Evaluation]:
     """The roll-outs of one update: cost components [R+1, N, 5] of the policies mean + with_mean[r]
-    (row 0 is zero: the noise-free mean) and, for a gradient method (with_mean [1, D, M]), the
-    gradient [D, M] of the mean's cost (None otherwise). The one simulation of a program: a refit's
-    candidate is scored through it too (``twospace.iteration``)."""
+    (row 0 is zero: the noise-free mean), for a gradient method (with_mean [1, D, M]) the gradient
+    [D, M] of the mean's cost (None otherwise), and row 0's :class:`Evaluation`. The one simulation
+    of a program: a refit's candidate and a run's final policy are scored through it too
+    (``twospace.iteration``)."""
     if search.gradient:
-        components, grad = cost_gradient(spec, hyper, model, basis, mean)
-        return components[None], grad
+        evaluated, grad = cost_gradient(spec, hyper, model, basis, mean)
+        return evaluated.components[None], grad, evaluated
     features = dmp_lib.features(spec.task.dmp, basis)
-    return _score_many(spec, hyper, model, basis, search, features, mean, with_mean), None
+    components, evaluated = _score_many(spec, hyper, model, basis, search, features, mean, with_mean)
+    return components, None, evaluated
+
+
+def no_roll_out(spec: problem_lib.Spec, search: pi2_lib.Search, mean, with_mean):
+    """Zeros shaped as :func:`roll_out`'s outputs, made without tracing the simulation (a round
+    that rolls nothing out: its program must hold one simulation only)."""
+    empty = no_evaluation(spec, mean.dtype)
+    rows = 1 if search.gradient else with_mean.shape[0]
+    grad = jnp.zeros_like(mean) if search.gradient else None
+    return jnp.zeros((rows,) + empty.components.shape, mean.dtype), grad, empty
 
 
 def explore(spec: problem_lib.Spec, hyper: problem_lib.Hyper, state: RunState, key: jax.Array):
@@ -139,7 +175,7 @@ def step(spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, state: Ru
     search's update (:func:`learn`)."""
     key, sample_key = jax.random.split(state.key)
     eps, with_mean = explore(spec, hyper, state, sample_key)
-    components, grad = roll_out(spec, hyper, model, search_method(spec), state.basis, state.pi2.mean, with_mean)
+    components, grad, _ = roll_out(spec, hyper, model, search_method(spec), state.basis, state.pi2.mean, with_mean)
     return learn(spec, hyper, state._replace(key=key), eps, with_mean, components, grad)
 
 
@@ -173,16 +209,16 @@ def learn(
 
 
 def cost_gradient(spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, basis, weights):
-    """Cost components [N, 5] of the noise-free policy ``weights`` (as :func:`evaluate_mean`
-    scores it) and the gradient of their sum with respect to the weights, through the DMP, the
-    simulator (kinematic or MJX) and the cost."""
+    """The :class:`Evaluation` of the noise-free policy ``weights`` (as :func:`evaluate_mean`
+    scores it) and the gradient [D, M] of its total cost with respect to the weights, through the
+    DMP, the simulator (kinematic or MJX) and the cost."""
 
     def total(w):
-        components, _, _ = evaluate_mean(spec, hyper, model, basis, w)
-        return jnp.sum(components), components
+        evaluated = evaluation(*evaluate_mean(spec, hyper, model, basis, w))
+        return jnp.sum(evaluated.components), evaluated
 
-    (_, components), grad = jax.value_and_grad(total, has_aux=True)(weights)
-    return components, grad
+    (_, evaluated), grad = jax.value_and_grad(total, has_aux=True)(weights)
+    return evaluated, grad
 
 
 def run_updates(

@@ -171,7 +171,7 @@ def make(
 
     def sample(key, state: PI2State, params: SearchParams):
         del params  # Σ is in the state
-        return _sample(key, state, n_rollouts)
+        return _sample(key, state, n_rollouts, isotropic=not switchable and covariance == "fixed")
 
     def control_cost(params: SearchParams, mean, eps, features):
         """Eq. 9's control term per step, charged for θ_t = w + M_t eps (or w + eps)."""
@@ -266,12 +266,15 @@ def moved(state: PI2State, mean: Float[Array, "dofs weights"], params: SearchPar
     return state
 
 
-def _sample(key: jax.Array, state: PI2State, n_rollouts: int) -> Float[Array, "rollouts dofs weights"]:
+def _sample(key: jax.Array, state: PI2State, n_rollouts: int,
+            isotropic: bool) -> Float[Array, "rollouts dofs weights"]:
     """ε_r ~ N(0, Σ) per roll-out and joint (Eq. 5's exploration), constant over the movement.
 
     Roll-out r draws from ``fold_in(key, r)``, so its noise does not depend on ``n_rollouts``: a
     sweep that pads R to a larger count (and masks the rest) sees the same first R samples as an
-    unpadded run, whatever ``jax_threefry_partitionable`` says.
+    unpadded run, whatever ``jax_threefry_partitionable`` says. ``isotropic`` (a fixed covariance,
+    not switchable): Σ = σ² I, whose root σ I needs no eigendecomposition (the same noise; LAPACK's
+    batched eigh on several CPU devices at once can deadlock its thread pool).
     """
     n_dofs, n_weights = state.mean.shape
     mask = state.weight_mask
@@ -279,6 +282,8 @@ def _sample(key: jax.Array, state: PI2State, n_rollouts: int) -> Float[Array, "r
     if mask is not None:
         draw = lambda r: _masked_normal(jax.random.fold_in(key, r), mask, state.mean.dtype)  # noqa: E731
     z = jax.vmap(draw)(jnp.arange(n_rollouts))
+    if isotropic:
+        return jnp.sqrt(jnp.diagonal(state.cov, axis1=-2, axis2=-1)) * z
     # The symmetric square root V √Λ V^T, by eigendecomposition, not Cholesky: PI²-CMA's adapted
     # covariance has rank <= R and zero eigenvalues when its floor noise_min² is 0, where Cholesky
     # returns NaN (every roll-out would fail). Symmetric, because it is unique: V √Λ alone depends

@@ -23,7 +23,7 @@ from twospace_jax import basis as basis_lib
 from twospace_jax import cost as cost_lib
 from twospace_jax import demo as demo_lib
 from twospace_jax import dmp as dmp_lib
-from twospace_jax import imitation, memory
+from twospace_jax import memory
 from twospace_jax import pi2 as pi2_lib
 from twospace_jax import robot as robot_lib
 from twospace_jax import sim as sim_lib
@@ -178,7 +178,9 @@ def prepare(cfg: Config, model: Any = _BUILD) -> Problem:
         t, x = demo_lib.minimum_jerk(cfg.task.start, cfg.task.goal, dmp_spec.duration, dmp_spec.n_steps + 1)
     demo = demo_lib.on_grid(t, x, dmp_spec.duration, dmp_spec.n_steps)
     basis = basis_lib.init(spec.task.n_dofs, dmp_spec.n_basis, dmp_spec.width_scale)
-    weights, rmse = imitation.imitate(dmp_spec, basis, jnp.asarray(demo, float_dtype()), cfg.dmp.ridge)
+    from twospace_jax import runner  # where the entry points' jits live (it imports this module)
+
+    weights, rmse = runner.imitator()(dmp_spec, basis, jnp.asarray(demo, float_dtype()), cfg.dmp.ridge)
     if model is _BUILD:
         model = make_model(cfg, spec)
     return Problem(cfg, spec, refit_spec(cfg), hyper, model, basis, weights, float(rmse), demo, scale)

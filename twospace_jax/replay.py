@@ -21,7 +21,7 @@ import numpy as np
 from twospace_jax import basis as basis_lib
 from twospace_jax import config as config_lib
 from twospace_jax import cost as cost_lib
-from twospace_jax import batch, plots, rundir, runner
+from twospace_jax import batch, learner, plots, rundir, runner
 from twospace_jax import policy as policy_lib
 from twospace_jax import problem as problem_lib
 from twospace_jax import summary as summary_lib
@@ -42,13 +42,14 @@ def check_overrides(overrides) -> None:
 
 
 def evaluate(problem: problem_lib.Problem, policy: policy_lib.Policy):
-    """(imitated, learned) scored on ``problem``'s task: each (components [N, 5], DMP trajectory,
-    motion), the learned ones with a leading seed axis [S, ...]."""
+    """(imitated, learned) scored on ``problem``'s task: each a ``learner.Evaluation``, the learned
+    ones with a leading seed axis [S, ...]."""
     basis = basis_lib.Basis(*(jnp.asarray(np.concatenate([np.asarray(i)[None], b]))
                               for i, b in zip(problem.basis, policy.basis)))
     weights = jnp.concatenate([problem.weights[None], jnp.asarray(policy.weights, problem.weights.dtype)])
     hyper = batch.stack(problem.hyper, weights.shape[0])  # the run's scorer: one task, many policies
-    scored = runner.scorer()(problem_lib.Spec(task=problem.spec.task), hyper, problem.model, basis, weights)
+    scored = learner.evaluation(*runner.scorer()(problem_lib.Spec(task=problem.spec.task), hyper, problem.model,
+                                                 basis, weights))
     pick = lambda index: jax.tree.map(lambda x: np.asarray(x[index]), scored)  # noqa: E731
     return pick(0), pick(slice(1, None))
 
@@ -56,9 +57,8 @@ def evaluate(problem: problem_lib.Problem, policy: policy_lib.Policy):
 def seed_summary(problem: problem_lib.Problem, scored) -> dict:
     """Cost, its components, via-point, terminal errors and status of one scored policy."""
     hyper = problem.hyper.task
-    components, _, motion = scored
-    totals = np.asarray(cost_lib.totals(components))
-    reached = np.asarray(motion.site if problem.spec.task.task_space else motion.q)[
+    totals = np.asarray(cost_lib.totals(scored.components))
+    reached = np.asarray(scored.site if problem.spec.task.task_space else scored.q)[
         np.asarray(hyper.targets.via_steps).argmax(axis=-1)]
     via_error = np.abs(reached - np.asarray(hyper.targets.via_points))
     cost = float(totals.sum())
@@ -66,15 +66,15 @@ def seed_summary(problem: problem_lib.Problem, scored) -> dict:
         "final_cost": cost,
         "cost_components": {name: float(v) for name, v in zip(cost_lib.COMPONENTS, totals)},
         "via_error": via_error[0].tolist() if via_error.shape[0] == 1 else via_error.tolist(),
-        "terminal_error": np.abs(motion.q[-1] - np.asarray(hyper.targets.goal)).tolist(),
-        "terminal_velocity": np.abs(motion.qd[-1]).tolist(),
+        "terminal_error": np.abs(scored.q[-1] - np.asarray(hyper.targets.goal)).tolist(),
+        "terminal_velocity": np.abs(scored.qd[-1]).tolist(),
         "status": "ok" if np.isfinite(cost) else "diverged",
     }
 
 
 def summary(problem: problem_lib.Problem, imitated, learned, run_dir: Path, method: str) -> dict:
     """summary.json of a replay: the per-seed scores (several seeds: ``seeds`` and their mean cost)."""
-    n = learned[0].shape[0]
+    n = learned.components.shape[0]
     per_seed = [seed_summary(problem, jax.tree.map(lambda x: x[i], learned)) for i in range(n)]
     cfg = problem.config
     common = {"eval_of": str(run_dir), "method": method, "task": config_lib.to_dict(cfg)["task"],

@@ -7,13 +7,13 @@ written) is laid out (:func:`layout`), its program — a vmapped two-space itera
 of PI² updates plus the basis refit) — compiled once, its compilation timed apart, and called once
 per phase (plain PI²: once per chunk of updates, so progress can be shown), checkpointing as
 :class:`_Checkpoints` says. SIGINT and SIGTERM stop it between two calls, saved
-(:class:`Interrupted`). The results are scored and summarised by :mod:`summary`.
+(:class:`Interrupted`). The same program scores the imitated and the final policies (its first and
+last calls); :mod:`summary` summarises the results.
 """
 
 import contextlib
 import functools
 import signal
-import threading
 import time
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from twospace_jax import aot, batch, cluster, learner, rundir, sharding, summary, twospace
+from twospace_jax import aot, batch, cluster, imitation, learner, rundir, sharding, summary, twospace
 from twospace_jax import checkpoint as checkpoint_lib
 from twospace_jax import basis as basis_lib
 from twospace_jax import dmp as dmp_lib
@@ -81,9 +81,9 @@ def batched_iteration(spec: problem_lib.Spec, refit: twospace.RefitSpec | None, 
 @functools.cache
 def scorer() -> Callable:
     """learner.evaluate_mean jitted (spec static) and batched over runs (hyper, basis, weights):
-    scores noise-free policies — a run's imitated and final ones, a replay's. Made on first use,
-    not at import: asking for the compiler options initialises the backend, which must wait for
-    ``jax.distributed.initialize()`` in a job of several processes."""
+    scores noise-free policies of a replay (a run's own are scored by its program). Made on first
+    use, not at import: asking for the compiler options initialises the backend, which must wait
+    for ``jax.distributed.initialize()`` in a job of several processes."""
     batched = jax.vmap(learner.evaluate_mean, in_axes=(None, 0, None, 0, 0))
     return jax.jit(batched, static_argnums=0, compiler_options=batch.compiler_options())
 
@@ -101,80 +101,24 @@ def initial_state(problem: Problem, keys: jax.Array) -> learner.RunState:
 
 
 @functools.cache
+def imitator() -> Callable:
+    """:func:`imitation.imitate` jitted (its DMP spec static): a demonstration's fit and roll-out
+    as ONE program, not ~60 device operations that a cold run would each compile (~30 ms apiece
+    on the 2-core CPU). ``problem.prepare`` imitates with it."""
+    return jax.jit(imitation.imitate, static_argnums=0)
+
+
+@functools.cache
 def activations() -> Callable:
     """:func:`basis.activations` jitted, for a plot of a basis: one program, not ~10 operations."""
     return jax.jit(basis_lib.activations)
 
 
-class _Background(threading.Thread):
-    """``make()`` run in a thread of its own, under the JAX settings of the thread that started it
-    (``with jax.enable_x64(True)`` and the like hold per thread); :meth:`result` waits for its
-    value (or raises its error). Not a daemon: a run that stops early exits once it is done (the
-    interpreter must not tear down under XLA compiling: that aborts the process)."""
-
-    def __init__(self, make: Callable[[], Any]):
-        super().__init__()
-        self.make, self.value, self.error = make, None, None
-        self.holders = _setting_holders()
-        self.settings = {} if self.holders is None else jax.config.values  # thread-local ones included
-        if self.holders is None:
-            self.run()
-        else:
-            self.start()
-
-    def run(self) -> None:
-        try:
-            with contextlib.ExitStack() as stack:
-                here = self.settings and jax.config.values
-                for name, value in self.settings.items():
-                    if here[name] != value and callable(self.holders[name]):  # a context: for a thread alone
-                        stack.enter_context(self.holders[name](value))
-                self.value = self.make()
-        except BaseException as err:  # noqa: BLE001 - handed to the caller of result()
-            self.error = err
-
-    def result(self) -> Any:
-        if self.ident is not None:
-            self.join()
-        if self.error is not None:
-            raise self.error
-        return self.value
-
-
-def _setting_holders() -> dict | None:
-    """JAX's holders of its settings by name, or None: they are not public, and a JAX without
-    them gets a :class:`_Background`'s work done in the calling thread."""
-    return getattr(jax.config, "_value_holders", None)
-
-
-def _early_scorer(job: Job, problems: list[Problem], seeds: int) -> _Background:
-    """The scorer compiled for the batch's results (:func:`summary.scoring_args` of its initial
-    state: the final one has the same shapes) in a thread, by :func:`compiled_program` (a repeated
-    run reads the traced program back): started while XLA compiles the batch's program, which
-    holds no GIL, its tracing costs a cold run little wall time of its own (on 2 cores, a cold
-    SCARA run ~2 s shorter). Its ``result()`` is a scorer for ``summary.results``."""
-
-    def make():
-        spec, *args = summary.scoring_args(problems, seeds, job.spec, job.model, job.hyper, job.state)
-        compiled = compiled_program(scorer(), tuple(args), static=(spec,), options=batch.compiler_options(),
-                                    name="scorer")
-        return lambda _spec, *a: compiled(*a)
-
-    return _Background(make)
-
-
 def compiled_program(jitted, args: tuple, static: tuple = (), options: dict | None = None, name: str = "",
                      key: tuple = ()) -> Callable:
-    """``jitted(*static, *args)`` compiled for ``args`` (see :func:`lowered_program`)."""
-    return lowered_program(jitted, args, static, options, name, key)()
-
-
-def lowered_program(jitted, args: tuple, static: tuple = (), options: dict | None = None, name: str = "",
-                    key: tuple = ()) -> Callable[[], Callable]:
-    """``jitted(*static, *args)`` traced and lowered for ``args``; returns the step left, XLA's
-    compilation (which releases the GIL): a function of no arguments that returns a callable of
-    ``args`` alone. Traced once per key across processes (:mod:`aot` stores the exported program;
-    without a store, or for a program it cannot key or export, ``jitted.lower(...).compile``).
+    """``jitted(*static, *args)`` compiled for ``args``: a callable of ``args`` alone, traced once
+    per key across processes (:mod:`aot` stores the exported program; without a store, or for a
+    program it cannot key or export, ``jitted.lower(...).compile()``).
 
     ``jitted``: a ``jax.jit`` function whose static arguments are ``static`` (its first ones);
     ``options``: its compiler options (an exported program is compiled with them again);
@@ -192,20 +136,15 @@ def lowered_program(jitted, args: tuple, static: tuple = (), options: dict | Non
         if loaded is not None:
             aot.write(path, *loaded)
     if loaded is None:  # no store, unkeyable, or JAX cannot export it (a host callback, ...)
-        return jitted.lower(*static, *args).compile
+        return jitted.lower(*static, *args).compile()
     exported, out_tree = loaded
 
     def program(*xs):
         return exported.call(*xs)
 
     program.__name__ = _function_name(jitted)  # jit(NAME) in JAX's logs and compile events, as before
-    lowered = jax.jit(program).lower(*leaves)
-
-    def compiled():
-        executable = lowered.compile(options or None)
-        return lambda *a: jax.tree.unflatten(out_tree, executable(*jax.tree.leaves(a)))
-
-    return compiled
+    executable = jax.jit(program).lower(*leaves).compile(options or None)
+    return lambda *a: jax.tree.unflatten(out_tree, executable(*jax.tree.leaves(a)))
 
 
 def _export(jitted, static: tuple, in_tree, leaves) -> tuple[Any, Any] | None:
@@ -258,8 +197,10 @@ def layout(problems: list[Problem], seeds: int, max_batch: int | None) -> Job:
     schedule = batch.plan(cfg)
     n_runs = len(problems) * seeds
     hyper, state = batch.stacked(problems, seeds, spec, init=_initializer())
-    metrics = rundir.empty_metrics(n_runs, schedule.n_calls * schedule.length, cfg.twospace.n_phases,
-                                   state.basis.centres.shape[1:], np.asarray(first.weights).dtype)
+    dtype = np.asarray(first.weights).dtype
+    metrics = {**rundir.empty_metrics(n_runs, schedule.n_calls * schedule.length, cfg.twospace.n_phases,
+                                      state.basis.centres.shape[1:], dtype),
+               **summary.empty_evaluations(n_runs, spec.task.dmp.n_steps, spec.task.n_dofs, dtype)}
     mesh = sharding.mesh()
     chunk = sharding.padded_size(min(n_runs, max_batch or n_runs), mesh.size)
     chunks = [range(i, min(i + chunk, n_runs)) for i in range(0, n_runs, chunk)]
@@ -300,40 +241,35 @@ def run_many(
         if resume:
             state, metrics, done = _restore(checkpoint_dir, state, metrics, job.meta)
             say(f"resumed after call {done}/{job.total}")
-        compiled, compile_time, scoring = _compile(job, state, say, lambda: _early_scorer(job, problems, seeds))
+        compiled, compile_time = _compile(job, state, say)
         if cluster.anywhere(stopped()):  # during compilation: no call completed in this process
             raise Interrupted(done, job.total, resumable=done > 0)
         t0 = time.perf_counter()
         state = _loop(job, compiled, state, metrics, done, saves, stopped, say, t0)
         run_time = time.perf_counter() - t0 - saves.seconds
 
-        say("scoring the imitated and the final policies ...")
         timing = {"compile_time_s": compile_time, "run_time_s": run_time, "checkpoint_time_s": saves.seconds}
-        results = summary.results(problems, seeds, job.spec, job.schedule, job.model, job.hyper, state, metrics,
-                                  timing, started, scoring.result())
+        results = summary.results(problems, seeds, job.spec, job.schedule, state, metrics, timing, started)
         if finish is not None:
             finish(results)
         saves.final(job.total, state, metrics, results_written=finish is not None, say=say)
     return results
 
 
-def _compile(job: Job, state, say, meanwhile: Callable[[], Any]) -> tuple[Any, float, Any]:
-    """The batch's program compiled for one chunk (every chunk's shape): (compiled, seconds, what
-    ``meanwhile()`` returned, called between its lowering and its XLA compilation)."""
+def _compile(job: Job, state, say) -> tuple[Any, float]:
+    """The batch's program compiled for one chunk (every chunk's shape), and the seconds it took."""
     what = (f"{job.schedule.length} updates x {job.spec.search.n_rollouts} roll-outs x {job.n_runs} run(s)"
             f"{f' in chunks of {job.chunk}' if len(job.chunks) > 1 else ''} ({job.spec.task.sim.backend})")
     say(f"compiling {what}{' + basis refit' if job.refit else ''} on {summary.device_name()} ...")
     t0 = time.perf_counter()
     placed = sharding.place(job.mesh, *(sharding.take(x, job.chunks[0], job.chunk) for x in (job.hyper, state)))
-    lowered = lowered_program(batched_iteration(job.spec, job.refit, job.schedule.length),
-                              (placed[0], job.model, placed[1], jnp.asarray(True)),
-                              static=(), options=batch.compiler_options(), name="iteration",
-                              key=(job.spec, job.refit, job.schedule.length))
-    started = meanwhile()
-    compiled = lowered()
+    compiled = compiled_program(batched_iteration(job.spec, job.refit, job.schedule.length),
+                                (placed[0], job.model, placed[1], jnp.asarray(True)),
+                                static=(), options=batch.compiler_options(), name="iteration",
+                                key=(job.spec, job.refit, job.schedule.length))
     seconds = time.perf_counter() - t0
     say(f"compiled in {seconds:.1f} s")
-    return compiled, seconds, started
+    return compiled, seconds
 
 
 def _loop(job: Job, compiled, state, metrics, done: int, saves, stopped, say, t0: float):
@@ -363,19 +299,26 @@ def _loop(job: Job, compiled, state, metrics, done: int, saves, stopped, say, t0
 
 
 def _calls(compiled, job: Job, hyper, state, runs: np.ndarray, metrics, start: int, t0: float):
-    """The compiled calls ``start``.. of one chunk of runs, recorded into ``metrics``; yields
+    """The compiled calls ``start``.. of one chunk of runs, recorded into ``metrics`` (with the
+    imitated policies' roll-outs from the first call, the final ones' from the last); yields
     (call, its metric rows, the chunk's state, refit info) after each."""
     schedule = job.schedule
+    gathered = lambda tree: jax.tree.map(lambda x: sharding.gather(x)[: runs.size], tree)  # noqa: E731
     for call in range(start, schedule.n_calls):
         phase = schedule.phase_of_call[call]
         if call == 0 or schedule.phase_of_call[call - 1] != phase:
             for name in rundir.BASIS_FIELDS:
                 metrics[f"phase_{name}"][runs, phase] = sharding.gather(getattr(state.basis, name))[: runs.size]
         state = sharding.reshard(job.mesh, state)  # several devices: see reshard
-        state, (m, info) = compiled(hyper, job.model, state, jnp.asarray(schedule.refit_after[call]))
+        last = call + 1 == schedule.n_calls
+        state, (m, info, ends) = compiled(hyper, job.model, state, jnp.asarray(last))
         rows = slice(call * schedule.length, (call + 1) * schedule.length)
         for name in learner.UpdateLog._fields:
             metrics[name][runs, rows] = sharding.gather(getattr(m, name))[: runs.size]
+        if call == 0:
+            summary.record_evaluation(metrics, "imitated", runs, gathered(ends.start))
+        if last:
+            summary.record_evaluation(metrics, "final", runs, gathered(ends.end))
         metrics["wall_time"][runs, rows] = time.perf_counter() - t0
         if schedule.refit_after[call]:
             for column, field in rundir.REFIT_COLUMNS.items():

@@ -1,9 +1,9 @@
 """What a run produced: :class:`Result` and every summary of it (per seed, over seeds, per sweep
-setting), scored on the host after the learning loop.
+setting), made on the host after the learning loop.
 
-Host code. :func:`results` scores the imitated and the final policy of every run of a batch in
-ONE batched call and cuts the batch into one Result per problem; the summaries' keys are those of
-``summary.json`` (DESIGN §4) and of a sweep's rows.
+Host code. The batch's program scored every run's imitated and final policy (its record keeps
+their roll-outs, :data:`EVALUATED`); :func:`results` cuts the batch into one Result per problem.
+The summaries' keys are those of ``summary.json`` (DESIGN §4) and of a sweep's rows.
 """
 
 import dataclasses
@@ -12,13 +12,11 @@ import platform
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from twospace_jax import batch
 from twospace_jax import cost as cost_lib
 from twospace_jax import learner
-from twospace_jax import problem as problem_lib
 from twospace_jax import rundir
 from twospace_jax.config import Config
 from twospace_jax.problem import Problem
@@ -37,28 +35,41 @@ class Result:
     state: learner.RunState  # batched over seeds
 
 
-def scoring_args(problems, seeds, spec, model, hyper, state) -> tuple:
-    """The scorer's arguments (``runner.scorer()``: learner.evaluate_mean batched over runs) for
-    the imitated and the final policy of every run, in ONE batched call: one compilation (an MJX
-    scorer compiles for ~10 s on a GPU), not one per batch shape. ``state``: the batch's final
-    one; its initial one gives the same shapes (the runner compiles the scorer early with them)."""
-    widened = [batch.widen(p, spec) for p in problems]
-    imitated = [batch.concatenate([batch.stack(getattr(p, f), seeds) for p in widened]) for f in ("basis", "weights")]
-    joined = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)  # noqa: E731
-    return (_scoring_spec(spec), joined(hyper, hyper), model, joined(imitated[0], state.basis),
-            joined(imitated[1], state.pi2.mean))
+# The noise-free policies whose roll-outs (learner.Evaluation) a batch's record keeps, as
+# "{which}_{field}" [runs, N, ...]: the imitated one (a run's first call) and the final one (its last).
+EVALUATED = ("imitated", "final")
 
 
-def results(problems, seeds, spec, schedule, model, hyper, state, metrics, timing, started, scorer) -> list[Result]:
-    """Score the imitated and the final policy of every run with ``scorer`` (called with
-    :func:`scoring_args`) and make one Result per problem, in its own shapes (``spec``: the
-    batch's, see ``batch.widen``)."""
-    n_runs = len(problems) * seeds
-    # Host arrays: cutting them below is no device operation (a cold run compiles each one).
-    scored = jax.tree.map(np.asarray, scorer(*scoring_args(problems, seeds, spec, model, hyper, state)))
+def empty_evaluations(n_runs: int, n_steps: int, n_dofs: int, dtype) -> dict[str, np.ndarray]:
+    """The :data:`EVALUATED` roll-outs of a batch in its record, preallocated as
+    ``rundir.empty_metrics`` is (a checkpoint keeps them: a resumed run has its imitated one)."""
+    widths = {"components": len(cost_lib.COMPONENTS), "site": 3}
+    return {f"{which}_{field}": np.full((n_runs, n_steps, widths.get(field, n_dofs)), np.nan, dtype)
+            for which in EVALUATED for field in learner.Evaluation._fields}
+
+
+def record_evaluation(metrics: dict, which: str, runs: np.ndarray, evaluation: learner.Evaluation) -> None:
+    """Write the roll-outs ``evaluation`` (host arrays [len(runs), N, ...]) of ``runs`` into the record."""
+    for field, value in evaluation._asdict().items():
+        metrics[f"{which}_{field}"][runs] = value
+
+
+def _evaluations(metrics: dict) -> tuple[dict, dict[str, learner.Evaluation]]:
+    """The record split into its metrics and its :data:`EVALUATED` roll-outs."""
+    fields = learner.Evaluation._fields
+    keys = {f"{which}_{field}" for which in EVALUATED for field in fields}
+    evaluated = {which: learner.Evaluation(*(metrics[f"{which}_{field}"] for field in fields)) for which in EVALUATED}
+    return {k: v for k, v in metrics.items() if k not in keys}, evaluated
+
+
+def results(problems, seeds, spec, schedule, state, metrics, timing, started) -> list[Result]:
+    """One Result per problem, in its own shapes (``spec``: the batch's, see ``batch.widen``), from
+    the batch's final ``state`` and its record ``metrics``, which holds the roll-outs of every
+    run's imitated and final policy (:data:`EVALUATED`: the batch's program made them)."""
+    metrics, evaluated = _evaluations(metrics)
+    initial, final = evaluated["imitated"], evaluated["final"]
     pick = lambda tree, index: jax.tree.map(lambda x: x[index], tree)  # noqa: E731
-    initial, final = pick(scored, slice(0, n_runs)), pick(scored, slice(n_runs, None))
-    timing = {**timing, "wall_time_s": time.perf_counter() - started}  # scoring (and its compilation) included
+    timing = {**timing, "wall_time_s": time.perf_counter() - started}
     out = []
     for i, p in enumerate(problems):
         runs = slice(i * seeds, (i + 1) * seeds)  # a slice: of a whole device array, no operation
@@ -66,12 +77,6 @@ def results(problems, seeds, spec, schedule, model, hyper, state, metrics, timin
         own_metrics = batch.narrow_metrics(_rows(metrics, runs), p.spec, spec)
         out.append(_result(p, schedule, own_state, own_metrics, pick(final, runs), pick(initial, i * seeds), timing))
     return out
-
-
-def _scoring_spec(spec: problem_lib.Spec) -> problem_lib.Spec:
-    """The spec without what a noise-free evaluation ignores (search settings), so that studies
-    which differ only in those (PI², PI^BB, PI²-CMA, two-space) share one compiled scorer."""
-    return problem_lib.Spec(task=spec.task)
 
 
 def _rows(metrics: dict[str, np.ndarray], runs) -> dict[str, np.ndarray]:
@@ -91,7 +96,7 @@ def _result(problem, schedule, state, metrics, final, initial, timing) -> Result
     phases = np.repeat(np.asarray(schedule.phase_of_call), schedule.length)
     common = {
         "lfd_rmse": problem.lfd_rmse,
-        "initial_cost": float(jnp.sum(initial[0])),
+        "initial_cost": float(np.sum(initial.components)),
         "method": method_name(cfg),
         "n_updates": int(phases.size),
         "n_phases": cfg.twospace.n_phases,
@@ -150,12 +155,11 @@ def status_line(cfg: Config, summary: dict) -> str | None:
 
 def _seed_summary(problem: Problem, final, weights: np.ndarray, metrics, i: int) -> dict:
     spec, hyper = problem.spec.task, problem.hyper.task
-    components, _, motion = final
-    totals = np.asarray(cost_lib.totals(components))
+    totals = np.asarray(cost_lib.totals(final.components))
     via_steps = np.asarray(hyper.targets.via_steps).argmax(axis=-1)
-    reached = np.asarray(motion.site if spec.task_space else motion.q)[via_steps]
+    reached = np.asarray(final.site if spec.task_space else final.q)[via_steps]
     via_error = np.abs(reached - np.asarray(hyper.targets.via_points))
-    q = np.asarray(motion.q)
+    q = np.asarray(final.q)
     final_cost = float(totals.sum())
     phase_end = [float(c) for c in metrics["cost"][i, _phase_ends(problem, metrics)]]
     return {
@@ -164,7 +168,7 @@ def _seed_summary(problem: Problem, final, weights: np.ndarray, metrics, i: int)
         "cost_components": {name: float(v) for name, v in zip(cost_lib.COMPONENTS, totals)},
         "via_error": via_error[0].tolist() if via_error.shape[0] == 1 else via_error.tolist(),
         "terminal_error": np.abs(q[-1] - np.asarray(hyper.targets.goal)).tolist(),
-        "terminal_velocity": np.abs(np.asarray(motion.qd)[-1]).tolist(),
+        "terminal_velocity": np.abs(np.asarray(final.qd)[-1]).tolist(),
         "phase_costs": phase_end,
         "refits_accepted": int(metrics["refit_accepted"][i].sum()),
         "status": _status(weights, final_cost, int(metrics["n_failed"][i, -1]), int(problem.hyper.search.n_valid)),
@@ -197,17 +201,15 @@ def trajectories(problem: Problem, initial, final) -> dict[str, np.ndarray]:
     """Demo, imitated and final movements (final: per seed [S, N + 1, D]), with time and sites."""
     hyper = problem.hyper.task
     n_steps, dt = problem.spec.task.dmp.n_steps, problem.spec.task.dmp.dt
-    _, init_traj, init_motion = initial
-    _, final_traj, final_motion = final
     return {
         "time": np.arange(n_steps + 1) * dt,
         "demo": problem.demo,
-        "initial": _with_start(hyper, init_motion.q),
-        "initial_reference": _with_start(hyper, init_traj.x),
-        "initial_site": np.asarray(init_motion.site),
-        "final": _with_start(hyper, final_motion.q),
-        "final_reference": _with_start(hyper, final_traj.x),
-        "final_site": np.asarray(final_motion.site),
+        "initial": _with_start(hyper, initial.q),
+        "initial_reference": _with_start(hyper, initial.reference),
+        "initial_site": np.asarray(initial.site),
+        "final": _with_start(hyper, final.q),
+        "final_reference": _with_start(hyper, final.reference),
+        "final_site": np.asarray(final.site),
         "via_points": np.asarray(hyper.targets.via_points),
         "via_times": (np.asarray(hyper.targets.via_steps).argmax(-1) + 1) * dt,
         "goal": np.asarray(hyper.targets.goal),

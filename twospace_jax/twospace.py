@@ -158,7 +158,8 @@ def refit(
     key, fit_key = jax.random.split(state.key)
     new_basis, weights, fit = propose(fit_key, spec, refit_spec, hyper, model, state)
     search = learner.search_method(spec)
-    components, _ = learner.roll_out(spec, hyper, model, search, new_basis, weights, jnp.zeros_like(weights)[None])
+    components, _, _ = learner.roll_out(spec, hyper, model, search, new_basis, weights,
+                                        jnp.zeros_like(weights)[None])
     return accept(spec, refit_spec, hyper, state._replace(key=key), (new_basis, weights, fit), components[0], enabled)
 
 
@@ -191,6 +192,13 @@ def accept(
     return new_state, RefitInfo(accepted, state.best_cost, cost, jnp.any(fit.degenerate), jnp.sum(fit.n_empty))
 
 
+class Ends(NamedTuple):
+    """The noise-free roll-outs at the two ends of a call of :func:`iteration`."""
+
+    start: learner.Evaluation  # of the mean the call starts from (a run's first call: the imitated policy)
+    end: learner.Evaluation  # of the mean it ends with, in a run's ``last`` call (the final policy; zeros else)
+
+
 def iteration(
     spec: problem_lib.Spec,
     refit_spec: RefitSpec | None,
@@ -198,51 +206,73 @@ def iteration(
     hyper: problem_lib.Hyper,
     model: Any,
     state: learner.RunState,
-    refit_enabled: Bool[Array, ""] = True,
-) -> tuple[learner.RunState, tuple[learner.UpdateLog, RefitInfo | None]]:
-    """One phase: ``n_updates`` PI² updates, then (unless ``refit_spec`` is None) one basis refit.
+    last: Bool[Array, ""] = False,
+) -> tuple[learner.RunState, tuple[learner.UpdateLog, RefitInfo | None, Ends]]:
+    """One phase: ``n_updates`` updates, then (unless ``refit_spec`` is None) one basis refit,
+    kept only if ``hyper.refit.enabled``; a run's ``last`` phase (traced) fits no refit but scores
+    its final policy in that place (:class:`Ends`), so a run needs no second program to score it.
 
-    With a refit the phase is ONE ``lax.scan`` of n_updates + 1 rounds (:func:`_round`): the last
-    round scores the refit's candidate through the same batched roll-out as the updates, so the
-    program holds one simulation, as plain PI²'s does (half the MJX compile time).
+    ONE ``lax.scan`` of n_updates + 1 rounds (:func:`_round`): every round rolls out through the
+    same batched roll-out (the program holds one simulation), the last one the refit's candidate
+    or, in a ``last`` phase, the final policy (plain PI²: nothing, except in a ``last`` call).
+    Returns the state and the logs [n_updates], the refit's info (None without a refit) and the ends.
     """
-    if refit_spec is None:
-        state, metrics = learner.run_updates(spec, n_updates, hyper, model, state)
-        return state, (metrics, None)
+    zeros = learner.no_evaluation(spec, state.pi2.mean.dtype)
 
-    def one(s, i):
-        return _round(spec, refit_spec, n_updates, hyper, model, s, refit_enabled, i)
+    def one(carry, i):
+        s, ends = carry
+        s, (log, info, evaluated) = _round(spec, refit_spec, n_updates, hyper, model, s, last, i)
+        pick = lambda at, new, old: jax.tree.map(lambda a, b: jnp.where(at, a, b), new, old)  # noqa: E731
+        ends = Ends(pick(i == 0, evaluated, ends.start), pick(i == n_updates, evaluated, ends.end))
+        return (s, ends), (log, info)
 
-    state, (logs, infos) = jax.lax.scan(one, state, jnp.arange(n_updates + 1))
-    return state, (jax.tree.map(lambda x: x[:n_updates], logs), jax.tree.map(lambda x: x[-1], infos))
+    (state, ends), (logs, infos) = jax.lax.scan(one, (state, Ends(zeros, zeros)), jnp.arange(n_updates + 1))
+    info = None if refit_spec is None else jax.tree.map(lambda x: x[-1], infos)
+    return state, (jax.tree.map(lambda x: x[:n_updates], logs), info, ends)
 
 
-def _round(spec, refit_spec, n_updates, hyper, model, state, enabled, i):
-    """Round ``i`` of a phase: a PI² update (i < n_updates) or the refit (i = n_updates).
+def _round(spec, refit_spec, n_updates, hyper, model, state, last, i):
+    """Round ``i`` of a phase: an update (i < n_updates), else the refit or, in a ``last`` phase,
+    the current policy's noise-free roll-out (plain PI²: that roll-out in a ``last`` call, else
+    nothing: the state as it is).
 
-    Both roll out through :func:`learner.roll_out`, the refit with every row its candidate (only
-    row 0 is read); what differs around it sits in ``lax.cond``s on the round index, which is not
-    batched, so under ``vmap`` only the taken branch runs (the EM fit once per phase).
-    Returns the state, an update log (zeros in the refit round) and a refit info (zeros in updates).
+    Every round rolls out through :func:`learner.roll_out`, the last one with every row its
+    candidate or its current policy (only row 0 is read); what differs around it sits in
+    ``lax.cond``s on the round index and ``last``, which are not batched, so under ``vmap`` only
+    the taken branch runs (the EM fit once per phase, none in a ``last`` one). Returns the state, an
+    update log (zeros in the last round), a refit info (zeros in updates; None without a refit)
+    and row 0's evaluation.
     """
     search = learner.search_method(spec)
-    refitting = i == n_updates
+    updating = i < n_updates
     key, sub = jax.random.split(state.key)  # sub: an update's sample key, or the refit's fit key
-    proposed = lambda: propose(sub, spec, refit_spec, hyper, model, state)  # noqa: E731
-    proposal = jax.lax.cond(refitting, proposed, lambda: _idle(proposed))
     eps, with_mean = learner.explore(spec, hyper, state, sub)
-    basis = jax.tree.map(lambda a, b: jnp.where(refitting, a, b), proposal[0], state.basis)
-    mean = jnp.where(refitting, proposal[1], state.pi2.mean)
-    components, grad = learner.roll_out(spec, hyper, model, search, basis, mean, jnp.where(refitting, 0.0, with_mean))
-    state = state._replace(key=key)
-    learned = lambda: learner.learn(spec, hyper, state, eps, with_mean, components, grad)  # noqa: E731
-    accepted = lambda: accept(spec, refit_spec, hyper, state, proposal, components[0], enabled)  # noqa: E731
+    basis, mean = state.basis, state.pi2.mean
+    if refit_spec is not None:
+        fitting = jnp.logical_not(updating | last)
+        proposed = lambda: propose(sub, spec, refit_spec, hyper, model, state)  # noqa: E731
+        proposal = jax.lax.cond(fitting, proposed, lambda: _idle(proposed))
+        basis = jax.tree.map(lambda a, b: jnp.where(fitting, a, b), proposal[0], basis)
+        mean = jnp.where(fitting, proposal[1], mean)
+    rolled = lambda: learner.roll_out(spec, hyper, model, search, basis, mean,  # noqa: E731
+                                      jnp.where(updating, with_mean, 0.0))
+    if refit_spec is None:  # plain PI²: the last round rolls out in a run's last call alone
+        idle = lambda: learner.no_roll_out(spec, search, mean, with_mean)  # noqa: E731
+        components, grad, evaluated = jax.lax.cond(updating | last, rolled, idle)
+        closed = lambda: (state, None)  # noqa: E731
+    else:
+        components, grad, evaluated = rolled()
+        enabled = jnp.logical_not(last) & hyper.refit.enabled
+        closed = lambda: accept(spec, refit_spec, hyper, state._replace(key=key), proposal,  # noqa: E731
+                                components[0], enabled)
+    learned = lambda: learner.learn(spec, hyper, state._replace(key=key), eps, with_mean,  # noqa: E731
+                                    components, grad)
     new_state, log, info = jax.lax.cond(
-        refitting,
-        lambda: (accepted()[0], _idle(learned)[1], accepted()[1]),
-        lambda: (*learned(), _idle(accepted)[1]),
+        updating,
+        lambda: (*learned(), _idle(closed)[1]),
+        lambda: (closed()[0], _idle(learned)[1], closed()[1]),
     )
-    return new_state, (log, info)
+    return new_state, (log, info, evaluated)
 
 
 def _idle(f):
