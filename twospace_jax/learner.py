@@ -3,7 +3,9 @@
 Pure and unjitted. :func:`step` is one update — :func:`explore` (sample), :func:`roll_out` (R
 noisy policies and the noise-free mean), :func:`learn` (the update) — written against the
 :class:`~twospace_jax.pi2.Search` shape only, so the roll-out and scoring side never knows which
-method runs; :func:`run_updates` ``lax.scan``s it. The entry point (``runner``) jits the two-space iteration that calls the latter.
+method runs; :func:`run_updates` ``lax.scan``s it. The batch's program (``twospace.iteration``, jitted
+by ``runner``) calls the three pieces itself, so that one roll-out also scores a refit's candidate and
+a run's final policy (:class:`Evaluation`).
 """
 
 import dataclasses

@@ -7,8 +7,9 @@ weights are refit to the best policy so far under the new basis. The refit is ke
 policy is not worse than (1 + tolerance) x the best cost — a traced decision (``jnp.where``).
 
 :func:`iteration` = ``n_updates`` PI² updates followed by one refit (:func:`propose`, the candidate
-scored in the same batched roll-out as the updates, :func:`accept`) in one ``lax.scan``: pure,
-unjitted, and compiled once by the entry point for every phase of a run.
+scored in the same batched roll-out as the updates, :func:`accept`) in one ``lax.scan``, whose last
+round in a run's last phase scores the final policy instead: pure, unjitted, and compiled once by
+the entry point for every phase of a run (plain PI²: for every chunk of updates).
 """
 
 from dataclasses import dataclass
