@@ -60,6 +60,12 @@ def test_killed_run_resumes_to_the_same_weights(tmp_path, uninterrupted):
     a = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     b = [json.loads(x) for x in (uninterrupted / "metrics.jsonl").read_text().splitlines()]
     assert [x["cost"] for x in a] == [x["cost"] for x in b]
+    # The imitated policy's roll-out, made by the first call, came back from the checkpoint.
+    summaries = [json.loads((run / "summary.json").read_text()) for run in (out, uninterrupted)]
+    for key in ("initial_cost", "final_cost"):
+        assert summaries[0][key] == summaries[1][key], key
+    for key in ("initial", "final_site"):
+        np.testing.assert_array_equal(np.load(out / "trajectories.npz")[key], np.load(uninterrupted / "trajectories.npz")[key])
 
 
 def test_damaged_newest_checkpoint_falls_back_to_the_previous(tmp_path, uninterrupted):
