@@ -270,3 +270,29 @@ def test_search_settings_share_one_scorer():
             problem.spec, problem.hyper, None, problem.basis, result.state.pi2.mean[0])
         assert result.summary["final_cost"] == pytest.approx(float(np.sum(components)), rel=1e-6)
     assert scorer._cache_size() - before <= 1
+
+
+LAPACK_SWEEP = textwrap.dedent("""
+    import sys
+    import numpy as np
+    from twospace_jax import study, summary
+    result = study.run(sys.argv[1], study.parse_grids(["pi2.covariance=fixed,adapt"]),
+                       ["sim.backend=kinematic", "pi2.n_updates=4", "twospace.n_phases=2", "twospace.n_elites=4"],
+                       seeds=2)
+    np.save(sys.argv[2], np.array([[s["final_cost"] for s in summary.per_seed(r)] for r in result.results]))
+""")
+
+
+def test_lapack_calls_on_several_cpu_devices_with_two_runs_each(tmp_path):
+    """PI²-CMA's eigh and the refit's least squares on 2 CPU devices holding 2 runs each: batched,
+    jaxlib's LAPACK kernels hung there (sharding.one_by_one runs them one problem at a time); the
+    result is the one-device run's."""
+    out = tmp_path / "final.npy"
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
+    done = subprocess.run([sys.executable, "-c", LAPACK_SWEEP, NAO, str(out)], env=env, cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    one = study.run(NAO, study.parse_grids(["pi2.covariance=fixed,adapt"]),
+                    ["sim.backend=kinematic", "pi2.n_updates=4", "twospace.n_phases=2", "twospace.n_elites=4"], seeds=2)
+    expected = np.array([[s["final_cost"] for s in summary.per_seed(r)] for r in one.results])
+    np.testing.assert_allclose(np.load(out), expected, rtol=RTOL)

@@ -41,6 +41,8 @@ import jax.numpy as jnp
 import optax
 from jaxtyping import Array, Bool, Float, Int
 
+from twospace_jax import sharding
+
 Schedule = Callable[[Array], Array]  # optax's signature: update count -> exploration std
 METHODS = ("pi2", "pibb")
 COVARIANCES = ("fixed", "adapt")
@@ -273,8 +275,8 @@ def _sample(key: jax.Array, state: PI2State, n_rollouts: int,
     Roll-out r draws from ``fold_in(key, r)``, so its noise does not depend on ``n_rollouts``: a
     sweep that pads R to a larger count (and masks the rest) sees the same first R samples as an
     unpadded run, whatever ``jax_threefry_partitionable`` says. ``isotropic`` (a fixed covariance,
-    not switchable): Σ = σ² I, whose root σ I needs no eigendecomposition (the same noise; LAPACK's
-    batched eigh on several CPU devices at once can deadlock its thread pool).
+    not switchable): Σ = σ² I, whose root σ I needs no eigendecomposition in every update (the
+    same noise).
     """
     n_dofs, n_weights = state.mean.shape
     mask = state.weight_mask
@@ -290,7 +292,7 @@ def _sample(key: jax.Array, state: PI2State, n_rollouts: int,
     # on which eigenvectors eigh picks for a repeated eigenvalue (the clipped ones repeat), so the
     # noise of a seed changed with the batch it ran in, and a masked (block-diagonal) Σ mixed its
     # active weights with masked ones. For Σ = σ² I the root is σ I.
-    values, vectors = jnp.linalg.eigh(state.cov)
+    values, vectors = jax.vmap(sharding.one_by_one(lambda c: jnp.linalg.eigh(c)))(state.cov)
     root = jnp.einsum("dmk,dk,dnk->dmn", vectors, jnp.sqrt(jnp.clip(values, 0.0)), vectors)
     eps = jnp.einsum("dmk,rdk->rdm", root, z)
     return eps if mask is None else eps * mask
@@ -427,7 +429,7 @@ def _adapted_cov(cov, p_episode, all_eps, any_usable, params: SearchParams):
     """
     low, high = jnp.maximum(params.noise_min, 0.1 * params.noise) ** 2, params.noise**2
     adapted = jnp.einsum("r,rdm,rdk->dmk", p_episode, all_eps, all_eps)
-    values, vectors = jnp.linalg.eigh(adapted)
+    values, vectors = jax.vmap(sharding.one_by_one(lambda c: jnp.linalg.eigh(c)))(adapted)
     values = jnp.clip(values, low, high)
     adapted = jnp.einsum("dmk,dk,dnk->dmn", vectors, values, vectors)
     return jnp.where(any_usable, adapted, cov)

@@ -9,6 +9,7 @@ host copies (every process holds the whole batch), :func:`gather` brings results
 """
 
 import os
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
@@ -94,6 +95,17 @@ def _gather(x):
     from jax.experimental import multihost_utils
 
     return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+
+
+def one_by_one(f: Callable) -> Callable:
+    """``f`` (of one problem) batched as a loop, not as one batched call, where several CPU
+    devices run at once: jaxlib's batched LAPACK kernels (eigh, lstsq) wait on the thread pool
+    that the devices' executions fill, and hang when each device holds two or more problems (seen
+    in gdb: ``ParallelBatchMap`` in ``lapack_ssyevd_ffi``). Elsewhere ``f`` itself (GPUs, one CPU
+    device: the same numbers, batched). Decided when traced."""
+    if jax.default_backend() == "cpu" and jax.local_device_count() > 1:
+        return jax.custom_batching.sequential_vmap(f)
+    return f
 
 
 def reshard(device_mesh: Mesh, tree):

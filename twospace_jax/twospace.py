@@ -26,6 +26,7 @@ from twospace_jax import imitation
 from twospace_jax import learner
 from twospace_jax import pi2 as pi2_lib
 from twospace_jax import problem as problem_lib
+from twospace_jax import sharding
 
 MODES = ("function", "trajectory")  # what the refit projects, see RefitSpec.mode
 WEIGHT_SOURCES = ("refit", "gmr")  # where the new weights come from, see RefitSpec.weight_source
@@ -98,7 +99,7 @@ def project_profile(
     scale = jnp.sqrt(ridge * mean_diagonal)[:, None, None]
     rows = jnp.concatenate([phi, scale * jnp.eye(n_weights, dtype=phi.dtype)], axis=1)
     rhs = jnp.concatenate([target, jnp.zeros(target.shape[:1] + (n_weights,), target.dtype)], axis=1)
-    return jax.vmap(lambda a, b: jnp.linalg.lstsq(a, b)[0])(rows, rhs)
+    return jax.vmap(sharding.one_by_one(lambda a, b: jnp.linalg.lstsq(a, b)[0]))(rows, rhs)
 
 
 def propose(
