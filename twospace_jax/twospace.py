@@ -198,7 +198,7 @@ class Ends(NamedTuple):
     """The noise-free roll-outs at the two ends of a call of :func:`iteration`."""
 
     start: learner.Evaluation  # of the mean the call starts from (a run's first call: the imitated policy)
-    end: learner.Evaluation  # of the mean it ends with, in a run's ``last`` call (the final policy; zeros else)
+    end: learner.Evaluation  # in a run's ``last`` call, of the mean it ends with (the final policy); else unread
 
 
 def iteration(
