@@ -20,7 +20,6 @@ import numpy as np
 
 from twospace_jax import basis as basis_lib
 from twospace_jax import config as config_lib
-from twospace_jax import cost as cost_lib
 from twospace_jax import batch, learner, plots, rundir, runner
 from twospace_jax import policy as policy_lib
 from twospace_jax import problem as problem_lib
@@ -56,20 +55,8 @@ def evaluate(problem: problem_lib.Problem, policy: policy_lib.Policy):
 
 def seed_summary(problem: problem_lib.Problem, scored) -> dict:
     """Cost, its components, via-point, terminal errors and status of one scored policy."""
-    hyper = problem.hyper.task
-    totals = np.asarray(cost_lib.totals(scored.components))
-    reached = np.asarray(scored.site if problem.spec.task.task_space else scored.q)[
-        np.asarray(hyper.targets.via_steps).argmax(axis=-1)]
-    via_error = np.abs(reached - np.asarray(hyper.targets.via_points))
-    cost = float(totals.sum())
-    return {
-        "final_cost": cost,
-        "cost_components": {name: float(v) for name, v in zip(cost_lib.COMPONENTS, totals)},
-        "via_error": via_error[0].tolist() if via_error.shape[0] == 1 else via_error.tolist(),
-        "terminal_error": np.abs(scored.q[-1] - np.asarray(hyper.targets.goal)).tolist(),
-        "terminal_velocity": np.abs(scored.qd[-1]).tolist(),
-        "status": "ok" if np.isfinite(cost) else "diverged",
-    }
+    out = summary_lib.scores(problem, scored)
+    return {**out, "status": "ok" if np.isfinite(out["final_cost"]) else "diverged"}
 
 
 def summary(problem: problem_lib.Problem, imitated, learned, run_dir: Path, method: str) -> dict:

@@ -308,13 +308,13 @@ def _calls(compiled, job: Job, hyper, state, runs: np.ndarray, metrics, start: i
         phase = schedule.phase_of_call[call]
         if call == 0 or schedule.phase_of_call[call - 1] != phase:
             for name in rundir.BASIS_FIELDS:
-                metrics[f"phase_{name}"][runs, phase] = sharding.gather(getattr(state.basis, name))[: runs.size]
+                metrics[f"phase_{name}"][runs, phase] = gathered(getattr(state.basis, name))
         state = sharding.reshard(job.mesh, state)  # several devices: see reshard
         last = call + 1 == schedule.n_calls
         state, (m, info, ends) = compiled(hyper, job.model, state, jnp.asarray(last))
         rows = slice(call * schedule.length, (call + 1) * schedule.length)
         for name in learner.UpdateLog._fields:
-            metrics[name][runs, rows] = sharding.gather(getattr(m, name))[: runs.size]
+            metrics[name][runs, rows] = gathered(getattr(m, name))
         if call == 0:
             summary.record_evaluation(metrics, "imitated", runs, gathered(ends.start))
         if last:
@@ -322,7 +322,7 @@ def _calls(compiled, job: Job, hyper, state, runs: np.ndarray, metrics, start: i
         metrics["wall_time"][runs, rows] = time.perf_counter() - t0
         if schedule.refit_after[call]:
             for column, field in rundir.REFIT_COLUMNS.items():
-                metrics[column][runs, rows.stop - 1] = sharding.gather(getattr(info, field))[: runs.size]
+                metrics[column][runs, rows.stop - 1] = gathered(getattr(info, field))
         yield call, rows, state, info
 
 

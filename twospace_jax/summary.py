@@ -153,22 +153,31 @@ def status_line(cfg: Config, summary: dict) -> str | None:
     return f"run failed: every roll-out of the last update failed {of}; {fix}"
 
 
-def _seed_summary(problem: Problem, final, weights: np.ndarray, metrics, i: int) -> dict:
-    spec, hyper = problem.spec.task, problem.hyper.task
-    totals = np.asarray(cost_lib.totals(final.components))
+def scores(problem: Problem, evaluated: learner.Evaluation) -> dict:
+    """What a summary says of one scored policy (a run's final one, a replay's): its cost and
+    cost components, its via-point errors and its terminal error and velocity."""
+    hyper = problem.hyper.task
+    totals = np.asarray(cost_lib.totals(evaluated.components))
     via_steps = np.asarray(hyper.targets.via_steps).argmax(axis=-1)
-    reached = np.asarray(final.site if spec.task_space else final.q)[via_steps]
+    reached = np.asarray(evaluated.site if problem.spec.task.task_space else evaluated.q)[via_steps]
     via_error = np.abs(reached - np.asarray(hyper.targets.via_points))
-    q = np.asarray(final.q)
-    final_cost = float(totals.sum())
+    return {
+        "final_cost": float(totals.sum()),
+        "cost_components": {name: float(v) for name, v in zip(cost_lib.COMPONENTS, totals)},
+        "via_error": via_error[0].tolist() if via_error.shape[0] == 1 else via_error.tolist(),
+        "terminal_error": np.abs(np.asarray(evaluated.q)[-1] - np.asarray(hyper.targets.goal)).tolist(),
+        "terminal_velocity": np.abs(np.asarray(evaluated.qd)[-1]).tolist(),
+    }
+
+
+def _seed_summary(problem: Problem, final, weights: np.ndarray, metrics, i: int) -> dict:
+    scored = scores(problem, final)
+    final_cost = scored["final_cost"]
     phase_end = [float(c) for c in metrics["cost"][i, _phase_ends(problem, metrics)]]
     return {
         "final_cost": final_cost,
         "best_cost": float(np.nanmin(np.append(metrics["best_cost"][i], final_cost))),
-        "cost_components": {name: float(v) for name, v in zip(cost_lib.COMPONENTS, totals)},
-        "via_error": via_error[0].tolist() if via_error.shape[0] == 1 else via_error.tolist(),
-        "terminal_error": np.abs(q[-1] - np.asarray(hyper.targets.goal)).tolist(),
-        "terminal_velocity": np.abs(np.asarray(final.qd)[-1]).tolist(),
+        **{key: scored[key] for key in ("cost_components", "via_error", "terminal_error", "terminal_velocity")},
         "phase_costs": phase_end,
         "refits_accepted": int(metrics["refit_accepted"][i].sum()),
         "status": _status(weights, final_cost, int(metrics["n_failed"][i, -1]), int(problem.hyper.search.n_valid)),
