@@ -138,7 +138,7 @@ def parse(stderr: str, wall: float) -> dict:
 # Driving the runs --------------------------------------------------------------------------------
 
 
-def _env(home: Path) -> dict:
+def fresh_env(home: Path) -> dict:
     """A fresh HOME and its own compilation cache; this checkout first on the path."""
     env = {**os.environ, "HOME": str(home), "TSJAX_CACHE_DIR": str(home / "xla-cache"),
            "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
@@ -163,7 +163,7 @@ def measure(config: str, substeps: int, tmp: Path) -> list[dict]:
     for kind in ("plain", "profiled"):
         home = tmp / f"home-{substeps}-{kind}"
         home.mkdir()
-        env = _env(home)
+        env = fresh_env(home)
         for cache in ("cold", "warm"):
             out = ["--out", str(home / f"run-{cache}")]
             if kind == "plain":

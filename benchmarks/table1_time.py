@@ -22,31 +22,28 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from report import write_report  # noqa: E402
+from startup import fresh_env, timed  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 STUDY = ["--backend", "mjx", "--methods", "lwr,ilwr,twospace", "--noises", "20"]
-ROWS = {"cold": [], "warm": [], "per-method, no cache": ["--per-method", "--no-cache"]}
+ROWS = (  # (row, its folder under --out/table1_time, extra flags); the baseline last
+    ("cold", "cold", []),
+    ("warm", "warm", []),
+    ("per-method, no cache", "per-method", ["--per-method", "--no-cache"]),
+)
 
 
 def timed_study(args, out: Path, extra: list[str], env: dict[str, str]) -> dict:
     """One ``lwr_vs_ilwr.py`` process: its wall time, and its report's timing and final costs."""
     command = [sys.executable, str(ROOT / "benchmarks" / "lwr_vs_ilwr.py"), *STUDY, "--seeds", str(args.seeds),
                "--updates", str(args.updates), "--out", str(out), *extra]
-    t0 = time.perf_counter()
-    done = subprocess.run(command, env=env, cwd=ROOT, capture_output=True, text=True)
-    wall = time.perf_counter() - t0
-    if done.returncode:
-        sys.stderr.write(done.stdout + done.stderr)
-        raise SystemExit(f"table1_time: {' '.join(command[1:])} exited {done.returncode}")
+    wall, _ = timed(command, env)
     report = json.loads((out / "lwr_vs_ilwr.json").read_text())
     timing = report["timing"]
     return {
@@ -65,16 +62,16 @@ def main(argv=None) -> int:
     parser.add_argument("--updates", type=int, default=99, help="a multiple of 3 (the two-space method's phases)")
     parser.add_argument("--no-baseline", action="store_true", help="only the cold and warm rows")
     args = parser.parse_args(argv)
+    if args.updates % 3:
+        parser.error(f"--updates: expected a multiple of 3 (the two-space method has 3 phases), got {args.updates}")
     out = Path(args.out)
     meta = {"study": f"lwr_vs_ilwr.py {' '.join(STUDY)} --seeds {args.seeds} --updates {args.updates}",
             "wall_s": "the process, start to exit, in a fresh HOME"}
     rows = []
-    with tempfile.TemporaryDirectory() as home, tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "HOME": home, "TSJAX_CACHE_DIR": cache}
-        for name, extra in ROWS.items():
-            if args.no_baseline and extra:
-                continue
-            rows.append({"row": name, **timed_study(args, out / "table1_time" / name.split(",")[0], extra, env)})
+    with tempfile.TemporaryDirectory() as home:
+        env = fresh_env(Path(home))  # one cache for every row: the warm row reads what the cold one wrote
+        for name, folder, extra in ROWS[:2] if args.no_baseline else ROWS:
+            rows.append({"row": name, **timed_study(args, out / "table1_time" / folder, extra, env)})
             print(rows[-1], flush=True)
             paths = write_report(out, "table1_time", rows, meta)  # after every row: a cut-off run keeps them
     print(f"wrote {', '.join(map(str, paths))}")
