@@ -37,8 +37,9 @@ def measure(robot: str, overrides: list[str]) -> dict:
     import jax
     import jax.numpy as jnp
 
+    from twospace_jax import batch, programs
     from twospace_jax import config as config_lib
-    from twospace_jax import runner
+    from twospace_jax import problem as problem_lib
     from twospace_jax.sim import mjx as mjx_sim
 
     jax.config.update("jax_enable_compilation_cache", False)
@@ -46,11 +47,12 @@ def measure(robot: str, overrides: list[str]) -> dict:
     step = mjx_sim.mjx.step
     mjx_sim.mjx.step = lambda *a, **k: traced.append(1) or step(*a, **k)
     cfg = config_lib.load_config(ROOT / "configs" / f"{robot}.yaml", ["sim.backend=mjx", *overrides])
-    problem = runner.prepare(cfg)
-    args = (runner.stack(problem.hyper, 1), problem.model, runner.initial_state(problem, runner.seed_keys(0, 1)),
+    problem = problem_lib.prepare(cfg)
+    args = (batch.stack(problem.hyper, 1), problem.model, programs.initial_state(problem, batch.seed_keys(0, 1)),
             jnp.asarray(True))
     t0 = time.perf_counter()
-    lowered = runner.batched_iteration(problem.spec, problem.refit, cfg.twospace.updates_per_phase(cfg.pi2)).lower(*args)
+    program = programs.batched_iteration(problem.spec, problem.refit, cfg.twospace.updates_per_phase(cfg.pi2))
+    lowered = program.lower(*args)
     t1 = time.perf_counter()
     lowered.compile()
     t2 = time.perf_counter()

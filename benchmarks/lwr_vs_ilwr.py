@@ -48,6 +48,7 @@ from report import _jsonable, environment, markdown_table, write_report  # noqa:
 
 from twospace_jax import cli, runner, summary  # noqa: E402
 from twospace_jax import config as config_lib  # noqa: E402
+from twospace_jax import problem as problem_lib  # noqa: E402
 
 CONFIG = ROOT / "configs" / "nao.yaml"
 METHODS = {  # name: (label, overrides); twospace gets its phase split from --updates
@@ -118,7 +119,7 @@ def run_methods(args, methods: list[str], noises: list[float], model, say) -> di
     phases = len(methods) > 1 and "twospace" in methods
     cfgs = {m: method_configs(args, m, noises, phases) for m in methods}
     t0 = time.perf_counter()
-    problems = [runner.prepare(c, model=model) for m in methods for c in cfgs[m]]
+    problems = [problem_lib.prepare(c, model=model) for m in methods for c in cfgs[m]]
     prepare_time = time.perf_counter() - t0
     results = runner.run_many(problems, seeds=args.seeds, progress=None)
     s = results[0].summary
@@ -288,7 +289,7 @@ def main(argv=None) -> int:
 
     started = time.perf_counter()
     # One MJX model for every program (put_model is slow); None for the kinematic task.
-    model = runner.prepare(method_configs(args, "ilwr", [noise])[0]).model
+    model = problem_lib.prepare(method_configs(args, "ilwr", [noise])[0]).model
     if not args.per_method:
         data = run_methods(args, args.methods, noises, model, say)
     elif args.sequential:

@@ -70,7 +70,7 @@ def run_method(task: str, method: str, args) -> dict:
     """All settings x seeds of one method in one program; the chosen setting's reported seeds."""
     cfgs = configs(task, method, args.updates, args.seed)
     model = problem_lib.make_model(cfgs[0], problem_lib.spec_from_config(cfgs[0]))  # one for every setting
-    problems = [runner.prepare(c, model=model) for c in cfgs]
+    problems = [problem_lib.prepare(c, model=model) for c in cfgs]
     t0 = time.perf_counter()
     results = runner.run_many(problems, seeds=args.tune_seeds + args.seeds)
     wall = time.perf_counter() - t0

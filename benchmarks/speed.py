@@ -20,21 +20,22 @@ import jax.numpy as jnp
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from report import best_time, write_report  # noqa: E402
 
+from twospace_jax import batch, programs, twospace  # noqa: E402
 from twospace_jax import config as config_lib  # noqa: E402
-from twospace_jax import runner, twospace  # noqa: E402
+from twospace_jax import problem as problem_lib  # noqa: E402
 
 NAO = Path(__file__).resolve().parents[1] / "configs" / "nao.yaml"
 
 
 def measure(name: str, overrides: list[str], repeats: int) -> dict:
     cfg = config_lib.load_config(NAO, overrides)
-    problem = runner.prepare(cfg)
+    problem = problem_lib.prepare(cfg)
     per_phase = cfg.twospace.updates_per_phase(cfg.pi2)
-    hyper = runner.stack(problem.hyper, 1)
-    state = runner.initial_state(problem, runner.seed_keys(0, 1))
+    hyper = batch.stack(problem.hyper, 1)
+    state = programs.initial_state(problem, batch.seed_keys(0, 1))
     args = (hyper, problem.model, state, jnp.asarray(True))
     t0 = time.perf_counter()
-    compiled = runner.batched_iteration(problem.spec, problem.refit, per_phase).lower(*args).compile()
+    compiled = programs.batched_iteration(problem.spec, problem.refit, per_phase).lower(*args).compile()
     compile_s = time.perf_counter() - t0
     phase_s = best_time(lambda: compiled(*args), repeats)
     row = {
@@ -48,7 +49,7 @@ def measure(name: str, overrides: list[str], repeats: int) -> dict:
     }
     if problem.refit is not None:
         # The refit's share of a phase: the same phase without the refit, on the same state.
-        plain = runner.batched_iteration(problem.spec, None, per_phase).lower(*args).compile()
+        plain = programs.batched_iteration(problem.spec, None, per_phase).lower(*args).compile()
         plain_s = best_time(lambda: plain(*args), repeats)
         # And the refit alone, on the elites a phase really collected.
         trained, _ = plain(*args)

@@ -7,14 +7,14 @@
 A study is S settings (noise values, log-spaced over [5, 50]) x ``--seeds`` seeds of the NAO
 via-point task (configs/nao.yaml), every run ``--updates`` PI² updates of R roll-outs. For each S:
 
-* ``one program``: ``study.run`` = ONE ``runner.run_many`` of all S x seeds runs (compile and
+* ``one program``: ``sweeps.run`` = ONE ``runner.run_many`` of all S x seeds runs (compile and
   run timed apart; the noise is traced, so one compilation serves the study);
 * ``sequential``: the same runs as single ``runner.run`` calls one after another. Each call
   compiles its own program (``run_many`` lowers and compiles per call; no persistent compilation
   cache here), so a sequential study pays compile + run per run. Measured on ``--sequential-max``
   runs and extrapolated linearly to S x seeds (the per-run cost does not depend on S); the table
   gives the compile and run parts apart, so a reader who assumes a warm cache can use run only;
-* ``numpy``: the straightforward NumPy PI² loop: ``twospace_jax.reference.learn`` (kinematic),
+* ``numpy``: the straightforward NumPy PI² loop: ``tests/reference.py``'s ``learn`` (kinematic),
   or for ``mjx`` the same loop with MuJoCo C roll-outs (``mujoco.rollout``, one MjData per
   thread, every CPU core) tracking the NumPy DMP with the same PD actuators. One process; runs
   one after another, measured on ``--numpy-max`` runs and extrapolated (an ideal all-core
@@ -46,13 +46,15 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
+sys.path.insert(0, str(ROOT / "tests"))  # the NumPy reference: tests/reference.py
 
+import reference  # noqa: E402
 from report import write_report  # noqa: E402
 
-from twospace_jax import cluster, reference, runner, sharding, study, summary  # noqa: E402
+from twospace_jax import cluster, runner, sharding, summary, sweeps, types  # noqa: E402
 from twospace_jax import config as config_lib  # noqa: E402
+from twospace_jax import problem as problem_lib  # noqa: E402
 from twospace_jax import robot as robot_lib  # noqa: E402
-from twospace_jax import task as task_lib  # noqa: E402
 
 CONFIG = ROOT / "configs" / "nao.yaml"
 
@@ -91,17 +93,17 @@ def overrides(args) -> list[str]:
     return [f"sim.backend={args.backend}", f"pi2.n_updates={args.updates}", *args.overrides]
 
 
-def noise_grid(n: int) -> study.Grid:
+def noise_grid(n: int) -> sweeps.Grid:
     values = np.geomspace(5.0, 50.0, n) if n > 1 else np.array([20.0])
-    return study.parse_grid("pi2.noise=" + ",".join(f"{v:.6g}" for v in values))
+    return sweeps.parse_grid("pi2.noise=" + ",".join(f"{v:.6g}" for v in values))
 
 
 def one_program(args, n_settings: int, model, n_devices: int | None = None) -> dict:
     """S settings x seeds as one run_many; compile and run apart."""
     grid = noise_grid(n_settings)
-    _, settings, cfgs = study.configs(CONFIG, [grid], overrides(args))
+    _, settings, cfgs = sweeps.configs(CONFIG, [grid], overrides(args))
     t0 = time.perf_counter()
-    problems = [runner.prepare(c, model=model) for c in cfgs]
+    problems = [problem_lib.prepare(c, model=model) for c in cfgs]
     prepare_s = time.perf_counter() - t0
     old = os.environ.get(sharding.DEVICES_ENV)
     if n_devices is not None:
@@ -123,7 +125,7 @@ def sequential(args, cfgs, model, n_measure: int) -> dict:
     """Single runner.run calls one after another (each compiles): per-run compile and run."""
     compile_s, run_s = [], []
     for cfg in cfgs[:n_measure]:
-        problem = runner.prepare(cfg, model=model)
+        problem = problem_lib.prepare(cfg, model=model)
         result = runner.run(cfg, seeds=1, problem=problem)
         compile_s.append(result.summary["compile_time_s"])
         run_s.append(result.summary["run_time_s"])
@@ -151,7 +153,7 @@ def _numpy_task(problem: problem_lib.Problem) -> tuple[np.ndarray, dict]:
 class MujocoTracker:
     """PD tracking of NumPy DMP references with MuJoCo C roll-outs on every core (mjx's twin)."""
 
-    def __init__(self, cfg: config_lib.Config, spec: task_lib.Spec, n_batch: int):
+    def __init__(self, cfg: config_lib.Config, spec: types.TaskSpec, n_batch: int):
         import mujoco
 
         self.mujoco = mujoco
@@ -220,7 +222,7 @@ def numpy_baseline(args, cfgs, n_measure: int) -> dict:
     times, finals = [], []
     tracker = None
     for i, cfg in enumerate(cfgs[:n_measure]):
-        problem = runner.prepare(cfg, model=None)  # the NumPy loop needs no MJX model
+        problem = problem_lib.prepare(cfg, model=None)  # the NumPy loop needs no MJX model
         p = cfg.pi2
         rng = np.random.default_rng(i)
         t0 = time.perf_counter()
@@ -265,7 +267,7 @@ def main(argv=None) -> int:
     say(f"study scaling on {summary.device_name()} ({args.backend}): S = {args.settings} x {args.seeds} seed(s), "
         f"{args.updates} updates")
     first = config_lib.load_config(CONFIG, overrides(args))
-    model = runner.prepare(first).model  # one MJX model for everything (None: kinematic)
+    model = problem_lib.prepare(first).model  # one MJX model for everything (None: kinematic)
 
     big = one_program(args, max(args.settings), model)  # also gives the configs of every study
     cfgs = big.pop("cfgs")
@@ -315,7 +317,7 @@ def main(argv=None) -> int:
             "rollouts": first.pi2.n_rollouts, "seeds": args.seeds, "device": summary.device_name(),
             "sequential": (f"runner.run per run, each compiling (no persistent cache); measured on "
                            f"{seq['measured']} run(s), extrapolated linearly"),
-            "numpy": ("twospace_jax.reference.learn (kinematic)" if args.backend == "kinematic" else
+            "numpy": ("tests/reference.py learn (kinematic)" if args.backend == "kinematic" else
                       f"reference PI² loop + mujoco.rollout on {os.cpu_count()} threads")
                      + f"; one process, measured on {npy['measured']} run(s), extrapolated linearly",
             "sequential_per_run": seq, "numpy_per_run": npy, "devices": devices, "overrides": args.overrides,

@@ -33,8 +33,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from report import best_time, write_report  # noqa: E402
 
+from twospace_jax import batch, learner, programs, runner, summary  # noqa: E402
 from twospace_jax import config as config_lib  # noqa: E402
-from twospace_jax import batch, learner, runner, summary  # noqa: E402
+from twospace_jax import problem as problem_lib  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
@@ -45,7 +46,7 @@ GAIN_SCALES = (1, 2, 4, 8, 16, 32)  # kp x s, kd x sqrt(s): stiffer, with the sa
 def tracking_errors(problem) -> dict[float, float]:
     """Largest |q - q_ref| [rad or m] of the imitated policy simulated in MJX, per PD gain scale
     (inf: the simulation diverged). The gains are traced: one program for every scale."""
-    evaluate = jax.jit(learner.evaluate_mean, static_argnums=0, compiler_options=batch.compiler_options())
+    evaluate = jax.jit(learner.evaluate_mean, static_argnums=0, compiler_options=programs.compiler_options())
     errors = {}
     for scale in GAIN_SCALES:
         sim = problem.hyper.sim._replace(kp=problem.hyper.sim.kp * scale, kd=problem.hyper.sim.kd * scale**0.5)
@@ -68,11 +69,11 @@ def stable_scale(errors: dict[float, float], nominal: float) -> float:
 
 def update_time(problem, n_updates: int, repeats: int) -> tuple[float, float]:
     """(compile seconds, best seconds per update) of a compiled scan of ``n_updates`` PI² updates."""
-    hyper = runner.stack(problem.hyper, 1)
-    state = runner.initial_state(problem, runner.seed_keys(0, 1))
+    hyper = batch.stack(problem.hyper, 1)
+    state = programs.initial_state(problem, batch.seed_keys(0, 1))
     args = (hyper, problem.model, state, jnp.asarray(False))
     t0 = time.perf_counter()
-    compiled = runner.batched_iteration(problem.spec, None, n_updates).lower(*args).compile()
+    compiled = programs.batched_iteration(problem.spec, None, n_updates).lower(*args).compile()
     compile_s = time.perf_counter() - t0
     return compile_s, best_time(lambda: compiled(*args), repeats) / n_updates
 
@@ -80,8 +81,8 @@ def update_time(problem, n_updates: int, repeats: int) -> tuple[float, float]:
 def measure(robot: str, substeps: int, args) -> dict:
     overrides = ["sim.backend=mjx", f"sim.n_substeps={substeps}", f"pi2.n_updates={args.updates}"]
     cfg = config_lib.load_config(CONFIGS / f"{robot}.yaml", overrides)
-    problem = runner.prepare(cfg)
-    timed = runner.prepare(config_lib.load_config(CONFIGS / f"{robot}.yaml", overrides[:2]))
+    problem = problem_lib.prepare(cfg)
+    timed = problem_lib.prepare(config_lib.load_config(CONFIGS / f"{robot}.yaml", overrides[:2]))
     compile_s, per_update = update_time(timed, args.timed_updates, args.repeats)
     timing = {"robot": robot, "n_substeps": substeps, "compile_s": compile_s, "ms_per_update": 1e3 * per_update}
     if args.timing_only:

@@ -4,7 +4,6 @@ that cannot fit in memory. Also what is accepted: YAML 1.2 numbers, time-scaled 
 
 import dataclasses
 import json
-import math
 
 import jax
 import jax.numpy as jnp
@@ -13,12 +12,15 @@ import pytest
 from badinput import call, refused
 from conftest import CONFIGS, ROOT, nao_config
 
+from twospace_jax import batch
 from twospace_jax import config as config_lib
-from twospace_jax import demo as demo_lib
+from twospace_jax import demonstration as demo_lib
 from twospace_jax import dmp as dmp_lib
-from twospace_jax import batch, memory, runner, study
+from twospace_jax import footprint, layout
 from twospace_jax import problem as problem_lib
+from twospace_jax import programs
 from twospace_jax import summary as summary_lib
+from twospace_jax import sweeps
 
 NAO = CONFIGS / "nao.yaml"
 KIN = ["--set", "sim.backend=kinematic", "--set", "pi2.n_updates=4"]
@@ -104,7 +106,7 @@ def test_value_that_cannot_work_with_another_is_refused(tmp_path, capsys, case):
 @pytest.fixture(scope="module")
 def shipped():
     """The shipped NAO problem (kinematic, 4 updates)."""
-    return runner.prepare(nao_config("pi2.n_updates=4"))
+    return problem_lib.prepare(nao_config("pi2.n_updates=4"))
 
 
 def test_alpha_x_that_is_refused_really_diverges(shipped):
@@ -141,7 +143,7 @@ def test_yaml_1_2_numbers_in_a_file_and_a_grid(tmp_path):
     path.write_text(path.read_text().replace("step_size: -1e-1", "step_size: 5e-1"))
     cfg = config_lib.load_config(path)
     assert (cfg.cost.acc, cfg.cost.via, cfg.pi2.step_size) == (1e3, 1e10, 0.5)
-    assert study.parse_grid("pi2.noise=1e1,-1e3,2.5").values == (10.0, -1000.0, 2.5)
+    assert sweeps.parse_grid("pi2.noise=1e1,-1e3,2.5").values == (10.0, -1000.0, 2.5)
     assert config_lib.parse_value("on") is True and config_lib.parse_value("12") == 12  # as before
 
 
@@ -175,10 +177,10 @@ def test_duplicate_key_in_a_grid_value_is_refused(tmp_path, capsys):
 
 def test_seed_keys_are_unchanged_for_small_seeds():
     for seed in (0, 1, 7, 2**31 - 3):
-        got = jax.random.key_data(runner.seed_keys(seed, 3))
+        got = jax.random.key_data(batch.seed_keys(seed, 3))
         want = jax.random.key_data(jax.vmap(jax.random.key)(jnp.arange(seed, seed + 3)))
         np.testing.assert_array_equal(got, want)
-    assert len({tuple(np.asarray(k).tolist()) for k in jax.random.key_data(runner.seed_keys(2**31 - 3, 3))}) == 3
+    assert len({tuple(np.asarray(k).tolist()) for k in jax.random.key_data(batch.seed_keys(2**31 - 3, 3))}) == 3
 
 
 SEEDS = {"top_seed_plus_two": (["seed=2147483647"], ["--seeds", "2"], "--seeds: seed + N - 1 = 2147483648"),
@@ -193,7 +195,7 @@ def test_seeds_beyond_int32_are_refused(tmp_path, capsys, case):
 
 def test_seed_keys_refuse_what_would_wrap():
     with pytest.raises(config_lib.ConfigError, match="seed"):
-        runner.seed_keys(2**31 - 1, 2)
+        batch.seed_keys(2**31 - 1, 2)
 
 
 # --------------------------------------------------------------------------------------------
@@ -235,7 +237,7 @@ def test_shipped_demos_are_not_time_scaled(shipped):
 def test_short_demo_is_time_scaled_and_said_and_seeds_keep_their_values(tmp_path, capsys):
     data = _shipped()[:30]  # 1.45 s of a 5 s movement
     path = _demo(tmp_path, data[:, 0], data[:, 1:])
-    problem = runner.prepare(nao_config("pi2.n_updates=4", f"demo.file={path}"))
+    problem = problem_lib.prepare(nao_config("pi2.n_updates=4", f"demo.file={path}"))
     assert problem.demo_time_scale == pytest.approx(5.0 / 1.45)
     np.testing.assert_allclose(problem.demo[-1], data[-1, 1:])  # its last sample now lands at T
     np.testing.assert_allclose(problem.demo[0], data[0, 1:])
@@ -291,8 +293,8 @@ def test_sweep_that_cannot_fit_is_refused_before_its_folder_exists(tmp_path, cap
 def too_many_seeds():
     """A seed count whose batch cannot fit on this machine's device but whose metrics fit the host."""
     cfg = nao_config("pi2.n_updates=4")
-    per_run = memory.estimate(cfg).device
-    return cfg, int(2 * memory.device_available() / per_run) + 1
+    per_run = footprint.estimate(cfg).device
+    return cfg, int(2 * footprint.device_available() / per_run) + 1
 
 
 @pytest.mark.parametrize("max_batch", [None, "all"])
@@ -301,14 +303,14 @@ def test_batch_that_cannot_fit_suggests_a_max_batch_that_does(tmp_path, capsys, 
     cfg, seeds = too_many_seeds
     # The free memory as it is now, for both checks: other processes (the suite's other worker)
     # change it between two readings, and the suggestion only has to fit the memory it was made for.
-    device, host = memory.device_available(), memory.host_available()
-    monkeypatch.setattr(memory, "device_available", lambda: device)
-    monkeypatch.setattr(memory, "host_available", lambda: host)
+    device, host = footprint.device_available(), footprint.host_available()
+    monkeypatch.setattr(footprint, "device_available", lambda: device)
+    monkeypatch.setattr(footprint, "host_available", lambda: host)
     flags = ["--seeds", seeds] + (["--max-batch", seeds] if max_batch else [])
     line = refused(capsys, _run(tmp_path, *flags), "--max-batch: ", root=tmp_path)
     fits = int(line.split("use --max-batch ")[1].split()[0])
     assert 1 <= fits < seeds
-    memory.check_batch([cfg], seeds, fits)  # the suggestion passes the same check
+    footprint.check_batch([cfg], seeds, fits)  # the suggestion passes the same check
 
 
 @pytest.fixture(scope="module")
@@ -317,11 +319,11 @@ def measured(shipped):
     out = []
     for overrides in ((), ("pi2.n_rollouts=40", "dmp.n_steps=200", "task.via.time=5", "twospace.n_phases=2",
                            "twospace.n_elites=8")):
-        p = runner.prepare(nao_config("pi2.n_updates=4", *overrides)) if overrides else shipped
+        p = problem_lib.prepare(nao_config("pi2.n_updates=4", *overrides)) if overrides else shipped
         cfg = p.config
-        state = runner.initial_state(p, runner.seed_keys(0, 1))
-        compiled = runner.batched_iteration(p.spec, p.refit, batch.plan(cfg).length).lower(
-            runner.stack(p.hyper, 1), p.model, state, jnp.asarray(True)).compile()
+        state = programs.initial_state(p, batch.seed_keys(0, 1))
+        compiled = programs.batched_iteration(p.spec, p.refit, layout.plan(cfg).length).lower(
+            batch.stack(p.hyper, 1), p.model, state, jnp.asarray(True)).compile()
         m = compiled.memory_analysis()
         out.append((cfg, m.temp_size_in_bytes + m.argument_size_in_bytes + m.output_size_in_bytes))
     return out
@@ -330,7 +332,7 @@ def measured(shipped):
 @pytest.mark.parametrize("shape", [0, 1], ids=["default", "rollouts_steps_refit"])
 def test_estimate_is_within_a_factor_two_of_xla(measured, shape):
     cfg, xla = measured[shape]
-    assert 0.5 < memory.estimate(cfg).device / xla < 2.0, (memory.estimate(cfg).device, xla)
+    assert 0.5 < footprint.estimate(cfg).device / xla < 2.0, (footprint.estimate(cfg).device, xla)
 
 
 # --------------------------------------------------------------------------------------------

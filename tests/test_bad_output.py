@@ -235,7 +235,7 @@ def test_an_empty_folder_is_taken_and_marked(tmp_path, monkeypatch, capsys):
 # that all four take their default folder name in the same second.
 _AT_ONCE = """
 import os, sys, time
-from twospace_jax import cli, runner, study
+from twospace_jax import cli, runner, sweeps
 open(f"ready-{os.getpid()}", "w").close()
 while not os.path.exists("go"):
     time.sleep(0.001)

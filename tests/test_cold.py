@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 from conftest import nao_config
 
-from twospace_jax import imitation, learner, runner
+from twospace_jax import batch, imitation, learner
+from twospace_jax import problem as problem_lib
+from twospace_jax import programs, runner
 
 TINY = ("pi2.n_updates=4", "pi2.n_rollouts=4")
 
@@ -38,7 +40,7 @@ class Compiled:
 
 @pytest.fixture(scope="module")
 def problem():
-    return runner.prepare(nao_config(*TINY))
+    return problem_lib.prepare(nao_config(*TINY))
 
 
 def _assert_same_tree(a, b) -> None:
@@ -58,7 +60,7 @@ def test_a_run_compiles_one_program_that_scores_its_imitated_and_final_policies(
     imitated policy's, its last call's extra round the final one's, and both are what
     learner.evaluate_mean makes of those policies (float64, to rounding)."""
     with jax.enable_x64(True):
-        p = runner.prepare(nao_config(*TINY, *overrides, f"pi2.method={'pi2' if method == 'two-space' else method}"))
+        p = problem_lib.prepare(nao_config(*TINY, *overrides, f"pi2.method={'pi2' if method == 'two-space' else method}"))
         with Compiled() as compiled:
             result = runner.run(p.config, problem=p, seeds=2)
         score = jax.jit(jax.vmap(learner.evaluate_mean, in_axes=(None, None, None, 0, 0)), static_argnums=0)
@@ -80,25 +82,25 @@ def test_a_run_compiles_one_program_that_scores_its_imitated_and_final_policies(
 
 @pytest.mark.parametrize("method", ["pi2", "pibb", "cma_es", "adam"])
 def test_the_initial_state_equals_the_op_by_op_one(method):
-    p = runner.prepare(nao_config(*TINY, f"pi2.method={method}"))
-    keys = runner.seed_keys(0, 2)
+    p = problem_lib.prepare(nao_config(*TINY, f"pi2.method={method}"))
+    keys = batch.seed_keys(0, 2)
     with jax.disable_jit():
         op_by_op = jax.vmap(lambda k: learner.init(k, p.spec, p.hyper, p.basis, p.weights))(keys)
-    _assert_same_tree(runner.initial_state(p, keys), op_by_op)
+    _assert_same_tree(programs.initial_state(p, keys), op_by_op)
 
 
 def test_the_initial_state_is_one_program(problem):
     """Not one compiled program per operation (~20 for PI²)."""
-    keys = runner.seed_keys(5, 3)
+    keys = batch.seed_keys(5, 3)
     with Compiled() as compiled:
-        runner.initial_state(problem, keys)
+        programs.initial_state(problem, keys)
     assert compiled.names() == ["jit(initial_states)"]
 
 
 def test_a_one_chunk_merge_is_the_chunk_state_with_no_device_operation(problem):
     """A batch in one chunk (padded to the device count) takes the chunk's state whole, on the
     host: what the in-place update of every leaf gave, with nothing compiled."""
-    state = runner.initial_state(problem, runner.seed_keys(0, 3))
+    state = programs.initial_state(problem, batch.seed_keys(0, 3))
     part = jax.tree.map(lambda x: x[::-1], state)  # another state of the same batch
     with Compiled() as compiled:
         merged = runner._merge(state, part, range(0, 3))
@@ -107,11 +109,11 @@ def test_a_one_chunk_merge_is_the_chunk_state_with_no_device_operation(problem):
 
 
 def test_the_imitation_is_one_program_with_the_op_by_op_numbers():
-    """problem.prepare imitates with ONE program (runner.imitator), not ~60 device operations;
+    """problem.prepare imitates with ONE program (programs.imitator), not ~60 device operations;
     its weights and error are the op-by-op ones to rounding (XLA fuses multiply-adds)."""
     with jax.enable_x64(True):
         with Compiled() as compiled:
-            p = runner.prepare(nao_config(*TINY, "dmp.n_basis=7"))  # a shape no other test compiles
+            p = problem_lib.prepare(nao_config(*TINY, "dmp.n_basis=7"))  # a shape no other test compiles
         with jax.disable_jit():
             weights, rmse = imitation.imitate(p.spec.task.dmp, p.basis, jnp.asarray(p.demo), p.config.dmp.ridge)
     assert "jit(imitate)" in compiled.names() and "jit(gradient)" not in compiled.names()  # target_forcing's

@@ -10,8 +10,8 @@ import pytest
 import yaml
 from conftest import CONFIGS
 
-from twospace_jax import basis, demo, dmp, gradient, pi2, sim, strategies, task, twospace
 from twospace_jax import config as config_lib
+from twospace_jax import demonstration, dmp, methods, pi2, sim, task, types
 from twospace_jax.errors import ConfigError
 
 # The smallest mapping that is a whole task: everything else comes from the dataclass defaults.
@@ -137,21 +137,21 @@ def test_a_value_out_of_range_is_refused_from_a_file_value():
         config_lib.from_dict(_raw("pi2.decay=1.5"))
 
 
-# Each choice key and the module tuples that list its values: the modules that implement them
-# (the search methods are PI²'s, evosax's strategies and the gradient method, in that order).
+# Each choice key and the module tuples (or registries) that list its values: the modules that
+# implement them (the search methods and the simulators: their registries).
 CHOICES = {
-    "sim.backend": [(sim, "BACKENDS")], "dmp.forcing": [(basis, "FORCINGS")], "dmp.phase": [(dmp, "PHASES")],
-    "dmp.gating": [(dmp, "GATINGS")], "demo.kind": [(demo, "KINDS")],
-    "pi2.method": [(pi2, "METHODS"), (strategies, "METHODS"), (gradient, "METHODS")],
+    "sim.backend": [(sim, "BACKENDS")], "dmp.forcing": [(types, "FORCINGS")], "dmp.phase": [(dmp, "PHASES")],
+    "dmp.gating": [(dmp, "GATINGS")], "demo.kind": [(demonstration, "KINDS")],
+    "pi2.method": [(methods, "REGISTRY")],
     "pi2.schedule": [(pi2, "SCHEDULES")], "pi2.covariance": [(pi2, "COVARIANCES")],
-    "twospace.mode": [(twospace, "MODES")], "twospace.weights": [(twospace, "WEIGHT_SOURCES")],
+    "twospace.mode": [(types, "MODES")], "twospace.weights": [(types, "WEIGHT_SOURCES")],
     "task.via.space": [(task, "VIA_SPACES")],
 }
 
 
 @pytest.mark.parametrize("key", sorted(CHOICES))
 def test_choices_are_the_implementing_modules_own(key, monkeypatch):
-    choices = sum((getattr(module, name) for module, name in CHOICES[key]), ())
+    choices = sum((tuple(getattr(module, name)) for module, name in CHOICES[key]), ())
     with pytest.raises(ConfigError) as err:
         config_lib.from_dict(_raw(f"{key}=nonsense"))
     assert str(err.value) == f"{key}: expected one of {list(choices)}, got 'nonsense'"
@@ -160,9 +160,14 @@ def test_choices_are_the_implementing_modules_own(key, monkeypatch):
             config_lib.from_dict(_raw(f"{key}={value}"))
         except ConfigError as other:  # e.g. a task-space via needs 3 coordinates
             assert not str(other).startswith(f"{key}:"), other
-    # The config reads the modules' tuples, not a copy: a value a module adds is a choice at once.
+    # The config reads the modules' tuples and registries, not a copy: a value a module adds (a
+    # registry: one more entry) is a choice at once.
     module, name = CHOICES[key][-1]
-    monkeypatch.setattr(module, name, getattr(module, name) + ("nonsense",))
+    registry = getattr(module, name)
+    if isinstance(registry, dict):
+        monkeypatch.setitem(registry, "nonsense", next(iter(registry.values())))
+    else:
+        monkeypatch.setattr(module, name, registry + ("nonsense",))
     try:
         config_lib.from_dict(_raw(f"{key}=nonsense"))
     except ConfigError as later:

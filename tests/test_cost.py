@@ -6,9 +6,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import reference
 
-from twospace_jax import cost, pi2, reference
-from twospace_jax.sim import Motion
+from twospace_jax import cost, pi2, search
+from twospace_jax.types import Motion
 
 N_STEPS, N_DOFS, N_WEIGHTS = 12, 3, 4
 
@@ -78,12 +79,12 @@ def test_control_cost_charges_the_parameters_the_method_explores(method, project
         rng = np.random.default_rng(2)
         features = rng.uniform(size=(N_STEPS, N_DOFS, N_WEIGHTS))
         mean, eps = rng.normal(size=(N_DOFS, N_WEIGHTS)), rng.normal(size=(N_DOFS, N_WEIGHTS))
-        settings = dataclasses.asdict(pi2.SearchSpec(method=method, projection=projection))
-        search = pi2.make(n_steps=N_STEPS, **settings)
+        settings = dataclasses.asdict(search.SearchSpec(method=method, projection=projection))
+        method_search = pi2.make(n_steps=N_STEPS, **settings)
         weight = 0.3
         params = pi2.SearchParams(*(jnp.asarray(1.0) for _ in pi2.SearchParams._fields))._replace(
             control=jnp.asarray(weight), switch=None)  # a dedicated program: no switches
-        charged = search.control_cost(params, jnp.asarray(mean), jnp.asarray(eps), jnp.asarray(features))
+        charged = method_search.control_cost(params, jnp.asarray(mean), jnp.asarray(eps), jnp.asarray(features))
         theta = _projected(features, mean, eps) if method == "pi2" and projection else np.broadcast_to(
             mean + eps, features.shape)
         np.testing.assert_allclose(np.asarray(charged), weight * 0.5 * np.sum(theta**2, axis=(1, 2)), rtol=1e-12)

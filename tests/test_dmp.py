@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from twospace_jax import basis as basis_lib
-from twospace_jax import demo as demo_lib
+from twospace_jax import demonstration as demo_lib
 from twospace_jax import dmp as dmp_lib
 from twospace_jax import imitation
 

@@ -9,7 +9,11 @@ import numpy as np
 import pytest
 from conftest import CONFIGS, nao_config
 
-from twospace_jax import batch, cli, config as config_lib, gradient, learner, runner
+from twospace_jax import cli
+from twospace_jax import config as config_lib
+from twospace_jax import gradient, learner
+from twospace_jax import problem as problem_lib
+from twospace_jax import programs
 
 N_UPDATES = 12
 
@@ -36,7 +40,7 @@ def test_adam_lowers_the_cost_and_counts_one_rollout_per_gradient(adam_run):
 
 def test_a_non_finite_gradient_skips_the_step_and_is_counted():
     search = gradient.make(method="adam")
-    params = runner.prepare(nao_config("pi2.method=adam", "pi2.n_updates=4")).hyper.search
+    params = problem_lib.prepare(nao_config("pi2.method=adam", "pi2.n_updates=4")).hyper.search
     mean = jnp.ones((3, 20))
     state = search.init(mean, params)
     costs = jnp.ones((1, 100))
@@ -56,9 +60,9 @@ def test_mjx_gradient_matches_central_differences():
         cfg = config_lib.load_config(CONFIGS / "nao.yaml", (
             "sim.backend=mjx", "sim.n_substeps=2", "dmp.n_steps=10", "dmp.n_substeps=2", "task.via.time=0.25",
             "demo.kind=minimum_jerk", "pi2.method=adam", "pi2.n_updates=1"))
-        p = runner.prepare(cfg)
+        p = problem_lib.prepare(cfg)
         assert p.weights.dtype == jnp.float64
-        options = batch.compiler_options()
+        options = programs.compiler_options()
         if jax.default_backend() == "cpu":  # half the compile time; the run is milliseconds either way
             options = {**options, "xla_backend_optimization_level": 0}
         evaluate = jax.jit(learner.cost_gradient, static_argnums=0, compiler_options=options)

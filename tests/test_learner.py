@@ -7,7 +7,9 @@ import pytest
 from conftest import nao_config
 
 from twospace_jax import dmp as dmp_lib
-from twospace_jax import learner, runner, sim
+from twospace_jax import learner
+from twospace_jax import problem as problem_lib
+from twospace_jax import sim
 
 INF = float("inf")
 
@@ -29,7 +31,7 @@ def test_track_best(best, totals, expected):
 def problems():
     """The kinematic NAO task under two search methods (control cost on, so it is scored)."""
     common = ("pi2.n_updates=4", "pi2.n_rollouts=3", "cost.control=0.001")
-    return {m: runner.prepare(nao_config(*common, *o)) for m, o in {"pi2": (), "pibb": ("pi2.method=pibb",)}.items()}
+    return {m: problem_lib.prepare(nao_config(*common, *o)) for m, o in {"pi2": (), "pibb": ("pi2.method=pibb",)}.items()}
 
 
 def test_init_takes_the_key_first_and_starts_from_the_imitated_weights(problems):

@@ -16,8 +16,11 @@ import pytest
 from conftest import CONFIGS, nao_config
 
 from twospace_jax import basis as basis_lib
-from twospace_jax import aot, batch, cli, imitation, runner, twospace
+from twospace_jax import batch, cli
 from twospace_jax import config as config_lib
+from twospace_jax import imitation, layout
+from twospace_jax import problem as problem_lib
+from twospace_jax import programs, twospace, types
 
 BASE = ("pi2.n_updates=6", "pi2.n_rollouts=6", "twospace.n_phases=2", "twospace.n_elites=6",
         "twospace.tolerance=100", "dmp.n_basis=5")  # tolerance: the refit is accepted, its result counts
@@ -44,9 +47,9 @@ def x64():
 
 
 def quick_jit(spec, refit, n_updates):
-    """batch.iteration jitted as runner.batched_iteration does, but at LLVM -O0 on CPU: half the
+    """batch.iteration jitted as programs.batched_iteration does, but at LLVM -O0 on CPU: half the
     compile time, and the masked and the dedicated programs are compiled alike."""
-    options = batch.compiler_options()
+    options = programs.compiler_options()
     if jax.default_backend() == "cpu":
         options = {**options, "xla_backend_optimization_level": 0}
     return jax.jit(batch.iteration(spec, refit, n_updates), compiler_options=options)
@@ -68,14 +71,14 @@ def iterate(problems, spec, hyper=None, state=None):
 
 @pytest.fixture(scope="module")
 def problems(x64):
-    return {name: runner.prepare(nao_config(*BASE, *extra)) for name, extra in VARIANTS.items()}
+    return {name: problem_lib.prepare(nao_config(*BASE, *extra)) for name, extra in VARIANTS.items()}
 
 
 @pytest.fixture(scope="module")
 def mixed(problems):
     """The batch of every variant as ONE program: its spec, inputs and output."""
     batch_problems = list(problems.values())
-    spec = batch.spec_of(batch_problems)
+    spec = layout.spec_of(batch_problems)
     hyper, state = batch.stacked(batch_problems, 1, spec)
     return spec, hyper, state, iterate(batch_problems, spec, hyper, state)
 
@@ -98,9 +101,9 @@ def assert_same(a, b, rtol=RTOL):
 def test_mixed_batch_is_one_widened_program(problems, mixed):
     spec = mixed[0]
     assert spec.search.switchable and spec.task.dmp.forcing == "ilwr" and spec.task.dmp.n_basis == 5
-    assert [batch.signature(p.config) for p in problems.values()].count(batch.signature(problems["base"].config)) == 6
+    assert [layout.signature(p.config) for p in problems.values()].count(layout.signature(problems["base"].config)) == 6
     # A batch of one choice keeps its dedicated program (no masks, no switches).
-    alone = batch.spec_of([problems["base"]])
+    alone = layout.spec_of([problems["base"]])
     assert alone == problems["base"].spec and not alone.search.switchable
 
 
@@ -112,7 +115,7 @@ def test_masked_form_gives_the_dedicated_update(problems, mixed, name):
     problem = problems[name]
     i = list(problems).index(name)
     masked = own(problem, spec, out, i)
-    dedicated_state, (logs, info, ends) = iterate([problem], batch.spec_of([problem]))
+    dedicated_state, (logs, info, ends) = iterate([problem], layout.spec_of([problem]))
     assert_same(masked, (dedicated_state, logs, info, ends))
     assert bool(info.accepted[0]) == (name != "refit")  # the refit really ran (and counts) when on
 
@@ -159,7 +162,7 @@ def test_masked_refit_proposes_the_dedicated_basis(problems, mixed):
     """The refit's other weight sources on a masked basis give the dedicated proposal: GMR's
     slopes/offsets for an iLWR run, the trajectory-mode imitation fit for an LWR run (which has
     no offsets to take from GMR)."""
-    refit = twospace.RefitSpec(weight_source="gmr", mode="trajectory")
+    refit = types.RefitSpec(weight_source="gmr", mode="trajectory")
     spec, hyper, state, _ = mixed
     mask = state.pi2.weight_mask[:, None]
     noise = 20.0 * jax.random.normal(jax.random.key(5), state.elites.params.shape, state.pi2.mean.dtype)
@@ -224,8 +227,8 @@ def test_sweep_over_every_switch_compiles_once(tmp_path, capsys, monkeypatch):
             lowered.append(self.spec)
             return self.jitted.lower(*args)
 
-    monkeypatch.setattr(runner, "batched_iteration", Counting)
-    monkeypatch.setattr(aot, "folder", lambda: None)  # no saved traced programs: every program is lowered
+    monkeypatch.setattr(programs, "batched_iteration", Counting)
+    monkeypatch.setattr(programs, "folder", lambda: None)  # no saved traced programs: every program is lowered
     out = tmp_path / "sweep"
     argv = ["sweep", str(CONFIGS / "nao.yaml"), "--set", "sim.backend=kinematic", *sum((["--set", o] for o in BASE), []),
             "--grid", "dmp.forcing=lwr,ilwr", "--grid", "dmp.n_basis=3,5", "--grid", "pi2.method=pi2,pibb",

@@ -6,27 +6,29 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import reference
 from conftest import nao_config
 
 from twospace_jax import basis as basis_lib
-from twospace_jax import learner, pi2, reference, runner
+from twospace_jax import batch, learner, pi2
 from twospace_jax import problem as problem_lib
+from twospace_jax import programs, runner, search, types
 
 
 def _problem(*overrides):
     cfg = nao_config(*overrides)
-    return runner.prepare(cfg)
+    return problem_lib.prepare(cfg)
 
 
 def _search(n_rollouts=3, n_steps=5, **choices):
     """A search of the given static choices (a constant noise schedule unless told)."""
-    spec = pi2.SearchSpec(n_rollouts=n_rollouts, **{"schedule": "constant", **choices})
+    spec = search.SearchSpec(n_rollouts=n_rollouts, **{"schedule": "constant", **choices})
     return pi2.make(n_steps=n_steps, **dataclasses.asdict(spec))
 
 
 def _params(noise=1.0, noise_min=0.0, n_valid=100, temperature=10.0, control=0.0):
     """Search parameters; by default every roll-out counts."""
-    scalar = lambda v: jnp.asarray(v, problem_lib.float_dtype())  # noqa: E731
+    scalar = lambda v: jnp.asarray(v, types.float_dtype())  # noqa: E731
     return pi2.SearchParams(noise=scalar(noise), noise_min=scalar(noise_min), decay=scalar(1.0),
                             temperature=scalar(temperature), step_size=scalar(1.0),
                             n_valid=jnp.asarray(n_valid, jnp.int32), control=scalar(control))
@@ -77,9 +79,9 @@ def test_kinematic_rollout_and_cost_equal_numpy_reference():
 def short_run():
     """A jitted 6-update scan and its problem (reused by several tests)."""
     problem = _problem("pi2.n_updates=6")
-    iteration = runner.batched_iteration(problem.spec, None, 6)
-    state = runner.initial_state(problem, runner.seed_keys(3, 1))
-    hyper = runner.stack(problem.hyper, 1)
+    iteration = programs.batched_iteration(problem.spec, None, 6)
+    state = programs.initial_state(problem, batch.seed_keys(3, 1))
+    hyper = batch.stack(problem.hyper, 1)
     return problem, iteration, hyper, state
 
 
@@ -107,14 +109,14 @@ def test_same_seed_gives_identical_results(short_run):
     b, mb = _updates(step, hyper, problem.model, state)
     np.testing.assert_array_equal(a.pi2.mean, b.pi2.mean)
     np.testing.assert_array_equal(ma.cost, mb.cost)
-    c, _ = _updates(step, hyper, problem.model, runner.initial_state(problem, runner.seed_keys(4, 1)))
+    c, _ = _updates(step, hyper, problem.model, programs.initial_state(problem, batch.seed_keys(4, 1)))
     assert not np.array_equal(a.pi2.mean, c.pi2.mean)
 
 
 def test_changing_noise_does_not_recompile(short_run):
     """σ0 is a traced number: the initial state and the schedule read it from the parameters."""
     problem, step, hyper, _ = short_run
-    keys = runner.seed_keys(3, 1)
+    keys = batch.seed_keys(3, 1)
     means = []
     for noise in (1.0, 5.0, 40.0):
         search = hyper.search
@@ -242,11 +244,11 @@ def test_an_adapted_covariance_seed_runs_the_same_in_any_batch():
     of a 3-seed batch agree to rounding after updates whose Σ has repeated (clipped) eigenvalues.
     With the root V √Λ, eigh's choice of eigenvectors for the repeated eigenvalues differed with the
     batch, and so did the noise (1e-3 relative after 2 updates)."""
-    problem = runner.prepare(nao_config("pi2.n_updates=6", "pi2.covariance=adapt"))
-    iteration = runner.batched_iteration(problem.spec, None, 6)
+    problem = problem_lib.prepare(nao_config("pi2.n_updates=6", "pi2.covariance=adapt"))
+    iteration = programs.batched_iteration(problem.spec, None, 6)
     means = []
     for seeds in (1, 3):
-        state = runner.initial_state(problem, runner.seed_keys(0, seeds))
-        out, _ = _updates(iteration, runner.stack(problem.hyper, seeds), problem.model, state)
+        state = programs.initial_state(problem, batch.seed_keys(0, seeds))
+        out, _ = _updates(iteration, batch.stack(problem.hyper, seeds), problem.model, state)
         means.append(np.asarray(out.pi2.mean[0]))
     np.testing.assert_allclose(means[0], means[1], rtol=1e-4, atol=1e-4 * np.abs(means[0]).max())

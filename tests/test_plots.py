@@ -9,7 +9,7 @@ import pytest
 import yaml
 from PIL import Image
 
-from twospace_jax import cli, plots
+from twospace_jax import cli, plots, sweeps
 from twospace_jax.errors import ConfigError
 
 NAO = Path(__file__).parents[1] / "configs" / "nao.yaml"
@@ -136,11 +136,10 @@ def test_non_finite_costs_are_gaps_not_errors(runs, tmp_path):
 
 def _study(values: dict[str, list], means: list[float], seeds: int = 2):
     """A finished study of the grids ``values`` (key -> values) whose settings had ``means``."""
-    from twospace_jax import study
 
-    grids = [study.Grid(key, tuple(map(str, vs)), tuple(vs)) for key, vs in values.items()]
+    grids = [sweeps.Grid(key, tuple(map(str, vs)), tuple(vs)) for key, vs in values.items()]
     rows = [{"final_cost_mean": m, "final_cost_min": 0.5 * m, "final_cost_max": 2 * m} for m in means]
-    return study.Study(Path("configs/nao.yaml"), None, grids, [], seeds, [], [], rows)
+    return sweeps.SweepResult(Path("configs/nao.yaml"), None, grids, [], seeds, [], [], rows)
 
 
 def test_sweep_costs_show_the_best_over_the_axes_beyond_two():

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from conftest import CONFIGS, nao_config
 
-from twospace_jax import batch, cli, plots, rundir, runner, study, summary
+from twospace_jax import cli, layout, plots
 from twospace_jax import problem as problem_lib
+from twospace_jax import rundir, runner, summary, sweeps
 from twospace_jax.errors import ConfigError
 
 NAO = CONFIGS / "nao.yaml"
@@ -89,16 +90,16 @@ def test_the_record_follows_the_schema(two_phase_run):
 def test_one_signature_says_what_a_program_serves(overrides, part):
     base = nao_config("pi2.n_updates=4", *(["sim.backend=mjx"] if part == "model" else []))
     other = nao_config("pi2.n_updates=4", *overrides)
-    a, b = batch.signature(base), batch.signature(other)
+    a, b = layout.signature(base), layout.signature(other)
     assert (a == b) == (part is None)
     if part is not None:
-        differs = [name for name in batch.Signature._fields if getattr(a, name) != getattr(b, name)]
+        differs = [name for name in layout.Signature._fields if getattr(a, name) != getattr(b, name)]
         assert differs == [part]
 
 
 def test_a_run_batch_is_refused_by_the_signature_a_sweep_uses():
     cfgs = [nao_config("pi2.n_updates=4"), nao_config("pi2.n_updates=4", "dmp.gating=none")]
-    assert batch.signature(cfgs[0]) != batch.signature(cfgs[1])
+    assert layout.signature(cfgs[0]) != layout.signature(cfgs[1])
     problems = [problem_lib.prepare(c) for c in cfgs]
     with pytest.raises(ConfigError, match="a batch of runs must share every value that fixes shapes"):
         runner.run_many(problems)
@@ -106,10 +107,10 @@ def test_a_run_batch_is_refused_by_the_signature_a_sweep_uses():
 
 def test_a_sweep_returns_what_to_print_and_prints_nothing(tmp_path, capsys):
     out = tmp_path / "sweep"
-    target, done = study.sweep_main(str(NAO), ["pi2.noise=10,30"], ["sim.backend=kinematic", "pi2.n_updates=4"],
+    target, done = sweeps.sweep_main(str(NAO), ["pi2.noise=10,30"], ["sim.backend=kinematic", "pi2.n_updates=4"],
                                     None, str(out), False, None, None)
     assert capsys.readouterr().out == ""
-    lines = study.report(target, done)
+    lines = sweeps.report(target, done)
     best = done.best
     assert len(lines) == 2 and lines[0].startswith(f"best {done.settings[best].label()}: mean final cost")
     assert str(target / "settings" / f"{best:03d}" / rundir.CONFIG) in lines[1]

@@ -1,4 +1,4 @@
-"""Start-up (issue 13): programs exported once and read back untraced (aot.py) give the same
+"""Start-up (issue 13): programs exported once and read back untraced (programs.py) give the same
 numbers as a run without the cache; anything the key cannot name takes the ordinary path; the
 command as a process, cold and then warm, ends with all its output written."""
 
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from conftest import CONFIGS, ROOT, nao_config
 
-from twospace_jax import aot, runner
+from twospace_jax import programs, runner
 
 
 def _cache_folder(folder):
@@ -21,7 +21,7 @@ def _cache_folder(folder):
     before = jax.config.jax_compilation_cache_dir
     jax.config.update("jax_compilation_cache_dir", None if folder is None else str(folder))
     try:
-        yield None if folder is None else folder / aot.FOLDER
+        yield None if folder is None else folder / programs.FOLDER
     finally:
         jax.config.update("jax_compilation_cache_dir", before)
 
@@ -94,9 +94,9 @@ def test_a_cold_run_stores_its_program_and_gives_the_same_numbers(shared, uncach
 
 
 def test_a_repeated_run_reads_its_programs_untraced(config, shared, uncached, monkeypatch):
-    read, original = [], aot.read
-    monkeypatch.setattr(aot, "read", lambda path: read.append(original(path)) or read[-1])
-    monkeypatch.setattr(runner, "_export", no_export)
+    read, original = [], programs.read
+    monkeypatch.setattr(programs, "read", lambda path: read.append(original(path)) or read[-1])
+    monkeypatch.setattr(programs, "_export", no_export)
     assert_same(numbers(runner.run(config)), uncached)
     assert len(read) == 1 and None not in read  # the iteration, from the folder
 
@@ -112,10 +112,10 @@ def test_an_unreadable_stored_program_is_exported_again(config, shared, uncached
 def test_another_shape_or_static_value_is_another_program(cache, monkeypatch):
     scaled = jax.jit(lambda factor, x: x * factor, static_argnums=0)
     for factor, x in ((2.0, jnp.ones(3)), (3.0, jnp.ones(3)), (2.0, jnp.ones(4)), (2.0, jnp.ones(3, jnp.int32))):
-        assert np.array_equal(runner.compiled_program(scaled, (x,), static=(factor,), name="scaled")(x), x * factor)
+        assert np.array_equal(programs.compiled_program(scaled, (x,), static=(factor,), name="scaled")(x), x * factor)
     assert len(list(cache.iterdir())) == 4
-    monkeypatch.setattr(runner, "_export", no_export)
-    assert np.array_equal(runner.compiled_program(scaled, (jnp.ones(3),), static=(3.0,), name="scaled")(jnp.ones(3)), 3 * jnp.ones(3))
+    monkeypatch.setattr(programs, "_export", no_export)
+    assert np.array_equal(programs.compiled_program(scaled, (jnp.ones(3),), static=(3.0,), name="scaled")(jnp.ones(3)), 3 * jnp.ones(3))
 
 
 class _Static:
@@ -144,7 +144,7 @@ def test_static_arrays_of_the_argument_tree_are_keyed_by_content(cache):
     lookup = jax.jit(lambda s: s.value * jnp.asarray(s.table).sum())
     for table in (np.arange(3.0), np.arange(3.0) + 1, np.arange(3.0)):
         arg = _Static(jnp.ones(2), table)
-        assert np.array_equal(runner.compiled_program(lookup, (arg,), name="lookup")(arg), jnp.ones(2) * table.sum())
+        assert np.array_equal(programs.compiled_program(lookup, (arg,), name="lookup")(arg), jnp.ones(2) * table.sum())
     assert len(list(cache.iterdir())) == 2  # the third table is the first one's content
 
 
@@ -163,7 +163,7 @@ class _Opaque:
 
 def test_what_the_key_cannot_name_takes_the_ordinary_path(cache):
     scaled = jax.jit(lambda s, x: x * s.factor, static_argnums=0)
-    assert np.array_equal(runner.compiled_program(scaled, (jnp.ones(2),), static=(_Opaque(5.0),))(jnp.ones(2)), 5 * jnp.ones(2))
+    assert np.array_equal(programs.compiled_program(scaled, (jnp.ones(2),), static=(_Opaque(5.0),))(jnp.ones(2)), 5 * jnp.ones(2))
     assert not cache.exists()
 
 
@@ -171,9 +171,9 @@ def test_without_a_cache_folder_nothing_is_exported(monkeypatch):
     before = jax.config.jax_compilation_cache_dir
     jax.config.update("jax_compilation_cache_dir", None)
     try:
-        monkeypatch.setattr(runner, "_export", no_export)
+        monkeypatch.setattr(programs, "_export", no_export)
         scaled = jax.jit(lambda x: x * 2)
-        assert np.array_equal(runner.compiled_program(scaled, (jnp.ones(2),), name="scaled")(jnp.ones(2)), 2 * jnp.ones(2))
+        assert np.array_equal(programs.compiled_program(scaled, (jnp.ones(2),), name="scaled")(jnp.ones(2)), 2 * jnp.ones(2))
     finally:
         jax.config.update("jax_compilation_cache_dir", before)
 
@@ -193,4 +193,4 @@ def test_the_command_as_a_process_cold_then_warm(tmp_path):
         assert printed["final_cost"] == json.loads((tmp_path / name / "summary.json").read_text())["final_cost"]
         finals.append(printed["final_cost"])
     assert finals[0] == finals[1]
-    assert len(list((tmp_path / "cache" / aot.FOLDER).iterdir())) == 1
+    assert len(list((tmp_path / "cache" / programs.FOLDER).iterdir())) == 1

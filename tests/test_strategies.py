@@ -12,14 +12,16 @@ from badinput import call, refused
 from conftest import CONFIGS, nao_config
 from test_interrupt import _assert_same_run, _resume_from
 
-from twospace_jax import learner, runner, strategies
+from twospace_jax import learner
+from twospace_jax import problem as problem_lib
+from twospace_jax import progress, strategies
 
 COMMON = ("pi2.n_updates=8", "pi2.n_rollouts=8", "pi2.noise=10")
 
 
 @pytest.fixture(scope="module")
 def problems():
-    return {m: runner.prepare(nao_config(f"pi2.method={m}", *COMMON)) for m in strategies.METHODS}
+    return {m: problem_lib.prepare(nao_config(f"pi2.method={m}", *COMMON)) for m in strategies.METHODS}
 
 
 @pytest.mark.parametrize("method", strategies.METHODS)
@@ -101,16 +103,16 @@ def test_a_stopped_strategy_run_resumes_bit_identically(tmp_path, capsys, monkey
     process, caught by the runner between calls), then resumed."""
     full, stopped = tmp_path / "full", tmp_path / "stopped"
     assert call(capsys, ["run", str(CONFIGS / "nao.yaml"), *RESUMED, "--out", str(full)])[0] == 0
-    progress = runner._progress_line
+    line = progress.progress_line
 
     def interrupt_after_the_first_call(*args, **kw):
         os.kill(os.getpid(), signal.SIGINT)
-        return progress(*args, **kw)
+        return line(*args, **kw)
 
-    monkeypatch.setattr(runner, "_progress_line", interrupt_after_the_first_call)
+    monkeypatch.setattr(progress, "progress_line", interrupt_after_the_first_call)
     code, _, err = call(capsys, ["run", str(CONFIGS / "nao.yaml"), *RESUMED, "--out", str(stopped)])
     assert code == 130, err
-    monkeypatch.setattr(runner, "_progress_line", progress)
+    monkeypatch.setattr(progress, "progress_line", line)
     code, _, err = call(capsys, _resume_from(err))
     assert code == 0, err
     _assert_same_run(stopped, full)

@@ -17,8 +17,11 @@ import pytest
 import yaml
 from conftest import CONFIGS, ROOT
 
-from twospace_jax import cli, learner, runner, study, summary
+from twospace_jax import cli
 from twospace_jax import config as config_lib
+from twospace_jax import learner
+from twospace_jax import problem as problem_lib
+from twospace_jax import programs, runner, summary, sweeps
 from twospace_jax.errors import ConfigError
 
 NAO = str(CONFIGS / "nao.yaml")
@@ -34,7 +37,7 @@ SHARDED = textwrap.dedent("""
     import sys
     import numpy as np
     import jax
-    from twospace_jax import sharding, study, summary
+    from twospace_jax import sharding, summary, sweeps
 
     device_sets = []
     place = sharding.place
@@ -43,8 +46,8 @@ SHARDED = textwrap.dedent("""
         device_sets.extend(len(leaf.sharding.device_set) for tree in placed for leaf in jax.tree.leaves(tree))
         return placed
     sharding.place = spy
-    grids = study.parse_grids(["pi2.noise=10,30,90"])
-    result = study.run(sys.argv[1], grids, ["sim.backend=kinematic", "pi2.n_updates=4", "pi2.n_rollouts=8"],
+    grids = sweeps.parse_grids(["pi2.noise=10,30,90"])
+    result = sweeps.run(sys.argv[1], grids, ["sim.backend=kinematic", "pi2.n_updates=4", "pi2.n_rollouts=8"],
                        seeds=2)
     np.savez(sys.argv[2], n_devices=jax.device_count(), device_sets=np.array(device_sets),
              weights=np.stack([r.policy["weights"] for r in result.results]),
@@ -91,7 +94,7 @@ def swept(tmp_path_factory, sharded_run):
     jax.monitoring.register_event_duration_secs_listener(counter)
     messages = []
     try:
-        folder, result = study.sweep(NAO, GRIDS, FAST, seeds=SEEDS, out=str(out), progress=messages.append)
+        folder, result = sweeps.sweep(NAO, GRIDS, FAST, seeds=SEEDS, out=str(out), progress=messages.append)
     finally:
         jax.monitoring.unregister_event_duration_listener(counter)
     return folder, result, counter, messages
@@ -126,7 +129,7 @@ def test_masked_rollouts_change_nothing(swept):
 
 def test_sweep_files(swept):
     folder, result, _, _ = swept
-    assert sorted(p.name for p in folder.iterdir()) == sorted([*study.FILES, ".tsjax"])  # .tsjax: made by tsjax
+    assert sorted(p.name for p in folder.iterdir()) == sorted([*sweeps.FILES, ".tsjax"])  # .tsjax: made by tsjax
     rows = (folder / "sweep.csv").read_text().strip().splitlines()
     assert rows[0].startswith("setting,pi2.noise,pi2.n_rollouts,final_cost_mean,final_cost_min,final_cost_max,")
     assert len(rows) == 1 + 6
@@ -154,9 +157,9 @@ def test_sweep_files(swept):
 def test_chunked_equals_unchunked(swept):
     """max_batch=2 on a 5-run study: three chunks (the last padded) through one program."""
     _, result, _, _ = swept
-    _, _, cfgs = study.configs(NAO, study.parse_grids(GRIDS), FAST)
+    _, _, cfgs = sweeps.configs(NAO, sweeps.parse_grids(GRIDS), FAST)
     second_seed = config_lib.load_config(NAO, FAST + ["pi2.noise=10", "pi2.n_rollouts=4", "seed=1"])
-    problems = study.prepare([*cfgs[:4], second_seed])
+    problems = sweeps.prepare([*cfgs[:4], second_seed])
     messages = []
     chunked = runner.run_many(problems, seeds=1, max_batch=2, progress=messages.append)
     assert any("in chunks of 2" in m for m in messages)
@@ -237,21 +240,21 @@ def test_bad_override_and_occupied_out(tmp_path, capsys):
 
 def test_a_key_that_changes_the_mjx_model_is_refused():
     with pytest.raises(ConfigError, match="--grid sim.solver_iterations: changes the MJX model"):
-        study.configs(NAO, study.parse_grids(["sim.solver_iterations=1,2"]), ["sim.backend=mjx"])
+        sweeps.configs(NAO, sweeps.parse_grids(["sim.solver_iterations=1,2"]), ["sim.backend=mjx"])
 
 
 def test_a_grid_value_is_checked_with_the_other_values():
     # pi2.n_reuse=5 is fine with 10 roll-outs, not with 4: the message names the grid value.
     with pytest.raises(ConfigError, match=r"--grid pi2.n_rollouts=4: pi2.n_reuse: expected an integer in \[0, "):
-        study.configs(NAO, study.parse_grids(["pi2.n_rollouts=4,10"]), FAST + ["pi2.n_reuse=5"])
+        sweeps.configs(NAO, sweeps.parse_grids(["pi2.n_rollouts=4,10"]), FAST + ["pi2.n_reuse=5"])
 
 
 def test_traced_keys_are_sweepable_and_values_are_yaml():
-    grids = study.parse_grids(["task.start=[0.07, -0.8, 1.1],[0.0, -0.8, 1.1]", "seed=0,3",
+    grids = sweeps.parse_grids(["task.start=[0.07, -0.8, 1.1],[0.0, -0.8, 1.1]", "seed=0,3",
                                "cost.via=1e9,1.0e+10", "pi2.schedule=constant"])
     assert grids[0].values == ([0.07, -0.8, 1.1], [0.0, -0.8, 1.1])
     assert grids[2].values == (1e9, 1.0e10)  # YAML 1.2 numbers, as in files and --set
-    base, settings, cfgs = study.configs(NAO, grids, FAST)
+    base, settings, cfgs = sweeps.configs(NAO, grids, FAST)
     assert len(settings) == len(cfgs) == 8
     assert {c.seed for c in cfgs} == {0, 3} and {c.cost.via for c in cfgs} == {1e9, 1e10}
     assert all(c.pi2.schedule == "constant" for c in cfgs) and base.pi2.schedule == "exponential"
@@ -260,11 +263,11 @@ def test_traced_keys_are_sweepable_and_values_are_yaml():
 def test_search_settings_share_one_scorer():
     """PI² (with projection) and PI^BB score their final policies with one compiled scorer, and
     the score equals a noise-free evaluation under the run's own, full spec."""
-    scorer = runner.scorer()
+    scorer = programs.scorer()
     before = scorer._cache_size()
     for extra in ([], ["pi2.method=pibb"]):
         cfg = config_lib.load_config(NAO, FAST + ["pi2.n_rollouts=8", "pi2.noise=30"] + extra)
-        problem = runner.prepare(cfg)
+        problem = problem_lib.prepare(cfg)
         result = runner.run(cfg, problem=problem)
         components, _, _ = jax.jit(learner.evaluate_mean, static_argnums=0)(
             problem.spec, problem.hyper, None, problem.basis, result.state.pi2.mean[0])
@@ -275,8 +278,8 @@ def test_search_settings_share_one_scorer():
 LAPACK_SWEEP = textwrap.dedent("""
     import sys
     import numpy as np
-    from twospace_jax import study, summary
-    result = study.run(sys.argv[1], study.parse_grids(["pi2.covariance=fixed,adapt"]),
+    from twospace_jax import summary, sweeps
+    result = sweeps.run(sys.argv[1], sweeps.parse_grids(["pi2.covariance=fixed,adapt"]),
                        ["sim.backend=kinematic", "pi2.n_updates=4", "twospace.n_phases=2", "twospace.n_elites=4"],
                        seeds=2)
     np.save(sys.argv[2], np.array([[s["final_cost"] for s in summary.per_seed(r)] for r in result.results]))
@@ -292,7 +295,7 @@ def test_lapack_calls_on_several_cpu_devices_with_two_runs_each(tmp_path):
     done = subprocess.run([sys.executable, "-c", LAPACK_SWEEP, NAO, str(out)], env=env, cwd=ROOT,
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
-    one = study.run(NAO, study.parse_grids(["pi2.covariance=fixed,adapt"]),
+    one = sweeps.run(NAO, sweeps.parse_grids(["pi2.covariance=fixed,adapt"]),
                     ["sim.backend=kinematic", "pi2.n_updates=4", "twospace.n_phases=2", "twospace.n_elites=4"], seeds=2)
     expected = np.array([[s["final_cost"] for s in summary.per_seed(r)] for r in one.results])
     np.testing.assert_allclose(np.load(out), expected, rtol=RTOL)

@@ -17,8 +17,9 @@ import yaml
 from badinput import refused
 from conftest import CONFIGS
 
-from twospace_jax import checkpoint, cli, study
+from twospace_jax import checkpoint, cli
 from twospace_jax import config as config_lib
+from twospace_jax import sweeps
 
 NAO = str(CONFIGS / "nao.yaml")
 FAST = ["sim.backend=kinematic", "pi2.n_updates=4", "twospace.n_phases=2", "twospace.n_elites=5",
@@ -147,7 +148,7 @@ def test_resumed_sweep_equals_the_uninterrupted_one(swept, resumed):
                          ids=["int", "small-float", "big-float", "bool", "numeric-text", "text", "list", "mapping"])
 def test_a_grid_value_from_a_file_is_set_as_it_is(value):
     """A sweep's config.yaml holds values, which become --set texts: each must parse back unchanged."""
-    _, parsed = config_lib.parse_override(f"a.b={study.value_text(value)}")
+    _, parsed = config_lib.parse_override(f"a.b={sweeps.value_text(value)}")
     assert parsed == value and type(parsed) is type(value)
 
 

@@ -7,8 +7,11 @@ import numpy as np
 import pytest
 from conftest import CONFIGS
 
-from twospace_jax import batch, cli, errors, learner, runner
+from twospace_jax import cli
 from twospace_jax import config as config_lib
+from twospace_jax import errors, learner
+from twospace_jax import problem as problem_lib
+from twospace_jax import programs, runner
 
 
 def _mjx_config(*overrides):
@@ -17,12 +20,12 @@ def _mjx_config(*overrides):
 
 @pytest.fixture(scope="module")
 def mjx_problem():
-    return runner.prepare(_mjx_config("pi2.n_updates=20"))
+    return problem_lib.prepare(_mjx_config("pi2.n_updates=20"))
 
 
 def test_simulated_joints_track_the_imitated_reference(mjx_problem):
     p = mjx_problem
-    evaluate = jax.jit(learner.evaluate_mean, static_argnums=0, compiler_options=batch.compiler_options())
+    evaluate = jax.jit(learner.evaluate_mean, static_argnums=0, compiler_options=programs.compiler_options())
     _, reference, motion = evaluate(p.spec, p.hyper, p.model, p.basis, p.weights)
     error = np.max(np.abs(np.asarray(motion.q) - np.asarray(reference.x)))
     assert error < 0.01  # rad: PD tracking with gravity compensation and a first-order hold
@@ -49,7 +52,7 @@ def test_diverging_simulation_is_counted_and_the_run_fails(tmp_path, capsys):
     assert all(line["cost"] is None for line in lines)  # the mean diverges too: no finite cost
     weights = np.load(out / "policy.npz")["weights"]
     assert np.all(np.isfinite(weights))
-    imitated = runner.prepare(_mjx_config()).weights
+    imitated = problem_lib.prepare(_mjx_config()).weights
     np.testing.assert_array_equal(weights[0], imitated)  # every update skipped: the mean never moved
 
 

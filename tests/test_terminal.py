@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from badinput import call, refused, snapshot
 from matplotlib.figure import Figure
 
 import twospace_jax
-from badinput import call, refused, snapshot
-from twospace_jax import batch, cli, render, runner
+from twospace_jax import cli, layout, progress, render
 from twospace_jax.errors import EXIT_FAILED
 
 NAO = Path(__file__).parents[1] / "configs" / "nao.yaml"
@@ -78,7 +78,7 @@ def tty_run(tmp_path_factory) -> tuple[Path, str]:
 def test_terminal_redraw_clears_a_longer_line(monkeypatch):
     monkeypatch.setenv("COLUMNS", "200")
     tty = FakeTTY()
-    say = cli._say(False, tty)
+    say = progress.printer(False, tty)
     say("[##########..........] phase 1/2  update 2/4  sigma 0.00631  refit accepted 1/1")
     say("[####################] phase 2/2  update 4/4  sigma 0.005")
     assert screen(tty.getvalue()) == ["[####################] phase 2/2  update 4/4  sigma 0.005"]
@@ -90,13 +90,13 @@ def test_terminal_bar_is_cut_to_the_width(monkeypatch):
     monkeypatch.setenv("COLUMNS", "30")
     tty = FakeTTY()
     bar = "[" + "#" * 20 + "] phase 1/1  update 4/4  cost 1.5"
-    cli._say(False, tty)(bar)
+    progress.printer(False, tty)(bar)
     assert screen(tty.getvalue()) == [bar[:29]]  # one column short of the width: no wrap
 
 
 def test_log_gets_plain_lines():
     log = io.StringIO()
-    say = cli._say(False, log)
+    say = progress.printer(False, log)
     for msg in ("compiling ...", "[#####...] phase 1/2 refit accepted 1/1", "[##########] phase 2/2", "done"):
         say(msg)
     assert log.getvalue() == ("compiling ...\n[#####...] phase 1/2 refit accepted 1/1\n"
@@ -106,7 +106,7 @@ def test_log_gets_plain_lines():
 def test_an_error_after_an_open_bar_starts_its_own_line(monkeypatch):
     tty = FakeTTY()
     monkeypatch.setattr(sys, "stderr", tty)
-    cli._say(False)("[###.......] phase 1/1  update 3/10")
+    progress.printer(False)("[###.......] phase 1/1  update 3/10")
     assert cli._error("interrupted", 130) == 130
     assert screen(tty.getvalue()) == ["[###.......] phase 1/1  update 3/10", "tsjax: interrupted"]
 
@@ -128,15 +128,15 @@ def test_run_on_a_terminal(tty_run):
 
 
 def test_time_left_counts_earlier_chunks_and_a_resumed_start():
-    schedule = batch.Plan(4, 2, (False,) * 4, (0,) * 4)
+    schedule = layout.Plan(4, 2, (False,) * 4, (0,) * 4)
     metrics = {"wall_time": np.full((4, 8), 12.0), "cost": np.zeros((4, 8))}
     # Second chunk (runs 2, 3) of 4 runs after its 2nd call: 8 + 4 of 16 run-calls in 12 s -> 4 s left.
-    assert runner._timing(schedule, 1, metrics, np.array([2, 3]), 0) == "0:12 elapsed, ~0:04 left"
+    assert progress._timing(schedule, 1, metrics, np.array([2, 3]), 0) == "0:12 elapsed, ~0:04 left"
     # Resumed after call 2 of 4: this process ran one call (5 s), one is left.
     metrics = {"wall_time": np.full((1, 8), 5.0), "cost": np.zeros((1, 8))}
-    assert runner._timing(schedule, 2, metrics, np.array([0]), 2) == "0:05 elapsed, ~0:05 left"
-    assert runner._timing(schedule, 3, metrics, np.array([0]), 2) == "0:05 elapsed"
-    assert runner._clock(3725.4) == "1:02:05"
+    assert progress._timing(schedule, 2, metrics, np.array([0]), 2) == "0:05 elapsed, ~0:05 left"
+    assert progress._timing(schedule, 3, metrics, np.array([0]), 2) == "0:05 elapsed"
+    assert progress._clock(3725.4) == "1:02:05"
 
 
 def _full_disk(monkeypatch, fail_at: int = 1):

@@ -6,13 +6,16 @@ import numpy as np
 import pytest
 from conftest import nao_config
 
+from twospace_jax import batch
 from twospace_jax import dmp as dmp_lib
-from twospace_jax import learner, runner, twospace
+from twospace_jax import learner
+from twospace_jax import problem as problem_lib
+from twospace_jax import programs, runner, twospace
 
 
 @pytest.fixture(scope="module")
 def problem():
-    return runner.prepare(nao_config("pi2.n_updates=40", "twospace.n_phases=2", "twospace.n_elites=8"))
+    return problem_lib.prepare(nao_config("pi2.n_updates=40", "twospace.n_phases=2", "twospace.n_elites=8"))
 
 
 @pytest.fixture(scope="module")
@@ -83,9 +86,9 @@ def test_function_projection_is_exact_when_the_basis_is_unchanged(problem, train
 
 def test_a_run_of_several_phases_compiles_one_program_without_host_callbacks(problem):
     spec = problem.spec
-    iteration = runner.batched_iteration(spec, problem.refit, 20)
-    hyper = runner.stack(problem.hyper, 2)
-    state = runner.initial_state(problem, runner.seed_keys(0, 2))
+    iteration = programs.batched_iteration(spec, problem.refit, 20)
+    hyper = batch.stack(problem.hyper, 2)
+    state = programs.initial_state(problem, batch.seed_keys(0, 2))
     text = iteration.lower(hyper, None, state, jnp.asarray(True)).as_text()
     assert "callback" not in text.lower() and "host" not in text.lower()
     for phase in range(3):
@@ -97,8 +100,8 @@ def test_a_run_of_several_phases_compiles_one_program_without_host_callbacks(pro
 def test_one_phase_equals_plain_pi2():
     """A one-phase run through the runner is the plain PI² scan of the learner: no refit, no basis move."""
     one = runner.run(nao_config("pi2.n_updates=20", "twospace.n_elites=5"))  # elites unused in one phase
-    problem = runner.prepare(one.config)
-    key = runner.seed_keys(one.config.seed, 1)[0]
+    problem = problem_lib.prepare(one.config)
+    key = batch.seed_keys(one.config.seed, 1)[0]
     state = learner.init(key, problem.spec, problem.hyper, problem.basis, problem.weights)
     plain, log = jax.jit(lambda s: learner.run_updates(problem.spec, 20, problem.hyper, None, s))(state)
     np.testing.assert_allclose(one.policy["weights"][0], plain.pi2.mean, rtol=1e-5, atol=1e-6 * np.abs(plain.pi2.mean).max())
@@ -130,11 +133,11 @@ def test_a_two_space_program_holds_one_simulation_like_plain_pi2(monkeypatch, me
     def physics_steps(*overrides):
         cfg = nao_config("sim.backend=mjx", "dmp.n_steps=20", "dmp.dt=0.25", "pi2.n_updates=4", "pi2.n_rollouts=2",
                          f"pi2.method={method}", *overrides)
-        problem = runner.prepare(cfg)
-        state = runner.initial_state(problem, runner.seed_keys(0, 1))
+        problem = problem_lib.prepare(cfg)
+        state = programs.initial_state(problem, batch.seed_keys(0, 1))
         traced.clear()
-        runner.batched_iteration(problem.spec, problem.refit, 2).lower(
-            runner.stack(problem.hyper, 1), problem.model, state, jnp.asarray(True))
+        programs.batched_iteration(problem.spec, problem.refit, 2).lower(
+            batch.stack(problem.hyper, 1), problem.model, state, jnp.asarray(True))
         return len(traced)
 
     assert physics_steps() == 1

@@ -73,7 +73,7 @@ def _ten_fold(result) -> None:
 
 def test_arm7_learns_a_via_point_through_mjx_with_limits_and_contacts():
     cfg = config_lib.load_config(ARM7, ("sim.backend=mjx",) + QUICK + ARM7_TASK)
-    problem = runner.prepare(cfg)
+    problem = problem_lib.prepare(cfg)
     mj = robot_lib.build(cfg)
     off = mujoco.mjtDisableBit.mjDSBL_LIMIT | mujoco.mjtDisableBit.mjDSBL_CONTACT
     assert mj.opt.disableflags & off == 0 and mj.jnt_limited.all()  # limits and contacts kept
@@ -206,7 +206,7 @@ def test_a_long_demo_with_named_columns_maps_by_name_and_is_time_scaled(tmp_path
     raw = _with(raw, "task", start=[], goal=[])
     cfg = config_lib.load_config(_write(tmp_path, raw))
     assert cfg.task.start == pytest.approx((-1.0, 1.5)) and cfg.task.goal == pytest.approx((1.0, 0.5))
-    problem = runner.prepare(cfg)
+    problem = problem_lib.prepare(cfg)
     assert problem.demo_time_scale == pytest.approx(2.0 / t[-1])
     grid = np.linspace(0, 1, cfg.dmp.n_steps + 1)
     np.testing.assert_allclose(problem.demo, np.stack([-1 + 2 * grid, 1.5 - grid], axis=1), atol=1e-3)
@@ -259,5 +259,5 @@ def test_an_unsupported_pair_is_accepted_with_contacts_off(tmp_path):
     raw = {"robot": str(MODELS / "cylinder_table.xml"), "sim": {"backend": "mjx", "contacts": "off"},
            "demo": {"kind": "minimum_jerk"}, "task": {"joints": ["pitch"], "start": [0.0], "goal": [0.5],
                                                        "via": {"point": [0.2], "time": 1.0}}}
-    problem = runner.prepare(config_lib.load_config(_write(tmp_path, raw)))
+    problem = problem_lib.prepare(config_lib.load_config(_write(tmp_path, raw)))
     assert problem.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT

@@ -32,7 +32,7 @@ jax.config.update("jax_enable_x64", True)  # before the library makes any array:
 
 import numpy as np  # noqa: E402
 
-from twospace_jax import load_config, runner, study, summary  # noqa: E402
+from twospace_jax import load_config, runner, summary, sweeps  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES_FILE = "cases.json"
@@ -80,7 +80,7 @@ def run_case(case: Case) -> dict[str, np.ndarray]:
 
 def sweep_case(case: Case) -> dict[str, np.ndarray]:
     """A sweep -> the arrays of every setting (``setting{i}/...``) and its rows (``rows/{i}/...``)."""
-    done = study.run(ROOT / case.config, study.parse_grids(list(case.grids)), list(case.overrides),
+    done = sweeps.run(ROOT / case.config, sweeps.parse_grids(list(case.grids)), list(case.overrides),
                      seeds=case.seeds)
     arrays = {}
     for i, result in enumerate(done.results):

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from twospace_jax import demo
+from twospace_jax import demonstration as demo
 
 DATA = Path(__file__).resolve().parents[1] / "twospace_jax" / "data"
 

@@ -19,8 +19,9 @@ from typing import Callable, Sequence
 import numpy as np
 
 from twospace_jax import config as config_lib
-from twospace_jax import plots, rundir, runner, study
+from twospace_jax import export, plots
 from twospace_jax import policy as policy_lib
+from twospace_jax import rundir, runner, summary, sweeps
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
 
@@ -29,7 +30,7 @@ def _override_texts(overrides: Mapping | Sequence[str]) -> list[str]:
     """``{key: value}`` -> ``["key=value", ...]`` (values as YAML that parses back to them); a
     list of "key=value" strings is kept as it is."""
     if isinstance(overrides, Mapping):
-        return [f"{key}={study.value_text(value)}" for key, value in overrides.items()]
+        return [f"{key}={sweeps.value_text(value)}" for key, value in overrides.items()]
     if isinstance(overrides, str):
         raise ConfigError(f"overrides: expected a mapping {{key: value}} or a list of 'key=value', got {overrides!r}")
     return list(overrides)
@@ -52,7 +53,7 @@ class Result:
     metrics: dict[str, np.ndarray]
     trajectories: dict[str, np.ndarray]
     policy: policy_lib.Policy
-    raw: runner.Result
+    raw: summary.Result
 
     def save(self, out, overwrite: bool = False, plot: bool = True) -> Path:
         """Write the run directory ``out`` (as ``tsjax run --out`` does, the same safe-folder rules:
@@ -65,7 +66,7 @@ class Result:
         return out
 
 
-def _result(raw: runner.Result) -> Result:
+def _result(raw: summary.Result) -> Result:
     return Result(raw.config, raw.summary, raw.metrics, raw.trajectories,
                   policy_lib.from_config(raw.config, raw.policy), raw)
 
@@ -74,18 +75,13 @@ def run(cfg: Config, seeds: int = 1, *, max_batch: int | None = None,
         progress: Callable[[str], None] | None = None) -> Result:
     """Learn ``cfg``'s movement with ``seeds`` seeds (seed, seed + 1, ...) batched into one program;
     ``progress`` receives one-line messages. Nothing is written (see :meth:`Result.save`)."""
-    _check_count("seeds", seeds)
+    config_lib.check_count("seeds", seeds)
     if max_batch is not None:
-        _check_count("max_batch", max_batch)
+        config_lib.check_count("max_batch", max_batch)
     return _result(runner.run(cfg, seeds=seeds, max_batch=max_batch, progress=progress))
 
 
-def _check_count(name: str, value) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ConfigError(f"{name}: expected a positive integer, got {value!r}")
-
-
-def _grids(grid: Mapping) -> list[study.Grid]:
+def _grids(grid: Mapping) -> list[sweeps.Grid]:
     """``{key: [v1, v2, ...]}`` -> the sweep's grids; ConfigError for an empty or malformed one."""
     if not isinstance(grid, Mapping) or not grid:
         raise ConfigError(f"grid: expected a mapping {{key: [values]}} with at least one key, got {grid!r}")
@@ -95,22 +91,22 @@ def _grids(grid: Mapping) -> list[study.Grid]:
             raise ConfigError(f"grid {key}: expected a non-empty list of values, got {values!r}")
         if len(set(map(repr, values))) != len(values):
             raise ConfigError(f"grid {key}: a value appears twice in {list(values)!r}")
-        grids.append(study.Grid(key, tuple(map(study.value_text, values)), tuple(values), "grid "))
+        grids.append(sweeps.Grid(key, tuple(map(sweeps.value_text, values)), tuple(values), "grid "))
     return grids
 
 
 def sweep(cfg: Config, grid: Mapping, seeds: int = 1, *, max_batch: int | None = None,
-          progress: Callable[[str], None] | None = None) -> study.Study:
+          progress: Callable[[str], None] | None = None) -> sweeps.SweepResult:
     """Every setting of ``grid`` (``{key: [values]}``, their product) x ``seeds`` seeds, from the
     config ``cfg``, as ONE batched program. Returns the study: ``settings``, ``results`` (one
     runner result per setting), ``rows`` (one summary row each) and ``best`` (the index of the
     lowest mean final cost). Nothing is written."""
     grids = _grids(grid)
-    _check_count("seeds", seeds)
+    config_lib.check_count("seeds", seeds)
     path = Path(cfg.base_dir) / rundir.CONFIG  # where relative files of cfg resolve; never read
-    base, settings, cfgs = study.configs(path, grids, raw=config_lib.to_dict(cfg))
-    return study.run(path, grids, seeds=seeds, max_batch=max_batch, progress=progress,
-                     prepared=(base, settings, cfgs, study.prepare(cfgs, progress)))
+    base, settings, cfgs = sweeps.configs(path, grids, raw=config_lib.to_dict(cfg))
+    return sweeps.run(path, grids, seeds=seeds, max_batch=max_batch, progress=progress,
+                     prepared=(base, settings, cfgs, sweeps.prepare(cfgs, progress)))
 
 
 def load_policy(path) -> policy_lib.Policy:
@@ -118,7 +114,5 @@ def load_policy(path) -> policy_lib.Policy:
     wrote (one seed, no robot): ``policy.rollout(start, goal, seed=0)`` replays it. ConfigError
     for a folder that is not a finished run's, a run that failed, or a file that is not an export."""
     if Path(path).is_file():
-        from twospace_jax import export
-
         return export.read(path)
     return policy_lib.load(path)

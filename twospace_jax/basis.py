@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-FORCINGS = ("lwr", "ilwr")
+from twospace_jax.types import FORCINGS
 
 
 class Basis(NamedTuple):
@@ -67,13 +67,6 @@ def init(n_dofs: int, n_basis: int, width_scale: float = 1.0) -> Basis:
     centres = jnp.broadcast_to(jnp.linspace(0.0, 1.0, n_basis), (n_dofs, n_basis))
     widths = jnp.full((n_dofs, n_basis), width_scale * spacing, dtype=centres.dtype)  # not weak-typed
     return Basis(centres, widths, jnp.zeros_like(centres))
-
-
-def n_weights(forcing: str, n_basis: int) -> int:
-    """M, the number of weights per joint: K for LWR, 2K for iLWR."""
-    if forcing not in FORCINGS:
-        raise ValueError(f"forcing must be one of {FORCINGS}, got {forcing!r}")
-    return n_basis if forcing == "lwr" else 2 * n_basis
 
 
 def activations(basis: Basis, s: Float[Array, "steps"]) -> Float[Array, "steps dofs basis"]:

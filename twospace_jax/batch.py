@@ -1,129 +1,39 @@
-"""A batch of runs as ONE program: its signature, the update plan, stacking and seed keys.
+"""A batch of runs as ONE program's data: problems widened to the batch's spec, stacked over
+seeds, their seed keys and initial states, and the vmapped two-space iteration.
 
-Host code. A run of S seeds and a sweep of P settings x S seeds are both a batch of runs
-(problem-major, then seed) that one compiled program serves. What a program is compiled for is
-the batch's :class:`Signature`: every problem in it must have the same one (:func:`spec_of`
-checks it for a run, ``study.configs`` per grid key before anything is prepared).
-
-The choices a comparison varies are data, not part of the signature: the roll-out count (padded
-to the largest, masked), and for PI² and PI^BB the forcing, the basis size, the method and the
-covariance mode. A batch that mixes the latter is *widened* here, and only here
-(:func:`widest`, :func:`widen`): its spec is the superset (iLWR if any run is, the largest basis,
-``SearchSpec.switchable``), each run's masks and switches live in its traced parameters
-(``pi2.Switch``, ``basis.MaskedBasis``), and :func:`narrow_state` / :func:`narrow_metrics` map a
-run's results back to its own shapes. A batch of one choice keeps its dedicated program.
-``twospace.refit`` (on/off) is traced anyway (``RefitParams.enabled``).
+The choices a comparison varies are data (:mod:`.layout` decides which): for PI² and PI^BB the
+forcing, the basis size, the method and the covariance. A batch that mixes them is *widened*
+here, and only here (:func:`widen`): its spec is the superset (``layout.widest``), each run's
+masks and switches live in its traced parameters (``search.Switch``, ``basis.MaskedBasis``), and
+:func:`narrow_state` / :func:`narrow_metrics` map a run's results back to its own shapes. A batch
+of one choice keeps its dedicated program. ``twospace.refit`` (on/off) is traced anyway
+(``RefitParams.enabled``). Pure and unjitted (``programs`` jits); the problems are
+``problem.Problem`` records, read for their fields only.
 """
 
-import dataclasses
-from typing import Any, Callable, NamedTuple
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from twospace_jax import basis as basis_lib
-from twospace_jax import config as config_lib
-from twospace_jax import dmp as dmp_lib
 from twospace_jax import learner, twospace
-from twospace_jax import pi2 as pi2_lib
-from twospace_jax import problem as problem_lib
-from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
-from twospace_jax.sim import mjx as mjx_sim
-
-# The shape-fixing keys a batch may vary (padded and masked, or switched; see the module docstring).
-SWEEPABLE_STATIC = "pi2.n_rollouts, dmp.forcing, dmp.n_basis, pi2.method (pi2, pibb) and pi2.covariance"
+from twospace_jax.search import Switch
+from twospace_jax.types import SEED_LIMIT, DMPSpec, Hyper, RefitSpec, Spec
 
 
-class Plan(NamedTuple):
-    """How the updates are cut into compiled calls."""
-
-    n_calls: int
-    length: int  # PI² updates per call
-    refit_after: tuple[bool, ...]  # per call: is a refit accepted after it?
-    phase_of_call: tuple[int, ...]
-
-
-class Signature(NamedTuple):
-    """What one compiled program serves: problems of a batch must agree on both parts."""
-
-    program: tuple  # the static Spec without its roll-out count, the RefitSpec and the Plan
-    model: tuple | None  # what the shared MJX model depends on (see problem.model_key)
-
-
-def chunk_length(n_updates: int, target_chunks: int = 20) -> int:
-    """Updates per compiled call: a divisor of n_updates near n_updates / target_chunks, so one
-    program serves every call and progress shows about target_chunks times."""
-    want = max(1, n_updates // target_chunks)
-    return max(d for d in range(1, want + 1) if n_updates % d == 0)
-
-
-def plan(cfg: Config) -> Plan:
-    """Two-space: one call per phase, a refit after all but the last; plain PI²: equal chunks."""
-    n_phases = cfg.twospace.n_phases
-    per_phase = cfg.twospace.updates_per_phase(cfg.pi2)
-    if n_phases == 1:
-        length = chunk_length(per_phase)
-        n_calls = per_phase // length
-        return Plan(n_calls, length, (False,) * n_calls, (0,) * n_calls)
-    return Plan(n_phases, per_phase, tuple(p < n_phases - 1 for p in range(n_phases)), tuple(range(n_phases)))
-
-
-def signature(cfg: Config, spec: problem_lib.Spec | None = None) -> Signature:
-    """The :class:`Signature` of a config (``spec``: its spec, if already built)."""
-    spec = spec or problem_lib.spec_from_config(cfg)
-    return Signature((_program_spec(spec), problem_lib.refit_spec(cfg), plan(cfg)),
-                     problem_lib.model_key(cfg, spec))
-
-
-def _program_spec(spec: problem_lib.Spec) -> problem_lib.Spec:
-    """The spec without what a batch may vary: the roll-out count and, for PI² and PI^BB, the
-    forcing, basis size, method and covariance mode (blanked)."""
-    spec = spec.with_rollouts(0)
-    if spec.search.method not in pi2_lib.METHODS:  # evosax and Adam: every choice stays static
-        return spec
-    dmp = dataclasses.replace(spec.task.dmp, forcing="", n_basis=0)
-    search = dataclasses.replace(spec.search, method="", covariance="")
-    return dataclasses.replace(spec, task=dataclasses.replace(spec.task, dmp=dmp), search=search)
-
-
-def spec_of(problems: list[problem_lib.Problem]) -> problem_lib.Spec:
-    """The one static spec of a batch: all problems must have one :class:`Signature`; their
-    roll-out counts are padded to the largest (the padded roll-outs are masked, see
-    ``SearchParams.n_valid``), and problems of several forcings, basis sizes, methods or
-    covariance modes share the :func:`widest` spec. ConfigError otherwise."""
-    first = signature(problems[0].config, problems[0].spec)
-    if any(signature(p.config, p.spec) != first for p in problems[1:]):
-        raise ConfigError("a batch of runs must share every value that fixes shapes or code paths "
-                          f"(only {SWEEPABLE_STATIC} may differ) and the MJX model")
-    specs = [p.spec for p in problems]
-    n_rollouts = max(s.search.n_rollouts for s in specs)
-    if all(s.with_rollouts(0) == specs[0].with_rollouts(0) for s in specs[1:]):
-        return specs[0].with_rollouts(n_rollouts)  # one choice: the dedicated program
-    return widest(specs).with_rollouts(n_rollouts)
-
-
-def widest(specs: list[problem_lib.Spec]) -> problem_lib.Spec:
-    """The superset of specs of one program signature: iLWR if any is, the largest basis, and a
-    switchable search (``pi2.make``: method and covariance from each run's ``pi2.Switch``)."""
-    first = specs[0]
-    dmp = dataclasses.replace(first.task.dmp, forcing="ilwr" if any(s.task.dmp.forcing == "ilwr" for s in specs)
-                              else "lwr", n_basis=max(s.task.dmp.n_basis for s in specs))
-    search = dataclasses.replace(first.search, method="pi2", covariance="fixed", switchable=True)
-    return dataclasses.replace(first, task=dataclasses.replace(first.task, dmp=dmp), search=search)
-
-
-def weight_index(own: dmp_lib.DMPSpec, wide: dmp_lib.DMPSpec) -> np.ndarray:
+def weight_index(own: DMPSpec, wide: DMPSpec) -> np.ndarray:
     """Where a run's own weights [M] sit in the wider layout of ``wide`` (slopes, then offsets)."""
     slopes = np.arange(own.n_basis)
     return slopes if own.forcing == "lwr" else np.concatenate([slopes, wide.n_basis + slopes])
 
 
-def widen(problem: problem_lib.Problem, spec: problem_lib.Spec) -> problem_lib.Problem:
+def widen(problem: Any, spec: Spec) -> Any:
     """The problem in the batch's spec: unchanged for a dedicated one; for a switchable one its
     basis masked and padded, its weights placed (:func:`weight_index`), its choices in its
-    ``Hyper`` (``pi2.Switch``)."""
+    ``Hyper`` (``search.Switch``)."""
     if not spec.search.switchable:
         return problem
     own, wide = problem.spec.task.dmp, spec.task.dmp
@@ -137,13 +47,13 @@ def widen(problem: problem_lib.Problem, spec: problem_lib.Spec) -> problem_lib.P
     basis = basis_lib.MaskedBasis(pad(b.centres, 0.0), pad(b.widths, 1.0), pad(b.log_priors, 0.0), jnp.asarray(mask))
     weights = jnp.zeros((n_dofs, wide.n_weights), dtype).at[:, index].set(problem.weights)
     search = problem.spec.search
-    switch = pi2_lib.Switch(episodic=jnp.asarray(search.method == "pibb"),
+    switch = Switch(episodic=jnp.asarray(search.method == "pibb"),
                             adapt=jnp.asarray(search.covariance == "adapt"), weight_mask=jnp.asarray(mask))
     hyper = problem.hyper._replace(search=problem.hyper.search._replace(switch=switch))
     return problem._replace(spec=spec, hyper=hyper, basis=basis, weights=weights)
 
 
-def narrow_state(state: learner.RunState, own: problem_lib.Spec, spec: problem_lib.Spec) -> learner.RunState:
+def narrow_state(state: learner.RunState, own: Spec, spec: Spec) -> learner.RunState:
     """A run's state (batched over its seeds) in the batch's ``spec`` mapped back to its ``own``
     spec's shapes: its weights, covariances and basis functions only (unchanged if dedicated)."""
     if not spec.search.switchable:
@@ -158,7 +68,7 @@ def narrow_state(state: learner.RunState, own: problem_lib.Spec, spec: problem_l
                           elites=state.elites._replace(params=take(state.elites.params)))
 
 
-def narrow_metrics(metrics: dict, own: problem_lib.Spec, spec: problem_lib.Spec) -> dict:
+def narrow_metrics(metrics: dict, own: Spec, spec: Spec) -> dict:
     """A run's record in the batch's ``spec`` with its phases' bases cut to its own functions."""
     if not spec.search.switchable:
         return metrics
@@ -180,23 +90,23 @@ def seed_keys(seed: int, n_seeds: int) -> jax.Array:
     """Seeds seed, seed + 1, ..., each its own typed key (seed alone reproduces the single run).
 
     The seeds are int32: a seed beyond would wrap onto another run's key, so it is refused."""
-    if not 0 <= seed <= seed + n_seeds - 1 < config_lib.SEED_LIMIT:
+    if not 0 <= seed <= seed + n_seeds - 1 < SEED_LIMIT:
         raise ConfigError(f"seed: expected seeds seed .. seed + N - 1 in [0, 2^31), "
                           f"got {seed} .. {seed + n_seeds - 1}")
     return jax.vmap(jax.random.key)(jnp.arange(seed, seed + n_seeds))
 
 
-def initial_states(spec: problem_lib.Spec, hyper: problem_lib.Hyper, basis, weights,
+def initial_states(spec: Spec, hyper: Hyper, basis, weights,
                    keys: jax.Array) -> learner.RunState:
-    """The learner's initial state of one problem, one per key [S]. Unjitted: ``runner.initial_state``
+    """The learner's initial state of one problem, one per key [S]. Unjitted: ``programs.initial_state``
     jits it (run op by op, its ~20 device operations would each be compiled by a cold run)."""
     return jax.vmap(lambda k: learner.init(k, spec, hyper, basis, weights))(keys)
 
 
-def stacked(problems: list[problem_lib.Problem], seeds: int, spec: problem_lib.Spec | None = None,
-            init: Callable = initial_states) -> tuple[problem_lib.Hyper, learner.RunState]:
+def stacked(problems: list, seeds: int, spec: Spec | None = None,
+            init: Callable = initial_states) -> tuple[Hyper, learner.RunState]:
     """(hyper, initial state) of the whole batch [len(problems) x seeds], problem-major, in the
-    batch's ``spec`` (:func:`spec_of`; None: the problems' own); ``init``: :func:`initial_states`
+    batch's ``spec`` (``layout.spec_of``; None: the problems' own); ``init``: :func:`initial_states`
     or its jitted form."""
     if spec is not None:
         problems = [widen(p, spec) for p in problems]
@@ -206,17 +116,12 @@ def stacked(problems: list[problem_lib.Problem], seeds: int, spec: problem_lib.S
     return hyper, state
 
 
-def iteration(spec: problem_lib.Spec, refit: twospace.RefitSpec | None, n_updates: int) -> Callable:
+def iteration(spec: Spec, refit: RefitSpec | None, n_updates: int) -> Callable:
     """vmap(two-space iteration) over a leading batch axis of (hyper, state); the model and the
     call's ``last`` switch (the runs' last call: no refit, the final policies scored) are shared.
-    Unjitted: the host loop (``runner.batched_iteration``) jits it."""
+    Unjitted: the host loop (``programs.batched_iteration``) jits it."""
 
     def one(hyper, model, state, last):
         return twospace.iteration(spec, refit, n_updates, hyper, model, state, last)
 
     return jax.vmap(one, in_axes=(0, None, 0, None))
-
-
-def compiler_options() -> dict:
-    """XLA options of our programs (see ``sim.mjx.compiler_options``: MJX on CPU needs one)."""
-    return mjx_sim.compiler_options()

@@ -1,6 +1,6 @@
 """Checkpoints of a run with orbax: the batched run state, the metrics so far and what produced them.
 
-The runner's host loop decides when to save (``runner._Checkpoints``). Orbax writes into a temporary folder and
+When a run saves is :class:`Schedule`'s (the host loop asks it after every call). Orbax writes into a temporary folder and
 renames it when complete, and the previous checkpoint is kept until the next one is finished, so
 a crash during a save never leaves the last good one unusable. PRNG keys are stored as their raw
 key data. Orbax's own log lines and errors never reach the user: a failure is one exception here.
@@ -9,11 +9,11 @@ each process restores alone, and orbax is told so (it would otherwise wait for a
 """
 
 import contextlib
-import hashlib
 import logging
 import re
 import sys
 import threading
+import time
 import traceback
 from pathlib import Path
 
@@ -21,7 +21,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
-import yaml
 
 from twospace_jax import cluster
 from twospace_jax.errors import ConfigError
@@ -31,11 +30,6 @@ NO_CHECKPOINT = "no checkpoint yet: start again with --overwrite"
 
 class SaveError(OSError):
     """A checkpoint could not be written (e.g. a full disk); the previous one is untouched."""
-
-
-def fingerprint(config_dict: dict) -> str:
-    """A hash of the resolved config: a checkpoint only resumes the run it came from."""
-    return hashlib.sha256(yaml.safe_dump(config_dict, sort_keys=True).encode()).hexdigest()[:16]
 
 
 @contextlib.contextmanager
@@ -196,3 +190,51 @@ def restore(directory: Path, like_state, like_metrics: dict, expected_fingerprin
                 continue
             return _from_disk(restored["state"], like_state), dict(restored["history"]), meta
     raise ConfigError(f"--resume: no readable checkpoint in {directory}")
+
+
+# --------------------------------------------------------------------------------------------
+# When a run saves, and where it resumes.
+
+
+class Schedule:
+    """When a run saves: a two-space run after every phase; plain PI² after its first call, at
+    most ``every`` seconds apart, and at the end of each ``--max-batch`` chunk; any run when it is
+    stopped by a signal, and finally after its results are written (``final``)."""
+
+    def __init__(self, directory: Path | None, meta: dict, every: float, two_space: bool):
+        self.directory, self.meta, self.every, self.two_space = directory, meta, every, two_space
+        self.enabled = directory is not None
+        self.last = time.perf_counter()
+        self.seconds = 0.0  # time spent saving (kept out of the run time)
+
+    def due(self, done: int, chunk_end: bool) -> bool:
+        return self.two_space or done == 1 or chunk_end or time.perf_counter() - self.last > self.every
+
+    def save(self, done: int, state, metrics) -> None:
+        t = time.perf_counter()
+        save(self.directory, done, state, metrics, self.meta)
+        self.last = time.perf_counter()
+        self.seconds += self.last - t
+
+    def final(self, done: int, state, metrics, *, results_written: bool, say) -> None:
+        """The last checkpoint. Failing, it raises SaveError if the results are already on disk
+        (the caller must say so), and otherwise only reports, as the results are still to return."""
+        if not self.enabled:
+            return
+        say("saving the checkpoint ...")
+        try:
+            self.save(done, state, metrics)
+        except SaveError as err:
+            if results_written:
+                raise SaveError(f"{err}; the results are written") from None
+            say(f"warning: {err}")
+
+
+def resume(directory: Path, state, metrics: dict, meta: dict):
+    """(state, metrics, calls done) from the latest checkpoint; ConfigError if it cut the batch
+    into other chunks than this run would (another --max-batch or device count)."""
+    state, metrics, saved = restore(directory, state, metrics, meta["fingerprint"])
+    if saved.get("chunks", meta["chunks"][:1]) != meta["chunks"]:
+        raise ConfigError(f"--resume: {directory} ran in chunks {saved.get('chunks')} of the batch, this "
+                          f"machine would run {meta['chunks']} (another device count): resume it where it ran")
+    return state, metrics, int(saved["step"])

@@ -2,7 +2,7 @@
 
 Every process runs the same command with ``JAX_COORDINATOR_ADDRESS`` (host:port of process 0),
 ``JAX_NUM_PROCESSES`` and ``JAX_PROCESS_ID`` set (under SLURM: from ``srun``'s SLURM_NTASKS and
-SLURM_PROCID, see the README). Only these start a job: a command inside a SLURM allocation but not
+SLURM_PROCID, see docs/sweeps-and-clusters.md). Only these start a job: a command inside a SLURM allocation but not
 started by ``srun`` for every task stays one process. The devices of every process then
 form one mesh (:mod:`twospace_jax.sharding`), every process computes the same host-side results,
 and only process 0 writes files (:func:`is_writer`). Each failure to start is one ConfigError
@@ -15,7 +15,9 @@ import time
 
 import jax
 import numpy as np
+from jax.experimental import multihost_utils
 
+from twospace_jax import config
 from twospace_jax.errors import ConfigError
 
 COORDINATOR, N_PROCESSES, PROCESS_ID = "JAX_COORDINATOR_ADDRESS", "JAX_NUM_PROCESSES", "JAX_PROCESS_ID"
@@ -93,8 +95,6 @@ def agree(digest: str) -> None:
     on every process if one differs. Nothing to check in a single process."""
     if jax.process_count() == 1:
         return
-    from jax.experimental import multihost_utils
-
     mine = np.frombuffer(digest.encode(), np.uint8)
     try:
         every = np.asarray(multihost_utils.process_allgather(mine))
@@ -110,10 +110,7 @@ def agree(digest: str) -> None:
 
 def agree_configs(cfgs, seeds: int, max_batch: int | None) -> None:
     """:func:`agree` on the resolved configs of a run or sweep and how it is batched."""
-    from twospace_jax import checkpoint, config
-
-    agree(checkpoint.fingerprint({"configs": [config.to_dict(c) for c in cfgs], "seeds": seeds,
-                                  "max_batch": max_batch}))
+    agree(config.fingerprint(cfgs, seeds=seeds, max_batch=max_batch))
 
 
 def anywhere(flag: bool) -> bool:
@@ -121,6 +118,4 @@ def anywhere(flag: bool) -> bool:
     gathering the state for a checkpoint, must be taken by every process or none)."""
     if jax.process_count() == 1:
         return flag
-    from jax.experimental import multihost_utils
-
     return bool(np.any(multihost_utils.process_allgather(np.asarray(flag))))

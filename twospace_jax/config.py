@@ -6,6 +6,7 @@ the raw mapping before validation, so an override is checked exactly like a file
 """
 
 import dataclasses
+import hashlib
 import math
 import re
 import types
@@ -16,14 +17,14 @@ from typing import Any, Sequence
 
 import yaml
 
-from twospace_jax import basis as basis_lib
-from twospace_jax import demo as demo_lib
+from twospace_jax import demonstration
 from twospace_jax import dmp as dmp_lib
-from twospace_jax import gradient, strategies
+from twospace_jax import methods
 from twospace_jax import pi2 as pi2_lib
 from twospace_jax import robot as robot_lib
 from twospace_jax import sim as sim_lib
 from twospace_jax import task as task_lib
+from twospace_jax import types as types_lib
 from twospace_jax.errors import ConfigError
 
 
@@ -62,12 +63,11 @@ class Range:
 
 
 EULER_LIMIT = 4 * (math.sqrt(2) - 1)  # of alpha_x / (dmp.n_steps x dmp.n_substeps), see DMPConfig
-SEED_LIMIT = 2**31  # seeds are int32 (jax.random.key); seed + N - 1 of --seeds N must stay below
 
-# Every numeric key and the values that can work (README "Ranges" lists this table). Shapes are
+# Every numeric key and the values that can work (docs/configuration.md "Ranges" lists this table). Shapes are
 # bounded so a typo cannot ask for a program of terabytes; the memory estimate checks the rest.
 RANGES: dict[str, Range] = {
-    "seed": Range(0, SEED_LIMIT - 1, integer=True),
+    "seed": Range(0, types_lib.SEED_LIMIT - 1, integer=True),
     "sim.n_substeps": Range(1, 1000, integer=True),
     "sim.solver_iterations": Range(1, 1000, integer=True),
     "sim.kp": Range(0, 1e9),
@@ -133,7 +133,7 @@ class SimConfig:
     contacts: str = "model"  # model (keep the model's contacts) | off
 
     def validate(self) -> None:
-        _choice("sim.backend", self.backend, sim_lib.BACKENDS)
+        _choice("sim.backend", self.backend, tuple(sim_lib.BACKENDS))
         _choice("sim.limits", self.limits, robot_lib.CONSTRAINT_MODES)
         _choice("sim.contacts", self.contacts, robot_lib.CONSTRAINT_MODES)
         _check_ranges("sim", self)
@@ -176,7 +176,7 @@ class DMPConfig:
     ridge: float = 1e-6
 
     def validate(self) -> None:
-        _choice("dmp.forcing", self.forcing, basis_lib.FORCINGS)
+        _choice("dmp.forcing", self.forcing, types_lib.FORCINGS)
         _choice("dmp.phase", self.phase, dmp_lib.PHASES)
         _choice("dmp.gating", self.gating, dmp_lib.GATINGS)
         _check_ranges("dmp", self)
@@ -200,7 +200,7 @@ class DemoConfig:
     file: str | None = None  # CSV/NPY: time column + one column per joint
 
     def validate(self) -> None:
-        _choice("demo.kind", self.kind, demo_lib.KINDS)
+        _choice("demo.kind", self.kind, demonstration.KINDS)
         if self.kind == "file" and not self.file:
             _fail("demo.file", "a CSV or NPY file when demo.kind is 'file'", self.file)
 
@@ -269,16 +269,16 @@ class PI2Config:
     step_size: float = 1.0
 
     def validate(self) -> None:
-        _choice("pi2.method", self.method, pi2_lib.METHODS + strategies.METHODS + gradient.METHODS)
+        _choice("pi2.method", self.method, methods.names())
         _choice("pi2.schedule", self.schedule, pi2_lib.SCHEDULES)
         _choice("pi2.covariance", self.covariance, pi2_lib.COVARIANCES)
         _check_ranges("pi2", self)
         if self.n_reuse >= self.n_rollouts:
             _fail("pi2.n_reuse", f"an integer in [0, pi2.n_rollouts = {self.n_rollouts})", self.n_reuse)
         # Re-use and covariance adaptation are PI²'s; an evosax strategy adapts its own, Adam samples none.
-        if self.method not in pi2_lib.METHODS and self.n_reuse:
+        if not methods.get(self.method).pi2_family and self.n_reuse:
             _fail("pi2.n_reuse", f"0 with pi2.method = {self.method}", self.n_reuse)
-        if self.method not in pi2_lib.METHODS and self.covariance != "fixed":
+        if not methods.get(self.method).pi2_family and self.covariance != "fixed":
             _fail("pi2.covariance", f"fixed with pi2.method = {self.method}", self.covariance)
 
 
@@ -299,10 +299,8 @@ class TwoSpaceConfig:
     refit: bool = True  # off: the same phases, but no refit is ever accepted (traced: sweepable)
 
     def validate(self, pi2: "PI2Config") -> None:
-        from twospace_jax import twospace  # here, not at the top: twospace -> problem imports this module
-
-        _choice("twospace.mode", self.mode, twospace.MODES)
-        _choice("twospace.weights", self.weights, twospace.WEIGHT_SOURCES)
+        _choice("twospace.mode", self.mode, types_lib.MODES)
+        _choice("twospace.weights", self.weights, types_lib.WEIGHT_SOURCES)
         _check_ranges("twospace", self)
         if self.n_updates is None and pi2.n_updates % self.n_phases:
             _fail("twospace.n_phases", f"a divisor of pi2.n_updates = {pi2.n_updates} (or set twospace.n_updates)",
@@ -408,9 +406,7 @@ def _with_demo_ends(values: dict, base_dir: str) -> dict:
                                                              ("dmp", DMPConfig)))
     if (task.start and task.goal) or not task.joints or demo.kind != "file" or not demo.file:
         return values
-    from twospace_jax import demo as demo_lib  # here: demo.py is host I/O that configs rarely need
-
-    _, x = demo_lib.load(demo_lib.resolve(demo.file, base_dir), len(task.joints), 2 * dmp.n_basis, task.joints)
+    _, x = demonstration.load(demonstration.resolve(demo.file, base_dir), len(task.joints), 2 * dmp.n_basis, task.joints)
     ends = {"start": task.start or tuple(map(float, x[0])), "goal": task.goal or tuple(map(float, x[-1]))}
     return {**values, "task": dataclasses.replace(task, **ends)}
 
@@ -597,17 +593,24 @@ def read_yaml(path: str | Path) -> dict:
     return raw
 
 
+class SweepFile(ConfigError):
+    """A sweep's config.yaml (a top-level ``sweep`` section) given where a run's config belongs;
+    ``sweepdir.run_hint`` says what to run instead."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        super().__init__(f"{path}: the config of a sweep (it has a 'sweep:' section); run it with tsjax sweep {path}")
+
+
 def load_config(path: str | Path, overrides: Sequence[str] = (), raw: dict | None = None) -> Config:
     """Read, override and validate a config. Relative data files resolve against its folder.
 
     ``raw``: the file's mapping when the caller read it already (a sweep, without its section).
-    A sweep's config.yaml (a top-level ``sweep`` section) is refused with what to run instead."""
+    A sweep's config.yaml (a top-level ``sweep`` section) is refused (:class:`SweepFile`)."""
     if raw is None:
         raw = read_yaml(path)
         if "sweep" in raw:
-            from twospace_jax import sweepdir  # here, not at the top: sweepdir imports this module
-
-            raise ConfigError(sweepdir.run_hint(path))
+            raise SweepFile(path)
     raw = apply_overrides(raw, overrides)
     base_dir = Path(path).resolve().parent
     cfg = from_dict(raw, base_dir=str(base_dir))
@@ -618,3 +621,17 @@ def load_config(path: str | Path, overrides: Sequence[str] = (), raw: dict | Non
     if robot_file not in robot_lib.ROBOTS and not Path(robot_file).is_absolute():
         cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, model=str(base_dir / robot_file)))
     return cfg
+
+
+def fingerprint(cfgs: Sequence[Config], **batching) -> str:
+    """A hash of resolved configs and how they are batched (``seeds=``, ``max_batch=``, ...): a
+    checkpoint only resumes the run it came from, and every process of a job must agree on it."""
+    data = {"configs": [to_dict(c) for c in cfgs], **batching}
+    return hashlib.sha256(yaml.safe_dump(data, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def check_count(name: str, value) -> None:
+    """The one check of a count (``--seeds``, ``--max-batch``, the API's ``seeds``, a sweep's
+    ``sweep.seeds``): a positive integer, else ConfigError naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ConfigError(f"{name}: expected a positive integer, got {value!r}")

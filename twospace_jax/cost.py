@@ -10,37 +10,12 @@ The control cost (its weight, and which parameters theta_t a step is charged for
 belongs to the search method (``pi2.control_term``), which hands :func:`step_costs` the finished column.
 """
 
-from typing import NamedTuple
-
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from twospace_jax.sim import Motion
+from twospace_jax.types import CostWeights, Motion, Targets
 
 COMPONENTS = ("acc", "force", "via", "terminal", "control")
-
-
-class CostWeights(NamedTuple):
-    """Traced weights of the task terms of Eq. 9 (arrays, so a sweep over them never recompiles).
-
-    The control cost's weight is the search's (``pi2.SearchParams.control``).
-    """
-
-    acc: Float[Array, ""]
-    force: Float[Array, ""]
-    via: Float[Array, ""]
-    terminal: Float[Array, ""]
-
-
-class Targets(NamedTuple):
-    """Where the movement should go: goal [D], via-points [V, P] and their one-hot steps [V, N].
-
-    P is D for joint-space via-points and 3 for task-space (end-effector site) via-points.
-    """
-
-    goal: Float[Array, "dofs"]
-    via_points: Float[Array, "vias coords"]
-    via_steps: Float[Array, "vias steps"]
 
 
 def step_costs(

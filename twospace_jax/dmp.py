@@ -12,7 +12,6 @@ at t_n = n dt; the recorded state of step n is the state *after* it, at t_{n+1}.
 (for LWR the features vanish there) and ``x[N-1]`` is the state at T.
 """
 
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
@@ -20,34 +19,10 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from twospace_jax import basis as basis_lib
+from twospace_jax.types import DMPSpec
 
 PHASES = ("linear", "exponential")
 GATINGS = ("sigmoid", "phase", "none")
-
-
-@dataclass(frozen=True)
-class DMPSpec:
-    """Static description of the primitive: everything that fixes shapes or code paths."""
-
-    n_steps: int = 100
-    dt: float = 0.05
-    forcing: str = "ilwr"
-    n_basis: int = 10
-    alpha_x: float = 25.0
-    phase: str = "linear"
-    alpha_s: float = 4.0
-    gating: str = "sigmoid"
-    alpha_h: float = 20.0
-    width_scale: float = 1.0
-    n_substeps: int = 1
-
-    @property
-    def duration(self) -> float:
-        return self.n_steps * self.dt
-
-    @property
-    def n_weights(self) -> int:
-        return basis_lib.n_weights(self.forcing, self.n_basis)
 
 
 class Trajectory(NamedTuple):

@@ -10,3 +10,7 @@ class ConfigError(ValueError):
 
     The command line turns it into one line on stderr and exit code 2, before anything is written.
     """
+
+
+class AfterRunError(Exception):
+    """A step after a run's results were written failed (its plots): one line, exit EXIT_FAILED."""

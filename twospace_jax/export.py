@@ -1,6 +1,6 @@
 """``tsjax export``: a learned policy and its joint trajectory as files another program can load.
 
-JSON (``--format json``, default): one object, every field documented in the README ("Replay and
+JSON (``--format json``, default): one object, every field documented in docs/api.md ("Replay and
 export"): the format and the version of the DMP formulas, the joints, the DMP's settings on the
 exported time grid, start, goal, basis and weights, and the trajectory (time, q, q', q'') at the
 controller's rate. CSV (``--format csv``): the trajectory as a table (``time``, then ``q:<joint>``,
@@ -19,8 +19,8 @@ import numpy as np
 
 from twospace_jax import basis as basis_lib
 from twospace_jax import dmp as dmp_lib
-from twospace_jax import rundir
 from twospace_jax import policy as policy_lib
+from twospace_jax import rundir
 from twospace_jax.errors import ConfigError
 
 FORMAT = "tsjax-policy"

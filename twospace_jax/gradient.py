@@ -1,5 +1,5 @@
 """Adam on the DMP weights with the gradient of the task cost through the roll-out, in PI²'s
-:class:`~twospace_jax.pi2.Search` shape (``gradient=True``).
+:class:`~twospace_jax.search.Search` shape (``gradient=True``).
 
 Noise-free: it samples no roll-outs; the learner differentiates the total cost of the mean policy
 (DMP, simulator — kinematic or MJX — and cost) and hands the gradient [1, D, M] to :func:`make`'s
@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import optax
 from jaxtyping import Array, Float, Int
 
-from twospace_jax import pi2 as pi2_lib
+from twospace_jax import search
 
 METHODS = ("adam",)
 
@@ -26,24 +26,24 @@ class GradientState(NamedTuple):
     count: Int[Array, ""]  # steps taken (skipped ones not included)
 
 
-def _optimizer(params: pi2_lib.SearchParams) -> optax.GradientTransformation:
+def _optimizer(params: search.SearchParams) -> optax.GradientTransformation:
     return optax.adam(params.step_size)
 
 
-def make(*, method: str, **unused) -> pi2_lib.Search:
-    """Adam through the simulator as a :class:`~twospace_jax.pi2.Search`; the sampling choices
+def make(*, method: str, **unused) -> search.Search:
+    """Adam through the simulator as a :class:`~twospace_jax.search.Search`; the sampling choices
     (roll-outs, projection, covariance, schedule, re-use) do not apply and are ignored."""
     if method not in METHODS:
         raise ValueError(f"unknown gradient method {method!r}")
 
-    def init(mean, params: pi2_lib.SearchParams) -> GradientState:
+    def init(mean, params: search.SearchParams) -> GradientState:
         return GradientState(mean, _optimizer(params).init(mean), jnp.zeros((), jnp.int32))
 
-    def sample(key, state: GradientState, params: pi2_lib.SearchParams):
+    def sample(key, state: GradientState, params: search.SearchParams):
         del key, params  # noise-free: no roll-outs besides the mean
         return jnp.zeros((0,) + state.mean.shape, state.mean.dtype)
 
-    def update(state: GradientState, grads, step_costs, features, params: pi2_lib.SearchParams):
+    def update(state: GradientState, grads, step_costs, features, params: search.SearchParams):
         """One Adam step on ``grads`` [1, D, M], the gradient of the mean's cost ``step_costs`` [1, N]."""
         del features
         grad = grads[0]
@@ -52,15 +52,15 @@ def make(*, method: str, **unused) -> pi2_lib.Search:
         step, opt_state = _optimizer(params).update(grad, state.opt_state, state.mean)
         new = GradientState(optax.apply_updates(state.mean, step), opt_state, state.count + 1)
         state = jax.tree.map(lambda a, b: jnp.where(finite, a, b), new, state)
-        info = pi2_lib.UpdateInfo(n_failed=(~finite).astype(jnp.int32), probabilities=jnp.ones_like(step_costs))
+        info = search.UpdateInfo(n_failed=(~finite).astype(jnp.int32), probabilities=jnp.ones_like(step_costs))
         return state, info
 
-    def moved(state: GradientState, mean, params: pi2_lib.SearchParams, reset_noise: bool) -> GradientState:
+    def moved(state: GradientState, mean, params: search.SearchParams, reset_noise: bool) -> GradientState:
         """At the refit weights with fresh moments (the old ones are statistics of the old basis)."""
         del reset_noise  # no noise to reset
         return GradientState(mean, _optimizer(params).init(mean), state.count)
 
-    return pi2_lib.Search(init, sample, pi2_lib.constant_control, update, std, moved, gradient=True)
+    return search.Search(init, sample, search.constant_control, update, std, moved, gradient=True)
 
 
 def std(state: GradientState) -> Float[Array, ""]:

@@ -2,13 +2,12 @@
 
 Pure and unjitted. :func:`step` is one update — :func:`explore` (sample), :func:`roll_out` (R
 noisy policies and the noise-free mean), :func:`learn` (the update) — written against the
-:class:`~twospace_jax.pi2.Search` shape only, so the roll-out and scoring side never knows which
+:class:`~twospace_jax.search.Search` interface only, so the roll-out and scoring side never knows which
 method runs; :func:`run_updates` ``lax.scan``s it. The batch's program (``twospace.iteration``, jitted
 by ``runner``) calls the three pieces itself, so that one roll-out also scores a refit's candidate and
 a run's final policy (:class:`Evaluation`).
 """
 
-import dataclasses
 from typing import Any, NamedTuple
 
 import jax
@@ -18,11 +17,10 @@ from jaxtyping import Array, Float, Int
 from twospace_jax import basis as basis_lib
 from twospace_jax import cost as cost_lib
 from twospace_jax import dmp as dmp_lib
-from twospace_jax import gradient
-from twospace_jax import pi2 as pi2_lib
-from twospace_jax import problem as problem_lib
-from twospace_jax import strategies
+from twospace_jax import methods
+from twospace_jax import search as search_lib
 from twospace_jax import task as task_lib
+from twospace_jax.types import Hyper, Spec
 
 
 class Elites(NamedTuple):
@@ -56,7 +54,7 @@ def evaluation(components, trajectory: dmp_lib.Trajectory, motion) -> Evaluation
     return Evaluation(components, trajectory.x, motion.q, motion.qd, motion.site)
 
 
-def no_evaluation(spec: problem_lib.Spec, dtype) -> Evaluation:
+def no_evaluation(spec: Spec, dtype) -> Evaluation:
     """An :class:`Evaluation` of zeros: a slot that no roll-out filled."""
     n, d = spec.task.dmp.n_steps, spec.task.n_dofs
     zeros = lambda *shape: jnp.zeros(shape, dtype)  # noqa: E731
@@ -73,27 +71,15 @@ class UpdateLog(NamedTuple):
     n_failed: Int[Array, ""]
 
 
-def search_method(spec: problem_lib.Spec) -> pi2_lib.Search:
-    """The problem's search method: PI² (its variants), an evosax strategy or Adam."""
-    method = spec.search.method
-    make = pi2_lib.make
-    if method in strategies.METHODS:
-        make = strategies.make
-    elif method in gradient.METHODS:
-        make = gradient.make
-    return make(n_steps=spec.task.dmp.n_steps, **dataclasses.asdict(spec.search))
-
-
-def rollouts_per_update(spec: problem_lib.Spec) -> int:
-    """Roll-outs an update consumes, the noise-free mean's not counted: R, or for a gradient
-    method its one gradient evaluation (a roll-out and its reverse pass) counted as one."""
-    return 1 if spec.search.method in gradient.METHODS else spec.search.n_rollouts
+def search_method(spec: Spec) -> search_lib.Search:
+    """The problem's search method (:mod:`~twospace_jax.methods` makes it from its static choices)."""
+    return methods.make(spec.search, spec.task.dmp.n_steps)
 
 
 def init(
     key: jax.Array,
-    spec: problem_lib.Spec,
-    hyper: problem_lib.Hyper,
+    spec: Spec,
+    hyper: Hyper,
     basis: basis_lib.Basis,
     weights: Float[Array, "dofs weights"],
 ) -> RunState:
@@ -140,7 +126,7 @@ def _score_many(spec, hyper, model, basis, search, features, mean, eps):
 
 
 def roll_out(
-    spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, search: pi2_lib.Search, basis: basis_lib.Basis,
+    spec: Spec, hyper: Hyper, model: Any, search: search_lib.Search, basis: basis_lib.Basis,
     mean: Float[Array, "dofs weights"], with_mean: Float[Array, "rollouts dofs weights"],
 ) -> tuple[Float[Array, "rollouts steps 5"], Float[Array, "dofs weights"] | None, Evaluation]:
     """The roll-outs of one update: cost components [R+1, N, 5] of the policies mean + with_mean[r]
@@ -156,7 +142,7 @@ def roll_out(
     return components, None, evaluated
 
 
-def no_roll_out(spec: problem_lib.Spec, search: pi2_lib.Search, mean, with_mean):
+def no_roll_out(spec: Spec, search: search_lib.Search, mean, with_mean):
     """Zeros shaped as :func:`roll_out`'s outputs, made without tracing the simulation (a round
     that rolls nothing out: its program must hold one simulation only)."""
     empty = no_evaluation(spec, mean.dtype)
@@ -165,14 +151,14 @@ def no_roll_out(spec: problem_lib.Spec, search: pi2_lib.Search, mean, with_mean)
     return jnp.zeros((rows,) + empty.components.shape, mean.dtype), grad, empty
 
 
-def explore(spec: problem_lib.Spec, hyper: problem_lib.Hyper, state: RunState, key: jax.Array):
+def explore(spec: Spec, hyper: Hyper, state: RunState, key: jax.Array):
     """An update's exploration eps [R, D, M] (a gradient method: [0, D, M]) drawn with ``key``,
     and with_mean [R+1, D, M]: eps after a zero row for the noise-free mean."""
     eps = search_method(spec).sample(key, state.pi2, hyper.search)
     return eps, jnp.concatenate([jnp.zeros_like(state.pi2.mean)[None], eps], axis=0)
 
 
-def step(spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, state: RunState) -> tuple[RunState, UpdateLog]:
+def step(spec: Spec, hyper: Hyper, model: Any, state: RunState) -> tuple[RunState, UpdateLog]:
     """One update: R noisy roll-outs plus the noise-free mean (:func:`roll_out`), then the
     search's update (:func:`learn`)."""
     key, sample_key = jax.random.split(state.key)
@@ -182,7 +168,7 @@ def step(spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, state: Ru
 
 
 def learn(
-    spec: problem_lib.Spec, hyper: problem_lib.Hyper, state: RunState, eps, with_mean, components, grad,
+    spec: Spec, hyper: Hyper, state: RunState, eps, with_mean, components, grad,
 ) -> tuple[RunState, UpdateLog]:
     """The search's update from an update's roll-outs (:func:`roll_out`: components [R+1, N, 5],
     the gradient for a gradient method), the best-so-far and elites, and the update's log line."""
@@ -195,7 +181,7 @@ def learn(
     else:
         pi2_state, info = search.update(state.pi2, eps, step_costs[1:], features, hyper.search)
     totals = jnp.sum(step_costs, axis=-1)
-    counted = jnp.concatenate([jnp.ones((1,), bool), pi2_lib.valid(hyper.search, eps.shape[0])])
+    counted = jnp.concatenate([jnp.ones((1,), bool), search_lib.valid(hyper.search, eps.shape[0])])
     totals = jnp.where(counted, totals, jnp.inf)
     policies = mean + with_mean
     best_cost, best_weights = track_best(state.best_cost, state.best_weights, policies, totals)
@@ -210,7 +196,7 @@ def learn(
     return RunState(pi2_state, state.basis, state.key, best_cost, best_weights, elites), log
 
 
-def cost_gradient(spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, basis, weights):
+def cost_gradient(spec: Spec, hyper: Hyper, model: Any, basis, weights):
     """The :class:`Evaluation` of the noise-free policy ``weights`` (as :func:`evaluate_mean`
     scores it) and the gradient [D, M] of its total cost with respect to the weights, through the
     DMP, the simulator (kinematic or MJX) and the cost."""
@@ -224,16 +210,16 @@ def cost_gradient(spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, 
 
 
 def run_updates(
-    spec: problem_lib.Spec, n_updates: int, hyper: problem_lib.Hyper, model: Any, state: RunState
+    spec: Spec, n_updates: int, hyper: Hyper, model: Any, state: RunState
 ) -> tuple[RunState, UpdateLog]:
     """``n_updates`` updates in one ``lax.scan``; the logs are stacked [n_updates, ...]."""
     return jax.lax.scan(lambda s, _: step(spec, hyper, model, s), state, None, length=n_updates)
 
 
-def evaluate_mean(spec: problem_lib.Spec, hyper: problem_lib.Hyper, model: Any, basis, weights):
+def evaluate_mean(spec: Spec, hyper: Hyper, model: Any, basis, weights):
     """Cost components [N, 5], DMP trajectory and motion of a noise-free policy (whatever the
     search method: with no exploration every method charges the control cost of w itself)."""
     eps = jnp.zeros_like(weights)
     theta = jnp.broadcast_to(weights + eps, (spec.task.dmp.n_steps,) + weights.shape)
-    control = pi2_lib.control_term(hyper.search.control, theta, pi2_lib.mask_of(hyper.search))
+    control = search_lib.control_term(hyper.search.control, theta, search_lib.mask_of(hyper.search))
     return task_lib.evaluate(spec.task, hyper.task, hyper.sim, model, basis, weights + eps, control)

@@ -1,23 +1,9 @@
 """PI²: policy improvement with path integrals (Theodorou, Buchli and Schaal 2010; the paper's Eqs. 5-8).
 
-Shaped like an ``optax.GradientTransformation`` (or an evosax strategy): :func:`make` closes over
-the static choices and returns a :class:`Search` of pure functions over an explicit
-:class:`PI2State`; the traced numbers come in as a :class:`SearchParams` pytree, so a sweep over
-them never recompiles::
-
-    search = make(method="pi2", projection=True, covariance="fixed", schedule="exponential",
-                  n_rollouts=R, n_reuse=0, n_updates=U, n_steps=N)
-    state = search.init(mean, params)
-    eps = search.sample(key, state, params)                      # [R, D, M], constant over the movement
-    control = search.control_cost(params, mean, eps[r], features)  # [N]: Eq. 9's control term, roll-out r
-    ... roll out mean + eps[r], add the task's per-step costs: q [R, N] ...
-    state, info = search.update(state, eps, q, features, params)
-    sigma = search.std(state)                                    # the log's σ
-    state = search.moved(state, new_mean, params, reset_noise)   # the two-space refit
-
-The other methods share the shape: evosax strategies (:mod:`~twospace_jax.strategies`) and Adam
-through the simulator (:mod:`~twospace_jax.gradient`, ``gradient=True``: it samples no roll-outs
-and its update takes the cost's gradient at the mean, [1, D, M], in the place of eps).
+A :class:`~twospace_jax.search.Search` (the interface every method shares, see
+:mod:`~twospace_jax.search`): :func:`make` closes over the static choices and returns pure
+functions over an explicit :class:`PI2State`; the traced numbers come in as a
+``search.SearchParams`` pytree, so a sweep over them never recompiles.
 
 Variants, one helper each: per-time-step PI² (projection M_t, (N - i)-weighted temporal average,
 :func:`_per_step`), episodic PI^BB (:func:`_episodic`), PI²-CMA-style covariance adaptation
@@ -32,7 +18,6 @@ roll-outs), and the weights a run does not have (``Switch.weight_mask``) get no 
 control cost and no update. Its noise is the dedicated program's (:func:`_masked_normal`).
 """
 
-import dataclasses
 import functools
 from typing import Callable, NamedTuple
 
@@ -42,46 +27,12 @@ import optax
 from jaxtyping import Array, Bool, Float, Int
 
 from twospace_jax import sharding
+from twospace_jax.search import Search, SearchParams, UpdateInfo, constant_control, control_term, mask_of, valid
 
 Schedule = Callable[[Array], Array]  # optax's signature: update count -> exploration std
 METHODS = ("pi2", "pibb")
 COVARIANCES = ("fixed", "adapt")
 SCHEDULES = ("constant", "exponential", "linear", "anneal")  # of the noise, see noise_schedule
-
-
-@dataclasses.dataclass(frozen=True)
-class SearchSpec:
-    """Static choices of the search (hashable: part of a jit static argument); see :func:`make`."""
-
-    method: str = "pi2"  # pi2 (per time step) | pibb (episodic) | strategies.METHODS | gradient.METHODS
-    projection: bool = True
-    covariance: str = "fixed"  # fixed (a noise schedule) | adapt (PI²-CMA)
-    schedule: str = "exponential"
-    n_rollouts: int = 10
-    n_reuse: int = 0
-    n_updates: int = 100  # of the whole run (the noise schedules' horizon)
-    switchable: bool = False  # method (pi2|pibb) and covariance are traced: SearchParams.switch
-
-
-class Switch(NamedTuple):
-    """Traced choices of one run of a switchable batch (see the module docstring)."""
-
-    episodic: Bool[Array, ""]  # PI^BB (else PI²)
-    adapt: Bool[Array, ""]  # PI²-CMA covariance (else the noise schedule)
-    weight_mask: Float[Array, "dofs weights"]  # 1: a weight of the run in the batch's layout
-
-
-class SearchParams(NamedTuple):
-    """Traced numbers of the search (batchable over runs)."""
-
-    noise: Float[Array, ""]  # initial exploration std σ0
-    noise_min: Float[Array, ""]
-    decay: Float[Array, ""]
-    temperature: Float[Array, ""]
-    step_size: Float[Array, ""]
-    n_valid: Int[Array, ""]  # roll-outs that count (the rest are padding of a sweep)
-    control: Float[Array, ""]  # weight of the control cost (R_c = control x I)
-    switch: Switch | None = None  # a switchable batch's choices (None: the static ones)
 
 
 class PI2State(NamedTuple):
@@ -92,23 +43,6 @@ class PI2State(NamedTuple):
     reuse_params: Float[Array, "reuse dofs weights"]  # mean + eps of the kept roll-outs
     reuse_costs: Float[Array, "reuse steps"]  # their per-step costs (inf: empty slot)
     weight_mask: Float[Array, "dofs weights"] | None = None  # Switch.weight_mask (None: all weights)
-
-
-class UpdateInfo(NamedTuple):
-    n_failed: Int[Array, ""]  # non-finite roll-outs of this update (valid ones only)
-    probabilities: Float[Array, "rollouts steps"]
-
-
-class Search(NamedTuple):
-    """A search method as pure functions (see the module docstring for their signatures)."""
-
-    init: Callable[..., PI2State]  # (mean [D, M], params) -> state
-    sample: Callable[..., Array]  # (key, state, params) -> eps [R, D, M]
-    control_cost: Callable[..., Array]  # (params, mean [D, M], eps [D, M], features [N, D, M]) -> [N]
-    update: Callable[..., tuple[PI2State, UpdateInfo]]  # (state, eps, step_costs [R, N], features, params)
-    std: Callable[..., Array]  # (state) -> the exploration std the next sample uses (rms over weights)
-    moved: Callable[..., PI2State]  # (state, mean [D, M], params, reset_noise) -> state (a basis refit)
-    gradient: bool = False  # update takes the gradient of the cost at the mean instead of eps
 
 
 # --------------------------------------------------------------------------------------------
@@ -207,29 +141,6 @@ def _either(flag, if_true: Callable, if_false: Callable, *args):
     return jax.tree.map(lambda a, b: jnp.where(flag, a, b), if_true(*args), if_false(*args))
 
 
-def mask_of(params: SearchParams) -> Float[Array, "dofs weights"] | None:
-    """The run's weight mask in a switchable batch (None: every weight is the run's)."""
-    return None if params.switch is None else params.switch.weight_mask
-
-
-def control_term(
-    weight: Float[Array, ""], theta: Float[Array, "steps dofs weights"], mask: Float[Array, "dofs weights"] | None = None
-) -> Float[Array, "steps"]:
-    """Eq. 9's control cost per step, weight x 1/2 θ_t^T θ_t summed over joints (R_c = weight x I),
-    for the parameters θ_t [N, D, M] a step is charged for (a noise-free policy: w at every step);
-    ``mask`` (:func:`mask_of`): only the run's own weights are charged."""
-    if mask is not None:
-        theta = theta * mask
-    return weight * (0.5 * jnp.sum(theta**2, axis=(-2, -1)))
-
-
-def constant_control(params: SearchParams, mean, eps, features) -> Float[Array, "steps"]:
-    """Eq. 9's control term per step for a policy held at θ = w + eps over the whole movement
-    (episodic methods: PI^BB, the evosax strategies, the noise-free gradient method)."""
-    theta = jnp.broadcast_to(mean + eps, (features.shape[0],) + mean.shape)
-    return control_term(params.control, theta, mask_of(params))
-
-
 def _optimizer(params: SearchParams) -> optax.GradientTransformation:
     """The transformation the mean update passes through: a step size (1 is plain PI²)."""
     return optax.scale(params.step_size)
@@ -240,11 +151,6 @@ def _isotropic(sigma: Float[Array, ""], mean: Float[Array, "dofs weights"]) -> F
     n_dofs, n_weights = mean.shape
     eye = jnp.eye(n_weights, dtype=mean.dtype)
     return jnp.broadcast_to(sigma**2 * eye, (n_dofs, n_weights, n_weights))
-
-
-def valid(params: SearchParams, n_rollouts: int) -> Bool[Array, "rollouts"]:
-    """Which of the ``n_rollouts`` fresh roll-outs count (the rest pad a sweep to its largest R)."""
-    return jnp.arange(n_rollouts) < params.n_valid
 
 
 def exploration_std(state: PI2State) -> Float[Array, ""]:

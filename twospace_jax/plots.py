@@ -23,6 +23,8 @@ import math
 import os
 from pathlib import Path
 
+import jax.numpy as jnp
+import mujoco
 import numpy as np
 from matplotlib import colormaps
 from matplotlib.colors import LogNorm
@@ -30,6 +32,9 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 from matplotlib.transforms import blended_transform_factory
 
+from twospace_jax import basis as basis_lib
+from twospace_jax import programs
+from twospace_jax import robot as robot_lib
 from twospace_jax.errors import ConfigError
 from twospace_jax.rundir import PLOTS, Run, load, require_run_dir  # the run directory's reader
 
@@ -121,10 +126,6 @@ def learning_curve(run: Run) -> Figure:
 
 def _joint_units(run: Run) -> list[str]:
     """'m' for slide joints (SCARA's prismatic j3), 'rad' for hinges, from the robot's MJCF."""
-    import mujoco
-
-    from twospace_jax import robot as robot_lib
-
     try:
         spec = robot_lib.spec(run.config["robot"])
         model = mujoco.MjModel.from_xml_path(str(spec.path))
@@ -183,10 +184,6 @@ def has_site_path(run: Run) -> bool:
 def _forward_sites(run: Run, qs: np.ndarray) -> np.ndarray:
     """End-effector positions [n, 3] for learned-joint values qs [n, D] (other joints 0), by MuJoCo
     forward kinematics; [0, 3] if the robot is unknown."""
-    import mujoco
-
-    from twospace_jax import robot as robot_lib
-
     try:
         spec = robot_lib.spec(run.config["robot"])
         model = robot_lib.mj_model(spec, timestep=0.01)  # a user's robot: with the site it was given
@@ -257,11 +254,6 @@ def _refit_accepted(run: Run, seed: int = 0) -> np.ndarray:
 
 def basis(run: Run, seed: int = 0) -> Figure:
     """Activations gamma_i(s), s in [0, 1], of the basis every phase started from (rows) per joint."""
-    import jax.numpy as jnp
-
-    from twospace_jax import basis as basis_lib
-    from twospace_jax import runner
-
     s = np.linspace(0.0, 1.0, 301)
     names, n_phases = run.joints, run.n_phases
     accepted = _refit_accepted(run, seed)
@@ -270,7 +262,7 @@ def basis(run: Run, seed: int = 0) -> Figure:
     rows = np.atleast_1d(fig.subfigures(n_phases, 1))
     for p, sub in enumerate(rows):
         b = basis_lib.Basis(*(jnp.asarray(run.bases[f"phase{p}_{k}"][seed]) for k in basis_lib.Basis._fields))
-        gamma = np.asarray(runner.activations()(b, jnp.asarray(s)))  # [T, D, K]
+        gamma = np.asarray(programs.activations()(b, jnp.asarray(s)))  # [T, D, K]
         if p == 0:
             how = "initial basis (evenly spaced)"
         elif np.isnan(accepted[p - 1]):
@@ -298,7 +290,7 @@ def basis(run: Run, seed: int = 0) -> Figure:
 
 
 def sweep_costs(study) -> np.ndarray:
-    """Mean final cost of a ``study.Study`` over its first two swept axes [len(a0), len(a1)] (one
+    """Mean final cost of a ``sweeps.SweepResult`` over its first two swept axes [len(a0), len(a1)] (one
     axis: [len(a0)]); with more axes, the best (lowest) over the others. Non-finite costs are NaN."""
     shape = tuple(len(g.values) for g in study.grids)
     means = np.array([r["final_cost_mean"] for r in study.rows], float).reshape(shape)
@@ -312,7 +304,7 @@ def sweep_costs(study) -> np.ndarray:
 
 
 def sweep(study) -> Figure:
-    """``sweep.png`` of a ``study.Study``: a heatmap of the mean final cost (log colours, annotated,
+    """``sweep.png`` of a ``sweeps.SweepResult``: a heatmap of the mean final cost (log colours, annotated,
     best boxed) over the first two swept axes; for one axis a line with the seeds' min-max band.
     Tick labels are the grid values as written."""
     table = sweep_costs(study)

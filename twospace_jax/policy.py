@@ -16,8 +16,8 @@ import numpy as np
 from twospace_jax import basis as basis_lib
 from twospace_jax import config as config_lib
 from twospace_jax import dmp as dmp_lib
-from twospace_jax import rundir, runner
 from twospace_jax import problem as problem_lib
+from twospace_jax import programs, rundir
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
 
@@ -72,7 +72,7 @@ class Policy:
         basis = basis_lib.Basis(*(np.asarray(b[seed]) for b in self.basis))
         if simulate:
             return self._simulated(spec, basis, self.weights[seed], start, goal)
-        trajectory = runner.dmp_rollout()(spec, basis, jnp.asarray(self.weights[seed]), jnp.asarray(start),
+        trajectory = programs.dmp_rollout()(spec, basis, jnp.asarray(self.weights[seed]), jnp.asarray(start),
                                           jnp.asarray(goal))
         return motion(spec, start, trajectory.x, trajectory.xd, trajectory.xdd)
 
@@ -94,8 +94,8 @@ class Policy:
         cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, backend="mjx"))
         problem_spec = problem_lib.spec_from_config(cfg)
         model = problem_lib.make_model(cfg, problem_spec)
-        trajectory = runner.dmp_rollout()(spec, basis, jnp.asarray(weights), jnp.asarray(start), jnp.asarray(goal))
-        tracked = runner.tracking()(problem_spec.task.sim, problem_lib.hyper_from_config(cfg).sim, model, trajectory,
+        trajectory = programs.dmp_rollout()(spec, basis, jnp.asarray(weights), jnp.asarray(start), jnp.asarray(goal))
+        tracked = programs.tracking()(problem_spec.task.sim, problem_lib.hyper_from_config(cfg).sim, model, trajectory,
                         jnp.asarray(start), False)
         return motion(spec, start, tracked.q, tracked.qd, tracked.qdd)
 

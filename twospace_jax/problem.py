@@ -1,6 +1,6 @@
-"""A whole learning problem: its static :class:`Spec` and traced :class:`Hyper`, grouped by
-concern, and how both are built from the app's :class:`~twospace_jax.config.Config` (the one place
-the maths modules meet it).
+"""A whole learning problem built from the app's :class:`~twospace_jax.config.Config`: its static
+``types.Spec`` and traced ``types.Hyper`` (the records live in :mod:`.types`; this module is the
+one place the maths modules' inputs meet a config).
 
 * ``Spec`` (hashable, the compiled program's static argument): the task (DMP, joints, simulator),
   the search method's choices, and the size of the refit's elite buffer.
@@ -11,64 +11,28 @@ the maths modules meet it).
   imitated weights, and the MJX model, built by :func:`prepare` before anything is compiled.
 """
 
-import dataclasses
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Bool, Float
 
 from twospace_jax import basis as basis_lib
-from twospace_jax import cost as cost_lib
-from twospace_jax import demo as demo_lib
-from twospace_jax import dmp as dmp_lib
-from twospace_jax import memory
-from twospace_jax import pi2 as pi2_lib
+from twospace_jax import demonstration as demo_lib
+from twospace_jax import footprint, programs
 from twospace_jax import robot as robot_lib
 from twospace_jax import sim as sim_lib
-from twospace_jax import task as task_lib
+from twospace_jax import types
 from twospace_jax.config import Config
+from twospace_jax.search import SearchParams, SearchSpec
 from twospace_jax.sim import mjx as mjx_sim
 
-if TYPE_CHECKING:  # twospace imports this module: at run time it is imported where it is used
-    from twospace_jax import twospace
 
-
-@dataclasses.dataclass(frozen=True)
-class Spec:
-    """Static part of a problem (a jit static argument)."""
-
-    task: task_lib.Spec
-    search: pi2_lib.SearchSpec = pi2_lib.SearchSpec()
-    n_elites: int = 0  # elite buffer of the basis refit (0: no two-space learning)
-
-    def with_rollouts(self, n_rollouts: int) -> "Spec":
-        """The same problem with another roll-out count (a sweep pads to its largest)."""
-        return dataclasses.replace(self, search=dataclasses.replace(self.search, n_rollouts=n_rollouts))
-
-
-class RefitParams(NamedTuple):
-    """Traced numbers of the basis refit."""
-
-    tolerance: Float[Array, ""]  # a refit is kept if its cost <= (1 + tolerance) x the best cost
-    enabled: Bool[Array, ""]  # twospace.refit: off, no refit is ever accepted (the same phases run)
-
-
-class Hyper(NamedTuple):
-    """Traced numbers of a problem: one run's hyperparameters and task (batchable over runs)."""
-
-    task: task_lib.TaskParams
-    search: pi2_lib.SearchParams
-    refit: RefitParams
-    sim: sim_lib.SimParams
-
-
-def spec_from_config(cfg: Config) -> Spec:
+def spec_from_config(cfg: Config) -> types.Spec:
     robot = robot_lib.spec(cfg.robot, cfg.base_dir)
     d, p = cfg.dmp, cfg.pi2
     joint_index = robot_lib.joint_indices(robot, cfg.task.joints)
-    sim = sim_lib.SimSpec(
+    sim = types.SimSpec(
         backend=cfg.sim.backend,
         joint_index=joint_index,
         ranges=tuple(robot.ranges[i] for i in joint_index),
@@ -78,48 +42,48 @@ def spec_from_config(cfg: Config) -> Spec:
         dof_index=robot.dof_index,
         site=robot.site,
     )
-    dmp = dmp_lib.DMPSpec(
+    dmp = types.DMPSpec(
         n_steps=d.n_steps, dt=d.dt, forcing=d.forcing, n_basis=d.n_basis, alpha_x=d.alpha_x,
         phase=d.phase, alpha_s=d.alpha_s, gating=d.gating, alpha_h=d.alpha_h,
         width_scale=d.width_scale, n_substeps=d.n_substeps,
     )
-    search = pi2_lib.SearchSpec(
+    search = SearchSpec(
         method=p.method, projection=p.projection, covariance=p.covariance, schedule=p.schedule,
         n_rollouts=p.n_rollouts, n_reuse=p.n_reuse, n_updates=cfg.n_updates,
     )
-    return Spec(
-        task=task_lib.Spec(dmp=dmp, n_dofs=len(cfg.task.joints), task_space=cfg.task.via.space == "task", sim=sim),
+    return types.Spec(
+        task=types.TaskSpec(dmp=dmp, n_dofs=len(cfg.task.joints), task_space=cfg.task.via.space == "task", sim=sim),
         search=search,
         n_elites=cfg.twospace.n_elites if cfg.twospace.n_phases > 1 else 0,
     )
 
 
-def hyper_from_config(cfg: Config, dtype=None) -> Hyper:
+def hyper_from_config(cfg: Config, dtype=None) -> types.Hyper:
     """Traced values of a config; ``dtype`` defaults to JAX's float (float64 under x64)."""
-    dtype = dtype or float_dtype()
+    dtype = dtype or types.float_dtype()
     robot = robot_lib.spec(cfg.robot, cfg.base_dir)
     p, task, c = cfg.pi2, cfg.task, cfg.cost
     n_steps = cfg.dmp.n_steps
     via_steps = [int(np.clip(round(v.time / cfg.dmp.dt) - 1, 0, n_steps - 1)) for v in task.vias]
     scalar = lambda v: jnp.asarray(v, dtype)  # noqa: E731
-    targets = cost_lib.Targets(
+    targets = types.Targets(
         goal=jnp.asarray(task.goal, dtype),
         via_points=jnp.asarray([v.point for v in task.vias], dtype),
         via_steps=jnp.asarray(np.eye(n_steps)[via_steps], dtype),
     )
-    cost_weights = cost_lib.CostWeights(*(scalar(getattr(c, name)) for name in cost_lib.CostWeights._fields))
-    search = pi2_lib.SearchParams(
+    cost_weights = types.CostWeights(*(scalar(getattr(c, name)) for name in types.CostWeights._fields))
+    search = SearchParams(
         noise=scalar(p.noise), noise_min=scalar(p.noise_min), decay=scalar(p.decay),
         temperature=scalar(p.temperature), step_size=scalar(p.step_size),
         n_valid=jnp.asarray(p.n_rollouts, jnp.int32), control=scalar(c.control),
     )
     kp, kd = robot_lib.pd_gains(robot, cfg.sim.kp, cfg.sim.kd)
-    sim = sim_lib.SimParams(kp=jnp.asarray(kp, dtype), kd=jnp.asarray(kd, dtype),
-                            hold=jnp.asarray(hold(cfg, robot), dtype))
-    return Hyper(
-        task=task_lib.TaskParams(start=jnp.asarray(task.start, dtype), targets=targets, cost_weights=cost_weights),
+    sim = types.SimParams(kp=jnp.asarray(kp, dtype), kd=jnp.asarray(kd, dtype),
+                        hold=jnp.asarray(hold(cfg, robot), dtype))
+    return types.Hyper(
+        task=types.TaskParams(start=jnp.asarray(task.start, dtype), targets=targets, cost_weights=cost_weights),
         search=search,
-        refit=RefitParams(tolerance=scalar(cfg.twospace.tolerance), enabled=jnp.asarray(cfg.twospace.refit)),
+        refit=types.RefitParams(tolerance=scalar(cfg.twospace.tolerance), enabled=jnp.asarray(cfg.twospace.refit)),
         sim=sim,
     )
 
@@ -130,11 +94,6 @@ def hold(cfg: Config, robot: robot_lib.RobotSpec) -> np.ndarray:
     return np.asarray(cfg.task.hold or robot.qpos0 or np.zeros(robot.n_joints), float)
 
 
-def float_dtype():
-    """JAX's default float: float32, or float64 when x64 is enabled."""
-    return jax.dtypes.canonicalize_dtype(jnp.float64)
-
-
 # --------------------------------------------------------------------------------------------
 # The host side: config -> Problem.
 
@@ -143,9 +102,9 @@ class Problem(NamedTuple):
     """Everything a run needs, validated and built on the host."""
 
     config: Config
-    spec: Spec
-    refit: "twospace.RefitSpec | None"  # None: plain PI² (one phase)
-    hyper: Hyper
+    spec: types.Spec
+    refit: types.RefitSpec | None  # None: plain PI² (one phase)
+    hyper: types.Hyper
     model: Any  # MJX model, or None for a kinematic joint-space task
     basis: basis_lib.Basis
     weights: jax.Array  # imitated weights [D, M]
@@ -162,9 +121,9 @@ def prepare(cfg: Config, model: Any = _BUILD) -> Problem:
 
     ``model``: reuse a model that :func:`make_model` built for an equal robot and simulation
     setting (a sweep's problems share one; ``mjx.put_model`` is slow); by default it is built here.
-    A config of which one run cannot fit in memory is refused first (see :mod:`memory`).
+    A config of which one run cannot fit in memory is refused first (see :mod:`footprint`).
     """
-    memory.check_run(cfg)
+    footprint.check_run(cfg)
     spec = spec_from_config(cfg)
     hyper = hyper_from_config(cfg)
     dmp_spec = spec.task.dmp
@@ -178,9 +137,7 @@ def prepare(cfg: Config, model: Any = _BUILD) -> Problem:
         t, x = demo_lib.minimum_jerk(cfg.task.start, cfg.task.goal, dmp_spec.duration, dmp_spec.n_steps + 1)
     demo = demo_lib.on_grid(t, x, dmp_spec.duration, dmp_spec.n_steps)
     basis = basis_lib.init(spec.task.n_dofs, dmp_spec.n_basis, dmp_spec.width_scale)
-    from twospace_jax import runner  # where the entry points' jits live (it imports this module)
-
-    weights, rmse = runner.imitator()(dmp_spec, basis, jnp.asarray(demo, float_dtype()), cfg.dmp.ridge)
+    weights, rmse = programs.imitator()(dmp_spec, basis, jnp.asarray(demo, types.float_dtype()), cfg.dmp.ridge)
     if model is _BUILD:
         model = make_model(cfg, spec)
     return Problem(cfg, spec, refit_spec(cfg), hyper, model, basis, weights, float(rmse), demo, scale)
@@ -195,28 +152,26 @@ def demo_note(problem: Problem) -> str | None:
             f"x{problem.demo_time_scale:.4g} to the movement's T = {duration:g} s (dmp.n_steps * dmp.dt)")
 
 
-def refit_spec(cfg: Config) -> "twospace.RefitSpec | None":
+def refit_spec(cfg: Config) -> types.RefitSpec | None:
     """The basis refit's static settings (None: one phase, plain PI²)."""
-    from twospace_jax import twospace  # noqa: F811 - see the TYPE_CHECKING import
-
     t = cfg.twospace
     if t.n_phases == 1:
         return None
-    return twospace.RefitSpec(
+    return types.RefitSpec(
         n_iter=t.em_iters, mode=t.mode, weight_source=t.weights, weighted=t.weighted, width_min=t.width_min,
         ridge=cfg.dmp.ridge, reset_noise=t.reset_noise,
     )
 
 
-def model_key(cfg: Config, spec: Spec) -> tuple | None:
+def model_key(cfg: Config, spec: types.Spec) -> tuple | None:
     """What the MJX model depends on (None: no model). PD gains are traced, not part of it."""
-    if spec.task.sim.backend == "kinematic" and not spec.task.task_space:
+    if not sim_lib.needs_model(spec.task.sim.backend, spec.task.task_space):
         return None
     return (cfg.robot, cfg.dmp.dt / cfg.sim.n_substeps, cfg.sim.solver_iterations, cfg.sim.limits, cfg.sim.contacts)
 
 
-def make_model(cfg: Config, spec: Spec):
-    """The MJX model when the problem needs one (MJX backend or task-space via-points)."""
+def make_model(cfg: Config, spec: types.Spec):
+    """The MJX model when the problem needs one (``sim.needs_model``)."""
     if model_key(cfg, spec) is None:
         return None
     return mjx_sim.make_model(robot_lib.build(cfg))

@@ -274,8 +274,8 @@ def _check_out(out: Path) -> Path:
         raise ConfigError(f"--out {out}: not writable")
     if out.suffix.lower() == ".mp4":
         try:
-            import imageio.v2  # noqa: F401
-            import imageio_ffmpeg  # noqa: F401
+            import imageio.v2  # noqa: F401 - lazy: an optional MP4 writer, asked for by the file name
+            import imageio_ffmpeg  # noqa: F401 - lazy: its ffmpeg binary
         except ImportError:
             raise ConfigError(f"--out {out}: MP4 needs imageio and imageio-ffmpeg "
                               "(pip install imageio imageio-ffmpeg); a .gif needs nothing more") from None
@@ -286,11 +286,11 @@ def _write(out: Path, images: list[np.ndarray], fps: int) -> None:
     tmp = out.with_name(f".{out.name}.tmp{out.suffix}")  # complete or absent, as the run files
     try:
         if out.suffix.lower() == ".mp4":
-            import imageio.v2 as imageio
+            import imageio.v2 as imageio  # lazy: the optional MP4 writer
 
             imageio.mimwrite(tmp, images, fps=fps, macro_block_size=2)
         else:
-            from PIL import Image
+            from PIL import Image  # lazy: the GIF writer (matplotlib's Pillow)
 
             pictures = [Image.fromarray(img) for img in images]
             pictures[0].save(tmp, format="GIF", save_all=True, append_images=pictures[1:],

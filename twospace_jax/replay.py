@@ -19,11 +19,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from twospace_jax import basis as basis_lib
+from twospace_jax import batch
 from twospace_jax import config as config_lib
-from twospace_jax import batch, learner, plots, rundir, runner
+from twospace_jax import learner
 from twospace_jax import policy as policy_lib
 from twospace_jax import problem as problem_lib
+from twospace_jax import programs, rundir
 from twospace_jax import summary as summary_lib
+from twospace_jax import types
 from twospace_jax.errors import ConfigError
 
 ALLOWED = ("task.", "cost.")  # what a replay may change: the learned policy fixes everything else
@@ -47,7 +50,7 @@ def evaluate(problem: problem_lib.Problem, policy: policy_lib.Policy):
                               for i, b in zip(problem.basis, policy.basis)))
     weights = jnp.concatenate([problem.weights[None], jnp.asarray(policy.weights, problem.weights.dtype)])
     hyper = batch.stack(problem.hyper, weights.shape[0])  # the run's scorer: one task, many policies
-    scored = learner.evaluation(*runner.scorer()(problem_lib.Spec(task=problem.spec.task), hyper, problem.model,
+    scored = learner.evaluation(*programs.scorer()(types.Spec(task=problem.spec.task), hyper, problem.model,
                                                  basis, weights))
     pick = lambda index: jax.tree.map(lambda x: np.asarray(x[index]), scored)  # noqa: E731
     return pick(0), pick(slice(1, None))

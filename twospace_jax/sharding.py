@@ -14,8 +14,8 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
 
 DEVICES_ENV = "TSJAX_DEVICES"  # use only the first N devices (benchmarks: 1 device vs all)
 
@@ -92,8 +92,6 @@ def _gather(x):
         return np.asarray(jax.device_get(x))
     if x.is_fully_replicated:  # every process holds all of it
         return np.asarray(x.addressable_data(0))
-    from jax.experimental import multihost_utils
-
     return np.asarray(multihost_utils.process_allgather(x, tiled=True))
 
 

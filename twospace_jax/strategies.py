@@ -1,10 +1,10 @@
-"""Black-box evolution strategies from evosax on the DMP weights, in PI²'s :class:`~twospace_jax.pi2.Search` shape.
+"""Black-box evolution strategies from evosax on the DMP weights, as a :class:`~twospace_jax.search.Search`.
 
 The strategy searches the same weights [D, M] (flattened by evosax) with ``n_rollouts`` as its
 population, on the episodic cost: a roll-out's fitness is its total cost (the sum of its per-step
 costs, control term included). Its state is the evosax state (a flax struct dataclass whose
 leaves are arrays, so ``vmap`` over runs and the orbax checkpoints see plain arrays) next to the
-mean as DMP weights. The search's traced numbers come from :class:`~twospace_jax.pi2.SearchParams`:
+mean as DMP weights. The search's traced numbers come from :class:`~twospace_jax.search.SearchParams`:
 ``noise`` is the initial std, ``noise_min`` CMA's floor on it; the rest is evosax's defaults.
 
 Failed (non-finite) roll-outs rank last; if every roll-out failed the state stays. Roll-outs a
@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from twospace_jax import pi2 as pi2_lib
+from twospace_jax import search
 
 METHODS = ("cma_es", "sep_cma_es", "snes")
 _CLASSES = {"cma_es": "CMA_ES", "sep_cma_es": "Sep_CMA_ES", "snes": "SNES"}
@@ -40,13 +40,13 @@ def algorithm(method: str, n_rollouts: int, shape: tuple[int, ...], dtype: str):
     """
     if method not in METHODS:
         raise ValueError(f"unknown evosax strategy {method!r}")
-    from evosax import algorithms
+    from evosax import algorithms  # lazy: evosax (and flax) load only for its strategies
 
     with jax.ensure_compile_time_eval():
         return getattr(algorithms, _CLASSES[method])(population_size=n_rollouts, solution=jnp.zeros(shape, dtype))
 
 
-def strategy_params(algo, params: pi2_lib.SearchParams):
+def strategy_params(algo, params: search.SearchParams):
     """evosax's default parameters with our initial std (and CMA's std floor) in them."""
     es = algo.default_params.replace(std_init=params.noise)
     if hasattr(es, "std_min"):
@@ -54,26 +54,26 @@ def strategy_params(algo, params: pi2_lib.SearchParams):
     return es
 
 
-def make(*, method: str, n_rollouts: int, **unused) -> pi2_lib.Search:
-    """The evosax strategy ``method`` as a :class:`~twospace_jax.pi2.Search`; the PI²-only static
+def make(*, method: str, n_rollouts: int, **unused) -> search.Search:
+    """The evosax strategy ``method`` as a :class:`~twospace_jax.search.Search`; the PI²-only static
     choices (projection, covariance, schedule, re-use) do not apply and are ignored."""
     algo_of = lambda mean: algorithm(method, n_rollouts, mean.shape, jnp.dtype(mean.dtype).name)  # noqa: E731
 
-    def init(mean, params: pi2_lib.SearchParams) -> StrategyState:
+    def init(mean, params: search.SearchParams) -> StrategyState:
         algo = algo_of(mean)
         inner = algo.init(jax.random.key(_UNUSED_KEY), mean, strategy_params(algo, params))
         return StrategyState(mean, _strong(inner))
 
-    def sample(key, state: StrategyState, params: pi2_lib.SearchParams):
+    def sample(key, state: StrategyState, params: search.SearchParams):
         algo = algo_of(state.mean)
         population, _ = algo.ask(key, state.inner, strategy_params(algo, params))
         return population - state.mean
 
-    def update(state: StrategyState, eps, step_costs, features, params: pi2_lib.SearchParams):
+    def update(state: StrategyState, eps, step_costs, features, params: search.SearchParams):
         del features  # episodic: a roll-out is scored by its total cost
         algo = algo_of(state.mean)
         es = strategy_params(algo, params)
-        valid = pi2_lib.valid(params, eps.shape[0])
+        valid = search.valid(params, eps.shape[0])
         fitness = jnp.where(valid, jnp.sum(step_costs, axis=-1), jnp.inf)
         usable = jnp.isfinite(fitness)
         # ask's change of the state (CMA's eigendecomposition of C) does not depend on its key:
@@ -83,10 +83,10 @@ def make(*, method: str, n_rollouts: int, **unused) -> pi2_lib.Search:
         new = StrategyState(algo.get_mean(inner), _strong(inner))
         keep = jnp.any(usable)  # every roll-out failed: the state stays
         state = jax.tree.map(lambda a, b: jnp.where(keep, a, b), new, state)
-        info = pi2_lib.UpdateInfo(n_failed=jnp.sum(valid & ~usable), probabilities=_uniform(usable, step_costs))
+        info = search.UpdateInfo(n_failed=jnp.sum(valid & ~usable), probabilities=_uniform(usable, step_costs))
         return state, info
 
-    def moved(state: StrategyState, mean, params: pi2_lib.SearchParams, reset_noise: bool) -> StrategyState:
+    def moved(state: StrategyState, mean, params: search.SearchParams, reset_noise: bool) -> StrategyState:
         """The strategy re-centred at the refit weights; ``reset_noise`` restarts it there (σ0,
         no paths, identity covariance)."""
         if reset_noise:
@@ -94,7 +94,7 @@ def make(*, method: str, n_rollouts: int, **unused) -> pi2_lib.Search:
         inner = state.inner.replace(mean=algo_of(mean)._ravel_solution(mean))
         return StrategyState(mean, inner)
 
-    return pi2_lib.Search(init, sample, pi2_lib.constant_control, update, std, moved)
+    return search.Search(init, sample, search.constant_control, update, std, moved)
 
 
 def std(state: StrategyState) -> Float[Array, ""]:

@@ -12,12 +12,15 @@ import platform
 import time
 
 import jax
+import mujoco
 import numpy as np
+import optax
+import orbax.checkpoint
 
 from twospace_jax import batch
 from twospace_jax import cost as cost_lib
-from twospace_jax import learner
-from twospace_jax import rundir
+from twospace_jax import learner, methods, rundir
+from twospace_jax import sim as sim_lib
 from twospace_jax.config import Config
 from twospace_jax.problem import Problem
 
@@ -100,7 +103,7 @@ def _result(problem, schedule, state, metrics, final, initial, timing) -> Result
         "method": method_name(cfg),
         "n_updates": int(phases.size),
         "n_phases": cfg.twospace.n_phases,
-        "n_rollouts_total": int(phases.size) * learner.rollouts_per_update(problem.spec),
+        "n_rollouts_total": int(phases.size) * methods.rollouts_per_update(problem.spec.search),
         "demo_time_scale": problem.demo_time_scale,
         **timing,
         "device": device_name(),
@@ -149,7 +152,7 @@ def status_line(cfg: Config, summary: dict) -> str | None:
     if status == "diverged":
         return (f"run diverged: the final policy or its cost is not finite {of}; "
                 f"lower pi2.step_size or pi2.noise")
-    fix = "raise sim.n_substeps or lower sim.kp" if cfg.sim.backend == "mjx" else "lower pi2.noise"
+    fix = sim_lib.get(cfg.sim.backend).fix
     return f"run failed: every roll-out of the last update failed {of}; {fix}"
 
 
@@ -243,8 +246,7 @@ def _policy(problem: Problem, state) -> dict[str, np.ndarray]:
 
 def method_name(cfg: Config) -> str:
     forcing = {"lwr": "LWR", "ilwr": "iLWR"}[cfg.dmp.forcing]
-    algorithm = {"pi2": "PI²", "pibb": "PI^BB", "cma_es": "CMA-ES", "sep_cma_es": "sep-CMA-ES", "snes": "SNES",
-                 "adam": "Adam"}[cfg.pi2.method]
+    algorithm = methods.get(cfg.pi2.method).label
     suffix = "-CMA" if cfg.pi2.covariance == "adapt" else ""
     two = f" + {cfg.twospace.n_phases - 1} refits" if cfg.twospace.n_phases > 1 else ""
     if two and not cfg.twospace.refit:
@@ -259,10 +261,6 @@ def device_name() -> str:
 
 
 def versions() -> dict:
-    import mujoco
-    import optax
-    import orbax.checkpoint
-
     return {
         "python": platform.python_version(),
         "jax": jax.__version__,

@@ -8,7 +8,7 @@
                                  ``tsjax run .../config.yaml`` re-runs it, ``tsjax plot ...`` draws it
     SWEEP_DIR/checkpoints/       ``tsjax sweep --resume SWEEP_DIR`` continues from the latest one
 
-Host code below :mod:`twospace_jax.study` (which builds, runs and tabulates the sweep).
+Host code below :mod:`twospace_jax.sweeps` (which builds, runs and tabulates the sweep).
 """
 
 import json
@@ -58,13 +58,12 @@ def _section(raw) -> Section:
     if not isinstance(overrides, list) or not all(isinstance(o, str) for o in overrides):
         raise ConfigError(f"{SECTION}.overrides: expected a list of KEY=VALUE strings, got {overrides!r}")
     seeds = raw.get("seeds", 1)
-    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
-        raise ConfigError(f"{SECTION}.seeds: expected a positive integer, got {seeds!r}")
+    config_lib.check_count(f"{SECTION}.seeds", seeds)
     return Section(_grid(raw.get("grid")), overrides, seeds)
 
 
 def _grid(grid) -> dict[str, list[Any]]:
-    """Check the grid's shape; what each value means is checked with the config (study.configs)."""
+    """Check the grid's shape; what each value means is checked with the config (sweeps.configs)."""
     if not isinstance(grid, dict) or not grid:
         raise ConfigError(f"{SECTION}.grid: expected a mapping of dotted keys to lists of values, "
                           f"e.g. {{pi2.noise: [5, 10, 20]}}, got {grid!r}")
@@ -135,11 +134,11 @@ def best_config(folder: Path) -> Path | None:
     return Path(folder) / best if isinstance(best, str) else None
 
 
-def run_hint(path) -> str:
-    """Why ``tsjax run`` refuses a sweep's config.yaml, and what to run instead (one line)."""
-    path = Path(path)
-    folder = path.parent
-    hint = f"{path}: the config of a sweep (it has a '{SECTION}:' section); run it with tsjax sweep {path}"
+def run_hint(refused: config_lib.SweepFile) -> str:
+    """Why ``tsjax run`` refuses a sweep's config.yaml (``config.SweepFile``), and what to run
+    instead: the sweep, its best setting or its resume (one line)."""
+    folder = refused.path.parent
+    hint = str(refused)
     best = best_config(folder)
     if best is not None:
         return f"{hint}, or its best setting alone with tsjax run {best}"

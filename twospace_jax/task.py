@@ -1,13 +1,13 @@
 """A task: what the movement should achieve, and how one policy is scored (:func:`evaluate`).
 
-``Spec`` holds the values that fix shapes or code paths of a roll-out (hashable, part of a static
-jit argument); ``TaskParams`` the traced numbers of the task (start, targets, cost weights).
+``types.TaskSpec`` holds the values that fix shapes or code paths of a roll-out (hashable, part of
+a static jit argument); ``types.TaskParams`` the traced numbers of the task (start, targets, cost
+weights).
 :func:`evaluate` is written for ONE roll-out and knows nothing of the search method: its caller
 (the learner) ``vmap``s it over roll-outs and hands it the method's control cost.
 """
 
-from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax.numpy as jnp
 from jaxtyping import Array, Float
@@ -16,37 +16,20 @@ from twospace_jax import basis as basis_lib
 from twospace_jax import cost as cost_lib
 from twospace_jax import dmp as dmp_lib
 from twospace_jax import sim as sim_lib
+from twospace_jax.types import Motion, SimParams, TaskParams, TaskSpec
 
 VIA_SPACES = ("joint", "task")  # via-points are joint values, or positions of the end-effector site
 
 
-@dataclass(frozen=True)
-class Spec:
-    """Static part of a task."""
-
-    dmp: dmp_lib.DMPSpec
-    n_dofs: int
-    task_space: bool = False  # via-points of the end-effector site, not of the joints
-    sim: sim_lib.SimSpec = sim_lib.SimSpec()
-
-
-class TaskParams(NamedTuple):
-    """Traced numbers of a task (batchable over runs)."""
-
-    start: Float[Array, "dofs"]
-    targets: cost_lib.Targets
-    cost_weights: cost_lib.CostWeights
-
-
 def evaluate(
-    spec: Spec,
+    spec: TaskSpec,
     params: TaskParams,
-    sim_params: sim_lib.SimParams,
+    sim_params: SimParams,
     model: Any,
     basis: basis_lib.Basis,
     weights: Float[Array, "dofs weights"],
     control: Float[Array, "steps"],
-) -> tuple[Float[Array, "steps components"], dmp_lib.Trajectory, sim_lib.Motion]:
+) -> tuple[Float[Array, "steps components"], dmp_lib.Trajectory, Motion]:
     """Score one roll-out of the DMP weights ``weights``: per-step cost components (Eq. 9) [N, 5].
 
     ``model``: the MJX model (None when not needed); ``control``: the per-step control cost the

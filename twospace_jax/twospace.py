@@ -12,7 +12,6 @@ round in a run's last phase scores the final policy instead: pure, unjitted, and
 the entry point for every phase of a run (plain PI²: for every chunk of updates).
 """
 
-from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import jax
@@ -22,28 +21,10 @@ from jaxtyping import Array, Bool, Float, Int
 from twospace_jax import basis as basis_lib
 from twospace_jax import dmp as dmp_lib
 from twospace_jax import gmm as gmm_lib
-from twospace_jax import imitation
-from twospace_jax import learner
+from twospace_jax import imitation, learner
 from twospace_jax import pi2 as pi2_lib
-from twospace_jax import problem as problem_lib
 from twospace_jax import sharding
-
-MODES = ("function", "trajectory")  # what the refit projects, see RefitSpec.mode
-WEIGHT_SOURCES = ("refit", "gmr")  # where the new weights come from, see RefitSpec.weight_source
-
-
-@dataclass(frozen=True)
-class RefitSpec:
-    """Static settings of the basis refit."""
-
-    n_iter: int = 20  # EM iterations
-    mode: str = "function"  # function: project the best forcing profile; trajectory: the paper's LfD
-    weight_source: str = "refit"  # new DMP weights; refit: fit to the best policy; gmr: the GMR slopes/offsets
-    weighted: bool = True  # weight elite points by their PI² probability
-    width_min: float = 0.01  # floor of the new widths (phase units)
-    cov_floor: float = 1e-6
-    ridge: float = 1e-6
-    reset_noise: bool = False
+from twospace_jax.types import Hyper, RefitSpec, Spec
 
 
 class RefitInfo(NamedTuple):
@@ -104,9 +85,9 @@ def project_profile(
 
 def propose(
     key: jax.Array,
-    spec: problem_lib.Spec,
+    spec: Spec,
     refit_spec: RefitSpec,
-    hyper: problem_lib.Hyper,
+    hyper: Hyper,
     model: Any,
     state: learner.RunState,
 ) -> tuple[basis_lib.Basis, Float[Array, "dofs weights"], gmm_lib.FitInfo]:
@@ -145,9 +126,9 @@ def propose(
 
 
 def refit(
-    spec: problem_lib.Spec,
+    spec: Spec,
     refit_spec: RefitSpec,
-    hyper: problem_lib.Hyper,
+    hyper: Hyper,
     model: Any,
     state: learner.RunState,
     enabled: Bool[Array, ""] = True,
@@ -166,9 +147,9 @@ def refit(
 
 
 def accept(
-    spec: problem_lib.Spec,
+    spec: Spec,
     refit_spec: RefitSpec,
-    hyper: problem_lib.Hyper,
+    hyper: Hyper,
     state: learner.RunState,
     proposal: tuple[basis_lib.Basis, Float[Array, "dofs weights"], gmm_lib.FitInfo],
     components: Float[Array, "steps 5"],
@@ -202,10 +183,10 @@ class Ends(NamedTuple):
 
 
 def iteration(
-    spec: problem_lib.Spec,
+    spec: Spec,
     refit_spec: RefitSpec | None,
     n_updates: int,
-    hyper: problem_lib.Hyper,
+    hyper: Hyper,
     model: Any,
     state: learner.RunState,
     last: Bool[Array, ""] = False,

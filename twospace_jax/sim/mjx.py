@@ -32,9 +32,8 @@ with contextlib.redirect_stdout(io.StringIO()):
     from mujoco.mjx._src import collision_driver  # which geom pairs MJX can collide
 
 from twospace_jax import robot as robot_lib
-from twospace_jax import sim
 from twospace_jax.errors import ConfigError
-from twospace_jax.sim import Motion
+from twospace_jax.types import Motion, SimParams, SimSpec
 
 
 def compiler_options() -> dict[str, bool]:
@@ -218,14 +217,22 @@ def site_positions(
     return jax.vmap(one)(q)
 
 
-def track(spec: sim.SimSpec, params: sim.SimParams, model: mjx.Model, trajectory, start) -> Motion:
+def full_joints(spec: SimSpec, learned: Float[Array, "... dofs"], fill=0.0) -> Float[Array, "... joints"]:
+    """Learned-joint values [..., D] -> all robot joints [..., J]; the other joints are held at
+    ``fill`` (a number or [J] values, e.g. ``SimParams.hold``)."""
+    out = jnp.broadcast_to(jnp.asarray(fill, learned.dtype), learned.shape[:-1] + (spec.n_joints,))
+    return out.at[..., jnp.asarray(spec.joint_index)].set(learned)
+
+
+def track(spec: SimSpec, params: SimParams, model: mjx.Model, trajectory, start, sites: bool = True) -> Motion:
     """The learned joints' motion when the robot's PD actuators track a ``dmp.Trajectory`` [N, D]
     from rest at ``start`` [D]; the reference is clipped to the joint ranges and the other joints
-    are held at ``params.hold``."""
+    are held at ``params.hold``. The end-effector site is always recorded (``sites`` is moot)."""
+    del sites
     lo, hi = (jnp.asarray(r, trajectory.x.dtype) for r in zip(*spec.ranges))
-    q_ref = sim.full_joints(spec, jnp.clip(trajectory.x, lo, hi), params.hold)
-    qd_ref = sim.full_joints(spec, trajectory.xd, fill=0.0)
-    q0 = sim.full_joints(spec, start[None], params.hold)[0]
+    q_ref = full_joints(spec, jnp.clip(trajectory.x, lo, hi), params.hold)
+    qd_ref = full_joints(spec, trajectory.xd, fill=0.0)
+    q0 = full_joints(spec, start[None], params.hold)[0]
     motion = rollout(model, q0, q_ref, qd_ref, params.kp, params.kd, spec.n_substeps,
                      qpos_index=spec.qpos_index, dof_index=spec.dof_index, site=spec.site)
     idx = jnp.asarray(spec.joint_index)

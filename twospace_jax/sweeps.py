@@ -7,7 +7,7 @@ the cartesian product of the grids. Every setting becomes one validated config a
 :class:`~twospace_jax.problem.Problem` (one MJX model shared by all), and ONE
 :func:`~twospace_jax.runner.run_many` call runs all settings x seeds: the swept values are traced
 (``Hyper``), so nothing recompiles per value. Keys that change the batch's
-:class:`~twospace_jax.batch.Signature` (the static ``Spec``/``RefitSpec``, the update plan, the
+:class:`~twospace_jax.layout.Signature` (the static ``Spec``/``RefitSpec``, the update plan, the
 MJX model) cannot be swept; ``pi2.n_rollouts`` (padded to the largest count and masked) and, for PI²
 and PI^BB, ``dmp.forcing``, ``dmp.n_basis``, ``pi2.method`` and ``pi2.covariance`` (masks and switches
 of one widened program, see :mod:`batch`) are not part of it, nor is the traced ``twospace.refit``.
@@ -30,12 +30,15 @@ from typing import Any, Callable, NamedTuple, Sequence
 import numpy as np
 import yaml
 
+from twospace_jax import cluster
 from twospace_jax import config as config_lib
-from twospace_jax import batch, cluster, memory, rundir, runner, summary, sweepdir
+from twospace_jax import footprint, layout
 from twospace_jax import problem as problem_lib
-from twospace_jax.batch import SWEEPABLE_STATIC
+from twospace_jax import rundir, runner, summary, sweepdir
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
+from twospace_jax.interrupt import Interrupted
+from twospace_jax.layout import SWEEPABLE_STATIC
 
 FILES = (rundir.CONFIG, "sweep.csv", sweepdir.SUMMARY, "sweep.png", sweepdir.SETTINGS, rundir.CHECKPOINTS)
 
@@ -71,7 +74,7 @@ class Setting(NamedTuple):
 
 
 @dataclasses.dataclass
-class Study:
+class SweepResult:
     """A finished sweep: its settings, one Result per setting and the summary rows."""
 
     config_path: Path
@@ -202,7 +205,7 @@ def configs(path, grids: Sequence[Grid], overrides: Sequence[str] = (),
         first = None
         for text in grid.texts:
             cfg = _load(path, raw, [*overrides, f"{grid.key}={text}"], f"{grid.name}={text}", grid)
-            signature = batch.signature(cfg)
+            signature = layout.signature(cfg)
             first = first or signature
             if signature.program != first.program:
                 raise ConfigError(f"{grid.name}: fixes shapes or code paths; only {SWEEPABLE_STATIC} "
@@ -213,7 +216,7 @@ def configs(path, grids: Sequence[Grid], overrides: Sequence[str] = (),
     settings = product(grids)
     where = grids[0].where.strip(" .")
     cfgs = [_load(path, raw, [*overrides, *s.overrides], f"{where} setting {s.label()!r}") for s in settings]
-    if len({batch.signature(c) for c in cfgs}) > 1:  # single keys passed, so only a combination can do this
+    if len({layout.signature(c) for c in cfgs}) > 1:  # single keys passed, so only a combination can do this
         raise ConfigError(f"{where}: together the grids change values that fix shapes or code paths "
                           f"(or the MJX model); only {SWEEPABLE_STATIC} may vary among such keys")
     return base, settings, cfgs
@@ -228,7 +231,7 @@ def prepare(cfgs: Sequence[Config], progress: Callable[[str], None] | None = Non
         problems.append(problem_lib.prepare(cfg, model=first.model))
         if i % 25 == 0:
             say(f"prepared {i}/{len(cfgs)} settings")
-    batch.spec_of(problems)  # the same check run_many makes, before anything is written
+    layout.spec_of(problems)  # the same check run_many makes, before anything is written
     return problems
 
 
@@ -247,13 +250,15 @@ def run(
     prepared: tuple | None = None,
     checkpoint_dir: Path | None = None,
     resume: bool = False,
-) -> Study:
+) -> SweepResult:
     """Validate, prepare and run a sweep as ONE batched program; nothing is written but the
     checkpoints in ``checkpoint_dir`` (``resume``: continue from the latest one there).
 
     ``prepared``: (base, settings, configs, problems) from an earlier validation (sweep_main).
     """
-    _check_counts(seeds, max_batch)
+    config_lib.check_count("--seeds", seeds)
+    if max_batch is not None:
+        config_lib.check_count("--max-batch", max_batch)
     if prepared is None:
         base, settings, cfgs = configs(path, grids, overrides)
         prepared = (base, settings, cfgs, prepare(cfgs, progress))
@@ -261,14 +266,7 @@ def run(
     results = runner.run_many(list(problems), seeds=seeds, max_batch=max_batch, progress=progress,
                               checkpoint_dir=checkpoint_dir, resume=resume)
     rows = [summary.sweep_row(s.values, r) for s, r in zip(settings, results)]
-    return Study(Path(path), base, list(grids), list(overrides), seeds, settings, results, rows)
-
-
-def _check_counts(seeds: int, max_batch: int | None) -> None:
-    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
-        raise ConfigError(f"--seeds: expected a positive integer, got {seeds!r}")
-    if max_batch is not None and (isinstance(max_batch, bool) or not isinstance(max_batch, int) or max_batch < 1):
-        raise ConfigError(f"--max-batch: expected a positive integer, got {max_batch!r}")
+    return SweepResult(Path(path), base, list(grids), list(overrides), seeds, settings, results, rows)
 
 
 # --------------------------------------------------------------------------------------------
@@ -291,7 +289,7 @@ def write_config(out: Path, base: Config, grids: Sequence[Grid], overrides, seed
     (out / rundir.CONFIG).write_text(yaml.safe_dump(raw, sort_keys=False))
 
 
-def write(out: Path, study: Study) -> None:
+def write(out: Path, study: SweepResult) -> None:
     """sweep.csv, sweep.json and sweep.png of a finished study (config.yaml is written before)."""
     keys = [g.key for g in study.grids]
     with open(out / "sweep.csv", "w", newline="") as f:
@@ -322,7 +320,7 @@ def write(out: Path, study: Study) -> None:
         "rows": [{"setting": i, "config": config_of(i), **row} for i, row in enumerate(study.rows)],
     }
     (out / "sweep.json").write_text(json.dumps(rundir.jsonable(payload), indent=2) + "\n")
-    from twospace_jax import plots  # here: matplotlib loads (and caches fonts) only where a figure is drawn
+    from twospace_jax import plots  # lazy: matplotlib loads (and caches fonts) only where a figure is drawn
 
     plots.sweep(study).savefig(out / "sweep.png", dpi=plots.SWEEP_DPI)
 
@@ -331,7 +329,7 @@ def _default_out(config_path: str) -> Path:
     return rundir.default_out(f"{Path(config_path).stem}-sweep")
 
 
-def describe_best(study: Study) -> str:
+def describe_best(study: SweepResult) -> str:
     row = study.rows[study.best]
     setting = study.settings[study.best].label()
     return (f"best {setting}: mean final cost {row['final_cost_mean']:.4g} "
@@ -360,7 +358,7 @@ def sweep(
     overwrite: bool = False,
     max_batch: int | None = None,
     progress: Callable[[str], None] | None = None,
-) -> tuple[Path, Study]:
+) -> tuple[Path, SweepResult]:
     """Validate everything, then write the output folder and run ONE program: (folder, study).
 
     ``config`` is a config with ``grids`` (``KEY=v1,v2,...``) and ``seeds`` (default 1), or a
@@ -369,14 +367,16 @@ def sweep(
     """
     say = progress or (lambda _msg: None)
     parsed, recorded, seeds = _from_config(config, grids, overrides, seeds)
-    _check_counts(seeds, max_batch)
+    config_lib.check_count("--seeds", seeds)
+    if max_batch is not None:
+        config_lib.check_count("--max-batch", max_batch)
     base, settings, cfgs = configs(config, parsed, overrides)
     target = Path(out) if out else _default_out(config)
     rundir.check_writable(target, overwrite, unique=out is None)
     say(f"tsjax sweep: {len(settings)} setting(s) x {seeds} seed(s) of {summary.method_name(base)} "
         f"on {base.robot} ({base.sim.backend}) -> {target}")
     problems = prepare(cfgs, say)  # demo and robot errors surface here, before any file exists
-    memory.check_batch(cfgs, seeds, max_batch)  # and a batch that cannot fit
+    footprint.check_batch(cfgs, seeds, max_batch)  # and a batch that cannot fit
     cluster.agree_configs(cfgs, seeds, max_batch)  # every process of a job runs the same sweep
 
     if cluster.is_writer():  # only process 0 of a job writes
@@ -392,7 +392,7 @@ def resume(
     *,
     max_batch: int | None = None,
     progress: Callable[[str], None] | None = None,
-) -> tuple[Path, Study]:
+) -> tuple[Path, SweepResult]:
     """Continue the interrupted sweep in ``folder`` from its latest checkpoint: (folder, study).
 
     Raises ConfigError, before anything is written, for a folder that is not a sweep's or holds
@@ -401,7 +401,9 @@ def resume(
     say = progress or (lambda _msg: None)
     folder = Path(folder)
     section = sweepdir.resumable(folder)
-    _check_counts(section.seeds, max_batch)
+    config_lib.check_count("--seeds", section.seeds)
+    if max_batch is not None:
+        config_lib.check_count("--max-batch", max_batch)
     path = folder / rundir.CONFIG
     grids = grids_of(section)
     base, settings, cfgs = configs(path, grids)
@@ -410,13 +412,13 @@ def resume(
                              (base, settings, cfgs, problems), max_batch, say, resume=True)
 
 
-def _run_into(target: Path, config, grids, overrides, seeds, prepared, max_batch, say, resume=False) -> Study:
+def _run_into(target: Path, config, grids, overrides, seeds, prepared, max_batch, say, resume=False) -> SweepResult:
     """Run a validated sweep, checkpointing into ``target``, then write every result there.
-    Stopped by a signal: :class:`runner.Interrupted` with ``folder`` set to ``target``."""
+    Stopped by a signal: :class:`Interrupted` with ``folder`` set to ``target``."""
     try:
         result = run(config, grids, overrides, seeds=seeds, max_batch=max_batch, progress=say, prepared=prepared,
                      checkpoint_dir=target / rundir.CHECKPOINTS, resume=resume)
-    except runner.Interrupted as stop:
+    except Interrupted as stop:
         stop.folder = target
         raise
     if cluster.is_writer():
@@ -435,7 +437,7 @@ def sweep_main(
     max_batch: int | None,
     progress: Callable[[str], None] | None,
     resume_dir: str | None = None,
-) -> tuple[Path, Study]:
+) -> tuple[Path, SweepResult]:
     """``tsjax sweep`` (``resume_dir``: ``tsjax sweep --resume``): :func:`sweep` or :func:`resume`;
     returns (output folder, study), whose lines to print :func:`report` gives. Bad input raises
     ConfigError (exit code 2) before anything is written."""
@@ -445,7 +447,7 @@ def sweep_main(
                  progress=progress)
 
 
-def report(target: Path, study: Study) -> list[str]:
+def report(target: Path, study: SweepResult) -> list[str]:
     """What ``tsjax sweep`` prints when done: the best setting (lowest mean final cost) with the
     timing and, last, its re-runnable config."""
     s = study.results[0].summary
@@ -456,6 +458,6 @@ def report(target: Path, study: Study) -> list[str]:
             f"{f' --seeds {study.seeds}' if study.seeds > 1 else ''})"]
 
 
-def failed_settings(study: Study) -> list[int]:
+def failed_settings(study: SweepResult) -> list[int]:
     """Indices of the settings whose run failed or diverged in some seed (``status`` not ok)."""
     return [i for i, r in enumerate(study.results) if r.summary["status"] != "ok"]

@@ -8,6 +8,7 @@ work: :func:`fit_duration` time-scales the demonstration to the movement, :func:
 resamples it. This is host code (NumPy): it runs once, before anything is compiled.
 """
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -34,11 +35,8 @@ def load(path: Path, n_dofs: int, min_samples: int, joints=()) -> tuple[np.ndarr
     only for a CSV header naming columns): returns times [P] (starting at 0) and positions [P, D]."""
     if not path.is_file():
         raise ConfigError(f"demo.file: {path} not found")
-    if path.suffix == ".npy":
-        data = _read_npy(path)
-    else:
-        data = _read_csv(path)  # first: it names the file if it is not text
-        data = _by_name(path, _csv_header(path), data, joints)
+    stat = path.stat()
+    data = _table(path, stat.st_mtime_ns, stat.st_size, tuple(joints)).copy()
     if data.ndim != 2 or data.shape[0] == 0:
         raise ConfigError(f"{path}: expected a table of rows (time, one value per joint), got shape {data.shape}")
     if data.shape[1] != n_dofs + 1:
@@ -94,6 +92,18 @@ def fit_duration(t: np.ndarray, duration: float, dt: float) -> tuple[np.ndarray,
         return t, 1.0
     scale = duration / t[-1]
     return t * scale, float(scale)
+
+
+@functools.lru_cache(maxsize=16)
+def _table(path: Path, mtime_ns: int, size: int, joints: tuple[str, ...]) -> np.ndarray:
+    """The file's table, columns in ``joints``' order where a CSV header names them: read once per
+    version of the file (``mtime_ns``, ``size``), although a config (its task.start / task.goal
+    defaults) and the problem built from it both load it."""
+    del mtime_ns, size  # the cache key: a changed file is read again
+    if path.suffix == ".npy":
+        return _read_npy(path)
+    data = _read_csv(path)  # first: it names the file if it is not text
+    return _by_name(path, _csv_header(path), data, joints)
 
 
 def _read_npy(path: Path) -> np.ndarray:

@@ -13,10 +13,10 @@ import math
 import os
 from typing import NamedTuple
 
+import jax
 import numpy as np
 
-from twospace_jax import config as config_lib
-from twospace_jax import problem as problem_lib
+from twospace_jax import sim, types
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
 
@@ -45,14 +45,14 @@ def estimate(cfg: Config) -> Estimate:
         "pi2.n_rollouts x dmp.n_steps x dmp.n_basis": rollouts * d.n_steps * n_dofs * (weights + 16),
         "dmp.n_basis": 3 * n_dofs * weights * weights,  # covariance in the state, its update and output
     }
-    if cfg.sim.backend == "mjx" or cfg.task.via.space == "task":
+    if sim.needs_model(cfg.sim.backend, cfg.task.via.space == "task"):
         terms["pi2.n_rollouts x dmp.n_steps"] = rollouts * (d.n_steps * 8 + MJX_DATA_VALUES)
     if cfg.twospace.n_phases > 1:  # the elites' points s_t, y_t and their responsibilities
         terms["twospace.n_elites x dmp.n_steps"] = cfg.twospace.n_elites * (d.n_steps * n_dofs * (d.n_basis + 8)
                                                                               + n_dofs * weights)
     keys = max(terms, key=terms.get)
     host = cfg.n_updates * HOST_BYTES_PER_ROW + (d.n_steps + 1) * n_dofs * 8 * 8
-    itemsize = np.dtype(problem_lib.float_dtype()).itemsize  # float32, or float64 under x64
+    itemsize = np.dtype(types.float_dtype()).itemsize  # float32, or float64 under x64
     return Estimate(itemsize * sum(terms.values()), host, keys)
 
 
@@ -70,8 +70,6 @@ def host_available() -> int:
 
 def device_available() -> int:
     """Bytes one device may hold: a GPU's ``bytes_limit``; a CPU device shares the host's memory."""
-    import jax
-
     device = jax.local_devices()[0]
     stats = device.memory_stats() if device.platform != "cpu" else None
     return int(stats["bytes_limit"]) if stats and "bytes_limit" in stats else host_available()
@@ -99,13 +97,11 @@ def check_batch(configs: list[Config], seeds: int, max_batch: int | None, n_devi
     of ``max_batch`` runs (default: all) spread over ``n_devices``. Where the chunk is the cause, the
     error names a ``--max-batch`` that fits. Every config passed :func:`check_run` (one run fits).
     """
-    import jax
-
     n_devices = n_devices or jax.device_count()
     top = max(c.seed for c in configs) + seeds - 1
-    if top >= config_lib.SEED_LIMIT:
+    if top >= types.SEED_LIMIT:
         raise ConfigError(f"--seeds: seed + N - 1 = {top} must stay below 2^31 (the seeds are int32 keys); "
-                          f"expected at most {config_lib.SEED_LIMIT - max(c.seed for c in configs)} seeds")
+                          f"expected at most {types.SEED_LIMIT - max(c.seed for c in configs)} seeds")
     per_run = max((estimate(c) for c in configs), key=lambda e: e.device)
     n_runs = len(configs) * seeds
     host_limit = host_available() if host_limit is None else host_limit

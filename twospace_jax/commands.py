@@ -1,0 +1,236 @@
+"""What each ``tsjax`` command does, once :mod:`.cli` has parsed it and checked the environment.
+
+Host code: load the config, call the library, write the run folder, report. Every error a user
+can mend is a ``ConfigError`` (exit 2, one line, nothing written); a step after the results were
+written that fails is an ``AfterRunError`` (exit 3). :data:`COMMANDS` maps a command's name to
+its function.
+"""
+
+import json
+import os
+import shlex
+import sys
+from pathlib import Path
+
+import jax
+
+from twospace_jax import checkpoint, cluster
+from twospace_jax import config as config_lib
+from twospace_jax import export, footprint
+from twospace_jax import problem as problem_lib
+from twospace_jax import progress, render, replay, rundir, runner, summary, sweepdir, sweeps
+from twospace_jax.errors import EXIT_FAILED, EXIT_INTERRUPTED, AfterRunError, ConfigError
+from twospace_jax.interrupt import Interrupted
+
+
+def _run_config(path, overrides):
+    """The config of ``tsjax run PATH``; a sweep's config.yaml is refused with what to run instead."""
+    try:
+        return config_lib.load_config(path, overrides)
+    except config_lib.SweepFile as err:
+        raise ConfigError(sweepdir.run_hint(err)) from None
+
+
+def _cache_dir() -> Path:
+    return Path(os.environ.get("TSJAX_CACHE_DIR", Path.home() / ".cache" / "twospace_jax" / "xla"))
+
+
+def setup_jax() -> None:
+    """Multi-host start-up where a cluster set it up, and the persistent compilation cache, so a
+    repeated run starts warm (DESIGN §5); before anything compiles (``tsjax run``: before prepare).
+
+    Every program is cached, however fast it compiled: the ~170 eager operations of a SCARA run's
+    host code (prepare, scoring) compile in ~25 ms each on the 2-core CPU and read back in ~2
+    (benchmarks/startup.py: ~3 s of a warm run). The traced form of the two large programs is
+    kept there too (:mod:`twospace_jax.programs`)."""
+    cluster.initialize()
+    jax.config.update("jax_compilation_cache_dir", str(_cache_dir()))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+
+
+def _max_batch(value):
+    if value is not None:
+        config_lib.check_count("--max-batch", value)
+    return value
+
+
+def cmd_run(args) -> int:
+    setup_jax()  # before any JAX computation (prepare's): a job of several processes starts here
+    cfg, seeds, max_batch, out = _resumed(args) if args.resume else _new_run(args)
+    problem = problem_lib.prepare(cfg)  # demo and robot errors surface here, before any file exists
+    footprint.check_batch([cfg], seeds, max_batch)  # and a batch that cannot fit
+    cluster.agree_configs([cfg], seeds, max_batch)  # every process of a job runs the same
+    writer = cluster.is_writer()  # only process 0 of a job writes (and reports)
+    if not args.resume and writer:  # the default name gets a suffix if another run took it
+        out = rundir.create(out, cfg, overwrite=args.overwrite, unique=args.out is None)
+    quiet = args.quiet or not writer
+    say = progress.printer(quiet)
+    say(f"tsjax run: {summary.method_name(cfg)} on {cfg.robot} ({cfg.sim.backend}), "
+        f"imitation RMSE {problem.lfd_rmse:.4g} rad -> {out}")
+    if note := problem_lib.demo_note(problem):  # a short demonstration was time-scaled
+        say(note)
+
+    def write(results):  # before the final checkpoint: a failing save cannot lose them
+        if writer:
+            rundir.finish(out, results[0])
+
+    try:
+        result = runner.run(cfg, seeds=seeds, problem=problem, progress=say, checkpoint_dir=out / rundir.CHECKPOINTS,
+                            resume=bool(args.resume), max_batch=max_batch, finish=write)
+    except Interrupted as stop:
+        print(_stopped_line(stop, out), file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except checkpoint.SaveError as err:
+        print(f"tsjax: error: {err}", file=sys.stderr)
+        return EXIT_FAILED
+    except OSError as err:  # writing the results (a full disk): each file is complete or absent
+        print(f"tsjax: error: {err.filename or out}: not written ({err.strerror or err}); once there is room: "
+              f"tsjax run --resume {shlex.quote(str(out))}", file=sys.stderr)
+        return EXIT_FAILED
+    if writer:
+        _plots(out, say)
+    s = result.summary
+    if args.json and writer:
+        print(json.dumps(rundir.jsonable(s)))
+    elif not quiet:
+        print(f"{s['method']}: final cost {s['final_cost']:.4g} (imitated {s['initial_cost']:.4g}), "
+              f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {out}")
+    failure = summary.status_line(cfg, s)  # results are written; the exit code says they failed
+    if failure:
+        print(f"tsjax: {failure}", file=sys.stderr)
+        return EXIT_FAILED
+    return 0
+
+
+def _new_run(args):
+    """(config, seeds, max batch, output folder to make) of ``tsjax run CONFIG``; ConfigError on bad input."""
+    if not args.config:
+        raise ConfigError("tsjax run: a CONFIG file (or --resume RUN_DIR) is required")
+    seeds = 1 if args.seeds is None else args.seeds
+    config_lib.check_count("--seeds", seeds)
+    cfg = _run_config(args.config, args.overrides)
+    out = Path(args.out) if args.out else rundir.default_out(Path(args.config).stem)
+    rundir.check_writable(out, args.overwrite, unique=args.out is None)
+    return cfg, seeds, _max_batch(args.max_batch), out
+
+
+def _resumed(args):
+    """(config, seeds, max batch, folder) of ``tsjax run --resume RUN_DIR``, as the run started;
+    ConfigError for anything that would change it or a folder with nothing to resume."""
+    out = Path(args.resume)
+    if args.config or args.overrides or args.out or args.overwrite:
+        raise ConfigError("--resume RUN_DIR takes no CONFIG, --set, --out or --overwrite: the run directory has them")
+    if not rundir.is_run(out):
+        raise ConfigError(f"--resume {out}: not a run directory (no {rundir.CONFIG})")
+    cfg = _run_config(out / rundir.CONFIG, ())
+    meta = checkpoint.read_meta(out / rundir.CHECKPOINTS)
+    seeds = _as_started("--seeds", args.seeds, meta.get("seeds", 1), out)
+    return cfg, seeds, _as_started("--max-batch", args.max_batch, meta.get("max_batch"), out), out
+
+
+def _as_started(flag: str, given, started, out: Path):
+    """A run resumes as it started: ``flag``'s value then, or ConfigError if ``given`` differs."""
+    if given is not None and given != started:
+        was = f"{flag} {started}" if started is not None else f"no {flag}"
+        raise ConfigError(f"{flag} {given}: {out} was started with {was}; --resume continues it as it was "
+                          f"(leave {flag} out)")
+    return started
+
+
+def _stopped_line(stop, out: Path, command: str = "run") -> str:
+    """The one line of a run (or sweep) stopped by a signal: how far it got and the exact command to go on."""
+    if stop.resumable:
+        return f"tsjax: {stop}; resume with: tsjax {command} --resume {shlex.quote(str(out))}"
+    return f"tsjax: interrupted before its first compiled call completed: nothing to resume in {out}; " \
+           "start again with --overwrite"
+
+
+def _plots(out: Path, say) -> None:
+    """Draw a finished run's plots. The results are written by then, so a failure loses nothing:
+    it becomes one line (where the results are, how to retry) and exit code EXIT_FAILED."""
+    from twospace_jax import plots  # lazy: matplotlib loads (and caches fonts) only where figures are drawn
+
+    say("writing plots ...")
+    try:
+        paths = plots.write_all(out)
+    except Exception as err:  # noqa: BLE001 - whatever broke the drawing, the run itself is done
+        reason = str(err) if isinstance(err, ConfigError) else f"{type(err).__name__}: {err}"
+        raise AfterRunError(f"{reason}; the run's results are in {out} (tsjax plot {out} draws them again)")
+    say(f"plots: {', '.join(p.name for p in paths)}")
+
+
+def cmd_sweep(args) -> int:
+    given = [flag for flag, value in (("CONFIG", args.config), ("--grid", args.grid or None),
+                                      ("--set", args.overrides or None), ("--seeds", args.seeds),
+                                      ("--out", args.out), ("--overwrite", args.overwrite or None))
+             if value is not None]
+    if args.resume and given:
+        raise ConfigError(f"--resume {args.resume}: takes no {given[0]} (the sweep folder has its config, "
+                          "grid and seeds)")
+    if not args.resume and not args.config:
+        raise ConfigError("tsjax sweep: a CONFIG file (or --resume SWEEP_DIR) is required")
+    setup_jax()
+    try:
+        target, result = sweeps.sweep_main(args.config, args.grid, args.overrides, args.seeds, args.out,
+                                          args.overwrite, _max_batch(args.max_batch),
+                                          progress.printer(args.quiet or not cluster.is_writer()),
+                                          resume_dir=args.resume)
+    except Interrupted as stop:
+        print(_stopped_line(stop, stop.folder, "sweep"), file=sys.stderr)
+        return EXIT_INTERRUPTED
+    failed = sweeps.failed_settings(result)
+    if not cluster.is_writer():  # process 0 of a job reports
+        return EXIT_FAILED if failed and len(failed) == len(result.settings) else 0
+    for line in sweeps.report(target, result):
+        print(line)
+    if not failed:
+        return 0
+    # Results are written either way; a sweep with nothing finite is a failure, a partly failed
+    # one (too much noise at one end of a grid) is a result, with one line saying where.
+    n = len(result.settings)
+    print(f"tsjax: {len(failed)}/{n} setting(s) failed or diverged ({target}/settings/NNN/summary.json: "
+          f"'status'; first: {result.settings[failed[0]].label()})", file=sys.stderr)
+    return EXIT_FAILED if len(failed) == n else 0
+
+
+def cmd_plot(args) -> int:
+    from twospace_jax import plots  # lazy: matplotlib loads (and caches fonts) only where figures are drawn
+
+    for path in plots.main(args.run_dir):
+        print(path)
+    return 0
+
+
+def cmd_render(args) -> int:
+    print(render.main(args.run_dir, args.out, args.seed, args.fps))
+    return 0
+
+
+def cmd_eval(args) -> int:
+    say = progress.printer(args.quiet)
+    out, summary = replay.main(args.run_dir, args.overrides, args.out, say)
+    _plots(out, say)
+    print(f"final cost {summary['final_cost']:.4g} (imitated {summary['initial_cost']:.4g}) -> {out}")
+    if summary["status"] != "ok":  # results are written; the exit code says they are not finite
+        print(f"tsjax: the replayed policy's cost is not finite ({out}/summary.json: 'status')", file=sys.stderr)
+        return EXIT_FAILED
+    return 0
+
+
+def cmd_export(args) -> int:
+    for path in export.main(args.run_dir, args.out, args.format, args.rate):
+        print(path)
+    return 0
+
+
+def cmd_info(args) -> int:
+    print(f"devices: {', '.join(str(d) for d in jax.devices())}")
+    print(f"default backend: {jax.default_backend()}")
+    for name, version in summary.versions().items():
+        print(f"{name}: {version}")
+    print(f"compilation cache: {_cache_dir()}")
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "sweep": cmd_sweep, "plot": cmd_plot, "render": cmd_render, "eval": cmd_eval,
+            "export": cmd_export, "info": cmd_info}
