@@ -1,4 +1,4 @@
-"""The Python API: the README's example, run literally (with a tiny kinematic run in its
+"""The Python API: the example of docs/api.md, run literally (with a tiny kinematic run in its
 ``overrides`` line), and what its objects hold; errors are ConfigError, never an exit."""
 
 import re
@@ -16,27 +16,27 @@ TINY = {"sim.backend": "kinematic", "pi2.n_updates": 4, "pi2.n_rollouts": 4, "dm
         "pi2.noise": 10, "sim.n_substeps": 5}  # 5: the shipped 50 ms physics step on this coarse 250 ms grid
 
 
-def readme_example() -> str:
-    """The README's Python API block with its ``overrides = ...`` line replaced by TINY."""
-    text = (ROOT / "README.md").read_text()
+def api_example() -> str:
+    """docs/api.md's Python API block with its ``overrides = ...`` line replaced by TINY."""
+    text = (ROOT / "docs" / "api.md").read_text()
     section = text.split("\n## Python API\n", 1)[1]
     block = re.search(r"```python\n(.*?)```", section, re.S).group(1)
     lines = block.splitlines()
     at = [i for i, line in enumerate(lines) if line.startswith("overrides = ")]
-    assert len(at) == 1, "the README example sets overrides in one line"
+    assert len(at) == 1, "the docs/api.md example sets overrides in one line"
     lines[at[0]] = f"overrides = {TINY!r}"
     return "\n".join(lines)
 
 
 @pytest.fixture(scope="module")
 def example(tmp_path_factory):
-    """(folder it ran in, its namespace, its output) of the README example."""
+    """(folder it ran in, its namespace, its output) of the docs/api.md example."""
     folder = tmp_path_factory.mktemp("api")
     shutil.copytree(CONFIGS, folder / "configs")
     namespace = {}
     with pytest.MonkeyPatch.context() as patch:
         patch.chdir(folder)
-        exec(compile(readme_example(), "README.md", "exec"), namespace)  # noqa: S102 - our own README
+        exec(compile(api_example(), "docs/api.md", "exec"), namespace)  # noqa: S102 - our own docs
     return folder, namespace
 
 

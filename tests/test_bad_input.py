@@ -334,13 +334,13 @@ def test_estimate_is_within_a_factor_two_of_xla(measured, shape):
 
 
 # --------------------------------------------------------------------------------------------
-# The README's range table is the code's.
+# The range table of docs/configuration.md is the code's.
 
 
-def test_readme_lists_every_range():
-    readme = (ROOT / "README.md").read_text()
+def test_configuration_reference_lists_every_range():
+    reference = (ROOT / "docs" / "configuration.md").read_text()
     for key, rng in config_lib.RANGES.items():
-        assert f"| `{key}` | {rng.text()} |" in readme, key
+        assert f"| `{key}` | {rng.text()} |" in reference, key
 
 
 # --------------------------------------------------------------------------------------------

@@ -33,7 +33,7 @@ def base(tmp_path_factory):
 
 
 def dmp_numpy(doc: dict) -> tuple[np.ndarray, ...]:
-    """(time, q, qd, qdd) of an exported policy, from its fields alone: the README's formulas."""
+    """(time, q, qd, qdd) of an exported policy, from its fields alone: the formulas of docs/api.md."""
     d = doc["dmp"]
     n, dt, T = d["n_steps"], d["dt"], d["duration"]
     x0, g = np.array(doc["start"]), np.array(doc["goal"])
