@@ -1,10 +1,14 @@
 """Shared fixtures: configs of the shipped tasks, kept tiny so the suite stays fast on 2 CPU cores."""
 
+import dataclasses
 from pathlib import Path
 
+import jax.numpy as jnp
 import pytest
 
 from twospace_jax import config as config_lib
+from twospace_jax import pi2
+from twospace_jax import problem as problem_lib
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
@@ -18,3 +22,17 @@ def nao_config(*overrides: str) -> config_lib.Config:
 @pytest.fixture(scope="session")
 def nao_kinematic() -> config_lib.Config:
     return nao_config()
+
+
+def make_search(n_rollouts=3, n_steps=5, **choices) -> pi2.Search:
+    """A PI² search of the given static choices (a constant noise schedule unless told)."""
+    spec = pi2.SearchSpec(n_rollouts=n_rollouts, **{"schedule": "constant", **choices})
+    return pi2.make(n_steps=n_steps, **dataclasses.asdict(spec))
+
+
+def search_params(noise=1.0, noise_min=0.0, n_valid=100, temperature=10.0, control=0.0) -> pi2.SearchParams:
+    """Search parameters in JAX's default float; by default every roll-out counts."""
+    scalar = lambda v: jnp.asarray(v, problem_lib.float_dtype())  # noqa: E731
+    return pi2.SearchParams(noise=scalar(noise), noise_min=scalar(noise_min), decay=scalar(1.0),
+                            temperature=scalar(temperature), step_size=scalar(1.0),
+                            n_valid=jnp.asarray(n_valid, jnp.int32), control=scalar(control))

@@ -1,12 +1,10 @@
 """PI²: against the NumPy reference, scan = loop, determinism, learning, failures and masks."""
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import nao_config
+from conftest import make_search, nao_config, search_params
 
 from twospace_jax import basis as basis_lib
 from twospace_jax import learner, pi2, reference, runner
@@ -14,22 +12,7 @@ from twospace_jax import problem as problem_lib
 
 
 def _problem(*overrides):
-    cfg = nao_config(*overrides)
-    return runner.prepare(cfg)
-
-
-def _search(n_rollouts=3, n_steps=5, **choices):
-    """A search of the given static choices (a constant noise schedule unless told)."""
-    spec = pi2.SearchSpec(n_rollouts=n_rollouts, **{"schedule": "constant", **choices})
-    return pi2.make(n_steps=n_steps, **dataclasses.asdict(spec))
-
-
-def _params(noise=1.0, noise_min=0.0, n_valid=100, temperature=10.0, control=0.0):
-    """Search parameters; by default every roll-out counts."""
-    scalar = lambda v: jnp.asarray(v, problem_lib.float_dtype())  # noqa: E731
-    return pi2.SearchParams(noise=scalar(noise), noise_min=scalar(noise_min), decay=scalar(1.0),
-                            temperature=scalar(temperature), step_size=scalar(1.0),
-                            n_valid=jnp.asarray(n_valid, jnp.int32), control=scalar(control))
+    return runner.prepare(nao_config(*overrides))
 
 
 def test_one_update_equals_numpy_reference():
@@ -46,7 +29,7 @@ def test_one_update_equals_numpy_reference():
             mean = rng.normal(size=(dofs, m))
             eps = 3.0 * rng.normal(size=(7, dofs, m))
             costs = rng.exponential(size=(7, n_steps)) * 1e9  # raw costs as large as Eq. 9's
-            search, params = _search(n_rollouts=7, n_steps=n_steps), _params(noise=3.0)
+            search, params = make_search(n_rollouts=7, n_steps=n_steps), search_params(noise=3.0)
             state = search.init(jnp.asarray(mean), params)
             new, _ = search.update(state, jnp.asarray(eps), jnp.asarray(costs), jnp.asarray(feats), params)
             expected = reference.pi2_update(mean, eps, costs, feats, h=10.0)
@@ -54,22 +37,28 @@ def test_one_update_equals_numpy_reference():
 
 
 def test_kinematic_rollout_and_cost_equal_numpy_reference():
+    """The NAO task's roll-out and per-step cost equal the NumPy reference's, every expected input
+    taken from the config and DESIGN: the phase grid s_n = n/N, the maximum-entropy basis (K centres
+    over [0, 1], width 1/(K - 1)) and the via step whose state is at the via time."""
     with jax.enable_x64(True):
-        problem = _problem("pi2.n_updates=1")
-        spec, hyper, basis = problem.spec, problem.hyper, problem.basis
-        task = hyper.task
-        assert problem.weights.dtype == task.start.dtype == jnp.float64
+        cfg = nao_config("pi2.n_updates=1")
+        problem = runner.prepare(cfg)
+        assert problem.weights.dtype == jnp.float64
         weights = problem.weights + 5.0
-        components, traj, _ = learner.evaluate_mean(spec, hyper, None, basis, weights)
-        s = np.arange(spec.task.dmp.n_steps) / spec.task.dmp.n_steps
-        feats = reference.features(*(np.asarray(a) for a in basis), s, "ilwr")
-        ref = reference.rollout(feats, np.asarray(weights), np.asarray(task.start),
-                                np.asarray(task.targets.goal), dt=spec.task.dmp.dt)
+        components, traj, _ = learner.evaluate_mean(problem.spec, problem.hyper, None, problem.basis, weights)
+        n_steps, dt, k = cfg.dmp.n_steps, cfg.dmp.dt, cfg.dmp.n_basis
+        dofs = len(cfg.task.joints)
+        centres = np.broadcast_to(np.linspace(0.0, 1.0, k), (dofs, k))
+        widths = np.full((dofs, k), cfg.dmp.width_scale / (k - 1))
+        feats = reference.features(centres, widths, np.zeros((dofs, k)), np.arange(n_steps) / n_steps, "ilwr")
+        start, goal = np.array(cfg.task.start), np.array(cfg.task.goal)
+        ref = reference.rollout(feats, np.asarray(weights), start, goal, dt=dt)
         np.testing.assert_allclose(np.asarray(traj.x), ref["x"], atol=1e-10)
-        via_step = int(np.argmax(task.targets.via_steps[0]))
-        w = {k: float(getattr(task.cost_weights, k)) for k in ("acc", "force", "via", "terminal")}
-        q = reference.step_costs(ref, np.asarray(task.targets.goal), np.asarray(task.targets.via_points[0]),
-                                 via_step, w)
+        # State n of a roll-out is the one after step n, at t_{n+1} = (n + 1) dt.
+        via = cfg.task.via
+        via_step = round(via.time / dt) - 1
+        w = {name: getattr(cfg.cost, name) for name in ("acc", "force", "via", "terminal")}
+        q = reference.step_costs(ref, goal, np.array(via.point), via_step, w)
         np.testing.assert_allclose(np.asarray(components.sum(-1)), q, rtol=1e-10)
 
 
@@ -153,13 +142,13 @@ def test_pibb_also_improves(nao_runs):
 
 
 def _toy_state(search=None, noise=1.0):
-    return (search or _search()).init(jnp.zeros((2, 4)), _params(noise=noise))
+    return (search or make_search()).init(jnp.zeros((2, 4)), search_params(noise=noise))
 
 
 def _toy_update(state, eps, costs, search=None, params=None):
     """One update of 2 joints x 4 weights over 5 steps; features all ones (M_t = identity)."""
-    search = search or _search(n_rollouts=eps.shape[0], n_reuse=state.reuse_params.shape[0])
-    return search.update(state, eps, costs, jnp.ones((5, 2, 4)), params or _params())
+    search = search or make_search(n_rollouts=eps.shape[0], n_reuse=state.reuse_params.shape[0])
+    return search.update(state, eps, costs, jnp.ones((5, 2, 4)), params or search_params())
 
 
 def test_failed_rollouts_get_zero_probability_and_are_counted():
@@ -181,7 +170,7 @@ def test_all_rollouts_failing_leaves_the_mean_unchanged():
 def test_masked_rollouts_change_nothing():
     eps = jnp.stack([jnp.full((2, 4), v) for v in (1.0, -1.0, 7.0)])
     costs = jnp.array([[1.0] * 5, [2.0] * 5, [-50.0] * 5])  # the padded one would win
-    masked, _ = _toy_update(_toy_state(), eps, costs, params=_params(n_valid=2))
+    masked, _ = _toy_update(_toy_state(), eps, costs, params=search_params(n_valid=2))
     plain, _ = _toy_update(_toy_state(), eps[:2], costs[:2])
     np.testing.assert_allclose(masked.mean, plain.mean, rtol=1e-6)
 
@@ -189,7 +178,7 @@ def test_masked_rollouts_change_nothing():
 def test_reuse_keeps_the_best_rollouts_relative_to_the_new_mean():
     eps = jnp.stack([jnp.full((2, 4), v) for v in (1.0, -1.0, 3.0)])
     costs = jnp.array([[2.0] * 5, [1.0] * 5, [3.0] * 5])
-    state, _ = _toy_update(_toy_state(_search(n_reuse=2)), eps, costs)
+    state, _ = _toy_update(_toy_state(make_search(n_reuse=2)), eps, costs)
     np.testing.assert_allclose(state.reuse_params[:, 0, 0], [-1.0, 1.0])  # best two, absolute
     np.testing.assert_allclose(state.reuse_costs[:, 0], [1.0, 2.0])
     # Next update: every fresh roll-out is worse, so the kept ones decide: the new mean is their
@@ -204,7 +193,7 @@ def test_reuse_keeps_the_best_rollouts_relative_to_the_new_mean():
 
 def test_covariance_adaptation_stays_within_bounds():
     key = jax.random.key(0)
-    search, params = _search(n_rollouts=8, covariance="adapt"), _params(noise=2.0, noise_min=0.5)
+    search, params = make_search(n_rollouts=8, covariance="adapt"), search_params(noise=2.0, noise_min=0.5)
     state = search.init(jnp.zeros((2, 4)), params)
     for i in range(5):
         eps = search.sample(jax.random.fold_in(key, i), state, params)

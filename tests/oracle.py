@@ -1,0 +1,127 @@
+"""Independent oracles: the search methods' maths and the PD law in plain NumPy loops (issue 27).
+
+Written from DESIGN §2-3 and the papers, not from the package: this module imports nothing of
+``twospace_jax``, and every function is the textbook loop over roll-outs, steps and weights, so a
+bug in the vectorised JAX code cannot hide behind a twin of itself. The tests compare the package
+against these in float64.
+
+Notation: eps [R, D, M] (roll-outs, joints, weights), per-step costs [R, N], features B̄(s_t)
+[N, D, M], h the PI² temperature.
+"""
+
+import numpy as np
+
+
+def probabilities(values, h):
+    """P_r = exp(-h (S_r - min S)/(max S - min S)) / Σ exp(...) over the roll-outs of one column
+    ``values`` [R]; equal values give uniform P (DESIGN §2, PI² step 5)."""
+    low, high = min(values), max(values)
+    if high == low:
+        return np.full(len(values), 1.0 / len(values))
+    e = np.array([np.exp(-h * (v - low) / (high - low)) for v in values])
+    return e / e.sum()
+
+
+def cost_to_go(costs):
+    """S_t^r = Σ_{j >= t} q_j^r for every roll-out and step, [R, N]."""
+    n_rollouts, n_steps = costs.shape
+    to_go = np.zeros((n_rollouts, n_steps))
+    for r in range(n_rollouts):
+        for t in range(n_steps):
+            to_go[r, t] = sum(costs[r, j] for j in range(t, n_steps))
+    return to_go
+
+
+def pi2_step(eps, costs, feats, h, projection=True):
+    """Per-time-step PI² (Eqs. 5-8): the mean's change δw [D, M] and P [R, N].
+
+    δw_t = Σ_r P_t^r M_t ε_r with M_t = g gᵀ / (gᵀ g + 1e-10), g = B̄(s_t) (R_c = I), or ε_r
+    without ``projection``; then δw^(m) = Σ_t (N - t)|B̄_m(s_t)| δw_t^(m) / Σ_t (N - t)|B̄_m(s_t)|.
+    The 1e-10 guards are DESIGN's (M_t at g = 0, an all-zero feature).
+    """
+    n_rollouts, n_dofs, n_weights = eps.shape
+    n_steps = costs.shape[1]
+    to_go = cost_to_go(costs)
+    p = np.stack([probabilities(to_go[:, t], h) for t in range(n_steps)], axis=1)
+    dw = np.zeros((n_dofs, n_weights))
+    for d in range(n_dofs):
+        num, den = np.zeros(n_weights), np.zeros(n_weights)
+        for t in range(n_steps):
+            g = feats[t, d]
+            m_t = np.outer(g, g) / (g @ g + 1e-10) if projection else np.eye(n_weights)
+            dw_t = sum(p[r, t] * (m_t @ eps[r, d]) for r in range(n_rollouts))
+            for m in range(n_weights):
+                weight = (n_steps - t) * abs(g[m])
+                num[m] += weight * dw_t[m]
+                den[m] += weight
+        dw[d] = num / (den + 1e-10)
+    return dw, p
+
+
+def pibb_step(eps, costs, h):
+    """PI^BB: one probability per roll-out from its total cost (every step, the last included),
+    δw = Σ_r P_r ε_r. Returns δw [D, M] and P [R]."""
+    totals = [sum(row) for row in costs]
+    p = probabilities(totals, h)
+    return sum(p[r] * eps[r] for r in range(len(eps))), p
+
+
+def pi2_with_reuse(mean, eps_per_update, costs_per_update, feats, h, n_reuse):
+    """Per-step PI² over several updates, re-using the ``n_reuse`` lowest-total-cost roll-outs.
+
+    A kept roll-out is its absolute parameters θ = w + ε with the costs it had; in the next update
+    it joins the fresh ones as ε = θ - w_new with those old costs, and it may be kept again.
+    Returns the final mean and the kept list of (θ [D, M], costs [N]), best first.
+    """
+    kept = []
+    for eps, costs in zip(eps_per_update, costs_per_update):
+        pool_eps = list(eps) + [theta - mean for theta, _ in kept]
+        pool_costs = list(costs) + [c for _, c in kept]
+        dw, _ = pi2_step(np.array(pool_eps), np.array(pool_costs), feats, h)
+        ranked = sorted(range(len(pool_costs)), key=lambda i: sum(pool_costs[i]))
+        kept = [(mean + pool_eps[i], pool_costs[i]) for i in ranked[:n_reuse]]
+        mean = mean + dw
+    return mean, kept
+
+
+def cma_bounds(sigma0, sigma_min):
+    """The eigenvalue bounds of today's bounded PI²-CMA rule (``covariance: adapt`` as pi2.py
+    documents it): [max(σ_min, σ0/10)², σ0²]. The published, unbounded rule is ``None``."""
+    return max(sigma_min, 0.1 * sigma0) ** 2, sigma0**2
+
+
+def cma_covariance(p, eps, bounds):
+    """PI²-CMA's Σ_d = Σ_r P_r ε_r,d ε_r,dᵀ per joint [D, M, M], its eigenvalues clipped to
+    ``bounds`` = (low, high) (None: unclipped)."""
+    n_rollouts, n_dofs, n_weights = eps.shape
+    cov = np.zeros((n_dofs, n_weights, n_weights))
+    for d in range(n_dofs):
+        for r in range(n_rollouts):
+            cov[d] += p[r] * np.outer(eps[r, d], eps[r, d])
+        if bounds is not None:
+            values, vectors = np.linalg.eigh(cov[d])
+            cov[d] = vectors @ np.diag(np.clip(values, *bounds)) @ vectors.T
+    return cov
+
+
+def pd_controls(q0, q_ref, qd_ref, kp, kd, n_substeps):
+    """The controls [N, S, J] that make a gain-1 actuator with bias (0, -kp, -kd) apply the PD law
+    force = kp (q_ref(t) - q) + kd (qd_ref(t) - qd) at every physics step: u = kp q_ref(t) + kd qd_ref(t).
+
+    The reference is a first-order hold: piecewise linear in time through (0, q0 at rest) and
+    (n dt, reference row n - 1) for n = 1..N (row n is the state wanted after DMP step n), read at
+    each physics step's start time n dt + k dt / S, k = 0..S-1. Time is in units of dt.
+    """
+    n_steps, n_joints = q_ref.shape
+    knots = np.arange(n_steps + 1)
+    q_knots = np.vstack([q0, q_ref])
+    qd_knots = np.vstack([np.zeros(n_joints), qd_ref])
+    u = np.zeros((n_steps, n_substeps, n_joints))
+    for n in range(n_steps):
+        for k in range(n_substeps):
+            t = n + k / n_substeps
+            for j in range(n_joints):
+                q_t = np.interp(t, knots, q_knots[:, j])
+                qd_t = np.interp(t, knots, qd_knots[:, j])
+                u[n, k, j] = kp[j] * q_t + kd[j] * qd_t
+    return u

@@ -1,0 +1,150 @@
+"""The search methods against independent oracles: one PI² update worked by hand, and PI² without
+projection, roll-out re-use, PI^BB, PI²-CMA's covariance and the evosax strategies' fitness against
+the NumPy loops of ``oracle.py`` (which imports nothing of the package). Float64, tiny shapes."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import oracle
+import pytest
+from conftest import make_search, search_params
+
+from twospace_jax import strategies
+
+N_STEPS, N_DOFS, N_WEIGHTS = 6, 2, 3
+
+
+@pytest.fixture(autouse=True)
+def x64():
+    with jax.enable_x64(True):
+        yield
+
+
+def _problem(rng, n_rollouts, scale=1.0):
+    """Random mean [D, M], eps [R, D, M], positive features [N, D, M] and raw costs [R, N] as large
+    as Eq. 9's, with a terminal step that weighs as much as the rest."""
+    mean = rng.normal(size=(N_DOFS, N_WEIGHTS))
+    eps = scale * rng.normal(size=(n_rollouts, N_DOFS, N_WEIGHTS))
+    feats = rng.uniform(0.1, 1.0, size=(N_STEPS, N_DOFS, N_WEIGHTS))
+    costs = rng.exponential(size=(n_rollouts, N_STEPS)) * 1e9
+    costs[:, -1] *= N_STEPS
+    return mean, eps, feats, costs
+
+
+def _update(search, params, mean, eps, costs, feats):
+    state = search.init(jnp.asarray(mean), params)
+    return search.update(state, jnp.asarray(eps), jnp.asarray(costs), jnp.asarray(feats), params)
+
+
+def test_one_pi2_update_worked_by_hand():
+    """2 roll-outs, 3 steps, 1 joint with 2 basis functions, h = ln 3: every number below is worked
+    out by hand from DESIGN §2 (PI² steps 4-7), with projection M_t and the (N - t) weights.
+
+    With two roll-outs the min-max normalised cost-to-go is 0 (the lower) and 1 (the higher), so
+    P = (1, e^-h)/(1 + e^-h) = (3/4, 1/4) for the lower first, or (1/2, 1/2) on a tie.
+    """
+    feats = np.array([[[1.0, 0.0]], [[1.0, 1.0]], [[0.0, 1.0]]])  # g_0, g_1, g_2: [N=3, D=1, M=2]
+    eps = np.array([[[2.0, 0.0]], [[0.0, 4.0]]])  # ε_A, ε_B
+    costs = np.array([[0.0, 2.0, 0.0], [1.0, 0.0, 1.0]])
+    # Cost-to-go S_A = (2, 2, 0), S_B = (2, 1, 1): P_A = (1/2, 1/4, 3/4), P_B = (1/2, 3/4, 1/4).
+    # M_0 = diag(1, 0):  M_0 ε_A = (2, 0), M_0 ε_B = (0, 0);  δw_0 = (1, 0)
+    # M_1 = [[1, 1], [1, 1]] / 2:  (1, 1) and (2, 2);  δw_1 = (1/4)(1, 1) + (3/4)(2, 2) = (7/4, 7/4)
+    # M_2 = diag(0, 1):  (0, 0) and (0, 4);  δw_2 = (1/4)(0, 4) = (0, 1)
+    # Temporal average, weights (N - t)|g_t,m| = (3, 2, 0) for m = 0 and (0, 2, 1) for m = 1:
+    #   δw^(0) = (3 * 1 + 2 * 7/4) / 5 = 1.3,   δw^(1) = (2 * 7/4 + 1 * 1) / 3 = 1.5.
+    mean = np.array([[0.5, -1.0]])
+    search, params = make_search(n_rollouts=2, n_steps=3), search_params(temperature=np.log(3.0))
+    state, info = _update(search, params, mean, eps, costs, feats)
+    np.testing.assert_allclose(info.probabilities, [[0.5, 0.25, 0.75], [0.5, 0.75, 0.25]], rtol=1e-12)
+    # The 1e-10 guards of M_t and of the average move the result by ~1e-10 only.
+    np.testing.assert_allclose(state.mean, [[1.8, 0.5]], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("projection", [True, False], ids=["projected", "unprojected"])
+def test_pi2_update_equals_the_loop_oracle(projection):
+    """Per-step PI², with M_t and with the plain ε_r (``projection: false``)."""
+    mean, eps, feats, costs = _problem(np.random.default_rng(0), 5)
+    search = make_search(n_rollouts=5, n_steps=N_STEPS, projection=projection)
+    state, info = _update(search, search_params(), mean, eps, costs, feats)
+    dw, p = oracle.pi2_step(eps, costs, feats, h=10.0, projection=projection)
+    np.testing.assert_allclose(info.probabilities, p, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(state.mean, mean + dw, rtol=0, atol=1e-10)
+
+
+def test_pibb_update_equals_the_loop_oracle():
+    """PI^BB: one probability per roll-out from its whole cost, the terminal step included."""
+    mean, eps, feats, costs = _problem(np.random.default_rng(1), 5)
+    search = make_search(n_rollouts=5, n_steps=N_STEPS, method="pibb")
+    state, info = _update(search, search_params(), mean, eps, costs, feats)
+    dw, p = oracle.pibb_step(eps, costs, h=10.0)
+    np.testing.assert_allclose(info.probabilities, np.broadcast_to(p[:, None], costs.shape), rtol=1e-10)
+    np.testing.assert_allclose(state.mean, mean + dw, rtol=0, atol=1e-10)
+
+
+def test_pibb_ranks_by_the_terminal_step_too():
+    """Two roll-outs whose costs differ only at the last step: the cheaper one gets P = 3/4 (h = ln 3),
+    so the mean moves by (3/4) ε_cheap + (1/4) ε_dear."""
+    costs = np.ones((2, N_STEPS))
+    costs[0, -1] = 10.0  # roll-out 0 misses the goal
+    eps = np.stack([np.full((N_DOFS, N_WEIGHTS), 4.0), np.full((N_DOFS, N_WEIGHTS), -4.0)])
+    search = make_search(n_rollouts=2, n_steps=N_STEPS, method="pibb")
+    state, _ = _update(search, search_params(temperature=np.log(3.0)), np.zeros((N_DOFS, N_WEIGHTS)), eps, costs,
+                       np.ones((N_STEPS, N_DOFS, N_WEIGHTS)))
+    np.testing.assert_allclose(state.mean, -2.0, rtol=1e-12)  # (1/4) 4 + (3/4)(-4)
+
+
+def test_rollout_reuse_equals_the_loop_oracle():
+    """Three updates re-using the 2 best roll-outs: the kept roll-outs enter relative to the new mean
+    with their old costs, and the buffer holds the 2 lowest totals of fresh and kept ones."""
+    rng = np.random.default_rng(2)
+    mean, _, feats, _ = _problem(rng, 3)
+    n_updates, n_rollouts, n_reuse = 3, 3, 2
+    eps = rng.normal(size=(n_updates, n_rollouts, N_DOFS, N_WEIGHTS))
+    costs = rng.exponential(size=(n_updates, n_rollouts, N_STEPS))
+    costs[1] *= 3.0  # the second update's roll-outs are worse: the first's stay in the buffer
+    search, params = make_search(n_rollouts=n_rollouts, n_steps=N_STEPS, n_reuse=n_reuse), search_params()
+    state = search.init(jnp.asarray(mean), params)
+    for u in range(n_updates):
+        state, _ = search.update(state, jnp.asarray(eps[u]), jnp.asarray(costs[u]), jnp.asarray(feats), params)
+    expected_mean, kept = oracle.pi2_with_reuse(mean, eps, costs, feats, 10.0, n_reuse)
+    np.testing.assert_allclose(state.mean, expected_mean, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(state.reuse_params, np.stack([theta for theta, _ in kept]), rtol=0, atol=1e-10)
+    np.testing.assert_allclose(state.reuse_costs, np.stack([c for _, c in kept]), rtol=1e-12)
+
+
+def test_pi2_cma_covariance_equals_the_loop_oracle():
+    """``covariance: adapt``: Σ = Σ_r P_r ε_r ε_rᵀ per joint (P from the total cost), its eigenvalues
+    clipped to today's bounds; 3 roll-outs in 3 weights at σ0 = 1, σ_min = 0.2, with ε large enough
+    that eigenvalues fall on both sides of the bounds [0.04, 1]."""
+    mean, eps, feats, costs = _problem(np.random.default_rng(3), 3, scale=2.0)
+    search = make_search(n_rollouts=3, n_steps=N_STEPS, covariance="adapt")
+    sigma0, sigma_min = 1.0, 0.2
+    state, _ = _update(search, search_params(noise=sigma0, noise_min=sigma_min), mean, eps, costs, feats)
+    p = oracle.probabilities(costs.sum(axis=1), 10.0)
+    unclipped = np.linalg.eigvalsh(oracle.cma_covariance(p, eps, None))
+    low, high = oracle.cma_bounds(sigma0, sigma_min)
+    assert unclipped.min() < low and unclipped.max() > high  # the case exercises both bounds
+    np.testing.assert_allclose(state.cov, oracle.cma_covariance(p, eps, (low, high)), rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("method", strategies.METHODS)
+def test_a_strategy_ranks_by_every_cost_term(method):
+    """An evosax strategy's fitness is the roll-out's whole cost: the same totals charged at the
+    first step instead give the same state, and the mean moves towards the roll-out of lowest total
+    (which the terminal step decides: without it the order would be reversed)."""
+    n_rollouts = 8
+    search, params = strategies.make(method=method, n_rollouts=n_rollouts), search_params()
+    state = search.init(jnp.zeros((N_DOFS, N_WEIGHTS)), params)
+    eps = np.asarray(search.sample(jax.random.key(0), state, params))
+    costs = np.zeros((n_rollouts, N_STEPS))
+    for r in range(n_rollouts):
+        costs[r, :-1] = r  # the running costs rank roll-out 0 first ...
+        costs[r, -1] = 100.0 * (n_rollouts - r)  # ... the terminal step ranks it last
+    totals = np.array([sum(row) for row in costs])
+    at_start = np.zeros_like(costs)
+    at_start[:, 0] = totals
+    after, _ = search.update(state, jnp.asarray(eps), jnp.asarray(costs), None, params)
+    same, _ = search.update(state, jnp.asarray(eps), jnp.asarray(at_start), None, params)
+    jax.tree.map(np.testing.assert_array_equal, after, same)
+    best, worst = eps[np.argmin(totals)], eps[np.argmax(totals)]
+    assert np.linalg.norm(after.mean - best) < np.linalg.norm(after.mean - worst)
