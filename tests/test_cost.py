@@ -7,7 +7,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from conftest import nao_config
+
 from twospace_jax import cost, pi2, reference
+from twospace_jax import problem as problem_lib
 from twospace_jax.sim import Motion
 
 N_STEPS, N_DOFS, N_WEIGHTS = 12, 3, 4
@@ -59,6 +62,16 @@ def test_task_space_via_point_is_measured_at_the_site():
         moved_joints = motion._replace(q=motion.q + 10.0)  # the joints do not enter a task-space via cost
         again = cost.step_costs(moved_joints, jnp.zeros((N_STEPS, N_DOFS)), targets, w, True, zeros)[:, via]
         np.testing.assert_array_equal(np.asarray(again), np.asarray(task))
+
+
+@pytest.mark.parametrize("via_time", [0.05, 1.3, 2.5, 5.0])
+def test_a_via_time_charges_the_state_at_that_time(via_time):
+    """State n of a roll-out is the one after step n, at t_{n+1} = (n + 1) dt: a via-point at time t
+    is charged at n = round(t / dt) - 1 (dt = 0.05 s, 100 steps), and nowhere else."""
+    targets = problem_lib.hyper_from_config(nao_config(f"task.via.time={via_time}")).task.targets
+    expected = np.zeros((1, 100))
+    expected[0, round(via_time / 0.05) - 1] = 1.0
+    np.testing.assert_array_equal(np.asarray(targets.via_steps), expected)
 
 
 def _projected(features, mean, eps):

@@ -1,4 +1,5 @@
-"""DMP, basis and imitation: convergence, generalisation and the LWR/iLWR imitation gap."""
+"""DMP, basis and imitation: closed forms of the time grid, phase, gate, first steps and fits;
+convergence, generalisation and the LWR/iLWR imitation gap."""
 
 import jax
 import jax.numpy as jnp
@@ -12,6 +13,86 @@ from twospace_jax import imitation
 
 START = jnp.array([0.0705, -0.8054, 1.1137])
 GOAL = jnp.array([-0.15, 0.70, 1.46])
+
+
+CHOSEN_STEPS = (0, 1, 17, 39)  # of a 40-step grid: the first two, one inside, the last
+
+
+def _closed_forms(spec, n):
+    """t_n = n dt, and the phase and gate there by DESIGN §2's formulas (T = N dt, τ = T)."""
+    t, duration = n * spec.dt, spec.n_steps * spec.dt
+    s = {"linear": min(t / duration, 1.0), "exponential": np.exp(-spec.alpha_s * t / duration)}[spec.phase]
+    h = {"sigmoid": 1.0 / (1.0 + np.exp(spec.alpha_h * (t - duration) / duration)), "phase": s,
+         "none": 1.0}[spec.gating]
+    return t, s, h
+
+
+@pytest.mark.parametrize("phase, gating", [("linear", "sigmoid"), ("exponential", "phase"), ("linear", "none")])
+def test_time_grid_phase_and_gate_equal_their_closed_forms(phase, gating):
+    """With one basis function (γ = 1) the iLWR forcing of weights (A, B) is h(t_n)(g - x0)(A s_n + B):
+    (0, 1) reads the gate, (1, 0) the gated phase, at chosen steps n of the grid t_n = n dt."""
+    spec = dmp_lib.DMPSpec(n_steps=40, dt=0.025, n_basis=1, phase=phase, gating=gating)
+    basis = basis_lib.init(1, 1)
+    start, goal = jnp.array([0.5]), jnp.array([2.5])  # g - x0 = 2
+    gate = dmp_lib.forcing(spec, basis, jnp.array([[0.0, 1.0]]), start, goal)[:, 0] / 2.0
+    gated_phase = dmp_lib.forcing(spec, basis, jnp.array([[1.0, 0.0]]), start, goal)[:, 0] / 2.0
+    for n in CHOSEN_STEPS:
+        t, s, h = _closed_forms(spec, n)
+        assert float(dmp_lib.times(spec)[n]) == pytest.approx(t, rel=1e-6, abs=1e-9)
+        assert float(gate[n]) == pytest.approx(h, rel=1e-5)
+        assert float(gated_phase[n]) == pytest.approx(h * s, rel=1e-5, abs=1e-9)
+
+
+def test_first_steps_are_semi_implicit_euler_from_rest():
+    """Steps 0 and 1 of the transformation system, written out: v_{n+1} = v_n + dt/τ (α (β (g - x_n)
+    - v_n) + f_n), x_{n+1} = x_n + dt/τ v_{n+1} (the new velocity), x' = v/τ, x'' = Δv/(τ dt)."""
+    spec = dmp_lib.DMPSpec(n_steps=20, dt=0.05)
+    tau, alpha, beta = 20 * 0.05, 25.0, 25.0 / 4.0
+    x0, goal = np.array([0.2, -1.0]), np.array([1.0, 0.5])
+    forcing = np.linspace(-3.0, 5.0, 40).reshape(20, 2)
+    traj = jax.tree.map(np.asarray, dmp_lib.integrate(spec, jnp.asarray(forcing), jnp.asarray(x0), jnp.asarray(goal)))
+    x, v = x0, np.zeros(2)
+    for n in (0, 1):
+        v_new = v + 0.05 / tau * (alpha * (beta * (goal - x) - v) + forcing[n])
+        x = x + 0.05 / tau * v_new
+        np.testing.assert_allclose(traj.x[n], x, rtol=1e-6)
+        np.testing.assert_allclose(traj.xd[n], v_new / tau, rtol=1e-6)
+        np.testing.assert_allclose(traj.xdd[n], (v_new - v) / (tau * 0.05), rtol=1e-5)
+        v = v_new
+
+
+@pytest.mark.parametrize("forcing", ["lwr", "ilwr"])
+def test_a_forcing_the_basis_can_represent_is_fit_exactly(forcing):
+    """y*(s) = a s (LWR) or a s + b (iLWR) is every local model's own line, so each basis function's
+    weighted regression returns exactly (a) or (a, b): a_f = h (g - x0) y* in, those weights out."""
+    spec = dmp_lib.DMPSpec(forcing=forcing, n_basis=5)
+    n = np.arange(spec.n_steps)
+    closed = np.array([_closed_forms(spec, i) for i in n])
+    s, h = closed[:, 1], closed[:, 2]
+    start, goal = np.array([0.1, 1.0]), np.array([0.6, -1.0])
+    a = np.array([3.0, -2.0])
+    b = np.array([0.7, 0.5]) if forcing == "ilwr" else np.zeros(2)
+    target = h[:, None] * (goal - start) * (a * s[:, None] + b)
+    with jax.enable_x64(True):
+        weights = imitation.fit(spec, basis_lib.init(2, 5), jnp.asarray(target), jnp.asarray(start), jnp.asarray(goal))
+    expected = np.repeat(a[:, None], 5, axis=1)
+    if forcing == "ilwr":
+        expected = np.concatenate([expected, np.repeat(b[:, None], 5, axis=1)], axis=1)
+    np.testing.assert_allclose(weights, expected, rtol=0, atol=1e-5)  # the 1e-6 ridge's bias
+
+
+def test_target_forcing_of_a_parabola():
+    """x_d(t) = x0 + c t² has x_d' = 2 c t and x_d'' = 2 c, and central differences are exact for it
+    away from the two ends: a_f*(t) = τ² 2c - α (β (g - x_d) - τ 2c t) with g = x_d(T)."""
+    spec = dmp_lib.DMPSpec(n_steps=30, dt=0.1)
+    tau, alpha, beta = 3.0, 25.0, 25.0 / 4.0
+    t = np.arange(31) * 0.1
+    c, x0 = np.array([0.4, -0.2]), np.array([1.0, 0.0])
+    demo = x0 + c * t[:, None] ** 2
+    with jax.enable_x64(True):
+        a_f = np.asarray(imitation.target_forcing(spec, jnp.asarray(demo)))
+    expected = tau**2 * 2 * c - alpha * (beta * (demo[-1] - demo) - tau * 2 * c * t[:, None])
+    np.testing.assert_allclose(a_f[2:-1], expected[2:-2], rtol=1e-9)
 
 
 @pytest.fixture(scope="module")
