@@ -1,5 +1,8 @@
 """MJX roll-outs against MuJoCo C, tracking quality, divergence as values, FK.
 
+The C side gets its controls from ``oracle.pd_controls``, the PD law written independently of
+``sim.mjx.controls``, so a bug in the package's control law cannot pass on both sides.
+
 MJX traces and compiles slowly on CPU (5-20 s per program on 2 cores), so each robot compiles
 one batched roll-out (cached per robot) and every test reuses it with new arguments: a new model
 (time step), new gains and new references all go through the same executable, which is also what
@@ -15,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+import oracle
 import pytest
 
 from twospace_jax import robot
@@ -97,27 +101,20 @@ def c_rollout(mj_model, q0, controls, site_name="ee"):
 
 
 def test_mjx_matches_mujoco_c(rig):
-    """float32 MJX vs float64 C over 250 physics steps. float32 suffices: the gap is rounding
-    (~3e-7 rad measured over 500 steps), not drift; in x64 the same code agrees with C to
-    round-off (see the x64 test). Asserted: 1e-4 rad."""
+    """float32 MJX vs float64 C over 250 physics steps, C driven by the test's own PD controls.
+    float32 suffices: the gap is rounding (~3e-7 rad measured over 500 steps), not drift; in x64
+    the same code agrees with C to round-off (see the x64 test). Asserted: 1e-4 rad. The reported
+    accelerations, integrated from rest, give C's velocities (x'' is the mean over each DMP step)."""
     motion = rig.run()
     assert motion.q.shape == (BATCH, N_STEPS, rig.spec.n_joints)
     assert motion.site.shape == (BATCH, N_STEPS, 3)
     for r in range(BATCH):
-        controls = np.asarray(
-            sim_mjx.controls(rig.q0, rig.q_ref[r], rig.qd_ref[r], rig.kp, rig.kd, N_SUBSTEPS)
-        ).astype(np.float64)
+        controls = oracle.pd_controls(rig.q0, rig.q_ref[r], rig.qd_ref[r], rig.kp, rig.kd, N_SUBSTEPS)
         q, qd, site = c_rollout(rig.mj, rig.q0, controls)
         np.testing.assert_allclose(motion.q[r], q, atol=1e-4, rtol=0)
         np.testing.assert_allclose(motion.qd[r], qd, atol=1e-3, rtol=0)
+        np.testing.assert_allclose(np.cumsum(motion.qdd[r], axis=0) * DT, qd, atol=1e-3, rtol=0)
         np.testing.assert_allclose(motion.site[r], site, atol=1e-5, rtol=0)
-
-
-def test_motion_fields(rig):
-    motion = jax.tree.map(np.asarray, rig.run())
-    qd_prev = np.concatenate([np.zeros_like(motion.qd[:, :1]), motion.qd[:, :-1]], axis=1)
-    np.testing.assert_allclose(motion.qdd, (motion.qd - qd_prev) / DT, rtol=1e-4, atol=1e-3)
-    assert np.all(np.isfinite(motion.site))
 
 
 def test_tracking_with_default_gains(rig):
@@ -204,7 +201,6 @@ def test_float64_matches_mujoco_c_exactly():
             model, q0, q_ref, qd_ref, kp, kd, N_SUBSTEPS
         )
         assert motion.q.dtype == jnp.float64
-        controls = np.asarray(sim_mjx.controls(q0, q_ref, qd_ref, kp, kd, N_SUBSTEPS))
-    q, _, site = c_rollout(mj, q0, controls)
+    q, _, site = c_rollout(mj, q0, oracle.pd_controls(q0, q_ref, qd_ref, kp, kd, N_SUBSTEPS))
     np.testing.assert_allclose(motion.q, q, atol=1e-10, rtol=0)
     np.testing.assert_allclose(motion.site, site, atol=1e-10, rtol=0)

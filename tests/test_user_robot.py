@@ -13,6 +13,7 @@ from pathlib import Path
 import jax
 import mujoco
 import numpy as np
+import oracle
 import pytest
 import yaml
 from badinput import call, refused
@@ -121,7 +122,7 @@ def test_planar_rollout_matches_mujoco_c_with_held_passive_and_free_parts(tmp_pa
     rollout = jax.jit(sim_mjx.rollout, static_argnums=(6, 7, 8, 9, 10), compiler_options=sim_mjx.compiler_options())
     motion = rollout(sim_mjx.make_model(mj), q0, q_ref, qd_ref, kp, kd, 4, True, spec.qpos_index,
                      spec.dof_index, spec.site)
-    controls = np.asarray(sim_mjx.controls(q0, q_ref, qd_ref, kp, kd, 4), np.float64)
+    controls = oracle.pd_controls(q0, q_ref, qd_ref, kp, kd, 4)
     qpos0 = mj.qpos0.copy()
     qpos0[list(spec.qpos_index)] = q0
     qpos, qvel, site = c_rollout(mj, qpos0, controls, spec.site)
