@@ -1,0 +1,300 @@
+"""Mutation check: would the tests notice a plausible one-line bug in the core? (issue 27)
+
+    python tools/mutants.py                       # every mutant; exit 1 on a miss or an error
+    python tools/mutants.py --list                # the table, nothing run
+    python tools/mutants.py --only pi2-no-projection --only via-cost-one-step-late
+    python tools/mutants.py --count               # run the named tests to the end: how many fail
+
+Each mutant in MUTANTS is one line of the core replaced by a plausible bug, with the tests that
+must catch it (pytest node ids: a file, or file::test). For each, the repository (this checkout,
+without .git and caches) is copied to a temporary directory, the one line is edited there (the
+original must occur exactly once, matched without its indentation, else that is an error), and
+the named tests run there with ``PYTHONPATH=<copy> python -m pytest -x -q -p no:xdist``. A mutant
+is *caught* when a test fails, *missed* when they all pass; a collection or usage error (a broken
+mutant or node id) is an *error*. First the union of the named tests runs once on an unmutated
+copy (skip with ``--no-baseline``): a test that fails there would catch every mutant falsely.
+
+Not part of the default test run (it takes ~15 min on 2 CPU cores). Run it before resolving an
+issue that touches the core; when a file moves, change its path in MUTANTS (data, at the top).
+"""
+
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+ROOT = Path(__file__).resolve().parents[1]
+# The core's files (change a path here when a module moves).
+PI2 = "twospace_jax/pi2.py"
+STRATEGIES = "twospace_jax/strategies.py"
+DMP = "twospace_jax/dmp.py"
+IMITATION = "twospace_jax/imitation.py"
+GMM = "twospace_jax/gmm.py"
+COST = "twospace_jax/cost.py"
+PROBLEM = "twospace_jax/problem.py"
+ROBOT = "twospace_jax/robot.py"
+SIM = "twospace_jax/sim/mjx.py"
+# Tests named by several mutants.
+HAND = "tests/test_oracles.py::test_one_pi2_update_worked_by_hand"
+PI2_ORACLE = "tests/test_oracles.py::test_pi2_update_equals_the_loop_oracle"
+PI2_REFERENCE = "tests/test_pi2.py::test_one_update_equals_numpy_reference"
+KINEMATIC = "tests/test_pi2.py::test_kinematic_rollout_and_cost_equal_numpy_reference"
+REUSE = "tests/test_oracles.py::test_rollout_reuse_equals_the_loop_oracle"
+REUSE_TOY = "tests/test_pi2.py::test_reuse_keeps_the_best_rollouts_relative_to_the_new_mean"
+CMA = "tests/test_oracles.py::test_pi2_cma_covariance_equals_the_loop_oracle"
+GRID = "tests/test_dmp.py::test_time_grid_phase_and_gate_equal_their_closed_forms"
+EULER = "tests/test_dmp.py::test_first_steps_are_semi_implicit_euler_from_rest"
+LINEAR_FIT = "tests/test_dmp.py::test_a_forcing_the_basis_can_represent_is_fit_exactly"
+COST_REFERENCE = "tests/test_cost.py::test_joint_space_step_costs_equal_numpy_reference"
+MJX_C = "tests/test_mjx.py::test_mjx_matches_mujoco_c"
+
+
+class Mutant(NamedTuple):
+    name: str
+    path: str  # relative to the repository
+    original: str  # the whole line, without its indentation
+    mutated: str  # what replaces it (the indentation is kept)
+    tests: tuple[str, ...]  # pytest node ids that must catch it
+
+
+MUTANTS = (
+    # --- the five bugs of issue 27's table
+    Mutant("pi2-no-time-weighting", PI2,
+           "weight = (n_steps - jnp.arange(n_steps))[:, None, None] * jnp.abs(features)",
+           "weight = jnp.abs(features)", (HAND, PI2_ORACLE, PI2_REFERENCE)),
+    Mutant("pi2-no-projection", PI2,
+           'dw_t = jnp.einsum("rn,rndm->ndm", p, project(features, all_eps))  # Eq. 7',
+           'dw_t = jnp.einsum("rn,rdm->ndm", p, all_eps)', (HAND, PI2_ORACLE, PI2_REFERENCE)),
+    Mutant("dmp-grid-one-step-late", DMP,
+           "return jnp.arange(spec.n_steps) * spec.dt",
+           "return (jnp.arange(spec.n_steps) + 1) * spec.dt", (GRID, KINEMATIC)),
+    Mutant("via-cost-one-step-late", PROBLEM,
+           "via_steps = [int(np.clip(round(v.time / cfg.dmp.dt) - 1, 0, n_steps - 1)) for v in task.vias]",
+           "via_steps = [int(np.clip(round(v.time / cfg.dmp.dt), 0, n_steps - 1)) for v in task.vias]",
+           ("tests/test_cost.py::test_a_via_time_charges_the_state_at_that_time", KINEMATIC)),
+    Mutant("pibb-ranking-without-terminal-step", PI2,
+           "p_episode, _ = probabilities(jnp.sum(all_costs, axis=-1), temperature, all_valid)",
+           "p_episode, _ = probabilities(jnp.sum(all_costs[:, :-1], axis=-1), temperature, all_valid)",
+           ("tests/test_oracles.py::test_pibb_update_equals_the_loop_oracle",
+            "tests/test_oracles.py::test_pibb_ranks_by_the_terminal_step_too")),
+    # --- more of the search methods
+    Mutant("strategy-fitness-without-terminal-step", STRATEGIES,
+           "fitness = jnp.where(valid, jnp.sum(step_costs, axis=-1), jnp.inf)",
+           "fitness = jnp.where(valid, jnp.sum(step_costs[:, :-1], axis=-1), jnp.inf)",
+           ("tests/test_oracles.py::test_a_strategy_ranks_by_every_cost_term",)),
+    Mutant("pi2-cost-to-go-forwards", PI2,
+           "return jnp.flip(jnp.cumsum(jnp.flip(step_costs, -1), -1), -1)",
+           "return jnp.cumsum(step_costs, -1)", (HAND, PI2_ORACLE)),
+    Mutant("pi2-costs-not-normalised", PI2,
+           "normalised = jnp.where(usable, (costs - low) / safe_span, 0.0)",
+           "normalised = jnp.where(usable, costs - low, 0.0)", (PI2_ORACLE, PI2_REFERENCE)),
+    Mutant("pi2-projection-without-guard", PI2,
+           "norm = jnp.sum(features * features, axis=-1) + 1e-10  # [N, D]",
+           "norm = jnp.sum(features * features, axis=-1)", (PI2_REFERENCE,)),
+    Mutant("reuse-absolute-not-relative", PI2,
+           "all_eps = jnp.concatenate([eps, state.reuse_params - state.mean], axis=0)",
+           "all_eps = jnp.concatenate([eps, state.reuse_params], axis=0)", (REUSE, REUSE_TOY)),
+    Mutant("reuse-keeps-the-worst", PI2,
+           "order = jnp.argsort(totals)[:n_keep]",
+           "order = jnp.argsort(-totals)[:n_keep]", (REUSE, REUSE_TOY)),
+    Mutant("cma-floor-not-squared", PI2,
+           "low, high = jnp.maximum(params.noise_min, 0.1 * params.noise) ** 2, params.noise**2",
+           "low, high = jnp.maximum(params.noise_min, 0.1 * params.noise), params.noise**2", (CMA,)),
+    Mutant("cma-unweighted", PI2,
+           'adapted = jnp.einsum("r,rdm,rdk->dmk", p_episode, all_eps, all_eps)',
+           'adapted = jnp.einsum("rdm,rdk->dmk", all_eps, all_eps) / all_eps.shape[0]', (CMA,)),
+    # --- the DMP and imitation
+    Mutant("dmp-gate-sign", DMP,
+           "return jax.nn.sigmoid(-spec.alpha_h * (t - spec.duration) / spec.duration)",
+           "return jax.nn.sigmoid(spec.alpha_h * (t - spec.duration) / spec.duration)", (GRID, KINEMATIC)),
+    Mutant("dmp-exponential-phase-without-tau", DMP,
+           "return jnp.exp(-spec.alpha_s * t / spec.duration)",
+           "return jnp.exp(-spec.alpha_s * t)", (GRID,)),
+    Mutant("dmp-explicit-euler", DMP,
+           "x = x + h / tau * v",
+           "x = x + h / tau * v_before", (EULER, KINEMATIC)),
+    Mutant("dmp-acceleration-without-tau", DMP,
+           "xdd = (v - v_before) / (tau * spec.dt)",
+           "xdd = (v - v_before) / spec.dt", (EULER, KINEMATIC)),
+    Mutant("dmp-amplitude-zero-at-equal-start-and-goal", DMP,
+           "return jnp.where(span == 0.0, 1.0, span)",
+           "return span", ("tests/test_dmp.py::test_equal_start_and_goal_keeps_the_forcing_term",)),
+    Mutant("imitation-velocity-term-sign", IMITATION,
+           "a_f = tau**2 * xdd - spec.alpha_x * (beta_x * (goal - demo) - tau * xd)",
+           "a_f = tau**2 * xdd - spec.alpha_x * (beta_x * (goal - demo) + tau * xd)",
+           ("tests/test_dmp.py::test_target_forcing_of_a_parabola",
+            "tests/test_dmp.py::test_imitation_reproduces_the_demonstration_it_was_fit_to")),
+    Mutant("imitation-ilwr-slope-sign", IMITATION,
+           "slopes = (c * p - b * q) / det",
+           "slopes = (c * p + b * q) / det", (LINEAR_FIT,)),
+    Mutant("imitation-lwr-denominator", IMITATION,
+           "lwr = lambda: jnp.sum(gamma * s * y, axis=0) / (jnp.sum(gamma * s**2, axis=0) + ridge)  # noqa: E731",
+           "lwr = lambda: jnp.sum(gamma * s * y, axis=0) / (jnp.sum(gamma * s, axis=0) + ridge)  # noqa: E731",
+           (LINEAR_FIT,)),
+    # --- the cost
+    Mutant("cost-acceleration-without-half", COST,
+           "acc = 0.5 * w.acc * jnp.sum(motion.qdd**2, axis=-1)",
+           "acc = w.acc * jnp.sum(motion.qdd**2, axis=-1)", (COST_REFERENCE, KINEMATIC)),
+    Mutant("cost-terminal-velocity-a-step-early", COST,
+           "last = w.terminal * (jnp.sum(motion.qd[-1] ** 2) + jnp.sum((motion.q[-1] - targets.goal) ** 2))",
+           "last = w.terminal * (jnp.sum(motion.qd[-2] ** 2) + jnp.sum((motion.q[-1] - targets.goal) ** 2))",
+           (COST_REFERENCE, KINEMATIC)),
+    # --- the mixture refit
+    Mutant("gmm-means-not-normalised", GMM,
+           "means = jnp.matmul(r_norm.T, x, precision=_EXACT)  # [C, d]",
+           "means = jnp.matmul(r.T, x, precision=_EXACT)", ("tests/test_gmm.py::test_fit_recovers_known_mixture",)),
+    Mutant("gmr-offset-sign", GMM,
+           "return mu_s, var_s, slopes, mu_f - slopes * mu_s",
+           "return mu_s, var_s, slopes, mu_f + slopes * mu_s", ("tests/test_gmm.py::test_gmr_recovers_a_line",)),
+    Mutant("gmm-basis-width-is-the-variance", GMM,
+           "widths = jnp.maximum(jnp.asarray(width_min, mu_s.dtype), jnp.sqrt(var_s))",
+           "widths = jnp.maximum(jnp.asarray(width_min, mu_s.dtype), var_s)",
+           ("tests/test_gmm.py::test_to_basis_equals_gmr",)),
+    # --- the robot and the simulator
+    Mutant("robot-pd-control-damps-position", ROBOT,
+           "return kp * q_ref + kd * qd_ref",
+           "return kp * q_ref + kd * q_ref",
+           ("tests/test_robot.py::test_pd_actuator_force_is_the_pd_law", MJX_C)),
+    Mutant("robot-damping-bias-sign", ROBOT,
+           "model.actuator_biasprm[:, 2] = -kd_arr",
+           "model.actuator_biasprm[:, 2] = kd_arr",
+           ("tests/test_robot.py::test_pd_actuator_force_is_the_pd_law", MJX_C)),
+    Mutant("sim-hold-a-substep-ahead", SIM,
+           "frac = jnp.arange(n_substeps, dtype=q_ref.dtype) / n_substeps",
+           "frac = (jnp.arange(n_substeps, dtype=q_ref.dtype) + 1) / n_substeps",
+           (MJX_C, "tests/test_mjx.py::test_controls_hold_modes")),
+    Mutant("sim-damping-gain-sign", SIM,
+           "bias = bias.at[:, 1].set(-kp).at[:, 2].set(-kd)",
+           "bias = bias.at[:, 1].set(-kp).at[:, 2].set(kd)", (MJX_C,)),
+    Mutant("sim-acceleration-not-from-rest", SIM,
+           "qd_prev = jnp.concatenate([jnp.zeros_like(qd[:1]), qd[:-1]], axis=0)",
+           "qd_prev = jnp.concatenate([qd[:1], qd[:-1]], axis=0)", (MJX_C,)),
+)
+
+_IGNORED = shutil.ignore_patterns(".git", ".venv", "__pycache__", ".pytest_cache", "*.egg-info", "runs", "build",
+                                  "wheels", ".gl", "bench_out", "golden")
+
+
+class MutantError(Exception):
+    """The mutant cannot be applied (its line is missing or not unique)."""
+
+
+def _hits(mutant: Mutant, lines) -> list[int]:
+    return [i for i, line in enumerate(lines) if line.strip() == mutant.original]
+
+
+def apply(mutant: Mutant, root: Path) -> None:
+    """Replace the mutant's line in ``root``'s copy of its file (indentation kept)."""
+    path = root / mutant.path
+    if not path.is_file():
+        raise MutantError(f"{mutant.name}: {mutant.path} does not exist")
+    lines = path.read_text().splitlines(keepends=True)
+    hits = _hits(mutant, lines)
+    if len(hits) != 1:
+        raise MutantError(f"{mutant.name}: the original line occurs {len(hits)} times in {mutant.path} "
+                          f"(expected once): {mutant.original!r}")
+    i = hits[0]
+    indent = lines[i][: len(lines[i]) - len(lines[i].lstrip())]
+    lines[i] = indent + mutant.mutated + "\n"
+    path.write_text("".join(lines))
+
+
+def run_tests(root: Path, tests, stop: bool) -> tuple[int, str]:
+    """pytest on ``tests`` inside ``root`` with ``root`` first on the path: (exit code, output)."""
+    command = [sys.executable, "-m", "pytest", "-q", "-p", "no:xdist", "-p", "no:cacheprovider",
+               "-o", "addopts=", *(["-x"] if stop else []), *tests]
+    env = {**os.environ, "PYTHONPATH": str(root), "PYTHONDONTWRITEBYTECODE": "1"}
+    done = subprocess.run(command, cwd=root, env=env, capture_output=True, text=True)
+    return done.returncode, done.stdout + done.stderr
+
+
+def counts(output: str) -> tuple[int, int]:
+    """(failed, run) from pytest's summary line."""
+    found = {word: int(n) for n, word in re.findall(r"(\d+) (failed|passed|error)", output)}
+    failed = found.get("failed", 0) + found.get("error", 0)
+    return failed, failed + found.get("passed", 0)
+
+
+def verdict(code: int) -> str:
+    """pytest's exit code as a mutant's fate: 1 (a test failed) caught, 0 missed, else an error."""
+    return {0: "MISSED", 1: "caught"}.get(code, "ERROR")
+
+
+def check(mutant: Mutant, stop: bool) -> tuple[str, tuple[int, int], float, str]:
+    """(verdict, (tests failed, run), seconds, output) of one mutant on a fresh copy of the repository."""
+    with tempfile.TemporaryDirectory(prefix=f"mutant-{mutant.name}-") as tmp:
+        root = Path(tmp) / "repo"
+        shutil.copytree(ROOT, root, ignore=_IGNORED)
+        try:
+            apply(mutant, root)
+        except MutantError as err:
+            return "ERROR", (0, 0), 0.0, str(err)
+        start = time.perf_counter()
+        code, output = run_tests(root, mutant.tests, stop)
+        return verdict(code), counts(output), time.perf_counter() - start, output
+
+
+def baseline(mutants) -> bool:
+    """Do all the named tests pass on an unmutated copy? (Prints the failures if not.)"""
+    tests = sorted({t for m in mutants for t in m.tests})
+    with tempfile.TemporaryDirectory(prefix="mutant-baseline-") as tmp:
+        root = Path(tmp) / "repo"
+        shutil.copytree(ROOT, root, ignore=_IGNORED)
+        start = time.perf_counter()
+        code, output = run_tests(root, tests, stop=False)
+    print(f"baseline: {len(tests)} tests on the unmutated code: {'pass' if code == 0 else 'FAIL'} "
+          f"({time.perf_counter() - start:.0f} s)", flush=True)
+    if code != 0:
+        print(output[-4000:], file=sys.stderr)
+    return code == 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--list", action="store_true", help="print the mutants and their tests, run nothing")
+    parser.add_argument("--only", action="append", default=[], metavar="NAME", help="run this mutant (repeatable)")
+    parser.add_argument("--count", action="store_true",
+                        help="run every named test (no -x) and report how many fail")
+    parser.add_argument("--no-baseline", action="store_true", help="skip the run on the unmutated code")
+    args = parser.parse_args(argv)
+    names = {m.name for m in MUTANTS}
+    unknown = sorted(set(args.only) - names)
+    if unknown:
+        print(f"error: unknown mutant {unknown[0]!r}; --list shows them", file=sys.stderr)
+        return 2
+    mutants = [m for m in MUTANTS if not args.only or m.name in args.only]
+    if args.list:
+        for m in mutants:
+            path = ROOT / m.path
+            found = len(_hits(m, path.read_text().splitlines())) if path.is_file() else 0
+            note = "" if found == 1 else f"  ERROR: the original line occurs {found} times"
+            print(f"{m.name} ({m.path}){note}\n    - {m.original}\n    + {m.mutated}\n    tests: {', '.join(m.tests)}")
+        return 0
+    if not args.no_baseline and not baseline(mutants):
+        print("error: the named tests fail without a mutation", file=sys.stderr)
+        return 1
+    rows = []
+    for m in mutants:
+        fate, (failed, run), seconds, output = check(m, stop=not args.count)
+        rows.append((m.name, m.path.removeprefix("twospace_jax/"), fate, failed, run, seconds))
+        print(f"{fate:7s} {m.name} ({seconds:.0f} s)", flush=True)
+        if fate == "ERROR":
+            print(output[-3000:], file=sys.stderr)
+    stopped = "" if args.count else " (-x)"
+    print(f"\n| mutant | file | result | tests failed / run{stopped} | s |\n|---|---|---|---|---|")
+    for name, path, fate, failed, run, seconds in rows:
+        print(f"| {name} | {path} | {fate} | {failed} / {run} | {seconds:.0f} |")
+    bad = [r for r in rows if r[2] != "caught"]
+    print(f"\n{len(rows)} mutants: {len(rows) - len(bad)} caught, "
+          f"{sum(r[2] == 'MISSED' for r in rows)} missed, {sum(r[2] == 'ERROR' for r in rows)} errors")
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
