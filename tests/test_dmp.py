@@ -31,7 +31,7 @@ def _closed_forms(spec, n):
 def test_time_grid_phase_and_gate_equal_their_closed_forms(phase, gating):
     """With one basis function (γ = 1) the iLWR forcing of weights (A, B) is h(t_n)(g - x0)(A s_n + B):
     (0, 1) reads the gate, (1, 0) the gated phase, at chosen steps n of the grid t_n = n dt."""
-    spec = dmp_lib.DMPSpec(n_steps=40, dt=0.025, n_basis=1, phase=phase, gating=gating)
+    spec = dmp_lib.DMPSpec(n_steps=40, dt=0.05, n_basis=1, phase=phase, gating=gating)  # T = 2 s, not 1
     basis = basis_lib.init(1, 1)
     start, goal = jnp.array([0.5]), jnp.array([2.5])  # g - x0 = 2
     gate = dmp_lib.forcing(spec, basis, jnp.array([[0.0, 1.0]]), start, goal)[:, 0] / 2.0
@@ -46,18 +46,19 @@ def test_time_grid_phase_and_gate_equal_their_closed_forms(phase, gating):
 def test_first_steps_are_semi_implicit_euler_from_rest():
     """Steps 0 and 1 of the transformation system, written out: v_{n+1} = v_n + dt/τ (α (β (g - x_n)
     - v_n) + f_n), x_{n+1} = x_n + dt/τ v_{n+1} (the new velocity), x' = v/τ, x'' = Δv/(τ dt)."""
-    spec = dmp_lib.DMPSpec(n_steps=20, dt=0.05)
-    tau, alpha, beta = 20 * 0.05, 25.0, 25.0 / 4.0
+    dt = 0.1
+    spec = dmp_lib.DMPSpec(n_steps=20, dt=dt)
+    tau, alpha, beta = 20 * dt, 25.0, 25.0 / 4.0  # τ = T = 2 s: a lost τ shows
     x0, goal = np.array([0.2, -1.0]), np.array([1.0, 0.5])
     forcing = np.linspace(-3.0, 5.0, 40).reshape(20, 2)
     traj = jax.tree.map(np.asarray, dmp_lib.integrate(spec, jnp.asarray(forcing), jnp.asarray(x0), jnp.asarray(goal)))
     x, v = x0, np.zeros(2)
     for n in (0, 1):
-        v_new = v + 0.05 / tau * (alpha * (beta * (goal - x) - v) + forcing[n])
-        x = x + 0.05 / tau * v_new
+        v_new = v + dt / tau * (alpha * (beta * (goal - x) - v) + forcing[n])
+        x = x + dt / tau * v_new
         np.testing.assert_allclose(traj.x[n], x, rtol=1e-6)
         np.testing.assert_allclose(traj.xd[n], v_new / tau, rtol=1e-6)
-        np.testing.assert_allclose(traj.xdd[n], (v_new - v) / (tau * 0.05), rtol=1e-5)
+        np.testing.assert_allclose(traj.xdd[n], (v_new - v) / (tau * dt), rtol=1e-5)
         v = v_new
 
 
