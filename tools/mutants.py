@@ -33,6 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # The core's files (change a path here when a module moves).
 PI2 = "twospace_jax/pi2.py"
 STRATEGIES = "twospace_jax/strategies.py"
+BASIS = "twospace_jax/basis.py"
 DMP = "twospace_jax/dmp.py"
 IMITATION = "twospace_jax/imitation.py"
 GMM = "twospace_jax/gmm.py"
@@ -94,6 +95,9 @@ MUTANTS = (
     Mutant("pi2-costs-not-normalised", PI2,
            "normalised = jnp.where(usable, (costs - low) / safe_span, 0.0)",
            "normalised = jnp.where(usable, costs - low, 0.0)", (PI2_ORACLE, PI2_REFERENCE)),
+    Mutant("pi2-temperature-sign", PI2,
+           "logits = jnp.where(usable, -temperature * normalised, -jnp.inf)",
+           "logits = jnp.where(usable, temperature * normalised, -jnp.inf)", (HAND, PI2_ORACLE)),
     Mutant("pi2-projection-without-guard", PI2,
            "norm = jnp.sum(features * features, axis=-1) + 1e-10  # [N, D]",
            "norm = jnp.sum(features * features, axis=-1)", (PI2_REFERENCE,)),
@@ -109,7 +113,14 @@ MUTANTS = (
     Mutant("cma-unweighted", PI2,
            'adapted = jnp.einsum("r,rdm,rdk->dmk", p_episode, all_eps, all_eps)',
            'adapted = jnp.einsum("rdm,rdk->dmk", all_eps, all_eps) / all_eps.shape[0]', (CMA,)),
-    # --- the DMP and imitation
+    Mutant("cma-probabilities-of-the-last-step", PI2,
+           "return time_average(dw_t, features), p, p[:, 0]  # Eq. 8",
+           "return time_average(dw_t, features), p, p[:, -1]", (CMA,)),
+    # --- the basis, the DMP and imitation
+    Mutant("basis-gaussian-without-half", BASIS,
+           "logits = basis.log_priors - 0.5 * ((s - basis.centres) / basis.widths) ** 2",
+           "logits = basis.log_priors - ((s - basis.centres) / basis.widths) ** 2",
+           (PI2_REFERENCE, "tests/test_gmm.py::test_to_basis_equals_gmr")),
     Mutant("dmp-gate-sign", DMP,
            "return jax.nn.sigmoid(-spec.alpha_h * (t - spec.duration) / spec.duration)",
            "return jax.nn.sigmoid(spec.alpha_h * (t - spec.duration) / spec.duration)", (GRID, KINEMATIC)),
@@ -130,6 +141,9 @@ MUTANTS = (
            "a_f = tau**2 * xdd - spec.alpha_x * (beta_x * (goal - demo) + tau * xd)",
            ("tests/test_dmp.py::test_target_forcing_of_a_parabola",
             "tests/test_dmp.py::test_imitation_reproduces_the_demonstration_it_was_fit_to")),
+    Mutant("imitation-without-amplitude", IMITATION,
+           "y = forcing_term / (jnp.where(usable, h, 1.0)[:, None] * dmp_lib.amplitude(start, goal))",
+           "y = forcing_term / jnp.where(usable, h, 1.0)[:, None]", (LINEAR_FIT,)),
     Mutant("imitation-ilwr-slope-sign", IMITATION,
            "slopes = (c * p - b * q) / det",
            "slopes = (c * p + b * q) / det", (LINEAR_FIT,)),
