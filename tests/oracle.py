@@ -37,7 +37,8 @@ def pi2_step(eps, costs, feats, h, projection=True):
 
     δw_t = Σ_r P_t^r M_t ε_r with M_t = g gᵀ / (gᵀ g + 1e-10), g = B̄(s_t) (R_c = I), or ε_r
     without ``projection``; then δw^(m) = Σ_t (N - t)|B̄_m(s_t)| δw_t^(m) / Σ_t (N - t)|B̄_m(s_t)|.
-    The 1e-10 guards are DESIGN's (M_t at g = 0, an all-zero feature).
+    The 1e-10 in M_t is DESIGN's guard for g = 0; the one in the average guards a feature that is 0
+    at every step.
     """
     n_rollouts, n_dofs, n_weights = eps.shape
     n_steps = costs.shape[1]

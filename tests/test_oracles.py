@@ -37,8 +37,9 @@ def _update(search, params, mean, eps, costs, feats):
 
 
 def test_one_pi2_update_worked_by_hand():
-    """2 roll-outs, 3 steps, 1 joint with 2 basis functions, h = ln 3: every number below is worked
-    out by hand from DESIGN §2 (PI² steps 4-7), with projection M_t and the (N - t) weights.
+    """2 roll-outs, 3 steps, 1 joint with 2 basis functions (their features B̄(s_t) given by hand),
+    h = ln 3: every number below is worked out by hand from DESIGN §2 (PI² steps 4-7), with the
+    projection M_t and the (N - t) weights.
 
     With two roll-outs the min-max normalised cost-to-go is 0 (the lower) and 1 (the higher), so
     P = (1, e^-h)/(1 + e^-h) = (3/4, 1/4) for the lower first, or (1/2, 1/2) on a tie.
