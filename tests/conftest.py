@@ -8,7 +8,6 @@ import pytest
 
 from twospace_jax import config as config_lib
 from twospace_jax import pi2
-from twospace_jax import problem as problem_lib
 from twospace_jax import search, types
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -10,7 +10,7 @@ from conftest import make_search, nao_config, search_params
 from twospace_jax import basis as basis_lib
 from twospace_jax import batch, learner, pi2
 from twospace_jax import problem as problem_lib
-from twospace_jax import programs, runner, search, types
+from twospace_jax import programs, runner
 
 
 def _problem(*overrides):
