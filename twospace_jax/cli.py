@@ -165,8 +165,9 @@ def _max_batch(value):
 
 
 def cmd_run(args) -> int:
-    from twospace_jax import checkpoint, cluster, memory, rundir, runner, summary
+    from twospace_jax import checkpoint, cluster, memory, playback, rundir, runner, summary
     from twospace_jax import problem as problem_lib
+    from twospace_jax import robot as robot_lib
 
     setup_jax()  # before any JAX computation (prepare's): a job of several processes starts here
     cfg, seeds, max_batch, out = _resumed(args) if args.resume else _new_run(args)
@@ -182,6 +183,9 @@ def cmd_run(args) -> int:
         f"imitation RMSE {problem.lfd_rmse:.4g} rad -> {out}")
     if note := problem_lib.demo_note(problem):  # a short demonstration was time-scaled
         say(note)
+    if cfg.sim.backend == "mjx" and robot_lib.spec(cfg.robot, cfg.base_dir).user:
+        for line in robot_lib.describe_lines(robot_lib.describe(cfg)):
+            say(line)
 
     def write(results):  # before the final checkpoint: a failing save cannot lose them
         if writer:
@@ -208,6 +212,8 @@ def cmd_run(args) -> int:
     elif not quiet:
         print(f"{s['method']}: final cost {s['final_cost']:.4g} (imitated {s['initial_cost']:.4g}), "
               f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {out}")
+    for warning in playback.saturation_warnings(s):
+        print(f"tsjax: warning: {warning}", file=sys.stderr)
     failure = summary.status_line(cfg, s)  # results are written; the exit code says they failed
     if failure:
         print(f"tsjax: {failure}", file=sys.stderr)

@@ -125,7 +125,7 @@ def _flat(value) -> list:
 @dataclass(frozen=True)
 class SimConfig:
     backend: str = "kinematic"  # kinematic | mjx
-    n_substeps: int = 1  # physics steps per DMP step (mjx); measured in benchmarks/substeps.py
+    n_substeps: int | None = None  # physics steps per DMP step (mjx); None: the robot's, see robot.n_substeps
     kp: tuple[float, ...] | None = None  # PD gains: one value, one per robot joint, or None (the robot's)
     kd: tuple[float, ...] | None = None
     solver_iterations: int = 1
@@ -147,9 +147,10 @@ class RobotConfig:
     model: str = "nao"
     joints: tuple[str, ...] = ()  # the joints a task may learn; () = every hinge and slide joint
     site: str | None = None  # end-effector site, or a body; None = the site 'ee' or the only site
-    kp: tuple[float, ...] | None = None  # default PD gains: one value or one per joint; None = 30 rad/s
+    kp: tuple[float, ...] | None = None  # default PD gains: one value or one per joint; None = actuation's
     kd: tuple[float, ...] | None = None
     ranges: tuple[tuple[float, ...], ...] = ()  # [lo, hi] per joint; () = the model's limits
+    actuate: tuple[str, ...] = ()  # joints the file leaves passive that get a PD actuator all the same
 
     def __str__(self) -> str:
         return self.model if self.model in robot_lib.ROBOTS else Path(self.model).name
@@ -358,6 +359,13 @@ def _validate_task(cfg: Config) -> None:
     task = cfg.task
     if not task.joints:
         _fail("task.joints", f"a non-empty list of joints of {cfg.robot} {list(spec.joints)}", task.joints)
+    passive = dict(spec.passive)
+    for name in task.joints:
+        if passive.get(name) in ("ball", "free"):
+            _fail("task.joints", f"hinge or slide joints; {name!r} is a {passive[name]} joint", list(task.joints))
+        if name in passive:
+            raise ConfigError(f"task.joints: {name!r} is not driven by an actuator of {cfg.robot} (it stays passive); "
+                              f"list it in robot.actuate to learn it")
     unknown = [j for j in task.joints if j not in spec.joints]
     if unknown or len(set(task.joints)) != len(task.joints):
         _fail("task.joints", f"distinct joints of {cfg.robot} {list(spec.joints)}", list(task.joints))
@@ -367,6 +375,10 @@ def _validate_task(cfg: Config) -> None:
     if task.hold:
         _joint_values("task.hold", task.hold, spec.joints, ranges, "robot joint")
     _choice("task.via.space", task.via.space, task_lib.VIA_SPACES)
+    if task.via.space == "task" and not spec.site:
+        sites = [m.site(i).name for m in [robot_lib.compiled_file(spec.xml)] for i in range(m.nsite)]
+        _fail("robot.site", f"the end-effector site or body of {cfg.robot} for a task-space via-point "
+              f"(it has no site 'ee' and {len(sites)} sites {sites})", None)
     for i, via in enumerate(task.vias):
         key = "task.via" if i == 0 else f"task.extra_vias[{i - 1}]"
         if via.space == "joint":
@@ -565,7 +577,10 @@ def apply_overrides(raw: dict, overrides: Sequence[str]) -> dict:
             if not isinstance(child, dict):
                 raise ConfigError(f"--set {'.'.join(path)}: {'.'.join(path[: i + 1])} is not a section")
             node = child
-        node[path[-1]] = value
+        if value is None:  # key=null (or key=): the key's default
+            node.pop(path[-1], None)
+        else:
+            node[path[-1]] = value
     return raw
 
 

@@ -73,7 +73,7 @@ def spec_from_config(cfg: Config) -> Spec:
         joint_index=joint_index,
         ranges=tuple(robot.ranges[i] for i in joint_index),
         n_joints=len(robot.joints),
-        n_substeps=cfg.sim.n_substeps,
+        n_substeps=robot_lib.n_substeps(cfg),
         qpos_index=robot.qpos_index,
         dof_index=robot.dof_index,
         site=robot.site,
@@ -113,7 +113,7 @@ def hyper_from_config(cfg: Config, dtype=None) -> Hyper:
         temperature=scalar(p.temperature), step_size=scalar(p.step_size),
         n_valid=jnp.asarray(p.n_rollouts, jnp.int32), control=scalar(c.control),
     )
-    kp, kd = robot_lib.pd_gains(robot, cfg.sim.kp, cfg.sim.kd)
+    kp, kd = robot_lib.pd_gains(robot, cfg.sim.kp, cfg.sim.kd, robot_lib.start_pose(cfg))
     sim = sim_lib.SimParams(kp=jnp.asarray(kp, dtype), kd=jnp.asarray(kd, dtype),
                             hold=jnp.asarray(hold(cfg, robot), dtype))
     return Hyper(
@@ -127,7 +127,7 @@ def hyper_from_config(cfg: Config, dtype=None) -> Hyper:
 def hold(cfg: Config, robot: robot_lib.RobotSpec) -> np.ndarray:
     """[J] where the robot's joints that are not learned are held: task.hold, else the model's
     qpos0 (0 for the shipped robots)."""
-    return np.asarray(cfg.task.hold or robot.qpos0 or np.zeros(robot.n_joints), float)
+    return robot_lib.held(robot, cfg.task.hold)
 
 
 def float_dtype():
@@ -212,11 +212,15 @@ def model_key(cfg: Config, spec: Spec) -> tuple | None:
     """What the MJX model depends on (None: no model). PD gains are traced, not part of it."""
     if spec.task.sim.backend == "kinematic" and not spec.task.task_space:
         return None
-    return (cfg.robot, cfg.dmp.dt / cfg.sim.n_substeps, cfg.sim.solver_iterations, cfg.sim.limits, cfg.sim.contacts)
+    return (cfg.robot, cfg.dmp.dt / robot_lib.n_substeps(cfg), cfg.sim.solver_iterations, cfg.sim.limits,
+            cfg.sim.contacts)
 
 
 def make_model(cfg: Config, spec: Spec):
     """The MJX model when the problem needs one (MJX backend or task-space via-points)."""
     if model_key(cfg, spec) is None:
         return None
-    return mjx_sim.make_model(robot_lib.build(cfg))
+    model = robot_lib.build(cfg)
+    if spec.task.sim.backend == "mjx" and robot_lib.spec(cfg.robot, cfg.base_dir).user:
+        robot_lib.check_stable(cfg, model)  # before MJX compiles anything
+    return mjx_sim.make_model(model)

@@ -15,8 +15,10 @@ implemented as a ``general`` actuator with gain 1, bias ``(0, -kp, -kd)`` and co
 ``kp * q_ref + kd * qd_ref`` (see :func:`twospace_jax.sim.mjx.rollout`).
 
 A user's MJCF file (:func:`from_file`) is used as it comes: its own actuators are replaced by such
-PD actuators (built with ``mujoco.MjSpec``, the file is never edited) on the robot's joints,
-passive joints and free bodies stay simulated, and its joint limits and contacts are kept unless
+PD actuators (built with ``mujoco.MjSpec``, the file is never edited) on the joints they drove
+(plus ``robot.actuate``), keeping their force limits; every other joint stays passive (simulated,
+not held), the physics step is the file's own ``option/timestep`` unless ``sim.n_substeps`` is
+given (:func:`n_substeps`), and its joint limits and contacts are kept unless
 ``sim.limits`` / ``sim.contacts`` say ``off``. Its joints are found by address (``jnt_qposadr``,
 ``jnt_dofadr``), not by the shipped models' "joint i == qpos i == actuator i".
 """
@@ -32,6 +34,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from twospace_jax import actuation
 from twospace_jax.errors import ConfigError
 
 ROBOTS_DIR = pathlib.Path(__file__).parent / "robots"
@@ -54,13 +57,19 @@ class RobotSpec:
     joints: tuple[str, ...]  # the PD-driven joints (shipped: chain order)
     ranges: tuple[tuple[float, float], ...]
     site: str = "ee"
-    kp: Gain = 5.0
-    kd: Gain = 0.3
+    kp: Gain | None = 5.0  # None: a user's robot's default gains, see actuation.default_gains
+    kd: Gain | None = 0.3
     user: bool = False  # a user's MJCF: actuators replaced through mujoco.MjSpec
     qpos_index: tuple[int, ...] = ()  # jnt_qposadr of each joint (empty: joint i is qpos i)
     dof_index: tuple[int, ...] = ()  # jnt_dofadr of each joint (empty: joint i is qvel i)
     qpos0: tuple[float, ...] = ()  # the model's qpos0 at the joints (empty: zeros)
     site_body: str = ""  # a body named as robot.site: a site is added at its origin
+    timestep: float = 0.0  # the file's option/timestep [s] (0: a shipped robot, see n_substeps)
+    # (lo, hi) force of each joint's PD actuator: the file's actuators' limits (+-inf: none).
+    force_range: tuple[tuple[float, float], ...] = ()
+    force_limit: tuple[tuple[float, float], ...] = ()  # what reaches the joint (actuatorfrcrange too)
+    passive: tuple[tuple[str, str], ...] = ()  # (name, type) of every other joint: simulated, not driven
+    kinds: tuple[str, ...] = ()  # hinge | slide of each joint
 
     @property
     def n_joints(self) -> int:
@@ -77,6 +86,10 @@ class RobotSpec:
     def upper(self) -> np.ndarray:
         """[J] upper joint limits."""
         return np.array([r[1] for r in self.ranges])
+
+    def units(self) -> tuple[str, ...]:
+        """Per joint: ``m`` for a slide, ``rad`` for a hinge."""
+        return tuple("m" if k == "slide" else "rad" for k in self.kinds)
 
 
 ROBOTS: dict[str, RobotSpec] = {
@@ -97,6 +110,7 @@ ROBOTS: dict[str, RobotSpec] = {
         ),
         kp=5.0,
         kd=0.3,
+        kinds=("hinge",) * 5,
     ),
     # SCARA: gains chosen per joint for ~30 rad/s closed-loop bandwidth, critically damped, given
     # each joint's largest effective inertia (arm stretched): 1.37 kg m^2, 0.23 kg m^2, 2.0 kg,
@@ -108,18 +122,17 @@ ROBOTS: dict[str, RobotSpec] = {
         ranges=((-2.5, 2.5), (-2.5, 2.5), (0.0, 0.2), (-np.pi, np.pi)),
         kp=(1200.0, 200.0, 1800.0, 9.0),
         kd=(80.0, 14.0, 120.0, 0.6),
+        kinds=("hinge", "hinge", "slide", "hinge"),
     ),
 }
 
 
 CONSTRAINT_MODES = ("model", "off")  # sim.limits, sim.contacts: as the model has them, or turned off
 # Keys of a config's robot mapping besides ``model`` (see :func:`from_file`).
-OPTIONS = ("joints", "site", "kp", "kd", "ranges")
-# Default PD gains of a user's joints: critically damped at this closed-loop bandwidth [rad/s]
-# given the joint's inertia at qpos0 (kp = I w^2, kd = 2 I w), as the SCARA's were chosen.
-DEFAULT_BANDWIDTH = 30.0
+OPTIONS = ("joints", "site", "kp", "kd", "ranges", "actuate")
 ADDED_SITE = "tsjax_ee"  # the site added at a body named as robot.site
 _LEARNABLE = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+JOINT_TYPES = {int(mujoco.mjtJoint(i)): mujoco.mjtJoint(i).name[len("mjJNT_"):].lower() for i in range(4)}  # free..hinge
 
 
 def spec(value, base_dir: str = ".") -> RobotSpec:
@@ -147,14 +160,17 @@ def spec(value, base_dir: str = ".") -> RobotSpec:
 
 def from_file(file: str, base_dir: str = ".", joints: Sequence[str] = (), site: str | None = None,
               kp: Gain | Sequence[float] | None = None, kd: Gain | Sequence[float] | None = None,
-              ranges: Sequence[Sequence[float]] = ()) -> RobotSpec:
+              ranges: Sequence[Sequence[float]] = (), actuate: Sequence[str] = ()) -> RobotSpec:
     """A user's MJCF robot (``file`` relative to ``base_dir``); ConfigError naming the key or file.
 
-    ``joints``: the joints a task may learn (default: every hinge and slide joint); the joints the
-    model's own actuators drive are added after them (held by PD when not learned). ``site``: the
-    end-effector site, or a body (a site is added at its origin); default ``ee`` or the only site.
-    ``kp``/``kd``: one gain or one per joint (default: :data:`DEFAULT_BANDWIDTH`). ``ranges``: one
-    [lo, hi] per joint; default the model's ``jnt_range`` where limited, else unbounded.
+    The PD-driven joints are those the file's own actuators drive plus ``actuate`` (joints the
+    file leaves passive that the config asks to drive); every other joint stays passive.
+    ``joints``: which of them come first (the order of per-joint values); the rest follow in model
+    order. ``site``: the end-effector site, or a body (a site is added at its origin); default
+    ``ee`` or the only site. ``kp``/``kd``: one gain or one per joint (default:
+    :func:`twospace_jax.actuation.default_gains` at the task's start pose, see :func:`pd_gains`).
+    ``ranges``: one [lo, hi] per joint; default the model's ``jnt_range`` where limited, else
+    unbounded. The PD actuators keep the force limits of the file's actuators.
     """
     path = pathlib.Path(file)
     if not path.is_absolute():
@@ -163,89 +179,85 @@ def from_file(file: str, base_dir: str = ".", joints: Sequence[str] = (), site: 
         raise ConfigError(f"robot: expected one of {sorted(ROBOTS)} or an MJCF file, got {file!r} (no such file)")
     tuples = lambda v: None if v is None else tuple(float(x) for x in np.atleast_1d(v))  # noqa: E731
     return _from_file(str(path.resolve()), path.stat().st_mtime_ns, tuple(joints), site, tuples(kp), tuples(kd),
-                      tuple(tuple(float(x) for x in r) for r in ranges))
+                      tuple(tuple(float(x) for x in r) for r in ranges), tuple(actuate))
 
 
 @functools.lru_cache(maxsize=16)
-def _from_file(path: str, mtime_ns: int, joints, site, kp, kd, ranges) -> RobotSpec:
+def _from_file(path: str, mtime_ns: int, joints, site, kp, kd, ranges, actuate) -> RobotSpec:
     """from_file's work, cached: configs are validated often (every ``dataclasses.replace``)."""
-    del mtime_ns  # part of the cache key only: an edited file is read again
-    model = _compile_file(path)
-    ids = _pd_joints(model, joints, path)
+    model = compiled_file(path, mtime_ns)
+    ids = _pd_joints(model, joints, actuate, path)
     site_name, site_body = _site(model, site, path)
-    inertia = _joint_inertia(model, ids)
-    kp = kp if kp is not None else tuple(float(i * DEFAULT_BANDWIDTH**2) for i in inertia)
-    kd = kd if kd is not None else tuple(float(2 * i * DEFAULT_BANDWIDTH) for i in inertia)
     names = tuple(model.joint(i).name for i in ids)
     for key, value in (("robot.kp", kp), ("robot.kd", kd)):
-        if len(value) not in (1, len(ids)):
+        if value is not None and len(value) not in (1, len(ids)):
             raise ConfigError(f"{key}: expected one gain or {len(ids)} (one per joint {list(names)}), "
                               f"got {list(value)}")
+    single = lambda v: v if v is None or len(v) != 1 else v[0]  # noqa: E731
+    pairs = lambda a: tuple((float(lo), float(hi)) for lo, hi in a)  # noqa: E731
+    passive = tuple((model.joint(j).name or f"#{j}", JOINT_TYPES[int(model.jnt_type[j])])
+                    for j in range(model.njnt) if j not in ids)
     return RobotSpec(
         name=pathlib.Path(path).stem, xml=path, joints=names, ranges=_ranges(model, ids, ranges, names),
-        site=site_name, kp=kp[0] if len(kp) == 1 else kp, kd=kd[0] if len(kd) == 1 else kd, user=True,
+        site=site_name, kp=single(kp), kd=single(kd), user=True,
         qpos_index=tuple(int(model.jnt_qposadr[i]) for i in ids),
         dof_index=tuple(int(model.jnt_dofadr[i]) for i in ids),
         qpos0=tuple(float(model.qpos0[model.jnt_qposadr[i]]) for i in ids), site_body=site_body,
+        timestep=float(model.opt.timestep), force_range=pairs(actuation.actuator_limits(model, ids)),
+        force_limit=pairs(actuation.force_limits(model, ids)), passive=passive,
+        kinds=tuple(JOINT_TYPES[int(model.jnt_type[i])] for i in ids),
     )
 
 
-def _compile_file(path: str) -> mujoco.MjModel:
-    """The user's file compiled as it is; ConfigError naming the file if it is not valid MJCF."""
+@functools.lru_cache(maxsize=16)
+def compiled_file(path: str, mtime_ns: int = 0) -> mujoco.MjModel:
+    """The user's file compiled as it is (cached by path and modification time: do not edit the
+    result); ConfigError naming the file if it is not valid MJCF."""
+    del mtime_ns  # part of the cache key only: an edited file is read again
     try:
         return mujoco.MjSpec.from_file(path).compile()
     except (ValueError, UnicodeDecodeError) as err:
         raise ConfigError(f"{path}: not a valid MJCF model ({' '.join(str(err).split())})") from None
 
 
-def _pd_joints(model: mujoco.MjModel, joints, path: str) -> list[int]:
-    """Ids of the PD-driven joints: ``joints`` (default: every hinge and slide), then the other
-    hinges and slides the model's own actuators drive, in model order."""
+def _pd_joints(model: mujoco.MjModel, joints, actuate, path: str) -> list[int]:
+    """Ids of the PD-driven joints: the hinges and slides the file's actuators drive and those of
+    ``actuate``; ``joints`` (each one of them) first, then the others in model order."""
     names = [model.joint(i).name for i in range(model.njnt)]
-    kind = {int(mujoco.mjtJoint.mjJNT_BALL): "ball", int(mujoco.mjtJoint.mjJNT_FREE): "free"}
-    if not joints:
-        joints = [n for i, n in enumerate(names) if int(model.jnt_type[i]) in _LEARNABLE]
-        if "" in joints:
-            raise ConfigError(f"robot.joints: {path} has an unnamed hinge or slide joint; list the joints to use")
-    if isinstance(joints, str) or len(set(joints)) != len(joints):
-        raise ConfigError(f"robot.joints: expected distinct joint names of {path}, got {joints!r}")
+    for key, given in (("robot.joints", joints), ("robot.actuate", actuate)):
+        if isinstance(given, str) or len(set(given)) != len(given):
+            raise ConfigError(f"{key}: expected distinct joint names of {path}, got {given!r}")
+        for name in given:
+            if name not in names:
+                raise ConfigError(f"{key}: expected joints of {path} {names}, got {name!r}")
+            kind = int(model.jnt_type[names.index(name)])
+            if kind not in _LEARNABLE:
+                raise ConfigError(f"{key}: {name!r} is a {JOINT_TYPES[kind]} joint; only hinge and slide "
+                                  "joints can be driven and learned")
+    driven = set(actuation.driven_joints(model)) | {names.index(n) for n in actuate}
     for name in joints:
-        if name not in names:
-            raise ConfigError(f"robot.joints: expected joints of {path} {names}, got {name!r}")
-        if int(model.jnt_type[names.index(name)]) not in _LEARNABLE:
-            raise ConfigError(f"robot.joints: {name!r} is a {kind[int(model.jnt_type[names.index(name)])]} joint; "
-                              "only hinge and slide joints can be learned")
+        if names.index(name) not in driven:
+            raise ConfigError(f"robot.joints: {name!r} is not driven by an actuator of {path} (it stays passive); "
+                              f"list it in robot.actuate to drive it by PD")
     ids = [names.index(n) for n in joints]
-    driven = {int(model.actuator_trnid[a, 0]) for a in range(model.nu)
-              if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT}
-    return ids + sorted(j for j in driven - set(ids) if int(model.jnt_type[j]) in _LEARNABLE)
+    ids += sorted(driven - set(ids))
+    if any(not names[i] for i in ids):
+        raise ConfigError(f"robot: {path} drives an unnamed joint; give it a name")
+    return ids
 
 
 def _site(model: mujoco.MjModel, site: str | None, path: str) -> tuple[str, str]:
-    """(site name, body to add it to or ''): robot.site as a site, else a body; default ``ee``
-    or the model's only site."""
+    """(site name or '' for none, body to add it to or ''): robot.site as a site, else a body;
+    default ``ee`` or the model's only site, else none."""
     sites = [model.site(i).name for i in range(model.nsite)]
     bodies = [model.body(i).name for i in range(1, model.nbody)]
-    if site is None:
-        if "ee" not in sites and len(sites) != 1:
-            raise ConfigError(f"robot.site: expected the end-effector site or body of {path} "
-                              f"(it has no site 'ee' and {len(sites)} sites {sites})")
-        return ("ee" if "ee" in sites else sites[0]), ""
+    if site is None:  # none: a joint-space task needs no site (config refuses a task-space one)
+        return ("ee" if "ee" in sites else sites[0] if len(sites) == 1 else ""), ""
     if site in sites:
         return site, ""
     if site in bodies:
         return ADDED_SITE, site
     raise ConfigError(f"robot.site: expected a site {sites} or a body {bodies} of {path}, got {site!r}")
-
-
-def _joint_inertia(model: mujoco.MjModel, ids: list[int]) -> np.ndarray:
-    """[J] diagonal of the joint-space inertia (armature included) at qpos0."""
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    full = np.zeros((model.nv, model.nv))
-    mujoco.mj_fullM(model, data, full)
-    dofs = model.jnt_dofadr[ids]
-    return full[dofs, dofs].astype(float)
 
 
 def _ranges(model: mujoco.MjModel, ids: list[int], given, names) -> tuple[tuple[float, float], ...]:
@@ -301,20 +313,62 @@ def gains(spec: RobotSpec, value: Gain | Sequence[float] | np.ndarray, what: str
     return arr
 
 
-def pd_gains(spec: RobotSpec, kp=None, kd=None) -> tuple[np.ndarray, np.ndarray]:
+def pd_gains(spec: RobotSpec, kp=None, kd=None, pose=None) -> tuple[np.ndarray, np.ndarray]:
     """The one place PD gains are resolved: ([J] kp, [J] kd) from the given gains (``sim.kp`` /
-    ``sim.kd``: None, one value or one per joint), else the robot's defaults."""
-    return (gains(spec, spec.kp if kp is None else kp, "sim.kp"),
-            gains(spec, spec.kd if kd is None else kd, "sim.kd"))
+    ``sim.kd``: None, one value or one per joint), else the robot's; a user's robot without
+    ``robot.kp``/``kd`` gets :func:`twospace_jax.actuation.default_gains` at ``pose`` ([J] joint
+    values, the task's start; default the model's qpos0)."""
+    if spec.kp is None or spec.kd is None:
+        model = compiled_file(spec.xml, pathlib.Path(spec.xml).stat().st_mtime_ns)
+        auto = actuation.default_gains(actuation.mass_matrix(model, qpos(spec, model, pose)), spec.dof_index,
+                                       np.asarray(spec.force_limit))
+    own = [auto[i] if v is None else v for i, v in enumerate((spec.kp, spec.kd))]
+    return (gains(spec, own[0] if kp is None else kp, "sim.kp"),
+            gains(spec, own[1] if kd is None else kd, "sim.kd"))
+
+
+def qpos(spec: RobotSpec, model: mujoco.MjModel, pose=None) -> np.ndarray:
+    """[nq] the model's qpos0 with the robot's joints at ``pose`` [J] (None: as qpos0 has them)."""
+    out = model.qpos0.copy()
+    if pose is not None:
+        out[list(spec.qpos_index) if spec.qpos_index else slice(None)] = pose
+    return out
+
+
+def start_pose(cfg) -> np.ndarray:
+    """[J] the robot's joints at the start of a config's task: ``task.start`` at the learned joints,
+    ``task.hold`` (default: the model's qpos0, 0 for the shipped robots) at the others."""
+    spec_ = spec(cfg.robot, cfg.base_dir)
+    pose = held(spec_, cfg.task.hold)
+    pose[list(joint_indices(spec_, cfg.task.joints))] = cfg.task.start
+    return pose
+
+
+def held(spec: RobotSpec, hold=()) -> np.ndarray:
+    """[J] where the joints that are not learned are held: ``hold`` (task.hold), else the model's
+    qpos0 (0 for the shipped robots)."""
+    return np.asarray(hold or spec.qpos0 or np.zeros(spec.n_joints), float)
+
+
+def n_substeps(cfg) -> int:
+    """Physics steps per DMP step: ``sim.n_substeps`` where given; a user's robot: as many as make
+    the physics step the file's own ``option/timestep`` (ceil(dmp.dt / timestep)); the shipped
+    robots: 1 (measured, ``benchmarks/substeps.py``)."""
+    if cfg.sim.n_substeps is not None:
+        return cfg.sim.n_substeps
+    robot = spec(cfg.robot, cfg.base_dir)
+    if not robot.user:
+        return 1
+    return min(actuation.MAX_SUBSTEPS, max(1, math.ceil(cfg.dmp.dt / robot.timestep - 1e-9)))
 
 
 def build(cfg) -> mujoco.MjModel:
     """The MuJoCo model a :class:`~twospace_jax.config.Config` asks for: its robot with the PD gains
-    of :func:`pd_gains`, physics step ``dmp.dt / sim.n_substeps``, ``sim.solver_iterations``,
-    ``sim.limits`` and ``sim.contacts``."""
+    of :func:`pd_gains` at the task's start pose, physics step ``dmp.dt /`` :func:`n_substeps`,
+    ``sim.solver_iterations``, ``sim.limits`` and ``sim.contacts``."""
     robot = spec(cfg.robot, cfg.base_dir)
-    kp, kd = pd_gains(robot, cfg.sim.kp, cfg.sim.kd)
-    return mj_model(robot, kp=kp, kd=kd, timestep=cfg.dmp.dt / cfg.sim.n_substeps,
+    kp, kd = pd_gains(robot, cfg.sim.kp, cfg.sim.kd, start_pose(cfg))
+    return mj_model(robot, kp=kp, kd=kd, timestep=cfg.dmp.dt / n_substeps(cfg),
                     solver_iterations=cfg.sim.solver_iterations, limits=cfg.sim.limits, contacts=cfg.sim.contacts)
 
 
@@ -367,7 +421,8 @@ def _shipped_model(spec: RobotSpec) -> mujoco.MjModel:
 
 def _user_model(spec: RobotSpec, contacts: str) -> mujoco.MjModel:
     """The user's MJCF with its actuators replaced by one PD actuator per joint of ``spec.joints``
-    (actuator i drives joint i of the spec), the end-effector site added where robot.site named a
+    (actuator i drives joint i of the spec; limited to ``spec.force_range``; a joint's own
+    ``actuatorfrcrange`` stays in the model), the end-effector site added where robot.site named a
     body, and with ``contacts: off`` no geom that collides (MJX then checks no geom pair)."""
     s = mujoco.MjSpec.from_file(str(spec.path))
     for actuator in list(s.actuators):
@@ -381,10 +436,12 @@ def _user_model(spec: RobotSpec, contacts: str) -> mujoco.MjModel:
             s.delete(pair)
     if spec.site_body:
         s.body(spec.site_body).add_site(name=spec.site)
-    for name in spec.joints:
+    for name, (lo, hi) in zip(spec.joints, spec.force_range):
+        limited = math.isfinite(lo) or math.isfinite(hi)  # the file's limit, clipped as MuJoCo clips it
         s.add_actuator(name=f"tsjax_pd_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
                        gaintype=mujoco.mjtGain.mjGAIN_FIXED, biastype=mujoco.mjtBias.mjBIAS_AFFINE,
-                       dyntype=mujoco.mjtDyn.mjDYN_NONE, ctrllimited=0, forcelimited=0, actlimited=0,
+                       dyntype=mujoco.mjtDyn.mjDYN_NONE, ctrllimited=0, forcelimited=int(limited), actlimited=0,
+                       forcerange=np.clip([lo, hi], -mujoco.mjMAXVAL, mujoco.mjMAXVAL) if limited else [0, 0],
                        gear=[1, 0, 0, 0, 0, 0])  # not the file's default class's gear
     try:
         return s.compile()
@@ -399,3 +456,55 @@ def pd_control(kp, kd, q_ref, qd_ref):
     Works on NumPy or JAX arrays; kp/kd broadcast against the trailing joint axis.
     """
     return kp * q_ref + kd * qd_ref
+
+
+def describe(cfg) -> dict:
+    """What a user's robot is simulated as (``summary.json``'s ``robot``, printed as a run starts):
+    the physics step and where it comes from, each joint's role (``learned``, ``held`` by PD at
+    ``task.hold``, ``passive``: simulated, not driven), and the driven joints' force limits."""
+    robot = spec(cfg.robot, cfg.base_dir)
+    n = n_substeps(cfg)
+    source = ("sim.n_substeps" if cfg.sim.n_substeps is not None
+              else "the file's option/timestep" if robot.user else "the robot's default")
+    roles = {name: "learned" if name in cfg.task.joints else "held" for name in robot.joints}
+    roles.update({name: "passive" for name, _ in robot.passive})
+    limits = {name: None if not math.isfinite(max(map(abs, r))) else list(r)
+              for name, r in zip(robot.joints, robot.force_limit)}
+    return {"physics_step_s": cfg.dmp.dt / n, "n_substeps": n, "n_substeps_from": source,
+            "file_timestep_s": robot.timestep or None, "joints": roles, "force_limits": limits}
+
+
+def describe_lines(info: dict) -> list[str]:
+    """:func:`describe` in two lines."""
+    own = (f"; the file's option/timestep is {info['file_timestep_s']:g} s"
+           if info["file_timestep_s"] and info["n_substeps_from"] == "sim.n_substeps" else "")
+    step = (f"physics step {info['physics_step_s']:.4g} s: {info['n_substeps']} per DMP step "
+            f"(from {info['n_substeps_from']}{own})")
+    groups = {role: [n for n, r in info["joints"].items() if r == role] for role in ("learned", "held", "passive")}
+    joints = "joints: " + "; ".join(f"{role} {', '.join(names) or '-'}" for role, names in groups.items())
+    return [step, joints]
+
+
+def check_stable(cfg, model: mujoco.MjModel) -> None:
+    """ConfigError with the numbers when the PD loop of ``model`` (built by :func:`build`) is
+    predicted to diverge at its physics step, from the linearised dynamics at the task's start
+    pose (:class:`twospace_jax.actuation.Linearised`): the joint that grows fastest, its gains, and
+    the ``sim.n_substeps`` or kp factor that would be stable."""
+    robot = spec(cfg.robot, cfg.base_dir)
+    kp, kd = -model.actuator_biasprm[:, 1], -model.actuator_biasprm[:, 2]
+    linear = actuation.Linearised(model, qpos(robot, model, start_pose(cfg)), robot.dof_index, kp, kd)
+    h = float(model.opt.timestep)
+    growth, dof = linear.growth(h)
+    if linear.stable(h):
+        return
+    joint = model.joint(model.dof_jntid[dof]).name
+    n = n_substeps(cfg)
+    own = f"; the file's option/timestep is {robot.timestep:g} s" if robot.timestep else ""
+    gain = (f" (kp {kp[robot.joints.index(joint)]:.4g}, kd {kd[robot.joints.index(joint)]:.4g})"
+            if joint in robot.joints else " (passive)")
+    substeps = linear.stable_substeps(cfg.dmp.dt, n)
+    fix = f"sim.n_substeps >= {substeps}" if substeps else f"no sim.n_substeps <= {actuation.MAX_SUBSTEPS}"
+    raise ConfigError(
+        f"sim: the PD loop diverges at the physics step {h:.4g} s (dmp.dt {cfg.dmp.dt:g} s / {n} substeps{own}): "
+        f"joint {joint!r}{gain} grows x{growth:.4g} per step; stable with {fix}, or with every kp x "
+        f"{linear.stable_scale(h):.3g} and kd x its square root (sim.kp, sim.kd)")

@@ -16,7 +16,8 @@ import numpy as np
 
 from twospace_jax import batch
 from twospace_jax import cost as cost_lib
-from twospace_jax import learner
+from twospace_jax import learner, playback
+from twospace_jax import robot as robot_lib
 from twospace_jax import rundir
 from twospace_jax.config import Config
 from twospace_jax.problem import Problem
@@ -106,10 +107,25 @@ def _result(problem, schedule, state, metrics, final, initial, timing) -> Result
         "device": device_name(),
         "versions": versions(),
     }
+    if problem.spec.task.sim.backend == "mjx" and robot_lib.spec(cfg.robot, cfg.base_dir).user:
+        common["robot"] = robot_lib.describe(cfg)
+        _add_playback(problem, state, per_seed)
     summary = {**per_seed[0], **common} if seeds == 1 else _seeds_summary(cfg, per_seed, common)
     metrics = {**metrics, "phase": phases}
     return Result(cfg, metrics, summary, trajectories(problem, initial, final),
                   _bases(problem, state, metrics), _policy(problem, state), state)
+
+
+def _add_playback(problem: Problem, state, per_seed: list[dict]) -> None:
+    """Each seed's ``actuators`` (forces of its final policy played back in MuJoCo C) and, where
+    that play-back blew up, ``diverged``: the first joint, time and physics step."""
+    robot = robot_lib.spec(problem.config.robot, problem.config.base_dir)
+    for i, s in enumerate(per_seed):
+        basis = jax.tree.map(lambda x: x[i], state.basis)
+        played = playback.play(problem, np.asarray(state.pi2.mean[i]), basis)
+        s["actuators"] = playback.actuators(robot, played.force)
+        if played.diverged:
+            s["diverged"] = played.diverged._asdict()
 
 
 def _seeds_summary(cfg: Config, per_seed: list[dict], common: dict) -> dict:
@@ -150,6 +166,10 @@ def status_line(cfg: Config, summary: dict) -> str | None:
         return (f"run diverged: the final policy or its cost is not finite {of}; "
                 f"lower pi2.step_size or pi2.noise")
     fix = "raise sim.n_substeps or lower sim.kp" if cfg.sim.backend == "mjx" else "lower pi2.noise"
+    first = next((s["diverged"] for s in per_seed if "diverged" in s), None)
+    if first:  # a user's robot: its final policy played back in MuJoCo C
+        fix = (f"played back in MuJoCo C, joint {first['joint']!r} diverged first, at t = {first['time']:.4g} s "
+               f"(physics step {first['step']} of {summary['robot']['physics_step_s']:.3g} s); {fix}")
     return f"run failed: every roll-out of the last update failed {of}; {fix}"
 
 

@@ -207,7 +207,10 @@ def _pick(values: Float[Array, "steps n"], index: tuple[int, ...]) -> Float[Arra
 def site_positions(
     model: mjx.Model, q: Float[Array, "steps nq"], site: str = "ee"
 ) -> Float[Array, "steps 3"]:
-    """World position of ``site`` at each configuration qpos (forward kinematics only)."""
+    """World position of ``site`` at each configuration qpos (forward kinematics only); zeros
+    for no site (``''``: a user's robot without one, in a joint-space task)."""
+    if not site:
+        return jnp.zeros(q.shape[:-1] + (3,), q.dtype)
     site_id = _site_id(model, site)
     data = mjx.make_data(model)
     q = jnp.asarray(q, data.qpos.dtype)

@@ -1,0 +1,90 @@
+"""A learned policy played back in MuJoCo C: the force that reached each driven joint at every
+physics step, and where the simulation blew up, the joint that diverged first. Host code.
+
+MuJoCo C, not the learning program's MJX: the program keeps only what the cost needs (no force
+per physics step), and C names the dof whose acceleration went bad (``mjWARN_BADQACC``). The
+play-back follows :func:`twospace_jax.sim.mjx.track` step for step: the same model
+(:func:`twospace_jax.robot.build`), references, holds, controls and start state.
+"""
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from twospace_jax import dmp as dmp_lib
+from twospace_jax import robot as robot_lib
+from twospace_jax import sim as sim_lib
+from twospace_jax.sim import mjx as mjx_sim
+
+SATURATED = 1e-6  # relative: a force this close to its limit is at the limit
+
+
+class Divergence(NamedTuple):
+    """Where a play-back blew up: physics step (0-based), time [s] and the joint MuJoCo named."""
+
+    step: int
+    time: float
+    joint: str
+
+
+class Playback(NamedTuple):
+    force: np.ndarray  # [physics steps, J] qfrc_actuator at each driven joint (until a divergence)
+    diverged: Divergence | None
+
+
+def play(problem, weights, basis) -> Playback:
+    """Play the policy (``weights`` [D, M] on ``basis``) of a problem whose robot is a user's MJCF."""
+    cfg, task, hyper = problem.config, problem.spec.task, problem.hyper
+    robot = robot_lib.spec(cfg.robot, cfg.base_dir)
+    model = robot_lib.build(cfg)
+    start, goal = hyper.task.start, hyper.task.targets.goal
+    trajectory = dmp_lib.rollout(task.dmp, basis, jnp.asarray(weights, start.dtype), start, goal)
+    lo, hi = (jnp.asarray(r, start.dtype) for r in zip(*task.sim.ranges))
+    q_ref = sim_lib.full_joints(task.sim, jnp.clip(trajectory.x, lo, hi), hyper.sim.hold)
+    qd_ref = sim_lib.full_joints(task.sim, trajectory.xd, fill=0.0)
+    q0 = sim_lib.full_joints(task.sim, start[None], hyper.sim.hold)[0]
+    controls = mjx_sim.controls(q0, q_ref, qd_ref, hyper.sim.kp, hyper.sim.kd, task.sim.n_substeps)
+    controls = np.asarray(controls, np.float64).reshape(-1, robot.n_joints)
+    data = mujoco.MjData(model)
+    data.qpos[:] = robot_lib.qpos(robot, model, np.asarray(q0, np.float64))
+    dofs = list(robot.dof_index)
+    force = np.zeros(controls.shape)
+    bad = data.warning[mujoco.mjtWarning.mjWARN_BADQACC]
+    for k, u in enumerate(controls):
+        data.ctrl[:] = u
+        mujoco.mj_step(model, data)
+        if bad.number or not np.all(np.isfinite(data.qpos)):
+            joint = model.joint(model.dof_jntid[bad.lastinfo if bad.number else 0]).name
+            return Playback(force[:k], Divergence(k, (k + 1) * model.opt.timestep, joint))
+        force[k] = data.qfrc_actuator[dofs]
+    return Playback(force, None)
+
+
+def actuators(robot: robot_lib.RobotSpec, force: np.ndarray) -> dict:
+    """``summary.json``'s ``actuators``: per driven joint its ``peak_force`` (max |force|), its
+    ``limit`` (the larger |bound|; None where unlimited), the ``saturated_fraction`` of physics
+    steps at a bound, and the ``unit``."""
+    out = {}
+    for i, (name, (lo, hi)) in enumerate(zip(robot.joints, robot.force_limit)):
+        f = force[:, i]
+        at = (f >= hi - SATURATED * abs(hi)) | (f <= lo + SATURATED * abs(lo))
+        limit = max(abs(lo), abs(hi))
+        out[name] = {
+            "peak_force": float(np.abs(f).max()) if f.size else 0.0,
+            "limit": float(limit) if np.isfinite(limit) else None,
+            "saturated_fraction": float(at.mean()) if f.size else 0.0,
+            "unit": "N" if robot.kinds[i] == "slide" else "N m",
+        }
+    return out
+
+
+def saturation_warnings(summary: dict) -> list[str]:
+    """One line per joint that reached its force limit in a run's final policy."""
+    lines = []
+    for name, a in summary.get("actuators", {}).items():
+        if a["saturated_fraction"] > 0:
+            lines.append(f"joint {name!r} is at its force limit {a['limit']:.4g} {a['unit']} in "
+                         f"{100 * a['saturated_fraction']:.1f} % of the final policy's physics steps")
+    return lines
