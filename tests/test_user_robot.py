@@ -112,7 +112,7 @@ def test_planar_rollout_matches_mujoco_c_with_held_passive_and_free_parts(tmp_pa
     spec, mj = robot_lib.spec(cfg.robot), robot_lib.build(cfg)
     assert spec.joints == ("shoulder", "elbow", "wrist") and spec.qpos_index == (7, 8, 9)
     assert mj.nu == 3 and mj.nq == 15  # free 7 + 3 PD + swing 1 + ball 4
-    kp, kd = robot_lib.pd_gains(spec, cfg.sim.kp, cfg.sim.kd)
+    kp, kd = robot_lib.pd_gains(spec, cfg.sim.kp, cfg.sim.kd, robot_lib.start_pose(cfg))
     n = 12
     s = np.arange(1, n + 1)[:, None] / n
     q_ref = np.array([-1.0, 1.5, 0.5]) + s * np.array([2.0, -1.0, 0.0])
@@ -220,11 +220,13 @@ BAD = {
     "unknown_joint": ({"robot": {"model": "planar2.xml", "joints": ["knee"], "site": "tip"}},
                       "robot.joints: expected joints of"),
     "ball_joint_learned": ({"robot": {"model": "planar2.xml", "joints": ["shoulder", "bob_ball"], "site": "tip"}},
-                           "'bob_ball' is a ball joint; only hinge and slide joints can be learned"),
+                           "'bob_ball' is a ball joint; only hinge and slide joints can be driven and learned"),
     "free_joint_learned": ({"robot": {"model": "planar2.xml", "joints": ["ball_free"], "site": "tip"}},
                            "'ball_free' is a free joint"),
     "unknown_site": ({"robot": {"model": "planar2.xml", "site": "nose"}}, "robot.site: expected a site"),
-    "no_default_site": ({"robot": {"model": "planar2.xml"}}, "robot.site: expected the end-effector site"),
+    "no_default_site": ({"robot": {"model": "planar2.xml"}, "task": {**PLANAR["task"], "via": {"point": [0.3, 0.1, 0.1],
+                                                                                           "space": "task"}}},
+                        "robot.site: expected the end-effector site or body of planar2.xml for a task-space via-point"),
     "unknown_robot_key": ({"robot": {"model": "planar2.xml", "colour": "red"}}, "robot.colour: unknown key"),
     "option_of_shipped": ({"robot": {"model": "nao", "site": "ee"}}, "robot.site: only for a robot given as an MJCF"),
     "kp_count": ({"robot": {"model": "planar2.xml", "site": "tip", "joints": ["shoulder", "elbow"], "kp": [1, 2]}},
@@ -238,7 +240,8 @@ BAD = {
                             "task.start: expected shoulder within its range [-2.5, 2.5]"),
     "hold_count": ({"task": {**PLANAR["task"], "hold": [0, 0]}}, "task.hold: expected 3 values"),
     "limits_value": ({"sim": {"limits": "soft"}}, "sim.limits: expected one of ['model', 'off']"),
-    "mjx_cannot_collide": ({"robot": str(MODELS / "cylinder_table.xml"), "sim": {"backend": "mjx"},
+    "mjx_cannot_collide": ({"robot": {"model": str(MODELS / "cylinder_table.xml"), "actuate": ["pitch"]},
+                            "sim": {"backend": "mjx"},
                             "task": {"joints": ["pitch"], "start": [0.0], "goal": [0.5],
                                      "via": {"point": [0.2], "time": 1.0}}},
                            "MJX cannot collide geom 'rod' (cylinder, body 'arm') with geom 'table' "
@@ -256,7 +259,8 @@ def test_bad_robot_input_is_refused(tmp_path, capsys, monkeypatch, change, messa
 
 
 def test_an_unsupported_pair_is_accepted_with_contacts_off(tmp_path):
-    raw = {"robot": str(MODELS / "cylinder_table.xml"), "sim": {"backend": "mjx", "contacts": "off"},
+    raw = {"robot": {"model": str(MODELS / "cylinder_table.xml"), "actuate": ["pitch"]},
+           "sim": {"backend": "mjx", "contacts": "off"},
            "demo": {"kind": "minimum_jerk"}, "task": {"joints": ["pitch"], "start": [0.0], "goal": [0.5],
                                                        "via": {"point": [0.2], "time": 1.0}}}
     problem = runner.prepare(config_lib.load_config(_write(tmp_path, raw)))

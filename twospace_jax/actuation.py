@@ -55,7 +55,7 @@ def actuator_limits(model: mujoco.MjModel, joints) -> np.ndarray:
                 lo, hi = max(lo, model.actuator_forcerange[a, 0]), min(hi, model.actuator_forcerange[a, 1])
             lo, hi = sorted((lo * model.actuator_gear[a, 0], hi * model.actuator_gear[a, 0]))
             out[i] += (lo, hi)
-    return np.nan_to_num(out, nan=0.0)
+    return np.nan_to_num(out, nan=0.0, posinf=math.inf, neginf=-math.inf)  # nan: a zero gear
 
 
 def force_limits(model: mujoco.MjModel, joints) -> np.ndarray:

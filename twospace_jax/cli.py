@@ -334,7 +334,11 @@ def cmd_plot(args) -> int:
 def cmd_render(args) -> int:
     from twospace_jax import render
 
-    print(render.main(args.run_dir, args.out, args.seed, args.fps))
+    try:
+        print(render.main(args.run_dir, args.out, args.seed, args.fps))
+    except render.RenderError as err:
+        print(f"tsjax: error: {err}", file=sys.stderr)
+        return EXIT_FAILED
     return 0
 
 

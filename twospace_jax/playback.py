@@ -31,6 +31,7 @@ class Divergence(NamedTuple):
 
 class Playback(NamedTuple):
     force: np.ndarray  # [physics steps, J] qfrc_actuator at each driven joint (until a divergence)
+    qpos: np.ndarray  # [N + 1, nq] the whole configuration at t_0..t_N (NaN after a divergence)
     diverged: Divergence | None
 
 
@@ -49,17 +50,21 @@ def play(problem, weights, basis) -> Playback:
     controls = np.asarray(controls, np.float64).reshape(-1, robot.n_joints)
     data = mujoco.MjData(model)
     data.qpos[:] = robot_lib.qpos(robot, model, np.asarray(q0, np.float64))
-    dofs = list(robot.dof_index)
+    dofs, substeps = list(robot.dof_index), task.sim.n_substeps
     force = np.zeros(controls.shape)
+    configurations = np.full((task.dmp.n_steps + 1, model.nq), np.nan)
+    configurations[0] = data.qpos
     bad = data.warning[mujoco.mjtWarning.mjWARN_BADQACC]
     for k, u in enumerate(controls):
         data.ctrl[:] = u
         mujoco.mj_step(model, data)
         if bad.number or not np.all(np.isfinite(data.qpos)):
             joint = model.joint(model.dof_jntid[bad.lastinfo if bad.number else 0]).name
-            return Playback(force[:k], Divergence(k, (k + 1) * model.opt.timestep, joint))
+            return Playback(force[:k], configurations, Divergence(k, (k + 1) * model.opt.timestep, joint))
         force[k] = data.qfrc_actuator[dofs]
-    return Playback(force, None)
+        if (k + 1) % substeps == 0:
+            configurations[(k + 1) // substeps] = data.qpos
+    return Playback(force, configurations, None)
 
 
 def actuators(robot: robot_lib.RobotSpec, force: np.ndarray) -> dict:

@@ -128,10 +128,12 @@ def _add_ghost(scene: mujoco.MjvScene, model, ghost: mujoco.MjData, option) -> N
 
 
 def _geom_boxes(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
-    """Corners (min and max) of every geom's world-aligned bounding box: [2 G, 3]."""
-    rot = data.geom_xmat.reshape(-1, 3, 3)
-    centre = data.geom_xpos + np.einsum("gij,gj->gi", rot, model.geom_aabb[:, :3])
-    half = np.einsum("gij,gj->gi", np.abs(rot), model.geom_aabb[:, 3:])
+    """Corners (min and max) of the world-aligned bounding box of every geom but planes (a floor's
+    extent is nominal, often 1e10): [2 G, 3]."""
+    keep = model.geom_type != mujoco.mjtGeom.mjGEOM_PLANE
+    rot = data.geom_xmat.reshape(-1, 3, 3)[keep]
+    centre = data.geom_xpos[keep] + np.einsum("gij,gj->gi", rot, model.geom_aabb[keep, :3])
+    half = np.einsum("gij,gj->gi", np.abs(rot), model.geom_aabb[keep, 3:])
     return np.concatenate([centre - half, centre + half])
 
 
@@ -165,6 +167,7 @@ class Movement(NamedTuple):
     joints: list[int]  # qpos indices of the learned joints
     time: np.ndarray  # [N + 1] s
     q: np.ndarray  # [N + 1, D] final joint trajectory of the seed
+    qpos: np.ndarray | None  # [N + 1, nq] every joint as simulated (a user's robot), else None
     via: np.ndarray  # [V, P] via-points: joint values (P = D) or task-space xyz (P = 3)
     task_space: bool
     title: str
@@ -192,7 +195,8 @@ def movement(run_dir: Path, seed: int = 0) -> Movement:
         raise ConfigError(f"seed {seed}: the final movement in {run_dir} is not finite (the run diverged)")
     seed_id = int(cfg.get("seed") or 0) + seed  # the run's seeds are config seed + 0, 1, ...
     title = f"{spec.name}: final movement" + (f" (seed {seed_id})" if n_seeds > 1 else "")
-    return Movement(spec, model, joints, time, final[seed], np.asarray(via, float).reshape(len(via_times), -1),
+    qpos = tr["final_qpos"][seed] if "final_qpos" in tr and tr["final_qpos"].shape[-1] == model.nq else None
+    return Movement(spec, model, joints, time, final[seed], qpos, np.asarray(via, float).reshape(len(via_times), -1),
                     task_space, title)
 
 
@@ -204,14 +208,14 @@ def frames(run_dir: Path, *, seed: int = 0, fps: int = 20, width: int = 480, hei
     q_frames = np.stack([np.interp(t_frames, mv.time, mv.q[:, j]) for j in range(mv.q.shape[1])], axis=-1)
 
     data = mujoco.MjData(model)
-    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, spec.site)
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, spec.site) if spec.site else -1
     seen, path = [], []
-    for qf in q_frames:  # forward kinematics of every frame: the path and what the camera must see
-        data.qpos[:] = model.qpos0  # the other joints as the model starts (a free joint's unit quaternion)
-        data.qpos[idx] = qf
+    for k, qf in enumerate(q_frames):  # forward kinematics of every frame: the path and what the camera must see
+        _pose(data, mv, t_frames[k], qf)
         mujoco.mj_kinematics(model, data)
         seen.append(_geom_boxes(model, data))
-        path.append(data.site_xpos[site].copy())
+        if site >= 0:
+            path.append(data.site_xpos[site].copy())
     path = np.array(path)
 
     ghosts = []
@@ -227,9 +231,12 @@ def frames(run_dir: Path, *, seed: int = 0, fps: int = 20, width: int = 480, hei
         seen.append(via)
         legend = "gold: via-point   red: hand path"
     seen = np.concatenate(seen)
-    camera = _camera(seen, model, width, height)
+    camera = _camera(seen, model, width, height)  # a free camera; the file's own where it has one
+    if model.ncam:
+        camera.type, camera.fixedcamid = mujoco.mjtCamera.mjCAMERA_FIXED, 0
     floor = seen[:, 2].min()  # a floor under everything, for depth
     floor_size = 2.0 * float(np.ptp(seen[:, :2], axis=0).max()) + 0.1
+    own_floor = bool(np.any(model.geom_type == mujoco.mjtGeom.mjGEOM_PLANE))
 
     option = mujoco.MjvOption()
     scene = mujoco.MjvScene(model, maxgeom=(1 + len(ghosts)) * model.ngeom + len(via) + len(path) + 16)
@@ -237,15 +244,15 @@ def frames(run_dir: Path, *, seed: int = 0, fps: int = 20, width: int = 480, hei
     images = []
     with Offscreen(model, width, height) as gl:
         for k, qf in enumerate(q_frames):
-            data.qpos[:] = model.qpos0  # the other joints as the model starts (a free joint's unit quaternion)
-            data.qpos[idx] = qf
+            _pose(data, mv, t_frames[k], qf)
             mujoco.mj_kinematics(model, data)
             mujoco.mj_camlight(model, data)  # lights follow their bodies; kinematics alone leaves them at 0
             mujoco.mjv_updateScene(model, data, option, None, camera, mujoco.mjtCatBit.mjCAT_ALL, scene)
             # Shadow maps cost two thirds of a frame on a software renderer (llvmpipe, OSMesa).
             scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-            _add_geom(scene, mujoco.mjtGeom.mjGEOM_PLANE, [floor_size, floor_size, 0.05],
-                      [*camera.lookat[:2], floor], FLOOR_RGBA)
+            if not own_floor:  # a floor of the model's own would fight with ours for depth
+                _add_geom(scene, mujoco.mjtGeom.mjGEOM_PLANE, [floor_size, floor_size, 0.05],
+                          [*camera.lookat[:2], floor], FLOOR_RGBA)
             for ghost in ghosts:
                 _add_ghost(scene, model, ghost, option)
             if mv.task_space:
@@ -256,7 +263,31 @@ def frames(run_dir: Path, *, seed: int = 0, fps: int = 20, width: int = 480, hei
                 done = i < k
                 _add_segment(scene, path[i], path[i + 1], 3.0 if done else 1.5, PATH_RGBA if done else PATH_AHEAD_RGBA)
             images.append(gl.draw(scene, f"{mv.title}   t = {t_frames[k]:.2f} s", legend))
+    if any(_one_colour(image) for image in images):
+        raise RenderError(f"{run_dir}: a rendered frame is all one colour (the camera sees nothing); not written")
     return images
+
+
+def _one_colour(image: np.ndarray) -> bool:
+    """Whether the picture between the captions (the middle 70 % of the rows) is one colour."""
+    rows = image.shape[0]
+    middle = image[int(0.15 * rows): int(0.85 * rows)].reshape(-1, image.shape[-1])
+    return bool(np.ptp(middle, axis=0).max() == 0)
+
+
+class RenderError(RuntimeError):
+    """Frames that show nothing (all one colour): refused, nothing written."""
+
+
+def _pose(data: mujoco.MjData, mv: Movement, t: float, q: np.ndarray) -> None:
+    """The configuration at time ``t``: every joint as simulated (a user's robot: its DMP step
+    nearest ``t``), else the model's qpos0 (a free joint's unit quaternion) with the learned
+    joints at ``q``."""
+    if mv.qpos is not None and np.all(np.isfinite(mv.qpos)):
+        data.qpos[:] = mv.qpos[int(np.argmin(np.abs(mv.time - t)))]
+    else:
+        data.qpos[:] = mv.model.qpos0
+    data.qpos[mv.joints] = q
 
 
 # Writing --------------------------------------------------------------------------------------

@@ -107,25 +107,29 @@ def _result(problem, schedule, state, metrics, final, initial, timing) -> Result
         "device": device_name(),
         "versions": versions(),
     }
+    movements = trajectories(problem, initial, final)
     if problem.spec.task.sim.backend == "mjx" and robot_lib.spec(cfg.robot, cfg.base_dir).user:
         common["robot"] = robot_lib.describe(cfg)
-        _add_playback(problem, state, per_seed)
+        movements["final_qpos"] = _add_playback(problem, state, per_seed)
     summary = {**per_seed[0], **common} if seeds == 1 else _seeds_summary(cfg, per_seed, common)
     metrics = {**metrics, "phase": phases}
-    return Result(cfg, metrics, summary, trajectories(problem, initial, final),
-                  _bases(problem, state, metrics), _policy(problem, state), state)
+    return Result(cfg, metrics, summary, movements, _bases(problem, state, metrics), _policy(problem, state), state)
 
 
-def _add_playback(problem: Problem, state, per_seed: list[dict]) -> None:
-    """Each seed's ``actuators`` (forces of its final policy played back in MuJoCo C) and, where
-    that play-back blew up, ``diverged``: the first joint, time and physics step."""
+def _add_playback(problem: Problem, state, per_seed: list[dict]) -> np.ndarray:
+    """Add each seed's ``actuators`` (forces of its final policy played back in MuJoCo C) and,
+    where that play-back blew up, ``diverged`` (the first joint, time and physics step); returns
+    the play-backs' whole configurations [S, N + 1, nq] (``trajectories.npz: final_qpos``)."""
     robot = robot_lib.spec(problem.config.robot, problem.config.base_dir)
+    configurations = []
     for i, s in enumerate(per_seed):
         basis = jax.tree.map(lambda x: x[i], state.basis)
         played = playback.play(problem, np.asarray(state.pi2.mean[i]), basis)
         s["actuators"] = playback.actuators(robot, played.force)
         if played.diverged:
             s["diverged"] = played.diverged._asdict()
+        configurations.append(played.qpos)
+    return np.stack(configurations)
 
 
 def _seeds_summary(cfg: Config, per_seed: list[dict], common: dict) -> dict:
