@@ -1,69 +1,139 @@
-"""Your own robot: the 7-DoF arm of configs/arm7.yaml learns its via-point through MJX, and what
-joint limits and contacts cost against ``off``.
+"""Your own robot, as its file has it: third-party MJCF models learned through MJX on defaults.
 
-    python benchmarks/user_robot.py --out benchmarks/results [--updates 100]
+    python benchmarks/user_robot.py --out benchmarks/results [--updates 50] [--only reacher]
 
-Each row is one whole run as ``tsjax run`` does it (prepare, compile, 100 PI² updates of 10
-roll-outs, scoring), timed from the config to the summary: ``wall_s`` includes compilation (goal:
-< 3 min on a 2-core CPU). ``compile_s`` and ``run_s`` are the run's own split. Rows: limits and
-contacts as the model has them, each turned off alone, and both off. The persistent compilation
-cache is off, so every row compiles its program.
+Each model gets a config that names only the model, the task's joints, start, goal and via-point
+(and the site, for a task-space via-point), plus ``sim.backend: mjx`` and a minimum-jerk
+demonstration (the library's defaults are the kinematic backend and a demonstration file):
+everything else (physics step, actuated joints, force limits, gains, contacts) is the default.
+Each runs as ``tsjax run CONFIG --set pi2.n_updates=U --json`` in its own process (a fresh
+compile, the persistent cache off, 12 GB address-space limit, 10 min), and the row records: DoF
+(learned / driven / all), the physics step chosen, the contact pairs MJX checks, compile s, ms per
+update, the cost drop after U updates, the peak force / limit of each learned joint in the final
+policy, and the exit status (0 ok, 2 refused, 3 failed; with the message).
+
+Models: gymnasium's reacher (task-space via of the fingertip), pusher (7-DoF arm),
+inverted_double_pendulum (cart learned, poles passive) and swimmer, as the installed package
+ships them, and the 7-DoF Franka arm with mesh collision geometry of gymnasium-robotics' kitchen
+(``kitchen_env_model.xml``, a bench-only dependency: ``pip install gymnasium-robotics``), on
+defaults and with ``sim.contacts: off``.
 """
 
 import argparse
+import importlib.util
+import json
+import os
+import resource
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
-import jax
+import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from report import write_report  # noqa: E402
 
-from twospace_jax import config as config_lib  # noqa: E402
-from twospace_jax import runner  # noqa: E402
-
-ARM7 = Path(__file__).resolve().parents[1] / "configs" / "arm7.yaml"
-SETTINGS = (("model", "model"), ("off", "model"), ("model", "off"), ("off", "off"))  # (limits, contacts)
+ROOT = Path(__file__).resolve().parents[1]
+MEMORY = 12 * 2**30  # bytes of address space per run
+FRANKA = [f"robot:panda0_joint{i}" for i in range(1, 8)]
 
 
-def measure(limits: str, contacts: str, updates: int) -> dict:
-    """One run of the arm7 task with ``sim.limits`` / ``sim.contacts`` set: times and costs."""
-    t0 = time.perf_counter()
-    cfg = config_lib.load_config(ARM7, [f"sim.limits={limits}", f"sim.contacts={contacts}",
-                                        f"pi2.n_updates={updates}"])
-    summary = runner.run(cfg).summary
-    wall = time.perf_counter() - t0
+def _asset(package: str, *parts: str) -> Path | None:
+    spec = importlib.util.find_spec(package)
+    return None if spec is None else Path(spec.submodule_search_locations[0]).joinpath(*parts)
+
+
+def models() -> dict[str, tuple[Path | None, dict, tuple[str, ...]]]:
+    """name -> (MJCF file or None if its package is missing, task, extra --set overrides)."""
+    gym = lambda name: _asset("gymnasium", "envs", "mujoco", "assets", f"{name}.xml")  # noqa: E731
+    kitchen = _asset("gymnasium_robotics", "envs", "assets", "kitchen_franka", "kitchen_assets",
+                     "kitchen_env_model.xml")
+    franka_task = {"joints": FRANKA, "start": [0.0, -0.3, 0.0, -2.0, 0.0, 1.0, 0.0],
+                   "goal": [0.6, 0.3, 0.3, -1.5, 0.3, 1.4, 0.5],
+                   "via": {"point": [0.2, 0.6, -0.3, -1.0, -0.3, 1.8, 0.3]}}
     return {
-        "limits": limits,
-        "contacts": contacts,
-        "wall_s": wall,
-        "compile_s": summary["compile_time_s"],
-        "run_s": summary["run_time_s"],
-        "ms_per_update": 1e3 * summary["run_time_s"] / updates,
-        "initial_cost": summary["initial_cost"],
-        "final_cost": summary["final_cost"],
-        "cost_drop": summary["initial_cost"] / summary["final_cost"],
-        "status": summary["status"],
+        "reacher": (gym("reacher"), {"joints": ["joint0", "joint1"], "start": [0.0, 0.5], "goal": [1.5, 1.5],
+                                     "via": {"point": [0.0, 0.12, 0.01], "space": "task"}}, ()),
+        "pusher": (gym("pusher"), {"joints": ["r_shoulder_pan_joint", "r_shoulder_lift_joint", "r_upper_arm_roll_joint",
+                                              "r_elbow_flex_joint", "r_forearm_roll_joint", "r_wrist_flex_joint",
+                                              "r_wrist_roll_joint"],
+                                   "start": [0.0, 0.0, 0.0, -0.5, 0.0, -0.5, 0.0],
+                                   "goal": [0.8, 0.6, 0.5, -1.2, 0.5, -0.3, 0.5],
+                                   "via": {"point": [0.2, 0.9, -0.3, -1.6, -0.4, -0.8, 0.2]}}, ()),
+        "inverted_double_pendulum": (gym("inverted_double_pendulum"),
+                                     {"joints": ["slider"], "start": [0.0], "goal": [0.5], "via": {"point": [-0.3]}}, ()),
+        "swimmer": (gym("swimmer"), {"joints": ["motor1_rot", "motor2_rot"], "start": [0.0, 0.0], "goal": [0.8, -0.8],
+                                     "via": {"point": [-0.6, 0.6]}}, ()),
+        "franka_kitchen": (kitchen, franka_task, ()),
+        "franka_kitchen (contacts off)": (kitchen, franka_task, ("sim.contacts=off",)),
+    }
+
+
+def _limit_memory() -> None:
+    resource.setrlimit(resource.RLIMIT_AS, (MEMORY, MEMORY))
+
+
+def measure(name: str, model: Path, task: dict, overrides: tuple[str, ...], updates: int, folder: Path) -> dict:
+    """One ``tsjax run`` of the model's default config: the row."""
+    config = {"robot": {"model": str(model), **({"site": "fingertip"} if task["via"].get("space") == "task" else {})},
+              "sim": {"backend": "mjx"}, "demo": {"kind": "minimum_jerk"}, "task": task}
+    path = folder / f"{name.split()[0]}.yaml"
+    path.write_text(yaml.safe_dump(config))
+    out = folder / name.replace(" ", "_").replace("(", "").replace(")", "")
+    sets = [a for text in (f"pi2.n_updates={updates}", *overrides) for a in ("--set", text)]
+    env = {**os.environ, "JAX_ENABLE_COMPILATION_CACHE": "false", "PYTHONPATH": str(ROOT)}
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "twospace_jax.cli", "run", str(path), "--out", str(out), "--json",
+                           *sets], capture_output=True, text=True, env=env, timeout=600, preexec_fn=_limit_memory)
+    row = {"model": name, "exit": proc.returncode, "wall_s": round(time.perf_counter() - t0, 1)}
+    if proc.returncode == 2 or not (out / "summary.json").is_file():
+        return {**row, "message": (proc.stderr.strip().splitlines() or ["?"])[-1]}
+    s = json.loads((out / "summary.json").read_text())
+    robot = s["robot"]
+    roles = list(robot["joints"].values())
+    forces = "; ".join(f"{a['peak_force']:.3g}/{a['limit']:.3g}" if a["limit"] else f"{a['peak_force']:.3g}/-"
+                       for j, a in s["actuators"].items() if robot["joints"][j] == "learned")
+    return {
+        **row,
+        "dof": f"{roles.count('learned')}/{len(s['actuators'])}/{len(roles)}",
+        "physics_step_s": robot["physics_step_s"],
+        "n_substeps": robot["n_substeps"],
+        "contact_pairs": robot["contact_pairs"]["total"],
+        "compile_s": round(s["compile_time_s"], 1),
+        "ms_per_update": round(1e3 * s["run_time_s"] / updates, 1),
+        "cost_drop": round(s["initial_cost"] / s["final_cost"], 2),
+        "peak_force_per_limit": forces,
+        "saturated": max(a["saturated_fraction"] for a in s["actuators"].values()),
+        "status": s["status"],
+        "message": (proc.stderr.strip().splitlines() or [""])[-1] if proc.returncode else "",
     }
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="bench_out")
-    parser.add_argument("--updates", type=int, default=100)
+    parser.add_argument("--updates", type=int, default=50)
+    parser.add_argument("--only", action="append", default=[], help="a model's name (repeatable)")
     args = parser.parse_args(argv)
-    jax.config.update("jax_enable_compilation_cache", False)
     rows = []
-    for limits, contacts in SETTINGS:
-        rows.append(measure(limits, contacts, args.updates))
-        print(rows[-1], flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, (model, task, overrides) in models().items():
+            if args.only and name.split()[0] not in args.only:
+                continue
+            if model is None or not model.is_file():
+                rows.append({"model": name, "exit": None, "message": "its package is not installed"})
+            else:
+                rows.append(measure(name, model, task, overrides, args.updates, Path(tmp)))
+            print(rows[-1], flush=True)
     meta = {
-        "task": "configs/arm7.yaml: 7-DoF arm (configs/arm7.xml, joint limits, capsule links over a box "
-                "table), joint-space via-point of all 7 joints, MJX, 50 DMP steps x 4 physics steps, "
-                f"{args.updates} updates x 10 roll-outs",
-        "goal": "learns (cost drop >= 10x) in < 3 min including compilation on a 2-core CPU",
-        "note": "machine shared with other jobs while measured: times are upper bounds",
+        "task": f"each model's default config (see the docstring), {args.updates} PI² updates x 10 roll-outs, "
+                "100 DMP steps of 0.05 s, MJX; one process per model, compiled cold",
+        "dof": "learned / driven by PD (the file's actuators) / all joints of the file",
+        "peak_force_per_limit": "per learned joint: peak |force| of the final policy (MuJoCo C play-back) / "
+                                "the file's limit (N m or N)",
+        "goal": "cost drop >= 10x on each arm after 50 updates; everything within the memory check on 2 CPU cores",
     }
     for path in write_report(args.out, "user_robot", rows, meta):
         print(f"wrote {path}")

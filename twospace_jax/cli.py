@@ -168,6 +168,7 @@ def cmd_run(args) -> int:
     from twospace_jax import checkpoint, cluster, memory, playback, rundir, runner, summary
     from twospace_jax import problem as problem_lib
     from twospace_jax import robot as robot_lib
+    from twospace_jax.sim import mjx as mjx_sim
 
     setup_jax()  # before any JAX computation (prepare's): a job of several processes starts here
     cfg, seeds, max_batch, out = _resumed(args) if args.resume else _new_run(args)
@@ -186,6 +187,9 @@ def cmd_run(args) -> int:
     if cfg.sim.backend == "mjx" and robot_lib.spec(cfg.robot, cfg.base_dir).user:
         for line in robot_lib.describe_lines(robot_lib.describe(cfg)):
             say(line)
+        pairs = mjx_sim.contact_pairs(robot_lib.build(cfg))
+        say(f"contacts: {pairs.pop('total')} geom pairs checked" + (f" ({', '.join(f'{k} {n}' for k, n in pairs.items())})"
+                                                                 if pairs else ""))
 
     def write(results):  # before the final checkpoint: a failing save cannot lose them
         if writer:
@@ -193,7 +197,7 @@ def cmd_run(args) -> int:
 
     try:
         result = runner.run(cfg, seeds=seeds, problem=problem, progress=say, checkpoint_dir=out / rundir.CHECKPOINTS,
-                            resume=bool(args.resume), max_batch=max_batch, finish=write)
+                            resume=bool(args.resume), max_batch=max_batch, finish=write, abandon_compile=True)
     except runner.Interrupted as stop:
         print(_stopped_line(stop, out), file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -130,12 +130,12 @@ class SimConfig:
     kd: tuple[float, ...] | None = None
     solver_iterations: int = 1
     limits: str = "model"  # model (keep the model's joint limits) | off
-    contacts: str = "model"  # model (keep the model's contacts) | off
+    contacts: str = "robot"  # robot (no self-collisions of the robot) | model (all of the model's contacts) | off
 
     def validate(self) -> None:
         _choice("sim.backend", self.backend, sim_lib.BACKENDS)
-        _choice("sim.limits", self.limits, robot_lib.CONSTRAINT_MODES)
-        _choice("sim.contacts", self.contacts, robot_lib.CONSTRAINT_MODES)
+        _choice("sim.limits", self.limits, robot_lib.LIMIT_MODES)
+        _choice("sim.contacts", self.contacts, robot_lib.CONTACT_MODES)
         _check_ranges("sim", self)
 
 

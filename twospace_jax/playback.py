@@ -2,7 +2,7 @@
 physics step, and where the simulation blew up, the joint that diverged first. Host code.
 
 MuJoCo C, not the learning program's MJX: the program keeps only what the cost needs (no force
-per physics step), and C names the dof whose acceleration went bad (``mjWARN_BADQACC``). The
+per physics step), and C names the dof whose state went bad (``mjWARN_BADQACC`` and others). The
 play-back follows :func:`twospace_jax.sim.mjx.track` step for step: the same model
 (:func:`twospace_jax.robot.build`), references, holds, controls and start state.
 """
@@ -54,17 +54,28 @@ def play(problem, weights, basis) -> Playback:
     force = np.zeros(controls.shape)
     configurations = np.full((task.dmp.n_steps + 1, model.nq), np.nan)
     configurations[0] = data.qpos
-    bad = data.warning[mujoco.mjtWarning.mjWARN_BADQACC]
     for k, u in enumerate(controls):
         data.ctrl[:] = u
         mujoco.mj_step(model, data)
-        if bad.number or not np.all(np.isfinite(data.qpos)):
-            joint = model.joint(model.dof_jntid[bad.lastinfo if bad.number else 0]).name
+        joint = _diverged(model, data)
+        if joint is not None:
             return Playback(force[:k], configurations, Divergence(k, (k + 1) * model.opt.timestep, joint))
         force[k] = data.qfrc_actuator[dofs]
         if (k + 1) % substeps == 0:
             configurations[(k + 1) // substeps] = data.qpos
     return Playback(force, configurations, None)
+
+
+def _diverged(model: mujoco.MjModel, data: mujoco.MjData) -> str | None:
+    """The joint MuJoCo named when it found a bad position, velocity or acceleration (it then
+    resets the state), else None."""
+    for warning, to_joint in ((mujoco.mjtWarning.mjWARN_BADQPOS, lambda i: int(np.searchsorted(model.jnt_qposadr, i,
+                                                                                                 side="right")) - 1),
+                              (mujoco.mjtWarning.mjWARN_BADQVEL, lambda i: int(model.dof_jntid[i])),
+                              (mujoco.mjtWarning.mjWARN_BADQACC, lambda i: int(model.dof_jntid[i]))):
+        if data.warning[warning].number:
+            return model.joint(to_joint(data.warning[warning].lastinfo)).name
+    return None
 
 
 def actuators(robot: robot_lib.RobotSpec, force: np.ndarray) -> dict:

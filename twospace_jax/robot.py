@@ -127,7 +127,10 @@ ROBOTS: dict[str, RobotSpec] = {
 }
 
 
-CONSTRAINT_MODES = ("model", "off")  # sim.limits, sim.contacts: as the model has them, or turned off
+LIMIT_MODES = ("model", "off")  # sim.limits: as the model has them, or turned off
+# sim.contacts: all of the model's pairs but the robot's self-collisions (bodies its PD joints move;
+# default), all of them, or none. The shipped models have no contacts: every mode is the same for them.
+CONTACT_MODES = ("robot", "model", "off")
 # Keys of a config's robot mapping besides ``model`` (see :func:`from_file`).
 OPTIONS = ("joints", "site", "kp", "kd", "ranges", "actuate")
 ADDED_SITE = "tsjax_ee"  # the site added at a body named as robot.site
@@ -380,13 +383,14 @@ def mj_model(
     timestep: float,
     solver_iterations: int = 1,
     limits: str = "model",
-    contacts: str = "model",
+    contacts: str = "robot",
 ) -> mujoco.MjModel:
     """Compile ``spec``'s MJCF with PD gains (default: the spec's) and physics ``timestep`` [s].
 
     ``solver_iterations`` sets ``opt.iterations`` and ``opt.ls_iterations``; the shipped models
     have no constraints, so it only matters for models that add some. ``limits`` / ``contacts``:
-    ``model`` keeps the model's joint limits / contacts, ``off`` disables them.
+    ``model`` keeps the model's joint limits / contacts, ``off`` disables them; ``contacts:
+    robot`` keeps a user's model's contacts but the robot's self-collisions.
     """
     if not (np.isfinite(timestep) and timestep > 0):
         raise ValueError(f"timestep must be a positive number of seconds, got {timestep!r}")
@@ -434,6 +438,8 @@ def _user_model(spec: RobotSpec, contacts: str) -> mujoco.MjModel:
             geom.contype, geom.conaffinity = 0, 0
         for pair in list(s.pairs):
             s.delete(pair)
+    if contacts == "robot":
+        _robot_against_the_rest(s, spec.joints)
     if spec.site_body:
         s.body(spec.site_body).add_site(name=spec.site)
     for name, (lo, hi) in zip(spec.joints, spec.force_range):
@@ -448,6 +454,28 @@ def _user_model(spec: RobotSpec, contacts: str) -> mujoco.MjModel:
     except ValueError as err:
         raise ConfigError(f"{spec.path}: cannot replace its actuators by PD actuators "
                           f"({' '.join(str(err).split())})") from None
+
+
+def _robot_against_the_rest(s: mujoco.MjSpec, joints: tuple[str, ...]) -> None:
+    """Exclude (``<exclude>``) every pair of bodies that are both part of the robot (moved by one
+    of the PD ``joints``): the robot's self-collisions go, its contacts with the rest and the
+    rest's own (an object on a table) stay, as do explicit ``<pair>``s."""
+    bodies = list(s.bodies)
+    for i, body in enumerate(bodies[1:], 1):
+        body.name = body.name or f"tsjax_body{i}"  # an exclude names its bodies
+    driven = set(joints)
+
+    def robot(body) -> bool:
+        while body.name != bodies[0].name:
+            if any(j.name in driven for j in body.joints):
+                return True
+            body = body.parent
+        return False
+
+    links = [b.name for b in bodies if robot(b) and any(g.contype or g.conaffinity for g in b.geoms)]
+    for i, a in enumerate(links):
+        for b in links[i + 1:]:
+            s.add_exclude(bodyname1=a, bodyname2=b)
 
 
 def pd_control(kp, kd, q_ref, qd_ref):

@@ -14,6 +14,7 @@ last calls); :mod:`summary` summarises the results.
 import contextlib
 import functools
 import signal
+import threading
 import time
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
@@ -221,6 +222,7 @@ def run_many(
     checkpoint_every: float = 30.0,
     max_batch: int | None = None,
     finish: Callable[[list[Result]], None] | None = None,
+    abandon_compile: bool = False,
 ) -> list[Result]:
     """Run several problems x ``seeds`` seeds as ONE batched program; one Result per problem.
 
@@ -230,7 +232,9 @@ def run_many(
     as :class:`_Checkpoints` says; ``resume`` continues from the latest one there. ``finish``
     receives the results before the final checkpoint is saved (the command line writes the run
     directory there), so a failing final save (SaveError, raised after it) cannot lose them.
-    SIGINT or SIGTERM stops the run after the compiled call in flight, saved: :class:`Interrupted`.
+    SIGINT or SIGTERM stops the run after the compiled call in flight, saved: :class:`Interrupted`;
+    with ``abandon_compile`` (the command line's, whose process then exits) one during the
+    compilation stops it within a tenth of a second, the compilation left to a daemon thread.
     """
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
@@ -241,7 +245,7 @@ def run_many(
         if resume:
             state, metrics, done = _restore(checkpoint_dir, state, metrics, job.meta)
             say(f"resumed after call {done}/{job.total}")
-        compiled, compile_time = _compile(job, state, say)
+        compiled, compile_time = _compile(job, state, say, stopped if abandon_compile else None, done)
         if cluster.anywhere(stopped()):  # during compilation: no call completed in this process
             raise Interrupted(done, job.total, resumable=done > 0)
         t0 = time.perf_counter()
@@ -256,20 +260,53 @@ def run_many(
     return results
 
 
-def _compile(job: Job, state, say) -> tuple[Any, float]:
-    """The batch's program compiled for one chunk (every chunk's shape), and the seconds it took."""
+def _compile(job: Job, state, say, stopped, done: int) -> tuple[Any, float]:
+    """The batch's program compiled for one chunk (every chunk's shape), and the seconds it took.
+    Given ``stopped``, a process that runs alone stops waiting for it when a signal comes: Interrupted."""
     what = (f"{job.schedule.length} updates x {job.spec.search.n_rollouts} roll-outs x {job.n_runs} run(s)"
             f"{f' in chunks of {job.chunk}' if len(job.chunks) > 1 else ''} ({job.spec.task.sim.backend})")
     say(f"compiling {what}{' + basis refit' if job.refit else ''} on {summary.device_name()} ...")
     t0 = time.perf_counter()
     placed = sharding.place(job.mesh, *(sharding.take(x, job.chunks[0], job.chunk) for x in (job.hyper, state)))
-    compiled = compiled_program(batched_iteration(job.spec, job.refit, job.schedule.length),
+
+    def build():
+        return compiled_program(batched_iteration(job.spec, job.refit, job.schedule.length),
                                 (placed[0], job.model, placed[1], jnp.asarray(True)),
                                 static=(), options=batch.compiler_options(), name="iteration",
                                 key=(job.spec, job.refit, job.schedule.length))
+
+    # A job of several processes compiles in step (every process stops, or none: after it). The
+    # worker thread does not see the caller's thread-local JAX settings (jax.enable_x64(...)).
+    alone = stopped is not None and jax.process_count() == 1
+    compiled = _unless_stopped(build, stopped, done, job.total) if alone else build()
     seconds = time.perf_counter() - t0
     say(f"compiled in {seconds:.1f} s")
     return compiled, seconds
+
+
+def _unless_stopped(build: Callable, stopped: Callable[[], bool], done: int, total: int):
+    """``build()`` in a worker thread while this one waits, so that a signal ends the wait within
+    a tenth of a second: Interrupted, the compilation left to itself (XLA cannot be stopped, and
+    Python handles a signal only between bytecodes of the main thread; ``tsjax`` then exits at
+    once, see ``cli.entry``)."""
+    out: list = []
+
+    def work():
+        try:
+            out.append((True, build()))
+        except BaseException as err:  # noqa: BLE001 - raised again in the waiting thread
+            out.append((False, err))
+
+    worker = threading.Thread(target=work, name="tsjax-compile", daemon=True)
+    worker.start()
+    while worker.is_alive():
+        worker.join(0.1)
+        if stopped():
+            raise Interrupted(done, total, resumable=done > 0)
+    ok, value = out[0]
+    if not ok:
+        raise value
+    return value
 
 
 def _loop(job: Job, compiled, state, metrics, done: int, saves, stopped, say, t0: float):

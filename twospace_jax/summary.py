@@ -21,6 +21,7 @@ from twospace_jax import robot as robot_lib
 from twospace_jax import rundir
 from twospace_jax.config import Config
 from twospace_jax.problem import Problem
+from twospace_jax.sim import mjx as mjx_sim
 
 
 @dataclasses.dataclass
@@ -109,7 +110,7 @@ def _result(problem, schedule, state, metrics, final, initial, timing) -> Result
     }
     movements = trajectories(problem, initial, final)
     if problem.spec.task.sim.backend == "mjx" and robot_lib.spec(cfg.robot, cfg.base_dir).user:
-        common["robot"] = robot_lib.describe(cfg)
+        common["robot"] = {**robot_lib.describe(cfg), "contact_pairs": mjx_sim.contact_pairs(robot_lib.build(cfg))}
         movements["final_qpos"] = _add_playback(problem, state, per_seed)
     summary = {**per_seed[0], **common} if seeds == 1 else _seeds_summary(cfg, per_seed, common)
     metrics = {**metrics, "phase": phases}

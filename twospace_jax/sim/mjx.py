@@ -37,6 +37,14 @@ from twospace_jax.errors import ConfigError
 from twospace_jax.sim import Motion
 
 
+# More geom pairs than this are refused before compiling: MJX's JAX collision code runs every
+# pair at every physics step (no broad phase), vmapped per group of equal geom types and mesh
+# sizes, so compile time, memory and step time grow with them. A chosen bound, not a measured
+# model: the models measured here have up to ~10 pairs (benchmarks/user_robot.py); gymnasium-
+# robotics' Franka kitchen has 3,736 (3,060 robot-environment ones) and is refused.
+MAX_CONTACT_PAIRS = 256
+
+
 def compiler_options() -> dict[str, bool]:
     """XLA options for jitting MJX roll-outs on the default backend: pass to ``jax.jit``.
 
@@ -67,8 +75,15 @@ def make_model(mj_model: mujoco.MjModel) -> mjx.Model:
 
 
 def check_collisions(mj_model: mujoco.MjModel) -> None:
-    """ConfigError naming the first pair of geoms that may touch and that MJX has no collision
-    function for (``mjx.put_model`` would only name their types)."""
+    """ConfigError when MJX would check more than :data:`MAX_CONTACT_PAIRS` geom pairs (with the
+    count by geom types), or naming the first pair of geoms that may touch and that MJX has no
+    collision function for (``mjx.put_model`` would only name their types)."""
+    pairs = contact_pairs(mj_model)
+    if pairs["total"] > MAX_CONTACT_PAIRS:
+        kinds = ", ".join(f"{k} {n}" for k, n in list(pairs.items())[1:])
+        raise ConfigError(f"sim.contacts: MJX would check {pairs['total']} geom pairs at every physics step ({kinds}), "
+                          f"more than the {MAX_CONTACT_PAIRS} it compiles within the memory check; exclude pairs "
+                          "(contype/conaffinity, <exclude body1 body2>) or set sim.contacts: off")
     for g1, g2, _ in collision_driver.geom_pairs(mj_model):
         types = mj_model.geom_type[[g1, g2]]
         if not collision_driver.has_collision_fn(*types):
@@ -76,6 +91,16 @@ def check_collisions(mj_model: mujoco.MjModel) -> None:
                     f"body {mj_model.body(mj_model.geom_bodyid[g]).name!r})" for g, t in zip((g1, g2), types))
             raise ConfigError(f"robot: MJX cannot collide {a} with {b}; change a geom's type, exclude the pair "
                               "(contype/conaffinity, <exclude>) or set sim.contacts: off")
+
+
+def contact_pairs(mj_model: mujoco.MjModel) -> dict:
+    """The geom pairs MJX checks at every physics step, counted by geom types: ``{"total": n,
+    "capsule-plane": k, ...}`` (mesh pairs are what makes MJX slow to compile and to step)."""
+    counts: dict[str, int] = {}
+    for g1, g2, _ in collision_driver.geom_pairs(mj_model):
+        kinds = sorted(mujoco.mjtGeom(t).name[len("mjGEOM_"):].lower() for t in mj_model.geom_type[[g1, g2]])
+        counts["-".join(kinds)] = counts.get("-".join(kinds), 0) + 1
+    return {"total": sum(counts.values()), **dict(sorted(counts.items(), key=lambda kv: -kv[1]))}
 
 
 def _name(mj_model: mujoco.MjModel, geom: int) -> str:

@@ -1,0 +1,304 @@
+"""Your own robot as its file has it (issue 22): its physics step, actuation and force limits,
+default gains and the stability check, contacts, the picture, and the messages.
+
+gymnasium's models are used as the installed package ships them; tests/models/limits.xml and
+selfcollide.xml are small models of our own. One MJX program is compiled here (a short run of
+gymnasium's inverted double pendulum, module-scoped); everything else is host code.
+"""
+
+import importlib.util
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+import yaml
+from badinput import call, refused
+
+from twospace_jax import actuation, playback, render
+from twospace_jax import config as config_lib
+from twospace_jax import robot as robot_lib
+from twospace_jax.errors import ConfigError
+from twospace_jax.sim import mjx as sim_mjx
+
+MODELS = Path(__file__).parent / "models"
+NAO = Path(__file__).parents[1] / "configs" / "nao.yaml"
+
+
+def _gym(name: str) -> Path:
+    spec = importlib.util.find_spec("gymnasium")
+    assert spec is not None, "gymnasium is in the test extra (pyproject.toml)"
+    return Path(spec.submodule_search_locations[0]) / "envs" / "mujoco" / "assets" / f"{name}.xml"
+
+
+def _config(folder: Path, model, task: dict, robot: dict | None = None, **sections) -> Path:
+    """A config of only the model, the task and ``sections`` (MJX, a minimum-jerk demonstration)."""
+    raw = {"robot": {"model": str(model), **(robot or {})}, "sim": {"backend": "mjx"},
+           "demo": {"kind": "minimum_jerk"}, "task": task, **sections}
+    path = folder / "task.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+PENDULUM_TASK = {"joints": ["slider"], "start": [0.0], "goal": [0.5], "via": {"point": [-0.3], "time": 1.0}}
+LIMITS_TASK = {"joints": ["cart", "arm"], "start": [0.0, 0.0], "goal": [0.3, 0.5], "via": {"point": [-0.2, 0.8]}}
+
+
+# --- 1. physics step ---------------------------------------------------------------------------
+
+
+def test_the_physics_step_is_the_files_own_unless_sim_n_substeps_is_given(tmp_path):
+    path = _config(tmp_path, _gym("pusher"), {"joints": ["r_shoulder_pan_joint"], "start": [0.0], "goal": [0.5],
+                                             "via": {"point": [0.2]}})
+    cfg = config_lib.load_config(path)
+    assert cfg.sim.n_substeps is None and robot_lib.n_substeps(cfg) == 5  # 0.05 s / the file's 0.01 s
+    assert robot_lib.build(cfg).opt.timestep == pytest.approx(0.01)
+    info = robot_lib.describe(cfg)
+    assert info["n_substeps_from"] == "the file's option/timestep" and info["physics_step_s"] == pytest.approx(0.01)
+    explicit = config_lib.load_config(path, ["sim.n_substeps=2"])
+    assert robot_lib.n_substeps(explicit) == 2 and robot_lib.build(explicit).opt.timestep == pytest.approx(0.025)
+    # A DMP step the file's step does not divide: ceil, so the physics step is at most the file's.
+    odd = config_lib.load_config(_config(tmp_path, MODELS / "limits.xml", LIMITS_TASK), ["dmp.dt=0.05"])
+    assert robot_lib.n_substeps(odd) == 3 and robot_lib.build(odd).opt.timestep == pytest.approx(0.05 / 3)
+    assert robot_lib.n_substeps(config_lib.load_config(NAO)) == 1  # a shipped robot keeps its default
+
+
+# --- 2. actuation as in the file -------------------------------------------------------------------
+
+
+def test_only_the_files_actuated_joints_get_pd_the_rest_stay_passive(tmp_path):
+    cfg = config_lib.load_config(_config(tmp_path, _gym("inverted_double_pendulum"), PENDULUM_TASK))
+    spec, model = robot_lib.spec(cfg.robot), robot_lib.build(cfg)
+    assert spec.joints == ("slider",) and model.nu == 1 and model.actuator_trnid[0, 0] == model.joint("slider").id
+    assert robot_lib.describe(cfg)["joints"] == {"slider": "learned", "hinge": "passive", "hinge2": "passive"}
+    held = config_lib.load_config(_config(tmp_path, MODELS / "limits.xml", {**LIMITS_TASK, "joints": ["cart"],
+                                                                          "start": [0.0], "goal": [0.3],
+                                                                          "via": {"point": [-0.2]}}))
+    assert robot_lib.describe(held)["joints"] == {"cart": "learned", "arm": "held", "pole": "passive"}
+
+
+def test_a_task_joint_the_file_does_not_actuate_is_refused_unless_robot_actuate_asks(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    task = {"joints": ["slider", "hinge"], "start": [0.0, 0.0], "goal": [0.5, 0.1], "via": {"point": [-0.3, 0.0]}}
+    path = _config(tmp_path, _gym("inverted_double_pendulum"), task)
+    refused(capsys, ["run", path], "task.joints: 'hinge' is not driven by an actuator of inverted_double_pendulum.xml "
+                                   "(it stays passive); list it in robot.actuate to learn it", root=tmp_path)
+    cfg = config_lib.load_config(_config(tmp_path, _gym("inverted_double_pendulum"), task, {"actuate": ["hinge"]}))
+    assert robot_lib.spec(cfg.robot).joints == ("slider", "hinge") and robot_lib.build(cfg).nu == 2
+    assert robot_lib.describe(cfg)["joints"]["hinge2"] == "passive"
+
+
+# --- 3. force limits -------------------------------------------------------------------------------
+
+
+def test_the_files_force_limits_are_kept_and_clipped_as_mujoco_clips_them(tmp_path):
+    cfg = config_lib.load_config(_config(tmp_path, MODELS / "limits.xml", LIMITS_TASK), ["sim.kp=1e5", "sim.kd=0"])
+    spec, model = robot_lib.spec(cfg.robot), robot_lib.build(cfg)
+    assert spec.force_range == ((-30.0, 30.0), (-5.0, 5.0))  # min(ctrlrange, forcerange) x gear; the motor's
+    assert spec.force_limit == ((-30.0, 30.0), (-2.0, 2.0))  # the hinge's own actuatorfrcrange is tighter
+    np.testing.assert_array_equal(model.actuator_forcelimited, [1, 1])
+    np.testing.assert_array_equal(model.actuator_forcerange, [[-30, 30], [-5, 5]])
+    data = mujoco.MjData(model)
+    data.ctrl[:] = 1e5 * np.array([1.0, -1.0])  # a 1 m / 1 rad error at kp 1e5: far beyond the limits
+    mujoco.mj_step(model, data)
+    np.testing.assert_allclose(data.qfrc_actuator[[0, 1]], [30.0, -2.0])
+    pendulum = robot_lib.spec(config_lib.load_config(_config(tmp_path, _gym("inverted_double_pendulum"),
+                                                             PENDULUM_TASK)).robot)
+    assert pendulum.force_limit == ((-500.0, 500.0),)  # ctrlrange +-1 x gear 500
+
+
+def test_actuators_report_peak_limit_and_saturation_and_warn():
+    spec = robot_lib.spec({"model": str(MODELS / "limits.xml")})
+    force = np.array([[10.0, 2.0], [-30.0, 1.0], [5.0, -2.0], [29.0, 0.5]])
+    report = playback.actuators(spec, force)
+    assert report["cart"] == {"peak_force": 30.0, "limit": 30.0, "saturated_fraction": 0.25, "unit": "N"}
+    assert report["arm"]["saturated_fraction"] == 0.5 and report["arm"]["unit"] == "N m"
+    lines = playback.saturation_warnings({"actuators": report})
+    assert lines[0] == "joint 'cart' is at its force limit 30 N in 25.0 % of the final policy's physics steps"
+
+
+# --- 4. gains and stability -------------------------------------------------------------------------
+
+
+def test_default_gains_respect_the_limits_and_the_coupled_inertia():
+    spec = robot_lib.spec({"model": str(_gym("swimmer"))})
+    model = robot_lib.compiled_file(spec.xml)
+    kp, kd = robot_lib.pd_gains(spec)
+    assert np.all(kp <= 150 / actuation.ERROR_AT_LIMIT + 1e-9)  # +-150 N m motors
+    inertia = actuation.mass_matrix(model, model.qpos0)
+    dofs = list(spec.dof_index)
+    k, d = np.zeros_like(inertia), np.zeros_like(inertia)
+    k[dofs, dofs], d[dofs, dofs] = kp, kd
+    fastest = np.max(np.real(np.linalg.eigvals(np.linalg.solve(inertia, k))))
+    assert fastest <= actuation.BANDWIDTH**2 * (1 + 1e-9)  # the coupled system, not the diagonal
+    assert np.max(np.real(np.linalg.eigvals(np.linalg.solve(inertia, d)))) <= 2 * np.sqrt(fastest) * (1 + 1e-9)
+    # the diagonal alone would make the fastest coupled mode far faster
+    k_diag = np.zeros_like(inertia)
+    k_diag[dofs, dofs] = actuation.BANDWIDTH**2 * inertia[dofs, dofs]
+    assert np.max(np.real(np.linalg.eigvals(np.linalg.solve(inertia, k_diag)))) > 4 * actuation.BANDWIDTH**2
+
+
+@pytest.mark.parametrize("integrator", ["Euler", "implicitfast", "RK4"])
+def test_the_stability_prediction_matches_mujoco_c(tmp_path, integrator):
+    """The cart and arm of limits.xml linearised at their start: MuJoCo C stays bounded 10 % below
+    the predicted bound of the gains and blows up 10 % above it. Without its force limits (a
+    saturating force bounds a divergence) and its passive pole: the check linearises at the start
+    pose, and a light passive link that swings far from it can go unstable at gains the start pose
+    allows (then a failed run names the joint that diverged first, see playback)."""
+    xml = (MODELS / "limits.xml").read_text().replace('integrator="implicitfast"', f'integrator="{integrator}"')
+    for limit in ('actuatorfrcrange="-2 2" ', 'ctrlrange="-15 15" forcerange="-20 20"', 'ctrlrange="-5 5"'):
+        xml = xml.replace(limit, "")
+    xml = re.sub(r'<body name="pole".*?</body>', "", xml, flags=re.S)
+    path = tmp_path / "limits.xml"
+    path.write_text(xml)
+    spec = robot_lib.spec({"model": str(path)})
+    gains = np.array([1e5, 20.0]), np.array([5.0, 0.5])  # the cart at about 200 rad/s, a 0.02 s step: unstable
+    model = robot_lib.mj_model(spec, kp=gains[0], kd=gains[1], timestep=0.02)
+    linear = actuation.Linearised(model, model.qpos0, spec.dof_index, *gains)
+    bound = linear.stable_scale(0.02)
+    assert 0 < bound < 0.5 and not linear.stable(0.02)
+    for scale, stable in ((0.9 * bound, True), (1.1 * bound, False)):
+        kp, kd = gains[0] * scale, gains[1] * np.sqrt(scale)
+        m = robot_lib.mj_model(spec, kp=kp, kd=kd, timestep=0.02)
+        data = mujoco.MjData(m)
+        data.qpos[:] = [0.05, 0.05]
+        for _ in range(500):
+            mujoco.mj_step(m, data)
+        bad = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS)
+        diverged = any(data.warning[w].number for w in bad)  # MuJoCo then resets the state
+        bounded = not diverged and np.all(np.isfinite(data.qpos)) and np.abs(data.qvel).max() < 100
+        assert bounded == stable, (integrator, scale, bound, data.qpos)
+
+
+def test_an_unstable_physics_step_is_refused_before_compiling_with_the_numbers(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    task = {"joints": ["motor1_rot", "motor2_rot"], "start": [0.0, 0.0], "goal": [0.5, -0.5],
+            "via": {"point": [-0.3, 0.3]}}
+    path = _config(tmp_path, _gym("swimmer"), task, sim={"backend": "mjx", "n_substeps": 1, "kp": 1500, "kd": 700})
+    line = refused(capsys, ["run", path], "sim: the PD loop diverges at the physics step 0.05 s (dmp.dt 0.05 s / "
+                                          "1 substeps; the file's option/timestep is 0.01 s): joint 'motor", root=tmp_path)
+    substeps = int(line.split("sim.n_substeps >= ")[1].split(",")[0])
+    cfg = config_lib.load_config(path, [f"sim.n_substeps={substeps}"])
+    robot_lib.check_stable(cfg, robot_lib.build(cfg))  # the advice is stable
+    short = config_lib.load_config(path, [f"sim.n_substeps={substeps - 1}"])
+    with pytest.raises(ConfigError):
+        robot_lib.check_stable(short, robot_lib.build(short))  # and the fewest that is
+
+
+# --- 5. contacts --------------------------------------------------------------------------------
+
+
+def test_contacts_default_to_all_but_the_robots_self_collisions():
+    spec = robot_lib.spec({"model": str(MODELS / "selfcollide.xml")})
+    counts = {mode: sim_mjx.contact_pairs(robot_lib.mj_model(spec, timestep=0.01, contacts=mode))
+              for mode in robot_lib.CONTACT_MODES}
+    assert counts["model"]["capsule-capsule"] == 1  # link 1 against link 3 (MuJoCo drops adjacent ones)
+    assert "capsule-capsule" not in counts["robot"] and counts["robot"]["box-plane"] == 1  # the box on the floor
+    assert counts["robot"]["total"] == counts["model"]["total"] - 1 and counts["off"]["total"] == 0
+    assert config_lib.SimConfig().contacts == "robot"
+
+
+def test_too_many_contact_pairs_are_refused_in_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    spheres = "".join(f'<geom type="sphere" size="0.01" pos="{0.02 * i} 0 0"/>' for i in range(20))
+    boxes = "".join(f'<geom type="box" size="0.01 0.01 0.01" pos="{0.1 * i} 1 0"/>' for i in range(15))
+    (tmp_path / "many.xml").write_text(
+        f'<mujoco><worldbody>{boxes}<body name="b"><joint name="j"/>{spheres}</body></worldbody>'
+        '<actuator><motor joint="j"/></actuator></mujoco>')
+    path = _config(tmp_path, tmp_path / "many.xml", {"joints": ["j"], "start": [0.0], "goal": [0.5],
+                                                     "via": {"point": [0.2]}})
+    refused(capsys, ["run", path], "sim.contacts: MJX would check 300 geom pairs at every physics step (box-sphere 300), "
+                                   f"more than the {sim_mjx.MAX_CONTACT_PAIRS}", root=tmp_path)
+
+
+def test_sigterm_during_compilation_ends_the_process_within_seconds(tmp_path):
+    path = _config(tmp_path, MODELS / "limits.xml", LIMITS_TASK)
+    env = {"PYTHONPATH": ":".join(sys.path), "TSJAX_CACHE_DIR": str(tmp_path / "cache"), "PATH": "/usr/bin:/bin"}
+    proc = subprocess.Popen([sys.executable, "-m", "twospace_jax.cli", "run", str(path), "--out", str(tmp_path / "run")],
+                            stderr=subprocess.PIPE, text=True, env=env)
+    seen = []
+    while not (seen and seen[-1].startswith("compiling ")) and proc.poll() is None:
+        seen.append(proc.stderr.readline())
+    t0 = time.perf_counter()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert time.perf_counter() - t0 < 5, err
+    assert proc.returncode == 130 and "interrupted before its first compiled call completed" in err, err
+
+
+# --- 6. the picture and 3. the summary, from one short MJX run -----------------------------------------
+
+
+@pytest.fixture(scope="module")
+def pendulum_run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("pendulum")
+    path = _config(folder, _gym("inverted_double_pendulum"), PENDULUM_TASK,
+                   dmp={"n_steps": 30, "dt": 0.05}, pi2={"n_updates": 3, "n_rollouts": 4})
+    from twospace_jax import cli
+
+    assert cli.main(["run", str(path), "--out", str(folder / "run"), "--quiet"]) == 0
+    return folder / "run"
+
+
+def test_a_run_stores_what_it_simulated(pendulum_run):
+    import json
+
+    summary = json.loads((pendulum_run / "summary.json").read_text())
+    assert summary["robot"]["physics_step_s"] == pytest.approx(0.01) and summary["robot"]["n_substeps"] == 5
+    assert summary["robot"]["joints"] == {"slider": "learned", "hinge": "passive", "hinge2": "passive"}
+    assert summary["robot"]["contact_pairs"] == {"total": 0}
+    slider = summary["actuators"]["slider"]
+    assert slider["limit"] == 500.0 and 0 < slider["peak_force"] <= 500.0 + 1e-6 and slider["unit"] == "N"
+    qpos = np.load(pendulum_run / "trajectories.npz")["final_qpos"][0]
+    assert qpos.shape == (31, 3) and np.abs(qpos[:, 1]).max() > 0.1  # the passive poles swung (not held)
+
+
+def test_render_draws_the_joints_as_simulated_and_frames_without_planes(pendulum_run):
+    mv = render.movement(pendulum_run)
+    assert mv.qpos is not None and mv.qpos.shape == (31, 3)
+    data = mujoco.MjData(mv.model)
+    render._pose(data, mv, 1.0, mv.q[20])
+    np.testing.assert_allclose(data.qpos[1:], mv.qpos[20, 1:])  # the poles as simulated, not qpos0
+    mujoco.mj_kinematics(mv.model, data)
+    boxes = render._geom_boxes(mv.model, data)
+    assert np.abs(boxes).max() < 10  # the floor plane (40 m, nominally infinite) is not framed
+    assert render._one_colour(np.zeros((40, 40, 3), np.uint8))
+    assert not render._one_colour(np.arange(40 * 40 * 3, dtype=np.uint8).reshape(40, 40, 3))
+
+
+def test_render_refuses_frames_that_are_all_one_colour(pendulum_run, capsys, monkeypatch):
+    monkeypatch.setattr(render, "frames", lambda *a, **k: (_ for _ in ()).throw(render.RenderError("one colour")))
+    code, _, err = call(capsys, ["render", pendulum_run, "--out", pendulum_run / "x.gif"])
+    assert code == 3 and "one colour" in err and not (pendulum_run / "x.gif").exists()
+
+
+# --- 7. messages and units --------------------------------------------------------------------------
+
+
+def test_set_null_restores_a_keys_default(tmp_path):
+    path = _config(tmp_path, MODELS / "limits.xml", LIMITS_TASK, sim={"backend": "mjx", "n_substeps": 7})
+    assert config_lib.load_config(path).sim.n_substeps == 7
+    assert config_lib.load_config(path, ["sim.n_substeps=null"]).sim.n_substeps is None
+    assert config_lib.load_config(path, ["pi2.noise=null"]).pi2.noise == config_lib.PI2Config().noise
+
+
+def test_a_free_joint_in_the_task_says_free_joint_and_a_slide_is_in_metres(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    task = {"joints": ["ball_free"], "start": [0.0], "goal": [0.5], "via": {"point": [0.2]}}
+    refused(capsys, ["run", _config(tmp_path, MODELS / "planar2.xml", task)], "'ball_free' is a free joint",
+            root=tmp_path)
+    assert robot_lib.spec({"model": str(MODELS / "limits.xml")}).units() == ("m", "rad")
+
+
+def test_a_joint_space_task_needs_no_site(tmp_path):
+    task = {"joints": ["motor1_rot"], "start": [0.0], "goal": [0.5], "via": {"point": [0.2]}}
+    cfg = config_lib.load_config(_config(tmp_path, _gym("swimmer"), task))  # swimmer.xml has no site
+    assert robot_lib.spec(cfg.robot).site == ""
+    with pytest.raises(ConfigError, match="robot.site: expected the end-effector site or body of swimmer.xml"):
+        config_lib.load_config(_config(tmp_path, _gym("swimmer"), {**task, "via": {"point": [0, 0, 0],
+                                                                                  "space": "task"}}))
