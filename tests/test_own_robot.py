@@ -302,3 +302,35 @@ def test_a_joint_space_task_needs_no_site(tmp_path):
     with pytest.raises(ConfigError, match="robot.site: expected the end-effector site or body of swimmer.xml"):
         config_lib.load_config(_config(tmp_path, _gym("swimmer"), {**task, "via": {"point": [0, 0, 0],
                                                                                   "space": "task"}}))
+
+
+def test_a_copied_run_folder_keeps_its_robot(pendulum_run, tmp_path, capsys):
+    import shutil
+
+    saved = yaml.safe_load((pendulum_run / "config.yaml").read_text())
+    assert saved["robot"] == "robot/inverted_double_pendulum.xml"  # the copy, relative to the folder
+    copied = tmp_path / "elsewhere"
+    shutil.copytree(pendulum_run, copied)
+    shutil.rmtree(pendulum_run / "robot")  # the original folder's copy is gone: only the moved one is left
+    try:
+        assert render.movement(copied).model.nq == 3
+        code, out, err = call(capsys, ["export", copied])
+        assert code == 0 and (copied / "export.json").is_file(), err
+        cfg = config_lib.load_config(copied / "config.yaml")
+        assert cfg.robot.model == str(copied / "robot" / "inverted_double_pendulum.xml")
+    finally:
+        shutil.copytree(copied / "robot", pendulum_run / "robot")
+
+
+def test_an_unreachable_task_space_via_point_is_refused_and_a_marginal_one_warned(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    task = {"joints": ["joint0", "joint1"], "start": [0.0, 0.5], "goal": [1.5, 1.5],
+            "via": {"point": [0.5, 0.0, 0.01], "space": "task"}}
+    path = _config(tmp_path, _gym("reacher"), task, {"site": "fingertip"})
+    refused(capsys, ["run", path], "task.via.point: [0.5, 0.0, 0.01] is 0.482 m from the nearest point the site "
+                                   "'tsjax_ee' reaches (at most 0.21 m from joint0's axis", root=tmp_path)
+    from twospace_jax import reach
+
+    assert reach.check(config_lib.load_config(path, ["task.via.point=[0.0, 0.12, 0.01]"])) is None
+    marginal = reach.check(config_lib.load_config(path, ["task.via.point=[0.0, 0.212, 0.01]"]))
+    assert marginal.endswith(": marginal") and "0.002 m" in marginal

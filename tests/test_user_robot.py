@@ -5,6 +5,7 @@ the planar arm and on gymnasium's reacher, loaded unedited, and one roll-out of 
 against MuJoCo C); everything else is host code or the kinematic backend.
 """
 
+import dataclasses
 import importlib.util
 import json
 import shutil
@@ -19,6 +20,7 @@ from badinput import call, refused
 from conftest import CONFIGS
 from test_mjx import c_rollout
 
+from twospace_jax import actuation
 from twospace_jax import config as config_lib
 from twospace_jax import problem as problem_lib
 from twospace_jax import robot as robot_lib
@@ -142,10 +144,12 @@ def test_planar_arm_learns_through_mjx_in_the_cli_and_writes_a_rerunnable_config
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["final_cost"] < summary["initial_cost"] / 10, summary
     saved = yaml.safe_load((tmp_path / "out" / "config.yaml").read_text())
-    assert saved["robot"]["model"] == str(tmp_path / "planar2.xml")  # absolute: usable from anywhere
+    assert saved["robot"]["model"] == "robot/planar2.xml"  # copied in, relative: the folder can be moved
     assert (tmp_path / "out" / "plots").is_dir()
     rerun = config_lib.load_config(tmp_path / "out" / "config.yaml")
-    assert rerun == config_lib.load_config(tmp_path / "task.yaml", QUICK)
+    original = config_lib.load_config(tmp_path / "task.yaml", QUICK)
+    assert rerun.robot.model == str(tmp_path / "out" / "robot" / "planar2.xml")
+    assert dataclasses.replace(rerun, robot=original.robot) == original
 
 
 # --- one place for PD gains; limits and contacts ------------------------------------------------
@@ -162,18 +166,19 @@ def test_gains_are_resolved_in_one_place_for_the_model_and_the_traced_params(tmp
     np.testing.assert_allclose(hyper.sim.hold, [0, 0, 0.5])
 
 
-def test_default_gains_are_critically_damped_at_the_documented_bandwidth(tmp_path):
-    spec = robot_lib.spec(config_lib.load_config(_write(tmp_path, PLANAR)).robot)
-    kp, kd = robot_lib.pd_gains(spec)
-    inertia = kp / robot_lib.DEFAULT_BANDWIDTH**2
-    np.testing.assert_allclose(kd, 2 * np.sqrt(kp * inertia))  # damping ratio 1
-    # The shoulder moves the whole arm: its inertia is the largest, as the model's mass matrix says.
-    model = mujoco.MjModel.from_xml_path(str(MODELS / "planar2.xml"))
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    full = np.zeros((model.nv, model.nv))
-    mujoco.mj_fullM(model, data, full)
-    np.testing.assert_allclose(inertia, np.diag(full)[[6, 7, 8]])
+def test_default_gains_are_those_of_the_mass_matrix_at_the_start_pose(tmp_path):
+    """robot.pd_gains' defaults are actuation.default_gains of the whole mass matrix at the task's
+    start (task.start and task.hold), and the run's traced gains are those (see test_own_robot)."""
+    cfg = config_lib.load_config(_write(tmp_path, PLANAR))
+    spec, pose = robot_lib.spec(cfg.robot), robot_lib.start_pose(cfg)
+    np.testing.assert_allclose(pose, [-1.0, 1.5, 0.5])
+    model = robot_lib.compiled_file(spec.xml)
+    inertia = actuation.mass_matrix(model, robot_lib.qpos(spec, model, pose))
+    expected = actuation.default_gains(inertia, spec.dof_index, np.asarray(spec.force_limit))
+    np.testing.assert_allclose(robot_lib.pd_gains(spec, pose=pose), expected)
+    hyper = problem_lib.hyper_from_config(cfg)
+    np.testing.assert_allclose(hyper.sim.kp, expected[0], rtol=1e-6)
+    np.testing.assert_allclose(hyper.sim.kd, expected[1], rtol=1e-6)
 
 
 @pytest.mark.parametrize("setting", ["model", "off"])

@@ -165,7 +165,10 @@ def _max_batch(value):
 
 
 def cmd_run(args) -> int:
-    from twospace_jax import checkpoint, cluster, memory, playback, rundir, runner, summary
+    import jax
+
+    from twospace_jax import checkpoint, cluster, memory, playback, reach, rundir, runner, summary
+    from twospace_jax import config as config_lib
     from twospace_jax import problem as problem_lib
     from twospace_jax import robot as robot_lib
     from twospace_jax.sim import mjx as mjx_sim
@@ -178,12 +181,18 @@ def cmd_run(args) -> int:
     writer = cluster.is_writer()  # only process 0 of a job writes (and reports)
     if not args.resume and writer:  # the default name gets a suffix if another run took it
         out = rundir.create(out, cfg, overwrite=args.overwrite, unique=args.out is None)
+        saved = config_lib.load_config(out / rundir.CONFIG)
+        if cfg.robot.model != saved.robot.model and jax.process_count() == 1:  # every process alike
+            cfg = saved  # a user's model copied into the run folder: the run (and a resume) use the copy
+            problem = problem._replace(config=cfg)
     quiet = args.quiet or not writer
     say = _say(quiet)
     say(f"tsjax run: {summary.method_name(cfg)} on {cfg.robot} ({cfg.sim.backend}), "
         f"imitation RMSE {problem.lfd_rmse:.4g} rad -> {out}")
     if note := problem_lib.demo_note(problem):  # a short demonstration was time-scaled
         say(note)
+    if note := reach.check(cfg):  # a task-space via-point at the edge of the workspace
+        print(f"tsjax: warning: {note}", file=sys.stderr)
     if cfg.sim.backend == "mjx" and robot_lib.spec(cfg.robot, cfg.base_dir).user:
         for line in robot_lib.describe_lines(robot_lib.describe(cfg)):
             say(line)

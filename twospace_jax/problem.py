@@ -25,6 +25,7 @@ from twospace_jax import demo as demo_lib
 from twospace_jax import dmp as dmp_lib
 from twospace_jax import memory
 from twospace_jax import pi2 as pi2_lib
+from twospace_jax import reach
 from twospace_jax import robot as robot_lib
 from twospace_jax import sim as sim_lib
 from twospace_jax import task as task_lib
@@ -165,6 +166,7 @@ def prepare(cfg: Config, model: Any = _BUILD) -> Problem:
     A config of which one run cannot fit in memory is refused first (see :mod:`memory`).
     """
     memory.check_run(cfg)
+    reach.check(cfg)  # an unreachable task-space via-point is refused before anything is built
     spec = spec_from_config(cfg)
     hyper = hyper_from_config(cfg)
     dmp_spec = spec.task.dmp

@@ -26,8 +26,10 @@ import numpy as np
 import yaml
 
 from twospace_jax import basis as basis_lib
+from twospace_jax import bundle
 from twospace_jax import config as config_lib
 from twospace_jax import cost as cost_lib
+from twospace_jax import robot as robot_lib
 from twospace_jax.errors import ConfigError
 
 CONFIG = "config.yaml"
@@ -146,9 +148,14 @@ def _remove(folder: Path) -> None:
 
 def create(out: Path, cfg, overwrite: bool = False, unique: bool = False) -> Path:
     """Make the run directory (:func:`make`) with its resolved config (after validation, before
-    the run); returns the folder made."""
+    the run); a user's MJCF model is copied in with its assets (:mod:`bundle`) and named relative
+    to the folder, so that the folder can be moved. Returns the folder made."""
     out = make(out, overwrite, unique)
-    _atomic(out / CONFIG, lambda p: p.write_text(yaml.safe_dump(config_lib.to_dict(cfg), sort_keys=False)))
+    raw = config_lib.to_dict(cfg)
+    if cfg.robot.model not in robot_lib.ROBOTS and (copied := bundle.copy(cfg.robot.model, out)):
+        robot = raw["robot"]  # the copy, relative to the folder: it moves with it
+        raw["robot"] = {**robot, "model": copied} if isinstance(robot, dict) else copied
+    _atomic(out / CONFIG, lambda p: p.write_text(yaml.safe_dump(raw, sort_keys=False)))
     return out
 
 
@@ -407,6 +414,11 @@ def read_config(path: Path) -> dict:
                             ("seed", int, "an int")):
         if config.get(key) is not None and not isinstance(config[key], kind):
             raise ConfigError(f"{path}: {key}: expected {what}")
+    robot = config.get("robot")
+    model = robot.get("model") if isinstance(robot, dict) else robot
+    if isinstance(model, str) and model not in robot_lib.ROBOTS and not Path(model).is_absolute():
+        model = str(path.parent / model)  # a model copied into the run folder: relative to it
+        config["robot"] = {**robot, "model": model} if isinstance(robot, dict) else model
     return config
 
 
