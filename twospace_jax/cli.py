@@ -187,13 +187,15 @@ def cmd_run(args) -> int:
             problem = problem._replace(config=cfg)
     quiet = args.quiet or not writer
     say = _say(quiet)
+    robot = robot_lib.spec(cfg.robot, cfg.base_dir)
+    units = "/".join(sorted({robot.units()[i] for i in robot_lib.joint_indices(robot, cfg.task.joints)}))
     say(f"tsjax run: {summary.method_name(cfg)} on {cfg.robot} ({cfg.sim.backend}), "
-        f"imitation RMSE {problem.lfd_rmse:.4g} rad -> {out}")
+        f"imitation RMSE {problem.lfd_rmse:.4g} {units} -> {out}")
     if note := problem_lib.demo_note(problem):  # a short demonstration was time-scaled
         say(note)
     if note := reach.check(cfg):  # a task-space via-point at the edge of the workspace
         print(f"tsjax: warning: {note}", file=sys.stderr)
-    if cfg.sim.backend == "mjx" and robot_lib.spec(cfg.robot, cfg.base_dir).user:
+    if cfg.sim.backend == "mjx" and robot.user:
         for line in robot_lib.describe_lines(robot_lib.describe(cfg)):
             say(line)
         pairs = mjx_sim.contact_pairs(robot_lib.build(cfg))

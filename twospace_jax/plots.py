@@ -120,18 +120,15 @@ def learning_curve(run: Run) -> Figure:
 
 
 def _joint_units(run: Run) -> list[str]:
-    """'m' for slide joints (SCARA's prismatic j3), 'rad' for hinges, from the robot's MJCF."""
-    import mujoco
-
+    """'m' for slide joints (SCARA's prismatic j3), 'rad' for hinges (``RobotSpec.units``)."""
     from twospace_jax import robot as robot_lib
 
     try:
         spec = robot_lib.spec(run.config["robot"])
-        model = mujoco.MjModel.from_xml_path(str(spec.path))
-        types = [int(model.joint(name).type[0]) for name in run.joints]  # by name: a user's model's order
+        units = dict(zip(spec.joints, spec.units()))
+        return [units[name] for name in run.joints]  # by name: a user's model's order
     except (ValueError, KeyError):
         return ["rad"] * len(run.joints)
-    return ["m" if kind == mujoco.mjtJoint.mjJNT_SLIDE else "rad" for kind in types]
 
 
 def joints(run: Run) -> Figure:
