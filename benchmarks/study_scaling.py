@@ -156,8 +156,9 @@ class MujocoTracker:
 
         self.mujoco = mujoco
         self.model = robot_lib.build(cfg)
-        self.kp, self.kd = robot_lib.pd_gains(robot_lib.spec(cfg.robot, cfg.base_dir), cfg.sim.kp, cfg.sim.kd)
-        self.spec, self.n_sub = spec, cfg.sim.n_substeps
+        self.kp, self.kd = robot_lib.pd_gains(robot_lib.spec(cfg.robot, cfg.base_dir), cfg.sim.kp, cfg.sim.kd,
+                                              robot_lib.start_pose(cfg))
+        self.spec, self.n_sub = spec, robot_lib.n_substeps(cfg)
         self.idx = np.asarray(spec.sim.joint_index)
         self.lo, self.hi = (np.asarray(r) for r in zip(*spec.sim.ranges))
         self.nthread = os.cpu_count()

@@ -1,6 +1,6 @@
 """Your own robot, as its file has it: third-party MJCF models learned through MJX on defaults.
 
-    python benchmarks/user_robot.py --out benchmarks/results [--updates 50] [--only reacher]
+    python benchmarks/user_robot.py --out benchmarks/results [--updates 50] [--only reacher] [--set K=V]
 
 Each model gets a config that names only the model, the task's joints, start, goal and via-point
 (and the site, for a task-space via-point), plus ``sim.backend: mjx`` and a minimum-jerk
@@ -63,7 +63,8 @@ def models() -> dict[str, tuple[Path | None, dict, tuple[str, ...]]]:
                                    "goal": [0.8, 0.6, 0.5, -1.2, 0.5, -0.3, 0.5],
                                    "via": {"point": [0.2, 0.9, -0.3, -1.6, -0.4, -0.8, 0.2]}}, ()),
         "inverted_double_pendulum": (gym("inverted_double_pendulum"),
-                                     {"joints": ["slider"], "start": [0.0], "goal": [0.5], "via": {"point": [-0.3]}}, ()),
+                                     {"joints": ["slider"], "start": [0.0], "goal": [0.5],
+                                      "via": {"point": [-0.3]}}, ()),
         "swimmer": (gym("swimmer"), {"joints": ["motor1_rot", "motor2_rot"], "start": [0.0, 0.0], "goal": [0.8, -0.8],
                                      "via": {"point": [-0.6, 0.6]}}, ()),
         "franka_kitchen": (kitchen, franka_task, ()),
@@ -116,6 +117,9 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default="bench_out")
     parser.add_argument("--updates", type=int, default=50)
     parser.add_argument("--only", action="append", default=[], help="a model's name (repeatable)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="a config override for every model (repeatable), e.g. pi2.noise=60: not the defaults")
+    parser.add_argument("--name", default="user_robot", help="the report's file name")
     args = parser.parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -125,7 +129,7 @@ def main(argv=None) -> int:
             if model is None or not model.is_file():
                 rows.append({"model": name, "exit": None, "message": "its package is not installed"})
             else:
-                rows.append(measure(name, model, task, overrides, args.updates, Path(tmp)))
+                rows.append(measure(name, model, task, (*overrides, *args.overrides), args.updates, Path(tmp)))
             print(rows[-1], flush=True)
     meta = {
         "task": f"each model's default config (see the docstring), {args.updates} PI² updates x 10 roll-outs, "
@@ -134,8 +138,9 @@ def main(argv=None) -> int:
         "peak_force_per_limit": "per learned joint: peak |force| of the final policy (MuJoCo C play-back) / "
                                 "the file's limit (N m or N)",
         "goal": "cost drop >= 10x on each arm after 50 updates; everything within the memory check on 2 CPU cores",
+        "overrides": args.overrides or "none: every model on its defaults",
     }
-    for path in write_report(args.out, "user_robot", rows, meta):
+    for path in write_report(args.out, args.name, rows, meta):
         print(f"wrote {path}")
     return 0
 

@@ -144,12 +144,13 @@ def test_default_gains_respect_the_limits_and_the_coupled_inertia():
 
 
 @pytest.mark.parametrize("integrator", ["Euler", "implicitfast", "RK4"])
-def test_the_stability_prediction_matches_mujoco_c(tmp_path, integrator):
+def test_the_stability_prediction_matches_mujoco_c(tmp_path, integrator, monkeypatch):
     """The cart and arm of limits.xml linearised at their start: MuJoCo C stays bounded 10 % below
     the predicted bound of the gains and blows up 10 % above it. Without its force limits (a
     saturating force bounds a divergence) and its passive pole: the check linearises at the start
     pose, and a light passive link that swings far from it can go unstable at gains the start pose
     allows (then a failed run names the joint that diverged first, see playback)."""
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs its warnings (the divergence) to MUJOCO_LOG.TXT here
     xml = (MODELS / "limits.xml").read_text().replace('integrator="implicitfast"', f'integrator="{integrator}"')
     for limit in ('actuatorfrcrange="-2 2" ', 'ctrlrange="-15 15" forcerange="-20 20"', 'ctrlrange="-5 5"'):
         xml = xml.replace(limit, "")
@@ -180,8 +181,9 @@ def test_an_unstable_physics_step_is_refused_before_compiling_with_the_numbers(t
     task = {"joints": ["motor1_rot", "motor2_rot"], "start": [0.0, 0.0], "goal": [0.5, -0.5],
             "via": {"point": [-0.3, 0.3]}}
     path = _config(tmp_path, _gym("swimmer"), task, sim={"backend": "mjx", "n_substeps": 1, "kp": 1500, "kd": 700})
-    line = refused(capsys, ["run", path], "sim: the PD loop diverges at the physics step 0.05 s (dmp.dt 0.05 s / "
-                                          "1 substeps; the file's option/timestep is 0.01 s): joint 'motor", root=tmp_path)
+    expected = ("sim: the PD loop diverges at the physics step 0.05 s (dmp.dt 0.05 s / 1 substeps; the file's "
+                "option/timestep is 0.01 s): joint 'motor")
+    line = refused(capsys, ["run", path], expected, root=tmp_path)
     substeps = int(line.split("sim.n_substeps >= ")[1].split(",")[0])
     cfg = config_lib.load_config(path, [f"sim.n_substeps={substeps}"])
     robot_lib.check_stable(cfg, robot_lib.build(cfg))  # the advice is stable
@@ -212,15 +214,15 @@ def test_too_many_contact_pairs_are_refused_in_one_line(tmp_path, capsys, monkey
         '<actuator><motor joint="j"/></actuator></mujoco>')
     path = _config(tmp_path, tmp_path / "many.xml", {"joints": ["j"], "start": [0.0], "goal": [0.5],
                                                      "via": {"point": [0.2]}})
-    refused(capsys, ["run", path], "sim.contacts: MJX would check 300 geom pairs at every physics step (box-sphere 300), "
-                                   f"more than the {sim_mjx.MAX_CONTACT_PAIRS}", root=tmp_path)
+    refused(capsys, ["run", path], "sim.contacts: MJX would check 300 geom pairs at every physics step "
+                                   f"(box-sphere 300), more than the {sim_mjx.MAX_CONTACT_PAIRS}", root=tmp_path)
 
 
 def test_sigterm_during_compilation_ends_the_process_within_seconds(tmp_path):
     path = _config(tmp_path, MODELS / "limits.xml", LIMITS_TASK)
     env = {"PYTHONPATH": ":".join(sys.path), "TSJAX_CACHE_DIR": str(tmp_path / "cache"), "PATH": "/usr/bin:/bin"}
-    proc = subprocess.Popen([sys.executable, "-m", "twospace_jax.cli", "run", str(path), "--out", str(tmp_path / "run")],
-                            stderr=subprocess.PIPE, text=True, env=env)
+    argv = [sys.executable, "-m", "twospace_jax.cli", "run", str(path), "--out", str(tmp_path / "run")]
+    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, env=env)
     seen = []
     while not (seen and seen[-1].startswith("compiling ")) and proc.poll() is None:
         seen.append(proc.stderr.readline())

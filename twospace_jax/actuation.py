@@ -41,7 +41,8 @@ def actuator_limits(model: mujoco.MjModel, joints) -> np.ndarray:
     where force-limited, and reaches the joint times its gear."""
     out = np.zeros((len(joints), 2))
     for i, j in enumerate(joints):
-        acts = [a for a in range(model.nu) if model.actuator_trntype[a] in _JOINT_TRN and model.actuator_trnid[a, 0] == j]
+        acts = [a for a in range(model.nu)
+                if model.actuator_trntype[a] in _JOINT_TRN and model.actuator_trnid[a, 0] == j]
         if not acts:
             out[i] = (-math.inf, math.inf)
         for a in acts:
@@ -64,7 +65,8 @@ def force_limits(model: mujoco.MjModel, joints) -> np.ndarray:
     out = actuator_limits(model, joints)
     for i, j in enumerate(joints):
         if model.jnt_actfrclimited[j]:
-            out[i] = np.maximum(out[i, 0], model.jnt_actfrcrange[j, 0]), np.minimum(out[i, 1], model.jnt_actfrcrange[j, 1])
+            lo, hi = model.jnt_actfrcrange[j]
+            out[i] = max(out[i, 0], lo), min(out[i, 1], hi)
     return out
 
 
@@ -154,7 +156,8 @@ class Linearised:
         return self.growth(h, scale)[0] <= 1 + _GROWTH_TOL
 
     def stable_substeps(self, dt: float, n_substeps: int) -> int | None:
-        """The fewest substeps (>= ``n_substeps``) per DMP step ``dt`` that are stable; None above :data:`MAX_SUBSTEPS`."""
+        """The fewest substeps (>= ``n_substeps``) per DMP step ``dt`` that are stable; None above
+        :data:`MAX_SUBSTEPS`."""
         hi = n_substeps
         while not self.stable(dt / hi):
             if hi >= MAX_SUBSTEPS:

@@ -199,8 +199,8 @@ def cmd_run(args) -> int:
         for line in robot_lib.describe_lines(robot_lib.describe(cfg)):
             say(line)
         pairs = mjx_sim.contact_pairs(robot_lib.build(cfg))
-        say(f"contacts: {pairs.pop('total')} geom pairs checked" + (f" ({', '.join(f'{k} {n}' for k, n in pairs.items())})"
-                                                                 if pairs else ""))
+        kinds = ", ".join(f"{k} {n}" for k, n in pairs.items() if k != "total")
+        say(f"contacts: {pairs['total']} geom pairs checked" + (f" ({kinds})" if kinds else ""))
 
     def write(results):  # before the final checkpoint: a failing save cannot lose them
         if writer:

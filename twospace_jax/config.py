@@ -145,7 +145,7 @@ class RobotConfig:
     that string or as ``model`` with the options of an MJCF robot (see ``robot.from_file``)."""
 
     model: str = "nao"
-    joints: tuple[str, ...] = ()  # the joints a task may learn; () = every hinge and slide joint
+    joints: tuple[str, ...] = ()  # driven joints to list first (per-joint values follow this order); () = model order
     site: str | None = None  # end-effector site, or a body; None = the site 'ee' or the only site
     kp: tuple[float, ...] | None = None  # default PD gains: one value or one per joint; None = actuation's
     kd: tuple[float, ...] | None = None

@@ -135,7 +135,7 @@ CONTACT_MODES = ("robot", "model", "off")
 OPTIONS = ("joints", "site", "kp", "kd", "ranges", "actuate")
 ADDED_SITE = "tsjax_ee"  # the site added at a body named as robot.site
 _LEARNABLE = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
-JOINT_TYPES = {int(mujoco.mjtJoint(i)): mujoco.mjtJoint(i).name[len("mjJNT_"):].lower() for i in range(4)}  # free..hinge
+JOINT_TYPES = {i: mujoco.mjtJoint(i).name[len("mjJNT_"):].lower() for i in range(4)}  # free, ball, slide, hinge
 
 
 def spec(value, base_dir: str = ".") -> RobotSpec:
@@ -427,7 +427,8 @@ def _user_model(spec: RobotSpec, contacts: str) -> mujoco.MjModel:
     """The user's MJCF with its actuators replaced by one PD actuator per joint of ``spec.joints``
     (actuator i drives joint i of the spec; limited to ``spec.force_range``; a joint's own
     ``actuatorfrcrange`` stays in the model), the end-effector site added where robot.site named a
-    body, and with ``contacts: off`` no geom that collides (MJX then checks no geom pair)."""
+    body, with ``contacts: robot`` no self-collision of the robot, and with ``contacts: off`` no
+    geom that collides (MJX then checks no geom pair)."""
     s = mujoco.MjSpec.from_file(str(spec.path))
     for actuator in list(s.actuators):
         s.delete(actuator)
@@ -439,7 +440,7 @@ def _user_model(spec: RobotSpec, contacts: str) -> mujoco.MjModel:
         for pair in list(s.pairs):
             s.delete(pair)
     if contacts == "robot":
-        _robot_against_the_rest(s, spec.joints)
+        _without_self_collisions(s, spec.joints)
     if spec.site_body:
         s.body(spec.site_body).add_site(name=spec.site)
     for name, (lo, hi) in zip(spec.joints, spec.force_range):
@@ -456,7 +457,7 @@ def _user_model(spec: RobotSpec, contacts: str) -> mujoco.MjModel:
                           f"({' '.join(str(err).split())})") from None
 
 
-def _robot_against_the_rest(s: mujoco.MjSpec, joints: tuple[str, ...]) -> None:
+def _without_self_collisions(s: mujoco.MjSpec, joints: tuple[str, ...]) -> None:
     """Exclude (``<exclude>``) every pair of bodies that are both part of the robot (moved by one
     of the PD ``joints``): the robot's self-collisions go, its contacts with the rest and the
     rest's own (an object on a table) stay, as do explicit ``<pair>``s."""
