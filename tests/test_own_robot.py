@@ -336,3 +336,22 @@ def test_an_unreachable_task_space_via_point_is_refused_and_a_marginal_one_warne
     assert reach.check(config_lib.load_config(path, ["task.via.point=[0.0, 0.12, 0.01]"])) is None
     marginal = reach.check(config_lib.load_config(path, ["task.via.point=[0.0, 0.212, 0.01]"]))
     assert marginal.endswith(": marginal") and "0.002 m" in marginal
+
+
+def test_a_diverging_playback_names_the_joint_in_the_failure_line(tmp_path, monkeypatch):
+    """The final policy played back in MuJoCo C: an unlimited, far too stiff PD on the light pole
+    (robot.actuate) blows up, MuJoCo names the joint, and a run whose roll-outs all failed says so."""
+    from twospace_jax import runner, summary
+
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs the divergence to MUJOCO_LOG.TXT here
+    task = {"joints": ["pole"], "start": [0.0], "goal": [0.5], "via": {"point": [0.2], "time": 1.0}}
+    path = _config(tmp_path, MODELS / "limits.xml", task, {"actuate": ["pole"]},
+                   sim={"backend": "kinematic", "n_substeps": 1, "kp": [10, 10, 1e6], "kd": 0},
+                   dmp={"n_steps": 20, "dt": 0.1})
+    problem = runner.prepare(config_lib.load_config(path))
+    played = playback.play(problem, np.asarray(problem.weights), problem.basis)
+    assert played.diverged is not None and played.diverged.joint == "pole", played.diverged
+    assert played.force.shape == (played.diverged.step, 3) and np.isnan(played.qpos[-1]).all()
+    line = summary.status_line(problem.config, {"status": "all_failed", "diverged": played.diverged._asdict(),
+                                                "robot": {"physics_step_s": 0.1}})
+    assert f"played back in MuJoCo C, joint 'pole' diverged first, at t = {played.diverged.time:.4g} s" in line

@@ -2,7 +2,7 @@
 physics step, and where the simulation blew up, the joint that diverged first. Host code.
 
 MuJoCo C, not the learning program's MJX: the program keeps only what the cost needs (no force
-per physics step), and C names the dof whose state went bad (``mjWARN_BADQACC`` and others). The
+per physics step), and C flags the step at which the state went bad (``mjWARN_BADQACC`` ...). The
 play-back follows :func:`twospace_jax.sim.mjx.track` step for step: the same model
 (:func:`twospace_jax.robot.build`), references, holds, controls and start state.
 """
@@ -56,8 +56,9 @@ def play(problem, weights, basis) -> Playback:
     configurations[0] = data.qpos
     for k, u in enumerate(controls):
         data.ctrl[:] = u
+        before = data.qvel.copy()
         mujoco.mj_step(model, data)
-        joint = _diverged(model, data)
+        joint = _diverged(model, data, before)
         if joint is not None:
             return Playback(force[:k], configurations, Divergence(k, (k + 1) * model.opt.timestep, joint))
         force[k] = data.qfrc_actuator[dofs]
@@ -66,16 +67,21 @@ def play(problem, weights, basis) -> Playback:
     return Playback(force, configurations, None)
 
 
-def _diverged(model: mujoco.MjModel, data: mujoco.MjData) -> str | None:
-    """The joint MuJoCo named when it found a bad position, velocity or acceleration (it then
-    resets the state), else None."""
-    for warning, to_joint in ((mujoco.mjtWarning.mjWARN_BADQPOS, lambda i: int(np.searchsorted(model.jnt_qposadr, i,
-                                                                                                 side="right")) - 1),
-                              (mujoco.mjtWarning.mjWARN_BADQVEL, lambda i: int(model.dof_jntid[i])),
-                              (mujoco.mjtWarning.mjWARN_BADQACC, lambda i: int(model.dof_jntid[i]))):
-        if data.warning[warning].number:
-            return model.joint(to_joint(data.warning[warning].lastinfo)).name
-    return None
+def _diverged(model: mujoco.MjModel, data: mujoco.MjData, before: np.ndarray) -> str | None:
+    """None while MuJoCo found no bad position, velocity or acceleration (it then resets the
+    state); else the joint that moved fastest just before (``before``: qvel [nv] of the step's
+    start): in a coupled blow-up every dof goes bad at once and MuJoCo names the lowest one, the
+    joint that runs away first is the fastest. Without motion before, the one MuJoCo named."""
+    bad = [w for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                       mujoco.mjtWarning.mjWARN_BADQACC) if data.warning[w].number]
+    if not bad:
+        return None
+    if np.all(np.isfinite(before)) and np.abs(before).max() > 0:
+        return model.joint(model.dof_jntid[int(np.argmax(np.abs(before)))]).name
+    index = data.warning[bad[0]].lastinfo  # a qpos address for BADQPOS, else a dof
+    joint = (np.searchsorted(model.jnt_qposadr, index, side="right") - 1 if bad[0] == mujoco.mjtWarning.mjWARN_BADQPOS
+             else model.dof_jntid[index])
+    return model.joint(int(joint)).name
 
 
 def actuators(robot: robot_lib.RobotSpec, force: np.ndarray) -> dict:
