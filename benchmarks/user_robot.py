@@ -7,7 +7,7 @@ Each model gets a config that names only the model, the task's joints, start, go
 demonstration (the library's defaults are the kinematic backend and a demonstration file):
 everything else (physics step, actuated joints, force limits, gains, contacts) is the default.
 Each runs as ``tsjax run CONFIG --set pi2.n_updates=U --json`` in its own process (a fresh
-compile, the persistent cache off, 12 GB address-space limit, 10 min), and the row records: DoF
+compile, the persistent cache off, 12 GB address-space limit, ``--timeout`` s), and the row records: DoF
 (learned / driven / all), the physics step chosen, the contact pairs MJX checks, compile s, ms per
 update, the cost drop after U updates, the peak force / limit of each learned joint in the final
 policy, and the exit status (0 ok, 2 refused, 3 failed; with the message).
@@ -76,7 +76,8 @@ def _limit_memory() -> None:
     resource.setrlimit(resource.RLIMIT_AS, (MEMORY, MEMORY))
 
 
-def measure(name: str, model: Path, task: dict, overrides: tuple[str, ...], updates: int, folder: Path) -> dict:
+def measure(name: str, model: Path, task: dict, overrides: tuple[str, ...], updates: int, folder: Path,
+            timeout: float) -> dict:
     """One ``tsjax run`` of the model's default config: the row."""
     config = {"robot": {"model": str(model), **({"site": "fingertip"} if task["via"].get("space") == "task" else {})},
               "sim": {"backend": "mjx"}, "demo": {"kind": "minimum_jerk"}, "task": task}
@@ -86,8 +87,13 @@ def measure(name: str, model: Path, task: dict, overrides: tuple[str, ...], upda
     sets = [a for text in (f"pi2.n_updates={updates}", *overrides) for a in ("--set", text)]
     env = {**os.environ, "JAX_ENABLE_COMPILATION_CACHE": "false", "PYTHONPATH": str(ROOT)}
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "twospace_jax.cli", "run", str(path), "--out", str(out), "--json",
-                           *sets], capture_output=True, text=True, env=env, timeout=600, preexec_fn=_limit_memory)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "twospace_jax.cli", "run", str(path), "--out", str(out), "--json",
+                               *sets], capture_output=True, text=True, env=env, timeout=timeout,
+                              preexec_fn=_limit_memory)
+    except subprocess.TimeoutExpired:
+        return {"model": name, "exit": None, "wall_s": round(time.perf_counter() - t0, 1),
+                "message": f"timed out after {timeout:g} s"}
     row = {"model": name, "exit": proc.returncode, "wall_s": round(time.perf_counter() - t0, 1)}
     if proc.returncode == 2 or not (out / "summary.json").is_file():
         return {**row, "message": (proc.stderr.strip().splitlines() or ["?"])[-1]}
@@ -120,6 +126,7 @@ def main(argv=None) -> int:
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="a config override for every model (repeatable), e.g. pi2.noise=60: not the defaults")
     parser.add_argument("--name", default="user_robot", help="the report's file name")
+    parser.add_argument("--timeout", type=float, default=900, help="seconds per model")
     args = parser.parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -129,7 +136,8 @@ def main(argv=None) -> int:
             if model is None or not model.is_file():
                 rows.append({"model": name, "exit": None, "message": "its package is not installed"})
             else:
-                rows.append(measure(name, model, task, (*overrides, *args.overrides), args.updates, Path(tmp)))
+                rows.append(measure(name, model, task, (*overrides, *args.overrides), args.updates, Path(tmp),
+                                    args.timeout))
             print(rows[-1], flush=True)
     meta = {
         "task": f"each model's default config (see the docstring), {args.updates} PI² updates x 10 roll-outs, "
