@@ -5,6 +5,7 @@ the planar arm and on gymnasium's reacher, loaded unedited, and one roll-out of 
 against MuJoCo C); everything else is host code or the kinematic backend.
 """
 
+import dataclasses
 import importlib.util
 import json
 import shutil
@@ -20,6 +21,7 @@ from badinput import call, refused
 from conftest import CONFIGS
 from test_mjx import c_rollout
 
+from twospace_jax import actuation
 from twospace_jax import config as config_lib
 from twospace_jax import problem as problem_lib
 from twospace_jax import robot as robot_lib
@@ -113,7 +115,7 @@ def test_planar_rollout_matches_mujoco_c_with_held_passive_and_free_parts(tmp_pa
     spec, mj = robot_lib.spec(cfg.robot), robot_lib.build(cfg)
     assert spec.joints == ("shoulder", "elbow", "wrist") and spec.qpos_index == (7, 8, 9)
     assert mj.nu == 3 and mj.nq == 15  # free 7 + 3 PD + swing 1 + ball 4
-    kp, kd = robot_lib.pd_gains(spec, cfg.sim.kp, cfg.sim.kd)
+    kp, kd = robot_lib.pd_gains(spec, cfg.sim.kp, cfg.sim.kd, robot_lib.start_pose(cfg))
     n = 12
     s = np.arange(1, n + 1)[:, None] / n
     q_ref = np.array([-1.0, 1.5, 0.5]) + s * np.array([2.0, -1.0, 0.0])
@@ -143,10 +145,12 @@ def test_planar_arm_learns_through_mjx_in_the_cli_and_writes_a_rerunnable_config
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["final_cost"] < summary["initial_cost"] / 10, summary
     saved = yaml.safe_load((tmp_path / "out" / "config.yaml").read_text())
-    assert saved["robot"]["model"] == str(tmp_path / "planar2.xml")  # absolute: usable from anywhere
+    assert saved["robot"]["model"] == "robot/planar2.xml"  # copied in, relative: the folder can be moved
     assert (tmp_path / "out" / "plots").is_dir()
     rerun = config_lib.load_config(tmp_path / "out" / "config.yaml")
-    assert rerun == config_lib.load_config(tmp_path / "task.yaml", QUICK)
+    original = config_lib.load_config(tmp_path / "task.yaml", QUICK)
+    assert rerun.robot.model == str(tmp_path / "out" / "robot" / "planar2.xml")
+    assert dataclasses.replace(rerun, robot=original.robot) == original
 
 
 # --- one place for PD gains; limits and contacts ------------------------------------------------
@@ -163,18 +167,19 @@ def test_gains_are_resolved_in_one_place_for_the_model_and_the_traced_params(tmp
     np.testing.assert_allclose(hyper.sim.hold, [0, 0, 0.5])
 
 
-def test_default_gains_are_critically_damped_at_the_documented_bandwidth(tmp_path):
-    spec = robot_lib.spec(config_lib.load_config(_write(tmp_path, PLANAR)).robot)
-    kp, kd = robot_lib.pd_gains(spec)
-    inertia = kp / robot_lib.DEFAULT_BANDWIDTH**2
-    np.testing.assert_allclose(kd, 2 * np.sqrt(kp * inertia))  # damping ratio 1
-    # The shoulder moves the whole arm: its inertia is the largest, as the model's mass matrix says.
-    model = mujoco.MjModel.from_xml_path(str(MODELS / "planar2.xml"))
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    full = np.zeros((model.nv, model.nv))
-    mujoco.mj_fullM(model, data, full)
-    np.testing.assert_allclose(inertia, np.diag(full)[[6, 7, 8]])
+def test_default_gains_are_those_of_the_mass_matrix_at_the_start_pose(tmp_path):
+    """robot.pd_gains' defaults are actuation.default_gains of the whole mass matrix at the task's
+    start (task.start and task.hold), and the run's traced gains are those (see test_own_robot)."""
+    cfg = config_lib.load_config(_write(tmp_path, PLANAR))
+    spec, pose = robot_lib.spec(cfg.robot), robot_lib.start_pose(cfg)
+    np.testing.assert_allclose(pose, [-1.0, 1.5, 0.5])
+    model = robot_lib.compiled_file(spec.xml)
+    inertia = actuation.mass_matrix(model, robot_lib.qpos(spec, model, pose))
+    expected = actuation.default_gains(inertia, spec.dof_index, np.asarray(spec.force_limit))
+    np.testing.assert_allclose(robot_lib.pd_gains(spec, pose=pose), expected)
+    hyper = problem_lib.hyper_from_config(cfg)
+    np.testing.assert_allclose(hyper.sim.kp, expected[0], rtol=1e-6)
+    np.testing.assert_allclose(hyper.sim.kd, expected[1], rtol=1e-6)
 
 
 @pytest.mark.parametrize("setting", ["model", "off"])
@@ -221,11 +226,13 @@ BAD = {
     "unknown_joint": ({"robot": {"model": "planar2.xml", "joints": ["knee"], "site": "tip"}},
                       "robot.joints: expected joints of"),
     "ball_joint_learned": ({"robot": {"model": "planar2.xml", "joints": ["shoulder", "bob_ball"], "site": "tip"}},
-                           "'bob_ball' is a ball joint; only hinge and slide joints can be learned"),
+                           "'bob_ball' is a ball joint; only hinge and slide joints can be driven and learned"),
     "free_joint_learned": ({"robot": {"model": "planar2.xml", "joints": ["ball_free"], "site": "tip"}},
                            "'ball_free' is a free joint"),
     "unknown_site": ({"robot": {"model": "planar2.xml", "site": "nose"}}, "robot.site: expected a site"),
-    "no_default_site": ({"robot": {"model": "planar2.xml"}}, "robot.site: expected the end-effector site"),
+    "no_default_site": ({"robot": {"model": "planar2.xml"}, "task": {**PLANAR["task"], "via": {"point": [0.3, 0.1, 0.1],
+                                                                                           "space": "task"}}},
+                        "robot.site: expected the end-effector site or body of planar2.xml for a task-space via-point"),
     "unknown_robot_key": ({"robot": {"model": "planar2.xml", "colour": "red"}}, "robot.colour: unknown key"),
     "option_of_shipped": ({"robot": {"model": "nao", "site": "ee"}}, "robot.site: only for a robot given as an MJCF"),
     "kp_count": ({"robot": {"model": "planar2.xml", "site": "tip", "joints": ["shoulder", "elbow"], "kp": [1, 2]}},
@@ -239,7 +246,8 @@ BAD = {
                             "task.start: expected shoulder within its range [-2.5, 2.5]"),
     "hold_count": ({"task": {**PLANAR["task"], "hold": [0, 0]}}, "task.hold: expected 3 values"),
     "limits_value": ({"sim": {"limits": "soft"}}, "sim.limits: expected one of ['model', 'off']"),
-    "mjx_cannot_collide": ({"robot": str(MODELS / "cylinder_table.xml"), "sim": {"backend": "mjx"},
+    "mjx_cannot_collide": ({"robot": {"model": str(MODELS / "cylinder_table.xml"), "actuate": ["pitch"]},
+                            "sim": {"backend": "mjx"},
                             "task": {"joints": ["pitch"], "start": [0.0], "goal": [0.5],
                                      "via": {"point": [0.2], "time": 1.0}}},
                            "MJX cannot collide geom 'rod' (cylinder, body 'arm') with geom 'table' "
@@ -257,7 +265,8 @@ def test_bad_robot_input_is_refused(tmp_path, capsys, monkeypatch, change, messa
 
 
 def test_an_unsupported_pair_is_accepted_with_contacts_off(tmp_path):
-    raw = {"robot": str(MODELS / "cylinder_table.xml"), "sim": {"backend": "mjx", "contacts": "off"},
+    raw = {"robot": {"model": str(MODELS / "cylinder_table.xml"), "actuate": ["pitch"]},
+           "sim": {"backend": "mjx", "contacts": "off"},
            "demo": {"kind": "minimum_jerk"}, "task": {"joints": ["pitch"], "start": [0.0], "goal": [0.5],
                                                        "via": {"point": [0.2], "time": 1.0}}}
     problem = problem_lib.prepare(config_lib.load_config(_write(tmp_path, raw)))

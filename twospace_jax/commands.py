@@ -16,11 +16,14 @@ import jax
 
 from twospace_jax import checkpoint, cluster
 from twospace_jax import config as config_lib
-from twospace_jax import export, footprint
+from twospace_jax import export, footprint, playback
 from twospace_jax import problem as problem_lib
-from twospace_jax import progress, render, replay, rundir, runner, summary, sweepdir, sweeps
+from twospace_jax import progress, reach, render, replay
+from twospace_jax import robot as robot_lib
+from twospace_jax import rundir, runner, summary, sweepdir, sweeps
 from twospace_jax.errors import EXIT_FAILED, EXIT_INTERRUPTED, AfterRunError, ConfigError
 from twospace_jax.interrupt import Interrupted
+from twospace_jax.sim import mjx as mjx_sim
 
 
 def _run_config(path, overrides):
@@ -63,12 +66,13 @@ def cmd_run(args) -> int:
     writer = cluster.is_writer()  # only process 0 of a job writes (and reports)
     if not args.resume and writer:  # the default name gets a suffix if another run took it
         out = rundir.create(out, cfg, overwrite=args.overwrite, unique=args.out is None)
+        saved = config_lib.load_config(out / rundir.CONFIG)
+        if cfg.robot.model != saved.robot.model and jax.process_count() == 1:  # every process alike
+            cfg = saved  # a user's model copied into the run folder: the run (and a resume) use the copy
+            problem = problem._replace(config=cfg)
     quiet = args.quiet or not writer
     say = progress.printer(quiet)
-    say(f"tsjax run: {summary.method_name(cfg)} on {cfg.robot} ({cfg.sim.backend}), "
-        f"imitation RMSE {problem.lfd_rmse:.4g} rad -> {out}")
-    if note := problem_lib.demo_note(problem):  # a short demonstration was time-scaled
-        say(note)
+    _describe_run(cfg, problem, out, say)
 
     def write(results):  # before the final checkpoint: a failing save cannot lose them
         if writer:
@@ -76,7 +80,7 @@ def cmd_run(args) -> int:
 
     try:
         result = runner.run(cfg, seeds=seeds, problem=problem, progress=say, checkpoint_dir=out / rundir.CHECKPOINTS,
-                            resume=bool(args.resume), max_batch=max_batch, finish=write)
+                            resume=bool(args.resume), max_batch=max_batch, finish=write, abandon_compile=True)
     except Interrupted as stop:
         print(_stopped_line(stop, out), file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -95,11 +99,33 @@ def cmd_run(args) -> int:
     elif not quiet:
         print(f"{s['method']}: final cost {s['final_cost']:.4g} (imitated {s['initial_cost']:.4g}), "
               f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {out}")
+    for warning in playback.saturation_warnings(s):
+        print(f"tsjax: warning: {warning}", file=sys.stderr)
     failure = summary.status_line(cfg, s)  # results are written; the exit code says they failed
     if failure:
         print(f"tsjax: {failure}", file=sys.stderr)
         return EXIT_FAILED
     return 0
+
+
+def _describe_run(cfg, problem, out: Path, say) -> None:
+    """The run's first lines: method, robot, imitation error in the task joints' units, a time-scaled
+    demonstration, a via-point at the edge of the workspace, and for a user's robot in MJX its
+    joints' roles, physics step and the contact pairs kept."""
+    robot = robot_lib.spec(cfg.robot, cfg.base_dir)
+    units = "/".join(sorted({robot.units()[i] for i in robot_lib.joint_indices(robot, cfg.task.joints)}))
+    say(f"tsjax run: {summary.method_name(cfg)} on {cfg.robot} ({cfg.sim.backend}), "
+        f"imitation RMSE {problem.lfd_rmse:.4g} {units} -> {out}")
+    if note := problem_lib.demo_note(problem):  # a short demonstration was time-scaled
+        say(note)
+    if note := reach.check(cfg):  # a task-space via-point at the edge of the workspace
+        print(f"tsjax: warning: {note}", file=sys.stderr)
+    if cfg.sim.backend == "mjx" and robot.user:
+        for line in robot_lib.describe_lines(robot_lib.describe(cfg)):
+            say(line)
+        pairs = mjx_sim.contact_pairs(robot_lib.build(cfg))
+        kinds = ", ".join(f"{k} {n}" for k, n in pairs.items() if k != "total")
+        say(f"contacts: {pairs['total']} geom pairs checked" + (f" ({kinds})" if kinds else ""))
 
 
 def _new_run(args):
@@ -202,7 +228,11 @@ def cmd_plot(args) -> int:
 
 
 def cmd_render(args) -> int:
-    print(render.main(args.run_dir, args.out, args.seed, args.fps))
+    try:
+        print(render.main(args.run_dir, args.out, args.seed, args.fps))
+    except render.RenderError as err:
+        print(f"tsjax: error: {err}", file=sys.stderr)
+        return EXIT_FAILED
     return 0
 
 

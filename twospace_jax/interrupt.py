@@ -1,11 +1,14 @@
 """A stop on SIGINT or SIGTERM between two compiled calls (the host loop's), and what it says.
 
 Host code: :func:`stop_on_signals` turns a first signal into a flag the loop reads after the call
-in flight; :class:`Interrupted` is what the loop raises then.
+in flight; :class:`Interrupted` is what the loop raises then; :func:`unless_stopped` waits for a
+compilation in a worker thread so that a signal ends the wait at once.
 """
 
 import contextlib
 import signal
+import threading
+from typing import Callable
 
 
 class Interrupted(KeyboardInterrupt):
@@ -42,3 +45,28 @@ def stop_on_signals():
     finally:
         for sig, old in previous.items():
             signal.signal(sig, signal.SIG_DFL if old is None else old)
+
+
+def unless_stopped(build: Callable, stopped: Callable[[], bool], done: int, total: int):
+    """``build()`` in a worker thread while this one waits, so that a signal ends the wait within
+    a tenth of a second: Interrupted, the compilation left to itself (XLA cannot be stopped, and
+    Python handles a signal only between bytecodes of the main thread; ``tsjax`` then exits at
+    once, see ``cli.entry``)."""
+    out: list = []
+
+    def work():
+        try:
+            out.append((True, build()))
+        except BaseException as err:  # noqa: BLE001 - raised again in the waiting thread
+            out.append((False, err))
+
+    worker = threading.Thread(target=work, name="tsjax-compile", daemon=True)
+    worker.start()
+    while worker.is_alive():
+        worker.join(0.1)
+        if stopped():
+            raise Interrupted(done, total, resumable=done > 0)
+    ok, value = out[0]
+    if not ok:
+        raise value
+    return value

@@ -19,7 +19,7 @@ import numpy as np
 
 from twospace_jax import basis as basis_lib
 from twospace_jax import demonstration as demo_lib
-from twospace_jax import footprint, programs
+from twospace_jax import footprint, programs, reach
 from twospace_jax import robot as robot_lib
 from twospace_jax import sim as sim_lib
 from twospace_jax import types
@@ -37,7 +37,7 @@ def spec_from_config(cfg: Config) -> types.Spec:
         joint_index=joint_index,
         ranges=tuple(robot.ranges[i] for i in joint_index),
         n_joints=len(robot.joints),
-        n_substeps=cfg.sim.n_substeps,
+        n_substeps=robot_lib.n_substeps(cfg),
         qpos_index=robot.qpos_index,
         dof_index=robot.dof_index,
         site=robot.site,
@@ -77,9 +77,9 @@ def hyper_from_config(cfg: Config, dtype=None) -> types.Hyper:
         temperature=scalar(p.temperature), step_size=scalar(p.step_size),
         n_valid=jnp.asarray(p.n_rollouts, jnp.int32), control=scalar(c.control),
     )
-    kp, kd = robot_lib.pd_gains(robot, cfg.sim.kp, cfg.sim.kd)
+    kp, kd = robot_lib.pd_gains(robot, cfg.sim.kp, cfg.sim.kd, robot_lib.start_pose(cfg))
     sim = types.SimParams(kp=jnp.asarray(kp, dtype), kd=jnp.asarray(kd, dtype),
-                        hold=jnp.asarray(hold(cfg, robot), dtype))
+                          hold=jnp.asarray(hold(cfg, robot), dtype))
     return types.Hyper(
         task=types.TaskParams(start=jnp.asarray(task.start, dtype), targets=targets, cost_weights=cost_weights),
         search=search,
@@ -91,7 +91,7 @@ def hyper_from_config(cfg: Config, dtype=None) -> types.Hyper:
 def hold(cfg: Config, robot: robot_lib.RobotSpec) -> np.ndarray:
     """[J] where the robot's joints that are not learned are held: task.hold, else the model's
     qpos0 (0 for the shipped robots)."""
-    return np.asarray(cfg.task.hold or robot.qpos0 or np.zeros(robot.n_joints), float)
+    return robot_lib.held(robot, cfg.task.hold)
 
 
 # --------------------------------------------------------------------------------------------
@@ -124,6 +124,7 @@ def prepare(cfg: Config, model: Any = _BUILD) -> Problem:
     A config of which one run cannot fit in memory is refused first (see :mod:`footprint`).
     """
     footprint.check_run(cfg)
+    reach.check(cfg)  # an unreachable task-space via-point is refused before anything is built
     spec = spec_from_config(cfg)
     hyper = hyper_from_config(cfg)
     dmp_spec = spec.task.dmp
@@ -167,11 +168,15 @@ def model_key(cfg: Config, spec: types.Spec) -> tuple | None:
     """What the MJX model depends on (None: no model). PD gains are traced, not part of it."""
     if not sim_lib.needs_model(spec.task.sim.backend, spec.task.task_space):
         return None
-    return (cfg.robot, cfg.dmp.dt / cfg.sim.n_substeps, cfg.sim.solver_iterations, cfg.sim.limits, cfg.sim.contacts)
+    return (cfg.robot, cfg.dmp.dt / robot_lib.n_substeps(cfg), cfg.sim.solver_iterations, cfg.sim.limits,
+            cfg.sim.contacts)
 
 
 def make_model(cfg: Config, spec: types.Spec):
     """The MJX model when the problem needs one (``sim.needs_model``)."""
     if model_key(cfg, spec) is None:
         return None
-    return mjx_sim.make_model(robot_lib.build(cfg))
+    model = robot_lib.build(cfg)
+    if spec.task.sim.backend == "mjx" and robot_lib.spec(cfg.robot, cfg.base_dir).user:
+        robot_lib.check_stable(cfg, model)  # before MJX compiles anything
+    return mjx_sim.make_model(model)

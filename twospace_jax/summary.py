@@ -19,10 +19,13 @@ import orbax.checkpoint
 
 from twospace_jax import batch
 from twospace_jax import cost as cost_lib
-from twospace_jax import learner, methods, rundir
+from twospace_jax import learner, methods, playback
+from twospace_jax import robot as robot_lib
+from twospace_jax import rundir
 from twospace_jax import sim as sim_lib
 from twospace_jax.config import Config
 from twospace_jax.problem import Problem
+from twospace_jax.sim import mjx as mjx_sim
 
 
 @dataclasses.dataclass
@@ -109,10 +112,29 @@ def _result(problem, schedule, state, metrics, final, initial, timing) -> Result
         "device": device_name(),
         "versions": versions(),
     }
+    movements = trajectories(problem, initial, final)
+    if problem.spec.task.sim.backend == "mjx" and robot_lib.spec(cfg.robot, cfg.base_dir).user:
+        common["robot"] = {**robot_lib.describe(cfg), "contact_pairs": mjx_sim.contact_pairs(robot_lib.build(cfg))}
+        movements["final_qpos"] = _add_playback(problem, state, per_seed)
     summary = {**per_seed[0], **common} if seeds == 1 else _seeds_summary(cfg, per_seed, common)
     metrics = {**metrics, "phase": phases}
-    return Result(cfg, metrics, summary, trajectories(problem, initial, final),
-                  _bases(problem, state, metrics), _policy(problem, state), state)
+    return Result(cfg, metrics, summary, movements, _bases(problem, state, metrics), _policy(problem, state), state)
+
+
+def _add_playback(problem: Problem, state, per_seed: list[dict]) -> np.ndarray:
+    """Add each seed's ``actuators`` (forces of its final policy played back in MuJoCo C) and,
+    where that play-back blew up, ``diverged`` (the first joint, time and physics step); returns
+    the play-backs' whole configurations [S, N + 1, nq] (``trajectories.npz: final_qpos``)."""
+    robot = robot_lib.spec(problem.config.robot, problem.config.base_dir)
+    configurations = []
+    for i, s in enumerate(per_seed):
+        basis = jax.tree.map(lambda x: x[i], state.basis)
+        played = playback.play(problem, np.asarray(state.pi2.mean[i]), basis)
+        s["actuators"] = playback.actuators(robot, played.force)
+        if played.diverged:
+            s["diverged"] = played.diverged._asdict()
+        configurations.append(played.qpos)
+    return np.stack(configurations)
 
 
 def _seeds_summary(cfg: Config, per_seed: list[dict], common: dict) -> dict:
@@ -153,6 +175,10 @@ def status_line(cfg: Config, summary: dict) -> str | None:
         return (f"run diverged: the final policy or its cost is not finite {of}; "
                 f"lower pi2.step_size or pi2.noise")
     fix = sim_lib.get(cfg.sim.backend).fix
+    first = next((s["diverged"] for s in per_seed if "diverged" in s), None)
+    if first:  # a user's robot: its final policy played back in MuJoCo C
+        fix = (f"played back in MuJoCo C, joint {first['joint']!r} diverged first, at t = {first['time']:.4g} s "
+               f"(physics step {first['step']} of {summary['robot']['physics_step_s']:.3g} s); {fix}")
     return f"run failed: every roll-out of the last update failed {of}; {fix}"
 
 
