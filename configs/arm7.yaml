@@ -28,5 +28,6 @@ task:
 pi2:
   n_rollouts: 10
   n_updates: 100
-  noise: 60.0                 # exploration of the forcing weights
+  noise_units: weights        # as before issue 28; leave both out for a user robot's default:
+  noise: 60.0                 # σ in trajectory units, 5 % of the narrowest joint range (0.155 rad)
   temperature: 30.0

@@ -66,7 +66,7 @@ def cmd_run(args) -> int:
     quiet = args.quiet or not writer
     say = progress.printer(quiet)
     say(f"tsjax run: {summary.method_name(cfg)} on {cfg.robot} ({cfg.sim.backend}), "
-        f"imitation RMSE {problem.lfd_rmse:.4g} rad -> {out}")
+        f"imitation RMSE {problem.lfd_rmse:.4g} rad, {problem_lib.noise_note(cfg)} -> {out}")
     if note := problem_lib.demo_note(problem):  # a short demonstration was time-scaled
         say(note)
 

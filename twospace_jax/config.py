@@ -19,6 +19,7 @@ import yaml
 
 from twospace_jax import demonstration
 from twospace_jax import dmp as dmp_lib
+from twospace_jax import exploration
 from twospace_jax import methods
 from twospace_jax import pi2 as pi2_lib
 from twospace_jax import robot as robot_lib
@@ -258,7 +259,8 @@ class PI2Config:
     method: str = "pi2"  # pi2 (per time step) | pibb (episodic) | cma_es | sep_cma_es | snes (evosax) | adam
     n_rollouts: int = 10
     n_updates: int = 100
-    noise: float = 20.0  # initial exploration standard deviation of the weights
+    noise_units: str | None = None  # weights | trajectory; None: trajectory for an MJCF robot, else weights
+    noise: float | None = None  # initial exploration std σ0; None: 20 (weights) or the task's (trajectory)
     noise_min: float = 0.0
     schedule: str = "exponential"  # constant | exponential | linear | anneal
     decay: float = 0.98
@@ -270,6 +272,7 @@ class PI2Config:
 
     def validate(self) -> None:
         _choice("pi2.method", self.method, methods.names())
+        _choice("pi2.noise_units", self.noise_units, exploration.UNITS)
         _choice("pi2.schedule", self.schedule, pi2_lib.SCHEDULES)
         _choice("pi2.covariance", self.covariance, pi2_lib.COVARIANCES)
         _check_ranges("pi2", self)
@@ -337,6 +340,7 @@ class Config:
         self.dmp.validate()
         self.demo.validate()
         self.cost.validate()
+        object.__setattr__(self, "pi2", _with_default_noise(self))
         self.pi2.validate()
         self.twospace.validate(self.pi2)
         _validate_task(self)
@@ -345,6 +349,35 @@ class Config:
     def n_updates(self) -> int:
         """PI² updates of the whole run: phases x updates per phase."""
         return self.twospace.n_phases * self.twospace.updates_per_phase(self.pi2)
+
+
+WEIGHT_NOISE = 20.0  # pi2.noise's default in weight units (the paper's configs)
+TRAJECTORY_NOISE = 0.05  # ... in trajectory units: this share of the smallest learned joint's range
+UNBOUNDED_NOISE = 0.1  # rad (m): ... where every learned joint is unbounded
+
+
+def _with_default_noise(cfg: "Config") -> PI2Config:
+    """pi2 with its unit and σ0 resolved where left out: ``trajectory`` for a user's MJCF robot
+    (``robot`` a file) and ``weights`` for a shipped one; σ0 20 in weight units, in trajectory
+    units :data:`TRAJECTORY_NOISE` x the smallest range of the learned joints (see
+    :func:`default_noise`). The resolved values are what ``config.yaml`` records."""
+    p = cfg.pi2
+    units = p.noise_units or ("weights" if cfg.robot.model in robot_lib.ROBOTS else "trajectory")
+    _choice("pi2.noise_units", units, exploration.UNITS)
+    noise = p.noise if p.noise is not None else default_noise(cfg, units)
+    return dataclasses.replace(p, noise_units=units, noise=noise)
+
+
+def default_noise(cfg: "Config", units: str) -> float:
+    """σ0 where ``pi2.noise`` is left out: :data:`WEIGHT_NOISE` in weight units; in trajectory units
+    :data:`TRAJECTORY_NOISE` x the narrowest finite range of ``task.joints`` (rad, m for a slide
+    joint), :data:`UNBOUNDED_NOISE` if none is finite."""
+    if units == "weights":
+        return WEIGHT_NOISE
+    spec = robot_lib.spec(cfg.robot, cfg.base_dir)
+    ranges = dict(zip(spec.joints, spec.ranges))
+    widths = [hi - lo for lo, hi in (ranges[j] for j in cfg.task.joints if j in ranges) if math.isfinite(hi - lo)]
+    return round(TRAJECTORY_NOISE * min(widths), 6) if widths else UNBOUNDED_NOISE
 
 
 def _validate_task(cfg: Config) -> None:

@@ -27,7 +27,8 @@ import optax
 from jaxtyping import Array, Bool, Float, Int
 
 from twospace_jax import sharding
-from twospace_jax.search import Search, SearchParams, UpdateInfo, constant_control, control_term, mask_of, valid
+from twospace_jax.search import (Search, SearchParams, UpdateInfo, constant_control, control_term, mask_of, scale_of,
+                                 valid)
 
 Schedule = Callable[[Array], Array]  # optax's signature: update count -> exploration std
 METHODS = ("pi2", "pibb")
@@ -43,6 +44,7 @@ class PI2State(NamedTuple):
     reuse_params: Float[Array, "reuse dofs weights"]  # mean + eps of the kept roll-outs
     reuse_costs: Float[Array, "reuse steps"]  # their per-step costs (inf: empty slot)
     weight_mask: Float[Array, "dofs weights"] | None = None  # Switch.weight_mask (None: all weights)
+    scale: Float[Array, "dofs 1"] | None = None  # search.scale_of: Σ_j = σ² scale_j² I (None: 1)
 
 
 # --------------------------------------------------------------------------------------------
@@ -94,15 +96,16 @@ def make(
         return params.switch.adapt if switchable else covariance == "adapt"
 
     def init(mean, params: SearchParams) -> PI2State:
-        """Initial state: Σ = σ0² I, an empty re-use buffer."""
+        """Initial state: Σ_j = σ0² scale_j² I (σ0² I in weight units), an empty re-use buffer."""
         return PI2State(
             mean=mean,
-            cov=_isotropic(params.noise, mean),
+            cov=_isotropic(params.noise, mean, scale_of(params, mean)),
             count=jnp.zeros((), jnp.int32),
             opt_state=_optimizer(params).init(mean),
             reuse_params=jnp.zeros((n_reuse,) + mean.shape, mean.dtype),
             reuse_costs=jnp.full((n_reuse, n_steps), jnp.inf, mean.dtype),
             weight_mask=mask_of(params),
+            scale=scale_of(params, mean),
         )
 
     def sample(key, state: PI2State, params: SearchParams):
@@ -120,11 +123,11 @@ def make(
 
     def update(state: PI2State, eps, step_costs, features, params: SearchParams):
         def adapted(count, p_episode, all_eps, any_usable):
-            return _adapted_cov(state.cov, p_episode, all_eps, any_usable, params)
+            return _adapted_cov(state.cov, p_episode, all_eps, any_usable, params, state.scale)
 
         def scheduled(count, *_):
             sigma = noise_schedule(schedule, params.noise, params.noise_min, params.decay, n_updates)(count)
-            return _isotropic(sigma, state.mean)
+            return _isotropic(sigma, state.mean, state.scale)
 
         direction = functools.partial(_either, episodic(params), _episodic, per_step)
         covariance_after = functools.partial(_either, adapt(params), adapted, scheduled)
@@ -146,17 +149,21 @@ def _optimizer(params: SearchParams) -> optax.GradientTransformation:
     return optax.scale(params.step_size)
 
 
-def _isotropic(sigma: Float[Array, ""], mean: Float[Array, "dofs weights"]) -> Float[Array, "dofs weights weights"]:
-    """Σ = σ² I per joint, for the weights ``mean`` [D, M] (σ0 at the start, σ_u on a schedule)."""
+def _isotropic(sigma: Float[Array, ""], mean: Float[Array, "dofs weights"],
+               scale: Float[Array, "dofs 1"]) -> Float[Array, "dofs weights weights"]:
+    """Σ_j = σ² scale_j² I per joint, for the weights ``mean`` [D, M] (σ0 at the start, σ_u on a
+    schedule; scale = 1 in weight units, exploration.scale's c_j in trajectory units)."""
     n_dofs, n_weights = mean.shape
     eye = jnp.eye(n_weights, dtype=mean.dtype)
-    return jnp.broadcast_to(sigma**2 * eye, (n_dofs, n_weights, n_weights))
+    return jnp.broadcast_to((sigma**2 * scale**2)[..., None] * eye, (n_dofs, n_weights, n_weights))
 
 
 def exploration_std(state: PI2State) -> Float[Array, ""]:
-    """The exploration std of a state, rms over joints and weights (σ for Σ = σ² I); over the
-    run's own weights only in a switchable batch."""
+    """The exploration std of a state in σ's units, rms over joints and weights (σ for
+    Σ_j = σ² scale_j² I); over the run's own weights only in a switchable batch."""
     variances = jnp.diagonal(state.cov, axis1=-2, axis2=-1)
+    if state.scale is not None:
+        variances = variances / state.scale**2
     if state.weight_mask is None:
         return jnp.sqrt(jnp.mean(variances))
     return jnp.sqrt(jnp.sum(variances * state.weight_mask) / jnp.sum(state.weight_mask))
@@ -166,11 +173,12 @@ def moved(state: PI2State, mean: Float[Array, "dofs weights"], params: SearchPar
     """The state once its mean moved to another basis (the two-space refit).
 
     Re-used roll-outs were scored in the old basis: they no longer apply. ``reset_noise`` restarts
-    the exploration at Σ = σ0² I and the update count (the schedules' clock) at 0.
+    the exploration at Σ_j = σ0² scale_j² I and the update count (the schedules' clock) at 0. The
+    scale stays the run's (exploration.scale, from the initial basis).
     """
     state = state._replace(mean=mean, reuse_costs=jnp.full_like(state.reuse_costs, jnp.inf))
     if reset_noise:
-        state = state._replace(cov=_isotropic(params.noise, mean), count=jnp.zeros_like(state.count))
+        state = state._replace(cov=_isotropic(params.noise, mean, state.scale), count=jnp.zeros_like(state.count))
     return state
 
 
@@ -295,7 +303,7 @@ def _update(state: PI2State, eps, step_costs, features, params: SearchParams, di
     reuse_params, reuse_costs = _best_rollouts(
         state.mean + all_eps, all_costs, all_valid, state.reuse_params.shape[0]
     )
-    state = PI2State(mean, cov, count, opt_state, reuse_params, reuse_costs, state.weight_mask)
+    state = PI2State(mean, cov, count, opt_state, reuse_params, reuse_costs, state.weight_mask, state.scale)
     return state, UpdateInfo(n_failed=n_failed, probabilities=p[:n_fresh])
 
 
@@ -327,13 +335,15 @@ def _episodic(all_eps, all_costs, all_valid, features, temperature):
     return dw, jnp.broadcast_to(p_episode[:, None], all_costs.shape), p_episode
 
 
-def _adapted_cov(cov, p_episode, all_eps, any_usable, params: SearchParams):
+def _adapted_cov(cov, p_episode, all_eps, any_usable, params: SearchParams, scale):
     """PI²-CMA: Σ <- Σ_r P_r ε_r ε_r^T, eigenvalues bounded so it neither collapses nor explodes.
 
-    The bounds are [max(σ_min, σ0/10)², σ0²]: with no floor the covariance collapses after a few
-    updates and the search stalls (measured: 3e8 vs 1e6). Every roll-out failed: Σ stays.
+    The bounds are [max(σ_min, σ0/10)², σ0²] in σ's units, scale_j² times that for joint j's weights
+    (``scale`` [D, 1]): with no floor the covariance collapses after a few updates and the search
+    stalls (measured: 3e8 vs 1e6). Every roll-out failed: Σ stays.
     """
-    low, high = jnp.maximum(params.noise_min, 0.1 * params.noise) ** 2, params.noise**2
+    low = jnp.maximum(params.noise_min, 0.1 * params.noise) ** 2 * scale**2
+    high = params.noise**2 * scale**2
     adapted = jnp.einsum("r,rdm,rdk->dmk", p_episode, all_eps, all_eps)
     values, vectors = jax.vmap(sharding.one_by_one(lambda c: jnp.linalg.eigh(c)))(adapted)
     values = jnp.clip(values, low, high)

@@ -19,6 +19,7 @@ import numpy as np
 
 from twospace_jax import basis as basis_lib
 from twospace_jax import demonstration as demo_lib
+from twospace_jax import exploration
 from twospace_jax import footprint, programs
 from twospace_jax import robot as robot_lib
 from twospace_jax import sim as sim_lib
@@ -76,6 +77,7 @@ def hyper_from_config(cfg: Config, dtype=None) -> types.Hyper:
         noise=scalar(p.noise), noise_min=scalar(p.noise_min), decay=scalar(p.decay),
         temperature=scalar(p.temperature), step_size=scalar(p.step_size),
         n_valid=jnp.asarray(p.n_rollouts, jnp.int32), control=scalar(c.control),
+        scale=noise_scale(cfg, dtype),
     )
     kp, kd = robot_lib.pd_gains(robot, cfg.sim.kp, cfg.sim.kd)
     sim = types.SimParams(kp=jnp.asarray(kp, dtype), kd=jnp.asarray(kd, dtype),
@@ -86,6 +88,15 @@ def hyper_from_config(cfg: Config, dtype=None) -> types.Hyper:
         refit=types.RefitParams(tolerance=scalar(cfg.twospace.tolerance), enabled=jnp.asarray(cfg.twospace.refit)),
         sim=sim,
     )
+
+
+def noise_scale(cfg: Config, dtype) -> jax.Array:
+    """[D] the weight-space std per unit σ of each joint (``exploration.scale``: 1 in weight units,
+    (E2) of the initial basis and the task's amplitude in trajectory units)."""
+    dmp = spec_from_config(cfg).task.dmp
+    basis = basis_lib.init(len(cfg.task.joints), dmp.n_basis, dmp.width_scale)
+    start, goal = jnp.asarray(cfg.task.start, dtype), jnp.asarray(cfg.task.goal, dtype)
+    return exploration.scale(dmp, basis, start, goal, cfg.pi2.noise_units)
 
 
 def hold(cfg: Config, robot: robot_lib.RobotSpec) -> np.ndarray:
@@ -141,6 +152,14 @@ def prepare(cfg: Config, model: Any = _BUILD) -> Problem:
     if model is _BUILD:
         model = make_model(cfg, spec)
     return Problem(cfg, spec, refit_spec(cfg), hyper, model, basis, weights, float(rmse), demo, scale)
+
+
+def noise_note(cfg: Config) -> str:
+    """The run's exploration as its header line says it: σ0 and its units."""
+    p = cfg.pi2
+    if p.noise_units == "trajectory":
+        return f"exploration σ0 {p.noise:g} rad (m) of movement (pi2.noise_units: trajectory)"
+    return f"exploration σ0 {p.noise:g} in weight units"
 
 
 def demo_note(problem: Problem) -> str | None:

@@ -58,6 +58,9 @@ class SearchParams(NamedTuple):
     step_size: Float[Array, ""]
     n_valid: Int[Array, ""]  # roll-outs that count (the rest are padding of a sweep)
     control: Float[Array, ""]  # weight of the control cost (R_c = control x I)
+    # Per joint, the weight-space std per unit σ (exploration.scale: 1 in weight units, c_j of
+    # (E2) in trajectory units); None: 1. Joint j's weights explore with std scale_j σ.
+    scale: Float[Array, "dofs"] | None = None
     switch: Switch | None = None  # a switchable batch's choices (None: the static ones)
 
 
@@ -81,6 +84,13 @@ class Search(NamedTuple):
 def valid(params: SearchParams, n_rollouts: int) -> Bool[Array, "rollouts"]:
     """Which of the ``n_rollouts`` fresh roll-outs count (the rest pad a sweep to its largest R)."""
     return jnp.arange(n_rollouts) < params.n_valid
+
+
+def scale_of(params: SearchParams, mean: Float[Array, "dofs weights"]) -> Float[Array, "dofs 1"]:
+    """The run's per-joint noise scale as a column [D, 1] (ones where ``params.scale`` is None)."""
+    if params.scale is None:
+        return jnp.ones(mean.shape[:1] + (1,), mean.dtype)
+    return params.scale[:, None]
 
 
 def mask_of(params: SearchParams) -> Float[Array, "dofs weights"] | None:

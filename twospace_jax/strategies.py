@@ -7,6 +7,10 @@ leaves are arrays, so ``vmap`` over runs and the orbax checkpoints see plain arr
 mean as DMP weights. The search's traced numbers come from :class:`~twospace_jax.search.SearchParams`:
 ``noise`` is the initial std, ``noise_min`` CMA's floor on it; the rest is evosax's defaults.
 
+The strategy searches the normalised weights u = w / c (c: ``SearchParams.scale`` per joint, 1 in
+weight units), so its std is in σ's units whatever ``pi2.noise_units`` says (exploration.py, E2);
+the state's ``mean`` and the eps it hands out are DMP weights.
+
 Failed (non-finite) roll-outs rank last; if every roll-out failed the state stays. Roll-outs a
 sweep pads past ``n_valid`` also rank last (the population size is static).
 """
@@ -28,7 +32,7 @@ _UNUSED_KEY = 0
 
 class StrategyState(NamedTuple):
     mean: Float[Array, "dofs weights"]  # the strategy's mean as DMP weights (the noise-free policy)
-    inner: Any  # the evosax state
+    inner: Any  # the evosax state, over the normalised weights u = w / c
 
 
 @functools.lru_cache(maxsize=None)
@@ -61,13 +65,15 @@ def make(*, method: str, n_rollouts: int, **unused) -> search.Search:
 
     def init(mean, params: search.SearchParams) -> StrategyState:
         algo = algo_of(mean)
-        inner = algo.init(jax.random.key(_UNUSED_KEY), mean, strategy_params(algo, params))
+        inner = algo.init(jax.random.key(_UNUSED_KEY), mean / search.scale_of(params, mean),
+                          strategy_params(algo, params))
         return StrategyState(mean, _strong(inner))
 
     def sample(key, state: StrategyState, params: search.SearchParams):
         algo = algo_of(state.mean)
         population, _ = algo.ask(key, state.inner, strategy_params(algo, params))
-        return population - state.mean
+        scale = search.scale_of(params, state.mean)
+        return scale * (population - state.mean / scale)
 
     def update(state: StrategyState, eps, step_costs, features, params: search.SearchParams):
         del features  # episodic: a roll-out is scored by its total cost
@@ -79,8 +85,9 @@ def make(*, method: str, n_rollouts: int, **unused) -> search.Search:
         # ask's change of the state (CMA's eigendecomposition of C) does not depend on its key:
         # re-deriving it here lets sample keep PI²'s signature (tests/test_strategies.py checks).
         _, asked = algo.ask(jax.random.key(_UNUSED_KEY), state.inner, es)
-        inner, _ = algo.tell(jax.random.key(_UNUSED_KEY), state.mean + eps, fitness, asked, es)
-        new = StrategyState(algo.get_mean(inner), _strong(inner))
+        scale = search.scale_of(params, state.mean)
+        inner, _ = algo.tell(jax.random.key(_UNUSED_KEY), (state.mean + eps) / scale, fitness, asked, es)
+        new = StrategyState(scale * algo.get_mean(inner), _strong(inner))
         keep = jnp.any(usable)  # every roll-out failed: the state stays
         state = jax.tree.map(lambda a, b: jnp.where(keep, a, b), new, state)
         info = search.UpdateInfo(n_failed=jnp.sum(valid & ~usable), probabilities=_uniform(usable, step_costs))
@@ -91,14 +98,15 @@ def make(*, method: str, n_rollouts: int, **unused) -> search.Search:
         no paths, identity covariance)."""
         if reset_noise:
             return init(mean, params)
-        inner = state.inner.replace(mean=algo_of(mean)._ravel_solution(mean))
+        inner = state.inner.replace(mean=algo_of(mean)._ravel_solution(mean / search.scale_of(params, mean)))
         return StrategyState(mean, inner)
 
     return search.Search(init, sample, search.constant_control, update, std, moved)
 
 
 def std(state: StrategyState) -> Float[Array, ""]:
-    """The exploration std of the next sample, rms over the weights (σ·sqrt(diag C) for CMA)."""
+    """The exploration std of the next sample in σ's units, rms over the weights (σ·sqrt(diag C)
+    for CMA)."""
     inner = state.inner
     variance = jnp.square(inner.std)
     if hasattr(inner, "C"):  # CMA: a matrix, sep-CMA: its diagonal

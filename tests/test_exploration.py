@@ -1,0 +1,120 @@
+"""Exploration in the movement's units (issue 28): the scale of (E2) against an independent
+derivation, a sampled check that joints of very different spans explore alike in the movement,
+continuity at g = x0, the config's units and defaults, and no recompile when σ or the units change."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import reference
+from conftest import CONFIGS, make_search, nao_config, search_params
+
+from twospace_jax import basis as basis_lib
+from twospace_jax import batch, exploration, programs
+from twospace_jax import config as config_lib
+from twospace_jax import dmp as dmp_lib
+from twospace_jax import problem as problem_lib
+from twospace_jax.errors import ConfigError
+from twospace_jax.types import DMPSpec
+
+SPEC = DMPSpec(n_steps=30, dt=0.1, n_basis=5)  # the reference's gate is sigmoid, phase linear
+START = np.array([0.3, -0.2, 1.0])
+GOAL = np.array([0.8, -0.21, 1.0])  # spans 0.5, -0.01 and 0 (replaced by 1)
+
+
+def _features(spec=SPEC, n_dofs=3):
+    basis = basis_lib.init(n_dofs, spec.n_basis, spec.width_scale)
+    s = np.arange(spec.n_steps) / spec.n_steps
+    return basis, reference.features(*(np.asarray(a) for a in basis), s, spec.forcing)
+
+
+def test_scale_equals_an_independent_derivation():
+    """c_j = 1 / (|A_j| max_k ‖δx_j[k] / δw‖): the NumPy reference DMP rolled out with each weight
+    nudged by one, the positions' change per unit weight (the system is linear) stacked over weights."""
+    with jax.enable_x64(True):
+        basis, feats = _features()
+        mean = np.zeros((3, SPEC.n_weights))
+        base = reference.rollout(feats, mean, START, GOAL, dt=SPEC.dt)["x"]
+        columns = []
+        for m in range(SPEC.n_weights):
+            nudged = mean.copy()
+            nudged[:, m] = 1.0
+            columns.append(reference.rollout(feats, nudged, START, GOAL, dt=SPEC.dt)["x"] - base)  # [N, D]
+        effect = np.stack(columns, axis=-1)  # [N, D, M] = A_j L_j
+        expected = 1.0 / np.max(np.linalg.norm(effect, axis=-1), axis=0)
+        got = exploration.scale(SPEC, basis, jnp.asarray(START), jnp.asarray(GOAL), "trajectory")
+        np.testing.assert_allclose(np.asarray(got), expected, rtol=1e-9)
+        ones = exploration.scale(SPEC, basis, jnp.asarray(START), jnp.asarray(GOAL), "weights")
+        np.testing.assert_array_equal(np.asarray(ones), np.ones(3))
+
+
+def _movement_std(start, goal, sigma, n_samples=4000):
+    """Peak over time of the sampled std of the positions' change, per joint, when PI² samples
+    the weights with σ in trajectory units (the search's own sampling, through its Σ)."""
+    basis = basis_lib.init(len(start), SPEC.n_basis)
+    start, goal = jnp.asarray(start), jnp.asarray(goal)
+    params = search_params(noise=sigma)._replace(scale=exploration.scale(SPEC, basis, start, goal, "trajectory"))
+    search = make_search(n_rollouts=n_samples, n_steps=SPEC.n_steps)
+    mean = jnp.zeros((len(start), SPEC.n_weights))
+    eps = search.sample(jax.random.key(0), search.init(mean, params), params)
+    x = jax.vmap(lambda e: dmp_lib.rollout(SPEC, basis, mean + e, start, goal).x)(eps)
+    base = dmp_lib.rollout(SPEC, basis, mean, start, goal).x
+    return np.max(np.std(np.asarray(x - base), axis=0), axis=0)
+
+
+def test_trajectory_units_explore_every_joint_alike():
+    """Spans 0.5, -0.01 and 0: the same peak movement std σ (4000 samples: within 5 %)."""
+    peak = _movement_std(START, GOAL, sigma=0.05)
+    np.testing.assert_allclose(peak, 0.05, rtol=0.05)
+
+
+def test_no_jump_at_g_equal_x0():
+    """A span of 1e-9 and a span of 0 explore the movement alike in trajectory units (c |A| is the
+    same), and the scaled forcing of the exploration is continuous in g - x0."""
+    start = np.array([0.2, 0.2])
+    goal = np.array([0.2 + 1e-9, 0.2])
+    basis = basis_lib.init(2, SPEC.n_basis)
+    c = exploration.scale(SPEC, basis, jnp.asarray(start), jnp.asarray(goal), "trajectory")
+    amplitude = np.abs(np.asarray(dmp_lib.amplitude(jnp.asarray(start), jnp.asarray(goal))))
+    np.testing.assert_allclose(np.asarray(c) * amplitude, np.asarray(c)[1] * amplitude[1], rtol=1e-6)
+    np.testing.assert_allclose(_movement_std(start, goal, sigma=0.02, n_samples=2000), 0.02, rtol=0.06)
+
+
+def test_units_and_defaults_of_a_config():
+    nao = nao_config()
+    assert (nao.pi2.noise_units, nao.pi2.noise) == ("weights", 20.0)  # nao.yaml gives 20 anyway
+    raw = config_lib.read_yaml(CONFIGS / "arm7.yaml")
+    for key in ("noise", "noise_units"):
+        raw["pi2"].pop(key, None)
+    arm = config_lib.load_config(CONFIGS / "arm7.yaml", raw=raw)
+    assert arm.pi2.noise_units == "trajectory"  # a user's MJCF robot
+    # 5 % of the narrowest learned joint's range (arm7.xml: j4 in [-3.0, 0.1])
+    assert arm.pi2.noise == pytest.approx(config_lib.TRAJECTORY_NOISE * 3.1)
+    assert "σ0 0.155 rad (m) of movement" in problem_lib.noise_note(arm)
+    shipped = config_lib.load_config(CONFIGS / "arm7.yaml")
+    assert shipped.pi2.noise_units == "weights"  # the file says so: its results stay as they were
+    resolved = config_lib.to_dict(arm)["pi2"]
+    assert (resolved["noise_units"], resolved["noise"]) == ("trajectory", arm.pi2.noise)
+
+
+@pytest.mark.parametrize("value", ["metres", 3, True])
+def test_a_bad_unit_is_one_line_naming_the_key(value):
+    with pytest.raises(ConfigError) as err:
+        nao_config(f"pi2.noise_units={value}")
+    message = str(err.value)
+    assert message.startswith("pi2.noise_units: ") and "\n" not in message
+
+
+def test_changing_sigma_or_units_does_not_recompile():
+    """The scale and σ are traced: weights and trajectory units and two σ run through one program."""
+    runs = [("weights", 20.0), ("trajectory", 0.05), ("trajectory", 0.1)]
+    problems = [problem_lib.prepare(nao_config("pi2.n_updates=3", f"pi2.noise_units={u}", f"pi2.noise={s}"))
+                for u, s in runs]
+    iteration = programs.batched_iteration(problems[0].spec, None, 3)
+    sigma = []
+    for problem in problems:
+        state = programs.initial_state(problem, batch.seed_keys(0, 1))
+        _, (metrics, _, _) = iteration(batch.stack(problem.hyper, 1), problem.model, state, True)
+        sigma.append(float(metrics.sigma[0, 0]))
+    np.testing.assert_allclose(sigma, [s for _, s in runs], rtol=1e-5)  # the log's σ is in σ's units
+    assert iteration._cache_size() == 1
