@@ -118,3 +118,21 @@ def test_changing_sigma_or_units_does_not_recompile():
         sigma.append(float(metrics.sigma[0, 0]))
     np.testing.assert_allclose(sigma, [s for _, s in runs], rtol=1e-5)  # the log's σ is in σ's units
     assert iteration._cache_size() == 1
+
+
+def test_floored_amplitude_is_continuous_at_g_equal_x0():
+    """dmp.scaling floored: |A| = max(|g - x0|, 0.1 x range), the same at spans 1e-9 and 0 (span:
+    1e-9 and 1), and a config's floor is 0.1 x each learned joint's range."""
+    start = jnp.zeros(3)
+    floor = (0.2, 0.2, 0.2)
+    spans = jnp.array([1e-9, 0.0, -0.5])
+    floored = np.asarray(dmp_lib.amplitude(start, start + spans, floor))
+    np.testing.assert_allclose(floored, [0.2, 0.2, -0.5])
+    np.testing.assert_allclose(np.asarray(dmp_lib.amplitude(start, start + spans)), [1e-9, 1.0, -0.5])
+    cfg = nao_config("dmp.scaling=floored")
+    spec = problem_lib.spec_from_config(cfg)
+    widths = [hi - lo for lo, hi in spec.task.sim.ranges]
+    np.testing.assert_allclose(spec.task.dmp.amplitude_floor, [0.1 * w for w in widths])
+    assert problem_lib.spec_from_config(nao_config()).task.dmp.amplitude_floor == ()
+    with pytest.raises(ConfigError, match=r"^dmp\.scaling: "):
+        nao_config("dmp.scaling=range")

@@ -175,11 +175,13 @@ class DMPConfig:
     width_scale: float = 1.0
     n_substeps: int = 1  # Euler sub-steps per DMP step
     ridge: float = 1e-6
+    scaling: str = "span"  # span (g - x0, 1 where g = x0: the paper's) | floored (|g - x0| >= 0.1 x range)
 
     def validate(self) -> None:
         _choice("dmp.forcing", self.forcing, types_lib.FORCINGS)
         _choice("dmp.phase", self.phase, dmp_lib.PHASES)
         _choice("dmp.gating", self.gating, dmp_lib.GATINGS)
+        _choice("dmp.scaling", self.scaling, dmp_lib.SCALINGS)
         _check_ranges("dmp", self)
         if self.n_basis > self.n_steps:  # more basis functions than samples of the movement
             _fail("dmp.n_basis", f"at most dmp.n_steps = {self.n_steps} basis functions", self.n_basis)

@@ -5,7 +5,9 @@ One DMP per joint, all sharing one phase (the paper's Eq. 2). First-order form, 
     tau v' = alpha_x (beta_x (g - x) - v) + a_f(t),    tau x' = v,    beta_x = alpha_x / 4,
 
 with the forcing term ``a_f(t) = h(t) (g - x0) B̄(s_t)^T w`` (Eq. 4). Where g = x0 for a joint the
-factor (g - x0) would switch its forcing off; it is replaced by 1 so the joint can still learn.
+factor (g - x0) would switch its forcing off; it is replaced by 1 so the joint can still learn
+(``dmp.scaling: span``, the paper's). ``dmp.scaling: floored`` bounds |g - x0| below by a share of
+the joint's range instead (:func:`amplitude`), so the amplitude is continuous in g - x0.
 
 Time grid: the movement lasts T = N dt. The forcing and phase of step n (n = 0..N-1) are evaluated
 at t_n = n dt; the recorded state of step n is the state *after* it, at t_{n+1}. So ``s[0] = 0``
@@ -22,6 +24,8 @@ from twospace_jax import basis as basis_lib
 from twospace_jax.types import DMPSpec
 
 PHASES = ("linear", "exponential")
+SCALINGS = ("span", "floored")  # dmp.scaling: the amplitude of the forcing term, see amplitude
+FLOOR_SHARE = 0.1  # dmp.scaling floored: |A_j| >= this share of joint j's range
 GATINGS = ("sigmoid", "phase", "none")
 
 
@@ -59,10 +63,18 @@ def gating(spec: DMPSpec, t: Float[Array, "steps"]) -> Float[Array, "steps"]:
     raise ValueError(f"dmp.gating must be one of {GATINGS}, got {spec.gating!r}")
 
 
-def amplitude(start: Float[Array, "dofs"], goal: Float[Array, "dofs"]) -> Float[Array, "dofs"]:
-    """The scaling (g - x0), with 1 where g = x0 so that such a joint keeps a forcing term."""
+def amplitude(start: Float[Array, "dofs"], goal: Float[Array, "dofs"], floor: tuple[float, ...] = ()
+              ) -> Float[Array, "dofs"]:
+    """The forcing's amplitude A: (g - x0), with 1 where g = x0 so that such a joint keeps a forcing
+    term (``floor`` empty: ``dmp.scaling: span``, the paper's; A jumps from ~0 to 1 at g = x0); or,
+    with a per-joint ``floor`` (``floored``), A = ±max(|g - x0|, floor_j) (+ at g = x0), whose
+    magnitude is continuous in g - x0 (a floor of 0: 1 where g = x0, as ``span``)."""
     span = goal - start
-    return jnp.where(span == 0.0, 1.0, span)
+    if not floor:
+        return jnp.where(span == 0.0, 1.0, span)
+    magnitude = jnp.maximum(jnp.abs(span), jnp.asarray(floor, span.dtype))
+    magnitude = jnp.where(magnitude == 0.0, 1.0, magnitude)
+    return jnp.where(span < 0.0, -magnitude, magnitude)
 
 
 def features(spec: DMPSpec, basis: basis_lib.Basis) -> Float[Array, "steps dofs weights"]:
@@ -80,7 +92,7 @@ def forcing(
     """a_f(t_n) = h(t_n) (g - x0) B̄(s_n)^T w for every step (Eq. 4)."""
     t = times(spec)
     profile = jnp.einsum("ndm,dm->nd", features(spec, basis), weights)
-    return gating(spec, t)[:, None] * amplitude(start, goal) * profile
+    return gating(spec, t)[:, None] * amplitude(start, goal, spec.amplitude_floor) * profile
 
 
 def integrate(

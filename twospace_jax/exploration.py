@@ -13,7 +13,7 @@ Euler) is linear in the forcing and the same for every joint, so its positions c
 
     δx_j = A_j G diag(h) B̄_j ε_j = A_j L_j ε_j,    L_j = G diag(h) B̄_j   [N, M],        (E1)
 
-G [N, N] the discrete impulse response (x at t_{k+1} after a unit forcing at step n, from rest at
+A_j from ``dmp.amplitude`` (the config's ``dmp.scaling``), G [N, N] the discrete impulse response (x at t_{k+1} after a unit forcing at step n, from rest at
 x0 = g = 0: :func:`impulse_response`). With ε_j ~ N(0, σ_w² I): std δx_j(t_{k+1}) = |A_j| σ_w ‖L_j[k]‖₂.
 Its peak over the movement is σ where
 
@@ -58,4 +58,4 @@ def scale(spec: DMPSpec, basis: basis_lib.Basis, start: Float[Array, "dofs"], go
         raise ValueError(f"noise units must be one of {UNITS}, got {units!r}")
     if units == "weights":
         return jnp.ones_like(start)
-    return 1.0 / (jnp.abs(dmp_lib.amplitude(start, goal)) * peak_gain(spec, basis))
+    return 1.0 / (jnp.abs(dmp_lib.amplitude(start, goal, spec.amplitude_floor)) * peak_gain(spec, basis))

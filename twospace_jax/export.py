@@ -40,7 +40,8 @@ def document(policy: policy_lib.Policy, rate: float | None, seed: int = 0, sourc
         "formulas": policy_lib.FORMULAS,
         "source": {"run": source, "seed_index": seed},
         "joints": list(policy.joints),
-        "dmp": {"duration": spec.duration, **{name: getattr(spec, name) for name in DMP_FIELDS}},
+        "dmp": {"duration": spec.duration, **{name: getattr(spec, name) for name in DMP_FIELDS},
+                "amplitude_floor": list(spec.amplitude_floor)},
         "start": policy.start.tolist(),
         "goal": policy.goal.tolist(),
         "basis": {name: np.asarray(getattr(policy.basis, name)[seed]).tolist() for name in policy.basis._fields},
@@ -103,7 +104,8 @@ def read(path: Path) -> policy_lib.Policy:
         doc = json.loads(Path(path).read_text())
         if doc.get("format") != FORMAT or doc.get("version") != VERSION or doc.get("formulas") != policy_lib.FORMULAS:
             raise ValueError(f"not a {FORMAT} file of version {VERSION} with formulas {policy_lib.FORMULAS}")
-        spec = dmp_lib.DMPSpec(**{name: doc["dmp"][name] for name in DMP_FIELDS})
+        spec = dmp_lib.DMPSpec(**{name: doc["dmp"][name] for name in DMP_FIELDS},
+                               amplitude_floor=tuple(float(v) for v in doc["dmp"].get("amplitude_floor", ())))
         if spec.phase not in dmp_lib.PHASES or spec.gating not in dmp_lib.GATINGS:
             raise ValueError(f"dmp.phase {spec.phase!r} or dmp.gating {spec.gating!r} unknown")
         basis = basis_lib.Basis(*(np.asarray(doc["basis"][name], float)[None] for name in basis_lib.Basis._fields))

@@ -49,7 +49,7 @@ def fit(
     s = dmp_lib.phase(spec, t)
     h = dmp_lib.gating(spec, t)
     usable = h > _MIN_GATE * jnp.max(h)
-    y = forcing_term / (jnp.where(usable, h, 1.0)[:, None] * dmp_lib.amplitude(start, goal))
+    y = forcing_term / (jnp.where(usable, h, 1.0)[:, None] * dmp_lib.amplitude(start, goal, spec.amplitude_floor))
     gamma = basis_lib.activations(basis, s) * usable[:, None, None]  # [N, D, K]
     y = y[:, :, None]
     s = s[:, None, None]

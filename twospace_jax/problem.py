@@ -19,6 +19,7 @@ import numpy as np
 
 from twospace_jax import basis as basis_lib
 from twospace_jax import demonstration as demo_lib
+from twospace_jax import dmp as dmp_lib
 from twospace_jax import exploration
 from twospace_jax import footprint, programs
 from twospace_jax import robot as robot_lib
@@ -46,7 +47,7 @@ def spec_from_config(cfg: Config) -> types.Spec:
     dmp = types.DMPSpec(
         n_steps=d.n_steps, dt=d.dt, forcing=d.forcing, n_basis=d.n_basis, alpha_x=d.alpha_x,
         phase=d.phase, alpha_s=d.alpha_s, gating=d.gating, alpha_h=d.alpha_h,
-        width_scale=d.width_scale, n_substeps=d.n_substeps,
+        width_scale=d.width_scale, n_substeps=d.n_substeps, amplitude_floor=amplitude_floor(d.scaling, sim.ranges),
     )
     search = SearchSpec(
         method=p.method, projection=p.projection, covariance=p.covariance, schedule=p.schedule,
@@ -57,6 +58,15 @@ def spec_from_config(cfg: Config) -> types.Spec:
         search=search,
         n_elites=cfg.twospace.n_elites if cfg.twospace.n_phases > 1 else 0,
     )
+
+
+def amplitude_floor(scaling: str, ranges) -> tuple[float, ...]:
+    """``DMPSpec.amplitude_floor``: () for ``span``; for ``floored`` FLOOR_SHARE x each learned
+    joint's range (0 for an unbounded one: 1 where its g = x0, as ``span``)."""
+    if scaling == "span":
+        return ()
+    widths = [hi - lo for lo, hi in ranges]
+    return tuple(float(dmp_lib.FLOOR_SHARE * w) if np.isfinite(w) else 0.0 for w in widths)
 
 
 def hyper_from_config(cfg: Config, dtype=None) -> types.Hyper:

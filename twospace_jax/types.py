@@ -60,6 +60,9 @@ class DMPSpec:
     alpha_h: float = 20.0
     width_scale: float = 1.0
     n_substeps: int = 1
+    # dmp.scaling floored: per joint, the floor of |g - x0| in the forcing's amplitude (dmp.amplitude);
+    # () = span, the paper's (g - x0, 1 where g = x0).
+    amplitude_floor: tuple[float, ...] = ()
 
     @property
     def duration(self) -> float:

@@ -1,0 +1,108 @@
+"""Exploration that means the same on every joint (issue 28): weight units against trajectory units.
+
+    python benchmarks/exploration.py --out benchmarks/results [--seeds 3] [--only nao|arm7]
+
+Two tables, each row one whole run (``runner.run``, every seed batched in one program):
+
+* **NAO** (configs/nao.yaml, kinematic, ``demo.kind: minimum_jerk``, 100 updates, defaults
+  otherwise): the first joint's goal is start - span for spans 0.2205 (the paper's goal, -0.15),
+  0.1, 0.01, 0.001 and 0, under ``pi2.noise_units`` ``weights`` (σ0 = 20, the file's) and
+  ``trajectory`` (σ0 = the default a user's robot gets: 5 % of the narrowest learned joint's
+  range). Final cost and that joint's via error, mean and worst over the seeds.
+* **arm7** (configs/arm7.yaml, MJX as shipped): joint j7's goal is its start + 0.05 rad and its
+  via-point its start + 0.4 rad; the file as it is (weight units, σ0 = 60) against the defaults
+  of a user's robot (the file's ``pi2.noise`` and ``pi2.noise_units`` left out: trajectory units,
+  σ0 from the task). Per-joint via errors of seed 0's final policy, 100 updates.
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from report import write_report  # noqa: E402
+
+from twospace_jax import config as config_lib  # noqa: E402
+from twospace_jax import runner, summary  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+NAO, ARM7 = ROOT / "configs" / "nao.yaml", ROOT / "configs" / "arm7.yaml"
+SPANS = (0.2205, 0.1, 0.01, 0.001, 0.0)
+NAO_TASK = ("sim.backend=kinematic", "demo.kind=minimum_jerk", "pi2.n_updates=100")
+ARM_JOINT, ARM_SPAN, ARM_VIA = 6, 0.05, 0.4  # j7: goal start + 0.05, via-point start + 0.4
+
+
+def nao_row(units: str, span: float, seeds: int) -> dict:
+    """One NAO run: the first joint's goal at start - span, ``units``, σ0 the unit's default."""
+    base = config_lib.load_config(NAO, NAO_TASK)
+    goal = list(base.task.goal)
+    goal[0] = base.task.start[0] - span
+    noise = config_lib.default_noise(base, units)
+    cfg = config_lib.load_config(NAO, NAO_TASK + (f"task.goal={goal}", f"pi2.noise_units={units}",
+                                                  f"pi2.noise={noise}"))
+    per_seed = summary.per_seed(runner.run(cfg, seeds=seeds))
+    costs = [s["final_cost"] for s in per_seed]
+    via = [s["via_error"][0] for s in per_seed]
+    return {"units": units, "noise": noise, "span": span, "final_cost_mean": float(np.mean(costs)),
+            "final_cost_max": float(np.max(costs)), "via_error_joint1_mean": float(np.mean(via)),
+            "via_error_joint1_max": float(np.max(via))}
+
+
+def arm7_raw(defaults: bool) -> dict:
+    """arm7.yaml's mapping with j7's goal and via-point moved; ``defaults``: the exploration keys
+    left out (a user's robot: trajectory units, σ0 from the task)."""
+    raw = config_lib.read_yaml(ARM7)
+    task = raw["task"]
+    start = task["start"][ARM_JOINT]
+    task["goal"][ARM_JOINT] = start + ARM_SPAN
+    task["via"]["point"][ARM_JOINT] = start + ARM_VIA
+    if defaults:
+        for key in ("noise", "noise_units"):
+            raw["pi2"].pop(key)
+    return raw
+
+
+def arm7_row(defaults: bool) -> dict:
+    cfg = config_lib.load_config(ARM7, raw=arm7_raw(defaults))
+    s = runner.run(cfg).summary
+    via = [float(v) for v in s["via_error"]]
+    return {"exploration": "defaults (trajectory)" if defaults else "as in the file (weights)",
+            "units": cfg.pi2.noise_units, "noise": cfg.pi2.noise, "final_cost": s["final_cost"],
+            **{f"via_error_j{j + 1}": v for j, v in enumerate(via)}, "via_error_max": max(via)}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="bench_out")
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--only", choices=("nao", "arm7"))
+    args = parser.parse_args(argv)
+    if args.only != "arm7":
+        rows = []
+        for units in ("weights", "trajectory"):
+            for span in SPANS:
+                rows.append(nao_row(units, span, args.seeds))
+                print(rows[-1], flush=True)
+        meta = {"task": "configs/nao.yaml, kinematic, demo.kind minimum_jerk, 100 updates x 10 roll-outs; "
+                        "the first joint's goal = start - span",
+                "seeds": args.seeds,
+                "acceptance": "trajectory units: final costs of spans 0.2205, 0.01 and 0 within 2x"}
+        for path in write_report(args.out, "exploration_nao", rows, meta):
+            print(f"wrote {path}")
+    if args.only != "nao":
+        rows = []
+        for defaults in (False, True):
+            rows.append(arm7_row(defaults))
+            print(rows[-1], flush=True)
+        meta = {"task": f"configs/arm7.yaml (MJX, 50 DMP steps x 4 physics steps, 100 updates x 10 roll-outs); "
+                        f"j7's goal = start + {ARM_SPAN} rad, its via-point start + {ARM_VIA} rad",
+                "acceptance": "defaults reach the via-point within 0.05 rad on every joint"}
+        for path in write_report(args.out, "exploration_arm7", rows, meta):
+            print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
