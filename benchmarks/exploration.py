@@ -13,6 +13,9 @@ Two tables, each row one whole run (``runner.run``, every seed batched in one pr
   via-point its start + 0.4 rad; the file as it is (weight units, σ0 = 60) against the defaults
   of a user's robot (the file's ``pi2.noise`` and ``pi2.noise_units`` left out: trajectory units,
   σ0 from the task). Per-joint via errors of seed 0's final policy, 100 updates.
+* **refit**: what a two-space refit's basis does to σ's meaning (the scale c of exploration.py's
+  (E2) is the initial basis's and kept): the NAO task (span 0.2205, trajectory units, 4 phases)
+  and, per accepted basis, max_k ‖L_j[k]‖ relative to the initial basis's, per joint.
 """
 
 import argparse
@@ -24,8 +27,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from report import write_report  # noqa: E402
 
+import jax.numpy as jnp  # noqa: E402
+
+from twospace_jax import basis as basis_lib  # noqa: E402
 from twospace_jax import config as config_lib  # noqa: E402
-from twospace_jax import runner, summary  # noqa: E402
+from twospace_jax import exploration, runner, summary  # noqa: E402
+from twospace_jax import problem as problem_lib  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 NAO, ARM7 = ROOT / "configs" / "nao.yaml", ROOT / "configs" / "arm7.yaml"
@@ -73,13 +80,38 @@ def arm7_row(defaults: bool) -> dict:
             **{f"via_error_j{j + 1}": v for j, v in enumerate(via)}, "via_error_max": max(via)}
 
 
+def refit_rows(seeds: int) -> list[dict]:
+    """Per phase and seed: the peak gain of (E1) of the basis in use relative to the initial one's."""
+    base = config_lib.load_config(NAO, NAO_TASK)
+    cfg = config_lib.load_config(NAO, NAO_TASK + ("pi2.noise_units=trajectory", "twospace.n_phases=4",
+                                                  f"pi2.noise={config_lib.default_noise(base, 'trajectory')}"))
+    dmp = problem_lib.spec_from_config(cfg).task.dmp
+    initial = exploration.peak_gain(dmp, basis_lib.init(len(cfg.task.joints), dmp.n_basis, dmp.width_scale))
+    bases = runner.run(cfg, seeds=seeds).bases
+    rows = []
+    for phase in range(cfg.twospace.n_phases):
+        for seed in range(seeds):
+            basis = basis_lib.Basis(*(jnp.asarray(bases[f"phase{phase}_{name}"][seed]) for name in basis_lib.Basis._fields))
+            ratio = exploration.peak_gain(dmp, basis) / initial
+            rows.append({"phase": phase, "seed": seed, **{f"gain_ratio_joint{j + 1}": float(r) for j, r in enumerate(ratio)}})
+    return rows
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="bench_out")
     parser.add_argument("--seeds", type=int, default=3)
-    parser.add_argument("--only", choices=("nao", "arm7"))
+    parser.add_argument("--only", choices=("nao", "arm7", "refit"))
     args = parser.parse_args(argv)
-    if args.only != "arm7":
+    if args.only in (None, "refit"):
+        rows = refit_rows(args.seeds)
+        print(rows, flush=True)
+        meta = {"task": "configs/nao.yaml as the NAO table (span 0.2205), trajectory units, twospace.n_phases 4",
+                "what": "max_k ||L_j[k]|| (E1) of each phase's basis / the initial basis's: the factor by which "
+                        "sigma's movement std changes after a refit (the scale is kept)"}
+        for path in write_report(args.out, "exploration_refit", rows, meta):
+            print(f"wrote {path}")
+    if args.only in (None, "nao"):
         rows = []
         for units in ("weights", "trajectory"):
             for span in SPANS:
@@ -91,7 +123,7 @@ def main(argv=None) -> int:
                 "acceptance": "trajectory units: final costs of spans 0.2205, 0.01 and 0 within 2x"}
         for path in write_report(args.out, "exploration_nao", rows, meta):
             print(f"wrote {path}")
-    if args.only != "nao":
+    if args.only in (None, "arm7"):
         rows = []
         for defaults in (False, True):
             rows.append(arm7_row(defaults))

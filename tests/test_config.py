@@ -28,8 +28,9 @@ def _raw(*overrides):
 def test_from_dict_fills_every_unnamed_key_with_its_default():
     cfg = config_lib.from_dict(MINIMAL)
     assert cfg.seed == 0 and cfg.robot.model == "nao"
+    resolved = {"pi2": {"noise_units": "weights", "noise": config_lib.WEIGHT_NOISE}}  # a shipped robot's
     for name, cls in SECTIONS.items():
-        assert getattr(cfg, name) == cls(), name
+        assert getattr(cfg, name) == cls(**resolved.get(name, {})), name
     assert cfg.task.via == config_lib.ViaConfig(point=(0.8,), time=2.5, space="joint")
     assert cfg.task.extra_vias == () and cfg.demo == config_lib.DemoConfig(kind="minimum_jerk")
     assert cfg.n_updates == config_lib.PI2Config().n_updates  # one phase of all the updates
