@@ -365,7 +365,6 @@ def _with_default_noise(cfg: "Config") -> PI2Config:
     :func:`default_noise`). The resolved values are what ``config.yaml`` records."""
     p = cfg.pi2
     units = p.noise_units or ("weights" if cfg.robot.model in robot_lib.ROBOTS else "trajectory")
-    _choice("pi2.noise_units", units, exploration.UNITS)
     noise = p.noise if p.noise is not None else default_noise(cfg, units)
     return dataclasses.replace(p, noise_units=units, noise=noise)
 

@@ -13,9 +13,9 @@ Euler) is linear in the forcing and the same for every joint, so its positions c
 
     δx_j = A_j G diag(h) B̄_j ε_j = A_j L_j ε_j,    L_j = G diag(h) B̄_j   [N, M],        (E1)
 
-A_j from ``dmp.amplitude`` (the config's ``dmp.scaling``), G [N, N] the discrete impulse response (x at t_{k+1} after a unit forcing at step n, from rest at
-x0 = g = 0: :func:`impulse_response`). With ε_j ~ N(0, σ_w² I): std δx_j(t_{k+1}) = |A_j| σ_w ‖L_j[k]‖₂.
-Its peak over the movement is σ where
+A_j from ``dmp.amplitude`` (the config's ``dmp.scaling``), G [N, N] the discrete impulse response
+(x at t_{k+1} after a unit forcing at step n, from rest at x0 = g = 0: :func:`impulse_response`).
+With ε_j ~ N(0, σ_w² I): std δx_j(t_{k+1}) = |A_j| σ_w ‖L_j[k]‖₂. Its peak over the movement is σ where
 
     σ_w,j = c_j σ,    c_j = 1 / (|A_j| max_k ‖L_j[k]‖₂).                                   (E2)
 
