@@ -10,7 +10,7 @@ import reference
 from conftest import CONFIGS, make_search, nao_config, search_params
 
 from twospace_jax import basis as basis_lib
-from twospace_jax import batch, exploration, programs
+from twospace_jax import batch, exploration, programs, strategies
 from twospace_jax import config as config_lib
 from twospace_jax import dmp as dmp_lib
 from twospace_jax import problem as problem_lib
@@ -136,3 +136,13 @@ def test_floored_amplitude_is_continuous_at_g_equal_x0():
     assert problem_lib.spec_from_config(nao_config()).task.dmp.amplitude_floor == ()
     with pytest.raises(ConfigError, match=r"^dmp\.scaling: "):
         nao_config("dmp.scaling=range")
+
+
+def test_evosax_strategies_sample_in_sigma_units():
+    """An evosax strategy searches w / c: its exploration of joint j's weights has std c_j σ."""
+    scale = jnp.array([1.0, 30.0])
+    params = search_params(noise=0.5)._replace(scale=scale)
+    search = strategies.make(method="sep_cma_es", n_rollouts=2000)
+    mean = jnp.ones((2, 4))
+    eps = search.sample(jax.random.key(1), search.init(mean, params), params)
+    np.testing.assert_allclose(np.std(np.asarray(eps), axis=(0, 2)), 0.5 * np.asarray(scale), rtol=0.05)
