@@ -115,7 +115,7 @@ def _describe_run(cfg, problem, out: Path, say) -> None:
     robot = robot_lib.spec(cfg.robot, cfg.base_dir)
     units = "/".join(sorted({robot.units()[i] for i in robot_lib.joint_indices(robot, cfg.task.joints)}))
     say(f"tsjax run: {summary.method_name(cfg)} on {cfg.robot} ({cfg.sim.backend}), "
-        f"imitation RMSE {problem.lfd_rmse:.4g} {units} -> {out}")
+        f"imitation RMSE {problem.lfd_rmse:.4g} {units}, {problem_lib.noise_note(cfg)} -> {out}")
     if note := problem_lib.demo_note(problem):  # a short demonstration was time-scaled
         say(note)
     if note := reach.check(cfg):  # a task-space via-point at the edge of the workspace

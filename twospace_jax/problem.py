@@ -19,7 +19,8 @@ import numpy as np
 
 from twospace_jax import basis as basis_lib
 from twospace_jax import demonstration as demo_lib
-from twospace_jax import footprint, programs, reach
+from twospace_jax import dmp as dmp_lib
+from twospace_jax import exploration, footprint, programs, reach
 from twospace_jax import robot as robot_lib
 from twospace_jax import sim as sim_lib
 from twospace_jax import types
@@ -45,7 +46,7 @@ def spec_from_config(cfg: Config) -> types.Spec:
     dmp = types.DMPSpec(
         n_steps=d.n_steps, dt=d.dt, forcing=d.forcing, n_basis=d.n_basis, alpha_x=d.alpha_x,
         phase=d.phase, alpha_s=d.alpha_s, gating=d.gating, alpha_h=d.alpha_h,
-        width_scale=d.width_scale, n_substeps=d.n_substeps,
+        width_scale=d.width_scale, n_substeps=d.n_substeps, amplitude_floor=amplitude_floor(d.scaling, sim.ranges),
     )
     search = SearchSpec(
         method=p.method, projection=p.projection, covariance=p.covariance, schedule=p.schedule,
@@ -56,6 +57,15 @@ def spec_from_config(cfg: Config) -> types.Spec:
         search=search,
         n_elites=cfg.twospace.n_elites if cfg.twospace.n_phases > 1 else 0,
     )
+
+
+def amplitude_floor(scaling: str, ranges) -> tuple[float, ...]:
+    """``DMPSpec.amplitude_floor``: () for ``span``; for ``floored`` FLOOR_SHARE x each learned
+    joint's range (0 for an unbounded one: 1 where its g = x0, as ``span``)."""
+    if scaling == "span":
+        return ()
+    widths = [hi - lo for lo, hi in ranges]
+    return tuple(float(dmp_lib.FLOOR_SHARE * w) if np.isfinite(w) else 0.0 for w in widths)
 
 
 def hyper_from_config(cfg: Config, dtype=None) -> types.Hyper:
@@ -76,6 +86,7 @@ def hyper_from_config(cfg: Config, dtype=None) -> types.Hyper:
         noise=scalar(p.noise), noise_min=scalar(p.noise_min), decay=scalar(p.decay),
         temperature=scalar(p.temperature), step_size=scalar(p.step_size),
         n_valid=jnp.asarray(p.n_rollouts, jnp.int32), control=scalar(c.control),
+        scale=noise_scale(cfg, dtype),
     )
     kp, kd = robot_lib.pd_gains(robot, cfg.sim.kp, cfg.sim.kd, robot_lib.start_pose(cfg))
     sim = types.SimParams(kp=jnp.asarray(kp, dtype), kd=jnp.asarray(kd, dtype),
@@ -86,6 +97,15 @@ def hyper_from_config(cfg: Config, dtype=None) -> types.Hyper:
         refit=types.RefitParams(tolerance=scalar(cfg.twospace.tolerance), enabled=jnp.asarray(cfg.twospace.refit)),
         sim=sim,
     )
+
+
+def noise_scale(cfg: Config, dtype) -> jax.Array:
+    """[D] the weight-space std per unit σ of each joint (``exploration.scale``: 1 in weight units,
+    (E2) of the initial basis and the task's amplitude in trajectory units)."""
+    dmp = spec_from_config(cfg).task.dmp
+    basis = basis_lib.init(len(cfg.task.joints), dmp.n_basis, dmp.width_scale)
+    start, goal = jnp.asarray(cfg.task.start, dtype), jnp.asarray(cfg.task.goal, dtype)
+    return exploration.scale(dmp, basis, start, goal, cfg.pi2.noise_units)
 
 
 def hold(cfg: Config, robot: robot_lib.RobotSpec) -> np.ndarray:
@@ -142,6 +162,14 @@ def prepare(cfg: Config, model: Any = _BUILD) -> Problem:
     if model is _BUILD:
         model = make_model(cfg, spec)
     return Problem(cfg, spec, refit_spec(cfg), hyper, model, basis, weights, float(rmse), demo, scale)
+
+
+def noise_note(cfg: Config) -> str:
+    """The run's exploration as its header line says it: σ0 and its units."""
+    p = cfg.pi2
+    if p.noise_units == "trajectory":
+        return f"exploration σ0 {p.noise:g} rad (m) of movement (pi2.noise_units: trajectory)"
+    return f"exploration σ0 {p.noise:g} in weight units"
 
 
 def demo_note(problem: Problem) -> str | None:
