@@ -11,6 +11,7 @@ each process restores alone, and orbax is told so (it would otherwise wait for a
 import contextlib
 import logging
 import re
+import shutil
 import sys
 import threading
 import time
@@ -23,7 +24,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 from twospace_jax import cluster
-from twospace_jax.errors import ConfigError
+from twospace_jax.errors import ConfigError, os_reason
 
 NO_CHECKPOINT = "no checkpoint yet: start again with --overwrite"
 
@@ -133,7 +134,15 @@ def save(directory: Path, step: int, state, metrics: dict[str, np.ndarray], meta
             )
             manager.wait_until_finished()
     except Exception as err:  # noqa: BLE001 - orbax and tensorstore wrap OS errors in their own types
+        _remove_partial(directory)
         raise SaveError(f"{directory}: checkpoint {step} not saved ({_cause(err)})") from None
+
+
+def _remove_partial(directory: Path) -> None:
+    """Delete the temporary folders of a failed save (orbax's ``*.orbax-checkpoint-tmp*``): they are
+    this save's, and the previous checkpoint stays as it was."""
+    for tmp in Path(directory).glob("*.orbax-checkpoint-tmp*"):
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _cause(err: BaseException) -> str:
@@ -141,7 +150,7 @@ def _cause(err: BaseException) -> str:
     while err is not None and not isinstance(err, OSError):
         err = err.__cause__ or err.__context__
     if err is not None and err.strerror:
-        return err.strerror
+        return os_reason(err)
     return str(err).splitlines()[0] if err is not None and str(err) else "unknown error"
 
 
@@ -162,6 +171,14 @@ def _open(directory: Path):
     if not directory.is_dir() or not any(p.name.isdigit() for p in directory.iterdir()):
         raise ConfigError(f"--resume {directory.parent}: {NO_CHECKPOINT}")
     return _manager(directory)
+
+
+def resume_step(directory: Path) -> int:
+    """The step of the latest readable checkpoint (0 where there is none)."""
+    try:
+        return int(read_meta(directory).get("step", 0))
+    except ConfigError:
+        return 0
 
 
 def read_meta(directory: Path) -> dict:
@@ -199,13 +216,18 @@ def restore(directory: Path, like_state, like_metrics: dict, expected_fingerprin
 class Schedule:
     """When a run saves: a two-space run after every phase; plain PI² after its first call, at
     most ``every`` seconds apart, and at the end of each ``--max-batch`` chunk; any run when it is
-    stopped by a signal, and finally after its results are written (``final``)."""
+    stopped by a signal, and finally after its results are written (``final``).
 
-    def __init__(self, directory: Path | None, meta: dict, every: float, two_space: bool):
+    ``after_save`` (if given) is called after every save and returns where the checkpoints are
+    from then on (``--overwrite`` moves the new run into the old one's place at its first save)."""
+
+    def __init__(self, directory: Path | None, meta: dict, every: float, two_space: bool, after_save=None):
         self.directory, self.meta, self.every, self.two_space = directory, meta, every, two_space
         self.enabled = directory is not None
+        self.after_save = after_save
         self.last = time.perf_counter()
         self.seconds = 0.0  # time spent saving (kept out of the run time)
+        self.step = 0  # the last step saved by this process (0: none)
 
     def due(self, done: int, chunk_end: bool) -> bool:
         return self.two_space or done == 1 or chunk_end or time.perf_counter() - self.last > self.every
@@ -213,6 +235,9 @@ class Schedule:
     def save(self, done: int, state, metrics) -> None:
         t = time.perf_counter()
         save(self.directory, done, state, metrics, self.meta)
+        self.step = done
+        if self.after_save is not None:
+            self.directory = self.after_save()
         self.last = time.perf_counter()
         self.seconds += self.last - t
 

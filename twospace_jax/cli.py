@@ -49,6 +49,14 @@ def _parser() -> argparse.ArgumentParser:
 
     run.add_argument("--max-batch", type=int, help="largest batch of runs per compiled call (default: all)")
 
+    resume = sub.add_parser("resume", help="continue an interrupted run (as tsjax run --resume RUN_DIR)")
+    resume.add_argument("resume", metavar="RUN_DIR", help="the run directory to continue")
+    resume.add_argument("--seeds", type=int, help=argparse.SUPPRESS)  # refused unless as started, as for run
+    resume.add_argument("--max-batch", type=int, help=argparse.SUPPRESS)
+    resume.add_argument("--quiet", action="store_true", help="no progress output")
+    resume.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    resume.set_defaults(config=None, overrides=[], out=None, overwrite=False)
+
     sweep = sub.add_parser("sweep", help="a grid of settings x seeds as one program")
     sweep.add_argument("config", nargs="?", help="YAML config, or a sweep's config.yaml (its grid and seeds)")
     sweep.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",

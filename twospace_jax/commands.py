@@ -6,6 +6,7 @@ written that fails is an ``AfterRunError`` (exit 3). :data:`COMMANDS` maps a com
 its function.
 """
 
+import contextlib
 import json
 import os
 import shlex
@@ -16,10 +17,10 @@ import jax
 
 from twospace_jax import checkpoint, cluster
 from twospace_jax import config as config_lib
-from twospace_jax import export, footprint
+from twospace_jax import export, footprint, lock
 from twospace_jax import problem as problem_lib
 from twospace_jax import progress, render, replay, rundir, runner, summary, sweepdir, sweeps
-from twospace_jax.errors import EXIT_FAILED, EXIT_INTERRUPTED, AfterRunError, ConfigError
+from twospace_jax.errors import EXIT_FAILED, EXIT_INTERRUPTED, AfterRunError, ConfigError, os_hint, os_reason
 from twospace_jax.interrupt import Interrupted
 
 
@@ -56,36 +57,74 @@ def _max_batch(value):
 
 def cmd_run(args) -> int:
     setup_jax()  # before any JAX computation (prepare's): a job of several processes starts here
+    if args.resume and (done := _finished(Path(args.resume))):
+        print(done)
+        return 0
     cfg, seeds, max_batch, out = _resumed(args) if args.resume else _new_run(args)
     problem = problem_lib.prepare(cfg)  # demo and robot errors surface here, before any file exists
     footprint.check_batch([cfg], seeds, max_batch)  # and a batch that cannot fit
     cluster.agree_configs([cfg], seeds, max_batch)  # every process of a job runs the same
     writer = cluster.is_writer()  # only process 0 of a job writes (and reports)
-    if not args.resume and writer:  # the default name gets a suffix if another run took it
-        out = rundir.create(out, cfg, overwrite=args.overwrite, unique=args.out is None)
+    unique = not args.resume and args.out is None  # a default name gets a suffix if another run took it
+    with contextlib.ExitStack() as held:
+        if writer and not unique:
+            held.enter_context(lock.hold(out))  # one writer per folder, for the run's life
+        folder = out  # where the run is written now: beside ``out`` until an --overwrite replaces it
+        if not args.resume and writer:
+            folder = rundir.create(out, cfg, overwrite=args.overwrite, unique=unique)
+            out = folder if unique else out
+            if unique:
+                held.enter_context(lock.hold(out))
+        try:
+            return _learn(args, cfg, seeds, max_batch, problem, out, folder, writer)
+        finally:
+            if writer:
+                rundir.discard(folder, out)  # an --overwrite stopped before its first checkpoint: the old run stays
+
+
+def _finished(out: Path) -> str | None:
+    """The line for ``--resume`` of a run that has finished (its result files are all there): it
+    changes nothing. None for any other folder."""
+    if not all((out / name).is_file() for name in (*rundir.REQUIRED, *rundir.RESULTS, rundir.POLICY)):
+        return None
+    try:
+        final = f"final cost {float(rundir.read_json(out / rundir.SUMMARY)['final_cost']):.4g}; "
+    except (ConfigError, KeyError, TypeError, ValueError):
+        final = ""
+    return f"tsjax run --resume {out}: already finished ({final}nothing to do; tsjax plot, eval or export read it)"
+
+
+def _learn(args, cfg, seeds, max_batch, problem, out: Path, folder: Path, writer: bool) -> int:
+    """Run the learning into ``folder`` (``out``, or beside it until the first checkpoint moves it
+    there) and report; the exit code."""
     quiet = args.quiet or not writer
     say = progress.printer(quiet)
     say(f"tsjax run: {summary.method_name(cfg)} on {cfg.robot} ({cfg.sim.backend}), "
         f"imitation RMSE {problem.lfd_rmse:.4g} rad -> {out}")
     if note := problem_lib.demo_note(problem):  # a short demonstration was time-scaled
         say(note)
+    where = {"folder": folder}
+
+    def moved() -> Path:  # after every save: the first puts an --overwrite's new run in the old one's place
+        where["folder"] = rundir.replace(where["folder"], out)
+        return out / rundir.CHECKPOINTS
 
     def write(results):  # before the final checkpoint: a failing save cannot lose them
         if writer:
-            rundir.finish(out, results[0])
+            rundir.finish(where["folder"], results[0])
 
     try:
-        result = runner.run(cfg, seeds=seeds, problem=problem, progress=say, checkpoint_dir=out / rundir.CHECKPOINTS,
-                            resume=bool(args.resume), max_batch=max_batch, finish=write)
+        result = runner.run(cfg, seeds=seeds, problem=problem, progress=say, checkpoint_dir=folder / rundir.CHECKPOINTS,
+                            resume=bool(args.resume), max_batch=max_batch, finish=write, after_save=moved)
     except Interrupted as stop:
-        print(_stopped_line(stop, out), file=sys.stderr)
+        print(_stopped_line(stop, out, replacing=where["folder"] != out), file=sys.stderr)
         return EXIT_INTERRUPTED
     except checkpoint.SaveError as err:
         print(f"tsjax: error: {err}", file=sys.stderr)
         return EXIT_FAILED
     except OSError as err:  # writing the results (a full disk): each file is complete or absent
-        print(f"tsjax: error: {err.filename or out}: not written ({err.strerror or err}); once there is room: "
-              f"tsjax run --resume {shlex.quote(str(out))}", file=sys.stderr)
+        print(f"tsjax: error: {err.filename or out}: not written ({os_reason(err)})"
+              f"{os_hint(err, f'tsjax run --resume {shlex.quote(str(out))}')}", file=sys.stderr)
         return EXIT_FAILED
     if writer:
         _plots(out, say)
@@ -93,6 +132,8 @@ def cmd_run(args) -> int:
     if args.json and writer:
         print(json.dumps(rundir.jsonable(s)))
     elif not quiet:
+        if gains := summary.refit_line(s):
+            print(gains)
         print(f"{s['method']}: final cost {s['final_cost']:.4g} (imitated {s['initial_cost']:.4g}), "
               f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {out}")
     failure = summary.status_line(cfg, s)  # results are written; the exit code says they failed
@@ -137,10 +178,15 @@ def _as_started(flag: str, given, started, out: Path):
     return started
 
 
-def _stopped_line(stop, out: Path, command: str = "run") -> str:
-    """The one line of a run (or sweep) stopped by a signal: how far it got and the exact command to go on."""
+def _stopped_line(stop, out: Path, command: str = "run", replacing: bool = False) -> str:
+    """The one line of a run (or sweep) stopped by a signal: how far it got and the exact command
+    to go on. ``replacing``: an --overwrite stopped before its first checkpoint, which keeps the old run."""
     if stop.resumable:
         return f"tsjax: {stop}; resume with: tsjax {command} --resume {shlex.quote(str(out))}"
+    if replacing:
+        return f"tsjax: interrupted before its first checkpoint: nothing saved; {out} is unchanged (the old run)"
+    if stop.at_once:
+        return f"tsjax: {stop} in {out}; start again with --overwrite"
     return f"tsjax: interrupted before its first compiled call completed: nothing to resume in {out}; " \
            "start again with --overwrite"
 
@@ -169,6 +215,10 @@ def cmd_sweep(args) -> int:
                           "grid and seeds)")
     if not args.resume and not args.config:
         raise ConfigError("tsjax sweep: a CONFIG file (or --resume SWEEP_DIR) is required")
+    if args.resume and (Path(args.resume) / sweepdir.SUMMARY).is_file():
+        print(f"tsjax sweep --resume {args.resume}: already finished (nothing to do; "
+              f"{Path(args.resume) / sweepdir.SUMMARY} names the best setting)")
+        return 0
     setup_jax()
     try:
         target, result = sweeps.sweep_main(args.config, args.grid, args.overrides, args.seeds, args.out,
@@ -232,5 +282,5 @@ def cmd_info(args) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "sweep": cmd_sweep, "plot": cmd_plot, "render": cmd_render, "eval": cmd_eval,
+COMMANDS = {"run": cmd_run, "resume": cmd_run, "sweep": cmd_sweep, "plot": cmd_plot, "render": cmd_render, "eval": cmd_eval,
             "export": cmd_export, "info": cmd_info}

@@ -1,35 +1,56 @@
 """A stop on SIGINT or SIGTERM between two compiled calls (the host loop's), and what it says.
 
 Host code: :func:`stop_on_signals` turns a first signal into a flag the loop reads after the call
-in flight; :class:`Interrupted` is what the loop raises then.
+in flight, and says at once what will happen; :class:`Interrupted` is what the loop raises then
+(or a second signal, at once).
 """
 
 import contextlib
+import os
 import signal
+import sys
+import threading
+import time
+
+from twospace_jax.errors import EXIT_INTERRUPTED
 
 
 class Interrupted(KeyboardInterrupt):
     """SIGINT or SIGTERM stopped a run between two compiled calls: ``done`` of ``total`` calls
     completed; ``resumable``: a checkpoint holds them (or earlier ones), so ``--resume`` goes on."""
 
-    def __init__(self, done: int, total: int, resumable: bool):
-        super().__init__(f"interrupted after call {done}/{total}")
-        self.done, self.total, self.resumable = done, total, resumable
+    def __init__(self, done: int, total: int, resumable: bool, at_once: bool = False):
+        if at_once:
+            what = "stopped at once by a second signal; " + (
+                f"the last checkpoint, of call {done}/{total}, is kept" if resumable else "nothing was saved")
+        else:
+            what = f"interrupted after call {done}/{total}"
+        super().__init__(what)
+        self.done, self.total, self.resumable, self.at_once = done, total, resumable, at_once
 
 
 @contextlib.contextmanager
-def stop_on_signals():
+def stop_on_signals(notice=None, abort=None):
     """Inside, a first SIGINT or SIGTERM only sets a flag, so a compiled call or a save in flight
-    completes (killing orbax mid-save leaves asyncio tracebacks and a partial checkpoint); a
-    second one stops at once (KeyboardInterrupt). Yields a function: has one come? The previous
-    handlers are restored on leaving. Outside the main thread nothing changes (Python allows
-    handlers only there)."""
-    caught = []
+    completes (killing orbax mid-save leaves asyncio tracebacks and a partial checkpoint), and
+    ``notice()`` (if given) says at once what will happen; a second one stops at once: it raises
+    ``abort()`` (an :class:`Interrupted` saying what was saved), else KeyboardInterrupt. Yields a
+    function: has one come? The previous handlers are restored on leaving. Outside the main
+    thread nothing changes (Python allows handlers only there).
+
+    "At once" holds while the main thread is inside XLA's compiler too, where Python runs no
+    handler until the compile returns (~16 s for SCARA): a watcher thread (:func:`_watch`) answers
+    for it."""
+    caught, answered = [], []
 
     def handler(signum, _frame):
         caught.append(signum)
         if len(caught) > 1:
-            raise KeyboardInterrupt
+            answered.append(signum)
+            raise KeyboardInterrupt if abort is None else abort()
+        if notice is not None and not answered:
+            answered.append(signum)
+            notice()
 
     previous = {}
     try:
@@ -38,7 +59,53 @@ def stop_on_signals():
                 previous[sig] = signal.signal(sig, handler)
             except ValueError:  # not the main thread
                 break
-        yield lambda: bool(caught)
+        with _watch(caught, answered, notice, abort) if previous and notice is not None else contextlib.nullcontext():
+            yield lambda: bool(caught)
     finally:
         for sig, old in previous.items():
             signal.signal(sig, signal.SIG_DFL if old is None else old)
+
+
+_GRACE_S = 0.3  # how long the watcher leaves the main thread to answer a signal itself
+
+
+@contextlib.contextmanager
+def _watch(caught: list, answered: list, notice, abort):
+    """A thread that reads the signal wakeup pipe (written by the C-level handler at once) and,
+    where the main thread's handler has not run within :data:`_GRACE_S`, answers for it: the
+    notice on a first signal; on a second, the one line of ``abort()`` and exit code 130 (the
+    process ends there: the main thread cannot be stopped inside the compiler)."""
+    read, write = os.pipe()
+    os.set_blocking(write, False)
+    try:
+        before = signal.set_wakeup_fd(write, warn_on_full_buffer=False)
+    except ValueError:  # not the main thread
+        os.close(read), os.close(write)
+        yield
+        return
+
+    def watch():
+        seen = 0
+        while byte := os.read(read, 1):
+            if byte[0] not in (signal.SIGINT, signal.SIGTERM):
+                continue
+            seen += 1
+            time.sleep(_GRACE_S)
+            if len(caught) >= seen or len(answered) >= min(seen, 2):
+                continue
+            answered.append(seen)
+            if seen == 1:
+                notice()
+            else:
+                print(f"tsjax: {abort()}", file=sys.stderr, flush=True)
+                os._exit(EXIT_INTERRUPTED)
+
+    thread = threading.Thread(target=watch, name="tsjax-signals", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        signal.set_wakeup_fd(before)
+        os.close(write)  # the watcher reads end-of-file and ends
+        thread.join(timeout=1.0)
+        os.close(read)

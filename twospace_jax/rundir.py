@@ -102,16 +102,23 @@ def _check_replaceable(out: Path) -> None:
 
 
 def make(out: Path, overwrite: bool = False, unique: bool = False) -> Path:
-    """Create a run or sweep folder exclusively and mark it as made by tsjax; returns it.
+    """Create a run or sweep folder exclusively and mark it as made by tsjax; returns the folder
+    to write into.
 
-    ``overwrite``: first replace a folder that tsjax made (refused as in :func:`check_writable`).
-    ``unique``: if another process claims ``out`` first, take ``out-2``, ``out-3``, ... instead
-    (default names); otherwise that is refused. ConfigError before anything is written.
+    ``overwrite`` of a folder that tsjax made (refused as in :func:`check_writable`): the new
+    folder is made *beside* it (:func:`staging`), and :func:`replace` puts it in the old one's
+    place once it holds something worth keeping (its first checkpoint), so a run stopped before
+    that loses nothing. ``unique``: if another process claims ``out`` first, take ``out-2``,
+    ``out-3``, ... instead (default names); otherwise that is refused. ConfigError before
+    anything is written; an OSError (a full disk) leaves nothing made behind.
     """
     out = Path(out)
     check_writable(out, overwrite, unique)  # again: the folder may have changed since validation
-    if overwrite and not unique and out.is_dir() and (out / MARKER).is_file():
-        _remove(out)  # never a default name: that one is another run's, started in the same second
+    if overwrite and not unique and out.is_dir() and any(out.iterdir()):  # never a default name: another run's
+        staged = staging(out)
+        shutil.rmtree(staged, ignore_errors=True)  # a remnant of a killed run with this process id
+        if _claim(staged):
+            return staged
     out.parent.mkdir(parents=True, exist_ok=True)
     for n in range(1, 1000 if unique else 2):
         folder = out if n == 1 else out.with_name(f"{out.name}-{n}")
@@ -120,28 +127,54 @@ def make(out: Path, overwrite: bool = False, unique: bool = False) -> Path:
     raise ConfigError(f"--out {out}: directory exists and is not empty (another run took it; choose another --out)")
 
 
+def staging(out: Path) -> Path:
+    """Where ``--overwrite`` builds the run that will replace ``out``: beside it, hidden."""
+    out = Path(out)
+    return out.with_name(f".{out.name}.new-{os.getpid()}")
+
+
+def replace(folder: Path, out: Path) -> Path:
+    """Put ``folder`` (from :func:`make`) at ``out``: a staged folder replaces the old run there
+    (renamed aside first, so the name is never empty for long, then deleted). Returns ``out``."""
+    folder, out = Path(folder), Path(out)
+    if folder == out or not folder.exists():
+        return out
+    aside = out.with_name(f".{out.name}.removing-{os.getpid()}")
+    if out.exists():
+        os.replace(out, aside)
+    os.replace(folder, out)
+    shutil.rmtree(aside, ignore_errors=True)
+    return out
+
+
+def discard(folder: Path, out: Path) -> None:
+    """Delete a staged ``folder`` that never replaced ``out`` (the run stopped first): the old run stays."""
+    if Path(folder) != Path(out):
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 def _claim(folder: Path) -> bool:
     """Make ``folder`` (atomic mkdir) or take an existing empty one, and write the marker
-    exclusively: of processes racing for one folder exactly one gets True."""
+    exclusively: of processes racing for one folder exactly one gets True. An OSError writing
+    the marker (a full disk) is raised after removing what this call made."""
     try:
         folder.mkdir()
+        made = True
     except FileExistsError:
         if not folder.is_dir() or any(p.name != MARKER for p in folder.iterdir()):
             return False
+        made = False
     try:
         with open(folder / MARKER, "x") as f:
             f.write(_MARKER_TEXT)
     except FileExistsError:
         return False
+    except OSError:
+        (folder / MARKER).unlink(missing_ok=True)
+        if made:
+            folder.rmdir()
+        raise
     return True
-
-
-def _remove(folder: Path) -> None:
-    """Delete a folder tsjax made: renamed aside first, so its name is free at once and a failure
-    halfway through leaves a hidden remnant, not a half-deleted run under the user's name."""
-    aside = folder.with_name(f".{folder.name}.removing-{os.getpid()}")
-    os.replace(folder, aside)
-    shutil.rmtree(aside)
 
 
 def create(out: Path, cfg, overwrite: bool = False, unique: bool = False) -> Path:

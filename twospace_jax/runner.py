@@ -104,6 +104,7 @@ def run_many(
     checkpoint_every: float = 30.0,
     max_batch: int | None = None,
     finish: Callable[[list[Result]], None] | None = None,
+    after_save: Callable[[], Path] | None = None,
 ) -> list[Result]:
     """Run several problems x ``seeds`` seeds as ONE batched program; one Result per problem.
 
@@ -113,18 +114,24 @@ def run_many(
     as ``checkpoint.Schedule`` says; ``resume`` continues from the latest one there. ``finish``
     receives the results before the final checkpoint is saved (the command line writes the run
     directory there), so a failing final save (SaveError, raised after it) cannot lose them.
+    ``after_save`` is called after every save and returns the checkpoints' folder from then on.
     SIGINT or SIGTERM stops the run after the compiled call in flight, saved: ``interrupt.Interrupted``.
     """
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
     job = layout(problems, seeds, max_batch)
-    saves = checkpoint_lib.Schedule(checkpoint_dir, job.meta, checkpoint_every, job.refit is not None)
-    with stop_on_signals() as stopped:
+    saves = checkpoint_lib.Schedule(checkpoint_dir, job.meta, checkpoint_every, job.refit is not None, after_save)
+    now = {"compiling": True, "saved": 0}  # what a signal would stop: for the line it gets at once
+    if resume:
+        now["saved"] = checkpoint_lib.resume_step(checkpoint_dir)
+    with stop_on_signals(lambda: say(_stopping(now, saves, job.total)),
+                         lambda: _stopped_at_once(now, saves, job.total)) as stopped:
         state, metrics, done = job.state, job.metrics, 0  # done: compiled calls completed (a checkpoint's step)
         if resume:
             state, metrics, done = checkpoint_lib.resume(checkpoint_dir, state, metrics, job.meta)
             say(f"resumed after call {done}/{job.total}")
         compiled, compile_time = _compile(job, state, say)
+        now["compiling"] = False
         if cluster.anywhere(stopped()):  # during compilation: no call completed in this process
             raise Interrupted(done, job.total, resumable=done > 0)
         t0 = time.perf_counter()
@@ -137,6 +144,22 @@ def run_many(
             finish(results)
         saves.final(job.total, state, metrics, results_written=finish is not None, say=say)
     return results
+
+
+def _stopping(now: dict, saves, total: int) -> str:
+    """What a first Ctrl-C or SIGTERM will do, said at once (the stop itself waits for the call in flight)."""
+    saved = max(now["saved"], saves.step)
+    kept = f"the checkpoint of call {saved}/{total} is kept" if saved else "nothing to resume yet"
+    if now["compiling"]:
+        return f"stopping: the compile cannot be cut short, the run stops when it ends; {kept} " \
+               "(Ctrl-C again stops at once)"
+    return f"stopping after the call in flight, which will be saved; {kept} so far (Ctrl-C again stops at once)"
+
+
+def _stopped_at_once(now: dict, saves, total: int) -> Interrupted:
+    """What a second signal stopped: what is saved (the last checkpoint, or nothing)."""
+    saved = max(now["saved"], saves.step)
+    return Interrupted(saved, total, resumable=saved > 0, at_once=True)
 
 
 def _compile(job: Job, state, say) -> tuple[Any, float]:

@@ -183,8 +183,33 @@ def _seed_summary(problem: Problem, final, weights: np.ndarray, metrics, i: int)
         **{key: scored[key] for key in ("cost_components", "via_error", "terminal_error", "terminal_velocity")},
         "phase_costs": phase_end,
         "refits_accepted": int(metrics["refit_accepted"][i].sum()),
+        "refits": _refits(metrics, i),
         "status": _status(weights, final_cost, int(metrics["n_failed"][i, -1]), int(problem.hyper.search.n_valid)),
     }
+
+
+def _refits(metrics, i: int) -> list[dict]:
+    """Seed ``i``'s basis refits, in order: the best cost in the old basis (``before``), the refit
+    policy's cost in the new one (``after``) and whether it was kept."""
+    done = np.flatnonzero(np.isfinite(metrics["refit_cost"][i]))
+    return [{"before": float(metrics["refit_cost_before"][i, u]), "after": float(metrics["refit_cost"][i, u]),
+             "accepted": bool(metrics["refit_accepted"][i, u])} for u in done]
+
+
+def refit_line(summary: dict) -> str | None:
+    """One line on what each basis refit gained (seed 0's where there are several), or None
+    without refits: ``basis refits (best cost before -> after): 1: 3.1e5 -> 2.9e5 (-6 %, kept); ...``."""
+    first = summary.get("seeds", [summary])[0]
+    refits = first.get("refits") or []
+    if not refits:
+        return None
+
+    def one(k, r):
+        change = f"{100 * (r['after'] / r['before'] - 1):+.0f} %, " if r["before"] else ""
+        return f"{k}: {r['before']:.4g} -> {r['after']:.4g} ({change}{'kept' if r['accepted'] else 'rejected'})"
+
+    of = " of seed 0" if "seeds" in summary else ""
+    return f"basis refits{of} (best cost before -> after): " + "; ".join(one(k, r) for k, r in enumerate(refits, 1))
 
 
 def _status(weights: np.ndarray, final_cost: float, last_failed: int, n_rollouts: int) -> str:
