@@ -236,10 +236,15 @@ class Schedule:
         t = time.perf_counter()
         save(self.directory, done, state, metrics, self.meta)
         self.step = done
-        if self.after_save is not None:
-            self.directory = self.after_save()
+        self.moved()
         self.last = time.perf_counter()
         self.seconds += self.last - t
+
+    def moved(self) -> None:
+        """Something worth keeping was written (a checkpoint, the results): ``after_save`` may move
+        the run (see the class), and the checkpoints are where it says from then on."""
+        if self.after_save is not None:
+            self.directory = self.after_save()
 
     def final(self, done: int, state, metrics, *, results_written: bool, say) -> None:
         """The last checkpoint. Failing, it raises SaveError if the results are already on disk

@@ -14,7 +14,7 @@ from importlib import metadata
 
 import twospace_jax
 from twospace_jax import gl_backend, progress
-from twospace_jax.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, AfterRunError, ConfigError
+from twospace_jax.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, AfterRunError, ConfigError, os_reason
 
 
 class _Parser(argparse.ArgumentParser):
@@ -125,6 +125,8 @@ def main(argv=None) -> int:
         return _error(f"error: {err}", EXIT_BAD_INPUT)
     except AfterRunError as err:
         return _error(f"error: {err}", EXIT_FAILED)
+    except OSError as err:  # the disk, not the input: a full or read-only one, named, without a traceback
+        return _error(f"error: {err.filename or 'a file'}: not written ({os_reason(err)})", EXIT_FAILED)
     except KeyboardInterrupt:
         return _error("interrupted", EXIT_INTERRUPTED)
     finally:

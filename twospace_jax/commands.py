@@ -57,10 +57,11 @@ def _max_batch(value):
 
 def cmd_run(args) -> int:
     setup_jax()  # before any JAX computation (prepare's): a job of several processes starts here
-    if args.resume and (done := _finished(Path(args.resume))):
-        print(done)
+    resumed = _resumed(args) if args.resume else None
+    if isinstance(resumed, str):  # a finished run: nothing to do
+        print(resumed)
         return 0
-    cfg, seeds, max_batch, out = _resumed(args) if args.resume else _new_run(args)
+    cfg, seeds, max_batch, out = resumed or _new_run(args)
     problem = problem_lib.prepare(cfg)  # demo and robot errors surface here, before any file exists
     footprint.check_batch([cfg], seeds, max_batch)  # and a batch that cannot fit
     cluster.agree_configs([cfg], seeds, max_batch)  # every process of a job runs the same
@@ -80,18 +81,6 @@ def cmd_run(args) -> int:
         finally:
             if writer:
                 rundir.discard(folder, out)  # an --overwrite stopped before its first checkpoint: the old run stays
-
-
-def _finished(out: Path) -> str | None:
-    """The line for ``--resume`` of a run that has finished (its result files are all there): it
-    changes nothing. None for any other folder."""
-    if not all((out / name).is_file() for name in (*rundir.REQUIRED, *rundir.RESULTS, rundir.POLICY)):
-        return None
-    try:
-        final = f"final cost {float(rundir.read_json(out / rundir.SUMMARY)['final_cost']):.4g}; "
-    except (ConfigError, KeyError, TypeError, ValueError):
-        final = ""
-    return f"tsjax run --resume {out}: already finished ({final}nothing to do; tsjax plot, eval or export read it)"
 
 
 def _learn(args, cfg, seeds, max_batch, problem, out: Path, folder: Path, writer: bool) -> int:
@@ -156,17 +145,31 @@ def _new_run(args):
 
 
 def _resumed(args):
-    """(config, seeds, max batch, folder) of ``tsjax run --resume RUN_DIR``, as the run started;
-    ConfigError for anything that would change it or a folder with nothing to resume."""
+    """(config, seeds, max batch, folder) of ``tsjax run --resume RUN_DIR``, as the run started,
+    or for a run that has finished the line to print (it changes nothing); ConfigError for
+    anything that would change it or a folder with nothing to resume."""
     out = Path(args.resume)
     if args.config or args.overrides or args.out or args.overwrite:
         raise ConfigError("--resume RUN_DIR takes no CONFIG, --set, --out or --overwrite: the run directory has them")
     if not rundir.is_run(out):
         raise ConfigError(f"--resume {out}: not a run directory (no {rundir.CONFIG})")
+    finished = all((out / name).is_file() for name in (*rundir.REQUIRED, *rundir.RESULTS, rundir.POLICY))
+    if finished and not (out / rundir.CHECKPOINTS).is_dir():  # nothing to check --seeds against: nothing to do
+        return _finished(out)
     cfg = _run_config(out / rundir.CONFIG, ())
     meta = checkpoint.read_meta(out / rundir.CHECKPOINTS)
     seeds = _as_started("--seeds", args.seeds, meta.get("seeds", 1), out)
-    return cfg, seeds, _as_started("--max-batch", args.max_batch, meta.get("max_batch"), out), out
+    max_batch = _as_started("--max-batch", args.max_batch, meta.get("max_batch"), out)
+    return _finished(out) if finished else (cfg, seeds, max_batch, out)
+
+
+def _finished(out: Path) -> str:
+    """The line for ``--resume`` of a run whose result files are all written."""
+    try:
+        final = f"final cost {float(rundir.read_json(out / rundir.SUMMARY)['final_cost']):.4g}; "
+    except (ConfigError, KeyError, TypeError, ValueError):
+        final = ""
+    return f"tsjax run --resume {out}: already finished ({final}nothing to do; tsjax plot, eval or export read it)"
 
 
 def _as_started(flag: str, given, started, out: Path):
@@ -226,7 +229,7 @@ def cmd_sweep(args) -> int:
                                           progress.printer(args.quiet or not cluster.is_writer()),
                                           resume_dir=args.resume)
     except Interrupted as stop:
-        print(_stopped_line(stop, stop.folder, "sweep"), file=sys.stderr)
+        print(_stopped_line(stop, stop.folder, "sweep", replacing=getattr(stop, "replacing", False)), file=sys.stderr)
         return EXIT_INTERRUPTED
     failed = sweeps.failed_settings(result)
     if not cluster.is_writer():  # process 0 of a job reports

@@ -142,6 +142,7 @@ def run_many(
         results = summary.results(problems, seeds, job.spec, job.schedule, state, metrics, timing, started)
         if finish is not None:
             finish(results)
+            saves.moved()  # the results are worth keeping: an --overwrite's new run takes the old one's place
         saves.final(job.total, state, metrics, results_written=finish is not None, say=say)
     return results
 

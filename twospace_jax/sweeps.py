@@ -19,11 +19,13 @@ directory per setting) and ``checkpoints/`` (for ``tsjax sweep --resume``); see
 :mod:`twospace_jax.sweepdir`.
 """
 
+import contextlib
 import csv
 import dataclasses
 import itertools
 import json
 import math
+import shutil
 from pathlib import Path
 from typing import Any, Callable, NamedTuple, Sequence
 
@@ -32,7 +34,7 @@ import yaml
 
 from twospace_jax import cluster
 from twospace_jax import config as config_lib
-from twospace_jax import footprint, layout
+from twospace_jax import footprint, layout, lock
 from twospace_jax import problem as problem_lib
 from twospace_jax import rundir, runner, summary, sweepdir
 from twospace_jax.config import Config
@@ -250,9 +252,11 @@ def run(
     prepared: tuple | None = None,
     checkpoint_dir: Path | None = None,
     resume: bool = False,
+    after_save: Callable[[], Path] | None = None,
 ) -> SweepResult:
     """Validate, prepare and run a sweep as ONE batched program; nothing is written but the
-    checkpoints in ``checkpoint_dir`` (``resume``: continue from the latest one there).
+    checkpoints in ``checkpoint_dir`` (``resume``: continue from the latest one there;
+    ``after_save``: see :func:`runner.run_many`).
 
     ``prepared``: (base, settings, configs, problems) from an earlier validation (sweep_main).
     """
@@ -264,7 +268,7 @@ def run(
         prepared = (base, settings, cfgs, prepare(cfgs, progress))
     base, settings, cfgs, problems = prepared
     results = runner.run_many(list(problems), seeds=seeds, max_batch=max_batch, progress=progress,
-                              checkpoint_dir=checkpoint_dir, resume=resume)
+                              checkpoint_dir=checkpoint_dir, resume=resume, after_save=after_save)
     rows = [summary.sweep_row(s.values, r) for s, r in zip(settings, results)]
     return SweepResult(Path(path), base, list(grids), list(overrides), seeds, settings, results, rows)
 
@@ -379,12 +383,27 @@ def sweep(
     footprint.check_batch(cfgs, seeds, max_batch)  # and a batch that cannot fit
     cluster.agree_configs(cfgs, seeds, max_batch)  # every process of a job runs the same sweep
 
-    if cluster.is_writer():  # only process 0 of a job writes
-        target = rundir.make(target, overwrite, unique=out is None)
-        write_config(target, base, parsed, recorded, seeds)
-        sweepdir.create_settings(target, cfgs)
-    return target, _run_into(target, config, parsed, recorded, seeds, (base, settings, cfgs, problems),
-                             max_batch, say)
+    if not cluster.is_writer():  # only process 0 of a job writes
+        return target, _run_into(target, target, config, parsed, recorded, seeds,
+                                 (base, settings, cfgs, problems), max_batch, say)
+    with contextlib.ExitStack() as held:
+        if out is not None:
+            held.enter_context(lock.hold(target))  # one writer per folder, for the sweep's life
+        folder = rundir.make(target, overwrite, unique=out is None)  # beside an old sweep it replaces
+        if out is None:
+            target = folder
+            held.enter_context(lock.hold(target))
+        try:
+            write_config(folder, base, parsed, recorded, seeds)
+            sweepdir.create_settings(folder, cfgs)
+        except OSError:  # a full disk: nothing half-made is left
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
+        try:
+            return target, _run_into(folder, target, config, parsed, recorded, seeds,
+                                     (base, settings, cfgs, problems), max_batch, say)
+        finally:
+            rundir.discard(folder, target)  # stopped before its first checkpoint: an old sweep stays
 
 
 def resume(
@@ -408,22 +427,33 @@ def resume(
     grids = grids_of(section)
     base, settings, cfgs = configs(path, grids)
     problems = prepare(cfgs, say)  # run_many says where it resumes, or why the checkpoint does not fit
-    return folder, _run_into(folder, path, grids, section.overrides, section.seeds,
-                             (base, settings, cfgs, problems), max_batch, say, resume=True)
+    with lock.hold(folder) if cluster.is_writer() else contextlib.nullcontext():
+        return folder, _run_into(folder, folder, path, grids, section.overrides, section.seeds,
+                                 (base, settings, cfgs, problems), max_batch, say, resume=True)
 
 
-def _run_into(target: Path, config, grids, overrides, seeds, prepared, max_batch, say, resume=False) -> SweepResult:
-    """Run a validated sweep, checkpointing into ``target``, then write every result there.
+def _run_into(folder: Path, target: Path, config, grids, overrides, seeds, prepared, max_batch, say,
+              resume=False) -> SweepResult:
+    """Run a validated sweep, checkpointing into ``folder``, then write every result there;
+    ``folder`` replaces ``target`` (an ``--overwrite``'s old sweep) at the first checkpoint.
     Stopped by a signal: :class:`Interrupted` with ``folder`` set to ``target``."""
+    where = {"folder": folder}
+
+    def moved() -> Path:
+        where["folder"] = rundir.replace(where["folder"], target)
+        return target / rundir.CHECKPOINTS
+
     try:
         result = run(config, grids, overrides, seeds=seeds, max_batch=max_batch, progress=say, prepared=prepared,
-                     checkpoint_dir=target / rundir.CHECKPOINTS, resume=resume)
+                     checkpoint_dir=folder / rundir.CHECKPOINTS, resume=resume, after_save=moved)
     except Interrupted as stop:
         stop.folder = target
+        stop.replacing = where["folder"] != target
         raise
     if cluster.is_writer():
-        sweepdir.finish_settings(target, result.results)
-        write(target, result)
+        sweepdir.finish_settings(where["folder"], result.results)
+        write(where["folder"], result)
+        rundir.replace(where["folder"], target)
     return result
 
 
