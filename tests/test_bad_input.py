@@ -255,6 +255,30 @@ def test_short_demo_is_time_scaled_and_said_and_seeds_keep_their_values(tmp_path
     assert summary["final_cost_stats"]["min"] == min(s["final_cost"] for s in seeds)
 
 
+def _named_demo(tmp_path, header: str, t, x):
+    path = tmp_path / "named.csv"
+    np.savetxt(path, np.column_stack([t, x]), delimiter=",", header=header, comments="")
+    return path
+
+
+def test_demo_header_naming_none_of_the_joints_is_refused(tmp_path, capsys):
+    """N26: a header of other names would have fallen back to column order in silence."""
+    data = _shipped()
+    path = _named_demo(tmp_path, "time,shoulder,elbow_yaw,elbow_roll", data[:, 0], data[:, 1:])
+    line = refused(capsys, _run(tmp_path, "--set", f"demo.file={path}"), f"{path}: the header ", root=tmp_path)
+    assert "names none of task.joints ['RShoulderRoll', 'RElbowYaw', 'RElbowRoll']" in line
+    assert "remove the header line" in line
+
+
+def test_demo_time_in_milliseconds_is_refused(tmp_path, capsys):
+    """N26: 4950 'seconds' for a 5 s movement is a recording in milliseconds, not one to compress x0.001."""
+    data = _shipped()
+    path = _named_demo(tmp_path, "t,RShoulderRoll,RElbowYaw,RElbowRoll", data[:, 0] * 1000, data[:, 1:])
+    line = refused(capsys, _run(tmp_path, "--set", f"demo.file={path}"), f"{path}: the time column ends at 4950",
+                   root=tmp_path)
+    assert "is it in milliseconds?" in line and "(a 4.95 s demonstration)" in line
+
+
 def test_demo_ending_within_a_step_of_t_is_not_scaled():
     t = np.arange(100) * 0.05  # ends 0.05 s before T: one of its samples, as the shipped demos
     assert demo_lib.fit_duration(t, 5.0, 0.05)[1] == 1.0

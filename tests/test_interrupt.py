@@ -106,6 +106,10 @@ def test_sigint_during_compilation_leaves_nothing_to_resume(tmp_path, capsys):
     while not (seen and seen[-1].startswith("compiling ")) and proc.poll() is None:
         seen.append(proc.stderr.readline())
     proc.send_signal(signal.SIGINT)
+    sent = time.perf_counter()
+    notice = proc.stderr.readline()  # at once, though the compile goes on
+    assert time.perf_counter() - sent < 5 and notice.startswith("stopping: the compile cannot be cut short, "
+                                                                "the run stops when it ends; nothing to resume yet")
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 130, "".join(seen) + err
     assert "Traceback" not in err and "[" not in err, err  # no call ran
@@ -114,6 +118,21 @@ def test_sigint_during_compilation_leaves_nothing_to_resume(tmp_path, capsys):
     assert _steps(out) == [] and (out / "config.yaml").is_file()
     refused(capsys, ["run", "--resume", out], f"--resume {out}: no checkpoint yet: start again with --overwrite",
             root=tmp_path)
+
+
+def test_a_second_sigint_while_compiling_stops_at_once_and_says_nothing_was_saved(tmp_path):
+    out = tmp_path / "run"
+    proc = _tsjax("run", NAO, *TINY[:-1], "--set", "twospace.n_phases=2", "--set", "twospace.n_elites=5",
+                  "--out", out, env={"TSJAX_CACHE_DIR": str(tmp_path / "cache")})
+    while not proc.stderr.readline().startswith("compiling ") and proc.poll() is None:
+        pass
+    proc.send_signal(signal.SIGINT)
+    assert proc.stderr.readline().startswith("stopping: ")
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and err.strip().startswith("tsjax: stopped at once by a second signal; "
+                                                             "nothing was saved"), err
 
 
 @pytest.fixture(scope="module")
@@ -240,4 +259,4 @@ def test_a_full_disk_prints_one_line_and_no_orbax_traceback(full_disk):
                           env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 3, done.stderr
     assert done.stderr == (f"tsjax: error: {disk / 'run' / 'checkpoints'}: checkpoint 1 not saved "
-                           "(No space left on device)\n")
+                           "(disk full: No space left on device)\n")

@@ -58,8 +58,12 @@ def load(path: Path, n_dofs: int, min_samples: int, joints=()) -> tuple[np.ndarr
 
 def _by_name(path: Path, header: list[str] | None, data: np.ndarray, joints) -> np.ndarray:
     """The time column and the columns of ``joints``, in that order, when the header names every
-    one of them; the table as it is when it names none (columns in task.joints order)."""
+    one of them; the table as it is when there is no header (columns in task.joints order).
+    A header that names none of them is refused: its columns may be in any order."""
     named = [j for j in joints if header and j in header]
+    if not named and header and joints:
+        raise ConfigError(f"{path}: the header {header} names none of task.joints {list(joints)}; name the "
+                          "joint columns in it, or remove the header line to take the columns in task.joints order")
     if not named:
         return data
     missing = [j for j in joints if j not in named]
@@ -80,6 +84,18 @@ def check_ranges(path: Path, x: np.ndarray, joints, ranges) -> None:
         if outside.size:
             row = int(outside[0])
             raise ConfigError(f"{path}: row {row + 1}: {name} = {x[row, j]:g} is outside its range [{lo:g}, {hi:g}]")
+
+
+_MS_RATIO = 100  # a time column ending this many times past T, and near T once divided by 1000, is in ms
+
+
+def check_seconds(path: Path, t: np.ndarray, duration: float) -> None:
+    """ConfigError for a time column that looks like milliseconds (a 4950 s demonstration of a
+    5 s movement), which :func:`fit_duration` would otherwise compress x0.001 without a word."""
+    if t[-1] > _MS_RATIO * duration and duration / 10 <= t[-1] / 1000 <= 10 * duration:
+        raise ConfigError(f"{path}: the time column ends at {t[-1]:g}, {t[-1] / duration:.0f}x the movement's "
+                          f"T = {duration:g} s: is it in milliseconds? give it in seconds "
+                          f"(a {t[-1] / 1000:g} s demonstration)")
 
 
 def fit_duration(t: np.ndarray, duration: float, dt: float) -> tuple[np.ndarray, float]:

@@ -132,6 +132,7 @@ def prepare(cfg: Config, model: Any = _BUILD) -> Problem:
         path = demo_lib.resolve(cfg.demo.file, cfg.base_dir)
         t, x = demo_lib.load(path, spec.task.n_dofs, 2 * dmp_spec.n_basis, cfg.task.joints)
         demo_lib.check_ranges(path, x, cfg.task.joints, spec.task.sim.ranges)
+        demo_lib.check_seconds(path, t, dmp_spec.duration)
         t, scale = demo_lib.fit_duration(t, dmp_spec.duration, dmp_spec.dt)
     else:
         t, x = demo_lib.minimum_jerk(cfg.task.start, cfg.task.goal, dmp_spec.duration, dmp_spec.n_steps + 1)
