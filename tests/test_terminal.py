@@ -79,36 +79,44 @@ def test_terminal_redraw_clears_a_longer_line(monkeypatch):
     monkeypatch.setenv("COLUMNS", "200")
     tty = FakeTTY()
     say = progress.printer(False, tty)
-    say("[##########..........] phase 1/2  update 2/4  sigma 0.00631  refit accepted 1/1")
-    say("[####################] phase 2/2  update 4/4  sigma 0.005")
-    assert screen(tty.getvalue()) == ["[####################] phase 2/2  update 4/4  sigma 0.005"]
+    say(progress.Bar(["σ 0.00631", "update 2/4", "phase 1/2", "refit kept 1/1", "[##########..........]"]))
+    say(progress.Bar(["σ 0.005", "update 4/4", "phase 2/2", "[####################]"]))
+    assert screen(tty.getvalue()) == ["σ 0.005  update 4/4  phase 2/2  [####################]"]
     say("scoring ...")
-    assert screen(tty.getvalue()) == ["[####################] phase 2/2  update 4/4  sigma 0.005", "scoring ..."]
+    assert screen(tty.getvalue()) == ["σ 0.005  update 4/4  phase 2/2  [####################]", "scoring ..."]
 
 
-def test_terminal_bar_is_cut_to_the_width(monkeypatch):
-    monkeypatch.setenv("COLUMNS", "30")
+@pytest.mark.parametrize("width", [30, 60, 80])
+def test_terminal_bar_keeps_the_figures_at_any_width(monkeypatch, width):
+    """Whole parts that fit, most important first, one column short of the width (no wrap); from
+    60 columns on, cost, best and σ are always there (issue 25: an 80-column terminal lost them)."""
+    monkeypatch.setenv("COLUMNS", str(width))
     tty = FakeTTY()
-    bar = "[" + "#" * 20 + "] phase 1/1  update 4/4  cost 1.5"
+    bar = progress.Bar(["mean cost 1.624e+09", "min best 1.023e+09", "mean σ 19.6", "update 100/100",
+                        "phase 3/3", "refit kept 10/10", "1:02:05 elapsed, ~1:02:05 left", "[" + "#" * 20 + "]"])
     progress.printer(False, tty)(bar)
-    assert screen(tty.getvalue()) == [bar[:29]]  # one column short of the width: no wrap
+    (shown,) = screen(tty.getvalue())
+    assert len(shown) < width and bar.startswith(shown)
+    if width >= 60:
+        assert shown.startswith("mean cost 1.624e+09  min best 1.023e+09  mean σ 19.6")
+    if width >= 80:
+        assert shown.startswith("mean cost 1.624e+09  min best 1.023e+09  mean σ 19.6  update 100/100  phase 3/3")
 
 
 def test_log_gets_plain_lines():
     log = io.StringIO()
     say = progress.printer(False, log)
-    for msg in ("compiling ...", "[#####...] phase 1/2 refit accepted 1/1", "[##########] phase 2/2", "done"):
+    for msg in ("compiling ...", progress.Bar(["cost 1", "refit kept 1/1"]), progress.Bar(["cost 2"]), "done"):
         say(msg)
-    assert log.getvalue() == ("compiling ...\n[#####...] phase 1/2 refit accepted 1/1\n"
-                              "[##########] phase 2/2\ndone\n")
+    assert log.getvalue() == "compiling ...\ncost 1  refit kept 1/1\ncost 2\ndone\n"
 
 
 def test_an_error_after_an_open_bar_starts_its_own_line(monkeypatch):
     tty = FakeTTY()
     monkeypatch.setattr(sys, "stderr", tty)
-    progress.printer(False)("[###.......] phase 1/1  update 3/10")
+    progress.printer(False)(progress.Bar(["update 3/10", "[###.......]"]))
     assert cli._error("interrupted", 130) == 130
-    assert screen(tty.getvalue()) == ["[###.......] phase 1/1  update 3/10", "tsjax: interrupted"]
+    assert screen(tty.getvalue()) == ["update 3/10  [###.......]", "tsjax: interrupted"]
 
 
 def test_run_on_a_terminal(tty_run):
@@ -116,12 +124,12 @@ def test_run_on_a_terminal(tty_run):
     after 100 % announces itself before the plots are listed."""
     _, text = tty_run
     shown = screen(text)
-    bars = [line for line in shown if line.startswith("[")]
+    bars = [line for line in shown if line.startswith("cost ")]
     assert len(bars) == 1, shown  # one line, redrawn
-    assert "phase 2/2" in bars[0] and "update 4/4" in bars[0] and "refit accepted" not in bars[0]
-    assert re.search(r"\] phase 2/2  update 4/4  \d+:\d\d elapsed  cost", bars[0]), bars[0]
-    drawn = re.findall(r"\r\x1b\[K(\[[^\r\n]*)", text)
-    assert len(drawn) == 2 and re.search(r"\d+:\d\d elapsed, ~\d+:\d\d left", drawn[0])  # phase 1 of 2
+    assert "phase 2/2" in bars[0] and "update 4/4" in bars[0] and "refit kept" not in bars[0]
+    assert re.search(r"^cost \S+  best \S+  σ \S+  update 4/4  phase 2/2  \d+:\d\d elapsed  \[#{20}\]$", bars[0]), bars[0]
+    drawn = re.findall(r"\r\x1b\[K(cost [^\r\n]*)", text)
+    assert len(drawn) == 2 and re.search(r"refit kept 1/1  \d+:\d\d elapsed, ~\d+:\d\d left", drawn[0])  # phase 1 of 2
     after = shown[shown.index(bars[0]) + 1:]
     assert after[:2] == AFTER_100
     assert after[2] == "plots: learning_curve.png, joints.png, basis.png"

@@ -1,9 +1,9 @@
 """What a run tells the user while it runs: its progress line, and the stream it goes to.
 
-:func:`progress_line` is one status line after a compiled call (figures first, so a narrow
-terminal keeps them); :func:`printer` prints messages on stderr, redrawing the progress bar in
-place on a terminal; :func:`end_bar` ends an open bar line before anything else is printed.
-Host code.
+:func:`progress_line` is one status line after a compiled call (a :class:`Bar`: figures first,
+and on a terminal only the parts that fit its width, at any width from 60 on); :func:`printer`
+prints messages on stderr, redrawing a :class:`Bar` in place on a terminal; :func:`end_bar` ends an
+open bar line before anything else is printed. Host code.
 """
 
 import os
@@ -13,6 +13,25 @@ import sys
 import numpy as np
 
 _BAR = {}  # "stream": the stream whose last line is a progress bar not yet ended by a newline
+
+
+class Bar(str):
+    """A progress line that a terminal redraws in place: its ``parts``, most important first,
+    joined by two spaces; :meth:`fit` keeps the leading parts that fit a width."""
+
+    def __new__(cls, parts):
+        bar = super().__new__(cls, "  ".join(parts))
+        bar.parts = tuple(parts)
+        return bar
+
+    def fit(self, width: int) -> str:
+        """The leading parts that fit in ``width`` columns (the first one, cut, if not even it does)."""
+        shown = self.parts[0][:width]
+        for part in self.parts[1:]:
+            if len(shown) + 2 + len(part) > width:
+                break
+            shown += "  " + part
+        return shown
 
 
 def end_bar() -> None:
@@ -34,10 +53,10 @@ def _columns(stream) -> int:
 def printer(quiet: bool, stream=None):
     """Progress messages on ``stream`` (default: stderr), one per line.
 
-    On a terminal the progress bar (messages starting with "[") is redrawn in place: back to the
-    line's start and cleared to its end each time, so a shorter line leaves nothing of a longer
-    one, and cut to the terminal's width, as a wrapped line could not be redrawn. Elsewhere (a log
-    file) every message is a plain line, with no control characters.
+    On a terminal a :class:`Bar` is redrawn in place: back to the line's start and cleared to its
+    end each time, so a shorter line leaves nothing of a longer one, and fitted to the terminal's
+    width (:meth:`Bar.fit`), as a wrapped line could not be redrawn. Elsewhere (a log file) every
+    message is a plain line, with no control characters.
     """
     if quiet:
         return lambda msg: None
@@ -45,8 +64,8 @@ def printer(quiet: bool, stream=None):
     redraw = stream.isatty()
 
     def say(msg: str) -> None:
-        if redraw and msg.startswith("["):
-            print("\r\x1b[K" + msg[: _columns(stream) - 1], end="", file=stream, flush=True)
+        if redraw and isinstance(msg, Bar):
+            print("\r\x1b[K" + msg.fit(_columns(stream) - 1), end="", file=stream, flush=True)
             _BAR["stream"] = stream
             return
         end_bar()
@@ -73,20 +92,24 @@ def _timing(schedule, call, metrics, runs, first_call) -> str:
     return f"{_clock(elapsed)} elapsed" + (f", ~{_clock(elapsed * left / done)} left" if left > 0 else "")
 
 
-def progress_line(cfg, schedule, call, metrics, runs, rows, info, first_call=0) -> str:
-    """One status line for the runs of the current chunk after a compiled call, with the time so
-    far and the time left (see :func:`_timing`) before the numbers, so a narrow terminal keeps it."""
+def progress_line(cfg, schedule, call, metrics, runs, rows, info, first_call=0) -> Bar:
+    """One status line for the runs of the current chunk after a compiled call: cost, best cost
+    and σ first (means and the minimum over the chunk's runs, labelled so, when it has several),
+    then the update and phase, the refit's outcome and failed roll-outs, the time so far and left
+    (see :func:`_timing`), and last the bar."""
     last = rows.stop - 1
     total = schedule.n_calls * schedule.length
     done = round(20 * rows.stop / total)
     at = lambda name: metrics[name][runs, last]  # noqa: E731
-    line = (f"[{'#' * done}{'.' * (20 - done)}] phase {schedule.phase_of_call[call] + 1}/{cfg.twospace.n_phases}  "
-            f"update {rows.stop}/{total}  {_timing(schedule, call, metrics, runs, first_call)}  "
-            f"cost {np.nanmean(at('cost')):.4g}  best {np.nanmin(at('best_cost')):.4g}  "
-            f"sigma {np.nanmean(at('sigma')):.3g}")
+    mean, least = ("mean ", "min ") if runs.size > 1 else ("", "")
+    parts = [f"{mean}cost {np.nanmean(at('cost')):.4g}", f"{least}best {np.nanmin(at('best_cost')):.4g}",
+             f"{mean}σ {np.nanmean(at('sigma')):.3g}", f"update {rows.stop}/{total}"]
+    if cfg.twospace.n_phases > 1:
+        parts.append(f"phase {schedule.phase_of_call[call] + 1}/{cfg.twospace.n_phases}")
     if info is not None and schedule.refit_after[call]:
-        line += f"  refit accepted {int(np.sum(at('refit_accepted')))}/{runs.size}"
+        parts.append(f"refit kept {int(np.sum(at('refit_accepted')))}/{runs.size}")
     failed = int(metrics["n_failed"][runs, rows].sum())
     if failed:
-        line += f"  failed roll-outs {failed}"
-    return line
+        parts.append(f"failed roll-outs {failed}")
+    parts += [_timing(schedule, call, metrics, runs, first_call), f"[{'#' * done}{'.' * (20 - done)}]"]
+    return Bar(parts)

@@ -165,9 +165,12 @@ def _stopped_at_once(now: dict, saves, total: int) -> Interrupted:
 
 def _compile(job: Job, state, say) -> tuple[Any, float]:
     """The batch's program compiled for one chunk (every chunk's shape), and the seconds it took."""
-    what = (f"{job.schedule.length} updates x {job.spec.search.n_rollouts} roll-outs x {job.n_runs} run(s)"
-            f"{f' in chunks of {job.chunk}' if len(job.chunks) > 1 else ''} ({job.spec.task.sim.backend})")
-    say(f"compiling {what}{' + basis refit' if job.refit else ''} on {summary.device_name()} ...")
+    plan, search = job.schedule, job.spec.search
+    calls = f"{plan.length} of the {plan.n_calls * plan.length} updates a call" if plan.n_calls > 1 else \
+        f"all {plan.length} updates in one call"
+    what = (f"{calls}{', then the basis refit' if job.refit else ''}; {search.n_rollouts} roll-outs x "
+            f"{job.n_runs} run(s){f' in chunks of {job.chunk}' if len(job.chunks) > 1 else ''}")
+    say(f"compiling the learning program ({what}; {job.spec.task.sim.backend} on {summary.device_name()}) ...")
     t0 = time.perf_counter()
     placed = sharding.place(job.mesh, *(sharding.take(x, job.chunks[0], job.chunk) for x in (job.hyper, state)))
     compiled = programs.compiled_program(programs.batched_iteration(job.spec, job.refit, job.schedule.length),
