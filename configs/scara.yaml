@@ -1,6 +1,7 @@
 # A 4-DOF SCARA arm (revolute, revolute, prismatic, revolute) carries its tool tip through a
 # task-space via-point: the end-effector site must be at a 3-D point (metres) at t = 2.5 s.
 # The robot is simulated in MuJoCo MJX: PD actuators track the DMP's joint references.
+# Learning in two spaces: two phases of 50 PI² updates with a basis refit between them.
 seed: 0
 robot: scara
 sim:
@@ -34,3 +35,5 @@ pi2:
   noise: 20.0
   schedule: exponential
   decay: 0.98
+twospace:
+  n_phases: 2                 # 50 updates of PI² (weight space), the basis refit (basis space), 50 more

@@ -7,9 +7,13 @@
   with several seeds the mean over seeds with a min-max band;
 * ``joints.png``: demonstration, imitated and final movement of every learned joint, with the
   via-point (joint-space tasks) and the goal;
-* ``end_effector.png``: top and side view of the end-effector path (only when the run recorded one:
-  MJX or task-space runs);
-* ``basis.png``: the basis activations gamma_i(s) (Eq. 3) of every phase, seed 0;
+* ``end_effector.png``: top view above side view of the end-effector path, at one scale (only
+  when the run recorded one: MJX or task-space runs);
+* ``basis.png``: the basis activations gamma_i(s) (Eq. 3) of every phase, seed 0, the initial basis
+  dashed beneath every refit one;
+
+An eval folder (``tsjax eval``) gets only ``joints.png`` and ``end_effector.png``, labelled as a
+replay at the evaluated task (docs/plots.md);
 
 and :func:`sweep` the figure of a sweep folder, ``sweep.png`` (mean final cost per setting).
 
@@ -154,12 +158,12 @@ def joints(run: Run) -> Figure:
         ax.plot(t, final[0, :, j], color=COLOURS["final"], lw=2, label=f"final (seed {run.seed_id(0)})")
         if run.via_space == "joint":
             ax.plot(tr["via_times"], tr["via_points"][:, j], ls="none", marker="D", ms=8,
-                    mfc="gold", mec=COLOURS["via"], label="via-point", zorder=6)
+                    mfc="gold", mec=COLOURS["via"], label=f"via-point ({_task_label(run)})", zorder=6)
         else:
             for k, tv in enumerate(tr["via_times"]):
                 ax.axvline(tv, color="0.4", ls=":", lw=1.2, label="via time (task space)" if k == 0 else None)
         ax.plot([t[-1]], [tr["goal"][j]], ls="none", marker="*", ms=13, mfc="white",
-                mec=COLOURS["goal"], label="goal", zorder=6)
+                mec=COLOURS["goal"], label=f"goal ({_task_label(run)})", zorder=6)
         ax.set_title(name, fontsize=11)
         ax.set_ylabel(f"{name} [{unit}]")
         ax.grid(True, alpha=0.3)
@@ -170,9 +174,26 @@ def joints(run: Run) -> Figure:
         ax.xaxis.set_tick_params(labelbottom=True)
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 6), fontsize=9)
-    fig.suptitle(f"{run.config.get('robot', '?')} joint trajectories ({run.config.get('sim', {}).get('backend', '?')})",
-                 fontsize=12)
+    fig.suptitle(_title(run, "joint trajectories"), fontsize=12)
     return fig
+
+
+def is_eval(run: Run) -> bool:
+    """Whether ``run`` is a ``tsjax eval`` folder (a learned policy replayed at a new task)."""
+    return "eval_of" in run.summary
+
+
+def _task_label(run: Run) -> str:
+    """Whose task the via-point and goal are: the training task, or the evaluated one."""
+    return "evaluated task" if is_eval(run) else "training task"
+
+
+def _title(run: Run, what: str) -> str:
+    """A figure's title: ``what`` of the run, or of the replay of an eval folder."""
+    title = f"{run.config.get('robot', '?')} {what} ({run.config.get('sim', {}).get('backend', '?')})"
+    if is_eval(run):
+        title += f"\nreplay of {Path(str(run.summary['eval_of'])).name}'s learned policy at a new task (tsjax eval)"
+    return title
 
 
 def has_site_path(run: Run) -> bool:
@@ -199,17 +220,35 @@ def _forward_sites(run: Run, qs: np.ndarray) -> np.ndarray:
     return np.array(out).reshape(-1, 3)
 
 
+def _view_limits(points: np.ndarray, least: float = 0.15, pad: float = 0.06) -> np.ndarray:
+    """(low, high) per axis [3, 2] of ``points`` [n, 3], padded, and each span at least ``least``
+    of the largest (a flat SCARA path still gets a readable side view): the limits of two views at
+    one scale, whose panels can then be sized to their spans."""
+    lo, hi = np.nanmin(points, axis=0), np.nanmax(points, axis=0)
+    span = np.maximum(hi - lo, 1e-3)
+    span = np.maximum(span, least * span.max()) * (1 + 2 * pad)
+    centre = (lo + hi) / 2
+    return np.stack([centre - span / 2, centre + span / 2], axis=1)
+
+
 def end_effector(run: Run) -> Figure:
-    """Top (x-y) and side (x-z) view of the initial and final end-effector paths."""
+    """Top (x-y) view above the side (x-z) view of the initial and final end-effector paths, as in
+    a technical drawing: one shared x axis and one scale (equal aspect), each panel as tall as its
+    span, so neither wastes the figure."""
     tr = run.trajectories
-    fig = Figure(figsize=(11, 5.2), dpi=DPI, layout="constrained")
-    axes = fig.subplots(1, 2)
     if run.via_space == "task":
-        via, via_label = tr["via_points"], "via-point (task space)"
+        via, via_label = tr["via_points"], f"via-point ({_task_label(run)})"
     else:  # the end-effector position of the via configuration, for reference
-        via, via_label = _forward_sites(run, tr["via_points"]), "via-point configuration (FK)"
+        via, via_label = _forward_sites(run, tr["via_points"]), f"via-point configuration (FK, {_task_label(run)})"
     goal = _forward_sites(run, tr["goal"])
     final = tr["final_site"]
+    limits = _view_limits(np.concatenate([tr["initial_site"], final.reshape(-1, 3), via.reshape(-1, 3),
+                                          goal.reshape(-1, 3)]))
+    spans = limits[:, 1] - limits[:, 0]
+    width = 7.0  # inches of plot; the heights follow at the same scale
+    fig = Figure(figsize=(width + 3.4, width * (spans[1] + spans[2]) / spans[0] + 1.6), dpi=DPI,
+                 layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True, height_ratios=(spans[1], spans[2]))
     # site[n] is the position after step n, i.e. at time[n + 1] (the trajectories start at time 0).
     dt = float(tr["time"][1] - tr["time"][0])
     at_via = np.clip(np.rint(np.asarray(tr["via_times"]) / dt).astype(int) - 1, 0, final.shape[1] - 1)
@@ -233,15 +272,17 @@ def end_effector(run: Run) -> Figure:
                     mfc=COLOURS["final"], mec="black", label="final at the via time", zorder=7)
         if len(goal):
             ax.plot(goal[:, a], goal[:, b], ls="none", marker="*", ms=13, mfc="white", mec="black",
-                    label="goal configuration (FK)", zorder=6)
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.set_xlabel(f"{'xyz'[a]} [m]")
+                    label=f"goal configuration (FK, {_task_label(run)})", zorder=6)
+        ax.set_xlim(*limits[a])
+        ax.set_ylim(*limits[b])
+        ax.set_aspect("equal", adjustable="box")
         ax.set_ylabel(f"{'xyz'[b]} [m]")
         ax.set_title(f"{view} ({'xyz'[a]}-{'xyz'[b]})", fontsize=11)
         ax.grid(True, alpha=0.3)
+    axes[1].set_xlabel("x [m]")
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=9)
-    fig.suptitle(f"{run.config.get('robot', '?')} end-effector path", fontsize=12)
+    fig.legend(handles, labels, loc="outside right upper", fontsize=9)
+    fig.suptitle(_title(run, "end-effector path"), fontsize=12)
     return fig
 
 
@@ -260,9 +301,11 @@ def basis(run: Run, seed: int = 0) -> Figure:
     per_joint = 4.4 if len(names) <= 3 else 3.4
     fig = Figure(figsize=(per_joint * len(names), 2.7 * n_phases + 0.6), dpi=DPI, layout="constrained")
     rows = np.atleast_1d(fig.subfigures(n_phases, 1))
+    gammas = [np.asarray(programs.activations()(basis_lib.Basis(*(jnp.asarray(run.bases[f"phase{p}_{k}"][seed])
+                                                               for k in basis_lib.Basis._fields)), jnp.asarray(s)))
+              for p in range(n_phases)]  # each [T, D, K]
     for p, sub in enumerate(rows):
-        b = basis_lib.Basis(*(jnp.asarray(run.bases[f"phase{p}_{k}"][seed]) for k in basis_lib.Basis._fields))
-        gamma = np.asarray(programs.activations()(b, jnp.asarray(s)))  # [T, D, K]
+        gamma = gammas[p]
         if p == 0:
             how = "initial basis (evenly spaced)"
         elif np.isnan(accepted[p - 1]):
@@ -275,8 +318,14 @@ def basis(run: Run, seed: int = 0) -> Figure:
         axes = np.atleast_1d(sub.subplots(1, len(names), sharey=True))
         for j, ax in enumerate(axes):
             k = gamma.shape[-1]
+            if p > 0:  # the initial basis beneath, to see what the refits moved
+                for i in range(gammas[0].shape[-1]):
+                    ax.plot(s, gammas[0][:, j, i], color="0.6", lw=0.9, ls="--",
+                            label="initial basis" if i == 0 else None)
             for i in range(k):
                 ax.plot(s, gamma[:, j, i], color=colormaps["viridis"](i / max(k - 1, 1)), lw=1.3)
+            if p > 0 and j == 0:
+                ax.legend(loc="upper right", fontsize=8)
             ax.set_title(names[j], fontsize=10)
             ax.set_xlim(0, 1)
             ax.set_ylim(-0.02, 1.05)
@@ -387,10 +436,12 @@ def write_all(run_dir: Path) -> list[Path]:
         raise ConfigError(f"{out}: exists and is not a directory")
     if not os.access(out if out.exists() else run.path, os.W_OK):
         raise ConfigError(f"{out}: not writable")
-    figures = {"learning_curve": learning_curve, "joints": joints}
+    trained = not is_eval(run)  # an eval folder shows the replay, not the training it copied
+    figures = {"learning_curve": learning_curve, "joints": joints} if trained else {"joints": joints}
     if has_site_path(run):
         figures["end_effector"] = end_effector
-    figures["basis"] = basis
+    if trained:
+        figures["basis"] = basis
     built = {name: make(run) for name, make in figures.items()}  # every figure before any file
     return _save(out, built)
 

@@ -50,8 +50,12 @@ def evaluate(problem: problem_lib.Problem, policy: policy_lib.Policy):
                               for i, b in zip(problem.basis, policy.basis)))
     weights = jnp.concatenate([problem.weights[None], jnp.asarray(policy.weights, problem.weights.dtype)])
     hyper = batch.stack(problem.hyper, weights.shape[0])  # the run's scorer: one task, many policies
-    scored = learner.evaluation(*programs.scorer()(types.Spec(task=problem.spec.task), hyper, problem.model,
-                                                 basis, weights))
+    spec = types.Spec(task=problem.spec.task)
+    # Through the store of exported programs, as a run's program: a repeated eval neither traces MJX
+    # (~4 s of Python on the 2-core CPU) nor compiles again.
+    score = programs.compiled_program(programs.scorer(), (hyper, problem.model, basis, weights), static=(spec,),
+                                      options=programs.compiler_options(), name="scorer")
+    scored = learner.evaluation(*score(hyper, problem.model, basis, weights))
     pick = lambda index: jax.tree.map(lambda x: np.asarray(x[index]), scored)  # noqa: E731
     return pick(0), pick(slice(1, None))
 
