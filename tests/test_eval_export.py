@@ -122,7 +122,7 @@ def test_eval_replays_at_a_new_start_and_goal(base, capsys):
     assert snapshot(base / "run") == before  # the run's own files are untouched
     assert {p.name for p in out.iterdir()} >= {"config.yaml", "summary.json", "trajectories.npz", "metrics.jsonl",
                                                "basis.npz", "policy.npz", "plots", ".tsjax"}
-    assert {p.name for p in (out / "plots").iterdir()} == {"learning_curve.png", "joints.png", "basis.png"}
+    assert {p.name for p in (out / "plots").iterdir()} == {"joints.png"}  # what was evaluated, nothing learned
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "ok" and summary["task"]["goal"] == NEW_GOAL
     assert np.isfinite(summary["final_cost"]) and summary["eval_of"] == str(base / "run")

@@ -90,8 +90,9 @@ def test_sigint_saves_and_prints_the_resume_command(tmp_path, scara_uninterrupte
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     (out,) = runs.iterdir()
     done = max(_steps(out))
-    assert err.strip() == f"tsjax: interrupted after call {done}/20; resume with: tsjax run --resume {out.relative_to(tmp_path)}"
-    assert done < 20 and not (out / "summary.json").exists()
+    # Two phases, one compiled call each: checkpointed after the first; the signal stops it after the one in flight.
+    assert err.strip() == f"tsjax: interrupted after call {done}/2; resume with: tsjax run --resume {out.relative_to(tmp_path)}"
+    assert done <= 2 and not (out / "summary.json").exists()
     code, _, err = call(capsys, _resume_from(err))
     assert code == 0, err
     _assert_same_run(out, scara_uninterrupted)

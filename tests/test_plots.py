@@ -88,6 +88,54 @@ def test_site_path_and_task_space_via(runs, tmp_path):
         check_png(path)
 
 
+def _task_space(runs, tmp_path, name="task") -> Path:
+    """The one-phase run as a task-space run with a flat end-effector path (a SCARA-like 3 cm of z)."""
+    run = copy_run(runs["one"], tmp_path / name)
+    tr = dict(np.load(run / "trajectories.npz"))
+    n = tr["initial_site"].shape[0]
+    arc = np.stack([np.linspace(-0.3, 0.5, n), np.linspace(0.1, 0.4, n), np.linspace(0.05, 0.08, n)], -1)
+    tr.update(initial_site=arc, final_site=arc[None] + 0.01, via_points=np.array([[0.2, 0.3, 0.07]]))
+    np.savez(run / "trajectories.npz", **tr)
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    cfg["task"]["via"].update(space="task", point=[0.2, 0.3, 0.07])
+    (run / "config.yaml").write_text(yaml.safe_dump(cfg))
+    return run
+
+
+def test_end_effector_views_share_one_scale_and_fit_their_spans(runs, tmp_path):
+    """Issue 25: the top view's equal aspect wasted most of the figure, the side view had its own."""
+    fig = plots.end_effector(plots.load(_task_space(runs, tmp_path)))
+    top, side = fig.axes[:2]
+    fig.draw_without_rendering()  # applies the aspect, as savefig does
+    scale = [np.diff(ax.get_xlim())[0] / ax.get_window_extent().width for ax in (top, side)]
+    assert scale[0] == pytest.approx(scale[1], rel=1e-3)  # one x scale
+    for ax in (top, side):  # equal aspect in each: metres per pixel alike on both axes
+        box = ax.get_window_extent()
+        assert np.diff(ax.get_ylim())[0] / box.height == pytest.approx(np.diff(ax.get_xlim())[0] / box.width,
+                                                                      rel=1e-2)
+    # the data fill each panel: the path spans at least 70 % of its x range (padding only)
+    assert 0.8 / np.diff(top.get_xlim())[0] > 0.7
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert "via-point (training task)" in labels
+
+
+def test_an_eval_folder_plots_only_the_replay_labelled(runs, tmp_path):
+    run = _task_space(runs, tmp_path, "eval")
+    summary = json.loads((run / "summary.json").read_text())
+    (run / "summary.json").write_text(json.dumps({**summary, "eval_of": str(runs["one"])}))
+    assert [p.name for p in plots.write_all(run)] == ["joints.png", "end_effector.png"]
+    fig = plots.end_effector(plots.load(run))
+    assert "via-point (evaluated task)" in [t.get_text() for t in fig.legends[0].get_texts()]
+    assert "replay of one's learned policy at a new task" in fig._suptitle.get_text()
+
+
+def test_basis_of_a_refit_phase_shows_the_initial_basis_beneath(runs):
+    fig = plots.basis(plots.load(runs["two"]))
+    first, second = fig.subfigs
+    assert not first.axes[0].get_legend() and second.axes[0].get_legend().get_texts()[0].get_text() == "initial basis"
+    assert sum(line.get_linestyle() == "--" for line in second.axes[0].get_lines()) == 10  # K = 10, dashed
+
+
 @pytest.mark.parametrize("present", [(), ("config.yaml",), ("config.yaml", "summary.json")])
 def test_not_a_run_directory_writes_nothing(runs, tmp_path, present):
     for name in present:

@@ -13,8 +13,11 @@ from twospace_jax import runner
 
 @pytest.fixture(scope="module")
 def result():
-    """The shipped SCARA task, MJX, 4 updates of 4 roll-outs (the physics step stays 10 ms)."""
-    cfg = config_lib.load_config(CONFIGS / "scara.yaml", ["pi2.n_updates=4", "pi2.n_rollouts=4"])
+    """The shipped SCARA task, MJX, 4 updates of 4 roll-outs (the physics step stays 10 ms), as plain
+    PI² (one phase: 4 updates leave the shipped two phases too few roll-outs for their elites; the
+    refit has tests of its own)."""
+    cfg = config_lib.load_config(CONFIGS / "scara.yaml", ["pi2.n_updates=4", "pi2.n_rollouts=4",
+                                                          "twospace.n_phases=1"])
     assert cfg.sim.backend == "mjx" and cfg.task.via.space == "task"
     return runner.run(cfg)
 
