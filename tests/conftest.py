@@ -36,3 +36,28 @@ def search_params(noise=1.0, noise_min=0.0, n_valid=100, temperature=10.0, contr
     return pi2.SearchParams(noise=scalar(noise), noise_min=scalar(noise_min), decay=scalar(1.0),
                             temperature=scalar(temperature), step_size=scalar(1.0),
                             n_valid=jnp.asarray(n_valid, jnp.int32), control=scalar(control))
+
+
+# Slow tests (issue 25): a test over SLOW_S seconds says why in its docstring ("Slow: ..."); the
+# others are listed at the end of the session, with their time, as ones to make faster. (With
+# pytest-xdist the reports, with their user properties, reach the controlling process.)
+SLOW_S = 30.0
+_SLOW = []
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        doc = getattr(getattr(item, "function", None), "__doc__", None) or ""
+        item.user_properties.append(("slow_reason", "Slow:" in doc))
+
+
+def pytest_runtest_logreport(report):
+    if report.when == "call" and report.duration > SLOW_S and not dict(report.user_properties).get("slow_reason"):
+        _SLOW.append((report.nodeid, report.duration))
+
+
+def pytest_terminal_summary(terminalreporter):
+    if _SLOW:
+        terminalreporter.write_sep("-", f"tests over {SLOW_S:.0f} s without a 'Slow:' reason in their docstring")
+        for node, seconds in sorted(_SLOW, key=lambda x: -x[1]):
+            terminalreporter.write_line(f"{seconds:7.1f} s  {node}")

@@ -244,7 +244,9 @@ sys.exit(cli.main(sys.argv[1:]))
 
 
 def test_runs_started_at_once_get_their_own_folders(tmp_path):
-    """Four runs in the same second with the default --out: four complete folders."""
+    """Four runs in the same second with the default --out: four complete folders.
+
+    Slow: four processes, each importing JAX and compiling its run, on a CPU of 2 cores."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     procs = [subprocess.Popen([sys.executable, "-c", _AT_ONCE, *RUN, "--set", f"seed={i}"],
                               cwd=tmp_path, env=env, stderr=subprocess.PIPE, text=True) for i in range(4)]

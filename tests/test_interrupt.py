@@ -81,6 +81,8 @@ def scara_uninterrupted(tmp_path_factory):
 
 
 def test_sigint_saves_and_prints_the_resume_command(tmp_path, scara_uninterrupted, capsys, monkeypatch):
+    """Slow: the Quick start's own SCARA run (MJX), as shipped, in a process of its own, stopped and
+    resumed to the uninterrupted result (which the fixture runs too)."""
     monkeypatch.chdir(tmp_path)
     proc = _tsjax("run", SCARA, "--quiet")  # the default --out, as in the Quick start
     runs = tmp_path / "runs"
@@ -99,6 +101,7 @@ def test_sigint_saves_and_prints_the_resume_command(tmp_path, scara_uninterrupte
 
 
 def test_sigint_during_compilation_leaves_nothing_to_resume(tmp_path, capsys):
+    """Slow: an empty compilation cache on purpose, so that the signal comes while XLA compiles."""
     out = tmp_path / "run"
     cache = tmp_path / "cache"  # empty: the program really compiles (seconds), no cache hit
     proc = _tsjax("run", NAO, *TINY[:-1], "--set", "twospace.n_phases=2", "--set", "twospace.n_elites=5",
@@ -122,6 +125,7 @@ def test_sigint_during_compilation_leaves_nothing_to_resume(tmp_path, capsys):
 
 
 def test_a_second_sigint_while_compiling_stops_at_once_and_says_nothing_was_saved(tmp_path):
+    """Slow: as the test above, a real compile in a process of its own (stopped at once, though)."""
     out = tmp_path / "run"
     proc = _tsjax("run", NAO, *TINY[:-1], "--set", "twospace.n_phases=2", "--set", "twospace.n_elites=5",
                   "--out", out, env={"TSJAX_CACHE_DIR": str(tmp_path / "cache")})
