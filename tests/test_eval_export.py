@@ -12,7 +12,7 @@ import pytest
 from badinput import call, refused, snapshot
 from conftest import CONFIGS
 import twospace_jax as tsj
-from twospace_jax import cli
+from twospace_jax import cli, commands
 from twospace_jax import policy as policy_lib
 
 TINY = ["--set", "sim.backend=kinematic", "--set", "pi2.n_updates=4", "--set", "pi2.n_rollouts=4",
@@ -141,6 +141,16 @@ def test_eval_replays_at_a_new_start_and_goal(base, capsys):
     (default,) = base.glob("run-eval-*")
     assert json.loads((default / "summary.json").read_text())["final_cost"] == summary["final_cost"]
     shutil.rmtree(default)
+
+
+def test_eval_uses_the_compilation_cache(base, tmp_path, capsys, monkeypatch):
+    """Issue 25: eval set up no compilation cache, so every eval traced and compiled its scorer anew
+    (2.7x a warm run); now it starts as a run does."""
+    calls = []
+    monkeypatch.setattr(commands, "setup_jax", lambda: calls.append("setup"))
+    code, _, err = call(capsys, ["eval", base / "run", "--set", f"task.goal={NEW_GOAL}", "--out", tmp_path / "e",
+                                 "--quiet"])
+    assert code == 0 and calls == ["setup"], err
 
 
 @pytest.mark.parametrize("argv, message", [

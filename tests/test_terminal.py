@@ -22,6 +22,7 @@ from matplotlib.figure import Figure
 
 import twospace_jax
 from twospace_jax import cli, layout, progress, render
+from twospace_jax import summary as summary_lib
 from twospace_jax.errors import EXIT_FAILED
 
 NAO = Path(__file__).parents[1] / "configs" / "nao.yaml"
@@ -130,9 +131,20 @@ def test_run_on_a_terminal(tty_run):
     assert re.search(r"^cost \S+  best \S+  σ \S+  update 4/4  phase 2/2  \d+:\d\d elapsed  \[#{20}\]$", bars[0]), bars[0]
     drawn = re.findall(r"\r\x1b\[K(cost [^\r\n]*)", text)
     assert len(drawn) == 2 and re.search(r"refit kept 1/1  \d+:\d\d elapsed, ~\d+:\d\d left", drawn[0])  # phase 1 of 2
+    assert any(line.startswith("compiling the learning program (2 of the 4 updates a call, then the basis refit; "
+                                   "4 roll-outs x 1 run(s); kinematic on ") for line in shown), shown
     after = shown[shown.index(bars[0]) + 1:]
     assert after[:2] == AFTER_100
     assert after[2] == "plots: learning_curve.png, joints.png, basis.png"
+
+
+def test_the_refit_line_says_what_each_refit_gained():
+    refits = [{"before": 2.0e5, "after": 1.9e5, "accepted": True}, {"before": 1.5e5, "after": 1.6e5, "accepted": False}]
+    assert summary_lib.refit_line({"refits": refits}) == ("basis refits (best cost before -> after): 1: 2e+05 -> "
+                                                         "1.9e+05 (-5 %, kept); 2: 1.5e+05 -> 1.6e+05 (+7 %, rejected)")
+    several = {"seeds": [{"refits": refits[:1]}, {"refits": []}]}
+    assert summary_lib.refit_line(several).startswith("basis refits of seed 0 (best cost before -> after): 1: ")
+    assert summary_lib.refit_line({"refits": []}) is None  # plain PI²: no line
 
 
 def test_time_left_counts_earlier_chunks_and_a_resumed_start():

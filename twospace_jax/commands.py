@@ -249,17 +249,20 @@ def cmd_sweep(args) -> int:
 def cmd_plot(args) -> int:
     from twospace_jax import plots  # lazy: matplotlib loads (and caches fonts) only where figures are drawn
 
+    setup_jax()
     for path in plots.main(args.run_dir):
         print(path)
     return 0
 
 
 def cmd_render(args) -> int:
+    setup_jax()  # the robot's tracking program, compiled once across processes
     print(render.main(args.run_dir, args.out, args.seed, args.fps))
     return 0
 
 
 def cmd_eval(args) -> int:
+    setup_jax()  # the compilation cache and the program store: a repeated eval compiles nothing (issue 25)
     say = progress.printer(args.quiet)
     out, summary = replay.main(args.run_dir, args.overrides, args.out, say)
     _plots(out, say)
@@ -271,6 +274,7 @@ def cmd_eval(args) -> int:
 
 
 def cmd_export(args) -> int:
+    setup_jax()
     for path in export.main(args.run_dir, args.out, args.format, args.rate):
         print(path)
     return 0
