@@ -245,9 +245,9 @@ def end_effector(run: Run) -> Figure:
     limits = _view_limits(np.concatenate([tr["initial_site"], final.reshape(-1, 3), via.reshape(-1, 3),
                                           goal.reshape(-1, 3)]))
     spans = limits[:, 1] - limits[:, 0]
-    width = 7.0  # inches of plot; the heights follow at the same scale
-    fig = Figure(figsize=(width + 3.4, width * (spans[1] + spans[2]) / spans[0] + 1.6), dpi=DPI,
-                 layout="constrained")
+    scale = min(7.0 / spans[0], 7.0 / (spans[1] + spans[2]))  # inches per metre: the plots fit 7 x 7 in
+    fig = Figure(figsize=(max(scale * spans[0], 5.0) + 1.0, scale * (spans[1] + spans[2]) + 2.6), dpi=DPI,
+                 layout="constrained")  # + the legend's rows below
     axes = fig.subplots(2, 1, sharex=True, height_ratios=(spans[1], spans[2]))
     # site[n] is the position after step n, i.e. at time[n + 1] (the trajectories start at time 0).
     dt = float(tr["time"][1] - tr["time"][0])
@@ -281,7 +281,7 @@ def end_effector(run: Run) -> Figure:
         ax.grid(True, alpha=0.3)
     axes[1].set_xlabel("x [m]")
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside right upper", fontsize=9)
+    fig.legend(handles, labels, loc="outside lower center", ncol=2, fontsize=9)
     fig.suptitle(_title(run, "end-effector path"), fontsize=12)
     return fig
 
