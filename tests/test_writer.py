@@ -92,8 +92,17 @@ def test_ctrl_c_while_an_overwrite_compiles_keeps_the_old_run(finished, tmp_path
     code, _, err = call(capsys, [*RUN, "--set", "seed=7", "--out", run, "--overwrite"])
     assert code == 130, err
     assert err.strip().splitlines()[-1] == (f"tsjax: interrupted before its first checkpoint: nothing saved; "
-                                            f"{run} is unchanged (the old run)")
+                                            f"{run} is unchanged (the old one is kept)")
     assert snapshot(tmp_path) == before  # nothing beside it either
+
+
+def test_ctrl_c_while_a_sweep_overwrite_compiles_keeps_the_old_sweep(finished, tmp_path, monkeypatch, capsys):
+    sweep = _copy(finished, "sweep", tmp_path)
+    before = snapshot(tmp_path)
+    _stop_while_compiling(monkeypatch)
+    code, _, err = call(capsys, ["sweep", NAO, "--grid", "pi2.noise=3,4", *FAST, "--out", sweep, "--overwrite"])
+    assert code == 130 and err.strip().endswith(f"nothing saved; {sweep} is unchanged (the old one is kept)"), err
+    assert snapshot(tmp_path) == before
 
 
 def test_an_overwrite_replaces_the_old_run_at_its_first_checkpoint(finished, tmp_path, monkeypatch, capsys):

@@ -187,7 +187,7 @@ def _stopped_line(stop, out: Path, command: str = "run", replacing: bool = False
     if stop.resumable:
         return f"tsjax: {stop}; resume with: tsjax {command} --resume {shlex.quote(str(out))}"
     if replacing:
-        return f"tsjax: interrupted before its first checkpoint: nothing saved; {out} is unchanged (the old run)"
+        return f"tsjax: interrupted before its first checkpoint: nothing saved; {out} is unchanged (the old one is kept)"
     if stop.at_once:
         return f"tsjax: {stop} in {out}; start again with --overwrite"
     return f"tsjax: interrupted before its first compiled call completed: nothing to resume in {out}; " \
