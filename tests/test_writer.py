@@ -126,12 +126,14 @@ def test_an_overwrite_replaces_the_old_run_at_its_first_checkpoint(finished, tmp
 # 9: --resume of a finished run or sweep ---------------------------------------------------------
 
 
-@pytest.mark.parametrize("checkpoints", [True, False], ids=["with-checkpoints", "checkpoints-deleted"])
+@pytest.mark.parametrize("checkpoints", ["kept", "deleted", "emptied"])
 @pytest.mark.parametrize("command", [["run", "--resume"], ["resume"]], ids=["run-resume", "resume"])
 def test_resume_of_a_finished_run_changes_nothing(command, checkpoints, finished, tmp_path, capsys):
     run = _copy(finished, "run", tmp_path)
-    if not checkpoints:
+    if checkpoints != "kept":
         shutil.rmtree(run / "checkpoints")
+    if checkpoints == "emptied":
+        (run / "checkpoints").mkdir()
     before = snapshot(tmp_path)
     code, out, err = call(capsys, [*command, run])
     assert code == 0 and err == "", err

@@ -154,10 +154,13 @@ def _resumed(args):
     if not rundir.is_run(out):
         raise ConfigError(f"--resume {out}: not a run directory (no {rundir.CONFIG})")
     finished = all((out / name).is_file() for name in (*rundir.REQUIRED, *rundir.RESULTS, rundir.POLICY))
-    if finished and not (out / rundir.CHECKPOINTS).is_dir():  # nothing to check --seeds against: nothing to do
-        return _finished(out)
     cfg = _run_config(out / rundir.CONFIG, ())
-    meta = checkpoint.read_meta(out / rundir.CHECKPOINTS)
+    try:
+        meta = checkpoint.read_meta(out / rundir.CHECKPOINTS)
+    except ConfigError:
+        if finished:  # its checkpoints are gone: nothing to check --seeds against, and nothing to do
+            return _finished(out)
+        raise
     seeds = _as_started("--seeds", args.seeds, meta.get("seeds", 1), out)
     max_batch = _as_started("--max-batch", args.max_batch, meta.get("max_batch"), out)
     return _finished(out) if finished else (cfg, seeds, max_batch, out)

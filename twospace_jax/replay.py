@@ -6,7 +6,8 @@ demonstration, on the changed task, noise-free, exactly as a run scores its fina
 :func:`main` writes the result as a run directory of its own (a new folder, never the run's):
 ``config.yaml`` (the changed config), ``summary.json``, ``trajectories.npz`` and ``plots/``, with
 the run's ``metrics.jsonl``, ``basis.npz`` and ``policy.npz`` copied (they say how the policy was
-learned), so that ``tsjax plot``, ``export`` and ``eval`` read it like any run. Host code.
+learned), so that ``tsjax plot``, ``export`` and ``eval`` read it like any run; its plots show only
+the replay (``plots.is_eval``: no learning curve or basis of the training). Host code.
 """
 
 import json
