@@ -4,6 +4,7 @@ inside a function except a documented lazy load of a heavy dependency, the recor
 
 import ast
 import collections
+import functools
 from pathlib import Path
 
 import pytest
@@ -47,7 +48,19 @@ def _target(module: str, path: Path, node: ast.ImportFrom | ast.Import, alias: a
     return short if short in known else None
 
 
-def _imports():
+def _imports() -> tuple:
+    """Every import of the package at PACKAGE, read once per session (issue 25: a test that read it
+    again per core module took 39 s on the loaded 2-core host); see :func:`_walk_imports`."""
+    return _imports_of(PACKAGE)
+
+
+@functools.cache
+def _imports_of(package: Path) -> tuple:
+    del package  # the cache key: _walk_imports reads PACKAGE, which a test may point elsewhere
+    return tuple(_walk_imports())
+
+
+def _walk_imports():
     """(module, imported package module or external name, inside a function?, line text) of every import."""
     known = _modules()
     for module, path in known.items():
