@@ -14,7 +14,7 @@ from importlib import metadata
 
 import twospace_jax
 from twospace_jax import gl_backend, progress
-from twospace_jax.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, AfterRunError, ConfigError
+from twospace_jax.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, AfterRunError, ConfigError, os_reason
 
 
 class _Parser(argparse.ArgumentParser):
@@ -48,6 +48,14 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
 
     run.add_argument("--max-batch", type=int, help="largest batch of runs per compiled call (default: all)")
+
+    resume = sub.add_parser("resume", help="continue an interrupted run (as tsjax run --resume RUN_DIR)")
+    resume.add_argument("resume", metavar="RUN_DIR", help="the run directory to continue")
+    resume.add_argument("--seeds", type=int, help=argparse.SUPPRESS)  # refused unless as started, as for run
+    resume.add_argument("--max-batch", type=int, help=argparse.SUPPRESS)
+    resume.add_argument("--quiet", action="store_true", help="no progress output")
+    resume.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    resume.set_defaults(config=None, overrides=[], out=None, overwrite=False)
 
     sweep = sub.add_parser("sweep", help="a grid of settings x seeds as one program")
     sweep.add_argument("config", nargs="?", help="YAML config, or a sweep's config.yaml (its grid and seeds)")
@@ -117,6 +125,8 @@ def main(argv=None) -> int:
         return _error(f"error: {err}", EXIT_BAD_INPUT)
     except AfterRunError as err:
         return _error(f"error: {err}", EXIT_FAILED)
+    except OSError as err:  # the disk, not the input: a full or read-only one, named, without a traceback
+        return _error(f"error: {err.filename or 'a file'}: not written ({os_reason(err)})", EXIT_FAILED)
     except KeyboardInterrupt:
         return _error("interrupted", EXIT_INTERRUPTED)
     finally:

@@ -6,6 +6,7 @@ written that fails is an ``AfterRunError`` (exit 3). :data:`COMMANDS` maps a com
 its function.
 """
 
+import contextlib
 import json
 import os
 import shlex
@@ -16,12 +17,12 @@ import jax
 
 from twospace_jax import checkpoint, cluster
 from twospace_jax import config as config_lib
-from twospace_jax import export, footprint, playback
+from twospace_jax import export, footprint, lock, playback
 from twospace_jax import problem as problem_lib
 from twospace_jax import progress, reach, render, replay
 from twospace_jax import robot as robot_lib
 from twospace_jax import rundir, runner, summary, sweepdir, sweeps
-from twospace_jax.errors import EXIT_FAILED, EXIT_INTERRUPTED, AfterRunError, ConfigError
+from twospace_jax.errors import EXIT_FAILED, EXIT_INTERRUPTED, AfterRunError, ConfigError, os_hint, os_reason
 from twospace_jax.interrupt import Interrupted
 from twospace_jax.sim import mjx as mjx_sim
 
@@ -59,37 +60,65 @@ def _max_batch(value):
 
 def cmd_run(args) -> int:
     setup_jax()  # before any JAX computation (prepare's): a job of several processes starts here
-    cfg, seeds, max_batch, out = _resumed(args) if args.resume else _new_run(args)
+    resumed = _resumed(args) if args.resume else None
+    if isinstance(resumed, str):  # a finished run: nothing to do
+        print(resumed)
+        return 0
+    cfg, seeds, max_batch, out = resumed or _new_run(args)
     problem = problem_lib.prepare(cfg)  # demo and robot errors surface here, before any file exists
     footprint.check_batch([cfg], seeds, max_batch)  # and a batch that cannot fit
     cluster.agree_configs([cfg], seeds, max_batch)  # every process of a job runs the same
     writer = cluster.is_writer()  # only process 0 of a job writes (and reports)
-    if not args.resume and writer:  # the default name gets a suffix if another run took it
-        out = rundir.create(out, cfg, overwrite=args.overwrite, unique=args.out is None)
-        saved = config_lib.load_config(out / rundir.CONFIG)
-        if cfg.robot.model != saved.robot.model and jax.process_count() == 1:  # every process alike
-            cfg = saved  # a user's model copied into the run folder: the run (and a resume) use the copy
-            problem = problem._replace(config=cfg)
+    unique = not args.resume and args.out is None  # a default name gets a suffix if another run took it
+    with contextlib.ExitStack() as held:
+        if writer and not unique:
+            held.enter_context(lock.hold(out))  # one writer per folder, for the run's life
+        folder = out  # where the run is written now: beside ``out`` until an --overwrite replaces it
+        if not args.resume and writer:
+            folder = rundir.create(out, cfg, overwrite=args.overwrite, unique=unique)
+            out = folder if unique else out
+            saved = config_lib.load_config(folder / rundir.CONFIG)
+            if cfg.robot.model != saved.robot.model and jax.process_count() == 1:  # every process alike
+                cfg = saved  # a user's model copied into the run folder: the run (and a resume) use the copy
+                problem = problem._replace(config=cfg)
+            if unique:
+                held.enter_context(lock.hold(out))
+        try:
+            return _learn(args, cfg, seeds, max_batch, problem, out, folder, writer)
+        finally:
+            if writer:
+                rundir.discard(folder, out)  # an --overwrite stopped before its first checkpoint: the old run stays
+
+
+def _learn(args, cfg, seeds, max_batch, problem, out: Path, folder: Path, writer: bool) -> int:
+    """Run the learning into ``folder`` (``out``, or beside it until the first checkpoint moves it
+    there) and report; the exit code."""
     quiet = args.quiet or not writer
     say = progress.printer(quiet)
     _describe_run(cfg, problem, out, say)
+    where = {"folder": folder}
+
+    def moved() -> Path:  # after every save: the first puts an --overwrite's new run in the old one's place
+        where["folder"] = rundir.replace(where["folder"], out)
+        return out / rundir.CHECKPOINTS
 
     def write(results):  # before the final checkpoint: a failing save cannot lose them
         if writer:
-            rundir.finish(out, results[0])
+            rundir.finish(where["folder"], results[0])
 
     try:
-        result = runner.run(cfg, seeds=seeds, problem=problem, progress=say, checkpoint_dir=out / rundir.CHECKPOINTS,
-                            resume=bool(args.resume), max_batch=max_batch, finish=write, abandon_compile=True)
+        result = runner.run(cfg, seeds=seeds, problem=problem, progress=say, checkpoint_dir=folder / rundir.CHECKPOINTS,
+                            resume=bool(args.resume), max_batch=max_batch, finish=write, after_save=moved,
+                            abandon_compile=True)
     except Interrupted as stop:
-        print(_stopped_line(stop, out), file=sys.stderr)
+        print(_stopped_line(stop, out, replacing=where["folder"] != out), file=sys.stderr)
         return EXIT_INTERRUPTED
     except checkpoint.SaveError as err:
         print(f"tsjax: error: {err}", file=sys.stderr)
         return EXIT_FAILED
     except OSError as err:  # writing the results (a full disk): each file is complete or absent
-        print(f"tsjax: error: {err.filename or out}: not written ({err.strerror or err}); once there is room: "
-              f"tsjax run --resume {shlex.quote(str(out))}", file=sys.stderr)
+        print(f"tsjax: error: {err.filename or out}: not written ({os_reason(err)})"
+              f"{os_hint(err, f'tsjax run --resume {shlex.quote(str(out))}')}", file=sys.stderr)
         return EXIT_FAILED
     if writer:
         _plots(out, say)
@@ -97,6 +126,8 @@ def cmd_run(args) -> int:
     if args.json and writer:
         print(json.dumps(rundir.jsonable(s)))
     elif not quiet:
+        if gains := summary.refit_line(s):
+            print(gains)
         print(f"{s['method']}: final cost {s['final_cost']:.4g} (imitated {s['initial_cost']:.4g}), "
               f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {out}")
     for warning in playback.saturation_warnings(s):
@@ -141,17 +172,34 @@ def _new_run(args):
 
 
 def _resumed(args):
-    """(config, seeds, max batch, folder) of ``tsjax run --resume RUN_DIR``, as the run started;
-    ConfigError for anything that would change it or a folder with nothing to resume."""
+    """(config, seeds, max batch, folder) of ``tsjax run --resume RUN_DIR``, as the run started,
+    or for a run that has finished the line to print (it changes nothing); ConfigError for
+    anything that would change it or a folder with nothing to resume."""
     out = Path(args.resume)
     if args.config or args.overrides or args.out or args.overwrite:
         raise ConfigError("--resume RUN_DIR takes no CONFIG, --set, --out or --overwrite: the run directory has them")
     if not rundir.is_run(out):
         raise ConfigError(f"--resume {out}: not a run directory (no {rundir.CONFIG})")
+    finished = all((out / name).is_file() for name in (*rundir.REQUIRED, *rundir.RESULTS, rundir.POLICY))
     cfg = _run_config(out / rundir.CONFIG, ())
-    meta = checkpoint.read_meta(out / rundir.CHECKPOINTS)
+    try:
+        meta = checkpoint.read_meta(out / rundir.CHECKPOINTS)
+    except ConfigError:
+        if finished:  # its checkpoints are gone: nothing to check --seeds against, and nothing to do
+            return _finished(out)
+        raise
     seeds = _as_started("--seeds", args.seeds, meta.get("seeds", 1), out)
-    return cfg, seeds, _as_started("--max-batch", args.max_batch, meta.get("max_batch"), out), out
+    max_batch = _as_started("--max-batch", args.max_batch, meta.get("max_batch"), out)
+    return _finished(out) if finished else (cfg, seeds, max_batch, out)
+
+
+def _finished(out: Path) -> str:
+    """The line for ``--resume`` of a run whose result files are all written."""
+    try:
+        final = f"final cost {float(rundir.read_json(out / rundir.SUMMARY)['final_cost']):.4g}; "
+    except (ConfigError, KeyError, TypeError, ValueError):
+        final = ""
+    return f"tsjax run --resume {out}: already finished ({final}nothing to do; tsjax plot, eval or export read it)"
 
 
 def _as_started(flag: str, given, started, out: Path):
@@ -163,10 +211,15 @@ def _as_started(flag: str, given, started, out: Path):
     return started
 
 
-def _stopped_line(stop, out: Path, command: str = "run") -> str:
-    """The one line of a run (or sweep) stopped by a signal: how far it got and the exact command to go on."""
+def _stopped_line(stop, out: Path, command: str = "run", replacing: bool = False) -> str:
+    """The one line of a run (or sweep) stopped by a signal: how far it got and the exact command
+    to go on. ``replacing``: an --overwrite stopped before its first checkpoint, which keeps the old run."""
     if stop.resumable:
         return f"tsjax: {stop}; resume with: tsjax {command} --resume {shlex.quote(str(out))}"
+    if replacing:
+        return f"tsjax: interrupted before its first checkpoint: nothing saved; {out} is unchanged (the old one is kept)"
+    if stop.at_once:
+        return f"tsjax: {stop} in {out}; start again with --overwrite"
     return f"tsjax: interrupted before its first compiled call completed: nothing to resume in {out}; " \
            "start again with --overwrite"
 
@@ -195,6 +248,10 @@ def cmd_sweep(args) -> int:
                           "grid and seeds)")
     if not args.resume and not args.config:
         raise ConfigError("tsjax sweep: a CONFIG file (or --resume SWEEP_DIR) is required")
+    if args.resume and (Path(args.resume) / sweepdir.SUMMARY).is_file():
+        print(f"tsjax sweep --resume {args.resume}: already finished (nothing to do; "
+              f"{Path(args.resume) / sweepdir.SUMMARY} names the best setting)")
+        return 0
     setup_jax()
     try:
         target, result = sweeps.sweep_main(args.config, args.grid, args.overrides, args.seeds, args.out,
@@ -202,7 +259,7 @@ def cmd_sweep(args) -> int:
                                           progress.printer(args.quiet or not cluster.is_writer()),
                                           resume_dir=args.resume)
     except Interrupted as stop:
-        print(_stopped_line(stop, stop.folder, "sweep"), file=sys.stderr)
+        print(_stopped_line(stop, stop.folder, "sweep", replacing=getattr(stop, "replacing", False)), file=sys.stderr)
         return EXIT_INTERRUPTED
     failed = sweeps.failed_settings(result)
     if not cluster.is_writer():  # process 0 of a job reports
@@ -222,12 +279,14 @@ def cmd_sweep(args) -> int:
 def cmd_plot(args) -> int:
     from twospace_jax import plots  # lazy: matplotlib loads (and caches fonts) only where figures are drawn
 
+    setup_jax()
     for path in plots.main(args.run_dir):
         print(path)
     return 0
 
 
 def cmd_render(args) -> int:
+    setup_jax()  # the robot's tracking program, compiled once across processes
     try:
         print(render.main(args.run_dir, args.out, args.seed, args.fps))
     except render.RenderError as err:
@@ -237,6 +296,7 @@ def cmd_render(args) -> int:
 
 
 def cmd_eval(args) -> int:
+    setup_jax()  # the compilation cache and the program store: a repeated eval compiles nothing (issue 25)
     say = progress.printer(args.quiet)
     out, summary = replay.main(args.run_dir, args.overrides, args.out, say)
     _plots(out, say)
@@ -248,6 +308,7 @@ def cmd_eval(args) -> int:
 
 
 def cmd_export(args) -> int:
+    setup_jax()
     for path in export.main(args.run_dir, args.out, args.format, args.rate):
         print(path)
     return 0
@@ -262,5 +323,5 @@ def cmd_info(args) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "sweep": cmd_sweep, "plot": cmd_plot, "render": cmd_render, "eval": cmd_eval,
+COMMANDS = {"run": cmd_run, "resume": cmd_run, "sweep": cmd_sweep, "plot": cmd_plot, "render": cmd_render, "eval": cmd_eval,
             "export": cmd_export, "info": cmd_info}

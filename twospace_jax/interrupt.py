@@ -1,38 +1,57 @@
 """A stop on SIGINT or SIGTERM between two compiled calls (the host loop's), and what it says.
 
 Host code: :func:`stop_on_signals` turns a first signal into a flag the loop reads after the call
-in flight; :class:`Interrupted` is what the loop raises then; :func:`unless_stopped` waits for a
-compilation in a worker thread so that a signal ends the wait at once.
+in flight, and says at once what will happen; :class:`Interrupted` is what the loop raises then
+(or a second signal, at once).
 """
 
 import contextlib
+import os
 import signal
+import sys
 import threading
+import time
 from typing import Callable
+
+from twospace_jax.errors import EXIT_INTERRUPTED
 
 
 class Interrupted(KeyboardInterrupt):
     """SIGINT or SIGTERM stopped a run between two compiled calls: ``done`` of ``total`` calls
     completed; ``resumable``: a checkpoint holds them (or earlier ones), so ``--resume`` goes on."""
 
-    def __init__(self, done: int, total: int, resumable: bool):
-        super().__init__(f"interrupted after call {done}/{total}")
-        self.done, self.total, self.resumable = done, total, resumable
+    def __init__(self, done: int, total: int, resumable: bool, at_once: bool = False):
+        if at_once:
+            what = "stopped at once by a second signal; " + (
+                f"the last checkpoint, of call {done}/{total}, is kept" if resumable else "nothing was saved")
+        else:
+            what = f"interrupted after call {done}/{total}"
+        super().__init__(what)
+        self.done, self.total, self.resumable, self.at_once = done, total, resumable, at_once
 
 
 @contextlib.contextmanager
-def stop_on_signals():
+def stop_on_signals(notice=None, abort=None):
     """Inside, a first SIGINT or SIGTERM only sets a flag, so a compiled call or a save in flight
-    completes (killing orbax mid-save leaves asyncio tracebacks and a partial checkpoint); a
-    second one stops at once (KeyboardInterrupt). Yields a function: has one come? The previous
-    handlers are restored on leaving. Outside the main thread nothing changes (Python allows
-    handlers only there)."""
-    caught = []
+    completes (killing orbax mid-save leaves asyncio tracebacks and a partial checkpoint), and
+    ``notice()`` (if given) says at once what will happen; a second one stops at once: it raises
+    ``abort()`` (an :class:`Interrupted` saying what was saved), else KeyboardInterrupt. Yields a
+    function: has one come? The previous handlers are restored on leaving. Outside the main
+    thread nothing changes (Python allows handlers only there).
+
+    "At once" holds while the main thread is inside XLA's compiler too, where Python runs no
+    handler until the compile returns (~16 s for SCARA): a watcher thread (:func:`_watch`) answers
+    for it."""
+    caught, answered = [], []
 
     def handler(signum, _frame):
         caught.append(signum)
         if len(caught) > 1:
-            raise KeyboardInterrupt
+            answered.append(signum)
+            raise KeyboardInterrupt if abort is None else abort()
+        if notice is not None and not answered:
+            answered.append(signum)
+            notice()
 
     previous = {}
     try:
@@ -41,10 +60,56 @@ def stop_on_signals():
                 previous[sig] = signal.signal(sig, handler)
             except ValueError:  # not the main thread
                 break
-        yield lambda: bool(caught)
+        with _watch(caught, answered, notice, abort) if previous and notice is not None else contextlib.nullcontext():
+            yield lambda: bool(caught)
     finally:
         for sig, old in previous.items():
             signal.signal(sig, signal.SIG_DFL if old is None else old)
+
+
+_GRACE_S = 0.3  # how long the watcher leaves the main thread to answer a signal itself
+
+
+@contextlib.contextmanager
+def _watch(caught: list, answered: list, notice, abort):
+    """A thread that reads the signal wakeup pipe (written by the C-level handler at once) and,
+    where the main thread's handler has not run within :data:`_GRACE_S`, answers for it: the
+    notice on a first signal; on a second, the one line of ``abort()`` and exit code 130 (the
+    process ends there: the main thread cannot be stopped inside the compiler)."""
+    read, write = os.pipe()
+    os.set_blocking(write, False)
+    try:
+        before = signal.set_wakeup_fd(write, warn_on_full_buffer=False)
+    except ValueError:  # not the main thread
+        os.close(read), os.close(write)
+        yield
+        return
+
+    def watch():
+        seen = 0
+        while byte := os.read(read, 1):
+            if byte[0] not in (signal.SIGINT, signal.SIGTERM):
+                continue
+            seen += 1
+            time.sleep(_GRACE_S)
+            if len(caught) >= seen or len(answered) >= min(seen, 2):
+                continue
+            answered.append(seen)
+            if seen == 1:
+                notice()
+            else:
+                print(f"tsjax: {abort()}", file=sys.stderr, flush=True)
+                os._exit(EXIT_INTERRUPTED)
+
+    thread = threading.Thread(target=watch, name="tsjax-signals", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        signal.set_wakeup_fd(before)
+        os.close(write)  # the watcher reads end-of-file and ends
+        thread.join(timeout=1.0)
+        os.close(read)
 
 
 def unless_stopped(build: Callable, stopped: Callable[[], bool], done: int, total: int):
@@ -70,3 +135,21 @@ def unless_stopped(build: Callable, stopped: Callable[[], bool], done: int, tota
     if not ok:
         raise value
     return value
+
+
+def stopping_notice(now: dict, saves, total: int) -> str:
+    """What a first Ctrl-C or SIGTERM will do, said at once (the stop itself waits for the call in flight)."""
+    saved = max(now["saved"], saves.step)
+    kept = f"the checkpoint of call {saved}/{total} is kept" if saved else "nothing to resume yet"
+    if now["compiling"] and now.get("abandon"):
+        return f"stopping now: the compile is left unfinished; {kept}"
+    if now["compiling"]:
+        return f"stopping: the compile cannot be cut short, the run stops when it ends; {kept} " \
+               "(Ctrl-C again stops at once)"
+    return f"stopping after the call in flight, which will be saved; {kept} so far (Ctrl-C again stops at once)"
+
+
+def stopped_at_once(now: dict, saves, total: int) -> Interrupted:
+    """What a second signal stopped: what is saved (the last checkpoint, or nothing)."""
+    saved = max(now["saved"], saves.step)
+    return Interrupted(saved, total, resumable=saved > 0, at_once=True)

@@ -23,6 +23,7 @@ from twospace_jax import batch
 from twospace_jax import checkpoint as checkpoint_lib
 from twospace_jax import cluster
 from twospace_jax import config as config_lib
+from twospace_jax import interrupt
 from twospace_jax import layout as layout_lib
 from twospace_jax import learner
 from twospace_jax import problem as problem_lib
@@ -104,6 +105,7 @@ def run_many(
     checkpoint_every: float = 30.0,
     max_batch: int | None = None,
     finish: Callable[[list[Result]], None] | None = None,
+    after_save: Callable[[], Path] | None = None,
     abandon_compile: bool = False,
 ) -> list[Result]:
     """Run several problems x ``seeds`` seeds as ONE batched program; one Result per problem.
@@ -114,6 +116,7 @@ def run_many(
     as ``checkpoint.Schedule`` says; ``resume`` continues from the latest one there. ``finish``
     receives the results before the final checkpoint is saved (the command line writes the run
     directory there), so a failing final save (SaveError, raised after it) cannot lose them.
+    ``after_save`` is called after every save and returns the checkpoints' folder from then on.
     SIGINT or SIGTERM stops the run after the compiled call in flight, saved: ``interrupt.Interrupted``;
     with ``abandon_compile`` (the command line's, whose process then exits) one during the
     compilation stops it within a tenth of a second, the compilation left to a daemon thread.
@@ -121,13 +124,19 @@ def run_many(
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
     job = layout(problems, seeds, max_batch)
-    saves = checkpoint_lib.Schedule(checkpoint_dir, job.meta, checkpoint_every, job.refit is not None)
-    with stop_on_signals() as stopped:
+    saves = checkpoint_lib.Schedule(checkpoint_dir, job.meta, checkpoint_every, job.refit is not None, after_save)
+    now = {"compiling": True, "saved": 0}  # what a signal would stop: for the line it gets at once
+    if resume:
+        now["saved"] = checkpoint_lib.resume_step(checkpoint_dir)
+    with stop_on_signals(lambda: say(interrupt.stopping_notice(now, saves, job.total)),
+                         lambda: interrupt.stopped_at_once(now, saves, job.total)) as stopped:
         state, metrics, done = job.state, job.metrics, 0  # done: compiled calls completed (a checkpoint's step)
         if resume:
             state, metrics, done = checkpoint_lib.resume(checkpoint_dir, state, metrics, job.meta)
             say(f"resumed after call {done}/{job.total}")
-        compiled, compile_time = _compile(job, state, say, stopped if abandon_compile else None, done)
+        now["abandon"] = abandon_compile and jax.process_count() == 1
+        compiled, compile_time = _compile(job, state, say, stopped if now["abandon"] else None, done)
+        now["compiling"] = False
         if cluster.anywhere(stopped()):  # during compilation: no call completed in this process
             raise Interrupted(done, job.total, resumable=done > 0)
         t0 = time.perf_counter()
@@ -138,16 +147,20 @@ def run_many(
         results = summary.results(problems, seeds, job.spec, job.schedule, state, metrics, timing, started)
         if finish is not None:
             finish(results)
+            saves.moved()  # the results are worth keeping: an --overwrite's new run takes the old one's place
         saves.final(job.total, state, metrics, results_written=finish is not None, say=say)
     return results
 
 
-def _compile(job: Job, state, say, stopped, done: int) -> tuple[Any, float]:
+def _compile(job: Job, state, say, stopped=None, done: int = 0) -> tuple[Any, float]:
     """The batch's program compiled for one chunk (every chunk's shape), and the seconds it took.
-    Given ``stopped``, a process that runs alone stops waiting for it when a signal comes: Interrupted."""
-    what = (f"{job.schedule.length} updates x {job.spec.search.n_rollouts} roll-outs x {job.n_runs} run(s)"
-            f"{f' in chunks of {job.chunk}' if len(job.chunks) > 1 else ''} ({job.spec.task.sim.backend})")
-    say(f"compiling {what}{' + basis refit' if job.refit else ''} on {summary.device_name()} ...")
+    Given ``stopped``, the wait for it ends when a signal comes: Interrupted (``interrupt.unless_stopped``)."""
+    plan, search = job.schedule, job.spec.search
+    calls = f"{plan.length} of the {plan.n_calls * plan.length} updates a call" if plan.n_calls > 1 else \
+        f"all {plan.length} updates in one call"
+    what = (f"{calls}{', then the basis refit' if job.refit else ''}; {search.n_rollouts} roll-outs x "
+            f"{job.n_runs} run(s){f' in chunks of {job.chunk}' if len(job.chunks) > 1 else ''}")
+    say(f"compiling the learning program ({what}; {job.spec.task.sim.backend} on {summary.device_name()}) ...")
     t0 = time.perf_counter()
     placed = sharding.place(job.mesh, *(sharding.take(x, job.chunks[0], job.chunk) for x in (job.hyper, state)))
 
@@ -157,10 +170,9 @@ def _compile(job: Job, state, say, stopped, done: int) -> tuple[Any, float]:
                                          static=(), options=programs.compiler_options(), name="iteration",
                                          key=(job.spec, job.refit, job.schedule.length))
 
-    # A job of several processes compiles in step (every process stops, or none: after it). The
-    # worker thread does not see the caller's thread-local JAX settings (jax.enable_x64(...)).
-    alone = stopped is not None and jax.process_count() == 1
-    compiled = unless_stopped(build, stopped, done, job.total) if alone else build()
+    # The worker thread does not see the caller's thread-local JAX settings (jax.enable_x64(...)):
+    # only the command line, a process that runs alone, abandons a compilation.
+    compiled = build() if stopped is None else unless_stopped(build, stopped, done, job.total)
     seconds = time.perf_counter() - t0
     say(f"compiled in {seconds:.1f} s")
     return compiled, seconds
