@@ -30,9 +30,12 @@ def make_search(n_rollouts=3, n_steps=5, **choices) -> pi2.Search:
     return pi2.make(n_steps=n_steps, **dataclasses.asdict(spec))
 
 
-def search_params(noise=1.0, noise_min=0.0, n_valid=100, temperature=10.0, control=0.0) -> pi2.SearchParams:
-    """Search parameters in JAX's default float; by default every roll-out counts."""
+def search_params(noise=1.0, noise_min=0.0, n_valid=100, temperature=10.0, control=0.0,
+                  cov_bounds=(0.0, float("inf"))) -> pi2.SearchParams:
+    """Search parameters in JAX's default float; by default every roll-out counts and PI²-CMA's
+    covariance is bounded as published (by σ_min only)."""
     scalar = lambda v: jnp.asarray(v, types.float_dtype())  # noqa: E731
     return pi2.SearchParams(noise=scalar(noise), noise_min=scalar(noise_min), decay=scalar(1.0),
                             temperature=scalar(temperature), step_size=scalar(1.0),
-                            n_valid=jnp.asarray(n_valid, jnp.int32), control=scalar(control))
+                            n_valid=jnp.asarray(n_valid, jnp.int32), control=scalar(control),
+                            cov_lower=scalar(cov_bounds[0]), cov_upper=scalar(cov_bounds[1]))

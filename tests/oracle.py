@@ -85,10 +85,21 @@ def pi2_with_reuse(mean, eps_per_update, costs_per_update, feats, h, n_reuse):
     return mean, kept
 
 
-def cma_bounds(sigma0, sigma_min):
-    """The eigenvalue bounds of today's bounded PI²-CMA rule (``covariance: adapt`` as pi2.py
-    documents it): [max(σ_min, σ0/10)², σ0²]. The published, unbounded rule is ``None``."""
-    return max(sigma_min, 0.1 * sigma0) ** 2, sigma0**2
+def cma_bounds(sigma0, sigma_min, lower=0.1, upper=1.0):
+    """PI²-CMA's eigenvalue bounds [max(σ_min, lower σ0)², (upper σ0)²]: by default this project's
+    first rule [max(σ_min, σ0/10)², σ0²]; Stulp and Sigaud's (2012) published rule is lower = 0,
+    upper = inf (only the floor σ_min²)."""
+    high = float("inf") if upper == float("inf") else (upper * sigma0) ** 2
+    return max(sigma_min, lower * sigma0) ** 2, high
+
+
+def cma_weights(p):
+    """Per-step PI²-CMA's weight of each roll-out (Stulp and Sigaud 2012, Table 1): the covariance
+    is the (N - i)-weighted temporal average of Σ_i = Σ_r P_i,r ε_r ε_rᵀ, so roll-out r weighs
+    Σ_i (N - i) P_i,r / Σ_l (N - l). ``p`` [R, N] -> [R]."""
+    n_rollouts, n_steps = p.shape
+    total = sum(n_steps - i for i in range(n_steps))
+    return np.array([sum((n_steps - i) * p[r, i] for i in range(n_steps)) / total for r in range(n_rollouts)])
 
 
 def cma_covariance(p, eps, bounds):

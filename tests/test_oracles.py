@@ -113,19 +113,40 @@ def test_rollout_reuse_equals_the_loop_oracle():
     np.testing.assert_allclose(state.reuse_costs, np.stack([c for _, c in kept]), rtol=1e-12)
 
 
-def test_pi2_cma_covariance_equals_the_loop_oracle():
-    """``covariance: adapt``: Σ = Σ_r P_r ε_r ε_rᵀ per joint (P from the total cost), its eigenvalues
-    clipped to today's bounds; 3 roll-outs in 3 weights at σ0 = 1, σ_min = 0.2, with ε large enough
+def test_bounded_pi2_cma_covariance_equals_the_loop_oracle():
+    """This project's first rule, ``covariance_bounds: [0.1, 1]`` and ``covariance_weights: start``:
+    Σ = Σ_r P_r ε_r ε_rᵀ per joint (P from the total cost), its eigenvalues clipped to
+    [max(σ_min, σ0/10)², σ0²]; 3 roll-outs in 3 weights at σ0 = 1, σ_min = 0.2, with ε large enough
     that eigenvalues fall on both sides of the bounds [0.04, 1]."""
     mean, eps, feats, costs = _problem(np.random.default_rng(3), 3, scale=2.0)
-    search = make_search(n_rollouts=3, n_steps=N_STEPS, covariance="adapt")
+    search = make_search(n_rollouts=3, n_steps=N_STEPS, covariance="adapt", covariance_weights="start")
     sigma0, sigma_min = 1.0, 0.2
-    state, _ = _update(search, search_params(noise=sigma0, noise_min=sigma_min), mean, eps, costs, feats)
+    params = search_params(noise=sigma0, noise_min=sigma_min, cov_bounds=(0.1, 1.0))
+    state, _ = _update(search, params, mean, eps, costs, feats)
     p = oracle.probabilities(costs.sum(axis=1), 10.0)
     unclipped = np.linalg.eigvalsh(oracle.cma_covariance(p, eps, None))
     low, high = oracle.cma_bounds(sigma0, sigma_min)
     assert unclipped.min() < low and unclipped.max() > high  # the case exercises both bounds
     np.testing.assert_allclose(state.cov, oracle.cma_covariance(p, eps, (low, high)), rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("method", ["pi2", "pibb"])
+def test_published_pi2_cma_covariance_equals_the_loop_oracle(method):
+    """The default (Stulp and Sigaud 2012): Σ = Σ_r P_r ε_r ε_rᵀ with per-step PI²'s P averaged
+    over time with weights N - i (PI^BB: P of the total cost), bounded below by σ_min² only: with
+    large ε it grows beyond σ0² (the case checks that)."""
+    mean, eps, feats, costs = _problem(np.random.default_rng(4), 3, scale=2.0)
+    search = make_search(n_rollouts=3, n_steps=N_STEPS, covariance="adapt", method=method)
+    sigma0, sigma_min = 1.0, 0.2
+    state, _ = _update(search, search_params(noise=sigma0, noise_min=sigma_min), mean, eps, costs, feats)
+    if method == "pi2":
+        _, p_steps = oracle.pi2_step(eps, costs, feats, 10.0)
+        p = oracle.cma_weights(p_steps)
+    else:
+        p = oracle.probabilities(costs.sum(axis=1), 10.0)
+    expected = oracle.cma_covariance(p, eps, oracle.cma_bounds(sigma0, sigma_min, lower=0.0, upper=float("inf")))
+    assert np.linalg.eigvalsh(expected).max() > sigma0**2  # it grew
+    np.testing.assert_allclose(state.cov, expected, rtol=0, atol=1e-10)
 
 
 @pytest.mark.parametrize("method", strategies.METHODS)

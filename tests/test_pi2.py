@@ -195,7 +195,8 @@ def test_reuse_keeps_the_best_rollouts_relative_to_the_new_mean():
 
 def test_covariance_adaptation_stays_within_bounds():
     key = jax.random.key(0)
-    search, params = make_search(n_rollouts=8, covariance="adapt"), search_params(noise=2.0, noise_min=0.5)
+    search = make_search(n_rollouts=8, covariance="adapt")
+    params = search_params(noise=2.0, noise_min=0.5, cov_bounds=(0.1, 1.0))
     state = search.init(jnp.zeros((2, 4)), params)
     for i in range(5):
         eps = search.sample(jax.random.fold_in(key, i), state, params)

@@ -265,14 +265,23 @@ class PI2Config:
     temperature: float = 10.0  # h of the softmax over normalised costs
     projection: bool = True
     n_reuse: int = 0
-    covariance: str = "fixed"  # fixed (schedule) | adapt (PI2-CMA)
+    covariance: str = "fixed"  # fixed (schedule) | decay (Stulp & Sigaud: exponential schedule) | adapt (PI2-CMA)
+    covariance_bounds: tuple[float, ...] = (0.0, math.inf)  # PI2-CMA's std bounds x noise: [lower, upper]
+    covariance_weights: str = "averaged"  # PI2-CMA's roll-out weights: averaged (published) | start
     step_size: float = 1.0
 
     def validate(self) -> None:
         _choice("pi2.method", self.method, methods.names())
         _choice("pi2.schedule", self.schedule, pi2_lib.SCHEDULES)
-        _choice("pi2.covariance", self.covariance, pi2_lib.COVARIANCES)
+        _choice("pi2.covariance", self.covariance, pi2_lib.COVARIANCES + ("decay",))
+        _choice("pi2.covariance_weights", self.covariance_weights, pi2_lib.COVARIANCE_WEIGHTS)
         _check_ranges("pi2", self)
+        if self.covariance == "decay" and self.schedule != "exponential":
+            _fail("pi2.schedule", "exponential with pi2.covariance = decay (Σ <- pi2.decay² Σ)", self.schedule)
+        bounds = self.covariance_bounds
+        if len(bounds) != 2 or not 0 <= bounds[0] < 1e6 or not bounds[0] < bounds[1] <= math.inf:
+            _fail("pi2.covariance_bounds", "[lower, upper] with 0 <= lower < upper <= .inf (multiples of pi2.noise)",
+                  list(bounds))
         if self.n_reuse >= self.n_rollouts:
             _fail("pi2.n_reuse", f"an integer in [0, pi2.n_rollouts = {self.n_rollouts})", self.n_reuse)
         # Re-use and covariance adaptation are PI²'s; an evosax strategy adapts its own, Adam samples none.
@@ -315,9 +324,13 @@ class TwoSpaceConfig:
         return self.n_updates if self.n_updates is not None else pi2.n_updates // self.n_phases
 
 
+INITS = ("imitate", "zeros")  # start points besides a file (start.py)
+
+
 @dataclass(frozen=True)
 class Config:
     seed: int = 0
+    init: str = "imitate"  # imitate (the demonstration) | zeros | FILE: a run folder, export .json or .npz
     robot: RobotConfig = field(default_factory=RobotConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     dmp: DMPConfig = field(default_factory=DMPConfig)
@@ -335,16 +348,39 @@ class Config:
         _check_ranges("robot", self.robot)
         self.sim.validate()
         self.dmp.validate()
-        self.demo.validate()
+        if self.init == "imitate":
+            self.demo.validate()
+        else:
+            _validate_start(self)
         self.cost.validate()
         self.pi2.validate()
         self.twospace.validate(self.pi2)
         _validate_task(self)
 
     @property
+    def init_path(self) -> Path | None:
+        """The file or folder ``init`` names (relative to the config's folder), None for a mode."""
+        if self.init in INITS:
+            return None
+        path = Path(self.init).expanduser()
+        return path if path.is_absolute() else Path(self.base_dir) / path
+
+    @property
     def n_updates(self) -> int:
         """PI² updates of the whole run: phases x updates per phase."""
         return self.twospace.n_phases * self.twospace.updates_per_phase(self.pi2)
+
+
+def _validate_start(cfg: Config) -> None:
+    """A start point other than imitation: an existing file, and the start and goal given (no
+    demonstration supplies them)."""
+    path = cfg.init_path
+    if path is not None and not path.exists():
+        _fail("init", "imitate, zeros, or an existing run folder, .json export or .npz of weights", cfg.init)
+    for key in ("start", "goal"):
+        if not getattr(cfg.task, key):
+            _fail(f"task.{key}", f"one value per joint of task.joints with init = {cfg.init} "
+                  "(no demonstration gives it)", getattr(cfg.task, key))
 
 
 def _validate_task(cfg: Config) -> None:

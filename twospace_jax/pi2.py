@@ -6,8 +6,9 @@ functions over an explicit :class:`PI2State`; the traced numbers come in as a
 ``search.SearchParams`` pytree, so a sweep over them never recompiles.
 
 Variants, one helper each: per-time-step PI² (projection M_t, (N - i)-weighted temporal average,
-:func:`_per_step`), episodic PI^BB (:func:`_episodic`), PI²-CMA-style covariance adaptation
-(:func:`_adapted_cov`), and importance re-use of the best roll-outs of the previous update
+:func:`_per_step`), episodic PI^BB (:func:`_episodic`), PI²-CMA's covariance adaptation as Stulp and
+Sigaud (2012) publish it (:func:`_adapted_cov`, :func:`covariance_weights`; optional eigenvalue
+bounds), and importance re-use of the best roll-outs of the previous update
 (:func:`_with_reused`, :func:`_best_rollouts`). Failed (non-finite) roll-outs get probability 0;
 if all fail the mean stays where it is. The initial σ is read here only (:func:`_isotropic`).
 
@@ -31,7 +32,8 @@ from twospace_jax.search import Search, SearchParams, UpdateInfo, constant_contr
 
 Schedule = Callable[[Array], Array]  # optax's signature: update count -> exploration std
 METHODS = ("pi2", "pibb")
-COVARIANCES = ("fixed", "adapt")
+COVARIANCES = ("fixed", "adapt")  # of a SearchSpec; the config's "decay" is "fixed" on the exponential schedule
+COVARIANCE_WEIGHTS = ("averaged", "start")  # PI²-CMA's P per roll-out, see covariance_weights
 SCHEDULES = ("constant", "exponential", "linear", "anneal")  # of the noise, see noise_schedule
 
 
@@ -70,7 +72,7 @@ def noise_schedule(kind: str, noise, noise_min, decay, n_updates: int) -> Schedu
 
 def make(
     *, method: str, projection: bool, covariance: str, schedule: str, n_rollouts: int, n_reuse: int,
-    n_updates: int, n_steps: int, switchable: bool = False,
+    n_updates: int, n_steps: int, switchable: bool = False, covariance_weights: str = "averaged",
 ) -> Search:
     """The search the static choices name; ``n_steps`` (N) sizes the re-use buffer.
 
@@ -78,12 +80,15 @@ def make(
     update and in the control cost) or ``pibb`` (episodic). ``covariance``: ``fixed`` (σ by the
     noise ``schedule`` over ``n_updates``) or ``adapt``. ``n_rollouts`` fresh roll-outs per update,
     the best ``n_reuse`` of them re-used in the next. ``switchable``: ``method`` and ``covariance``
-    are read from ``SearchParams.switch`` (traced) instead.
+    are read from ``SearchParams.switch`` (traced) instead. ``covariance_weights``: how PI²-CMA
+    weighs per-step PI²'s roll-outs (:func:`covariance_weights`).
     """
     if method not in METHODS:
         raise ValueError(f"unknown PI² method {method!r}")
     if covariance not in COVARIANCES:
         raise ValueError(f"unknown covariance mode {covariance!r}")
+    if covariance_weights not in COVARIANCE_WEIGHTS:
+        raise ValueError(f"unknown covariance weights {covariance_weights!r}")
     per_step = functools.partial(_per_step, projection=projection)
 
     def episodic(params: SearchParams):
@@ -119,8 +124,10 @@ def make(
         return _either(episodic(params), constant, projected) if projection else constant()
 
     def update(state: PI2State, eps, step_costs, features, params: SearchParams):
-        def adapted(count, p_episode, all_eps, any_usable):
-            return _adapted_cov(state.cov, p_episode, all_eps, any_usable, params)
+        def adapted(count, p, p_episode, all_eps, any_usable):
+            weights = _either(episodic(params), lambda: p_episode,
+                              lambda: covariance_weights_of(p, p_episode, covariance_weights))
+            return _adapted_cov(state.cov, weights, all_eps, any_usable, params)
 
         def scheduled(count, *_):
             sigma = noise_schedule(schedule, params.noise, params.noise_min, params.decay, n_updates)(count)
@@ -131,6 +138,21 @@ def make(
         return _update(state, eps, step_costs, features, params, direction, covariance_after)
 
     return Search(init, sample, control_cost, update, exploration_std, moved)
+
+
+def covariance_weights_of(p: Float[Array, "rollouts steps"], p_episode: Float[Array, "rollouts"],
+                          kind: str) -> Float[Array, "rollouts"]:
+    """Per-step PI²'s weight of each roll-out in PI²-CMA's covariance.
+
+    ``averaged`` (Stulp and Sigaud 2012, Table 1): Σ = Σ_i (N - i) Σ_i / Σ_l (N - l) with
+    Σ_i = Σ_r P_i,r ε_r ε_rᵀ, i.e. P_r = Σ_i (N - i) P_i,r / Σ_l (N - l) for noise constant over the
+    movement; ``start``: P at t = 0 (this project's first rule, kept for its runs).
+    """
+    if kind == "start":
+        return p_episode
+    n_steps = p.shape[-1]
+    decay = (n_steps - jnp.arange(n_steps)).astype(p.dtype)
+    return p @ decay / jnp.sum(decay)
 
 
 def _either(flag, if_true: Callable, if_false: Callable, *args):
@@ -275,7 +297,7 @@ def _update(state: PI2State, eps, step_costs, features, params: SearchParams, di
     eps: the roll-outs' exploration [R, D, M]; step_costs: their per-step costs q_t [R, N];
     features: B̄(s_t) [N, D, M]. Roll-outs past ``params.n_valid`` are padding: they change nothing.
     ``direction`` is the variant's mean step (:func:`_per_step` or :func:`_episodic`);
-    ``covariance_after(count, p_episode, all_eps, any_usable)`` gives the next Σ.
+    ``covariance_after(count, p, p_episode, all_eps, any_usable)`` gives the next Σ.
     """
     n_fresh = eps.shape[0]
     fresh_valid = valid(params, n_fresh)
@@ -291,7 +313,7 @@ def _update(state: PI2State, eps, step_costs, features, params: SearchParams, di
     step, opt_state = _optimizer(params).update(dw, state.opt_state, state.mean)
     mean = optax.apply_updates(state.mean, step)
     count = state.count + 1
-    cov = covariance_after(count, p_episode, all_eps, any_usable)
+    cov = covariance_after(count, p, p_episode, all_eps, any_usable)
     reuse_params, reuse_costs = _best_rollouts(
         state.mean + all_eps, all_costs, all_valid, state.reuse_params.shape[0]
     )
@@ -327,14 +349,17 @@ def _episodic(all_eps, all_costs, all_valid, features, temperature):
     return dw, jnp.broadcast_to(p_episode[:, None], all_costs.shape), p_episode
 
 
-def _adapted_cov(cov, p_episode, all_eps, any_usable, params: SearchParams):
-    """PI²-CMA: Σ <- Σ_r P_r ε_r ε_r^T, eigenvalues bounded so it neither collapses nor explodes.
+def _adapted_cov(cov, weights, all_eps, any_usable, params: SearchParams):
+    """PI²-CMA (Stulp and Sigaud 2012): Σ <- Σ_r P_r ε_r ε_rᵀ, the probability-weighted covariance
+    of the perturbations about the old mean; it may grow as well as shrink.
 
-    The bounds are [max(σ_min, σ0/10)², σ0²]: with no floor the covariance collapses after a few
-    updates and the search stalls (measured: 3e8 vs 1e6). Every roll-out failed: Σ stays.
+    Its eigenvalues are bounded to [max(σ_min, l σ0)², (u σ0)²] with l, u = ``params.cov_lower``,
+    ``params.cov_upper`` (pi2.covariance_bounds; the published rule: 0, inf, so only σ_min). This
+    project's first rule is 0.1, 1: it can only shrink. Every roll-out failed: Σ stays.
     """
-    low, high = jnp.maximum(params.noise_min, 0.1 * params.noise) ** 2, params.noise**2
-    adapted = jnp.einsum("r,rdm,rdk->dmk", p_episode, all_eps, all_eps)
+    low = jnp.maximum(params.noise_min, params.cov_lower * params.noise) ** 2
+    high = jnp.where(jnp.isinf(params.cov_upper), jnp.inf, (params.cov_upper * params.noise) ** 2)
+    adapted = jnp.einsum("r,rdm,rdk->dmk", weights, all_eps, all_eps)
     values, vectors = jax.vmap(sharding.one_by_one(lambda c: jnp.linalg.eigh(c)))(adapted)
     values = jnp.clip(values, low, high)
     adapted = jnp.einsum("dmk,dk,dnk->dmn", vectors, values, vectors)

@@ -22,6 +22,7 @@ from twospace_jax import demonstration as demo_lib
 from twospace_jax import footprint, programs
 from twospace_jax import robot as robot_lib
 from twospace_jax import sim as sim_lib
+from twospace_jax import start as start_lib
 from twospace_jax import types
 from twospace_jax.config import Config
 from twospace_jax.search import SearchParams, SearchSpec
@@ -47,9 +48,12 @@ def spec_from_config(cfg: Config) -> types.Spec:
         phase=d.phase, alpha_s=d.alpha_s, gating=d.gating, alpha_h=d.alpha_h,
         width_scale=d.width_scale, n_substeps=d.n_substeps,
     )
+    # Stulp and Sigaud's "decay" (Σ <- λΣ, λ = pi2.decay²) is the exponential noise schedule.
+    covariance, schedule = ("fixed", "exponential") if p.covariance == "decay" else (p.covariance, p.schedule)
     search = SearchSpec(
-        method=p.method, projection=p.projection, covariance=p.covariance, schedule=p.schedule,
+        method=p.method, projection=p.projection, covariance=covariance, schedule=schedule,
         n_rollouts=p.n_rollouts, n_reuse=p.n_reuse, n_updates=cfg.n_updates,
+        covariance_weights=p.covariance_weights,
     )
     return types.Spec(
         task=types.TaskSpec(dmp=dmp, n_dofs=len(cfg.task.joints), task_space=cfg.task.via.space == "task", sim=sim),
@@ -76,6 +80,7 @@ def hyper_from_config(cfg: Config, dtype=None) -> types.Hyper:
         noise=scalar(p.noise), noise_min=scalar(p.noise_min), decay=scalar(p.decay),
         temperature=scalar(p.temperature), step_size=scalar(p.step_size),
         n_valid=jnp.asarray(p.n_rollouts, jnp.int32), control=scalar(c.control),
+        cov_lower=scalar(p.covariance_bounds[0]), cov_upper=scalar(p.covariance_bounds[1]),
     )
     kp, kd = robot_lib.pd_gains(robot, cfg.sim.kp, cfg.sim.kd)
     sim = types.SimParams(kp=jnp.asarray(kp, dtype), kd=jnp.asarray(kd, dtype),
@@ -107,9 +112,9 @@ class Problem(NamedTuple):
     hyper: types.Hyper
     model: Any  # MJX model, or None for a kinematic joint-space task
     basis: basis_lib.Basis
-    weights: jax.Array  # imitated weights [D, M]
-    lfd_rmse: float
-    demo: np.ndarray  # demonstration on the DMP grid [N + 1, D]
+    weights: jax.Array  # the start point [D, M]: imitated weights (init: imitate), zeros or a file's
+    lfd_rmse: float  # NaN without a demonstration
+    demo: np.ndarray  # demonstration on the DMP grid [N + 1, D] (NaN without one)
     demo_time_scale: float = 1.0  # > 1: a demonstration shorter than the movement was stretched to T
 
 
@@ -117,7 +122,8 @@ _BUILD = object()  # prepare()'s default: build the model
 
 
 def prepare(cfg: Config, model: Any = _BUILD) -> Problem:
-    """Validate data files and build the problem: demo, initial basis, imitated weights, model.
+    """Validate data files and build the problem: demo, initial basis, the start point's weights
+    (imitated, zeros or read: ``init``), model.
 
     ``model``: reuse a model that :func:`make_model` built for an equal robot and simulation
     setting (a sweep's problems share one; ``mjx.put_model`` is slow); by default it is built here.
@@ -127,7 +133,21 @@ def prepare(cfg: Config, model: Any = _BUILD) -> Problem:
     spec = spec_from_config(cfg)
     hyper = hyper_from_config(cfg)
     dmp_spec = spec.task.dmp
-    scale = 1.0
+    basis = basis_lib.init(spec.task.n_dofs, dmp_spec.n_basis, dmp_spec.width_scale)
+    if cfg.init == "imitate":
+        demo, scale = _demonstration(cfg, spec)
+        weights, rmse = programs.imitator()(dmp_spec, basis, jnp.asarray(demo, types.float_dtype()), cfg.dmp.ridge)
+    else:  # no demonstration: its trajectory is NaN (plots leave it out), the imitation RMSE too
+        demo, scale, rmse = np.full((dmp_spec.n_steps + 1, spec.task.n_dofs), np.nan), 1.0, np.nan
+        basis, weights = _start_point(cfg, spec, basis)
+    if model is _BUILD:
+        model = make_model(cfg, spec)
+    return Problem(cfg, spec, refit_spec(cfg), hyper, model, basis, weights, float(rmse), demo, scale)
+
+
+def _demonstration(cfg: Config, spec: types.Spec) -> tuple[np.ndarray, float]:
+    """The demonstration on the DMP grid [N + 1, D] and its time scale (> 1: stretched to T)."""
+    dmp_spec, scale = spec.task.dmp, 1.0
     if cfg.demo.kind == "file":
         path = demo_lib.resolve(cfg.demo.file, cfg.base_dir)
         t, x = demo_lib.load(path, spec.task.n_dofs, 2 * dmp_spec.n_basis, cfg.task.joints)
@@ -135,12 +155,20 @@ def prepare(cfg: Config, model: Any = _BUILD) -> Problem:
         t, scale = demo_lib.fit_duration(t, dmp_spec.duration, dmp_spec.dt)
     else:
         t, x = demo_lib.minimum_jerk(cfg.task.start, cfg.task.goal, dmp_spec.duration, dmp_spec.n_steps + 1)
-    demo = demo_lib.on_grid(t, x, dmp_spec.duration, dmp_spec.n_steps)
-    basis = basis_lib.init(spec.task.n_dofs, dmp_spec.n_basis, dmp_spec.width_scale)
-    weights, rmse = programs.imitator()(dmp_spec, basis, jnp.asarray(demo, types.float_dtype()), cfg.dmp.ridge)
-    if model is _BUILD:
-        model = make_model(cfg, spec)
-    return Problem(cfg, spec, refit_spec(cfg), hyper, model, basis, weights, float(rmse), demo, scale)
+    return demo_lib.on_grid(t, x, dmp_spec.duration, dmp_spec.n_steps), scale
+
+
+def _start_point(cfg: Config, spec: types.Spec, basis: basis_lib.Basis) -> tuple[basis_lib.Basis, jax.Array]:
+    """The basis and weights [D, M] of ``init: zeros`` (the initial basis) or of a file (its
+    basis where it has one, see :mod:`.start`)."""
+    dtype = types.float_dtype()
+    dmp_spec = spec.task.dmp
+    if cfg.init_path is None:
+        return basis, jnp.zeros((spec.task.n_dofs, dmp_spec.n_weights), dtype)
+    weights, read_basis = start_lib.read(cfg.init_path, spec.task.n_dofs, dmp_spec.n_weights, dmp_spec.n_basis)
+    if read_basis is not None:
+        basis = basis_lib.Basis(*(jnp.asarray(x, dtype) for x in read_basis))
+    return basis, jnp.asarray(weights, dtype)
 
 
 def demo_note(problem: Problem) -> str | None:

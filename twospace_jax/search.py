@@ -33,6 +33,7 @@ class SearchSpec:
     method: str = "pi2"  # a name of methods.REGISTRY
     projection: bool = True
     covariance: str = "fixed"  # fixed (a noise schedule) | adapt (PI²-CMA)
+    covariance_weights: str = "averaged"  # PI²-CMA's roll-out weights: averaged (published) | start
     schedule: str = "exponential"
     n_rollouts: int = 10
     n_reuse: int = 0
@@ -58,6 +59,8 @@ class SearchParams(NamedTuple):
     step_size: Float[Array, ""]
     n_valid: Int[Array, ""]  # roll-outs that count (the rest are padding of a sweep)
     control: Float[Array, ""]  # weight of the control cost (R_c = control x I)
+    cov_lower: Float[Array, ""]  # PI²-CMA's eigenvalue bounds, as multiples of σ0 (pi2.covariance_bounds)
+    cov_upper: Float[Array, ""]  # (inf: unbounded above, as published)
     switch: Switch | None = None  # a switchable batch's choices (None: the static ones)
 
 
