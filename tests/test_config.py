@@ -143,7 +143,8 @@ CHOICES = {
     "sim.backend": [(sim, "BACKENDS")], "dmp.forcing": [(types, "FORCINGS")], "dmp.phase": [(dmp, "PHASES")],
     "dmp.gating": [(dmp, "GATINGS")], "demo.kind": [(demonstration, "KINDS")],
     "pi2.method": [(methods, "REGISTRY")],
-    "pi2.schedule": [(pi2, "SCHEDULES")], "pi2.covariance": [(pi2, "COVARIANCES")],
+    "pi2.schedule": [(pi2, "SCHEDULES")], "pi2.covariance": [(pi2, "COVARIANCE_UPDATES")],
+    "pi2.covariance_weights": [(pi2, "COVARIANCE_WEIGHTS")],
     "twospace.mode": [(types, "MODES")], "twospace.weights": [(types, "WEIGHT_SOURCES")],
     "task.via.space": [(task, "VIA_SPACES")],
 }

@@ -114,7 +114,7 @@ def test_rollout_reuse_equals_the_loop_oracle():
 
 
 def test_bounded_pi2_cma_covariance_equals_the_loop_oracle():
-    """This project's first rule, ``covariance_bounds: [0.1, 1]`` and ``covariance_weights: start``:
+    """This project's first rule, ``covariance_min: 0.1``, ``covariance_max: 1`` and ``covariance_weights: start``:
     Σ = Σ_r P_r ε_r ε_rᵀ per joint (P from the total cost), its eigenvalues clipped to
     [max(σ_min, σ0/10)², σ0²]; 3 roll-outs in 3 weights at σ0 = 1, σ_min = 0.2, with ε large enough
     that eigenvalues fall on both sides of the bounds [0.04, 1]."""

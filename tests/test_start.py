@@ -30,16 +30,17 @@ def _config(*overrides, base_dir="."):
     ("init=nowhere.npz", "init: expected imitate, zeros, or an existing run folder"),
     ("task.start=[]", "task.start: expected one value per joint of task.joints with init = zeros"),
     ("task.goal=[]", "task.goal: expected one value per joint of task.joints with init = zeros"),
-    ("pi2.covariance=grow", "pi2.covariance: expected one of ['fixed', 'adapt', 'decay']"),
-    ("pi2.covariance_bounds=[1, 0.5]", "pi2.covariance_bounds: expected [lower, upper] with 0 <= lower < upper"),
-    ("pi2.covariance_bounds=[0.1]", "pi2.covariance_bounds: expected [lower, upper]"),
-    ("pi2.covariance_bounds=[-1, 2]", "pi2.covariance_bounds: expected [lower, upper]"),
+    ("pi2.covariance=grow", "pi2.covariance: expected one of ['fixed', 'decay', 'adapt']"),
+    ("pi2.covariance_max=0.5", "pi2.covariance_max: expected more than pi2.covariance_min = 1"),
+    ("pi2.covariance_max=0", "pi2.covariance_max: expected a finite number in (0, 1e+06]"),
+    ("pi2.covariance_min=-1", "pi2.covariance_min: expected a finite number in [0, 1e+06]"),
     ("pi2.covariance_weights=end", "pi2.covariance_weights: expected one of ['averaged', 'start']"),
     ("pi2.covariance=decay", "pi2.schedule: expected exponential with pi2.covariance = decay"),
-], ids=["no-file", "no-start", "no-goal", "covariance", "bounds-order", "bounds-one", "bounds-negative",
+], ids=["no-file", "no-start", "no-goal", "covariance", "max-below-min", "max-zero", "min-negative",
         "weights", "decay-schedule"])
 def test_bad_values_are_one_line_naming_the_key(override, message):
-    overrides = (override, "pi2.schedule=linear") if override == "pi2.covariance=decay" else (override,)
+    extra = {"pi2.covariance=decay": ("pi2.schedule=linear",), "pi2.covariance_max=0.5": ("pi2.covariance_min=1",)}
+    overrides = (override, *extra.get(override, ()))
     with pytest.raises(ConfigError) as err:
         _config(*overrides)
     assert str(err.value).startswith(message) and "\n" not in str(err.value)
@@ -48,7 +49,7 @@ def test_bad_values_are_one_line_naming_the_key(override, message):
 def test_decay_is_the_exponential_schedule_and_bounds_are_traced():
     spec = problem_lib.spec_from_config(_config("pi2.covariance=decay"))
     assert (spec.search.covariance, spec.search.schedule) == ("fixed", "exponential")
-    hyper = problem_lib.hyper_from_config(_config("pi2.covariance=adapt", "pi2.covariance_bounds=[0.1, .inf]"))
+    hyper = problem_lib.hyper_from_config(_config("pi2.covariance=adapt", "pi2.covariance_min=0.1"))
     assert float(hyper.search.cov_lower) == pytest.approx(0.1) and np.isinf(float(hyper.search.cov_upper))
 
 

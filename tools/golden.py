@@ -55,8 +55,8 @@ CASES = {
     "nao_ilwr": Case("run", "configs/nao.yaml", KINEMATIC),
     "nao_pibb": Case("run", "configs/nao.yaml", (*KINEMATIC, "pi2.method=pibb")),
     # The bounded PI²-CMA rule these were recorded with (the published one is the default since issue 24).
-    "nao_pi2_cma": Case("run", "configs/nao.yaml", (*KINEMATIC, "pi2.covariance=adapt",
-                                                    "pi2.covariance_bounds=[0.1,1]", "pi2.covariance_weights=start")),
+    "nao_pi2_cma": Case("run", "configs/nao.yaml", (*KINEMATIC, "pi2.covariance=adapt", "pi2.covariance_min=0.1",
+                                                    "pi2.covariance_max=1", "pi2.covariance_weights=start")),
     "nao_twospace": Case("run", "configs/nao.yaml", (*KINEMATIC, "twospace.n_phases=3")),
     "nao_reuse_2seeds": Case("run", "configs/nao.yaml", (*KINEMATIC, "pi2.n_reuse=4"), seeds=2),
     "nao_mjx": Case("run", "configs/nao.yaml", MJX),

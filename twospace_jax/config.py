@@ -97,6 +97,8 @@ RANGES: dict[str, Range] = {
     "pi2.temperature": Range(0, 1000, open="low"),
     "pi2.n_reuse": Range(0, 1_000_000, integer=True),
     "pi2.step_size": Range(0, 10, open="low"),
+    "pi2.covariance_min": Range(0, 1e6),
+    "pi2.covariance_max": Range(0, 1e6, open="low"),
     "twospace.n_phases": Range(1, 10_000, integer=True),
     "twospace.n_updates": Range(1, 10_000_000, integer=True),
     "twospace.n_elites": Range(1, 1_000_000, integer=True),
@@ -266,22 +268,22 @@ class PI2Config:
     projection: bool = True
     n_reuse: int = 0
     covariance: str = "fixed"  # fixed (schedule) | decay (Stulp & Sigaud: exponential schedule) | adapt (PI2-CMA)
-    covariance_bounds: tuple[float, ...] = (0.0, math.inf)  # PI2-CMA's std bounds x noise: [lower, upper]
+    covariance_min: float = 0.0  # PI2-CMA's lower bound on its std, x noise (sigma_min floors it too)
+    covariance_max: float | None = None  # its upper bound, x noise; None: unbounded (published)
     covariance_weights: str = "averaged"  # PI2-CMA's roll-out weights: averaged (published) | start
     step_size: float = 1.0
 
     def validate(self) -> None:
         _choice("pi2.method", self.method, methods.names())
         _choice("pi2.schedule", self.schedule, pi2_lib.SCHEDULES)
-        _choice("pi2.covariance", self.covariance, pi2_lib.COVARIANCES + ("decay",))
+        _choice("pi2.covariance", self.covariance, pi2_lib.COVARIANCE_UPDATES)
         _choice("pi2.covariance_weights", self.covariance_weights, pi2_lib.COVARIANCE_WEIGHTS)
         _check_ranges("pi2", self)
         if self.covariance == "decay" and self.schedule != "exponential":
             _fail("pi2.schedule", "exponential with pi2.covariance = decay (Σ <- pi2.decay² Σ)", self.schedule)
-        bounds = self.covariance_bounds
-        if len(bounds) != 2 or not 0 <= bounds[0] < 1e6 or not bounds[0] < bounds[1] <= math.inf:
-            _fail("pi2.covariance_bounds", "[lower, upper] with 0 <= lower < upper <= .inf (multiples of pi2.noise)",
-                  list(bounds))
+        if self.covariance_max is not None and self.covariance_max <= self.covariance_min:
+            _fail("pi2.covariance_max", f"more than pi2.covariance_min = {self.covariance_min:g} (or null: unbounded)",
+                  self.covariance_max)
         if self.n_reuse >= self.n_rollouts:
             _fail("pi2.n_reuse", f"an integer in [0, pi2.n_rollouts = {self.n_rollouts})", self.n_reuse)
         # Re-use and covariance adaptation are PI²'s; an evosax strategy adapts its own, Adam samples none.

@@ -32,7 +32,8 @@ from twospace_jax.search import Search, SearchParams, UpdateInfo, constant_contr
 
 Schedule = Callable[[Array], Array]  # optax's signature: update count -> exploration std
 METHODS = ("pi2", "pibb")
-COVARIANCES = ("fixed", "adapt")  # of a SearchSpec; the config's "decay" is "fixed" on the exponential schedule
+COVARIANCES = ("fixed", "adapt")  # of a SearchSpec
+COVARIANCE_UPDATES = ("fixed", "decay", "adapt")  # Stulp & Sigaud's; "decay" is "fixed" on the exponential schedule
 COVARIANCE_WEIGHTS = ("averaged", "start")  # PI²-CMA's P per roll-out, see covariance_weights
 SCHEDULES = ("constant", "exponential", "linear", "anneal")  # of the noise, see noise_schedule
 
@@ -354,7 +355,7 @@ def _adapted_cov(cov, weights, all_eps, any_usable, params: SearchParams):
     of the perturbations about the old mean; it may grow as well as shrink.
 
     Its eigenvalues are bounded to [max(σ_min, l σ0)², (u σ0)²] with l, u = ``params.cov_lower``,
-    ``params.cov_upper`` (pi2.covariance_bounds; the published rule: 0, inf, so only σ_min). This
+    ``params.cov_upper`` (pi2.covariance_min, _max; the published rule: 0, inf, so only σ_min). This
     project's first rule is 0.1, 1: it can only shrink. Every roll-out failed: Σ stays.
     """
     low = jnp.maximum(params.noise_min, params.cov_lower * params.noise) ** 2

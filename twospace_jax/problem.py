@@ -80,7 +80,8 @@ def hyper_from_config(cfg: Config, dtype=None) -> types.Hyper:
         noise=scalar(p.noise), noise_min=scalar(p.noise_min), decay=scalar(p.decay),
         temperature=scalar(p.temperature), step_size=scalar(p.step_size),
         n_valid=jnp.asarray(p.n_rollouts, jnp.int32), control=scalar(c.control),
-        cov_lower=scalar(p.covariance_bounds[0]), cov_upper=scalar(p.covariance_bounds[1]),
+        cov_lower=scalar(p.covariance_min),
+        cov_upper=scalar(np.inf if p.covariance_max is None else p.covariance_max),
     )
     kp, kd = robot_lib.pd_gains(robot, cfg.sim.kp, cfg.sim.kd)
     sim = types.SimParams(kp=jnp.asarray(kp, dtype), kd=jnp.asarray(kd, dtype),

@@ -59,7 +59,7 @@ class SearchParams(NamedTuple):
     step_size: Float[Array, ""]
     n_valid: Int[Array, ""]  # roll-outs that count (the rest are padding of a sweep)
     control: Float[Array, ""]  # weight of the control cost (R_c = control x I)
-    cov_lower: Float[Array, ""]  # PI²-CMA's eigenvalue bounds, as multiples of σ0 (pi2.covariance_bounds)
+    cov_lower: Float[Array, ""]  # PI²-CMA's bounds on its std, as multiples of σ0 (pi2.covariance_min, _max)
     cov_upper: Float[Array, ""]  # (inf: unbounded above, as published)
     switch: Switch | None = None  # a switchable batch's choices (None: the static ones)
 
