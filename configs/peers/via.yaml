@@ -1,0 +1,33 @@
+# The 2010 PI² reference's `via` protocol (Theodorou, Buchli & Schaal; Schaal's runPI2Learning):
+# two DMPs drive a 2-DOF point mass from (0, 0) to (1, 1) in T = 0.5 s and must pass (0.5, 0.2) at
+# 0.3 s; std 10, 10 roll-outs an update of which the 5 best of the last are re-used, 100 updates,
+# noise annealed by max(0.1, (U - u)/U). Mapped onto tsjax in docs/reference-runs.md: the reference
+# integrates 2T, so dmp.n_steps * dmp.dt = 1 s; its DMP variant is LWR, exponential phase
+# (alpha_s = 25/3), no gate, alpha_x = 25; its start point is its minimum-jerk fit
+# (reference_start.npz, written by tools/reference_start.py); its weights and std are tsjax's.
+seed: 0
+init: reference_start.npz
+robot: point_mass.xml
+sim: {backend: kinematic}     # mjx: the point mass tracks the DMP with PD actuators
+dmp:
+  forcing: lwr
+  n_basis: 10
+  n_steps: 100
+  dt: 0.01
+  alpha_x: 25.0
+  phase: exponential
+  alpha_s: 8.333333333333334
+  gating: none
+task:
+  joints: [x, y]
+  start: [0.0, 0.0]
+  goal: [1.0, 1.0]
+  via: {point: [0.5, 0.2], time: 0.3, space: joint}
+cost: {acc: 1000.0, force: 0.0, via: 1.0e+10, terminal: 1000.0, control: 1.0}
+pi2:
+  n_rollouts: 10              # fresh roll-outs an update, plus the 5 best of the previous one
+  n_reuse: 5                  # (the reference: 10 in all, 5 of them re-used; n_reuse < n_rollouts here)
+  n_updates: 100
+  noise: 10.0
+  schedule: anneal
+  temperature: 10.0
