@@ -25,7 +25,9 @@ from twospace_jax import programs, twospace, types
 BASE = ("pi2.n_updates=6", "pi2.n_rollouts=6", "twospace.n_phases=2", "twospace.n_elites=6",
         "twospace.tolerance=100", "dmp.n_basis=5")  # tolerance: the refit is accepted, its result counts
 # Per phase: one iteration is 3 updates and the refit (PI²-CMA's later samples come from an
-# adapted Σ with repeated, clipped eigenvalues: its symmetric root is what keeps them equal).
+# adapted Σ with repeated, clipped eigenvalues: its symmetric root is what keeps them equal). The
+# covariance run uses the bounded rule: the published, unbounded one's eigenvalues are unclipped, and
+# the two programs' rounding grows to 5e-8 of the weights over these updates (measured, issue 24).
 N_UPDATES = 3
 RTOL = 1e-10
 # One run per switch, each differing from the base in one choice (the base: iLWR, 5 functions,
@@ -35,7 +37,7 @@ VARIANTS = {
     "forcing": ("dmp.forcing=lwr",),
     "n_basis": ("dmp.n_basis=3",),
     "method": ("pi2.method=pibb",),
-    "covariance": ("pi2.covariance=adapt",),
+    "covariance": ("pi2.covariance=adapt", "pi2.covariance_min=0.1", "pi2.covariance_max=1"),
     "refit": ("twospace.refit=off",),
 }
 

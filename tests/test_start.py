@@ -46,6 +46,12 @@ def test_bad_values_are_one_line_naming_the_key(override, message):
     assert str(err.value).startswith(message) and "\n" not in str(err.value)
 
 
+def test_without_imitation_no_demonstration_fills_start_and_goal():
+    raw = config_lib.apply_overrides(config_lib.read_yaml(CONFIGS / "nao.yaml"), ["init=zeros", "task.start=[]"])
+    with pytest.raises(ConfigError, match="^task.start: expected one value per joint"):
+        config_lib.from_dict(raw, base_dir=str(CONFIGS))
+
+
 def test_decay_is_the_exponential_schedule_and_bounds_are_traced():
     spec = problem_lib.spec_from_config(_config("pi2.covariance=decay"))
     assert (spec.search.covariance, spec.search.schedule) == ("fixed", "exponential")

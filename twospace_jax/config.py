@@ -444,6 +444,8 @@ def _with_demo_ends(values: dict, base_dir: str) -> dict:
                                                              ("dmp", DMPConfig)))
     if (task.start and task.goal) or not task.joints or demo.kind != "file" or not demo.file:
         return values
+    if values.get("init", "imitate") != "imitate":  # no demonstration is read: start and goal are required
+        return values
     _, x = demonstration.load(demonstration.resolve(demo.file, base_dir), len(task.joints), 2 * dmp.n_basis, task.joints)
     ends = {"start": task.start or tuple(map(float, x[0])), "goal": task.goal or tuple(map(float, x[-1]))}
     return {**values, "task": dataclasses.replace(task, **ends)}

@@ -35,6 +35,7 @@ METHODS = ("pi2", "pibb")
 COVARIANCES = ("fixed", "adapt")  # of a SearchSpec
 COVARIANCE_UPDATES = ("fixed", "decay", "adapt")  # Stulp & Sigaud's; "decay" is "fixed" on the exponential schedule
 COVARIANCE_WEIGHTS = ("averaged", "start")  # PI²-CMA's P per roll-out, see covariance_weights
+RANK_TOLERANCE = 1e-12  # PI²-CMA: eigenvalues below this fraction of the largest are the null space
 SCHEDULES = ("constant", "exponential", "linear", "anneal")  # of the noise, see noise_schedule
 
 
@@ -362,6 +363,9 @@ def _adapted_cov(cov, weights, all_eps, any_usable, params: SearchParams):
     high = jnp.where(jnp.isinf(params.cov_upper), jnp.inf, (params.cov_upper * params.noise) ** 2)
     adapted = jnp.einsum("r,rdm,rdk->dmk", weights, all_eps, all_eps)
     values, vectors = jax.vmap(sharding.one_by_one(lambda c: jnp.linalg.eigh(c)))(adapted)
+    # Σ has rank <= R': its null space's eigenvalues are rounding (1e-16 of the largest), whose
+    # square roots in the sampling would be 1e-8 and differ with the program. They are 0.
+    values = jnp.where(values > RANK_TOLERANCE * jnp.max(values, axis=-1, keepdims=True), values, 0.0)
     values = jnp.clip(values, low, high)
     adapted = jnp.einsum("dmk,dk,dnk->dmn", vectors, values, vectors)
     return jnp.where(any_usable, adapted, cov)
