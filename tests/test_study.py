@@ -280,7 +280,8 @@ LAPACK_SWEEP = textwrap.dedent("""
     import numpy as np
     from twospace_jax import summary, sweeps
     result = sweeps.run(sys.argv[1], sweeps.parse_grids(["pi2.covariance=fixed,adapt"]),
-                       ["sim.backend=kinematic", "pi2.n_updates=4", "twospace.n_phases=2", "twospace.n_elites=4"],
+                       ["sim.backend=kinematic", "pi2.n_updates=4", "twospace.n_phases=2", "twospace.n_elites=4",
+                        "pi2.covariance_min=0.1", "pi2.covariance_max=1"],
                        seeds=2)
     np.save(sys.argv[2], np.array([[s["final_cost"] for s in summary.per_seed(r)] for r in result.results]))
 """)
@@ -289,13 +290,15 @@ LAPACK_SWEEP = textwrap.dedent("""
 def test_lapack_calls_on_several_cpu_devices_with_two_runs_each(tmp_path):
     """PI²-CMA's eigh and the refit's least squares on 2 CPU devices holding 2 runs each: batched,
     jaxlib's LAPACK kernels hung there (sharding.one_by_one runs them one problem at a time); the
-    result is the one-device run's."""
+    result is the one-device run's. PI²-CMA on its bounded rule: the published, unbounded one grows the
+    two programs' float32 rounding to 3e-4 of a cost in these updates (measured, issue 24)."""
     out = tmp_path / "final.npy"
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
     done = subprocess.run([sys.executable, "-c", LAPACK_SWEEP, NAO, str(out)], env=env, cwd=ROOT,
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     one = sweeps.run(NAO, sweeps.parse_grids(["pi2.covariance=fixed,adapt"]),
-                    ["sim.backend=kinematic", "pi2.n_updates=4", "twospace.n_phases=2", "twospace.n_elites=4"], seeds=2)
+                    ["sim.backend=kinematic", "pi2.n_updates=4", "twospace.n_phases=2", "twospace.n_elites=4",
+                        "pi2.covariance_min=0.1", "pi2.covariance_max=1"], seeds=2)
     expected = np.array([[s["final_cost"] for s in summary.per_seed(r)] for r in one.results])
     np.testing.assert_allclose(np.load(out), expected, rtol=RTOL)
