@@ -98,6 +98,8 @@ RANGES: dict[str, Range] = {
     "pi2.temperature": Range(0, 1000, open="low"),
     "pi2.n_reuse": Range(0, 1_000_000, integer=True),
     "pi2.step_size": Range(0, 10, open="low"),
+    "pi2.covariance_min": Range(0, 1e6),
+    "pi2.covariance_max": Range(0, 1e6, open="low"),
     "twospace.n_phases": Range(1, 10_000, integer=True),
     "twospace.n_updates": Range(1, 10_000_000, integer=True),
     "twospace.n_elites": Range(1, 1_000_000, integer=True),
@@ -270,15 +272,24 @@ class PI2Config:
     temperature: float = 10.0  # h of the softmax over normalised costs
     projection: bool = True
     n_reuse: int = 0
-    covariance: str = "fixed"  # fixed (schedule) | adapt (PI2-CMA)
+    covariance: str = "fixed"  # fixed (schedule) | decay (Stulp & Sigaud: exponential schedule) | adapt (PI2-CMA)
+    covariance_min: float = 0.0  # PI2-CMA's lower bound on its std, x noise (sigma_min floors it too)
+    covariance_max: float | None = None  # its upper bound, x noise; None: unbounded (published)
+    covariance_weights: str = "averaged"  # PI2-CMA's roll-out weights: averaged (published) | start
     step_size: float = 1.0
 
     def validate(self) -> None:
         _choice("pi2.method", self.method, methods.names())
         _choice("pi2.noise_units", self.noise_units, exploration.UNITS)
         _choice("pi2.schedule", self.schedule, pi2_lib.SCHEDULES)
-        _choice("pi2.covariance", self.covariance, pi2_lib.COVARIANCES)
+        _choice("pi2.covariance", self.covariance, pi2_lib.COVARIANCE_UPDATES)
+        _choice("pi2.covariance_weights", self.covariance_weights, pi2_lib.COVARIANCE_WEIGHTS)
         _check_ranges("pi2", self)
+        if self.covariance == "decay" and self.schedule != "exponential":
+            _fail("pi2.schedule", "exponential with pi2.covariance = decay (Σ <- pi2.decay² Σ)", self.schedule)
+        if self.covariance_max is not None and self.covariance_max <= self.covariance_min:
+            _fail("pi2.covariance_max", f"more than pi2.covariance_min = {self.covariance_min:g} (or null: unbounded)",
+                  self.covariance_max)
         if self.n_reuse >= self.n_rollouts:
             _fail("pi2.n_reuse", f"an integer in [0, pi2.n_rollouts = {self.n_rollouts})", self.n_reuse)
         # Re-use and covariance adaptation are PI²'s; an evosax strategy adapts its own, Adam samples none.
@@ -321,9 +332,13 @@ class TwoSpaceConfig:
         return self.n_updates if self.n_updates is not None else pi2.n_updates // self.n_phases
 
 
+INITS = ("imitate", "zeros")  # start points besides a file (start.py)
+
+
 @dataclass(frozen=True)
 class Config:
     seed: int = 0
+    init: str = "imitate"  # imitate (the demonstration) | zeros | FILE: a run folder, export .json or .npz
     robot: RobotConfig = field(default_factory=RobotConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     dmp: DMPConfig = field(default_factory=DMPConfig)
@@ -341,12 +356,23 @@ class Config:
         _check_ranges("robot", self.robot)
         self.sim.validate()
         self.dmp.validate()
-        self.demo.validate()
+        if self.init == "imitate":
+            self.demo.validate()
+        else:
+            _validate_start(self)
         self.cost.validate()
         object.__setattr__(self, "pi2", _with_default_noise(self))
         self.pi2.validate()
         self.twospace.validate(self.pi2)
         _validate_task(self)
+
+    @property
+    def init_path(self) -> Path | None:
+        """The file or folder ``init`` names (relative to the config's folder), None for a mode."""
+        if self.init in INITS:
+            return None
+        path = Path(self.init).expanduser()
+        return path if path.is_absolute() else Path(self.base_dir) / path
 
     @property
     def n_updates(self) -> int:
@@ -380,6 +406,18 @@ def default_noise(cfg: "Config", units: str) -> float:
     ranges = dict(zip(spec.joints, spec.ranges))
     widths = [hi - lo for lo, hi in (ranges[j] for j in cfg.task.joints if j in ranges) if math.isfinite(hi - lo)]
     return round(TRAJECTORY_NOISE * min(widths), 6) if widths else UNBOUNDED_NOISE
+
+
+def _validate_start(cfg: Config) -> None:
+    """A start point other than imitation: an existing file, and the start and goal given (no
+    demonstration supplies them)."""
+    path = cfg.init_path
+    if path is not None and not path.exists():
+        _fail("init", "imitate, zeros, or an existing run folder, .json export or .npz of weights", cfg.init)
+    for key in ("start", "goal"):
+        if not getattr(cfg.task, key):
+            _fail(f"task.{key}", f"one value per joint of task.joints with init = {cfg.init} "
+                  "(no demonstration gives it)", getattr(cfg.task, key))
 
 
 def _validate_task(cfg: Config) -> None:
@@ -451,6 +489,8 @@ def _with_demo_ends(values: dict, base_dir: str) -> dict:
     task, demo, dmp = (values.get(k, cls()) for k, cls in (("task", TaskConfig), ("demo", DemoConfig),
                                                              ("dmp", DMPConfig)))
     if (task.start and task.goal) or not task.joints or demo.kind != "file" or not demo.file:
+        return values
+    if values.get("init", "imitate") != "imitate":  # no demonstration is read: start and goal are required
         return values
     _, x = demonstration.load(demonstration.resolve(demo.file, base_dir), len(task.joints), 2 * dmp.n_basis, task.joints)
     ends = {"start": task.start or tuple(map(float, x[0])), "goal": task.goal or tuple(map(float, x[-1]))}

@@ -33,6 +33,7 @@ class SearchSpec:
     method: str = "pi2"  # a name of methods.REGISTRY
     projection: bool = True
     covariance: str = "fixed"  # fixed (a noise schedule) | adapt (PI²-CMA)
+    covariance_weights: str = "averaged"  # PI²-CMA's roll-out weights: averaged (published) | start
     schedule: str = "exponential"
     n_rollouts: int = 10
     n_reuse: int = 0
@@ -58,6 +59,8 @@ class SearchParams(NamedTuple):
     step_size: Float[Array, ""]
     n_valid: Int[Array, ""]  # roll-outs that count (the rest are padding of a sweep)
     control: Float[Array, ""]  # weight of the control cost (R_c = control x I)
+    cov_lower: Float[Array, ""]  # PI²-CMA's bounds on its std, as multiples of σ0 (pi2.covariance_min, _max)
+    cov_upper: Float[Array, ""]  # (inf: unbounded above, as published)
     # Per joint, the weight-space std per unit σ (exploration.scale: 1 in weight units, c_j of
     # (E2) in trajectory units); None: 1. Joint j's weights explore with std scale_j σ.
     scale: Float[Array, "dofs"] | None = None
