@@ -91,8 +91,9 @@ def test_resume_refuses_what_it_cannot_use(tmp_path, uninterrupted, capsys):
     no_ckpt = tmp_path / "no_ckpt"
     shutil.copytree(uninterrupted, no_ckpt)
     shutil.rmtree(no_ckpt / "checkpoints")
-    assert cli.main(["run", "--resume", str(no_ckpt)]) == 2
-    assert "no checkpoint yet: start again with --overwrite" in capsys.readouterr().err
+    assert cli.main(["run", "--resume", str(no_ckpt)]) == 0  # finished: nothing to do (issue 25)
+    said = capsys.readouterr()
+    assert "already finished" in said.out + said.err and "--overwrite" not in said.out + said.err
 
     other = tmp_path / "other"
     shutil.copytree(uninterrupted, other)

@@ -136,6 +136,7 @@ def test_resumed_across_processes_equals_one_process(swept, tmp_path):
         shutil.rmtree(copy / "checkpoints" / str(step))
     for policy in copy.glob("settings/*/policy.npz"):
         policy.unlink()
+    (copy / "sweep.json").unlink()  # an unfinished sweep has no summary yet
     outcome = job(tmp_path, [["sweep", "--resume", str(copy)]] * 2)
     assert [code for code, _ in outcome] == [0, 0], [err for _, err in outcome]
     assert "resumed after call 1/4" in outcome[0][1] and outcome[1][1] == ""  # process 1 is quiet

@@ -111,9 +111,9 @@ def test_sigint_during_compilation_leaves_nothing_to_resume(tmp_path, capsys):
         seen.append(proc.stderr.readline())
     proc.send_signal(signal.SIGINT)
     sent = time.perf_counter()
-    notice = proc.stderr.readline()  # at once, though the compile goes on
-    assert time.perf_counter() - sent < 5 and notice.startswith("stopping: the compile cannot be cut short, "
-                                                                "the run stops when it ends; nothing to resume yet")
+    notice = proc.stderr.readline()  # at once: the compile is abandoned (issue 22), the process ends
+    assert time.perf_counter() - sent < 5 and notice.startswith("stopping now: the compile is left unfinished "
+                                                                "(tsjax exits at once); nothing to resume yet")
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 130, "".join(seen) + err
     assert "Traceback" not in err and "[" not in err, err  # no call ran
@@ -125,19 +125,21 @@ def test_sigint_during_compilation_leaves_nothing_to_resume(tmp_path, capsys):
 
 
 def test_a_second_sigint_while_compiling_stops_at_once_and_says_nothing_was_saved(tmp_path):
-    """Slow: as the test above, a real compile in a process of its own (stopped at once, though)."""
+    """Slow: as the test above, a real compile in a process of its own (stopped at once, though).
+    The first signal already abandons the compile; a second one on its heels changes nothing of that:
+    exit 130, no traceback, and the line says nothing was saved."""
     out = tmp_path / "run"
     proc = _tsjax("run", NAO, *TINY[:-1], "--set", "twospace.n_phases=2", "--set", "twospace.n_elites=5",
                   "--out", out, env={"TSJAX_CACHE_DIR": str(tmp_path / "cache")})
     while not proc.stderr.readline().startswith("compiling ") and proc.poll() is None:
         pass
     proc.send_signal(signal.SIGINT)
-    assert proc.stderr.readline().startswith("stopping: ")
-    proc.send_signal(signal.SIGINT)
+    assert proc.stderr.readline().startswith("stopping now: ")
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 130, err
-    assert "Traceback" not in err and err.strip().startswith("tsjax: stopped at once by a second signal; "
-                                                             "nothing was saved"), err
+    assert "Traceback" not in err and ("nothing was saved" in err or "nothing to resume" in err), err
 
 
 @pytest.fixture(scope="module")

@@ -287,7 +287,9 @@ def test_set_null_restores_a_keys_default(tmp_path):
     path = _config(tmp_path, MODELS / "limits.xml", LIMITS_TASK, sim={"backend": "mjx", "n_substeps": 7})
     assert config_lib.load_config(path).sim.n_substeps == 7
     assert config_lib.load_config(path, ["sim.n_substeps=null"]).sim.n_substeps is None
-    assert config_lib.load_config(path, ["pi2.noise=null"]).pi2.noise == config_lib.PI2Config().noise
+    default = config_lib.load_config(path).pi2.noise  # the file sets none: its resolved default
+    assert config_lib.load_config(path, ["pi2.noise=0.3"]).pi2.noise == 0.3
+    assert config_lib.load_config(path, ["pi2.noise=null"]).pi2.noise == default
 
 
 def test_a_free_joint_in_the_task_says_free_joint_and_a_slide_is_in_metres(tmp_path, capsys, monkeypatch):

@@ -32,7 +32,7 @@ MODELS = Path(__file__).parent / "models"
 ARM7 = CONFIGS / "arm7.yaml"
 # Few updates of a short movement; a larger noise and temperature than the NAO task's make 20
 # updates enough for a tenfold cost drop (kinematic: ~1000x).
-QUICK = ("pi2.n_updates=20", "pi2.n_rollouts=8", "pi2.noise=60", "pi2.temperature=30", "dmp.n_steps=25",
+QUICK = ("pi2.n_updates=20", "pi2.n_rollouts=8", "pi2.noise_units=weights", "pi2.noise=60", "pi2.temperature=30", "dmp.n_steps=25",
          "dmp.dt=0.08", "sim.n_substeps=4")
 ARM7_TASK = ("task.joints=[j2, j4, j6]", "task.start=[0.3, -1.2, 1.2]", "task.goal=[0.8, -1.6, 1.0]",
              "task.via.point=[0.9, -0.9, 1.5]", "task.via.time=1.0", "task.hold=[0.4, 0, -0.3, 0, 0.2, 0, 0.1]")

@@ -142,7 +142,7 @@ def stopping_notice(now: dict, saves, total: int) -> str:
     saved = max(now["saved"], saves.step)
     kept = f"the checkpoint of call {saved}/{total} is kept" if saved else "nothing to resume yet"
     if now["compiling"] and now.get("abandon"):
-        return f"stopping now: the compile is left unfinished; {kept}"
+        return f"stopping now: the compile is left unfinished (tsjax exits at once); {kept}"
     if now["compiling"]:
         return f"stopping: the compile cannot be cut short, the run stops when it ends; {kept} " \
                "(Ctrl-C again stops at once)"
