@@ -101,6 +101,7 @@ def test_resume_refuses_what_it_cannot_use(tmp_path, uninterrupted, capsys):
     raw["pi2"]["noise"] = 33.0
     (other / "config.yaml").write_text(yaml.safe_dump(raw))
     before = (other / "summary.json").read_text()
+    (other / "policy.npz").unlink()  # unfinished: a finished run is 'already finished' whatever its config
     assert cli.main(["run", "--resume", str(other)]) == 2
     assert "another config" in capsys.readouterr().err
     assert (other / "summary.json").read_text() == before  # nothing was overwritten

@@ -51,7 +51,10 @@ def stop_on_signals(notice=None, abort=None):
             raise KeyboardInterrupt if abort is None else abort()
         if notice is not None and not answered:
             answered.append(signum)
-            notice()
+            try:
+                notice()
+            except RuntimeError:  # the signal came while this thread was writing stderr: no notice, no crash
+                pass
 
     previous = {}
     try:

@@ -1,5 +1,5 @@
 <!-- A 2-DOF point mass (the 2010 PI² reference's robot): a 1 kg body on two slide joints, x and y,
-     in a plane, no gravity, no contacts. tsjax adds its PD actuators on x and y. -->
+     in a plane, no gravity, no contacts. Its motors on x and y become tsjax's PD actuators. -->
 <mujoco model="point_mass">
   <option gravity="0 0 0" timestep="0.01"/>
   <worldbody>
@@ -10,4 +10,8 @@
       <site name="ee"/>
     </body>
   </worldbody>
+  <actuator>
+    <motor name="fx" joint="x"/>
+    <motor name="fy" joint="y"/>
+  </actuator>
 </mujoco>
