@@ -50,9 +50,11 @@ def models() -> dict[str, tuple[Path | None, dict, tuple[str, ...]]]:
     gym = lambda name: _asset("gymnasium", "envs", "mujoco", "assets", f"{name}.xml")  # noqa: E731
     kitchen = _asset("gymnasium_robotics", "envs", "assets", "kitchen_franka", "kitchen_assets",
                      "kitchen_env_model.xml")
-    franka_task = {"joints": FRANKA, "start": [0.0, -0.3, 0.0, -2.0, 0.0, 1.0, 0.0],
-                   "goal": [0.6, 0.3, 0.3, -1.5, 0.3, 1.4, 0.5],
-                   "via": {"point": [0.2, 0.6, -0.3, -1.0, -0.3, 1.8, 0.3]}}
+    # A movement in front of the counter that touches nothing (the earlier task's via pose put the
+    # arm 5 cm into the slide cabinet, hidden while the kitchen's contacts were off).
+    franka_task = {"joints": FRANKA, "start": [0.0, -1.2, 0.0, -2.6, 0.0, 1.4, 0.0],
+                   "goal": [0.6, -1.1, 0.2, -2.5, 0.4, 1.5, 0.6],
+                   "via": {"point": [0.3, -0.9, -0.2, -2.2, 0.2, 1.6, 0.4]}}
     return {
         "reacher": (gym("reacher"), {"joints": ["joint0", "joint1"], "start": [0.0, 0.5], "goal": [1.5, 1.5],
                                      "via": {"point": [0.0, 0.12, 0.01], "space": "task"}}, ()),

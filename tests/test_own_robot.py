@@ -21,6 +21,7 @@ import yaml
 from badinput import call, refused
 
 from twospace_jax import actuation, playback, render
+from twospace_jax import contacts as contacts_lib
 from twospace_jax import config as config_lib
 from twospace_jax import robot as robot_lib
 from twospace_jax.errors import ConfigError
@@ -119,7 +120,7 @@ def test_actuators_report_peak_limit_and_saturation_and_warn():
     report = playback.actuators(spec, force)
     assert report["cart"] == {"peak_force": 30.0, "limit": 30.0, "saturated_fraction": 0.25, "unit": "N"}
     assert report["arm"]["saturated_fraction"] == 0.5 and report["arm"]["unit"] == "N m"
-    lines = playback.saturation_warnings({"actuators": report})
+    lines = playback.warnings({"actuators": report})
     assert lines[0] == "joint 'cart' is at its force limit 30 N in 25.0 % of the final policy's physics steps"
 
 
@@ -177,13 +178,36 @@ def test_the_stability_prediction_matches_mujoco_c(tmp_path, integrator, monkeyp
         assert bounded == stable, (integrator, scale, bound, data.qpos)
 
 
+def test_the_stability_check_looks_at_every_pose_of_the_task(tmp_path):
+    task = {"joints": ["shoulder", "elbow"], "start": [0.0, 2.8], "goal": [0.5, 2.8], "via": {"point": [0.2, 0.0]}}
+    path = _config(tmp_path, MODELS / "fold.xml", task, sim={"backend": "mjx", "n_substeps": 6, "kp": [2000, 300],
+                                                             "kd": [5, 5]})
+    cfg = config_lib.load_config(path)
+    model = robot_lib.build(cfg)
+
+    def grows(pose) -> bool:  # MuJoCo C, held by PD at the pose from a small push
+        data = mujoco.MjData(model)
+        data.qpos[:], data.qvel[:] = pose, 0.01
+        data.ctrl[:] = robot_lib.pd_control(-model.actuator_biasprm[:, 1], -model.actuator_biasprm[:, 2],
+                                            np.asarray(pose), 0.0)
+        for _ in range(300):
+            mujoco.mj_step(model, data)
+        bad = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS)
+        return any(data.warning[w].number for w in bad) or np.abs(data.qvel).max() > 1.0  # MuJoCo resets a blow-up
+
+    poses = robot_lib.task_poses(cfg)
+    assert not grows(poses["start"]) and grows(poses["via"])  # stable folded, not stretched
+    with pytest.raises(ConfigError, match=r"at the via pose, joint 'elbow' .* grows x39\.2\d per step"):
+        robot_lib.check_stable(cfg, model)
+
+
 def test_an_unstable_physics_step_is_refused_before_compiling_with_the_numbers(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     task = {"joints": ["motor1_rot", "motor2_rot"], "start": [0.0, 0.0], "goal": [0.5, -0.5],
             "via": {"point": [-0.3, 0.3]}}
     path = _config(tmp_path, _gym("swimmer"), task, sim={"backend": "mjx", "n_substeps": 1, "kp": 1500, "kd": 700})
     expected = ("sim: the PD loop diverges at the physics step 0.05 s (dmp.dt 0.05 s / 1 substeps; the file's "
-                "option/timestep is 0.01 s): joint 'motor")
+                "option/timestep is 0.01 s): at the start pose, joint 'motor")
     line = refused(capsys, ["run", path], expected, root=tmp_path)
     substeps = int(line.split("sim.n_substeps >= ")[1].split(",")[0])
     cfg = config_lib.load_config(path, [f"sim.n_substeps={substeps}"])
@@ -196,14 +220,55 @@ def test_an_unstable_physics_step_is_refused_before_compiling_with_the_numbers(t
 # --- 5. contacts --------------------------------------------------------------------------------
 
 
-def test_contacts_default_to_all_but_the_robots_self_collisions():
+def test_contacts_robot_keeps_all_but_the_robots_self_collisions():
     spec = robot_lib.spec({"model": str(MODELS / "selfcollide.xml")})
     counts = {mode: sim_mjx.contact_pairs(robot_lib.mj_model(spec, timestep=0.01, contacts=mode))
               for mode in robot_lib.CONTACT_MODES}
     assert counts["model"]["capsule-capsule"] == 1  # link 1 against link 3 (MuJoCo drops adjacent ones)
     assert "capsule-capsule" not in counts["robot"] and counts["robot"]["box-plane"] == 1  # the box on the floor
     assert counts["robot"]["total"] == counts["model"]["total"] - 1 and counts["off"]["total"] == 0
-    assert config_lib.SimConfig().contacts == "robot"
+    assert "capsule-capsule" not in counts["task"] and counts["task"]["box-plane"] == 1
+
+
+REACHABLE_TASK = {"joints": ["j1", "j2"], "start": [0.0, 0.0], "goal": [0.5, 0.0], "via": {"point": [0.3, 0.2]}}
+
+
+def _pairs(model) -> set[tuple[str, str]]:
+    return {tuple(sorted((model.geom(a).name, model.geom(b).name)))
+            for a, b, _ in sim_mjx.collision_driver.geom_pairs(model)}
+
+
+def test_contacts_default_to_those_the_task_can_make(tmp_path):
+    path = _config(tmp_path, MODELS / "reachable.xml", REACHABLE_TASK)
+    cfg = config_lib.load_config(path)
+    assert cfg.sim.contacts == "task"
+    (lo, hi) = robot_lib.envelope(cfg)  # the task's points, widened by span / 4 + 0.25 rad
+    assert np.allclose(lo, [-0.375, -0.3]) and np.allclose(hi, [0.875, 0.5])
+    task = _pairs(robot_lib.build(cfg))
+    everything = _pairs(robot_lib.build(config_lib.load_config(path, ["sim.contacts=robot"])))
+    assert ("fore", "near_box") in task  # the forearm passes the near box
+    assert ("ball", "floor") in task  # the environment's own contact at rest
+    assert not any("far_box" in p for p in task) and any("far_box" in p for p in everything)  # out of reach
+    assert not any("fore_mesh" in p for p in task) and ("far_box", "fore_mesh") in everything  # primitives preferred
+    assert ("ball", "upper") not in task and ("ball", "upper") in everything  # the ball is out of reach
+    assert task < everything
+    assert robot_lib.contact_choice(cfg) == {"mode": "task", "geoms_not_colliding": 2, "dropped_body_pairs": 3,
+                                             "kept_body_pairs": 2, "meshes_not_colliding": 1,
+                                             "not_collidable_in_mjx": []}
+
+
+def test_a_movement_into_dropped_contacts_is_found(tmp_path):
+    path = _config(tmp_path, MODELS / "reachable.xml", REACHABLE_TASK)
+    cfg = config_lib.load_config(path)
+    simulated = robot_lib.build(cfg)
+    everything = robot_lib.build(config_lib.load_config(path, ["sim.contacts=robot"]))
+    behind = simulated.qpos0.copy()
+    behind[simulated.joint("j1").qposadr[0]] = np.pi  # the arm swung round into the far box
+    assert contacts_lib.touched(everything, simulated, simulated.qpos0[None]) == []
+    assert contacts_lib.touched(everything, simulated, np.stack([simulated.qpos0, behind])) == ["world–fore"]
+    lines = playback.warnings({"seeds": [{"contacts_touched": []}, {"contacts_touched": ["world–fore"]}]})
+    assert lines == ["the final movement touches 1 body pair(s) that sim.contacts: task did not simulate "
+                     "(world–fore); set sim.contacts: robot to simulate them"]
 
 
 def test_too_many_contact_pairs_are_refused_in_one_line(tmp_path, capsys, monkeypatch):
@@ -215,7 +280,10 @@ def test_too_many_contact_pairs_are_refused_in_one_line(tmp_path, capsys, monkey
         '<actuator><motor joint="j"/></actuator></mujoco>')
     path = _config(tmp_path, tmp_path / "many.xml", {"joints": ["j"], "start": [0.0], "goal": [0.5],
                                                      "via": {"point": [0.2]}})
-    refused(capsys, ["run", path], "sim.contacts: MJX would check 300 geom pairs at every physics step "
+    cfg = config_lib.load_config(path)  # the task cannot reach the boxes: sim.contacts: task drops them
+    assert sim_mjx.contact_pairs(robot_lib.build(cfg))["total"] == 0
+    refused(capsys, ["run", path, "--set", "sim.contacts=robot"],
+            "sim.contacts: MJX would check 300 geom pairs at every physics step "
                                    f"(box-sphere 300), more than the {sim_mjx.MAX_CONTACT_PAIRS}", root=tmp_path)
 
 
@@ -255,6 +323,7 @@ def test_a_run_stores_what_it_simulated(pendulum_run):
     assert summary["robot"]["physics_step_s"] == pytest.approx(0.01) and summary["robot"]["n_substeps"] == 5
     assert summary["robot"]["joints"] == {"slider": "learned", "hinge": "passive", "hinge2": "passive"}
     assert summary["robot"]["contact_pairs"] == {"total": 0}
+    assert summary["robot"]["contacts"]["mode"] == "task" and summary["contacts_touched"] == []
     slider = summary["actuators"]["slider"]
     assert slider["limit"] == 500.0 and 0 < slider["peak_force"] <= 500.0 + 1e-6 and slider["unit"] == "N"
     qpos = np.load(pendulum_run / "trajectories.npz")["final_qpos"][0]
@@ -323,6 +392,10 @@ def test_a_copied_run_folder_keeps_its_robot(pendulum_run, tmp_path, capsys):
         assert code == 0 and (copied / "export.json").is_file(), err
         cfg = config_lib.load_config(copied / "config.yaml")
         assert cfg.robot.model == str(copied / "robot" / "inverted_double_pendulum.xml")
+        code, out, err = call(capsys, ["resume", copied])  # finished: said so, nothing changed
+        assert code == 0 and "already finished" in out + err, err
+        code, out, err = call(capsys, ["eval", copied, "--set", "task.goal=[0.4]", "--out", tmp_path / "replay"])
+        assert code == 0 and (tmp_path / "replay" / "summary.json").is_file(), err
     finally:
         shutil.copytree(copied / "robot", pendulum_run / "robot")
 

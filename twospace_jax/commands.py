@@ -17,6 +17,7 @@ import jax
 
 from twospace_jax import checkpoint, cluster
 from twospace_jax import config as config_lib
+from twospace_jax import contacts as contacts_lib
 from twospace_jax import export, footprint, lock, playback
 from twospace_jax import problem as problem_lib
 from twospace_jax import progress, reach, render, replay
@@ -130,7 +131,7 @@ def _learn(args, cfg, seeds, max_batch, problem, out: Path, folder: Path, writer
             print(gains)
         print(f"{s['method']}: final cost {s['final_cost']:.4g} (imitated {s['initial_cost']:.4g}), "
               f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {out}")
-    for warning in playback.saturation_warnings(s):
+    for warning in playback.warnings(s):
         print(f"tsjax: warning: {warning}", file=sys.stderr)
     failure = summary.status_line(cfg, s)  # results are written; the exit code says they failed
     if failure:
@@ -156,7 +157,22 @@ def _describe_run(cfg, problem, out: Path, say) -> None:
             say(line)
         pairs = mjx_sim.contact_pairs(robot_lib.build(cfg))
         kinds = ", ".join(f"{k} {n}" for k, n in pairs.items() if k != "total")
-        say(f"contacts: {pairs['total']} geom pairs checked" + (f" ({kinds})" if kinds else ""))
+        say(f"contacts: {pairs['total']} geom pairs checked" + (f" ({kinds})" if kinds else "")
+            + _dropped(robot_lib.contact_choice(cfg)))
+        for pair in robot_lib.contact_choice(cfg).get("not_collidable_in_mjx", ()):
+            print(f"tsjax: warning: the environment's contact {pair} is not simulated: MJX has no collision "
+                  "function for it (sim.contacts: task)", file=sys.stderr)
+
+
+def _dropped(choice: dict) -> str:
+    """What ``sim.contacts: task`` dropped, for the run's contacts line."""
+    if choice["mode"] != "task" or "dropped_body_pairs" not in choice:
+        return f" (sim.contacts: {choice['mode']})"
+    meshes = (f", and {choice['meshes_not_colliding']} robot meshes collide no more (their bodies have primitives)"
+              if choice["meshes_not_colliding"] else "")
+    return (f"; sim.contacts: task dropped what the task's envelope never brings within "
+            f"{contacts_lib.MARGIN * 100:g} cm: {choice['geoms_not_colliding']} geoms collide no more and "
+            f"{choice['dropped_body_pairs']} body pairs are excluded ({choice['kept_body_pairs']} kept){meshes}")
 
 
 def _new_run(args):

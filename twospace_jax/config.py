@@ -133,7 +133,7 @@ class SimConfig:
     kd: tuple[float, ...] | None = None
     solver_iterations: int = 1
     limits: str = "model"  # model (keep the model's joint limits) | off
-    contacts: str = "robot"  # robot (no self-collisions of the robot) | model (all of the model's contacts) | off
+    contacts: str = "task"  # task (those the task can make) | robot (no self-collisions) | model (all) | off
 
     def validate(self) -> None:
         _choice("sim.backend", self.backend, tuple(sim_lib.BACKENDS))

@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from twospace_jax import contacts as contacts_lib
 from twospace_jax import dmp as dmp_lib
 from twospace_jax import robot as robot_lib
 from twospace_jax.sim import mjx as mjx_sim
@@ -101,9 +102,28 @@ def actuators(robot: robot_lib.RobotSpec, force: np.ndarray) -> dict:
     return out
 
 
-def saturation_warnings(summary: dict) -> list[str]:
-    """One line per joint that reached its force limit in a run's final policy."""
+def dropped_touched(problem, qpos: np.ndarray) -> list[str]:
+    """The body pairs ``sim.contacts: task`` did not simulate that the played-back configurations
+    ``qpos`` [N + 1, nq] (:attr:`Playback.qpos`) penetrate, as ``"a–b"``: the task's envelope was
+    too narrow for the learned movement (:func:`twospace_jax.contacts.touched`)."""
+    cfg = problem.config
+    if cfg.sim.contacts != "task":
+        return []
+    robot = robot_lib.spec(cfg.robot, cfg.base_dir)
+    model = robot_lib.build(cfg)
+    everything = robot_lib.mj_model(robot, timestep=model.opt.timestep, contacts="robot")
+    return contacts_lib.touched(everything, model, qpos)
+
+
+def warnings(summary: dict) -> list[str]:
+    """One line per joint that reached its force limit in a run's final policy, and one when that
+    policy touches contacts the run did not simulate."""
     lines = []
+    pairs = sorted({p for s in summary.get("seeds", [summary]) for p in s.get("contacts_touched", ())})
+    if pairs:
+        lines.append(f"the final movement touches {len(pairs)} body pair(s) that sim.contacts: task did not "
+                     f"simulate ({', '.join(pairs[:3])}{', ...' if len(pairs) > 3 else ''}); set "
+                     "sim.contacts: robot to simulate them")
     for name, a in summary.get("actuators", {}).items():
         if a["saturated_fraction"] > 0:
             lines.append(f"joint {name!r} is at its force limit {a['limit']:.4g} {a['unit']} in "

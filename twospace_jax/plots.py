@@ -206,7 +206,7 @@ def _forward_sites(run: Run, qs: np.ndarray) -> np.ndarray:
     forward kinematics; [0, 3] if the robot is unknown."""
     try:
         spec = robot_lib.spec(run.config["robot"])
-        model = robot_lib.mj_model(spec, timestep=0.01)  # a user's robot: with the site it was given
+        model = robot_lib.mj_model(spec, timestep=0.01, contacts="off")  # kinematics, with the site it was given
         idx = list(robot_lib.qpos_indices(spec, run.joints))
     except (ValueError, KeyError):
         return np.zeros((0, 3))

@@ -70,7 +70,7 @@ def check(cfg) -> str | None:
     if cfg.task.via.space != "task":
         return None
     spec = robot_lib.spec(cfg.robot, cfg.base_dir)
-    model = robot_lib.mj_model(spec, timestep=cfg.dmp.dt)  # kinematics only: the gains do not matter
+    model = robot_lib.mj_model(spec, timestep=cfg.dmp.dt, contacts="off")  # kinematics only
     site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, spec.site)
     qpos0 = robot_lib.qpos(spec, model, robot_lib.start_pose(cfg)) if spec.user else robot_lib.start_pose(cfg)
     address = list(robot_lib.qpos_indices(spec, cfg.task.joints))

@@ -180,7 +180,7 @@ def movement(run_dir: Path, seed: int = 0) -> Movement:
     cfg = rundir.read_config(run_dir / rundir.CONFIG)
     try:
         spec = robot_lib.spec(cfg["robot"])
-        model = robot_lib.mj_model(spec, timestep=0.01)
+        model = robot_lib.mj_model(spec, timestep=0.01, contacts="off")  # drawn, not simulated
         joints = list(robot_lib.qpos_indices(spec, cfg["task"]["joints"]))
     except (ValueError, KeyError, TypeError, AttributeError) as err:  # e.g. no robot, an unknown joint
         raise ConfigError(f"{run_dir}: unreadable run directory ({err})") from None

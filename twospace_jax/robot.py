@@ -35,6 +35,7 @@ import mujoco
 import numpy as np
 
 from twospace_jax import actuation
+from twospace_jax import contacts as contacts_lib
 from twospace_jax.errors import ConfigError
 
 ROBOTS_DIR = pathlib.Path(__file__).parent / "robots"
@@ -128,9 +129,10 @@ ROBOTS: dict[str, RobotSpec] = {
 
 
 LIMIT_MODES = ("model", "off")  # sim.limits: as the model has them, or turned off
-# sim.contacts: all of the model's pairs but the robot's self-collisions (bodies its PD joints move;
-# default), all of them, or none. The shipped models have no contacts: every mode is the same for them.
-CONTACT_MODES = ("robot", "model", "off")
+# sim.contacts: those the task can make (default, see twospace_jax.contacts), all of the model's pairs
+# but the robot's self-collisions (bodies its PD joints move), all of them, or none. The shipped
+# models have no contacts: every mode is the same for them.
+CONTACT_MODES = ("task", "robot", "model", "off")
 # Keys of a config's robot mapping besides ``model`` (see :func:`from_file`).
 OPTIONS = ("joints", "site", "kp", "kd", "ranges", "actuate")
 ADDED_SITE = "tsjax_ee"  # the site added at a body named as robot.site
@@ -372,7 +374,8 @@ def build(cfg) -> mujoco.MjModel:
     robot = spec(cfg.robot, cfg.base_dir)
     kp, kd = pd_gains(robot, cfg.sim.kp, cfg.sim.kd, start_pose(cfg))
     return mj_model(robot, kp=kp, kd=kd, timestep=cfg.dmp.dt / n_substeps(cfg),
-                    solver_iterations=cfg.sim.solver_iterations, limits=cfg.sim.limits, contacts=cfg.sim.contacts)
+                    solver_iterations=cfg.sim.solver_iterations, limits=cfg.sim.limits, contacts=cfg.sim.contacts,
+                    envelope=envelope(cfg) if cfg.sim.contacts == "task" and robot.user else None)
 
 
 def mj_model(
@@ -383,20 +386,23 @@ def mj_model(
     timestep: float,
     solver_iterations: int = 1,
     limits: str = "model",
-    contacts: str = "robot",
+    contacts: str = "task",
+    envelope: tuple[tuple[float, ...], tuple[float, ...]] | None = None,
 ) -> mujoco.MjModel:
     """Compile ``spec``'s MJCF with PD gains (default: the spec's) and physics ``timestep`` [s].
 
     ``solver_iterations`` sets ``opt.iterations`` and ``opt.ls_iterations``; the shipped models
     have no constraints, so it only matters for models that add some. ``limits`` / ``contacts``:
     ``model`` keeps the model's joint limits / contacts, ``off`` disables them; ``contacts:
-    robot`` keeps a user's model's contacts but the robot's self-collisions.
+    robot`` keeps a user's model's contacts but the robot's self-collisions, ``task`` (default)
+    only those its driven joints can make within ``envelope`` (([J] lo, [J] hi), see
+    :func:`envelope`; None: their ranges), see :mod:`twospace_jax.contacts`.
     """
     if not (np.isfinite(timestep) and timestep > 0):
         raise ValueError(f"timestep must be a positive number of seconds, got {timestep!r}")
     if int(solver_iterations) < 1:
         raise ValueError(f"solver_iterations must be >= 1, got {solver_iterations!r}")
-    model = _user_model(spec, contacts) if spec.user else _shipped_model(spec)
+    model = _user_model(spec, contacts, envelope) if spec.user else _shipped_model(spec)
     kp_arr, kd_arr = pd_gains(spec, kp, kd)
     model.opt.timestep = float(timestep)
     model.opt.iterations = int(solver_iterations)
@@ -423,12 +429,37 @@ def _shipped_model(spec: RobotSpec) -> mujoco.MjModel:
     return model
 
 
-def _user_model(spec: RobotSpec, contacts: str) -> mujoco.MjModel:
+def _user_model(spec: RobotSpec, contacts: str, envelope=None) -> mujoco.MjModel:
     """The user's MJCF with its actuators replaced by one PD actuator per joint of ``spec.joints``
     (actuator i drives joint i of the spec; limited to ``spec.force_range``; a joint's own
     ``actuatorfrcrange`` stays in the model), the end-effector site added where robot.site named a
-    body, with ``contacts: robot`` no self-collision of the robot, and with ``contacts: off`` no
-    geom that collides (MJX then checks no geom pair)."""
+    body, and the contacts of ``contacts`` (:mod:`twospace_jax.contacts`; ``task`` within
+    ``envelope``, see :func:`contact_choice`)."""
+    s = _edited(spec, contacts)
+    if contacts == "task":
+        contacts_lib.prefer_primitives(s, spec.joints)
+        geoms, pairs, _, _, _ = _task_contacts(spec, envelope)
+        for name in geoms:
+            s.geom(name).contype, s.geom(name).conaffinity = 0, 0
+        for a, b in pairs:
+            s.add_exclude(bodyname1=a, bodyname2=b)
+    _add_pd_actuators(s, spec)
+    return _compiled(s, spec)
+
+
+def _add_pd_actuators(s: mujoco.MjSpec, spec: RobotSpec) -> None:
+    for name, (lo, hi) in zip(spec.joints, spec.force_range):
+        limited = math.isfinite(lo) or math.isfinite(hi)  # the file's limit, clipped as MuJoCo clips it
+        s.add_actuator(name=f"tsjax_pd_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                       gaintype=mujoco.mjtGain.mjGAIN_FIXED, biastype=mujoco.mjtBias.mjBIAS_AFFINE,
+                       dyntype=mujoco.mjtDyn.mjDYN_NONE, ctrllimited=0, forcelimited=int(limited), actlimited=0,
+                       forcerange=np.clip([lo, hi], -mujoco.mjMAXVAL, mujoco.mjMAXVAL) if limited else [0, 0],
+                       gear=[1, 0, 0, 0, 0, 0])  # not the file's default class's gear
+
+
+def _edited(spec: RobotSpec, contacts: str) -> mujoco.MjSpec:
+    """The user's file as an MjSpec without its actuators, with the site robot.site asks for, no
+    colliding geom for ``contacts: off`` and no self-collision of the robot for ``robot``/``task``."""
     s = mujoco.MjSpec.from_file(str(spec.path))
     for actuator in list(s.actuators):
         s.delete(actuator)
@@ -439,17 +470,15 @@ def _user_model(spec: RobotSpec, contacts: str) -> mujoco.MjModel:
             geom.contype, geom.conaffinity = 0, 0
         for pair in list(s.pairs):
             s.delete(pair)
-    if contacts == "robot":
-        _without_self_collisions(s, spec.joints)
+    if contacts in ("robot", "task"):
+        contacts_lib.name_bodies(s)
+        contacts_lib.without_self_collisions(s, spec.joints)
     if spec.site_body:
         s.body(spec.site_body).add_site(name=spec.site)
-    for name, (lo, hi) in zip(spec.joints, spec.force_range):
-        limited = math.isfinite(lo) or math.isfinite(hi)  # the file's limit, clipped as MuJoCo clips it
-        s.add_actuator(name=f"tsjax_pd_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
-                       gaintype=mujoco.mjtGain.mjGAIN_FIXED, biastype=mujoco.mjtBias.mjBIAS_AFFINE,
-                       dyntype=mujoco.mjtDyn.mjDYN_NONE, ctrllimited=0, forcelimited=int(limited), actlimited=0,
-                       forcerange=np.clip([lo, hi], -mujoco.mjMAXVAL, mujoco.mjMAXVAL) if limited else [0, 0],
-                       gear=[1, 0, 0, 0, 0, 0])  # not the file's default class's gear
+    return s
+
+
+def _compiled(s: mujoco.MjSpec, spec: RobotSpec) -> mujoco.MjModel:
     try:
         return s.compile()
     except ValueError as err:
@@ -457,26 +486,64 @@ def _user_model(spec: RobotSpec, contacts: str) -> mujoco.MjModel:
                           f"({' '.join(str(err).split())})") from None
 
 
-def _without_self_collisions(s: mujoco.MjSpec, joints: tuple[str, ...]) -> None:
-    """Exclude (``<exclude>``) every pair of bodies that are both part of the robot (moved by one
-    of the PD ``joints``): the robot's self-collisions go, its contacts with the rest and the
-    rest's own (an object on a table) stay, as do explicit ``<pair>``s."""
-    bodies = list(s.bodies)
-    for i, body in enumerate(bodies[1:], 1):
-        body.name = body.name or f"tsjax_body{i}"  # an exclude names its bodies
-    driven = set(joints)
+@functools.lru_cache(maxsize=16)
+def _task_contacts(spec: RobotSpec, envelope=None) -> tuple:
+    """What ``contacts: task`` changes for the robot's driven joints within ``envelope`` (([J] lo,
+    [J] hi); None: their ranges): (geoms that stop colliding, body pairs excluded, robot meshes
+    that stop colliding for their body's primitives, body pairs left, environment pairs MJX
+    cannot collide), see :func:`twospace_jax.contacts.task_choice`."""
+    s = _edited(spec, "task")
+    meshes = contacts_lib.prefer_primitives(s, spec.joints)
+    _add_pd_actuators(s, spec)
+    robot = {b.name for b in contacts_lib.robot_bodies(s, spec.joints)}
+    model = _compiled(s, spec)
+    if envelope is None:
+        ranges = np.array(spec.ranges, float)
+        envelope = tuple(map(tuple, np.where(np.isfinite(ranges), ranges, [-math.pi, math.pi]).T))
+    lo, hi = model.qpos0.copy(), model.qpos0.copy()
+    lo[list(spec.qpos_index)], hi[list(spec.qpos_index)] = envelope
+    ids = {model.body(name).id for name in robot}
+    geoms, pairs, unsupported = contacts_lib.task_choice(model, ids, lo, hi, np.random.default_rng(0))
+    kept = len(contacts_lib.candidate_pairs(model)) - len(pairs)
+    return tuple(geoms), tuple(pairs), meshes, kept, tuple(unsupported)
 
-    def robot(body) -> bool:
-        while body.name != bodies[0].name:
-            if any(j.name in driven for j in body.joints):
-                return True
-            body = body.parent
-        return False
 
-    links = [b.name for b in bodies if robot(b) and any(g.contype or g.conaffinity for g in b.geoms)]
-    for i, a in enumerate(links):
-        for b in links[i + 1:]:
-            s.add_exclude(bodyname1=a, bodyname2=b)
+ENVELOPE_PAD = {"hinge": 0.25, "slide": 0.05}  # rad / m beyond a learned joint's task points
+
+
+def envelope(cfg) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """([J] lo, [J] hi): where the driven joints may go in a config's task, for the contacts the
+    task can make (``sim.contacts: task``). A learned joint spans its task's points (start, goal,
+    joint-space via-points) widened by a quarter of their span plus :data:`ENVELOPE_PAD`, within its
+    range; with a task-space via-point, its whole range (one turn where unbounded). The other
+    driven joints stay at ``task.hold``."""
+    robot = spec(cfg.robot, cfg.base_dir)
+    lo, hi = start_pose(cfg), start_pose(cfg)
+    idx = list(joint_indices(robot, cfg.task.joints))
+    ranges = np.array([robot.ranges[i] for i in idx], float)
+    if any(v.space == "task" for v in cfg.task.vias):  # where the joints pass it is not known
+        start = np.asarray(cfg.task.start, float)
+        lo[idx] = np.where(np.isfinite(ranges[:, 0]), ranges[:, 0], start - math.pi)
+        hi[idx] = np.where(np.isfinite(ranges[:, 1]), ranges[:, 1], start + math.pi)
+    else:
+        points = np.array([cfg.task.start, cfg.task.goal] + [v.point for v in cfg.task.vias], float)
+        pad = (points.max(0) - points.min(0)) / 4 + np.array([ENVELOPE_PAD[robot.kinds[i]] for i in idx])
+        lo[idx] = np.maximum(ranges[:, 0], points.min(0) - pad)
+        hi[idx] = np.minimum(ranges[:, 1], points.max(0) + pad)
+    return tuple(map(float, lo)), tuple(map(float, hi))
+
+
+def contact_choice(cfg) -> dict:
+    """What ``sim.contacts`` kept of a user's model (``summary.json``'s ``robot.contacts``): the mode
+    and, for ``task``, the geoms that stopped colliding, the body pairs dropped and kept, and the robot
+    meshes that stopped colliding for their body's primitives."""
+    out = {"mode": cfg.sim.contacts}
+    robot = spec(cfg.robot, cfg.base_dir)
+    if cfg.sim.contacts == "task" and robot.user:
+        geoms, pairs, meshes, kept, unsupported = _task_contacts(robot, envelope(cfg))
+        out.update(geoms_not_colliding=len(geoms), dropped_body_pairs=len(pairs), kept_body_pairs=kept,
+                   meshes_not_colliding=meshes, not_collidable_in_mjx=list(unsupported))
+    return out
 
 
 def pd_control(kp, kd, q_ref, qd_ref):
@@ -514,15 +581,34 @@ def describe_lines(info: dict) -> list[str]:
     return [step, joints]
 
 
+def task_poses(cfg) -> dict[str, np.ndarray]:
+    """The task's poses, [J] each (:func:`start_pose` with the learned joints at the point): start,
+    each joint-space via-point (``via``, ``via 2``, ...) and goal."""
+    robot = spec(cfg.robot, cfg.base_dir)
+    idx = list(joint_indices(robot, cfg.task.joints))
+    points = {"start": cfg.task.start}
+    vias = [v.point for v in cfg.task.vias if v.space == "joint"]
+    points.update({"via" if i == 0 else f"via {i + 1}": p for i, p in enumerate(vias)})
+    points["goal"] = cfg.task.goal
+    out = {}
+    for name, point in points.items():
+        pose = start_pose(cfg)
+        pose[idx] = point
+        out[name] = pose
+    return out
+
+
 def check_stable(cfg, model: mujoco.MjModel) -> None:
     """ConfigError with the numbers when the PD loop of ``model`` (built by :func:`build`) is
-    predicted to diverge at its physics step, from the linearised dynamics at the task's start
-    pose (:class:`twospace_jax.actuation.Linearised`): the joint that grows fastest, its gains, and
-    the ``sim.n_substeps`` or kp factor that would be stable."""
+    predicted to diverge at its physics step, from the linearised dynamics at each of the task's
+    poses (:func:`task_poses`; :class:`twospace_jax.actuation.Linearised`): the pose and the joint
+    that grow fastest, its gains, and the ``sim.n_substeps`` or kp factor that would be stable."""
     robot = spec(cfg.robot, cfg.base_dir)
     kp, kd = -model.actuator_biasprm[:, 1], -model.actuator_biasprm[:, 2]
-    linear = actuation.Linearised(model, qpos(robot, model, start_pose(cfg)), robot.dof_index, kp, kd)
     h = float(model.opt.timestep)
+    linears = {name: actuation.Linearised(model, qpos(robot, model, pose), robot.dof_index, kp, kd)
+               for name, pose in task_poses(cfg).items()}
+    pose, linear = max(linears.items(), key=lambda item: item[1].growth(h)[0])
     growth, dof = linear.growth(h)
     if linear.stable(h):
         return
@@ -535,5 +621,5 @@ def check_stable(cfg, model: mujoco.MjModel) -> None:
     fix = f"sim.n_substeps >= {substeps}" if substeps else f"no sim.n_substeps <= {actuation.MAX_SUBSTEPS}"
     raise ConfigError(
         f"sim: the PD loop diverges at the physics step {h:.4g} s (dmp.dt {cfg.dmp.dt:g} s / {n} substeps{own}): "
-        f"joint {joint!r}{gain} grows x{growth:.4g} per step; stable with {fix}, or with every kp x "
+        f"at the {pose} pose, joint {joint!r}{gain} grows x{growth:.4g} per step; stable with {fix}, or with every kp x "
         f"{linear.stable_scale(h):.3g} and kd x its square root (sim.kp, sim.kd)")

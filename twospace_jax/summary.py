@@ -114,7 +114,8 @@ def _result(problem, schedule, state, metrics, final, initial, timing) -> Result
     }
     movements = trajectories(problem, initial, final)
     if problem.spec.task.sim.backend == "mjx" and robot_lib.spec(cfg.robot, cfg.base_dir).user:
-        common["robot"] = {**robot_lib.describe(cfg), "contact_pairs": mjx_sim.contact_pairs(robot_lib.build(cfg))}
+        common["robot"] = {**robot_lib.describe(cfg), "contact_pairs": mjx_sim.contact_pairs(robot_lib.build(cfg)),
+                           "contacts": robot_lib.contact_choice(cfg)}
         movements["final_qpos"] = _add_playback(problem, state, per_seed)
     summary = {**per_seed[0], **common} if seeds == 1 else _seeds_summary(cfg, per_seed, common)
     metrics = {**metrics, "phase": phases}
@@ -133,6 +134,8 @@ def _add_playback(problem: Problem, state, per_seed: list[dict]) -> np.ndarray:
         s["actuators"] = playback.actuators(robot, played.force)
         if played.diverged:
             s["diverged"] = played.diverged._asdict()
+        if problem.config.sim.contacts == "task":
+            s["contacts_touched"] = playback.dropped_touched(problem, played.qpos)
         configurations.append(played.qpos)
     return np.stack(configurations)
 

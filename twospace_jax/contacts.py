@@ -1,0 +1,169 @@
+"""Which contacts of a user's model are simulated (``sim.contacts``). Host code (MuJoCo C, MjSpec).
+
+MJX has no broad phase: it runs every candidate geom pair at every physics step, so a robot in a
+furnished scene (gymnasium-robotics' Franka kitchen: 3,736 pairs) does not compile within the
+memory check. The default, ``task``, keeps the contacts the task can make and drops the rest:
+
+* the robot's self-collisions go (pairs of two bodies moved by its PD joints), as with ``robot``;
+* a robot body whose colliding geoms include primitives (sphere, capsule, box, ...) stops
+  colliding with its meshes: the primitives are its collision model, the meshes its picture;
+* a geom of the robot and one of the environment are kept as a pair only where some sampled
+  configuration of the task's envelope (:func:`twospace_jax.robot.envelope`: the learned joints
+  over the task's points plus a margin, the held joints at ``task.hold``) brings them within
+  :data:`MARGIN` of each other (MuJoCo C's own collision detection, all its filters included);
+* two environment geoms are kept where they are within :data:`MARGIN` at rest (a kettle on a
+  stove, a door in its frame), and every pair of an environment body that can move (has a joint)
+  and that the robot may touch (its contacts matter once it is pushed).
+
+An environment pair MJX has no collision function for (a cylinder on a box) is dropped too, and
+said: it does not involve the robot, and MJX could not simulate it. What is dropped is dropped in
+MuJoCo's own terms: a geom in no kept pair stops colliding
+(``contype = conaffinity = 0``; it is still drawn), and a body pair left with no kept geom pair is
+excluded (``<exclude body1 body2>``), so whatever is kept collides exactly as MuJoCo would collide
+it; a body pair with one kept geom pair keeps the others between them. The choice is checked afterwards: :func:`touched` lists the dropped body pairs that
+a played-back movement did touch (the run then warns and says to use ``sim.contacts: robot``).
+"""
+
+import copy
+import itertools
+
+import mujoco
+import numpy as np
+
+MARGIN = 0.05  # m: body pairs whose geoms come this close in the task's envelope are kept
+N_SAMPLES = 2048  # configurations sampled from the envelope
+PRIMITIVES = tuple(int(t) for t in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE,
+                                    mujoco.mjtGeom.mjGEOM_ELLIPSOID, mujoco.mjtGeom.mjGEOM_CYLINDER,
+                                    mujoco.mjtGeom.mjGEOM_BOX))
+
+
+def name_bodies(s: mujoco.MjSpec) -> None:
+    """Give every unnamed body and geom a name (an ``<exclude>`` names its bodies)."""
+    for i, body in enumerate(list(s.bodies)[1:], 1):
+        body.name = body.name or f"tsjax_body{i}"
+    for i, geom in enumerate(s.geoms):
+        geom.name = geom.name or f"tsjax_geom{i}"
+
+
+def robot_bodies(s: mujoco.MjSpec, joints) -> list:
+    """The bodies moved by one of the PD ``joints`` (names): the robot, as opposed to its environment."""
+    world, driven = s.worldbody.name, set(joints)
+
+    def moved(body) -> bool:
+        while body.name != world:
+            if any(j.name in driven for j in body.joints):
+                return True
+            body = body.parent
+        return False
+
+    return [b for b in s.bodies if b.name != world and moved(b)]
+
+
+def _colliding(geom) -> bool:
+    return bool(geom.contype or geom.conaffinity)
+
+
+def without_self_collisions(s: mujoco.MjSpec, joints) -> None:
+    """Exclude every pair of bodies that are both part of the robot (moved by one of the PD
+    ``joints``): the robot's self-collisions go; explicit ``<pair>``s stay."""
+    links = [b.name for b in robot_bodies(s, joints) if any(_colliding(g) for g in b.geoms)]
+    for a, b in itertools.combinations(links, 2):
+        s.add_exclude(bodyname1=a, bodyname2=b)
+
+
+def prefer_primitives(s: mujoco.MjSpec, joints) -> int:
+    """On each robot body with colliding primitive geoms, stop its colliding meshes from colliding
+    (``contype = conaffinity = 0``; they are still drawn). Returns how many meshes were changed."""
+    changed = 0
+    for body in robot_bodies(s, joints):
+        geoms = [g for g in body.geoms if _colliding(g)]
+        if any(int(g.type) in PRIMITIVES for g in geoms):
+            for g in geoms:
+                if int(g.type) == int(mujoco.mjtGeom.mjGEOM_MESH):
+                    g.contype, g.conaffinity = 0, 0
+                    changed += 1
+    return changed
+
+
+def candidate_pairs(model: mujoco.MjModel) -> set[tuple[int, int]]:
+    """Body pairs (ids, a < b) that MuJoCo may collide: their geoms' contype/conaffinity match, they
+    are not excluded, not welded together (both fixed to the world, say), and not parent and child
+    (unless filterparent is disabled; a body welded to the world is no one's parent here)."""
+    body, contype, conaffinity = model.geom_bodyid, model.geom_contype, model.geom_conaffinity
+    compatible = (contype[:, None] & conaffinity[None, :]) | (conaffinity[:, None] & contype[None, :])
+    geoms = np.argwhere(compatible)
+    pairs = {(int(min(a, b)), int(max(a, b))) for a, b in body[geoms] if a != b}
+    excluded = {(min(e), max(e)) for e in ((int(x) >> 16, int(x) & 0xFFFF) for x in model.exclude_signature)}
+    weld, parent = model.body_weldid, model.body_parentid
+    filter_parent = not model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_FILTERPARENT
+
+    def filtered(a: int, b: int) -> bool:  # MuJoCo's own filters: one weld, both static, parent-child
+        wa, wb = weld[a], weld[b]
+        return wa == wb or (filter_parent and wa != 0 and wb != 0
+                            and (wa == weld[parent[wb]] or wb == weld[parent[wa]]))
+
+    return {(a, b) for a, b in pairs if (a, b) not in excluded and not filtered(a, b)}
+
+
+def near(model: mujoco.MjModel, configurations: np.ndarray, margin: float) -> set[tuple[int, int]]:
+    """Geom pairs (ids, a < b) within ``margin`` [m] of each other in any of the ``configurations``
+    [S, nq] (MuJoCo C's collision detection, with every geom's margin raised to ``margin``)."""
+    model = copy.copy(model)
+    model.geom_margin[:] = np.maximum(model.geom_margin, margin)
+    data = mujoco.MjData(model)
+    seen: set[tuple[int, int]] = set()
+    for q in configurations:
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_collision(model, data)
+        seen.update((int(min(a, b)), int(max(a, b))) for a, b in data.contact.geom[:data.ncon])
+    return seen
+
+
+def task_choice(model: mujoco.MjModel, robot: set[int], lo: np.ndarray, hi: np.ndarray,
+                rng: np.random.Generator) -> tuple[list[str], list[tuple[str, str]], list[str]]:
+    """What ``task`` drops of ``model`` (self-collisions already excluded, every body and geom
+    named): (geoms that collide with nothing the task can reach, body pairs left with no geom pair
+    it can reach, ``"a–b (type-type)"`` for the environment's own body pairs dropped because MJX
+    has no collision function for one of their geom pairs). ``robot``: the robot's body ids;
+    ``lo``/``hi`` [nq]: the envelope's qpos bounds (equal where a coordinate stays put)."""
+    from mujoco.mjx._src import collision_driver  # lazy: MJX loads only where a user's contacts are chosen
+
+    samples = rng.uniform(lo, hi, (N_SAMPLES, model.nq))
+    samples[0], samples[1] = lo, hi  # the ends are sampled too
+    body = model.geom_bodyid
+    ours = lambda g: int(body[g]) in robot  # noqa: E731
+    reached = {p for p in near(model, samples, MARGIN) if ours(p[0]) != ours(p[1])}
+    movable = {b for b in range(model.nbody) if model.body_weldid[b] != 0 and b not in robot}
+    touchable = {int(body[g]) for p in reached for g in p if int(body[g]) in movable}
+    rest = {p for p in near(model, model.qpos0[None], MARGIN) if not (ours(p[0]) or ours(p[1]))}
+    kept = reached | rest
+    for b in touchable:  # a body the robot may push: every contact of it may come
+        geoms = [g for g in range(model.ngeom) if body[g] == b]
+        kept |= {(min(g, h), max(g, h)) for g in geoms for h in range(model.ngeom) if body[h] not in robot}
+    pair_of = lambda a, b: (min(body[a], body[b]), max(body[a], body[b]))  # noqa: E731
+    types = model.geom_type
+    lost = {pair_of(a, b): f"{_types(model, a, b)}" for a, b in sorted(kept)
+            if not (ours(a) or ours(b)) and not collision_driver.has_collision_fn(*sorted(types[[a, b]]))}
+    kept = {(a, b) for a, b in kept if pair_of(a, b) not in lost}
+    needed = {g for p in kept for g in p}
+    dropped = [model.geom(g).name for g in range(model.ngeom)
+               if g not in needed and (model.geom_contype[g] or model.geom_conaffinity[g])]
+    kept_bodies = {pair_of(a, b) for a, b in kept}
+    pairs = [(model.body(a).name, model.body(b).name) for a, b in sorted(candidate_pairs(model) - kept_bodies)]
+    unsupported = [f"{model.body(a).name}–{model.body(b).name} ({kinds})" for (a, b), kinds in sorted(lost.items())]
+    return dropped, pairs, unsupported
+
+
+def _types(model: mujoco.MjModel, a: int, b: int) -> str:
+    return "-".join(sorted(mujoco.mjtGeom(t).name[len("mjGEOM_"):].lower() for t in model.geom_type[[a, b]]))
+
+
+def touched(everything: mujoco.MjModel, simulated: mujoco.MjModel, configurations: np.ndarray) -> list[str]:
+    """The body pairs (``"a–b"``) whose geoms touch (penetrate) in ``everything`` (the model
+    without dropped contacts) but not in ``simulated`` at some of the ``configurations`` [S, nq]
+    (NaN rows skipped): contacts the choice dropped that a movement did reach."""
+    rows = configurations[np.all(np.isfinite(configurations), axis=1)]
+    lost = near(everything, rows, 0.0) - near(simulated, rows, 0.0)
+    body = everything.geom_bodyid
+    return sorted({f"{everything.body(int(body[a])).name}–{everything.body(int(body[b])).name}" for a, b in lost})
