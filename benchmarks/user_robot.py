@@ -16,7 +16,8 @@ Models: gymnasium's reacher (task-space via of the fingertip), pusher (7-DoF arm
 inverted_double_pendulum (cart learned, poles passive) and swimmer, as the installed package
 ships them, and the 7-DoF Franka arm with mesh collision geometry of gymnasium-robotics' kitchen
 (``kitchen_env_model.xml``, a bench-only dependency: ``pip install gymnasium-robotics``), on
-defaults and with ``sim.contacts: off``.
+defaults (``sim.contacts: task``), with ``sim.contacts: robot`` (every pair but the arm's
+self-collisions: refused) and with ``sim.contacts: off``.
 """
 
 import argparse
@@ -70,6 +71,7 @@ def models() -> dict[str, tuple[Path | None, dict, tuple[str, ...]]]:
         "swimmer": (gym("swimmer"), {"joints": ["motor1_rot", "motor2_rot"], "start": [0.0, 0.0], "goal": [0.8, -0.8],
                                      "via": {"point": [-0.6, 0.6]}}, ()),
         "franka_kitchen": (kitchen, franka_task, ()),
+        "franka_kitchen (contacts robot)": (kitchen, franka_task, ("sim.contacts=robot",)),
         "franka_kitchen (contacts off)": (kitchen, franka_task, ("sim.contacts=off",)),
     }
 

@@ -15,8 +15,9 @@ memory check. The default, ``task``, keeps the contacts the task can make and dr
   stove, a door in its frame), and every pair of an environment body that can move (has a joint)
   and that the robot may touch (its contacts matter once it is pushed).
 
-An environment pair MJX has no collision function for (a cylinder on a box) is dropped too, and
-said: it does not involve the robot, and MJX could not simulate it. What is dropped is dropped in
+An environment geom in a kept pair that MJX has no collision function for (a cylinder on a box)
+stops colliding too (the one that moves), and it is said: the pair does not involve the robot,
+and MJX could not simulate it. What is dropped is dropped in
 MuJoCo's own terms: a geom in no kept pair stops colliding
 (``contype = conaffinity = 0``; it is still drawn), and a body pair left with no kept geom pair is
 excluded (``<exclude body1 body2>``), so whatever is kept collides exactly as MuJoCo would collide
@@ -65,10 +66,18 @@ def _colliding(geom) -> bool:
 
 def without_self_collisions(s: mujoco.MjSpec, joints) -> None:
     """Exclude every pair of bodies that are both part of the robot (moved by one of the PD
-    ``joints``): the robot's self-collisions go; explicit ``<pair>``s stay."""
-    links = [b.name for b in robot_bodies(s, joints) if any(_colliding(g) for g in b.geoms)]
+    ``joints``), and each of its first links with the body it is mounted on (MuJoCo drops parent–
+    child pairs but those of a parent fixed to the world: the base link a robot turns in): the
+    robot's self-collisions go; explicit ``<pair>``s stay."""
+    robot = robot_bodies(s, joints)
+    links = [b.name for b in robot if any(_colliding(g) for g in b.geoms)]
     for a, b in itertools.combinations(links, 2):
         s.add_exclude(bodyname1=a, bodyname2=b)
+    names = {b.name for b in robot}
+    for body in robot:
+        mount = body.parent
+        if mount.name not in names and mount.name != s.worldbody.name:
+            s.add_exclude(bodyname1=mount.name, bodyname2=body.name)
 
 
 def prefer_primitives(s: mujoco.MjSpec, joints) -> int:
@@ -124,8 +133,8 @@ def task_choice(model: mujoco.MjModel, robot: set[int], lo: np.ndarray, hi: np.n
                 rng: np.random.Generator) -> tuple[list[str], list[tuple[str, str]], list[str]]:
     """What ``task`` drops of ``model`` (self-collisions already excluded, every body and geom
     named): (geoms that collide with nothing the task can reach, body pairs left with no geom pair
-    it can reach, ``"a–b (type-type)"`` for the environment's own body pairs dropped because MJX
-    has no collision function for one of their geom pairs). ``robot``: the robot's body ids;
+    it can reach, the environment's geoms that stop colliding because MJX has no collision function
+    for a pair of theirs that is kept, as ``"'geom' of body (type-type with 'other')"``). ``robot``: the robot's body ids;
     ``lo``/``hi`` [nq]: the envelope's qpos bounds (equal where a coordinate stays put)."""
     from mujoco.mjx._src import collision_driver  # lazy: MJX loads only where a user's contacts are chosen
 
@@ -142,16 +151,17 @@ def task_choice(model: mujoco.MjModel, robot: set[int], lo: np.ndarray, hi: np.n
         geoms = [g for g in range(model.ngeom) if body[g] == b]
         kept |= {(min(g, h), max(g, h)) for g in geoms for h in range(model.ngeom) if body[h] not in robot}
     pair_of = lambda a, b: (min(body[a], body[b]), max(body[a], body[b]))  # noqa: E731
-    types = model.geom_type
-    lost = {pair_of(a, b): f"{_types(model, a, b)}" for a, b in sorted(kept)
-            if not (ours(a) or ours(b)) and not collision_driver.has_collision_fn(*sorted(types[[a, b]]))}
-    kept = {(a, b) for a, b in kept if pair_of(a, b) not in lost}
+    movable_geom = lambda a, b: b if model.body_weldid[body[b]] != 0 else a  # noqa: E731
+    lost = {movable_geom(a, b): (a, b) for a, b in sorted(kept) if not (ours(a) or ours(b))
+            and not collision_driver.has_collision_fn(*sorted(model.geom_type[[a, b]]))}
+    kept = {(a, b) for a, b in kept if a not in lost and b not in lost}
     needed = {g for p in kept for g in p}
     dropped = [model.geom(g).name for g in range(model.ngeom)
                if g not in needed and (model.geom_contype[g] or model.geom_conaffinity[g])]
     kept_bodies = {pair_of(a, b) for a, b in kept}
     pairs = [(model.body(a).name, model.body(b).name) for a, b in sorted(candidate_pairs(model) - kept_bodies)]
-    unsupported = [f"{model.body(a).name}–{model.body(b).name} ({kinds})" for (a, b), kinds in sorted(lost.items())]
+    unsupported = [f"{model.geom(g).name!r} of {model.body(int(body[g])).name} ({_types(model, *pair)} with "
+                   f"{model.geom(pair[0] if pair[1] == g else pair[1]).name!r})" for g, pair in sorted(lost.items())]
     return dropped, pairs, unsupported
 
 

@@ -1,8 +1,10 @@
 <!--
   Contacts the task can make, for tests/test_own_robot.py (sim.contacts: task): a two-link arm
-  over a floor, a box it can reach and one behind it that it cannot, and a free ball resting on the
-  floor out of its reach (the environment's own contact). The forearm has a capsule and a mesh
-  that both collide: the capsule is its collision model, the mesh stops colliding.
+  over a floor, turning in a base fixed to the world, a box it can reach and one behind it that it
+  cannot, a free ball resting on the floor out of its reach (the environment's own contact), and a
+  free cup on a table: its cylinder on the table's box is a pair MJX cannot collide, its box foot
+  one it can. The forearm has a capsule and a mesh that both collide: the capsule is its collision
+  model, the mesh stops colliding.
 -->
 <mujoco model="reachable">
   <compiler angle="radian" autolimits="true"/>
@@ -18,7 +20,15 @@
       <freejoint/>
       <geom name="ball" type="sphere" size="0.05" mass="0.1"/>
     </body>
-    <body name="upper" pos="0 0 0.2">
+    <geom name="table" type="box" size="0.1 0.1 0.05" pos="0 1 0.05"/>
+    <body name="cup" pos="0 1 0.14">
+      <freejoint/>
+      <geom name="cup" type="cylinder" size="0.03 0.04" mass="0.1"/>
+      <geom name="cup_foot" type="box" size="0.03 0.03 0.005" pos="0 0 -0.035" mass="0.05"/>
+    </body>
+    <body name="base" pos="0 0 0.2">
+    <geom name="base" type="cylinder" size="0.05 0.03"/>
+    <body name="upper">
       <joint name="j1" axis="0 0 1" range="-3 3"/>
       <geom name="upper" type="capsule" fromto="0 0 0 0.3 0 0" size="0.03" mass="1"/>
       <body name="fore" pos="0.3 0 0">
@@ -26,6 +36,7 @@
         <geom name="fore" type="capsule" fromto="0 0 0 0.3 0 0" size="0.03" mass="1"/>
         <geom name="fore_mesh" type="mesh" mesh="tetra" pos="0.1 0 0" mass="0.1"/>
       </body>
+    </body>
     </body>
   </worldbody>
   <actuator>
