@@ -116,15 +116,18 @@ def cma_covariance(p, eps, bounds):
     return cov
 
 
-def pd_controls(q0, q_ref, qd_ref, kp, kd, n_substeps):
+def pd_controls(q0, q_ref, qd_ref, kp, kd, n_substeps, damping=None):
     """The controls [N, S, J] that make a gain-1 actuator with bias (0, -kp, -kd) apply the PD law
-    force = kp (q_ref(t) - q) + kd (qd_ref(t) - qd) at every physics step: u = kp q_ref(t) + kd qd_ref(t).
+    force = kp (q_ref(t) - q) + kd (qd_ref(t) - qd) + b qd_ref(t) at every physics step:
+    u = kp q_ref(t) + (kd + b) qd_ref(t), with b [J] the joints' own viscous damping fed forward
+    (``damping``; None: 0).
 
     The reference is a first-order hold: piecewise linear in time through (0, q0 at rest) and
     (n dt, reference row n - 1) for n = 1..N (row n is the state wanted after DMP step n), read at
     each physics step's start time n dt + k dt / S, k = 0..S-1. Time is in units of dt.
     """
     n_steps, n_joints = q_ref.shape
+    b = np.zeros(n_joints) if damping is None else np.asarray(damping, float)
     knots = np.arange(n_steps + 1)
     q_knots = np.vstack([q0, q_ref])
     qd_knots = np.vstack([np.zeros(n_joints), qd_ref])
@@ -135,5 +138,5 @@ def pd_controls(q0, q_ref, qd_ref, kp, kd, n_substeps):
             for j in range(n_joints):
                 q_t = np.interp(t, knots, q_knots[:, j])
                 qd_t = np.interp(t, knots, qd_knots[:, j])
-                u[n, k, j] = kp[j] * q_t + kd[j] * qd_t
+                u[n, k, j] = kp[j] * q_t + (kd[j] + b[j]) * qd_t
     return u

@@ -124,7 +124,9 @@ def test_planar_rollout_matches_mujoco_c_with_held_passive_and_free_parts(tmp_pa
     rollout = jax.jit(sim_mjx.rollout, static_argnums=(6, 7, 8, 9, 10), compiler_options=sim_mjx.compiler_options())
     motion = rollout(sim_mjx.make_model(mj), q0, q_ref, qd_ref, kp, kd, 4, True, spec.qpos_index,
                      spec.dof_index, spec.site)
-    controls = oracle.pd_controls(q0, q_ref, qd_ref, kp, kd, 4)
+    damping = mj.dof_damping[list(spec.dof_index)]
+    assert damping.tolist() == [0.05, 0.05, 0.05]  # fed forward along the reference
+    controls = oracle.pd_controls(q0, q_ref, qd_ref, kp, kd, 4, damping)
     qpos0 = mj.qpos0.copy()
     qpos0[list(spec.qpos_index)] = q0
     qpos, qvel, site = c_rollout(mj, qpos0, controls, spec.site)
@@ -134,6 +136,39 @@ def test_planar_rollout_matches_mujoco_c_with_held_passive_and_free_parts(tmp_pa
     assert np.abs(qpos[:, 10]).max() > 0.01  # the passive pendulum swung
     assert qpos[-1, 2] < qpos0[2] - 0.1  # the free ball fell
     assert np.abs(motion.q[:, 2] - 0.5).max() < 0.05  # the wrist is held at task.hold
+
+
+DAMPED = """<mujoco><option timestep="0.002"/>
+  <worldbody><body><joint name="wrist" axis="0 0 1" damping="10" armature="0.003"/>
+    <geom type="capsule" size="0.02" fromto="0 0 0 0.1 0 0" mass="0.1"/><site name="ee"/></body></worldbody>
+  <actuator><motor joint="wrist" ctrlrange="-1 1" gear="12"/></actuator></mujoco>"""
+
+
+def test_a_joint_damped_far_more_than_its_gains_tracks_its_reference(tmp_path):
+    """The file's joint damping is fed forward along the reference (force = kp e + kd e' + b qd_ref):
+    a light wrist with damping 10 N m s/rad (a Franka's) and default gains (kp ~ 3, so b / kp ~ 3 s)
+    follows a 1 rad minimum-jerk movement over 2 s within 0.01 rad; without the term it lags by over
+    0.3 rad."""
+    (tmp_path / "damped.xml").write_text(DAMPED)
+    cfg = config_lib.load_config(_write(tmp_path, {
+        "robot": {"model": "damped.xml"}, "sim": {"backend": "mjx"}, "demo": {"kind": "minimum_jerk"},
+        "task": {"joints": ["wrist"], "start": [0.0], "goal": [1.0], "via": {"point": [0.5]}}}))
+    spec, mj = robot_lib.spec(cfg.robot), robot_lib.build(cfg)
+    kp, kd = robot_lib.pd_gains(spec, None, None, robot_lib.start_pose(cfg))
+    damping = np.asarray(sim_mjx.joint_damping(mj, spec.dof_index))
+    assert damping.tolist() == [10.0] and kp[0] < 10 and kd[0] < 1
+    n, dt, substeps = 40, 0.05, 25
+    phase = np.arange(1, n + 1)[:, None] / n  # a minimum-jerk movement of 1 rad, from rest to rest
+    q_ref = 10 * phase**3 - 15 * phase**4 + 6 * phase**5
+    qd_ref = (30 * phase**2 - 60 * phase**3 + 30 * phase**4) / (n * dt)
+    errors = {}
+    for fed, b in (("forward", damping), ("none", 0.0)):
+        controls = np.asarray(sim_mjx.controls(np.zeros(1), q_ref, qd_ref, kp, kd, substeps, damping=b))
+        np.testing.assert_allclose(controls, oracle.pd_controls(np.zeros(1), q_ref, qd_ref, kp, kd, substeps,
+                                                                 np.atleast_1d(b)), rtol=1e-5, atol=1e-6)
+        qpos, _, _ = c_rollout(mj, mj.qpos0.copy(), controls)
+        errors[fed] = np.abs(qpos[:, 0] - q_ref[:, 0]).max()
+    assert errors["forward"] < 0.01 < 0.3 < errors["none"], errors  # measured: 0.001 and 0.77 rad
 
 
 def test_planar_arm_learns_through_mjx_in_the_cli_and_writes_a_rerunnable_config(tmp_path, capsys, monkeypatch):

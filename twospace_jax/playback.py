@@ -45,7 +45,8 @@ def play(problem, weights, basis) -> Playback:
     q_ref = mjx_sim.full_joints(task.sim, jnp.clip(trajectory.x, lo, hi), hyper.sim.hold)
     qd_ref = mjx_sim.full_joints(task.sim, trajectory.xd, fill=0.0)
     q0 = mjx_sim.full_joints(task.sim, start[None], hyper.sim.hold)[0]
-    controls = mjx_sim.controls(q0, q_ref, qd_ref, hyper.sim.kp, hyper.sim.kd, task.sim.n_substeps)
+    controls = mjx_sim.controls(q0, q_ref, qd_ref, hyper.sim.kp, hyper.sim.kd, task.sim.n_substeps,
+                                damping=mjx_sim.joint_damping(model, robot.dof_index))
     controls = np.asarray(controls, np.float64).reshape(-1, robot.n_joints)
     data = mujoco.MjData(model)
     data.qpos[:] = robot_lib.qpos(robot, model, np.asarray(q0, np.float64))

@@ -132,8 +132,16 @@ def controls(
     kd: Float[Array, "*joints"],
     n_substeps: int,
     interpolate: bool = True,
+    damping: Float[Array, "*joints"] | float = 0.0,
 ) -> Float[Array, "steps substeps joints"]:
-    """Actuator controls ``u = kp q_ref + kd qd_ref`` for every physics step: [N, n_substeps, J].
+    """Actuator controls ``u = kp q_ref + (kd + damping) qd_ref`` for every physics step: [N, n_substeps, J].
+
+    ``damping`` [J] is the driven joints' own viscous damping (the file's ``joint/damping``): its
+    force ``-damping qd`` is fed forward along the reference, so the joint force is
+    ``kp (q_ref - q) + kd (qd_ref - qd) + damping qd_ref`` and a robot whose joints are damped far
+    more than its PD gains (a Franka's 100 N m s/rad against kd ~ 10) tracks the reference instead
+    of lagging it by (kd + damping) / kp seconds. The loop's poles (and its stability) are
+    unchanged: the term does not depend on the state. 0 (every shipped robot) leaves u as it was.
 
     ``interpolate=True`` (first-order hold): the reference is a piecewise-linear signal through
     (t_0, q0 at rest), (t_1, reference 0), ..., and physics step k of DMP step n uses its value at
@@ -143,7 +151,7 @@ def controls(
     ahead of the robot, which leads by about dt/2 times the joint speed.
     """
     q_ref = jnp.asarray(q_ref)
-    u = robot_lib.pd_control(kp, kd, q_ref, jnp.asarray(qd_ref, q_ref.dtype))  # [N, J]
+    u = robot_lib.pd_control(kp, kd + jnp.asarray(damping, q_ref.dtype), q_ref, jnp.asarray(qd_ref, q_ref.dtype))
     if not interpolate:
         return jnp.broadcast_to(u[:, None], (u.shape[0], n_substeps, u.shape[1]))
     u_prev = jnp.concatenate([(kp * jnp.asarray(q0, q_ref.dtype))[None], u[:-1]], axis=0)
@@ -193,7 +201,8 @@ def rollout(
     kd = jnp.broadcast_to(jnp.asarray(kd, dtype), (n_joints,))
     model = _with_gains(model, kp, kd)
     q0 = jnp.asarray(q0, dtype)
-    u = controls(q0, jnp.asarray(q_ref, dtype), qd_ref, kp, kd, n_substeps, interpolate)
+    u = controls(q0, jnp.asarray(q_ref, dtype), qd_ref, kp, kd, n_substeps, interpolate,
+                 damping=joint_damping(model, dof_index))
     data = data.replace(qpos=configuration(model, q0, qpos_index), qvel=jnp.zeros_like(data.qvel))
 
     def substep(d, u_k):
@@ -212,6 +221,13 @@ def rollout(
     # d.site_xpos after a step belongs to the state *before* it, so recompute at the recorded q:
     # one batched kinematics pass over N, cheap next to N * n_substeps dynamics steps.
     return Motion(q=q, qd=qd, qdd=qdd, site=site_positions(model, qpos, site))
+
+
+def joint_damping(model, dof_index: tuple[int, ...] = ()) -> Float[Array, "joints"]:
+    """[J] the driven joints' own viscous damping (``dof_damping`` at ``dof_index``; no addresses:
+    the first ``nu`` dofs, the shipped robots), fed forward by :func:`controls`."""
+    damping = jnp.asarray(model.dof_damping)
+    return damping[jnp.asarray(dof_index)] if dof_index else damping[: model.nu]
 
 
 def configuration(model: mjx.Model, joints: Float[Array, "... joints"], qpos_index: tuple[int, ...]):
