@@ -41,6 +41,8 @@ COST = "twospace_jax/cost.py"
 PROBLEM = "twospace_jax/problem.py"
 ROBOT = "twospace_jax/robot.py"
 SIM = "twospace_jax/sim/mjx.py"
+CONTACTS = "twospace_jax/contacts.py"
+TASK_CONTACTS = "tests/test_own_robot.py::test_contacts_default_to_those_the_task_can_make"
 # Tests named by several mutants.
 HAND = "tests/test_oracles.py::test_one_pi2_update_worked_by_hand"
 PI2_ORACLE = "tests/test_oracles.py::test_pi2_update_equals_the_loop_oracle"
@@ -189,6 +191,17 @@ MUTANTS = (
     Mutant("sim-acceleration-not-from-rest", SIM,
            "qd_prev = jnp.concatenate([jnp.zeros_like(qd[:1]), qd[:-1]], axis=0)",
            "qd_prev = jnp.concatenate([qd[:1], qd[:-1]], axis=0)", (MJX_C,)),
+    # --- the contacts a user's task can make (issue 22)
+    Mutant("contacts-envelope-ends-only", CONTACTS,
+           "samples = rng.uniform(lo, hi, (N_SAMPLES, model.nq))",
+           "samples = np.stack([lo, hi] * (N_SAMPLES // 2))", (TASK_CONTACTS,)),
+    Mutant("contacts-meshes-kept", CONTACTS,
+           "if int(g.type) == int(mujoco.mjtGeom.mjGEOM_MESH):",
+           "if False:", (TASK_CONTACTS,)),
+    Mutant("contacts-touched-ignores-penetration", CONTACTS,
+           "lost = near(everything, rows, 0.0) - near(simulated, rows, 0.0)",
+           "lost = near(simulated, rows, 0.0) - near(simulated, rows, 0.0)",
+           ("tests/test_own_robot.py::test_a_movement_into_dropped_contacts_is_found",)),
 )
 
 _IGNORED = shutil.ignore_patterns(".git", ".venv", "__pycache__", ".pytest_cache", "*.egg-info", "runs", "build",
