@@ -20,13 +20,15 @@ import pytest
 import yaml
 from badinput import call, refused
 
-from twospace_jax import actuation, playback, render
-from twospace_jax import contacts as contacts_lib
+from twospace_jax import actuation
 from twospace_jax import config as config_lib
+from twospace_jax import contacts as contacts_lib
+from twospace_jax import playback
+from twospace_jax import problem as problem_lib
+from twospace_jax import render
 from twospace_jax import robot as robot_lib
 from twospace_jax.errors import ConfigError
 from twospace_jax.sim import mjx as sim_mjx
-from twospace_jax import problem as problem_lib
 
 MODELS = Path(__file__).parent / "models"
 NAO = Path(__file__).parents[1] / "configs" / "nao.yaml"
