@@ -21,7 +21,7 @@ LAZY = {
     ("render", "imageio.v2"): "an optional writer of MP4s",
     ("render", "imageio_ffmpeg"): "an optional writer of MP4s",
     ("render", "PIL"): "the GIF writer's",
-    ("contacts", "mujoco.mjx._src.collision_driver"): "MJX (and JAX) load only where a user's contacts are chosen",
+    ("contacts", "mujoco.mjx._src"): "MJX (and JAX) load only where a user's contacts are chosen",
 }
 RECORDS = ("types", "search", "errors")  # leaves: they import nothing of the package but each other
 JIT_MODULES = {"programs"}  # where jax.jit is called (the command line and host loop call programs)

@@ -254,14 +254,14 @@ def test_contacts_default_to_those_the_task_can_make(tmp_path):
     assert not any("fore_mesh" in p for p in task) and ("far_box", "fore_mesh") in everything  # primitives preferred
     assert ("ball", "upper") not in task and ("ball", "upper") in everything  # the ball is out of reach
     assert task < everything
-    assert ("cup_foot", "table") in task and not any("cup" in p for p in task)  # MJX has no cylinder-box
+    assert not any("cup" in p or "cup_foot" in p for p in task)  # MJX has no cylinder-box: the cup collides no more
     assert ("base", "upper") in _pairs(robot_lib.build(config_lib.load_config(path, ["sim.contacts=model"])))
     assert ("base", "upper") not in everything  # the first link and the base it turns in
     choice = robot_lib.contact_choice(cfg)
     model = robot_lib.build(cfg)
     bodies = {tuple(sorted(model.geom_bodyid[[a, b]])) for a, b, _ in sim_mjx.collision_driver.geom_pairs(model)}
     assert choice["kept_body_pairs"] == len(bodies) and choice["meshes_not_colliding"] == 1
-    assert choice["not_collidable_in_mjx"] == ["'cup' of cup (box-cylinder with 'table')"]
+    assert choice["not_collidable_in_mjx"] == ["'cup' (its box-cylinder pair 'table'-'cup')"]
 
 
 def test_a_movement_into_dropped_contacts_is_found(tmp_path):

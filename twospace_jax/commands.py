@@ -159,9 +159,9 @@ def _describe_run(cfg, problem, out: Path, say) -> None:
         kinds = ", ".join(f"{k} {n}" for k, n in pairs.items() if k != "total")
         say(f"contacts: {pairs['total']} geom pairs checked" + (f" ({kinds})" if kinds else "")
             + _dropped(robot_lib.contact_choice(cfg)))
-        for geom in robot_lib.contact_choice(cfg).get("not_collidable_in_mjx", ()):
-            print(f"tsjax: warning: the environment's geom {geom} collides with nothing: MJX has no collision "
-                  "function for that pair (sim.contacts: task)", file=sys.stderr)
+        for body in robot_lib.contact_choice(cfg).get("not_collidable_in_mjx", ()):
+            print(f"tsjax: warning: the environment's body {body} collides with nothing (sim.contacts: task): MJX "
+                  "has no collision function for that pair, and the robot cannot reach the body", file=sys.stderr)
 
 
 def _dropped(choice: dict) -> str:

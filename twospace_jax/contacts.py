@@ -15,9 +15,10 @@ memory check. The default, ``task``, keeps the contacts the task can make and dr
   stove, a door in its frame), and every pair of an environment body that can move (has a joint)
   and that the robot may touch (its contacts matter once it is pushed).
 
-An environment geom in a kept pair that MJX has no collision function for (a cylinder on a box)
-stops colliding too (the one that moves), and it is said: the pair does not involve the robot,
-and MJX could not simulate it. What is dropped is dropped in
+An environment body out of the robot's reach with a kept pair that MJX has no collision function
+for (a cylinder standing on a box) stops colliding altogether, and it is said: with half its
+support missing it would sink into what it stands on (MJX turns such deep penetrations into NaN),
+and it cannot touch the robot. Within the robot's reach, the pair is refused before compiling. What is dropped is dropped in
 MuJoCo's own terms: a geom in no kept pair stops colliding
 (``contype = conaffinity = 0``; it is still drawn), and a body pair left with no kept geom pair is
 excluded (``<exclude body1 body2>``), so whatever is kept collides exactly as MuJoCo would collide
@@ -133,8 +134,9 @@ def task_choice(model: mujoco.MjModel, robot: set[int], lo: np.ndarray, hi: np.n
                 rng: np.random.Generator) -> tuple[list[str], list[tuple[str, str]], list[str]]:
     """What ``task`` drops of ``model`` (self-collisions already excluded, every body and geom
     named): (geoms that collide with nothing the task can reach, body pairs left with no geom pair
-    it can reach, the environment's geoms that stop colliding because MJX has no collision function
-    for a pair of theirs that is kept, as ``"'geom' of body (type-type with 'other')"``). ``robot``: the robot's body ids;
+    it can reach, the environment's bodies out of the robot's reach that stop colliding because MJX
+    has no collision function for a pair of theirs that is kept, as ``"'body' (its type-type pair
+    'geom'-'geom')"``). ``robot``: the robot's body ids;
     ``lo``/``hi`` [nq]: the envelope's qpos bounds (equal where a coordinate stays put)."""
     from mujoco.mjx._src import collision_driver  # lazy: MJX loads only where a user's contacts are chosen
 
@@ -153,15 +155,17 @@ def task_choice(model: mujoco.MjModel, robot: set[int], lo: np.ndarray, hi: np.n
     pair_of = lambda a, b: (min(body[a], body[b]), max(body[a], body[b]))  # noqa: E731
     movable_geom = lambda a, b: b if model.body_weldid[body[b]] != 0 else a  # noqa: E731
     lost = {movable_geom(a, b): (a, b) for a, b in sorted(kept) if not (ours(a) or ours(b))
+            and int(body[movable_geom(a, b)]) not in touchable
             and not collision_driver.has_collision_fn(*sorted(model.geom_type[[a, b]]))}
-    kept = {(a, b) for a, b in kept if a not in lost and b not in lost}
+    loose = {int(body[g]) for g in lost}  # bodies that collide with nothing: half their support would be missing
+    kept = {(a, b) for a, b in kept if int(body[a]) not in loose and int(body[b]) not in loose}
     needed = {g for p in kept for g in p}
     dropped = [model.geom(g).name for g in range(model.ngeom)
                if g not in needed and (model.geom_contype[g] or model.geom_conaffinity[g])]
     kept_bodies = {pair_of(a, b) for a, b in kept}
     pairs = [(model.body(a).name, model.body(b).name) for a, b in sorted(candidate_pairs(model) - kept_bodies)]
-    unsupported = [f"{model.geom(g).name!r} of {model.body(int(body[g])).name} ({_types(model, *pair)} with "
-                   f"{model.geom(pair[0] if pair[1] == g else pair[1]).name!r})" for g, pair in sorted(lost.items())]
+    unsupported = [f"{model.body(int(body[g])).name!r} (its {_types(model, *pair)} pair "
+                   f"{model.geom(pair[0]).name!r}-{model.geom(pair[1]).name!r})" for g, pair in sorted(lost.items())]
     return dropped, pairs, unsupported
 
 
