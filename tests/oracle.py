@@ -137,3 +137,71 @@ def pd_controls(q0, q_ref, qd_ref, kp, kd, n_substeps):
                 qd_t = np.interp(t, knots, qd_knots[:, j])
                 u[n, k, j] = kp[j] * q_t + kd[j] * qd_t
     return u
+
+
+# --------------------------------------------------------------------------------------------
+# The 2010 PI² reference (Schaal's runPI2Learning with dcp.m and the via / acc2 costs), re-written
+# from its formulas as plain loops: the yardstick of docs/reference-runs.md.
+
+
+def reference_rollout(weights, centres, widths, start, goal, duration, dt, eps=None, kp=1.0, kd=2.0):
+    """One roll-out of the reference's DMPs driving its point mass for 2 x ``duration`` at ``dt``.
+
+    Per joint j and step n (dcp.m 'run', tau = 0.5/duration, alpha_z = 25, beta_z = alpha_z/4,
+    alpha_x = alpha_z/3): ψ_i = exp(-(x - c_i)²/(2σ_i²)) at the phase x before the step,
+    f = x Σ ψ_i (w_i + ε_i) / Σ (ψ_i + 1e-10) (scale (g - y0)/dG = 1 for a 0 -> 1 fit),
+    z' = tau (α_z (β_z (g - y) - z) + f), y' = tau z, y'' = tau z'; then x += dt tau α_x (0 - x),
+    z += dt z', y += dt y' (y from the old z). The point mass (unit mass, inverse dynamics + PD):
+    q'' = y'' + kp (y_new - q) + kd (y' - q'), q' += dt q'', q += dt q'.
+    ``eps`` [n, D, K] the noise of each step (None: 0). Returns q, qd, qdd, y [n, D] and the
+    normalised bases x ψ / Σ(ψ + 1e-10) [n, D, K].
+    """
+    alpha_z, beta_z, alpha_x = 25.0, 25.0 / 4, 25.0 / 3
+    tau = 0.5 / duration
+    n_steps = int(round(2 * duration / dt))
+    n_dofs, n_basis = np.shape(weights)
+    out = {k: np.zeros((n_steps, n_dofs)) for k in ("q", "qd", "qdd", "y")}
+    bases = np.zeros((n_steps, n_dofs, n_basis))
+    for j in range(n_dofs):
+        x, y, z = 1.0, float(start[j]), 0.0
+        q, qd = float(start[j]), 0.0
+        for n in range(n_steps):
+            psi = [np.exp(-0.5 * (x - centres[j][i]) ** 2 / widths[j][i] ** 2) for i in range(n_basis)]
+            norm = sum(p + 1e-10 for p in psi)
+            e = [0.0] * n_basis if eps is None else eps[n][j]
+            f = sum(x * (weights[j][i] + e[i]) * psi[i] for i in range(n_basis)) / norm
+            x_before = x
+            xd = alpha_x * (0.0 - x) * tau
+            zd = (alpha_z * (beta_z * (goal[j] - y) - z) + f) * tau
+            yd, ydd = z * tau, zd * tau
+            x, z, y = x + xd * dt, z + zd * dt, y + yd * dt
+            qdd = ydd + kp * (y - q) + kd * (yd - qd)
+            qd = qd + qdd * dt
+            q = q + qd * dt
+            bases[n, j] = [p * x_before / norm for p in psi]
+            out["q"][n, j], out["qd"][n, j], out["qdd"][n, j], out["y"][n, j] = q, qd, qdd, y
+    return out["q"], out["qd"], out["qdd"], out["y"], bases
+
+
+def reference_cost(q, qd, qdd, bases, theta, weights, goal, duration, dt, via=None):
+    """The reference's per-step cost [n] (acc2, plus the via term of via.m): for the first
+    duration/dt steps ½·1000 q''² + ½ Σ_i (w + M_t(θ_t - w))_i² per joint (M_t = b bᵀ/(bᵀb + 1e-10),
+    b the step's normalised bases), after them 1000 (q'² + (q - g)²) per joint; ``via`` = (time,
+    point): 1e10 ‖q(time) - point‖² at step round(time/dt) (1-based). ``theta`` [n, D, K] the
+    parameters each step ran with, ``weights`` [D, K] the current mean."""
+    n_steps, n_dofs = q.shape
+    n_real = int(round(duration / dt))
+    cost = np.zeros(n_steps)
+    for n in range(n_steps):
+        for j in range(n_dofs):
+            if n < n_real:
+                b = bases[n, j]
+                e = theta[n][j] - weights[j]
+                projected = b * (b @ e) / (b @ b + 1e-10)
+                cost[n] += 0.5 * 1000 * qdd[n, j] ** 2 + 0.5 * sum((weights[j] + projected) ** 2)
+            else:
+                cost[n] += 1000 * qd[n, j] ** 2 + 1000 * (q[n, j] - goal[j]) ** 2
+    if via is not None:
+        m = int(round(via[0] / dt)) - 1
+        cost[m] += 1e10 * sum((q[m, j] - via[1][j]) ** 2 for j in range(n_dofs))
+    return cost

@@ -97,6 +97,8 @@ RANGES: dict[str, Range] = {
     "pi2.decay": Range(0, 1, open="low"),
     "pi2.temperature": Range(0, 1000, open="low"),
     "pi2.n_reuse": Range(0, 1_000_000, integer=True),
+    "cost.horizon": Range(0, 1e6, open="low"),
+    "pi2.noise_until": Range(0, 1e6, open="low"),
     "pi2.step_size": Range(0, 10, open="low"),
     "pi2.covariance_min": Range(0, 1e6),
     "pi2.covariance_max": Range(0, 1e6, open="low"),
@@ -179,12 +181,19 @@ class DMPConfig:
     n_substeps: int = 1  # Euler sub-steps per DMP step
     ridge: float = 1e-6
     scaling: str = "span"  # span (g - x0, 1 where g = x0: the paper's) | floored (|g - x0| >= 0.1 x range)
+    integrator: str = "semi_implicit"  # semi_implicit | explicit (x from the old v: the 2010 reference)
+    phase_steps: str = "exact"  # exact | euler (the exponential phase by Euler steps: the 2010 reference)
 
     def validate(self) -> None:
         _choice("dmp.forcing", self.forcing, types_lib.FORCINGS)
         _choice("dmp.phase", self.phase, dmp_lib.PHASES)
         _choice("dmp.gating", self.gating, dmp_lib.GATINGS)
         _choice("dmp.scaling", self.scaling, dmp_lib.SCALINGS)
+        _choice("dmp.integrator", self.integrator, dmp_lib.INTEGRATORS)
+        _choice("dmp.phase_steps", self.phase_steps, dmp_lib.PHASE_STEPS)
+        if self.phase_steps == "euler" and self.phase != "exponential":
+            _fail("dmp.phase_steps", "exact with dmp.phase = linear (Euler steps are of the exponential phase)",
+                  self.phase_steps)
         _check_ranges("dmp", self)
         if self.n_basis > self.n_steps:  # more basis functions than samples of the movement
             _fail("dmp.n_basis", f"at most dmp.n_steps = {self.n_steps} basis functions", self.n_basis)
@@ -254,6 +263,9 @@ class CostConfig:
     via: float = 1e10
     terminal: float = 1e3
     control: float = 0.0
+    # seconds, or None: acc, force and control charged up to it, the terminal term at every step after
+    # (the 2010 reference's windows); None: the whole movement and the terminal term once (Eq. 9).
+    horizon: float | None = None
 
     def validate(self) -> None:
         _check_ranges("cost", self)
@@ -277,6 +289,12 @@ class PI2Config:
     covariance_max: float | None = None  # its upper bound, x noise; None: unbounded (published)
     covariance_weights: str = "averaged"  # PI2-CMA's roll-out weights: averaged (published) | start
     step_size: float = 1.0
+    # The 2010 reference's (docs/reference-runs.md): constant (ε on every weight, held) | basis (only the
+    # most active basis function's weight, held while it stays the most active); the time after which
+    # no noise is added (None: never); how re-used roll-outs join: extra (besides n_rollouts fresh) | slots.
+    exploration: str = "constant"
+    noise_until: float | None = None
+    reuse: str = "extra"
 
     def validate(self) -> None:
         _choice("pi2.method", self.method, methods.names())
@@ -284,6 +302,12 @@ class PI2Config:
         _choice("pi2.schedule", self.schedule, pi2_lib.SCHEDULES)
         _choice("pi2.covariance", self.covariance, pi2_lib.COVARIANCE_UPDATES)
         _choice("pi2.covariance_weights", self.covariance_weights, pi2_lib.COVARIANCE_WEIGHTS)
+        _choice("pi2.exploration", self.exploration, pi2_lib.EXPLORATIONS)
+        _choice("pi2.reuse", self.reuse, pi2_lib.REUSES)
+        if (self.exploration != "constant" or self.noise_until is not None) and (
+                self.method != "pi2" or self.covariance == "adapt"):
+            _fail("pi2.exploration", "constant (and pi2.noise_until null) unless pi2.method = pi2 with a fixed "
+                  "covariance", self.exploration)
         _check_ranges("pi2", self)
         if self.covariance == "decay" and self.schedule != "exponential":
             _fail("pi2.schedule", "exponential with pi2.covariance = decay (Σ <- pi2.decay² Σ)", self.schedule)
@@ -365,6 +389,7 @@ class Config:
         self.pi2.validate()
         self.twospace.validate(self.pi2)
         _validate_task(self)
+        _validate_reference(self)
 
     @property
     def init_path(self) -> Path | None:
@@ -383,6 +408,16 @@ class Config:
 WEIGHT_NOISE = 20.0  # pi2.noise's default in weight units (the paper's configs)
 TRAJECTORY_NOISE = 0.05  # ... in trajectory units: this share of the smallest learned joint's range
 UNBOUNDED_NOISE = 0.1  # rad (m): ... where every learned joint is unbounded
+
+
+def _validate_reference(cfg: "Config") -> None:
+    """The 2010 reference's options (docs/reference-runs.md) that need other sections."""
+    if cfg.cost.horizon is not None and not cfg.dmp.dt <= cfg.cost.horizon <= cfg.dmp.duration:
+        _fail("cost.horizon", f"a time in [dmp.dt, dmp.n_steps x dmp.dt = {cfg.dmp.duration:g}] s (or null)",
+              cfg.cost.horizon)
+    if cfg.pi2.noise_until is not None and not cfg.dmp.dt <= cfg.pi2.noise_until <= cfg.dmp.duration:
+        _fail("pi2.noise_until", f"a time in [dmp.dt, dmp.n_steps x dmp.dt = {cfg.dmp.duration:g}] s (or null)",
+              cfg.pi2.noise_until)
 
 
 def _with_default_noise(cfg: "Config") -> PI2Config:

@@ -5,6 +5,10 @@
         + w_term  sum_j (x_j'(N)^2 + (x_j(N) - g_j)^2)                       at the last step
         + w_control 1/2 theta_t^T theta_t                                    (control cost)
 
+With a ``horizon`` H (``cost.horizon``, in steps; the 2010 PI² reference's windows) the
+acceleration, force and control terms are charged at steps 0..H-1 only and the terminal term at
+every step from H on, w_term sum_j (x_j'(t)^2 + (x_j(t) - g_j)^2).
+
 Components are kept apart (``COMPONENTS`` order) so every one can be logged; PI² uses their sum.
 The control cost (its weight, and which parameters theta_t a step is charged for: PI²'s w + M_t eps)
 belongs to the search method (``pi2.control_term``), which hands :func:`step_costs` the finished column.
@@ -25,10 +29,12 @@ def step_costs(
     cost_weights: CostWeights,
     task_space: bool,
     control: Float[Array, "steps"],
+    horizon: int | None = None,
 ) -> Float[Array, "steps components"]:
     """Per-step cost components [N, 5] (Eq. 9) in the order of ``COMPONENTS``.
 
-    ``control`` is the per-step control cost, weighted (see ``pi2.control_term``).
+    ``control`` is the per-step control cost, weighted (see ``pi2.control_term``); ``horizon``
+    (steps, static): the windows of the module docstring (None: Eq. 9's).
     """
     w = cost_weights
     acc = 0.5 * w.acc * jnp.sum(motion.qdd**2, axis=-1)
@@ -36,8 +42,14 @@ def step_costs(
     position = motion.site if task_space else motion.q  # [N, P]
     miss = jnp.sum((position[None] - targets.via_points[:, None]) ** 2, axis=-1)  # [V, N]
     via = w.via * jnp.sum(targets.via_steps * miss, axis=0)
-    last = w.terminal * (jnp.sum(motion.qd[-1] ** 2) + jnp.sum((motion.q[-1] - targets.goal) ** 2))
-    terminal = jnp.zeros_like(acc).at[-1].set(last)
+    if horizon is None:
+        last = w.terminal * (jnp.sum(motion.qd[-1] ** 2) + jnp.sum((motion.q[-1] - targets.goal) ** 2))
+        terminal = jnp.zeros_like(acc).at[-1].set(last)
+    else:
+        inside = jnp.arange(acc.shape[0]) < horizon
+        after = w.terminal * (jnp.sum(motion.qd**2, axis=-1) + jnp.sum((motion.q - targets.goal) ** 2, axis=-1))
+        terminal = jnp.where(inside, 0.0, after)
+        acc, force, control = (jnp.where(inside, c, 0.0) for c in (acc, force, control))
     return jnp.stack([acc, force, via, terminal, control], axis=-1)
 
 

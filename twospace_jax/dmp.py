@@ -24,6 +24,8 @@ from twospace_jax import basis as basis_lib
 from twospace_jax.types import DMPSpec
 
 PHASES = ("linear", "exponential")
+INTEGRATORS = ("semi_implicit", "explicit")  # dmp.integrator, see integrate
+PHASE_STEPS = ("exact", "euler")  # dmp.phase_steps, see phase
 SCALINGS = ("span", "floored")  # dmp.scaling: the amplitude of the forcing term, see amplitude
 FLOOR_SHARE = 0.1  # dmp.scaling floored: |A_j| >= this share of joint j's range
 GATINGS = ("sigmoid", "phase", "none")
@@ -44,9 +46,13 @@ def times(spec: DMPSpec) -> Float[Array, "steps"]:
 
 
 def phase(spec: DMPSpec, t: Float[Array, "steps"]) -> Float[Array, "steps"]:
-    """Canonical system: ``linear`` s = min(t/T, 1) (the paper's) or ``exponential`` exp(-alpha_s t/tau)."""
+    """Canonical system: ``linear`` s = min(t/T, 1) (the paper's) or ``exponential`` exp(-alpha_s t/tau);
+    with ``dmp.phase_steps: euler`` the exponential by Euler steps of dt, s_n = (1 - alpha_s dt/tau)^n
+    (the 2010 reference's canonical system; between steps the same power of t/dt)."""
     if spec.phase == "linear":
         return jnp.minimum(t / spec.duration, 1.0)
+    if spec.phase == "exponential" and spec.phase_steps == "euler":
+        return (1.0 - spec.alpha_s * spec.dt / spec.duration) ** (t / spec.dt)
     if spec.phase == "exponential":
         return jnp.exp(-spec.alpha_s * t / spec.duration)
     raise ValueError(f"dmp.phase must be one of {PHASES}, got {spec.phase!r}")
@@ -89,9 +95,10 @@ def forcing(
     start: Float[Array, "dofs"],
     goal: Float[Array, "dofs"],
 ) -> Float[Array, "steps dofs"]:
-    """a_f(t_n) = h(t_n) (g - x0) B̄(s_n)^T w for every step (Eq. 4)."""
+    """a_f(t_n) = h(t_n) (g - x0) B̄(s_n)^T w for every step (Eq. 4); ``weights`` [D, M], or
+    [N, D, M] for weights that change over the movement (per-step exploration, ``pi2.exploration``)."""
     t = times(spec)
-    profile = jnp.einsum("ndm,dm->nd", features(spec, basis), weights)
+    profile = jnp.einsum("ndm,dm->nd" if weights.ndim == 2 else "ndm,ndm->nd", features(spec, basis), weights)
     return gating(spec, t)[:, None] * amplitude(start, goal, spec.amplitude_floor) * profile
 
 
@@ -101,7 +108,8 @@ def integrate(
     start: Float[Array, "dofs"],
     goal: Float[Array, "dofs"],
 ) -> Trajectory:
-    """Semi-implicit Euler of the transformation system from rest at ``start``.
+    """Semi-implicit Euler of the transformation system from rest at ``start`` (``dmp.integrator:
+    explicit``: x from the old v, x_{n+1} = x_n + h v_n / tau, as the 2010 reference's dcp.m).
 
     Each DMP step is split into ``spec.n_substeps`` equal Euler steps with the forcing held.
     x'' is the mean acceleration over the step, (x'_{n+1} - x'_n) / dt.
@@ -114,8 +122,9 @@ def integrate(
         x, v = carry
         v_before = v
         for _ in range(spec.n_substeps):  # static and small: unrolled
+            v_old = v
             v = v + h / tau * (spec.alpha_x * (beta_x * (goal - x) - v) + f)
-            x = x + h / tau * v
+            x = x + h / tau * (v_old if spec.integrator == "explicit" else v)
         xdd = (v - v_before) / (tau * spec.dt)
         return (x, v), (x, v / tau, xdd)
 

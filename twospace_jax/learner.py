@@ -110,12 +110,38 @@ def track_best(best_cost, best_weights, policies, totals) -> tuple[Float[Array, 
     return jnp.where(improved, totals[best], best_cost), jnp.where(improved, policies[best], best_weights)
 
 
+def noise_mask(spec: Spec, basis: basis_lib.Basis) -> Float[Array, "steps dofs weights"] | None:
+    """Where the exploration acts at each step, ε_t = mask_t ⊙ ε (None: everywhere, held over the
+    movement, the default). ``pi2.exploration: basis`` (the 2010 reference's "basis noise"): at step
+    n only the weights of the basis function most active at the phase of step max(n - 1, 0) (the
+    reference reads the activation its previous step stored), so each basis function's noise is
+    held while it stays the most active; ``pi2.noise_until``: no noise from that step on."""
+    search, dmp = spec.search, spec.task.dmp
+    if search.exploration == "constant" and search.noise_until is None:
+        return None
+    n_steps = dmp.n_steps
+    shape = (n_steps, spec.task.n_dofs, dmp.n_weights)
+    mask = jnp.ones(shape)
+    if search.exploration == "basis":
+        s = dmp_lib.phase(dmp, dmp_lib.times(dmp))
+        s_before = jnp.concatenate([s[:1], s[:-1]])
+        active = jnp.argmax(basis_lib.activations(basis, s_before), axis=-1)  # [N, D]
+        mask = jax.nn.one_hot(active, dmp.n_basis)
+        if dmp.forcing == "ilwr":  # a basis function's slope and offset
+            mask = jnp.concatenate([mask, mask], axis=-1)
+    if search.noise_until is not None:
+        mask = mask * (jnp.arange(n_steps) < search.noise_until)[:, None, None]
+    return mask.astype(basis.centres.dtype)
+
+
 def _score_many(spec, hyper, model, basis, search, features, mean, eps):
-    """Cost components [R, N, 5] of the policies mean + eps[r] (eps [R, D, M]), each charged the
-    search's control cost, and the :class:`Evaluation` of the first: the one place task.evaluate
-    is batched over roll-outs."""
+    """Cost components [R, N, 5] of the policies mean + eps[r] (eps [R, D, M]; with a
+    :func:`noise_mask`, mean + mask_t ⊙ eps[r] at step t), each charged the search's control cost,
+    and the :class:`Evaluation` of the first: the one place task.evaluate is batched over roll-outs."""
+    mask = noise_mask(spec, basis)
 
     def one(e):
+        e = e if mask is None else mask * e
         control = search.control_cost(hyper.search, mean, e, features)
         components, trajectory, motion = task_lib.evaluate(spec.task, hyper.task, hyper.sim, model, basis, mean + e,
                                                            control)
@@ -179,7 +205,9 @@ def learn(
     if search.gradient:
         pi2_state, info = search.update(state.pi2, grad[None], step_costs, features, hyper.search)
     else:
-        pi2_state, info = search.update(state.pi2, eps, step_costs[1:], features, hyper.search)
+        mask = noise_mask(spec, state.basis)
+        per_step = eps if mask is None else mask * eps[:, None]  # [R, N, D, M]: ε_t of each roll-out
+        pi2_state, info = search.update(state.pi2, per_step, step_costs[1:], features, hyper.search)
     totals = jnp.sum(step_costs, axis=-1)
     counted = jnp.concatenate([jnp.ones((1,), bool), search_lib.valid(hyper.search, eps.shape[0])])
     totals = jnp.where(counted, totals, jnp.inf)

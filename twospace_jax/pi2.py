@@ -37,7 +37,9 @@ COVARIANCES = ("fixed", "adapt")  # of a SearchSpec
 COVARIANCE_UPDATES = ("fixed", "decay", "adapt")  # Stulp & Sigaud's; "decay" is "fixed" on the exponential schedule
 COVARIANCE_WEIGHTS = ("averaged", "start")  # PI²-CMA's P per roll-out, see covariance_weights
 RANK_TOLERANCE = 1e-12  # PI²-CMA: eigenvalues below this fraction of the largest are the null space
-SCHEDULES = ("constant", "exponential", "linear", "anneal")  # of the noise, see noise_schedule
+SCHEDULES = ("constant", "exponential", "linear", "anneal", "anneal_ahead")  # of the noise, see noise_schedule
+EXPLORATIONS = ("constant", "basis")  # pi2.exploration: the noise on every weight, or the 2010 reference's
+REUSES = ("extra", "slots")  # pi2.reuse: the kept roll-outs join R fresh ones, or take R's slots (2010)
 
 
 class PI2State(NamedTuple):
@@ -57,8 +59,8 @@ class PI2State(NamedTuple):
 
 def noise_schedule(kind: str, noise, noise_min, decay, n_updates: int) -> Schedule:
     """Exploration std per update count: ``constant``, ``exponential`` max(σ_min, σ0·decay^u),
-    ``linear`` (optax.linear_schedule from σ0 to σ_min over the run) or the reference's
-    ``anneal`` σ0·max(0.1, (U - u)/U)."""
+    ``linear`` (optax.linear_schedule from σ0 to σ_min over the run), ``anneal`` σ0·max(0.1, (U - u)/U)
+    or ``anneal_ahead`` σ0·max(0.1, (U - u - 1)/U) (the 2010 reference's: its update u + 1 of U)."""
     if kind == "constant":
         return optax.constant_schedule(noise)
     if kind == "exponential":
@@ -68,6 +70,8 @@ def noise_schedule(kind: str, noise, noise_min, decay, n_updates: int) -> Schedu
         return optax.linear_schedule(noise, noise_min, n_updates)
     if kind == "anneal":
         return lambda count: noise * jnp.maximum(0.1, (n_updates - count) / n_updates)
+    if kind == "anneal_ahead":
+        return lambda count: noise * jnp.maximum(0.1, (n_updates - count - 1) / n_updates)
     raise ValueError(f"unknown noise schedule {kind!r}")
 
 
@@ -77,6 +81,8 @@ def noise_schedule(kind: str, noise, noise_min, decay, n_updates: int) -> Schedu
 def make(
     *, method: str, projection: bool, covariance: str, schedule: str, n_rollouts: int, n_reuse: int,
     n_updates: int, n_steps: int, switchable: bool = False, covariance_weights: str = "averaged",
+    exploration: str = "constant", noise_until: int | None = None, reuse: str = "extra",
+    control_steps: int | None = None,
 ) -> Search:
     """The search the static choices name; ``n_steps`` (N) sizes the re-use buffer.
 
@@ -86,6 +92,14 @@ def make(
     the best ``n_reuse`` of them re-used in the next. ``switchable``: ``method`` and ``covariance``
     are read from ``SearchParams.switch`` (traced) instead. ``covariance_weights``: how PI²-CMA
     weighs per-step PI²'s roll-outs (:func:`covariance_weights`).
+
+    The 2010 reference's options (docs/reference-runs.md): ``exploration: basis`` or a
+    ``noise_until`` (steps) make the exploration change over the movement, ε_t = mask_t ⊙ ε
+    (``learner.noise_mask``): the learner then hands ``control_cost`` eps [N, D, M] and ``update``
+    eps [R, N, D, M], and the re-use buffer keeps per-step parameters. ``reuse: slots``: R roll-outs
+    an update of which, from the second on, the ``n_reuse`` kept ones take the first slots (only
+    R - n_reuse fresh ones count), re-scored with the current mean (their control term; its window
+    ``control_steps``), kept by the reference's swaps (:func:`_slot_order`).
     """
     if method not in METHODS:
         raise ValueError(f"unknown PI² method {method!r}")
@@ -93,7 +107,13 @@ def make(
         raise ValueError(f"unknown covariance mode {covariance!r}")
     if covariance_weights not in COVARIANCE_WEIGHTS:
         raise ValueError(f"unknown covariance weights {covariance_weights!r}")
-    per_step = functools.partial(_per_step, projection=projection)
+    if exploration not in EXPLORATIONS:
+        raise ValueError(f"unknown exploration {exploration!r}")
+    if reuse not in REUSES:
+        raise ValueError(f"unknown re-use {reuse!r}")
+    steps = exploration != "constant" or noise_until is not None  # eps varies over the movement
+    per_step = functools.partial(_per_step, projection=projection, steps=steps)
+    projector = project_steps if steps else project
 
     def episodic(params: SearchParams):
         """PI^BB? A Python bool (one variant is compiled), traced where switchable (both are)."""
@@ -104,12 +124,15 @@ def make(
 
     def init(mean, params: SearchParams) -> PI2State:
         """Initial state: Σ_j = σ0² scale_j² I (σ0² I in weight units), an empty re-use buffer."""
+        sigma = params.noise
+        if schedule == "anneal_ahead":  # its first update's noise is already annealed
+            sigma = noise_schedule(schedule, params.noise, params.noise_min, params.decay, n_updates)(0)
         return PI2State(
             mean=mean,
-            cov=_isotropic(params.noise, mean, scale_of(params, mean)),
+            cov=_isotropic(sigma, mean, scale_of(params, mean)),
             count=jnp.zeros((), jnp.int32),
             opt_state=_optimizer(params).init(mean),
-            reuse_params=jnp.zeros((n_reuse,) + mean.shape, mean.dtype),
+            reuse_params=jnp.zeros((n_reuse,) + ((n_steps,) if steps else ()) + mean.shape, mean.dtype),
             reuse_costs=jnp.full((n_reuse, n_steps), jnp.inf, mean.dtype),
             weight_mask=mask_of(params),
             scale=scale_of(params, mean),
@@ -124,7 +147,7 @@ def make(
         constant = functools.partial(constant_control, params, mean, eps, features)
 
         def projected():
-            return control_term(params.control, mean + project(features, eps), mask_of(params))
+            return control_term(params.control, mean + projector(features, eps), mask_of(params))
 
         return _either(episodic(params), constant, projected) if projection else constant()
 
@@ -140,7 +163,14 @@ def make(
 
         direction = functools.partial(_either, episodic(params), _episodic, per_step)
         covariance_after = functools.partial(_either, adapt(params), adapted, scheduled)
-        return _update(state, eps, step_costs, features, params, direction, covariance_after)
+        if reuse == "slots":
+            def charged(mean, eps_r):  # the control term a roll-out is charged, in its window
+                c = jax.vmap(lambda e: control_cost(params, mean, e, features))(eps_r)
+                return c if control_steps is None else jnp.where(jnp.arange(c.shape[-1]) < control_steps, c, 0.0)
+            pool = functools.partial(_slots, charged=charged)
+        else:
+            pool = _with_reused
+        return _update(state, eps, step_costs, features, params, direction, covariance_after, pool)
 
     return Search(init, sample, control_cost, update, exploration_std, moved)
 
@@ -287,6 +317,16 @@ def project(
     return (along / norm)[..., None] * features
 
 
+def project_steps(
+    features: Float[Array, "steps dofs weights"], eps: Float[Array, "... steps dofs weights"]
+) -> Float[Array, "... steps dofs weights"]:
+    """M_t eps_t for an exploration that changes over the movement (eps_t per step): :func:`project`
+    step by step."""
+    along = jnp.einsum("ndm,...ndm->...nd", features, eps)
+    norm = jnp.sum(features * features, axis=-1) + 1e-10  # [N, D]
+    return (along / norm)[..., None] * features
+
+
 def cost_to_go(step_costs: Float[Array, "rollouts steps"]) -> Float[Array, "rollouts steps"]:
     """S_t = Σ_{j>=t} q_j (Eq. 5), a reverse cumulative sum."""
     return jnp.flip(jnp.cumsum(jnp.flip(step_costs, -1), -1), -1)
@@ -301,13 +341,16 @@ def time_average(
     return jnp.sum(weight * dw_t, axis=0) / (jnp.sum(weight, axis=0) + 1e-10)
 
 
-def _update(state: PI2State, eps, step_costs, features, params: SearchParams, direction, covariance_after):
+def _update(state: PI2State, eps, step_costs, features, params: SearchParams, direction, covariance_after,
+            pool=None):
     """One update from R fresh roll-outs (plus the re-use buffer of the state).
 
     eps: the roll-outs' exploration [R, D, M]; step_costs: their per-step costs q_t [R, N];
     features: B̄(s_t) [N, D, M]. Roll-outs past ``params.n_valid`` are padding: they change nothing.
     ``direction`` is the variant's mean step (:func:`_per_step` or :func:`_episodic`);
-    ``covariance_after(count, p, p_episode, all_eps, any_usable)`` gives the next Σ.
+    ``covariance_after(count, p, p_episode, all_eps, any_usable)`` gives the next Σ; ``pool`` how the
+    kept roll-outs join the fresh ones and which are kept (:func:`_with_reused`, the default, or
+    :func:`_slots`).
     """
     n_fresh = eps.shape[0]
     fresh_valid = valid(params, n_fresh)
@@ -315,7 +358,8 @@ def _update(state: PI2State, eps, step_costs, features, params: SearchParams, di
     n_failed = jnp.sum(fresh_valid & failed)
     # A roll-out that diverged anywhere has failed as a whole: no step of it gets probability.
     step_costs = jnp.where(failed[:, None], jnp.inf, step_costs)
-    all_eps, all_costs, all_valid = _with_reused(state, eps, step_costs, fresh_valid)
+    pool = pool or _with_reused
+    all_eps, all_costs, all_valid, keep = pool(state, eps, step_costs, fresh_valid)
 
     dw, p, p_episode = direction(all_eps, all_costs, all_valid, features, params.temperature)
     any_usable = jnp.any(p_episode > 0)
@@ -324,30 +368,71 @@ def _update(state: PI2State, eps, step_costs, features, params: SearchParams, di
     mean = optax.apply_updates(state.mean, step)
     count = state.count + 1
     cov = covariance_after(count, p, p_episode, all_eps, any_usable)
-    reuse_params, reuse_costs = _best_rollouts(
-        state.mean + all_eps, all_costs, all_valid, state.reuse_params.shape[0]
-    )
+    reuse_params, reuse_costs = keep(all_costs, all_valid)
     state = PI2State(mean, cov, count, opt_state, reuse_params, reuse_costs, state.weight_mask, state.scale)
     return state, UpdateInfo(n_failed=n_failed, probabilities=p[:n_fresh])
 
 
 def _with_reused(state: PI2State, eps, step_costs, fresh_valid):
     """Importance re-use: the fresh roll-outs followed by the kept ones, which enter relative to
-    the current mean with their old costs. Returns eps [R', D, M], costs [R', N], valid [R']."""
+    the current mean with their old costs. Returns eps [R', D, M], costs [R', N], valid [R'] and
+    ``keep(costs, valid)``: the buffer's next (parameters, costs), the lowest-total-cost ones."""
     all_eps = jnp.concatenate([eps, state.reuse_params - state.mean], axis=0)
     all_costs = jnp.concatenate([step_costs, state.reuse_costs], axis=0)
     all_valid = jnp.concatenate([fresh_valid, jnp.isfinite(state.reuse_costs[:, 0])], axis=0)
-    return all_eps, all_costs, all_valid
+
+    def keep(costs, usable):
+        return _best_rollouts(state.mean + all_eps, costs, usable, state.reuse_params.shape[0])
+
+    return all_eps, all_costs, all_valid, keep
 
 
-def _per_step(all_eps, all_costs, all_valid, features, temperature, *, projection: bool):
+def _slots(state: PI2State, eps, step_costs, fresh_valid, *, charged):
+    """The 2010 reference's re-use (``pi2.reuse: slots``): R slots; once roll-outs are kept, the
+    first n_reuse slots are theirs, re-scored with the current mean (their task costs plus the control
+    term ``charged(mean, eps)`` [R, N] of θ - w), and the last n_reuse fresh ones do not count. The
+    kept ones for the next update are the first n_reuse slots after :func:`_slot_order` (the first
+    update keeps slots 0..n_reuse-1 as they are, as the reference does). Buffers hold absolute
+    parameters and task costs (control excluded)."""
+    n_keep, n_slots = state.reuse_params.shape[0], eps.shape[0]
+    kept = jnp.all(jnp.isfinite(state.reuse_costs[:, 0]))
+    kept_eps = state.reuse_params - state.mean
+    fresh_task = step_costs - charged(state.mean, eps)
+    kept_costs = state.reuse_costs + charged(state.mean, kept_eps)
+    join = lambda old, new: jnp.where(kept, jnp.concatenate([old, new[: n_slots - n_keep]]), new)  # noqa: E731
+    all_eps = join(kept_eps, eps)
+    all_costs = join(kept_costs, step_costs)
+    all_task = join(state.reuse_costs, fresh_task)
+    all_valid = join(jnp.ones((n_keep,), bool), fresh_valid)
+
+    def keep(costs, usable):
+        totals = jnp.where(usable, jnp.sum(costs, axis=-1), jnp.inf)
+        order = jnp.where(kept, _slot_order(jnp.argsort(totals), n_keep), jnp.arange(n_slots))[:n_keep]
+        return (state.mean + all_eps)[order], jnp.where(usable[order, None], all_task[order], jnp.inf)
+
+    return all_eps, all_costs, all_valid, keep
+
+
+def _slot_order(ranked: Int[Array, "slots"], n_keep: int) -> Int[Array, "slots"]:
+    """The slots' contents after the reference's swaps: for j < n_keep, swap slot j with slot
+    ``ranked[j]`` (its index before any swap), in turn; mostly the n_keep best come first, but not
+    always (a slot swapped away earlier is not followed)."""
+    slots = jnp.arange(ranked.shape[0])
+    for j in range(n_keep):  # static and small: unrolled
+        here, there = slots[j], slots[ranked[j]]
+        slots = slots.at[j].set(there).at[ranked[j]].set(here)
+    return slots
+
+
+def _per_step(all_eps, all_costs, all_valid, features, temperature, *, projection: bool, steps: bool = False):
     """Per-time-step PI²: P_t from the cost-to-go, δw_t = Σ_r P_t,r M_t ε_r (Eq. 7), then the
-    temporal average (Eq. 8). Returns δw [D, M], P [R', N] and the episode's P [R'] (P at t = 0)."""
+    temporal average (Eq. 8). Returns δw [D, M], P [R', N] and the episode's P [R'] (P at t = 0).
+    ``steps``: all_eps [R', N, D, M] is per step (ε_t,r)."""
     p, _ = probabilities(cost_to_go(all_costs), temperature, all_valid)  # [R', N]
     if projection:
-        dw_t = jnp.einsum("rn,rndm->ndm", p, project(features, all_eps))  # Eq. 7
+        dw_t = jnp.einsum("rn,rndm->ndm", p, (project_steps if steps else project)(features, all_eps))  # Eq. 7
     else:
-        dw_t = jnp.einsum("rn,rdm->ndm", p, all_eps)
+        dw_t = jnp.einsum("rn,rndm->ndm" if steps else "rn,rdm->ndm", p, all_eps)
     return time_average(dw_t, features), p, p[:, 0]  # Eq. 8
 
 

@@ -43,24 +43,33 @@ def spec_from_config(cfg: Config) -> types.Spec:
         qpos_index=robot.qpos_index,
         dof_index=robot.dof_index,
         site=robot.site,
+        dt=d.dt if cfg.sim.backend == "point_mass" else 0.0,
     )
     dmp = types.DMPSpec(
         n_steps=d.n_steps, dt=d.dt, forcing=d.forcing, n_basis=d.n_basis, alpha_x=d.alpha_x,
         phase=d.phase, alpha_s=d.alpha_s, gating=d.gating, alpha_h=d.alpha_h,
         width_scale=d.width_scale, n_substeps=d.n_substeps, amplitude_floor=amplitude_floor(d.scaling, sim.ranges),
+        integrator=d.integrator, phase_steps=d.phase_steps,
     )
     # Stulp and Sigaud's "decay" (Σ <- λΣ, λ = pi2.decay²) is the exponential noise schedule.
     covariance, schedule = ("fixed", "exponential") if p.covariance == "decay" else (p.covariance, p.schedule)
     search = SearchSpec(
         method=p.method, projection=p.projection, covariance=covariance, schedule=schedule,
         n_rollouts=p.n_rollouts, n_reuse=p.n_reuse, n_updates=cfg.n_updates,
-        covariance_weights=p.covariance_weights,
+        covariance_weights=p.covariance_weights, exploration=p.exploration,
+        noise_until=steps_of(p.noise_until, d.dt), reuse=p.reuse, control_steps=steps_of(cfg.cost.horizon, d.dt),
     )
     return types.Spec(
-        task=types.TaskSpec(dmp=dmp, n_dofs=len(cfg.task.joints), task_space=cfg.task.via.space == "task", sim=sim),
+        task=types.TaskSpec(dmp=dmp, n_dofs=len(cfg.task.joints), task_space=cfg.task.via.space == "task", sim=sim,
+                            horizon=steps_of(cfg.cost.horizon, d.dt)),
         search=search,
         n_elites=cfg.twospace.n_elites if cfg.twospace.n_phases > 1 else 0,
     )
+
+
+def steps_of(seconds: float | None, dt: float) -> int | None:
+    """A time (cost.horizon, pi2.noise_until) as a number of DMP steps; None stays None."""
+    return None if seconds is None else int(round(seconds / dt))
 
 
 def amplitude_floor(scaling: str, ranges) -> tuple[float, ...]:

@@ -39,6 +39,13 @@ class SearchSpec:
     n_reuse: int = 0
     n_updates: int = 100  # of the whole run (the noise schedules' horizon)
     switchable: bool = False  # method (pi2|pibb) and covariance are traced: SearchParams.switch
+    # The 2010 reference's options (pi2.py's make): the exploration over the movement (constant |
+    # basis), the steps it lasts (None: all), how re-used roll-outs join (extra | slots) and the
+    # control term's window in steps (cost.horizon) for re-scoring kept ones.
+    exploration: str = "constant"
+    noise_until: int | None = None
+    reuse: str = "extra"
+    control_steps: int | None = None
 
 
 class Switch(NamedTuple):

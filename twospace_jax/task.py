@@ -30,7 +30,8 @@ def evaluate(
     weights: Float[Array, "dofs weights"],
     control: Float[Array, "steps"],
 ) -> tuple[Float[Array, "steps components"], dmp_lib.Trajectory, Motion]:
-    """Score one roll-out of the DMP weights ``weights``: per-step cost components (Eq. 9) [N, 5].
+    """Score one roll-out of the DMP weights ``weights`` ([D, M], or [N, D, M] per step): per-step
+    cost components (Eq. 9) [N, 5].
 
     ``model``: the MJX model (None when not needed); ``control``: the per-step control cost the
     search method charges for this roll-out (weighted), the last component.
@@ -38,7 +39,7 @@ def evaluate(
     trajectory = dmp_lib.rollout(spec.dmp, basis, weights, params.start, params.targets.goal)
     motion = sim_lib.simulate(spec.sim, sim_params, model, trajectory, params.start, spec.task_space)
     components = cost_lib.step_costs(
-        motion, trajectory.forcing, params.targets, params.cost_weights, spec.task_space, control
+        motion, trajectory.forcing, params.targets, params.cost_weights, spec.task_space, control, spec.horizon
     )
     # A diverged simulation is a failed roll-out: an infinite cost, never a NaN that spreads.
     components = jnp.where(jnp.isfinite(components), components, jnp.inf)

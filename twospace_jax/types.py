@@ -63,6 +63,10 @@ class DMPSpec:
     # dmp.scaling floored: per joint, the floor of |g - x0| in the forcing's amplitude (dmp.amplitude);
     # () = span, the paper's (g - x0, 1 where g = x0).
     amplitude_floor: tuple[float, ...] = ()
+    # dmp.integrator: semi_implicit (x from the new v, default) | explicit (x from the old v: the 2010
+    # reference's dcp.m); dmp.phase_steps: exact (s = exp(-alpha_s t/tau)) | euler (its Euler steps).
+    integrator: str = "semi_implicit"
+    phase_steps: str = "exact"
 
     @property
     def duration(self) -> float:
@@ -100,6 +104,7 @@ class SimSpec:
     qpos_index: tuple[int, ...] = ()
     dof_index: tuple[int, ...] = ()
     site: str = "ee"
+    dt: float = 0.0  # the DMP step (point_mass integrates at it; 0: not needed)
 
 
 class SimParams(NamedTuple):
@@ -145,6 +150,9 @@ class TaskSpec:
     n_dofs: int
     task_space: bool = False  # via-points of the end-effector site, not of the joints
     sim: SimSpec = SimSpec()
+    # cost.horizon in steps: acceleration, force and control are charged at steps 0..horizon-1 and
+    # the terminal term at every later step (the 2010 reference's windows); None: Eq. 9 as it is.
+    horizon: int | None = None
 
 
 class TaskParams(NamedTuple):

@@ -4,7 +4,8 @@ Every backend turns the DMP's joint trajectory into a ``types.Motion``, the arra
 needs and nothing more: ``kinematic`` (:mod:`.kinematic`) returns the reference itself; ``mjx``
 (:mod:`.mjx`) tracks it with the robot's PD actuators in MuJoCo MJX. :data:`BACKENDS` is the one
 place that names them and answers every question about a backend (does it need an MJX model,
-what does a failed roll-out suggest): a new backend is one module and one line here (or
+what does a failed roll-out suggest); ``point_mass`` (:mod:`.point_mass`) is the 2010 PI²
+reference's unit mass that integrates the DMP's acceleration plus PD. A new backend is one module and one line here (or
 :func:`register`). :func:`simulate` picks one by the static ``types.SimSpec``; the traced
 ``types.SimParams`` (PD gains) never recompile.
 """
@@ -13,7 +14,7 @@ from typing import Any, Callable, NamedTuple
 
 from jaxtyping import Array, Float
 
-from twospace_jax.sim import kinematic, mjx
+from twospace_jax.sim import kinematic, mjx, point_mass
 from twospace_jax.types import Motion, SimParams, SimSpec
 
 
@@ -28,6 +29,7 @@ class Backend(NamedTuple):
 BACKENDS: dict[str, Backend] = {
     "kinematic": Backend(kinematic.follow, mjx_model=False, fix="lower pi2.noise"),
     "mjx": Backend(mjx.track, mjx_model=True, fix="raise sim.n_substeps or lower sim.kp"),
+    "point_mass": Backend(point_mass.follow, mjx_model=False, fix="lower pi2.noise or sim.kp"),
 }
 
 
