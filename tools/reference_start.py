@@ -10,7 +10,8 @@ sampled at 1 ms (``dcp('MinJerk')``). Written here from its formulas (our code, 
 * K = 10 centres c_i = exp(-α_x t_i) at t_i = 0.5 i/(K - 1), widths σ_i = 0.55 |c_{i+1} - c_i|
   (the last repeats the one before), ψ_i = exp(-(x - c_i)²/(2σ_i²)), log-priors 0;
 * forcing f = (g - y0) Σ ψ_i x w_i / Σ ψ_i: LWR with phase gating x and no sigmoid gate;
-* fit target f* = ÿ/τ² - α_z(β_z(g - y) - ẏ/τ), α_z = 25, β_z = α_z/4, and per basis
+* fit target f* = ÿ/τ² - α_z(β_z(g - y) - ẏ/τ) at the samples min_jerk_step records, the movement
+  at t = dt, 2 dt, ... (one step after the phase's sample),, α_z = 25, β_z = α_z/4, and per basis
   w_i = Σ ψ_i x f* / Σ ψ_i x² (locally weighted regression; its 1e-10 guard).
 
 In tsjax's units these are the same numbers: with dmp.n_steps·dmp.dt = 2T (the reference runs twice
@@ -37,7 +38,9 @@ def basis(n_basis: int = N_BASIS) -> tuple[np.ndarray, np.ndarray]:
 def minimum_jerk_weights(n_basis: int = N_BASIS, duration: float = 0.5, dt: float = 0.001) -> np.ndarray:
     """The LWR weights [K] of the reference's fit to a minimum-jerk movement 0 -> 1 (τ = 1)."""
     n = int(round(2 * duration / dt))  # it fits the first 2·duration/dt samples
-    t = np.arange(n) * dt
+    # Its target comes from min_jerk_step, which records the state *after* each step of dt: sample
+    # i (0-based) is the minimum-jerk movement at (i + 1) dt, while the phase of sample i is x_i.
+    t = (np.arange(n) + 1) * dt
     u = np.clip(t / duration, 0.0, 1.0)
     y = 10 * u**3 - 15 * u**4 + 6 * u**5
     yd = (30 * u**2 - 60 * u**3 + 30 * u**4) / duration
