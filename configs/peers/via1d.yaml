@@ -15,5 +15,6 @@ pi2:
   n_rollouts: 10
   n_updates: 100
   noise: 20.0
+  noise_units: weights        # σ in the weights' units (the reference's std)
   schedule: constant
   covariance: fixed
