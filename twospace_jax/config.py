@@ -286,7 +286,9 @@ class PI2Config:
     n_reuse: int = 0
     covariance: str = "fixed"  # fixed (schedule) | decay (Stulp & Sigaud: exponential schedule) | adapt (PI2-CMA)
     covariance_min: float = 0.0  # PI2-CMA's lower bound on its std, x noise (sigma_min floors it too)
-    covariance_max: float | None = None  # its upper bound, x noise; None: unbounded (published)
+    # its upper bound, x noise: 2 (Σ <= 4 σ0², chosen on the 1-D via task, docs/reference-runs.md);
+    # None: unbounded (published; it runs away from σ0 = 200 there)
+    covariance_max: float | None = 2.0
     covariance_weights: str = "averaged"  # PI2-CMA's roll-out weights: averaged (published) | start
     step_size: float = 1.0
     # The 2010 reference's (docs/reference-runs.md): constant (ε on every weight, held) | basis (only the
