@@ -57,7 +57,7 @@ def test_decay_is_the_exponential_schedule_and_bounds_are_traced():
     assert (spec.search.covariance, spec.search.schedule) == ("fixed", "exponential")
     hyper = problem_lib.hyper_from_config(_config("pi2.covariance=adapt", "pi2.covariance_min=0.1"))
     assert float(hyper.search.cov_lower) == pytest.approx(0.1) and float(hyper.search.cov_upper) == 2.0
-    unbounded = problem_lib.hyper_from_config(_config("pi2.covariance=adapt", "pi2.covariance_max=null"))
+    unbounded = problem_lib.hyper_from_config(_config("pi2.covariance=adapt", "pi2.covariance_max=.inf"))
     assert np.isinf(float(unbounded.search.cov_upper))
 
 

@@ -287,7 +287,7 @@ class PI2Config:
     covariance: str = "fixed"  # fixed (schedule) | decay (Stulp & Sigaud: exponential schedule) | adapt (PI2-CMA)
     covariance_min: float = 0.0  # PI2-CMA's lower bound on its std, x noise (sigma_min floors it too)
     # its upper bound, x noise: 2 (Σ <= 4 σ0², chosen on the 1-D via task, docs/reference-runs.md);
-    # None: unbounded (published; it runs away from σ0 = 200 there)
+    # None or .inf (a --set's null restores the default): unbounded (published; it runs away from σ0 = 200 there)
     covariance_max: float | None = 2.0
     covariance_weights: str = "averaged"  # PI2-CMA's roll-out weights: averaged (published) | start
     step_size: float = 1.0
@@ -304,13 +304,14 @@ class PI2Config:
         _choice("pi2.schedule", self.schedule, pi2_lib.SCHEDULES)
         _choice("pi2.covariance", self.covariance, pi2_lib.COVARIANCE_UPDATES)
         _choice("pi2.covariance_weights", self.covariance_weights, pi2_lib.COVARIANCE_WEIGHTS)
+        unbounded = self.covariance_max is not None and self.covariance_max == math.inf  # .inf: as null
+        _check_ranges("pi2", dataclasses.replace(self, covariance_max=None) if unbounded else self)
         _choice("pi2.exploration", self.exploration, pi2_lib.EXPLORATIONS)
         _choice("pi2.reuse", self.reuse, pi2_lib.REUSES)
         if (self.exploration != "constant" or self.noise_until is not None) and (
                 self.method != "pi2" or self.covariance == "adapt"):
             _fail("pi2.exploration", "constant (and pi2.noise_until null) unless pi2.method = pi2 with a fixed "
                   "covariance", self.exploration)
-        _check_ranges("pi2", self)
         if self.covariance == "decay" and self.schedule != "exponential":
             _fail("pi2.schedule", "exponential with pi2.covariance = decay (Σ <- pi2.decay² Σ)", self.schedule)
         if self.covariance_max is not None and self.covariance_max <= self.covariance_min:
