@@ -3,8 +3,9 @@
     python benchmarks/peers.py --seeds 10 --out benchmarks/results [--updates 100]
 
 Tasks (``configs/peers/``): the 2010 reference's ``via`` and ``acc2`` protocols on the 2-DOF point
-mass, and the 1-D via-point task with fixed-σ PI² and PI²-CMA (``pi2.covariance: adapt``, the
-published rule) from σ0 ∈ {2, 20, 200}. Every setting runs its seeds in one program
+mass in the reference's formulation, and the 1-D via-point task with fixed-σ PI² and PI²-CMA
+(``pi2.covariance: adapt``: the default bound std ≤ 2σ0, the published unbounded rule and variants)
+from σ0 ∈ {2, 20, 200}. Every setting runs its seeds in one program
 (``runner.run(cfg, seeds=N)``); the learning curve is the noise-free cost at updates 0, 10, 20,
 50 and after the last (median, min and max over the seeds), beside the reference's numbers where
 there are any. Writes peers.json / peers.md (``report.write_report``) and peers.png.
@@ -36,14 +37,19 @@ SETTINGS = {
     "acc2 (2010 protocol)": ("acc2.yaml", []),
     **{f"1-D via, {name}, σ0 = {s}": ("via1d.yaml", [f"pi2.covariance={cov}", f"pi2.noise={s}"])
        for name, cov in (("fixed-σ PI²", "fixed"), ("PI²-CMA", "adapt")) for s in (2, 20, 200)},
-    # Variants: PI²-CMA's per-step P taken at t = 0 (this project's first rule, unbounded here), and
-    # the episodic PI^BB with fixed σ and with the adapted covariance (PI^BB-CMA).
+    # Variants: the published unbounded rule, other bounds, PI²-CMA's per-step P taken at t = 0 (this
+    # project's first rule, unbounded here), and the episodic PI^BB with fixed σ and adapted (PI^BB-CMA).
     **{f"1-D via, {name}, σ0 = {s}": ("via1d.yaml", [*extra, f"pi2.noise={s}"])
-       for name, extra in (("PI²-CMA (P at t = 0)", ["pi2.covariance=adapt", "pi2.covariance_weights=start"]),
+       for name, extra in (("PI²-CMA unbounded (published)", ["pi2.covariance=adapt", "pi2.covariance_max=.inf"]),
+                           ("PI²-CMA, std ≤ σ0", ["pi2.covariance=adapt", "pi2.covariance_max=1"]),
+                           ("PI²-CMA, std ≤ 3σ0", ["pi2.covariance=adapt", "pi2.covariance_max=3"]),
+                           ("PI²-CMA (P at t = 0)", ["pi2.covariance=adapt", "pi2.covariance_weights=start",
+                                                     "pi2.covariance_max=.inf"]),
                            ("fixed-σ PI^BB", ["pi2.method=pibb"]),
                            ("PI^BB-CMA", ["pi2.method=pibb", "pi2.covariance=adapt"])) for s in (2, 20, 200)},
 }
-COMPARED = ("fixed-σ PI²", "PI²-CMA", "PI²-CMA (P at t = 0)", "fixed-σ PI^BB", "PI^BB-CMA")
+COMPARED = ("fixed-σ PI²", "PI²-CMA", "PI²-CMA unbounded (published)", "PI²-CMA, std ≤ σ0", "PI²-CMA, std ≤ 3σ0",
+            "PI²-CMA (P at t = 0)", "fixed-σ PI^BB", "PI^BB-CMA")
 
 
 def curve(result, n_updates: int) -> np.ndarray:
