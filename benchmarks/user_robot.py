@@ -114,7 +114,7 @@ def measure(name: str, model: Path, task: dict, overrides: tuple[str, ...], upda
         "contact_pairs": robot["contact_pairs"]["total"],
         "compile_s": round(s["compile_time_s"], 1),
         "ms_per_update": round(1e3 * s["run_time_s"] / updates, 1),
-        "cost_drop": round(s["initial_cost"] / s["final_cost"], 2),
+        "cost_drop": round(s["initial_cost"] / s["final_cost"], 2) if s["initial_cost"] and s["final_cost"] else None,
         "peak_force_per_limit": forces,
         "saturated": max(a["saturated_fraction"] for a in s["actuators"].values()),
         "status": s["status"],
