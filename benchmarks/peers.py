@@ -91,14 +91,15 @@ def main() -> None:
     meta = {"seeds": args.seeds, "updates": args.updates, "statistic": "median over seeds (final: min, max)"}
     print(*write_report(args.out, "peers", rows, meta))
     plot(curves, args.updates, Path(args.out) / "peers.png")
+    plot_sigma0(curves, args.updates, Path(args.out) / "peers_sigma0.png")
 
 
 def plot(curves: dict, n_updates: int, path: Path) -> None:
     """Learning curves (median, min-max band) of the protocols and of the 1-D task."""
     x = [u for u in CHECKPOINTS if u < n_updates] + [n_updates]
     fig, axes = plt.subplots(1, 4, figsize=(20, 4.2))
-    groups = (("via (2010", axes[0]), ("acc2", axes[1]), ("1-D via, fixed-σ PI², ", axes[2]),
-              ("1-D via, PI²-CMA, ", axes[2]), ("1-D via", axes[3]))
+    groups = (("via (2010", axes[0]), ("acc2", axes[1]), ("1-D via, fixed-σ PI², σ0", axes[2]),
+              ("1-D via, PI²-CMA, σ0", axes[2]), ("1-D via", axes[3]))
     for name, values in curves.items():
         ax = next(a for prefix, a in groups if name.startswith(prefix))
         (line,) = ax.plot(x, np.median(values, axis=0), marker="o", label=name.removeprefix("1-D via, "))
@@ -110,6 +111,24 @@ def plot(curves: dict, n_updates: int, path: Path) -> None:
     for (title, ax) in zip(titles, axes):
         ax.set(title=title, xlabel="update", ylabel="cost (noise-free)", yscale="log")
         ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    print(path)
+
+
+def plot_sigma0(curves: dict, n_updates: int, path: Path) -> None:
+    """The README's picture: the 1-D task from σ0 = 2, 20 and 200, fixed-σ PI² beside PI²-CMA
+    (the default rule), median and min-max band over the seeds, on one cost scale."""
+    x = [u for u in CHECKPOINTS if u < n_updates] + [n_updates]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    for ax, method in zip(axes, ("fixed-σ PI²", "PI²-CMA")):
+        for name, values in curves.items():
+            if name.startswith(f"1-D via, {method}, σ0"):
+                (line,) = ax.plot(x, np.median(values, axis=0), marker="o", label=name.split(", ")[-1])
+                ax.fill_between(x, values.min(axis=0), values.max(axis=0), color=line.get_color(), alpha=0.15)
+        ax.set(title=f"1-D via-point task: {method}", xlabel="update", yscale="log")
+        ax.legend(fontsize=8)
+    axes[0].set_ylabel("cost (noise-free; median, min-max of the seeds)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     print(path)
