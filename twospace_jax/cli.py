@@ -83,6 +83,11 @@ def _parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                           help="a task.* or cost.* value, e.g. --set task.goal=[0,0.5,1.2] (repeatable)")
     evaluate.add_argument("--out", help="folder to write (default: RUN_DIR-eval-<time> beside the run)")
+    evaluate.add_argument("--randomize", type=int, metavar="N",
+                          help="also replay on N models drawn from the config's randomize ranges "
+                               "(or --set randomize.*): robustness in summary.json (docs/robustness.md)")
+    evaluate.add_argument("--tolerance", type=float, default=0.01, metavar="TOL",
+                          help="with --randomize: the via/goal error (m or rad) counted as within tolerance")
     evaluate.add_argument("--quiet", action="store_true", help="no progress output")
 
     export = sub.add_parser("export", help="write a run's policy and joint trajectory for a controller")

@@ -314,9 +314,15 @@ def cmd_render(args) -> int:
 def cmd_eval(args) -> int:
     setup_jax()  # the compilation cache and the program store: a repeated eval compiles nothing (issue 25)
     say = progress.printer(args.quiet)
-    out, summary = replay.main(args.run_dir, args.overrides, args.out, say)
+    out, summary = replay.main(args.run_dir, args.overrides, args.out, say, args.randomize, args.tolerance)
     _plots(out, say)
     print(f"final cost {summary['final_cost']:.4g} (imitated {summary['initial_cost']:.4g}) -> {out}")
+    if "robustness" in summary:
+        r = summary["robustness"]
+        r = r if "seeds" not in r else r["seeds"][0]
+        print(f"on {summary['robustness']['n_models']} drawn models: via error p50 {r['via_error']['p50']:.3g}, "
+              f"p95 {r['via_error']['p95']:.3g}; within {summary['robustness']['tolerance']:g}: "
+              f"{100 * r['within_tolerance']['via']:.1f} % (via), most sensitive {r['most_sensitive']}")
     if summary["status"] != "ok":  # results are written; the exit code says they are not finite
         print(f"tsjax: the replayed policy's cost is not finite ({out}/summary.json: 'status')", file=sys.stderr)
         return EXIT_FAILED

@@ -106,6 +106,8 @@ RANGES: dict[str, Range] = {
     "twospace.em_iters": Range(1, 10_000, integer=True),
     "twospace.width_min": Range(0, 1, open="low"),
     "twospace.tolerance": Range(0, 100),
+    "randomize.per_update": Range(1, 10_000, integer=True),
+    "randomize.quantile": Range(0, 1),
 }
 
 
@@ -332,6 +334,67 @@ class TwoSpaceConfig:
         return self.n_updates if self.n_updates is not None else pi2.n_updates // self.n_phases
 
 
+@dataclass(frozen=True)
+class DistributionConfig:
+    """One randomised quantity: a scale factor of the file's value, ``uniform: [lo, hi]`` or
+    ``log_uniform: [lo, hi]`` (exactly one of them)."""
+
+    uniform: tuple[float, ...] | None = None
+    log_uniform: tuple[float, ...] | None = None
+
+    def validate(self, key: str) -> None:
+        given = [name for name in ("uniform", "log_uniform") if getattr(self, name) is not None]
+        if len(given) != 1:
+            _fail(key, "exactly one of uniform: [lo, hi] or log_uniform: [lo, hi] (scale factors of the file's value)",
+                  {name: list(getattr(self, name)) for name in given} or None)
+        name = given[0]
+        value = getattr(self, name)
+        floor = 0.0 if name == "uniform" and key.rpartition(".")[2] in ZERO_FACTOR_OK else None
+        if len(value) != 2 or not all(math.isfinite(v) for v in value) or not value[0] <= value[1] \
+                or (value[0] < 0 if floor is not None else value[0] <= 0) or value[1] > FACTOR_MAX:
+            low = "0 <= lo" if floor is not None else "0 < lo"
+            _fail(f"{key}.{name}", f"[lo, hi] with {low} <= hi <= {FACTOR_MAX:g} (scale factors)", list(value))
+
+    @property
+    def bounds(self) -> tuple[float, float, bool]:
+        """(low, high, log-uniform?)"""
+        if self.uniform is not None:
+            return self.uniform[0], self.uniform[1], False
+        return self.log_uniform[0], self.log_uniform[1], True
+
+
+FACTOR_MAX = 1e3  # the largest scale factor a range may reach
+ZERO_FACTOR_OK = ("damping", "frictionloss", "armature", "friction")  # a factor 0 still makes a model
+
+
+@dataclass(frozen=True)
+class RandomizeConfig:
+    """``randomize``: the models every roll-out is scored on (sim.backend mjx), drawn from the
+    run's key; a quantity left out keeps the file's value. See docs/robustness.md."""
+
+    mass: DistributionConfig | None = None  # body masses, and their inertias with them
+    damping: DistributionConfig | None = None  # joint (dof) damping
+    frictionloss: DistributionConfig | None = None  # joint (dof) friction loss
+    armature: DistributionConfig | None = None  # joint (dof) armature
+    friction: DistributionConfig | None = None  # geom friction (all three coefficients)
+    kp: DistributionConfig | None = None  # PD gains
+    kd: DistributionConfig | None = None
+    force: DistributionConfig | None = None  # actuator force limits (where force-limited)
+    per_update: int = 1  # K models per roll-out and update; the roll-out's score is over them
+    quantile: float | None = None  # None: the mean of the K costs; q: their q-quantile (risk-averse)
+
+    def validate(self) -> None:
+        for name in types_lib.RANDOMIZED:
+            if getattr(self, name) is not None:
+                getattr(self, name).validate(f"randomize.{name}")
+        _check_ranges("randomize", self)
+
+    def bounds(self) -> list[tuple[float, float, bool]]:
+        """(low, high, log?) of every quantity of ``types.RANDOMIZED`` (left out: [1, 1])."""
+        return [(1.0, 1.0, False) if getattr(self, n) is None else getattr(self, n).bounds
+                for n in types_lib.RANDOMIZED]
+
+
 INITS = ("imitate", "zeros")  # start points besides a file (start.py)
 
 
@@ -347,6 +410,7 @@ class Config:
     cost: CostConfig = field(default_factory=CostConfig)
     pi2: PI2Config = field(default_factory=PI2Config)
     twospace: TwoSpaceConfig = field(default_factory=TwoSpaceConfig)
+    randomize: RandomizeConfig | None = None  # None: the file's model alone (docs/robustness.md)
     base_dir: str = field(default=".", compare=False, repr=False)  # where relative files resolve
 
     def __post_init__(self):
@@ -364,6 +428,14 @@ class Config:
         object.__setattr__(self, "pi2", _with_default_noise(self))
         self.pi2.validate()
         self.twospace.validate(self.pi2)
+        if self.randomize is not None:
+            self.randomize.validate()
+            if not sim_lib.get(self.sim.backend).mjx_model:
+                _fail("randomize", f"no randomize section with sim.backend = {self.sim.backend} (it has no dynamics "
+                      "to randomise; use sim.backend: mjx)", "a section")
+            if methods.get(self.pi2.method).gradient:
+                _fail("randomize", f"no randomize section with pi2.method = {self.pi2.method} (its gradient is "
+                      "of the nominal model's cost)", "a section")
         _validate_task(self)
 
     @property
@@ -571,7 +643,15 @@ def to_dict(cfg: Config) -> dict:
             return [plain(v, shared) for v in value]
         return value
 
-    return {**plain(cfg), "robot": cfg.robot.raw()}
+    out = {**plain(cfg), "robot": cfg.robot.raw()}
+    if cfg.randomize is None:  # the nominal config reads (and fingerprints) as it did before randomize
+        del out["randomize"]
+    else:  # a quantity left out is left out (not null)
+        out["randomize"] = {k: v for k, v in out["randomize"].items() if v is not None}
+        for name in types_lib.RANDOMIZED:
+            if name in out["randomize"]:
+                out["randomize"][name] = {k: v for k, v in out["randomize"][name].items() if v is not None}
+    return out
 
 
 # --------------------------------------------------------------------------------------------

@@ -39,6 +39,7 @@ def estimate(cfg: Config) -> Estimate:
     n_dofs = len(cfg.task.joints)
     weights = d.n_basis * (2 if d.forcing == "ilwr" else 1)
     rollouts = p.n_rollouts + 1  # and the noise-free mean
+    models = 1 if cfg.randomize is None else cfg.randomize.per_update  # each roll-out on K models
     # Measured against XLA on CPU (float32): kinematic ~(M + 12..22) values per roll-out, step and
     # joint; MJX (NAO, 10 and 40 roll-outs) ~8 more per roll-out and step plus its data pytree.
     terms = {
@@ -46,7 +47,8 @@ def estimate(cfg: Config) -> Estimate:
         "dmp.n_basis": 3 * n_dofs * weights * weights,  # covariance in the state, its update and output
     }
     if sim.needs_model(cfg.sim.backend, cfg.task.via.space == "task"):
-        terms["pi2.n_rollouts x dmp.n_steps"] = rollouts * (d.n_steps * 8 + MJX_DATA_VALUES)
+        key = "pi2.n_rollouts x dmp.n_steps" + (" x randomize.per_update" if models > 1 else "")
+        terms[key] = rollouts * models * (d.n_steps * 8 + MJX_DATA_VALUES)
     if cfg.twospace.n_phases > 1:  # the elites' points s_t, y_t and their responsibilities
         terms["twospace.n_elites x dmp.n_steps"] = cfg.twospace.n_elites * (d.n_steps * n_dofs * (d.n_basis + 8)
                                                                               + n_dofs * weights)

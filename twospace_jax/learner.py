@@ -20,6 +20,7 @@ from twospace_jax import dmp as dmp_lib
 from twospace_jax import methods
 from twospace_jax import search as search_lib
 from twospace_jax import task as task_lib
+from twospace_jax.sim import dynamics as dynamics_lib
 from twospace_jax.types import Hyper, Spec
 
 
@@ -110,35 +111,55 @@ def track_best(best_cost, best_weights, policies, totals) -> tuple[Float[Array, 
     return jnp.where(improved, totals[best], best_cost), jnp.where(improved, policies[best], best_weights)
 
 
-def _score_many(spec, hyper, model, basis, search, features, mean, eps):
+def _score_many(spec, hyper, model, basis, search, features, mean, eps, key=None):
     """Cost components [R, N, 5] of the policies mean + eps[r] (eps [R, D, M]), each charged the
     search's control cost, and the :class:`Evaluation` of the first: the one place task.evaluate
-    is batched over roll-outs."""
+    is batched over roll-outs. With ``randomize`` (``SimSpec.per_update`` K > 0) every roll-out
+    runs on K models of its own drawn with ``key`` and is scored by ``dynamics.score`` over them
+    (its Evaluation: its first model's)."""
+    n_models = spec.task.sim.per_update
 
-    def one(e):
+    def one(e, drawn):
         control = search.control_cost(hyper.search, mean, e, features)
-        components, trajectory, motion = task_lib.evaluate(spec.task, hyper.task, hyper.sim, model, basis, mean + e,
-                                                           control)
-        return components, evaluation(components, trajectory, motion)
 
-    components, evaluations = jax.vmap(one)(eps)
+        def on(dynamics):
+            components, trajectory, motion = task_lib.evaluate(
+                spec.task, hyper.task, hyper.sim._replace(dynamics=dynamics), model, basis, mean + e, control)
+            return components, evaluation(components, trajectory, motion)
+
+        if not n_models:
+            return on(None)
+        if n_models == 1:  # no axis of models: the nominal program's shapes (zero width: its bits)
+            return on(jax.tree.map(lambda x: x[0], drawn))
+        components, evaluations = jax.vmap(on)(drawn)
+        return dynamics_lib.score(components, hyper.sim.ranges), jax.tree.map(lambda x: x[0], evaluations)
+
+    drawn = None if not n_models else dynamics_lib.draws(key, hyper.sim.ranges, model, (eps.shape[0], n_models))
+    components, evaluations = jax.vmap(one)(eps, drawn)
     return components, jax.tree.map(lambda x: x[0], evaluations)
+
+
+def draw_key(key: jax.Array) -> jax.Array:
+    """The key an update's models are drawn with (``randomize``), from its sample key: folded, not
+    split, so the run's own stream of keys is the nominal run's."""
+    return jax.random.fold_in(key, 1)
 
 
 def roll_out(
     spec: Spec, hyper: Hyper, model: Any, search: search_lib.Search, basis: basis_lib.Basis,
-    mean: Float[Array, "dofs weights"], with_mean: Float[Array, "rollouts dofs weights"],
+    mean: Float[Array, "dofs weights"], with_mean: Float[Array, "rollouts dofs weights"], key: jax.Array | None = None,
 ) -> tuple[Float[Array, "rollouts steps 5"], Float[Array, "dofs weights"] | None, Evaluation]:
     """The roll-outs of one update: cost components [R+1, N, 5] of the policies mean + with_mean[r]
     (row 0 is zero: the noise-free mean), for a gradient method (with_mean [1, D, M]) the gradient
     [D, M] of the mean's cost (None otherwise), and row 0's :class:`Evaluation`. The one simulation
     of a program: a refit's candidate and a run's final policy are scored through it too
-    (``twospace.iteration``)."""
+    (``twospace.iteration``). ``key``: what the roll-outs' models are drawn with under
+    ``randomize`` (:func:`draw_key`; unread without)."""
     if search.gradient:
         evaluated, grad = cost_gradient(spec, hyper, model, basis, mean)
         return evaluated.components[None], grad, evaluated
     features = dmp_lib.features(spec.task.dmp, basis)
-    components, evaluated = _score_many(spec, hyper, model, basis, search, features, mean, with_mean)
+    components, evaluated = _score_many(spec, hyper, model, basis, search, features, mean, with_mean, key)
     return components, None, evaluated
 
 
@@ -163,7 +184,8 @@ def step(spec: Spec, hyper: Hyper, model: Any, state: RunState) -> tuple[RunStat
     search's update (:func:`learn`)."""
     key, sample_key = jax.random.split(state.key)
     eps, with_mean = explore(spec, hyper, state, sample_key)
-    components, grad, _ = roll_out(spec, hyper, model, search_method(spec), state.basis, state.pi2.mean, with_mean)
+    components, grad, _ = roll_out(spec, hyper, model, search_method(spec), state.basis, state.pi2.mean, with_mean,
+                                   draw_key(sample_key))
     return learn(spec, hyper, state._replace(key=key), eps, with_mean, components, grad)
 
 
@@ -223,3 +245,16 @@ def evaluate_mean(spec: Spec, hyper: Hyper, model: Any, basis, weights):
     theta = jnp.broadcast_to(weights + eps, (spec.task.dmp.n_steps,) + weights.shape)
     control = search_lib.control_term(hyper.search.control, theta, search_lib.mask_of(hyper.search))
     return task_lib.evaluate(spec.task, hyper.task, hyper.sim, model, basis, weights + eps, control)
+
+
+def evaluate_on_models(spec: Spec, n_models: int, hyper: Hyper, model: Any, basis, weights, key: jax.Array):
+    """A noise-free policy (as :func:`evaluate_mean` scores it) on ``n_models`` models drawn with
+    ``key`` from ``hyper.sim.ranges``: the :class:`Evaluation` of each [n_models, ...] and the
+    drawn models (``types.Dynamics`` [n_models, ...]). ``tsjax eval --randomize`` replays with it."""
+    drawn = dynamics_lib.draws(key, hyper.sim.ranges, model, (n_models,))
+
+    def on(dynamics):
+        scored = evaluate_mean(spec, hyper._replace(sim=hyper.sim._replace(dynamics=dynamics)), model, basis, weights)
+        return evaluation(*scored)
+
+    return jax.vmap(on)(drawn), drawn

@@ -39,6 +39,7 @@ from matplotlib.transforms import blended_transform_factory
 from twospace_jax import basis as basis_lib
 from twospace_jax import programs
 from twospace_jax import robot as robot_lib
+from twospace_jax import robustness as robustness_lib
 from twospace_jax.errors import ConfigError
 from twospace_jax.rundir import PLOTS, Run, load, require_run_dir  # the run directory's reader
 
@@ -423,6 +424,46 @@ def _sweep_heatmap(fig: Figure, ax, table: np.ndarray) -> None:
 # Entry points -----------------------------------------------------------------------------------
 
 
+ROBUSTNESS = "robustness.npz"  # replay.ROBUSTNESS: an eval's drawn models (tsjax eval --randomize)
+ROBUSTNESS_PANELS = 8  # the most sensitive factors shown
+
+
+def robustness(run: Run) -> Figure:
+    """``robustness.png`` of an eval with ``--randomize``: seed 0's via error on every drawn model
+    against each of the most sensitive factors (|Spearman's rho|, in the panel's title), the
+    tolerance dashed; and the distribution of the via error."""
+    try:
+        with np.load(run.path / ROBUSTNESS) as data:
+            factors, names, via = data["factors"], [str(n) for n in data["labels"]], data["via_error"][0]
+            tolerance = float(data["tolerance"])
+    except (OSError, KeyError, ValueError, IndexError) as err:
+        raise ConfigError(f"{run.path / ROBUSTNESS}: not a robustness file of tsjax eval ({err})") from None
+    rho = robustness_lib.rank_correlation(factors, via)
+    order = [i for i in np.argsort(-np.nan_to_num(np.abs(rho), nan=-1.0)) if np.isfinite(rho[i])][:ROBUSTNESS_PANELS]
+    n = len(order) + 1
+    cols = min(3, n)
+    rows = math.ceil(n / cols)
+    fig = Figure(figsize=(4.0 * cols, 3.2 * rows), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False).ravel()
+    finite = np.isfinite(via)
+    for ax, i in zip(axes, order):
+        ax.scatter(factors[finite, i], via[finite], s=6, alpha=0.5)
+        ax.axhline(tolerance, color="k", ls="--", lw=0.8)
+        ax.set_xlabel(f"{names[i]} (scale factor)")
+        ax.set_ylabel("via error")
+        ax.set_title(f"rho = {rho[i]:+.2f}", fontsize=9)
+    ax = axes[len(order)]
+    ax.hist(via[finite], bins=min(50, max(5, finite.sum() // 10)))
+    ax.axvline(tolerance, color="k", ls="--", lw=0.8)
+    ax.set_xlabel("via error")
+    ax.set_ylabel("models")
+    ax.set_title(f"{np.mean(via <= tolerance):.0%} within {tolerance:g}", fontsize=9)
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    fig.suptitle(f"{_title(run, 'robustness')}: {len(via)} drawn models")
+    return fig
+
+
 def write_all(run_dir: Path) -> list[Path]:
     """Write every figure of ``run_dir`` to ``run_dir/plots/`` and return their paths.
 
@@ -441,6 +482,8 @@ def write_all(run_dir: Path) -> list[Path]:
         figures["end_effector"] = end_effector
     if trained:
         figures["basis"] = basis
+    if (run.path / ROBUSTNESS).is_file():  # tsjax eval --randomize
+        figures["robustness"] = robustness
     built = {name: make(run) for name, make in figures.items()}  # every figure before any file
     return _save(out, built)
 

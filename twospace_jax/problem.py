@@ -43,6 +43,7 @@ def spec_from_config(cfg: Config) -> types.Spec:
         qpos_index=robot.qpos_index,
         dof_index=robot.dof_index,
         site=robot.site,
+        per_update=0 if cfg.randomize is None else cfg.randomize.per_update,
     )
     dmp = types.DMPSpec(
         n_steps=d.n_steps, dt=d.dt, forcing=d.forcing, n_basis=d.n_basis, alpha_x=d.alpha_x,
@@ -96,13 +97,23 @@ def hyper_from_config(cfg: Config, dtype=None) -> types.Hyper:
     )
     kp, kd = robot_lib.pd_gains(robot, cfg.sim.kp, cfg.sim.kd, robot_lib.start_pose(cfg))
     sim = types.SimParams(kp=jnp.asarray(kp, dtype), kd=jnp.asarray(kd, dtype),
-                          hold=jnp.asarray(hold(cfg, robot), dtype))
+                          hold=jnp.asarray(hold(cfg, robot), dtype), ranges=ranges(cfg.randomize, dtype))
     return types.Hyper(
         task=types.TaskParams(start=jnp.asarray(task.start, dtype), targets=targets, cost_weights=cost_weights),
         search=search,
         refit=types.RefitParams(tolerance=scalar(cfg.twospace.tolerance), enabled=jnp.asarray(cfg.twospace.refit)),
         sim=sim,
     )
+
+
+def ranges(randomize, dtype) -> types.Ranges | None:
+    """The traced distributions of ``randomize`` (a ``config.RandomizeConfig``; None: none)."""
+    if randomize is None:
+        return None
+    low, high, log = zip(*randomize.bounds())
+    q = randomize.quantile
+    return types.Ranges(low=jnp.asarray(low, dtype), high=jnp.asarray(high, dtype), log=jnp.asarray(log),
+                        quantile=jnp.asarray(0.5 if q is None else q, dtype), use_quantile=jnp.asarray(q is not None))
 
 
 def noise_scale(cfg: Config, dtype) -> jax.Array:

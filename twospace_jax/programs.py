@@ -5,7 +5,8 @@ per process (``functools.cache``), and compiled through :func:`compiled_program`
 
 The programs: :func:`batched_iteration` (a run's or a sweep's one program: the vmapped two-space
 iteration of :mod:`.batch`), :func:`imitator` (a demonstration's fit and roll-out),
-:func:`initial_state`, :func:`scorer` (a replay's noise-free policies), :func:`dmp_rollout` and
+:func:`initial_state`, :func:`scorer` (a replay's noise-free policies), :func:`robust_scorer` (them on
+drawn models), :func:`dmp_rollout` and
 :func:`tracking` (a learned policy's own movement and the robot's), :func:`activations` (a basis
 plot). :func:`compiler_options` are every program's XLA options.
 
@@ -177,6 +178,15 @@ def scorer() -> Callable:
     for ``jax.distributed.initialize()`` in a job of several processes."""
     batched = jax.vmap(learner.evaluate_mean, in_axes=(None, 0, None, 0, 0))
     return jax.jit(batched, static_argnums=0, compiler_options=compiler_options())
+
+
+@functools.cache
+def robust_scorer() -> Callable:
+    """:func:`learner.evaluate_on_models` jitted (spec and the model count static) and batched over
+    policies (hyper, basis, weights), every policy on the same models (the key is shared): a
+    replay's ``--randomize``, one program."""
+    batched = jax.vmap(learner.evaluate_on_models, in_axes=(None, None, 0, None, 0, 0, None))
+    return jax.jit(batched, static_argnums=(0, 1), compiler_options=compiler_options())
 
 
 @functools.cache

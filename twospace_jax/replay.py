@@ -25,7 +25,7 @@ from twospace_jax import config as config_lib
 from twospace_jax import learner
 from twospace_jax import policy as policy_lib
 from twospace_jax import problem as problem_lib
-from twospace_jax import programs, rundir
+from twospace_jax import programs, robustness, rundir
 from twospace_jax import summary as summary_lib
 from twospace_jax import types
 from twospace_jax.errors import ConfigError
@@ -33,15 +33,19 @@ from twospace_jax.errors import ConfigError
 ALLOWED = ("task.", "cost.")  # what a replay may change: the learned policy fixes everything else
 FIXED = ("task.joints",)  # the policy's joints (and so its shapes)
 COPIED = ("metrics.jsonl", "basis.npz", policy_lib.POLICY)
+ROBUSTNESS = "robustness.npz"  # --randomize: the drawn factors and every model's errors
 
 
-def check_overrides(overrides) -> None:
-    """ConfigError naming the first ``--set`` key that is not a task or cost key, or fixed by the policy."""
+def check_overrides(overrides, randomize: bool = False) -> None:
+    """ConfigError naming the first ``--set`` key that is not a task or cost key (or, with
+    ``--randomize``, a randomize key), or fixed by the policy."""
+    allowed = ALLOWED + ("randomize.", "randomize=") if randomize else ALLOWED
     for text in overrides:
         key, _ = config_lib.split_assignment(text, "--set", "KEY=VALUE", "task.goal=[0.1,0.2,0.3]")
-        if not key.startswith(ALLOWED) or any(key == k or key.startswith(f"{k}.") for k in FIXED):
+        if not (key + "=").startswith(allowed) or any(key == k or key.startswith(f"{k}.") for k in FIXED):
+            extra = ", randomize.* (with --randomize)" if randomize else ""
             raise ConfigError(f"--set {key}: tsjax eval changes only the task (task.start, task.goal, task.via, "
-                              "...) and cost.*; the learned policy fixes the rest")
+                              f"...), cost.*{extra}; the learned policy fixes the rest")
 
 
 def evaluate(problem: problem_lib.Problem, policy: policy_lib.Policy):
@@ -95,18 +99,22 @@ def _check_out(run_dir: Path, out: Path) -> None:
         raise ConfigError(f"--out {out}: is the run directory or holds it; tsjax eval writes a new folder")
 
 
-def main(run_dir: str, overrides, out: str | None, say) -> tuple[Path, dict]:
+def main(run_dir: str, overrides, out: str | None, say, randomize: int | None = None,
+         tolerance: float = robustness.TOLERANCE) -> tuple[Path, dict]:
     """``tsjax eval RUN_DIR --set task.goal=...``: validate everything, then write the new folder
     (its plots are the caller's); returns (folder, summary). ConfigError, before anything is
-    written, on bad input."""
+    written, on bad input. ``randomize``: also replay on that many drawn models (the config's
+    ``randomize`` ranges), summarised under ``robustness`` (:mod:`.robustness`)."""
     policy = policy_lib.load(run_dir)
     source = Path(run_dir)
-    check_overrides(overrides)
+    check_overrides(overrides, randomize is not None)
     cfg = config_lib.load_config(source / rundir.CONFIG, overrides)
     target = Path(out) if out else default_out(source)
     _check_out(source, target)
     rundir.check_writable(target, False, unique=out is None)
     problem = problem_lib.prepare(cfg)  # demo and robot errors surface here
+    if randomize is not None:
+        robustness.check(problem, randomize, tolerance)
     say(f"tsjax eval: {source} at start {list(cfg.task.start)}, goal {list(cfg.task.goal)} -> {target}")
     imitated, learned = evaluate(problem, policy)
     method = rundir.read_json(source / "summary.json").get("method", "?")
@@ -114,6 +122,10 @@ def main(run_dir: str, overrides, out: str | None, say) -> tuple[Path, dict]:
     target = rundir.create(target, cfg, unique=out is None)
     for name in COPIED:
         rundir._atomic(target / name, lambda p, n=name: shutil.copyfile(source / n, p))
+    if randomize is not None:
+        say(f"replaying on {randomize} drawn models ...")
+        result["robustness"], arrays = robustness.summary(problem, policy, randomize, tolerance)
+        rundir._atomic(target / ROBUSTNESS, lambda p: np.savez(p, **arrays))
     text = json.dumps(rundir.jsonable(result), indent=2) + "\n"
     rundir._atomic(target / "summary.json", lambda p: p.write_text(text))
     trajectories = summary_lib.trajectories(problem, imitated, learned)

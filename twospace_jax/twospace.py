@@ -142,7 +142,7 @@ def refit(
     new_basis, weights, fit = propose(fit_key, spec, refit_spec, hyper, model, state)
     search = learner.search_method(spec)
     components, _, _ = learner.roll_out(spec, hyper, model, search, new_basis, weights,
-                                        jnp.zeros_like(weights)[None])
+                                        jnp.zeros_like(weights)[None], learner.draw_key(fit_key))
     return accept(spec, refit_spec, hyper, state._replace(key=key), (new_basis, weights, fit), components[0], enabled)
 
 
@@ -238,7 +238,7 @@ def _round(spec, refit_spec, n_updates, hyper, model, state, last, i):
         basis = jax.tree.map(lambda a, b: jnp.where(fitting, a, b), proposal[0], basis)
         mean = jnp.where(fitting, proposal[1], mean)
     rolled = lambda: learner.roll_out(spec, hyper, model, search, basis, mean,  # noqa: E731
-                                      jnp.where(updating, with_mean, 0.0))
+                                      jnp.where(updating, with_mean, 0.0), learner.draw_key(sub))
     if refit_spec is None:  # plain PI²: the last round rolls out in a run's last call alone
         idle = lambda: learner.no_roll_out(spec, search, mean, with_mean)  # noqa: E731
         components, grad, evaluated = jax.lax.cond(updating | last, rolled, idle)

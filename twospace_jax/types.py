@@ -7,7 +7,7 @@ from a config (:mod:`.problem`). The maths modules read them; they never see a `
 
 * the movement: :class:`DMPSpec` (and :func:`n_weights`);
 * the simulator: :class:`SimSpec` (static), :class:`SimParams` (PD gains), :class:`Motion` (what
-  a roll-out records for the cost);
+  a roll-out records for the cost), randomised models' :class:`Ranges` and :class:`Dynamics`;
 * the task: :class:`TaskSpec`, :class:`TaskParams` with its :class:`Targets` and
   :class:`CostWeights` (Eq. 9);
 * a whole problem: :class:`Spec` (the program's static argument) and :class:`Hyper` (its traced
@@ -100,6 +100,40 @@ class SimSpec:
     qpos_index: tuple[int, ...] = ()
     dof_index: tuple[int, ...] = ()
     site: str = "ee"
+    # randomize.per_update: every roll-out is scored on this many drawn models (0: the nominal
+    # model alone, no randomisation traced at all).
+    per_update: int = 0
+
+
+# The randomised quantities (config ``randomize.<name>``), each a scale factor of the file's value
+# drawn per element: a body's mass (and its inertia with it), a dof's damping, friction loss and
+# armature, a geom's friction (all three coefficients), an actuator's kp, kd and force limits.
+RANDOMIZED = ("mass", "damping", "frictionloss", "armature", "friction", "kp", "kd", "force")
+
+
+class Ranges(NamedTuple):
+    """Traced distributions of the scale factors, one entry per name of :data:`RANDOMIZED` [Q]
+    (a sweep over them never recompiles): uniform in [low, high], or log-uniform where ``log``;
+    and how a roll-out's K costs make its score (``quantile`` where ``use_quantile``, else the mean)."""
+
+    low: Float[Array, "quantities"]
+    high: Float[Array, "quantities"]
+    log: Bool[Array, "quantities"]
+    quantile: Float[Array, ""]
+    use_quantile: Bool[Array, ""]
+
+
+class Dynamics(NamedTuple):
+    """One drawn model: the scale factor of every element (1: the file's value)."""
+
+    mass: Float[Array, "bodies"]  # body_mass and body_inertia
+    damping: Float[Array, "dofs"]
+    frictionloss: Float[Array, "dofs"]
+    armature: Float[Array, "dofs"]
+    friction: Float[Array, "geoms"]
+    kp: Float[Array, "actuators"]
+    kd: Float[Array, "actuators"]
+    force: Float[Array, "actuators"]  # actuator_forcerange (where the actuator is force-limited)
 
 
 class SimParams(NamedTuple):
@@ -108,6 +142,8 @@ class SimParams(NamedTuple):
     kp: Float[Array, "joints"]  # PD gains of every robot joint (mjx)
     kd: Float[Array, "joints"]
     hold: Float[Array, "joints"]  # where the joints that are not learned are held (task.hold)
+    ranges: Ranges | None = None  # randomize: the distributions the roll-outs' models are drawn from
+    dynamics: Dynamics | None = None  # one roll-out's drawn model (set per roll-out by the learner)
 
 
 # --------------------------------------------------------------------------------------------

@@ -33,7 +33,8 @@ with contextlib.redirect_stdout(io.StringIO()):
 
 from twospace_jax import robot as robot_lib
 from twospace_jax.errors import ConfigError
-from twospace_jax.types import Motion, SimParams, SimSpec
+from twospace_jax.sim import dynamics as dynamics_lib
+from twospace_jax.types import Dynamics, Motion, SimParams, SimSpec
 
 
 # More geom pairs than this are refused before compiling: MJX's JAX collision code runs every
@@ -171,6 +172,7 @@ def rollout(
     qpos_index: tuple[int, ...] = (),
     dof_index: tuple[int, ...] = (),
     site: str = "ee",
+    dynamics: Dynamics | None = None,
 ) -> Motion:
     """Track (q_ref, qd_ref) from rest at q0 with PD actuators; return the simulated motion.
 
@@ -185,6 +187,10 @@ def rollout(
         substeps (static), see :func:`controls`.
       qpos_index, dof_index: the joints' qpos / qvel addresses (static; empty: joint i is qpos
         i and qvel i, the shipped robots); site: the end-effector site's name (static).
+      dynamics: a drawn model (``randomize``; None: the file's): its factors scale the model
+        (:func:`.dynamics.apply`) and the PD gains kp, kd (both the feedback and the reference
+        term of the PD law: force = f_kp kp (q_ref - q) + f_kd kd (qd_ref - qd) + b qd_ref); the
+        damping b fed forward stays the file's, the value the controller believes in.
 
     Returns:
       Motion with q, qd, qdd: [N, J] for all J joints and site: [N, 3], the world position of
@@ -199,13 +205,26 @@ def rollout(
     n_joints = model.nu
     kp = jnp.broadcast_to(jnp.asarray(kp, dtype), (n_joints,))
     kd = jnp.broadcast_to(jnp.asarray(kd, dtype), (n_joints,))
+    damping = joint_damping(model, dof_index)  # the controller's belief: the file's damping
+    nominal = model  # kinematics (the site) does not depend on what a drawn model changes
     model = _with_gains(model, kp, kd)
+    extra = None
+    if dynamics is not None:  # a drawn model: its PD gains are the factors x (kp, kd)
+        model = dynamics_lib.apply(model, dynamics)
+        extra = (kp * (dynamics.kp - 1), kd * (dynamics.kd - 1))
+        kp, kd = kp * dynamics.kp, kd * dynamics.kd
     q0 = jnp.asarray(q0, dtype)
-    u = controls(q0, jnp.asarray(q_ref, dtype), qd_ref, kp, kd, n_substeps, interpolate,
-                 damping=joint_damping(model, dof_index))
+    u = controls(q0, jnp.asarray(q_ref, dtype), qd_ref, kp, kd, n_substeps, interpolate, damping=damping)
     data = data.replace(qpos=configuration(model, q0, qpos_index), qvel=jnp.zeros_like(data.qvel))
+    joints = jnp.asarray(qpos_index) if qpos_index else jnp.arange(n_joints)
+    dofs = jnp.asarray(dof_index) if dof_index else jnp.arange(n_joints)
 
     def substep(d, u_k):
+        if extra is not None:
+            # The drawn gains' change from the file's acts through the control, not the actuator's
+            # bias: a per-roll-out bias is another XLA program that rounds differently, and the
+            # factor 1 must give the nominal roll-out bit for bit. (That share of kd is explicit.)
+            u_k = u_k - (extra[0] * d.qpos[joints] + extra[1] * d.qvel[dofs])
         return mjx.step(model, d.replace(ctrl=u_k)), None
 
     def ref_step(d, u_n):
@@ -220,7 +239,7 @@ def rollout(
     qdd = (qd - qd_prev) / dt
     # d.site_xpos after a step belongs to the state *before* it, so recompute at the recorded q:
     # one batched kinematics pass over N, cheap next to N * n_substeps dynamics steps.
-    return Motion(q=q, qd=qd, qdd=qdd, site=site_positions(model, qpos, site))
+    return Motion(q=q, qd=qd, qdd=qdd, site=site_positions(nominal if dynamics is not None else model, qpos, site))
 
 
 def joint_damping(model, dof_index: tuple[int, ...] = ()) -> Float[Array, "joints"]:
@@ -271,13 +290,15 @@ def full_joints(spec: SimSpec, learned: Float[Array, "... dofs"], fill=0.0) -> F
 def track(spec: SimSpec, params: SimParams, model: mjx.Model, trajectory, start, sites: bool = True) -> Motion:
     """The learned joints' motion when the robot's PD actuators track a ``dmp.Trajectory`` [N, D]
     from rest at ``start`` [D]; the reference is clipped to the joint ranges and the other joints
-    are held at ``params.hold``. The end-effector site is always recorded (``sites`` is moot)."""
+    are held at ``params.hold``; ``params.dynamics`` (a drawn model, or None) changes the model.
+    The end-effector site is always recorded (``sites`` is moot)."""
     del sites
     lo, hi = (jnp.asarray(r, trajectory.x.dtype) for r in zip(*spec.ranges))
     q_ref = full_joints(spec, jnp.clip(trajectory.x, lo, hi), params.hold)
     qd_ref = full_joints(spec, trajectory.xd, fill=0.0)
     q0 = full_joints(spec, start[None], params.hold)[0]
     motion = rollout(model, q0, q_ref, qd_ref, params.kp, params.kd, spec.n_substeps,
-                     qpos_index=spec.qpos_index, dof_index=spec.dof_index, site=spec.site)
+                     qpos_index=spec.qpos_index, dof_index=spec.dof_index, site=spec.site,
+                     dynamics=params.dynamics)
     idx = jnp.asarray(spec.joint_index)
     return Motion(motion.q[:, idx], motion.qd[:, idx], motion.qdd[:, idx], motion.site)

@@ -1,0 +1,289 @@
+"""Randomised dynamics (issue 26): drawn models are reproducible and traced, each randomised
+quantity changes the simulation as MuJoCo C does with the same parameters, zero-width ranges are
+the nominal model, a randomised run resumes to the uninterrupted one, bad keys are one line, and
+``tsjax eval --randomize`` writes the distribution.
+
+MJX compiles slowly on the 2-core CPU: the MuJoCo C comparisons share one jitted roll-out (the
+drawn model is an argument), runs are SCARA at 25 DMP steps of 0.1 s and 2-3 roll-outs.
+"""
+
+import copy
+import functools
+import json
+import shutil
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import oracle
+import pytest
+from conftest import CONFIGS
+
+from twospace_jax import cli, learner, robot, runner
+from twospace_jax import config as config_lib
+from twospace_jax import problem as problem_lib
+from twospace_jax.errors import ConfigError
+from twospace_jax.sim import dynamics as dynamics_lib
+from twospace_jax.sim import mjx as sim_mjx
+from twospace_jax.types import RANDOMIZED, Ranges
+
+N_STEPS, DT, N_SUBSTEPS = 20, 0.05, 5
+OPTIONS = {**sim_mjx.compiler_options(), **({"xla_backend_optimization_level": 0}
+                                            if jax.default_backend() == "cpu" else {})}
+SMALL = ["dmp.n_steps=25", "dmp.dt=0.1", "sim.n_substeps=2", "pi2.n_rollouts=2", "twospace.n_phases=1",
+         "pi2.n_updates=2"]
+
+
+def ranges(**given) -> Ranges:
+    """Traced ranges: ``name=(lo, hi)`` uniform or ``name=(lo, hi, "log")``; the rest [1, 1]."""
+    rows = [given.get(n, (1.0, 1.0)) for n in RANDOMIZED]
+    return Ranges(low=jnp.asarray([r[0] for r in rows], jnp.float32), high=jnp.asarray([r[1] for r in rows], jnp.float32),
+                  log=jnp.asarray([len(r) > 2 for r in rows]), quantile=jnp.asarray(0.5, jnp.float32),
+                  use_quantile=jnp.asarray(False))
+
+
+class Rig:
+    """SCARA at a 10 ms physics step, with damping, friction loss and force limits the file does
+    not have (so that every factor has something to scale)."""
+
+    def __init__(self):
+        self.spec = robot.spec("scara")
+        mj = robot.mj_model(self.spec, timestep=DT / N_SUBSTEPS)
+        mj.dof_damping[:] = 0.5
+        mj.dof_frictionloss[:] = 0.2
+        mj.actuator_forcelimited[:] = 1
+        mj.actuator_forcerange[:] = [[-60.0, 60.0]]
+        self.mj = mj
+        self.model = sim_mjx.make_model(mj)
+        self.kp = robot.gains(self.spec, self.spec.kp, "kp")
+        self.kd = robot.gains(self.spec, self.spec.kd, "kd")
+        lo, hi = self.spec.lower(), self.spec.upper()
+        self.q0 = lo + 0.2 * (hi - lo)
+        s = np.arange(1, N_STEPS + 1) / N_STEPS
+        self.q_ref = self.q0 + np.outer(10 * s**3 - 15 * s**4 + 6 * s**5, 0.6 * (hi - lo))
+        self.qd_ref = np.gradient(self.q_ref, DT, axis=0)
+
+        def run(model, dynamics):
+            return sim_mjx.rollout(model, self.q0, self.q_ref, self.qd_ref, self.kp, self.kd, N_SUBSTEPS,
+                                   dynamics=dynamics)
+
+        self.run = jax.jit(run, compiler_options=OPTIONS)
+        self.draw = jax.jit(dynamics_lib.draw)
+
+
+@functools.cache
+def rig() -> Rig:
+    return Rig()
+
+
+def c_rollout(mj, q0, controls):
+    data = mujoco.MjData(mj)
+    data.qpos[:] = q0
+    q = []
+    for u_n in controls:
+        for u in u_n:
+            data.ctrl[:] = u
+            mujoco.mj_step(mj, data)
+        q.append(data.qpos.copy())
+    return np.array(q)
+
+
+def scaled_c_model(r: Rig, d) -> tuple[mujoco.MjModel, np.ndarray, np.ndarray]:
+    """The MjModel with the drawn factors set on its own fields, and the drawn PD gains."""
+    mj = copy.copy(r.mj)
+    d = jax.tree.map(np.asarray, d)
+    mj.body_mass[:] = r.mj.body_mass * d.mass
+    mj.body_inertia[:] = r.mj.body_inertia * d.mass[:, None]
+    mj.dof_damping[:] = r.mj.dof_damping * d.damping
+    mj.dof_frictionloss[:] = r.mj.dof_frictionloss * d.frictionloss
+    mj.dof_armature[:] = r.mj.dof_armature * d.armature
+    mj.geom_friction[:] = r.mj.geom_friction * d.friction[:, None]
+    mj.actuator_forcerange[:] = r.mj.actuator_forcerange * d.force[:, None]
+    kp, kd = r.kp * d.kp, r.kd * d.kd
+    mj.actuator_biasprm[:, 1], mj.actuator_biasprm[:, 2] = -kp, -kd
+    return mj, kp, kd
+
+
+def test_the_same_key_draws_the_same_models_within_their_ranges_without_recompiling():
+    r = rig()
+    wide = ranges(mass=(0.5, 2.0), damping=(0.1, 10.0, "log"), kp=(0.8, 1.2))
+    a, b = r.draw(jax.random.key(3), wide, r.model), r.draw(jax.random.key(3), wide, r.model)
+    other = r.draw(jax.random.key(4), wide, r.model)
+    for x, y, z in zip(a, b, other):
+        np.testing.assert_array_equal(x, y)
+    assert not np.array_equal(a.mass, other.mass)
+    assert np.all((a.mass >= 0.5) & (a.mass <= 2.0)) and np.all((a.damping >= 0.1) & (a.damping <= 10.0))
+    np.testing.assert_array_equal(a.armature, 1.0)  # left out: the file's value
+    narrower = r.draw(jax.random.key(3), ranges(mass=(0.9, 1.1)), r.model)
+    assert r.draw._cache_size() == 1  # new ranges are new data of the same program
+    np.testing.assert_array_equal(narrower.damping, 1.0)  # one quantity's range leaves the others' draws
+    zero = r.draw(jax.random.key(3), ranges(mass=(1.0, 1.0), damping=(1.0, 1.0, "log")), r.model)
+    for x in zero:
+        np.testing.assert_array_equal(x, 1.0)
+
+
+@pytest.mark.parametrize("name", RANDOMIZED)
+def test_each_quantity_changes_the_simulation_as_mujoco_c_does(name):
+    """One drawn model (only ``name`` randomised, factors in [0.5, 0.7]: every element moves) in MJX
+    against MuJoCo C with the same scaled fields; the gap is float32 rounding (and, for kd, its
+    explicit share: sim.mjx.rollout), far below what the factor changes (friction: SCARA's tool
+    touches nothing on this path, so neither side changes)."""
+    r = rig()
+    d = r.draw(jax.random.key(0), ranges(**{name: (0.5, 0.7)}), r.model)
+    motion = r.run(r.model, d)
+    nominal = c_rollout(r.mj, r.q0, oracle.pd_controls(r.q0, r.q_ref, r.qd_ref, r.kp, r.kd, N_SUBSTEPS,
+                                                       damping=r.mj.dof_damping))
+    mj, kp, kd = scaled_c_model(r, d)
+    # The controller feeds the damping it believes in forward: the file's.
+    c = c_rollout(mj, r.q0, oracle.pd_controls(r.q0, r.q_ref, r.qd_ref, kp, kd, N_SUBSTEPS, damping=r.mj.dof_damping))
+    gap = np.abs(np.asarray(motion.q) - c).max()
+    effect = np.abs(c - nominal).max()
+    assert gap < 2e-4, gap
+    if name == "friction":
+        assert effect == 0.0
+    else:
+        assert effect > 20 * gap, (effect, gap)
+
+
+def test_zero_width_is_the_nominal_roll_out_bit_for_bit():
+    r = rig()
+    nominal = jax.jit(lambda m: sim_mjx.rollout(m, r.q0, r.q_ref, r.qd_ref, r.kp, r.kd, N_SUBSTEPS),
+                      compiler_options=OPTIONS)(r.model)
+    zero = r.draw(jax.random.key(0), ranges(**{n: (1.0, 1.0) for n in RANDOMIZED}), r.model)
+    drawn = r.run(r.model, zero)
+    for x, y in zip(drawn, nominal):
+        np.testing.assert_array_equal(x, y)
+
+
+def _cfg(*extra):
+    return config_lib.load_config(CONFIGS / "scara.yaml", SMALL + list(extra))
+
+
+@pytest.fixture(scope="module")
+def nominal_run():
+    return runner.run(_cfg())
+
+
+def test_a_zero_width_run_is_the_nominal_run(nominal_run):
+    """Slow: two MJX programs. No ``randomize`` section is the nominal program itself (the goldens);
+    a zero-width section with K = 1 is another program: its per-update costs are the nominal bits,
+    its weights agree to float32 rounding (measured ~1e-7 relative; the batched model rounds apart)."""
+    zero = runner.run(_cfg("randomize.mass.uniform=[1,1]", "randomize.kp.log_uniform=[1,1]"))
+    np.testing.assert_array_equal(zero.metrics["cost"], nominal_run.metrics["cost"])
+    np.testing.assert_allclose(zero.policy["weights"], nominal_run.policy["weights"], rtol=1e-4, atol=1e-3)
+
+
+def test_changing_the_ranges_compiles_nothing_new():
+    """Slow: one MJX update compiled. The ranges and the statistic are the Hyper's data."""
+    problem = problem_lib.prepare(_cfg("randomize.mass.uniform=[0.5,2]", "randomize.per_update=2"))
+    state = learner.init(jax.random.key(0), problem.spec, problem.hyper, problem.basis, problem.weights)
+    step = jax.jit(learner.step, static_argnums=0, compiler_options=OPTIONS)
+    _, log_a = step(problem.spec, problem.hyper, problem.model, state)
+    other = problem.hyper._replace(sim=problem.hyper.sim._replace(ranges=problem_lib.ranges(
+        config_lib.RandomizeConfig(kp=config_lib.DistributionConfig(log_uniform=(0.2, 5.0)), per_update=2,
+                                   quantile=0.9), jnp.float32)))
+    _, log_b = step(problem.spec, other, problem.model, state)
+    assert step._cache_size() == 1
+    assert float(log_a.cost) != float(log_b.cost)  # the ranges reached the program
+
+
+def test_score_is_the_mean_or_the_quantile_model():
+    components = jnp.arange(4 * 3 * 5, dtype=jnp.float32).reshape(4, 3, 5)[jnp.asarray([2, 0, 3, 1])]
+    r = ranges()
+    np.testing.assert_allclose(dynamics_lib.score(components, r), components.mean(axis=0))
+    worst = dynamics_lib.score(components, r._replace(use_quantile=jnp.asarray(True), quantile=jnp.asarray(1.0)))
+    np.testing.assert_array_equal(worst, components[2])  # the largest total
+    median = dynamics_lib.score(components, r._replace(use_quantile=jnp.asarray(True), quantile=jnp.asarray(0.4)))
+    np.testing.assert_array_equal(median, components[3])  # rank round(0.4 * 3) = 1 of the sorted totals
+    one = components[:1]
+    np.testing.assert_array_equal(dynamics_lib.score(one, r), one[0])
+
+
+@pytest.mark.parametrize("override, key", [
+    ("randomize.mas.uniform=[1,2]", "randomize.mas"),
+    ("randomize.mass.uniform=[2,1]", "randomize.mass.uniform"),
+    ("randomize.mass.uniform=[0,1]", "randomize.mass.uniform"),
+    ("randomize.damping.log_uniform=[0,1]", "randomize.damping.log_uniform"),
+    ("randomize.kp.uniform=[1]", "randomize.kp.uniform"),
+    ("randomize.kp=1.2", "randomize.kp"),
+    ("randomize.kd={}", "randomize.kd"),
+    ("randomize.per_update=0", "randomize.per_update"),
+    ("randomize.quantile=1.5", "randomize.quantile"),
+])
+def test_bad_randomize_values_are_one_line_naming_the_key(override, key):
+    with pytest.raises(ConfigError) as err:
+        _cfg(override)
+    message = str(err.value)
+    assert message.startswith(f"{key}:") and "\n" not in message, message
+
+
+def test_randomize_needs_mjx_and_sampled_roll_outs():
+    with pytest.raises(ConfigError, match="^randomize: .*sim.backend = kinematic"):
+        _cfg("sim.backend=kinematic", "randomize.mass.uniform=[0.9,1.1]")
+    with pytest.raises(ConfigError, match="^randomize: .*adam"):
+        _cfg("pi2.method=adam", "randomize.mass.uniform=[0.9,1.1]")
+
+
+def test_the_nominal_config_reads_as_before():
+    assert "randomize" not in config_lib.to_dict(_cfg())
+    cfg = _cfg("randomize.mass.uniform=[0.8,1.2]")
+    assert config_lib.to_dict(cfg)["randomize"] == {"mass": {"uniform": [0.8, 1.2]}, "per_update": 1}
+
+
+@pytest.fixture(scope="module")
+def robust_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("robust") / "run"
+    sets = SMALL[:-2] + ["twospace.n_phases=2", "pi2.n_updates=2", "twospace.n_elites=3",
+                         "twospace.em_iters=3", "randomize.mass.uniform=[0.7,1.3]",
+                         "randomize.kp.log_uniform=[0.5,2]", "randomize.per_update=2", "randomize.quantile=0.9"]
+    assert cli.main(["run", str(CONFIGS / "scara.yaml"), *[a for s in sets for a in ("--set", s)],
+                     "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_a_randomised_run_resumes_to_the_uninterrupted_one(robust_run, tmp_path):
+    """Slow: a two-phase randomised run, resumed from its first phase's checkpoint (as after a kill
+    there), gives the uninterrupted run's weights and costs bit for bit."""
+    out = tmp_path / "run"
+    shutil.copytree(robust_run, out)
+    steps = sorted(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
+    assert len(steps) >= 2, steps
+    for step in steps[1:]:
+        shutil.rmtree(out / "checkpoints" / str(step))
+    for name in ("summary.json", "policy.npz", "trajectories.npz", "metrics.jsonl", "basis.npz"):
+        (out / name).unlink(missing_ok=True)
+    assert cli.main(["run", "--resume", str(out), "--quiet"]) == 0
+    np.testing.assert_array_equal(np.load(out / "policy.npz")["weights"], np.load(robust_run / "policy.npz")["weights"])
+    summaries = [json.loads((run / "summary.json").read_text()) for run in (out, robust_run)]
+    assert summaries[0]["final_cost"] == summaries[1]["final_cost"]
+
+
+def test_eval_randomize_writes_the_distribution(robust_run, tmp_path, capsys):
+    """Slow: the replay's program on 12 drawn models."""
+    out = tmp_path / "eval"
+    assert cli.main(["eval", str(robust_run), "--randomize", "12", "--tolerance", "0.05",
+                     "--set", "randomize.force.uniform=[0.8,1]", "--out", str(out), "--quiet"]) == 0
+    r = json.loads((out / "summary.json").read_text())["robustness"]
+    assert r["n_models"] == 12 and r["tolerance"] == 0.05
+    assert set(r["ranges"]) == {"mass", "kp", "force"}
+    assert r["via_error"]["p5"] <= r["via_error"]["p50"] <= r["via_error"]["p95"] <= r["via_error"]["max"]
+    assert 0.0 <= r["within_tolerance"]["via"] <= 1.0
+    assert r["most_sensitive"].split(":")[0] in ("mass", "kp", "force")
+    data = np.load(out / "robustness.npz")
+    assert data["factors"].shape == (12, len(data["labels"])) and data["via_error"].shape == (1, 12)
+    np.testing.assert_allclose(np.mean(data["via_error"][0] <= 0.05), r["within_tolerance"]["via"])
+    assert (out / "plots" / "robustness.png").is_file()
+    assert "drawn models" in capsys.readouterr().out
+    # The same seed draws the same models: a second eval agrees.
+    again = tmp_path / "again"
+    assert cli.main(["eval", str(robust_run), "--randomize", "12", "--tolerance", "0.05",
+                     "--set", "randomize.force.uniform=[0.8,1]", "--out", str(again), "--quiet"]) == 0
+    np.testing.assert_array_equal(np.load(again / "robustness.npz")["via_error"], data["via_error"])
+
+
+def test_eval_randomize_refuses_bad_input(robust_run, tmp_path, capsys):
+    assert cli.main(["eval", str(robust_run), "--randomize", "0", "--out", str(tmp_path / "a")]) == 2
+    assert "--randomize" in capsys.readouterr().err
+    assert cli.main(["eval", str(robust_run), "--set", "randomize.per_update=3", "--out", str(tmp_path / "b")]) == 2
+    assert "--set randomize.per_update" in capsys.readouterr().err
