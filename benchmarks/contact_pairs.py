@@ -19,6 +19,7 @@ import resource
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -61,23 +62,24 @@ def measure(pairs: int, updates: int, folder: Path, timeout: float) -> dict:
     path.write_text(yaml.safe_dump(config))
     out = folder / f"run{pairs}"
     env = {**os.environ, "JAX_ENABLE_COMPILATION_CACHE": "false", "PYTHONPATH": str(ROOT)}
-    code = ("import resource, runpy, sys; sys.argv = ['tsjax'] + sys.argv[1:]\n"
-            "from twospace_jax.sim import mjx; mjx.MAX_CONTACT_PAIRS = 10**9\n"  # the bound lifted, to measure past it
-            "try:\n    runpy.run_module('twospace_jax.cli', run_name='__main__')\n"
-            "finally:\n    print('peak_rss_kb', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)")
+    code = ("import sys; from twospace_jax.sim import mjx; mjx.MAX_CONTACT_PAIRS = 10**9\n"  # the bound lifted
+            "from twospace_jax import cli; sys.exit(cli.main(sys.argv[1:]))")
     t0 = time.perf_counter()
-    try:
-        proc = subprocess.run([sys.executable, "-c", code, "run", str(path), "--out", str(out), "--json"],
-                              capture_output=True, text=True, env=env, timeout=timeout, preexec_fn=_limit_memory)
-    except subprocess.TimeoutExpired:
-        return {"pairs_asked": pairs, "exit": None, "wall_s": round(time.perf_counter() - t0, 1),
-                "message": f"timed out after {timeout:g} s"}
-    peak = [line.split()[1] for line in proc.stderr.splitlines() if line.startswith("peak_rss_kb")]
-    row = {"pairs_asked": pairs, "exit": proc.returncode, "wall_s": round(time.perf_counter() - t0, 1),
-           "peak_rss_gb": round(int(peak[-1]) / 2**20, 2) if peak else None}
+    proc = subprocess.Popen([sys.executable, "-c", code, "run", str(path), "--out", str(out), "--json"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=_limit_memory)
+    timer = threading.Timer(timeout, proc.kill)
+    timer.start()
+    stderr = proc.stderr.read()
+    _, status, usage = os.wait4(proc.pid, 0)  # the child's own peak resident memory
+    timer.cancel()
+    exit_code = os.waitstatus_to_exitcode(status)
+    row = {"pairs_asked": pairs, "exit": exit_code, "wall_s": round(time.perf_counter() - t0, 1),
+           "peak_rss_gb": round(usage.ru_maxrss / 2**20, 2)}
+    if exit_code == -9:
+        return {**row, "message": f"killed after {timeout:g} s"}
     if not (out / "summary.json").is_file():
-        lines = [line for line in proc.stderr.splitlines() if not line.startswith("peak_rss_kb")]
-        return {**row, "message": (lines or ["?"])[-1]}
+        return {**row, "message": (stderr.strip().splitlines() or ["?"])[-1]}
     s = json.loads((out / "summary.json").read_text())
     return {**row, "pairs": s["robot"]["contact_pairs"]["total"], "compile_s": round(s["compile_time_s"], 1),
             "ms_per_update": round(1e3 * s["run_time_s"] / updates, 1)}

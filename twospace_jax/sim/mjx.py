@@ -38,10 +38,14 @@ from twospace_jax.types import Dynamics, Motion, SimParams, SimSpec
 
 
 # More geom pairs than this are refused before compiling: MJX's JAX collision code runs every
-# pair at every physics step (no broad phase), vmapped per group of equal geom types and mesh
-# sizes, so compile time, memory and step time grow with them. A chosen bound, not a measured
-# model: the models measured here have up to ~10 pairs (benchmarks/user_robot.py); gymnasium-
-# robotics' Franka kitchen has 3,736 (3,060 robot-environment ones) and is refused.
+# pair at every physics step of every roll-out (no broad phase), vmapped per group of equal geom
+# types. Measured (benchmarks/contact_pairs.py, capsule-box pairs, 2-core CPU): compile time and
+# memory hardly grow (8 s / 0.62 GB at 16 pairs, 16 s / 0.68 GB at 1,024), the time per update
+# grows linearly, PAIR_STEP_S per pair, physics step and roll-out (0.47 s an update of 10 roll-outs
+# x 500 physics steps at 16 pairs, 8.4 s at 256, 32 s at 1,024). 256 keeps an update within
+# seconds; gymnasium-robotics' Franka kitchen has 3,736 candidate pairs (sim.contacts: task keeps
+# the ones its task can make).
+PAIR_STEP_S = 6.3e-6
 MAX_CONTACT_PAIRS = 256
 
 
@@ -82,8 +86,10 @@ def check_collisions(mj_model: mujoco.MjModel) -> None:
     if pairs["total"] > MAX_CONTACT_PAIRS:
         kinds = ", ".join(f"{k} {n}" for k, n in list(pairs.items())[1:])
         raise ConfigError(f"sim.contacts: MJX would check {pairs['total']} geom pairs at every physics step ({kinds}), "
-                          f"more than the {MAX_CONTACT_PAIRS} it compiles within the memory check; exclude pairs "
-                          "(contype/conaffinity, <exclude body1 body2>) or set sim.contacts: off")
+                          f"more than the {MAX_CONTACT_PAIRS} allowed: each pair costs every roll-out "
+                          f"{PAIR_STEP_S * 1e6:.2g} µs a physics step (2-core CPU), "
+                          f"{pairs['total'] * PAIR_STEP_S * 1e3:.2g} ms for these; exclude pairs "
+                          "(contype/conaffinity, <exclude body1 body2>) or set sim.contacts: task or off")
     for g1, g2, _ in collision_driver.geom_pairs(mj_model):
         types = mj_model.geom_type[[g1, g2]]
         if not collision_driver.has_collision_fn(*types):
