@@ -94,12 +94,15 @@ def test_to_dict_round_trips_through_yaml(name, overrides):
 
 def _numeric_fields(cls=config_lib.Config, prefix=""):
     """Every int or float key of the config (tuples of numbers included), dotted, but the task's
-    values (checked against the robot's joint ranges and T, not the table)."""
+    values (checked against the robot's joint ranges and T, not the table) and randomize's
+    [lo, hi] scale factors (checked against each other by DistributionConfig, tests/test_randomize.py)."""
     keys = {}
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         args = [a for a in typing.get_args(hints[f.name]) if a is not type(None)] or [hints[f.name]]
         inner = (typing.get_args(args[0])[:1] or args[:1])[0]  # tuple[float, ...] -> float
+        if inner is config_lib.DistributionConfig:
+            continue
         if dataclasses.is_dataclass(inner) and f.name != "task":
             keys.update(_numeric_fields(inner, f"{prefix}{f.name}."))
         elif inner in (int, float):
