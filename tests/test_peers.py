@@ -37,22 +37,24 @@ def test_the_reference_basis_by_hand():
 
 
 def _spring(n_steps, dt=0.01, tau=1.0, alpha=25.0):
-    """x of the DMP with no forcing from 0 to 1 by DESIGN §2's semi-implicit Euler steps, by hand:
-    v <- v + dt/τ α(α/4 (1 - x) - v), then x <- x + dt/τ v; [n_steps + 1]."""
+    """x of the DMP with no forcing from 0 to 1 by the 2010 reference's explicit Euler steps
+    (dcp.m, via.yaml's ``dmp.integrator: explicit``), by hand: x <- x + dt/τ v with the old v, and
+    v <- v + dt/τ α(α/4 (1 - x_old) - v); [n_steps + 1]."""
     x, v, out = 0.0, 0.0, [0.0]
     for _ in range(n_steps):
-        v += dt / tau * alpha * (alpha / 4 * (1 - x) - v)
-        x += dt / tau * v
+        x, v = x + dt / tau * v, v + dt / tau * alpha * (alpha / 4 * (1 - x) - v)
         out.append(x)
     return np.array(out)
 
 
 def test_the_reference_start_is_minimum_jerk_and_zeros_are_the_spring():
-    """From reference_start.npz the DMP follows the minimum-jerk movement 0 -> 1 in 0.5 s (within
-    0.025 of it: our Euler steps against the reference's); from zeros it is the spring alone."""
+    """From reference_start.npz the DMP (the kinematic backend: the DMP itself, not via.yaml's point
+    mass that lags it) follows the minimum-jerk movement 0 -> 1 in 0.5 s (within 0.025 of it: our
+    Euler steps against the reference's); from zeros it is the spring alone."""
     trajectories = {}
     for init in ("reference_start.npz", "zeros"):
-        result = runner.run(config_lib.load_config(PEERS / "via.yaml", [f"init={init}", *QUICK]))
+        result = runner.run(config_lib.load_config(PEERS / "via.yaml", [f"init={init}", "sim.backend=kinematic",
+                                                                           *QUICK]))
         trajectories[init] = result.trajectories
     time, q = trajectories["reference_start.npz"]["time"], trajectories["reference_start.npz"]["initial"]
     u = time[:51] / 0.5
