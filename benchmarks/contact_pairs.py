@@ -15,7 +15,6 @@ import argparse
 import json
 import math
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -27,9 +26,9 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from report import write_report  # noqa: E402
+from user_robot import limit_memory  # noqa: E402  (the same 12 GB address-space limit)
 
 ROOT = Path(__file__).resolve().parents[1]
-MEMORY = 12 * 2**30  # bytes of address space per run, as benchmarks/user_robot.py
 
 
 def model(pairs: int) -> str:
@@ -44,10 +43,6 @@ def model(pairs: int) -> str:
             f'<body name="link"><joint name="j" axis="0 0 1"/><geom type="capsule" fromto="0 0 0 0.3 0 0" '
             f'size="0.02" contype="0" conaffinity="0"/>{capsules}</body></worldbody>'
             '<actuator><motor joint="j" ctrlrange="-10 10"/></actuator></mujoco>')
-
-
-def _limit_memory() -> None:
-    resource.setrlimit(resource.RLIMIT_AS, (MEMORY, MEMORY))
 
 
 def measure(pairs: int, updates: int, folder: Path, timeout: float) -> dict:
@@ -67,7 +62,7 @@ def measure(pairs: int, updates: int, folder: Path, timeout: float) -> dict:
     t0 = time.perf_counter()
     proc = subprocess.Popen([sys.executable, "-c", code, "run", str(path), "--out", str(out), "--json"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env,
-                            preexec_fn=_limit_memory)
+                            preexec_fn=limit_memory)
     timer = threading.Timer(timeout, proc.kill)
     timer.start()
     stderr = proc.stderr.read()

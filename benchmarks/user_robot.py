@@ -76,7 +76,8 @@ def models() -> dict[str, tuple[Path | None, dict, tuple[str, ...]]]:
     }
 
 
-def _limit_memory() -> None:
+def limit_memory() -> None:
+    """The 12 GB address-space limit of every measured process (``preexec_fn``)."""
     resource.setrlimit(resource.RLIMIT_AS, (MEMORY, MEMORY))
 
 
@@ -94,7 +95,7 @@ def measure(name: str, model: Path, task: dict, overrides: tuple[str, ...], upda
     try:
         proc = subprocess.run([sys.executable, "-m", "twospace_jax.cli", "run", str(path), "--out", str(out), "--json",
                                *sets], capture_output=True, text=True, env=env, timeout=timeout,
-                              preexec_fn=_limit_memory)
+                              preexec_fn=limit_memory)
     except subprocess.TimeoutExpired:
         return {"model": name, "exit": None, "wall_s": round(time.perf_counter() - t0, 1),
                 "message": f"timed out after {timeout:g} s"}
