@@ -1,10 +1,13 @@
 """Which contacts of a user's model are simulated (``sim.contacts``). Host code (MuJoCo C, MjSpec).
 
-MJX has no broad phase: it runs every candidate geom pair at every physics step, so a robot in a
-furnished scene (gymnasium-robotics' Franka kitchen: 3,736 pairs) does not compile within the
-memory check. The default, ``task``, keeps the contacts the task can make and drops the rest:
+MJX has no broad phase: it runs every candidate geom pair at every physics step of every roll-out
+(6.3 µs each on a 2-core CPU, ``benchmarks/contact_pairs.py``), so a robot in a furnished scene is
+slow to step and, with mesh pairs, to compile (gymnasium-robotics' Franka kitchen: 3,736 pairs; with
+all of them, its compile grew past 12 GB). The default, ``task``, keeps the contacts the task can
+make and drops the rest:
 
-* the robot's self-collisions go (pairs of two bodies moved by its PD joints), as with ``robot``;
+* the robot's self-collisions go (pairs of two bodies moved by its PD joints, and each first link
+  with the base it turns in), as with ``robot``;
 * a robot body whose colliding geoms include primitives (sphere, capsule, box, ...) stops
   colliding with its meshes: the primitives are its collision model, the meshes its picture;
 * a geom of the robot and one of the environment are kept as a pair only where some sampled
@@ -18,12 +21,14 @@ memory check. The default, ``task``, keeps the contacts the task can make and dr
 An environment body out of the robot's reach with a kept pair that MJX has no collision function
 for (a cylinder standing on a box) stops colliding altogether, and it is said: with half its
 support missing it would sink into what it stands on (MJX turns such deep penetrations into NaN),
-and it cannot touch the robot. Within the robot's reach, the pair is refused before compiling. What is dropped is dropped in
-MuJoCo's own terms: a geom in no kept pair stops colliding
+and it cannot touch the robot. Within the robot's reach, the pair is refused before compiling.
+
+What is dropped is dropped in MuJoCo's own terms: a geom in no kept pair stops colliding
 (``contype = conaffinity = 0``; it is still drawn), and a body pair left with no kept geom pair is
 excluded (``<exclude body1 body2>``), so whatever is kept collides exactly as MuJoCo would collide
-it; a body pair with one kept geom pair keeps the others between them. The choice is checked afterwards: :func:`touched` lists the dropped body pairs that
-a played-back movement did touch (the run then warns and says to use ``sim.contacts: robot``).
+it; a body pair with one kept geom pair keeps the others between them. The choice is checked
+afterwards: :func:`touched` lists the dropped body pairs that a played-back movement did touch (the
+run then warns and says to use ``sim.contacts: robot``).
 """
 
 import copy
@@ -32,7 +37,7 @@ import itertools
 import mujoco
 import numpy as np
 
-MARGIN = 0.05  # m: body pairs whose geoms come this close in the task's envelope are kept
+MARGIN = 0.05  # m: geom pairs that come this close in the task's envelope (or at rest) are kept
 N_SAMPLES = 2048  # configurations sampled from the envelope
 PRIMITIVES = tuple(int(t) for t in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE,
                                     mujoco.mjtGeom.mjGEOM_ELLIPSOID, mujoco.mjtGeom.mjGEOM_CYLINDER,
