@@ -312,9 +312,7 @@ def project(
     R_c = I: with an isotropic control cost the projection does not depend on its weight. The
     1e-10 guard matters: for LWR g_0 = 0 (s = 0), and without it every update would be NaN.
     """
-    along = jnp.einsum("ndm,...dm->...nd", features, eps)
-    norm = jnp.sum(features * features, axis=-1) + 1e-10  # [N, D]
-    return (along / norm)[..., None] * features
+    return _along(features, jnp.einsum("ndm,...dm->...nd", features, eps))
 
 
 def project_steps(
@@ -322,7 +320,11 @@ def project_steps(
 ) -> Float[Array, "... steps dofs weights"]:
     """M_t eps_t for an exploration that changes over the movement (eps_t per step): :func:`project`
     step by step."""
-    along = jnp.einsum("ndm,...ndm->...nd", features, eps)
+    return _along(features, jnp.einsum("ndm,...ndm->...nd", features, eps))
+
+
+def _along(features: Float[Array, "steps dofs weights"], along: Float[Array, "... steps dofs"]):
+    """g_t (g_tᵀ eps) / (g_tᵀ g_t + 1e-10) from ``along`` = g_tᵀ eps: the projection's common end."""
     norm = jnp.sum(features * features, axis=-1) + 1e-10  # [N, D]
     return (along / norm)[..., None] * features
 
