@@ -93,50 +93,25 @@ def make(
     are read from ``SearchParams.switch`` (traced) instead. ``covariance_weights``: how PI²-CMA
     weighs per-step PI²'s roll-outs (:func:`covariance_weights`).
 
-    The 2010 reference's options (docs/reference-runs.md): ``exploration: basis`` or a
-    ``noise_until`` (steps) make the exploration change over the movement, ε_t = mask_t ⊙ ε
-    (``learner.noise_mask``): the learner then hands ``control_cost`` eps [N, D, M] and ``update``
-    eps [R, N, D, M], and the re-use buffer keeps per-step parameters. ``reuse: slots``: R roll-outs
-    an update of which, from the second on, the ``n_reuse`` kept ones take the first slots (only
-    R - n_reuse fresh ones count), re-scored with the current mean (their control term; its window
-    ``control_steps``), kept by the reference's swaps (:func:`_slot_order`).
-    """
-    if method not in METHODS:
-        raise ValueError(f"unknown PI² method {method!r}")
-    if covariance not in COVARIANCES:
-        raise ValueError(f"unknown covariance mode {covariance!r}")
-    if covariance_weights not in COVARIANCE_WEIGHTS:
-        raise ValueError(f"unknown covariance weights {covariance_weights!r}")
-    if exploration not in EXPLORATIONS:
-        raise ValueError(f"unknown exploration {exploration!r}")
-    if reuse not in REUSES:
-        raise ValueError(f"unknown re-use {reuse!r}")
+    The 2010 reference's options (docs/reference-runs.md): ``exploration`` / ``noise_until`` give
+    eps a step axis (``learner.noise_mask``); ``reuse: slots`` and ``control_steps``: :func:`_slots`."""
+    for what, value, known in (("PI² method", method, METHODS), ("covariance mode", covariance, COVARIANCES),
+                               ("covariance weights", covariance_weights, COVARIANCE_WEIGHTS),
+                               ("exploration", exploration, EXPLORATIONS), ("re-use", reuse, REUSES)):
+        if value not in known:
+            raise ValueError(f"unknown {what} {value!r}")
     steps = exploration != "constant" or noise_until is not None  # eps varies over the movement
     per_step = functools.partial(_per_step, projection=projection, steps=steps)
     projector = project_steps if steps else project
 
-    def episodic(params: SearchParams):
-        """PI^BB? A Python bool (one variant is compiled), traced where switchable (both are)."""
+    def episodic(params: SearchParams):  # PI^BB? A Python bool (one variant compiled), traced where switchable
         return params.switch.episodic if switchable else method == "pibb"
 
     def adapt(params: SearchParams):
         return params.switch.adapt if switchable else covariance == "adapt"
 
-    def init(mean, params: SearchParams) -> PI2State:
-        """Initial state: Σ_j = σ0² scale_j² I (σ0² I in weight units), an empty re-use buffer."""
-        sigma = params.noise
-        if schedule == "anneal_ahead":  # its first update's noise is already annealed
-            sigma = noise_schedule(schedule, params.noise, params.noise_min, params.decay, n_updates)(0)
-        return PI2State(
-            mean=mean,
-            cov=_isotropic(sigma, mean, scale_of(params, mean)),
-            count=jnp.zeros((), jnp.int32),
-            opt_state=_optimizer(params).init(mean),
-            reuse_params=jnp.zeros((n_reuse,) + ((n_steps,) if steps else ()) + mean.shape, mean.dtype),
-            reuse_costs=jnp.full((n_reuse, n_steps), jnp.inf, mean.dtype),
-            weight_mask=mask_of(params),
-            scale=scale_of(params, mean),
-        )
+    init = functools.partial(_initial_state, schedule=schedule, n_updates=n_updates, n_reuse=n_reuse,
+                             buffer_steps=(n_steps,) if steps else (), n_steps=n_steps)
 
     def sample(key, state: PI2State, params: SearchParams):
         del params  # Σ is in the state
@@ -164,15 +139,39 @@ def make(
         direction = functools.partial(_either, episodic(params), _episodic, per_step)
         covariance_after = functools.partial(_either, adapt(params), adapted, scheduled)
         if reuse == "slots":
-            def charged(mean, eps_r):  # the control term a roll-out is charged, in its window
-                c = jax.vmap(lambda e: control_cost(params, mean, e, features))(eps_r)
-                return c if control_steps is None else jnp.where(jnp.arange(c.shape[-1]) < control_steps, c, 0.0)
+            charged = functools.partial(_windowed_control, control_cost, params, features, control_steps)
             pool = functools.partial(_slots, charged=charged)
         else:
             pool = _with_reused
         return _update(state, eps, step_costs, features, params, direction, covariance_after, pool)
 
     return Search(init, sample, control_cost, update, exploration_std, moved)
+
+
+def _initial_state(mean, params: SearchParams, *, schedule: str, n_updates: int, n_reuse: int,
+                   buffer_steps: tuple[int, ...], n_steps: int) -> PI2State:
+    """Initial state: Σ_j = σ0² scale_j² I (σ0² I in weight units), an empty re-use buffer of
+    ``n_reuse`` parameters (per step where ``buffer_steps`` = (N,)) and their costs [n_reuse, N]."""
+    sigma = params.noise
+    if schedule == "anneal_ahead":  # its first update's noise is already annealed
+        sigma = noise_schedule(schedule, params.noise, params.noise_min, params.decay, n_updates)(0)
+    return PI2State(
+        mean=mean,
+        cov=_isotropic(sigma, mean, scale_of(params, mean)),
+        count=jnp.zeros((), jnp.int32),
+        opt_state=_optimizer(params).init(mean),
+        reuse_params=jnp.zeros((n_reuse,) + buffer_steps + mean.shape, mean.dtype),
+        reuse_costs=jnp.full((n_reuse, n_steps), jnp.inf, mean.dtype),
+        weight_mask=mask_of(params),
+        scale=scale_of(params, mean),
+    )
+
+
+def _windowed_control(control_cost, params: SearchParams, features, control_steps: int | None, mean, eps_r):
+    """The control term [R, N] each roll-out of ``eps_r`` is charged around ``mean``, zero from step
+    ``control_steps`` on (``cost.horizon``; None: every step)."""
+    c = jax.vmap(lambda e: control_cost(params, mean, e, features))(eps_r)
+    return c if control_steps is None else jnp.where(jnp.arange(c.shape[-1]) < control_steps, c, 0.0)
 
 
 def covariance_weights_of(p: Float[Array, "rollouts steps"], p_episode: Float[Array, "rollouts"],

@@ -193,10 +193,8 @@ def rollout(
         substeps (static), see :func:`controls`.
       qpos_index, dof_index: the joints' qpos / qvel addresses (static; empty: joint i is qpos
         i and qvel i, the shipped robots); site: the end-effector site's name (static).
-      dynamics: a drawn model (``randomize``; None: the file's): its factors scale the model
-        (:func:`.dynamics.apply`) and the PD gains kp, kd (both the feedback and the reference
-        term of the PD law: force = f_kp kp (q_ref - q) + f_kd kd (qd_ref - qd) + b qd_ref); the
-        damping b fed forward stays the file's, the value the controller believes in.
+      dynamics: a drawn model (``randomize``; None: the file's), see :func:`_drawn`; the damping
+        b the PD law feeds forward stays the file's, the value the controller believes in.
 
     Returns:
       Motion with q, qd, qdd: [N, J] for all J joints and site: [N, 3], the world position of
@@ -213,12 +211,7 @@ def rollout(
     kd = jnp.broadcast_to(jnp.asarray(kd, dtype), (n_joints,))
     damping = joint_damping(model, dof_index)  # the controller's belief: the file's damping
     nominal = model  # kinematics (the site) does not depend on what a drawn model changes
-    model = _with_gains(model, kp, kd)
-    extra = None
-    if dynamics is not None:  # a drawn model: its PD gains are the factors x (kp, kd)
-        model = dynamics_lib.apply(model, dynamics)
-        extra = (kp * (dynamics.kp - 1), kd * (dynamics.kd - 1))
-        kp, kd = kp * dynamics.kp, kd * dynamics.kd
+    model, kp, kd, extra = _drawn(_with_gains(model, kp, kd), kp, kd, dynamics)
     q0 = jnp.asarray(q0, dtype)
     u = controls(q0, jnp.asarray(q_ref, dtype), qd_ref, kp, kd, n_substeps, interpolate, damping=damping)
     data = data.replace(qpos=configuration(model, q0, qpos_index), qvel=jnp.zeros_like(data.qvel))
@@ -226,10 +219,7 @@ def rollout(
     dofs = jnp.asarray(dof_index) if dof_index else jnp.arange(n_joints)
 
     def substep(d, u_k):
-        if extra is not None:
-            # The drawn gains' change from the file's acts through the control, not the actuator's
-            # bias: a per-roll-out bias is another XLA program that rounds differently, and the
-            # factor 1 must give the nominal roll-out bit for bit. (That share of kd is explicit.)
+        if extra is not None:  # the drawn gains' change acts through the control (see _drawn)
             u_k = u_k - (extra[0] * d.qpos[joints] + extra[1] * d.qvel[dofs])
         return mjx.step(model, d.replace(ctrl=u_k)), None
 
@@ -240,12 +230,30 @@ def rollout(
 
     _, (qpos, qvel) = jax.lax.scan(ref_step, data, u)
     q, qd = _pick(qpos, qpos_index), _pick(qvel, dof_index)
-    dt = model.opt.timestep * n_substeps
-    qd_prev = jnp.concatenate([jnp.zeros_like(qd[:1]), qd[:-1]], axis=0)
-    qdd = (qd - qd_prev) / dt
+    qdd = _acceleration(qd, model.opt.timestep * n_substeps)
     # d.site_xpos after a step belongs to the state *before* it, so recompute at the recorded q:
     # one batched kinematics pass over N, cheap next to N * n_substeps dynamics steps.
     return Motion(q=q, qd=qd, qdd=qdd, site=site_positions(nominal if dynamics is not None else model, qpos, site))
+
+
+def _drawn(model: mjx.Model, kp, kd, dynamics: Dynamics | None):
+    """(model, kp, kd, extra) of a drawn model (``randomize``): the factors applied to the model
+    (:func:`.dynamics.apply`) and to the PD gains (the feedback and the reference term of the PD
+    law: force = f_kp kp (q_ref - q) + f_kd kd (qd_ref - qd) + b qd_ref), and ``extra``, the gains'
+    change from the file's (None for the file's own model: nothing is drawn). ``extra`` acts
+    through the control, not the actuator's bias: a per-roll-out bias is another XLA program that
+    rounds differently, and factor 1 must give the nominal roll-out bit for bit (so that share of
+    kd is explicit in the integrator)."""
+    if dynamics is None:
+        return model, kp, kd, None
+    extra = (kp * (dynamics.kp - 1), kd * (dynamics.kd - 1))
+    return dynamics_lib.apply(model, dynamics), kp * dynamics.kp, kd * dynamics.kd, extra
+
+
+def _acceleration(qd: Float[Array, "steps joints"], dt) -> Float[Array, "steps joints"]:
+    """qdd_n = (qd_n - qd_{n-1}) / dt with qd_{-1} = 0 (the movement starts at rest)."""
+    qd_prev = jnp.concatenate([jnp.zeros_like(qd[:1]), qd[:-1]], axis=0)
+    return (qd - qd_prev) / dt
 
 
 def joint_damping(model, dof_index: tuple[int, ...] = ()) -> Float[Array, "joints"]:
