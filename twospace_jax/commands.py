@@ -157,9 +157,9 @@ def _describe_run(cfg, problem, out: Path, say) -> None:
             say(line)
         pairs = mjx_sim.contact_pairs(robot_lib.build(cfg))
         kinds = ", ".join(f"{k} {n}" for k, n in pairs.items() if k != "total")
-        say(f"contacts: {pairs['total']} geom pairs checked" + (f" ({kinds})" if kinds else "")
-            + _dropped(robot_lib.contact_choice(cfg)))
-        for body in robot_lib.contact_choice(cfg).get("not_collidable_in_mjx", ()):
+        choice = robot_lib.contact_choice(cfg)
+        say(f"contacts: {pairs['total']} geom pairs checked" + (f" ({kinds})" if kinds else "") + _dropped(choice))
+        for body in choice.get("not_collidable_in_mjx", ()):
             print(f"tsjax: warning: the environment's body {body} collides with nothing (sim.contacts: task): MJX "
                   "has no collision function for that pair, and the robot cannot reach the body", file=sys.stderr)
 

@@ -7,6 +7,7 @@ play-back follows :func:`twospace_jax.sim.mjx.track` step for step: the same mod
 (:func:`twospace_jax.robot.build`), references, holds, controls and start state.
 """
 
+import functools
 from typing import NamedTuple
 
 import jax.numpy as jnp
@@ -107,13 +108,18 @@ def dropped_touched(problem, qpos: np.ndarray) -> list[str]:
     """The body pairs ``sim.contacts: task`` did not simulate that the played-back configurations
     ``qpos`` [N + 1, nq] (:attr:`Playback.qpos`) penetrate, as ``"a–b"``: the task's envelope was
     too narrow for the learned movement (:func:`twospace_jax.contacts.touched`)."""
-    cfg = problem.config
-    if cfg.sim.contacts != "task":
+    if problem.config.sim.contacts != "task":
         return []
+    return contacts_lib.touched(*_with_and_without_dropped(problem.config), qpos)
+
+
+@functools.lru_cache(maxsize=4)
+def _with_and_without_dropped(cfg) -> tuple[mujoco.MjModel, mujoco.MjModel]:
+    """(the model without dropped contacts, ``sim.contacts: robot``; the simulated one), built
+    once per config, not once per seed."""
     robot = robot_lib.spec(cfg.robot, cfg.base_dir)
     model = robot_lib.build(cfg)
-    everything = robot_lib.mj_model(robot, timestep=model.opt.timestep, contacts="robot")
-    return contacts_lib.touched(everything, model, qpos)
+    return robot_lib.mj_model(robot, timestep=model.opt.timestep, contacts="robot"), model
 
 
 def warnings(summary: dict) -> list[str]:
