@@ -20,15 +20,16 @@ import oracle
 import pytest
 from conftest import CONFIGS
 
-from twospace_jax import cli, learner, robot, runner
+from twospace_jax import cli, layout, learner, robot, runner
 from twospace_jax import config as config_lib
 from twospace_jax import problem as problem_lib
 from twospace_jax.errors import ConfigError
 from twospace_jax.sim import dynamics as dynamics_lib
 from twospace_jax.sim import mjx as sim_mjx
-from twospace_jax.types import RANDOMIZED, Ranges
+from twospace_jax.types import FACTORS, RANDOMIZED, Ranges, nominal_value
 
 N_STEPS, DT, N_SUBSTEPS = 20, 0.05, 5
+DELAY_MAX = 4  # physics steps: the rig's delay line
 OPTIONS = {**sim_mjx.compiler_options(), **({"xla_backend_optimization_level": 0}
                                             if jax.default_backend() == "cpu" else {})}
 SMALL = ["dmp.n_steps=25", "dmp.dt=0.1", "sim.n_substeps=2", "pi2.n_rollouts=2", "twospace.n_phases=1",
@@ -36,8 +37,8 @@ SMALL = ["dmp.n_steps=25", "dmp.dt=0.1", "sim.n_substeps=2", "pi2.n_rollouts=2",
 
 
 def ranges(**given) -> Ranges:
-    """Traced ranges: ``name=(lo, hi)`` uniform or ``name=(lo, hi, "log")``; the rest [1, 1]."""
-    rows = [given.get(n, (1.0, 1.0)) for n in RANDOMIZED]
+    """Traced ranges: ``name=(lo, hi)`` uniform or ``name=(lo, hi, "log")``; the rest the file's value."""
+    rows = [given.get(n, (nominal_value(n),) * 2) for n in RANDOMIZED]
     return Ranges(low=jnp.asarray([r[0] for r in rows], jnp.float32), high=jnp.asarray([r[1] for r in rows], jnp.float32),
                   log=jnp.asarray([len(r) > 2 for r in rows]), quantile=jnp.asarray(0.5, jnp.float32),
                   use_quantile=jnp.asarray(False))
@@ -70,10 +71,15 @@ class Rig:
 
         def run(model, dynamics):
             return sim_mjx.rollout(model, self.q0, self.q_ref, self.qd_ref, self.kp, self.kd, N_SUBSTEPS,
-                                   dynamics=dynamics)
+                                   dynamics=dynamics, delay_max=DELAY_MAX)
 
         self.run = jax.jit(run, compiler_options=OPTIONS)
-        self.draw = jax.jit(dynamics_lib.draw)
+        self.draw = jax.jit(dynamics_lib.draw, static_argnums=3)
+
+    def controls(self, kp=None, kd=None):
+        """The PD law's commands [N, S, J] (oracle), with the drawn gains where given."""
+        kp, kd = (self.kp if kp is None else kp), (self.kd if kd is None else kd)
+        return oracle.pd_controls(self.q0, self.q_ref, self.qd_ref, kp, kd, N_SUBSTEPS, damping=self.mj.dof_damping)
 
 
 @functools.cache
@@ -81,8 +87,8 @@ def rig(constraints: bool = False, euler: bool = False) -> Rig:
     return Rig(constraints, euler)
 
 
-def c_rollout(mj, q0, controls):
-    data = mujoco.MjData(mj)
+def c_rollout(mj, q0, controls, data=None):
+    data = mujoco.MjData(mj) if data is None else data
     data.qpos[:] = q0
     q = []
     for u_n in controls:
@@ -96,38 +102,38 @@ def c_rollout(mj, q0, controls):
 def scaled_c_model(r: Rig, d) -> tuple[mujoco.MjModel, np.ndarray, np.ndarray]:
     """The MjModel with the drawn factors set on its own fields, and the drawn PD gains."""
     mj = copy.copy(r.mj)
-    d = jax.tree.map(np.asarray, d)
-    mj.body_mass[:] = r.mj.body_mass * d.mass
-    mj.body_inertia[:] = r.mj.body_inertia * d.mass[:, None]
-    mj.dof_damping[:] = r.mj.dof_damping * d.damping
-    mj.dof_frictionloss[:] = r.mj.dof_frictionloss * d.frictionloss
-    mj.dof_armature[:] = r.mj.dof_armature * d.armature
-    mj.geom_friction[:] = r.mj.geom_friction * d.friction[:, None]
-    mj.actuator_forcerange[:] = r.mj.actuator_forcerange * d.force[:, None]
-    kp, kd = r.kp * d.kp, r.kd * d.kd
+    f = {n: (1.0 if getattr(d, n) is None else np.asarray(getattr(d, n))) for n in FACTORS}
+    mj.body_mass[:] = r.mj.body_mass * f["mass"]
+    mj.body_inertia[:] = r.mj.body_inertia * np.reshape(f["mass"], (-1, 1))
+    mj.dof_damping[:] = r.mj.dof_damping * f["damping"]
+    mj.dof_frictionloss[:] = r.mj.dof_frictionloss * f["frictionloss"]
+    mj.dof_armature[:] = r.mj.dof_armature * f["armature"]
+    mj.geom_friction[:] = r.mj.geom_friction * np.reshape(f["friction"], (-1, 1))
+    mj.actuator_forcerange[:] = r.mj.actuator_forcerange * np.reshape(f["force"], (-1, 1))
+    kp, kd = r.kp * f["kp"], r.kd * f["kd"]
     mj.actuator_biasprm[:, 1], mj.actuator_biasprm[:, 2] = -kp, -kd
     return mj, kp, kd
 
 
 def test_the_same_key_draws_the_same_models_within_their_ranges_without_recompiling():
     r = rig()
-    wide = ranges(mass=(0.5, 2.0), damping=(0.1, 10.0, "log"), kp=(0.8, 1.2))
-    a, b = r.draw(jax.random.key(3), wide, r.model), r.draw(jax.random.key(3), wide, r.model)
-    other = r.draw(jax.random.key(4), wide, r.model)
-    for x, y, z in zip(a, b, other):
+    names = ("mass", "damping", "kp", "delay")
+    wide = ranges(mass=(0.5, 2.0), damping=(0.1, 10.0, "log"), kp=(0.8, 1.2), delay=(1.0, 3.0))
+    a, b = r.draw(jax.random.key(3), wide, r.model, names), r.draw(jax.random.key(3), wide, r.model, names)
+    other = r.draw(jax.random.key(4), wide, r.model, names)
+    for x, y in zip(dynamics_lib.flat(a), dynamics_lib.flat(b)):
         np.testing.assert_array_equal(x, y)
     assert not np.array_equal(a.mass, other.mass)
     assert np.all((a.mass >= 0.5) & (a.mass <= 2.0)) and np.all((a.damping >= 0.1) & (a.damping <= 10.0))
-    np.testing.assert_array_equal(a.armature, 1.0)  # left out: the file's value
-    narrower = r.draw(jax.random.key(3), ranges(mass=(0.9, 1.1)), r.model)
+    assert a.armature is None  # not randomised: the file's value, not even traced
+    delays = jax.vmap(lambda k: r.draw(k, wide, r.model, names).delay)(jax.random.split(jax.random.key(0), 300))
+    assert set(np.unique(np.asarray(delays))) == {1.0, 2.0, 3.0}  # whole steps, every one of low..high
+    narrower = r.draw(jax.random.key(3), ranges(mass=(0.9, 1.1), damping=(0.1, 10.0, "log")), r.model, names)
     assert r.draw._cache_size() == 1  # new ranges are new data of the same program
-    np.testing.assert_array_equal(narrower.damping, 1.0)  # one quantity's range leaves the others' draws
-    zero = r.draw(jax.random.key(3), ranges(mass=(1.0, 1.0), damping=(1.0, 1.0, "log")), r.model)
-    for x in zero:
-        np.testing.assert_array_equal(x, 1.0)
+    np.testing.assert_array_equal(narrower.damping, a.damping)  # one quantity's range leaves the others' draws
 
 
-@pytest.mark.parametrize("name", RANDOMIZED)
+@pytest.mark.parametrize("name", FACTORS)
 def test_each_quantity_changes_the_simulation_as_mujoco_c_does(name):
     """One drawn model (only ``name`` randomised, factors in [0.5, 0.7]: every element moves) in MJX
     against MuJoCo C with the same scaled fields: no further from C than MJX is on the file's model
@@ -137,17 +143,16 @@ def test_each_quantity_changes_the_simulation_as_mujoco_c_does(name):
     the control, explicitly (sim.mjx.rollout), and C's implicitfast treats a saturated actuator's
     damping apart; implicitfast, MJX differs from C by 7e-3 rad (kd) and 0.7 rad (force) here."""
     r = rig(constraints=name == "frictionloss", euler=name in ("kd", "force"))
-    d = r.draw(jax.random.key(0), ranges(**{name: (0.5, 0.7)}), r.model)
+    d = r.draw(jax.random.key(0), ranges(**{name: (0.5, 0.7)}), r.model, (name,))
     motion = r.run(r.model, d)
-    nominal = c_rollout(r.mj, r.q0, oracle.pd_controls(r.q0, r.q_ref, r.qd_ref, r.kp, r.kd, N_SUBSTEPS,
-                                                       damping=r.mj.dof_damping))
+    nominal = c_rollout(r.mj, r.q0, r.controls())
     mj, kp, kd = scaled_c_model(r, d)
     # The controller feeds the damping it believes in forward: the file's.
-    c = c_rollout(mj, r.q0, oracle.pd_controls(r.q0, r.q_ref, r.qd_ref, kp, kd, N_SUBSTEPS, damping=r.mj.dof_damping))
+    c = c_rollout(mj, r.q0, r.controls(kp, kd))
     gap = np.abs(np.asarray(motion.q) - c).max()
     # MJX's own gap from C on the file's model (implicit damping and the constraint solver are
     # implemented apart): a drawn model must be no further from C than that.
-    ones = dynamics_lib.nominal(r.model, jnp.float32)
+    ones = dynamics_lib.nominal(r.model, jnp.float32, (name,))
     nominal_gap = np.abs(np.asarray(r.run(r.model, ones).q) - nominal).max()
     effect = np.abs(c - nominal).max()
     assert gap <= max(2e-4, 1.5 * nominal_gap), (gap, nominal_gap)
@@ -157,14 +162,73 @@ def test_each_quantity_changes_the_simulation_as_mujoco_c_does(name):
         assert effect > 4 * gap, (effect, gap)
 
 
-def test_zero_width_is_the_nominal_roll_out_to_rounding():
-    """Factors of exactly 1 (``dynamics.draw``) through the randomised roll-out equal the nominal
-    roll-out to float32 rounding, NOT bit for bit: a per-roll-out model is another XLA program
-    (measured here: 2.4e-7 rad). Only no randomize section is the nominal program itself."""
+def delayed_c_model(r: Rig, steps: int) -> mujoco.MjModel:
+    """The rig's MjModel compiled with MuJoCo's own actuator ``delay`` of ``steps`` time steps."""
+    spec = mujoco.MjSpec.from_file(str(r.spec.path))
+    for actuator in spec.actuators:
+        actuator.delay, actuator.nsample = steps * r.mj.opt.timestep, steps + 2
+    mj = spec.compile()
+    mj.opt.timestep, mj.opt.disableflags, mj.opt.integrator = r.mj.opt.timestep, r.mj.opt.disableflags, r.mj.opt.integrator
+    for field in ("dof_damping", "dof_frictionloss", "actuator_forcelimited", "actuator_forcerange",
+                  "actuator_gainprm", "actuator_biasprm"):
+        getattr(mj, field)[:] = getattr(r.mj, field)
+    return mj
+
+
+@pytest.mark.parametrize("steps", [1, 3])
+def test_a_drawn_delay_is_mujocos_actuator_delay(steps):
+    """A drawn delay of d physics steps against MuJoCo C stepping the model compiled with its own
+    actuator ``delay`` = d time steps (its history filled with the command that held the robot at
+    rest): as close as MJX is to C on the file's model, and far below what the delay changes."""
+    r = rig()
+    d = r.draw(jax.random.key(0), ranges(delay=(float(steps), float(steps))), r.model, ("delay",))
+    assert float(d.delay[0]) == steps
+    mj = delayed_c_model(r, steps)
+    data = mujoco.MjData(mj)
+    for i in range(mj.nu):  # [?, cursor, times..., values...] per actuator; before t = 0: at rest
+        n, adr = mj.actuator_history[i, 0], mj.actuator_historyadr[i]
+        data.history[adr + 2 + n: adr + 2 + 2 * n] = r.kp[i] * r.q0[i]
+    c = c_rollout(mj, r.q0, r.controls(), data)
+    nominal = c_rollout(r.mj, r.q0, r.controls())
+    gap = np.abs(np.asarray(r.run(r.model, d).q) - c).max()
+    nominal_gap = np.abs(np.asarray(r.run(r.model, None).q) - nominal).max()
+    effect = np.abs(c - nominal).max()
+    assert gap <= max(2e-4, 1.5 * nominal_gap), (gap, nominal_gap)
+    assert effect > 4 * gap, (effect, gap)
+
+
+def test_noise_on_the_state_the_pd_law_sees_is_mujoco_c_with_that_state():
+    """Drawn noise stds: MuJoCo C with the PD law fed q + n_q, qd + n_qd (the same normal draws),
+    as close as MJX is to C on the file's model; and a zero std is no noise. Under the Euler
+    integrator: the noise drives the rig's actuators into their force limits, where C's
+    implicitfast treats their damping apart (see the kd and force cases above)."""
+    r = rig(euler=True)
+    names = ("position_noise", "velocity_noise")
+    d = r.draw(jax.random.key(1), ranges(position_noise=(0.01, 0.02), velocity_noise=(0.05, 0.1)), r.model, names)
+    u = r.controls()
+    keys = jax.random.split(d.noise_key)
+    n_q, n_qd = (float(getattr(d, n)[0]) * np.asarray(jax.random.normal(k, u.shape, jnp.float32))
+                 for n, k in zip(names, keys))
+    c = c_rollout(r.mj, r.q0, u - r.kp * n_q - r.kd * n_qd)
+    nominal = c_rollout(r.mj, r.q0, u)
+    gap = np.abs(np.asarray(r.run(r.model, d).q) - c).max()
+    nominal_gap = np.abs(np.asarray(r.run(r.model, None).q) - nominal).max()
+    assert gap <= max(2e-4, 1.5 * nominal_gap), (gap, nominal_gap)
+    assert np.abs(c - nominal).max() > 4 * gap
+    quiet = r.draw(jax.random.key(1), ranges(), r.model, names)  # stds of 0
+    np.testing.assert_array_equal(r.run(r.model, quiet).q, r.run(r.model, dynamics_lib.nominal(r.model, jnp.float32,
+                                                                                             names)).q)
+
+
+def test_drawn_factors_of_one_are_the_nominal_roll_out_to_rounding():
+    """Factors of exactly 1 drawn through the randomised roll-out (what a run whose ranges have zero
+    width gets inside a batch whose other runs randomise) equal the nominal roll-out to float32
+    rounding, not bit for bit: a per-roll-out model is another XLA program (measured: 2.4e-7 rad).
+    A run alone with zero-width ranges randomises nothing: the nominal program (next tests)."""
     r = rig()
     nominal = jax.jit(lambda m: sim_mjx.rollout(m, r.q0, r.q_ref, r.qd_ref, r.kp, r.kd, N_SUBSTEPS),
                       compiler_options=OPTIONS)(r.model)
-    zero = r.draw(jax.random.key(0), ranges(**{n: (1.0, 1.0) for n in RANDOMIZED}), r.model)
+    zero = r.draw(jax.random.key(0), ranges(), r.model, RANDOMIZED)
     drawn = r.run(r.model, zero)
     for x, y in zip(drawn, nominal):
         np.testing.assert_allclose(x, y, rtol=0, atol=2e-5 * max(1.0, float(np.abs(y).max())))
@@ -180,12 +244,28 @@ def nominal_run():
 
 
 def test_a_zero_width_run_is_the_nominal_run(nominal_run):
-    """Slow: two MJX programs. No ``randomize`` section is the nominal program itself (the goldens);
-    a zero-width section with K = 1 is another program: its per-update costs are the nominal bits,
-    its weights agree to float32 rounding (measured ~1e-7 relative; the batched model rounds apart)."""
-    zero = runner.run(_cfg("randomize.mass.uniform=[1,1]", "randomize.kp.log_uniform=[1,1]"))
+    """Slow: one MJX program more. Ranges that all have zero width (factor 1, delay 0, noise 0)
+    randomise nothing: whatever K, the run is the nominal program, its costs and weights the
+    nominal bits."""
+    zero = runner.run(_cfg("randomize.mass.uniform=[1,1]", "randomize.kp.log_uniform=[1,1]",
+                           "randomize.delay.uniform=[0,0]", "randomize.position_noise.uniform=[0,0]",
+                           "randomize.per_update=3", "randomize.quantile=0.9"))
     np.testing.assert_array_equal(zero.metrics["cost"], nominal_run.metrics["cost"])
-    np.testing.assert_allclose(zero.policy["weights"], nominal_run.policy["weights"], rtol=1e-4, atol=1e-3)
+    np.testing.assert_array_equal(zero.policy["weights"], nominal_run.policy["weights"])
+
+
+def test_a_batch_randomises_what_any_of_its_runs_does():
+    """A sweep's runs share one program: it draws the union of their randomised quantities (a run
+    whose range has zero width draws factors of 1) and the longest delay line."""
+    specs = [problem_lib.spec_from_config(_cfg(*sets)) for sets in (
+        ["randomize.mass.uniform=[1,1]"], ["randomize.mass.uniform=[0.8,1.2]", "randomize.delay.uniform=[0,2]"],
+        ["randomize.kp.uniform=[0.9,1.1]"])]
+    assert [s.task.sim.randomized for s in specs] == [(), ("mass", "delay"), ("kp",)]
+    joint = layout.randomizing(specs)
+    assert {s.task.sim.randomized for s in joint} == {("mass", "kp", "delay")}
+    assert {s.task.sim.delay_max for s in joint} == {2}
+    assert len({layout.signature(_cfg(*sets)) for sets in (["randomize.mass.uniform=[1,1]"],
+                                                           ["randomize.kp.uniform=[0.9,1.1]"])}) == 1
 
 
 def test_changing_the_ranges_compiles_nothing_new():
@@ -224,6 +304,12 @@ def test_score_is_the_mean_or_the_quantile_model():
     ("randomize.kd={}", "randomize.kd"),
     ("randomize.per_update=0", "randomize.per_update"),
     ("randomize.quantile=1.5", "randomize.quantile"),
+    ("randomize.delay.uniform=[0,1.5]", "randomize.delay.uniform"),
+    ("randomize.delay.log_uniform=[1,2]", "randomize.delay"),
+    ("randomize.delay.uniform=[0,5000]", "randomize.delay.uniform"),
+    ("randomize.position_noise.uniform=[-0.1,0]", "randomize.position_noise.uniform"),
+    ("randomize.velocity_noise.log_uniform=[0,0.1]", "randomize.velocity_noise.log_uniform"),
+    ("randomize.draw=sometimes", "randomize.draw"),
 ])
 def test_bad_randomize_values_are_one_line_naming_the_key(override, key):
     with pytest.raises(ConfigError) as err:
@@ -242,7 +328,8 @@ def test_randomize_needs_mjx_and_sampled_roll_outs():
 def test_the_nominal_config_reads_as_before():
     assert "randomize" not in config_lib.to_dict(_cfg())
     cfg = _cfg("randomize.mass.uniform=[0.8,1.2]")
-    assert config_lib.to_dict(cfg)["randomize"] == {"mass": {"uniform": [0.8, 1.2]}, "per_update": 1}
+    assert config_lib.to_dict(cfg)["randomize"] == {"mass": {"uniform": [0.8, 1.2]}, "per_update": 1,
+                                                    "draw": "update"}
 
 
 @pytest.fixture(scope="module")

@@ -363,24 +363,30 @@ class TwoSpaceConfig:
 
 @dataclass(frozen=True)
 class DistributionConfig:
-    """One randomised quantity: a scale factor of the file's value, ``uniform: [lo, hi]`` or
-    ``log_uniform: [lo, hi]`` (exactly one of them)."""
+    """One randomised quantity: ``uniform: [lo, hi]`` or ``log_uniform: [lo, hi]`` (exactly one of
+    them) of a scale factor of the file's value, or of the delay (whole physics steps, uniform
+    only) or a noise's standard deviation."""
 
     uniform: tuple[float, ...] | None = None
     log_uniform: tuple[float, ...] | None = None
 
     def validate(self, key: str) -> None:
-        given = [name for name in ("uniform", "log_uniform") if getattr(self, name) is not None]
-        if len(given) != 1:
-            _fail(key, "exactly one of uniform: [lo, hi] or log_uniform: [lo, hi] (scale factors of the file's value)",
-                  {name: list(getattr(self, name)) for name in given} or None)
-        name = given[0]
-        value = getattr(self, name)
-        floor = 0.0 if name == "uniform" and key.rpartition(".")[2] in ZERO_FACTOR_OK else None
+        name = key.rpartition(".")[2]
+        given = [d for d in ("uniform", "log_uniform") if getattr(self, d) is not None]
+        if len(given) != 1 or (name == "delay" and given != ["uniform"]):
+            expected = ("uniform: [lo, hi] (whole physics steps)" if name == "delay" else
+                        f"exactly one of uniform: [lo, hi] or log_uniform: [lo, hi] ({_UNITS.get(name, 'scale factors')})")
+            _fail(key, expected, {d: list(getattr(self, d)) for d in given} or None)
+        value = getattr(self, given[0])
+        zero_ok = given[0] == "uniform" and name in ZERO_OK
+        top = DELAY_MAX if name == "delay" else FACTOR_MAX
         if len(value) != 2 or not all(math.isfinite(v) for v in value) or not value[0] <= value[1] \
-                or (value[0] < 0 if floor is not None else value[0] <= 0) or value[1] > FACTOR_MAX:
-            low = "0 <= lo" if floor is not None else "0 < lo"
-            _fail(f"{key}.{name}", f"[lo, hi] with {low} <= hi <= {FACTOR_MAX:g} (scale factors)", list(value))
+                or (value[0] < 0 if zero_ok else value[0] <= 0) or value[1] > top \
+                or (name == "delay" and not all(float(v).is_integer() for v in value)):
+            low = "0 <= lo" if zero_ok else "0 < lo"
+            what = "whole numbers" if name == "delay" else ""
+            _fail(f"{key}.{given[0]}", f"[lo, hi] with {low} <= hi <= {top:g} ({what or _UNITS.get(name, 'scale factors')})",
+                  list(value))
 
     @property
     def bounds(self) -> tuple[float, float, bool]:
@@ -390,8 +396,12 @@ class DistributionConfig:
         return self.log_uniform[0], self.log_uniform[1], True
 
 
-FACTOR_MAX = 1e3  # the largest scale factor a range may reach
-ZERO_FACTOR_OK = ("damping", "frictionloss", "armature", "friction")  # a factor 0 still makes a model
+FACTOR_MAX = 1e3  # the largest scale factor (or noise) a range may reach
+DELAY_MAX = 1000  # the longest control delay (physics steps)
+# Quantities a 0 still makes a model of: a factor 0 of damping, friction loss, armature, friction;
+# no delay; no noise.
+ZERO_OK = ("damping", "frictionloss", "armature", "friction") + types_lib.ABSOLUTE
+_UNITS = {"position_noise": "std in rad or m", "velocity_noise": "std in rad/s or m/s"}
 
 
 @dataclass(frozen=True)
@@ -407,19 +417,32 @@ class RandomizeConfig:
     kp: DistributionConfig | None = None  # PD gains
     kd: DistributionConfig | None = None
     force: DistributionConfig | None = None  # actuator force limits (where force-limited)
+    delay: DistributionConfig | None = None  # physics steps the command reaches the actuators late
+    position_noise: DistributionConfig | None = None  # std of the noise on q the PD law sees
+    velocity_noise: DistributionConfig | None = None  # std of the noise on qd the PD law sees
     per_update: int = 1  # K models per roll-out and update; the roll-out's score is over them
     quantile: float | None = None  # None: the mean of the K costs; q: their q-quantile (risk-averse)
+    draw: str = "update"  # update: an update's roll-outs share their K models; rollout: each its own
 
     def validate(self) -> None:
         for name in types_lib.RANDOMIZED:
             if getattr(self, name) is not None:
                 getattr(self, name).validate(f"randomize.{name}")
         _check_ranges("randomize", self)
+        if self.draw not in types_lib.DRAWS:
+            _fail("randomize.draw", f"one of {list(types_lib.DRAWS)}", self.draw)
 
     def bounds(self) -> list[tuple[float, float, bool]]:
-        """(low, high, log?) of every quantity of ``types.RANDOMIZED`` (left out: [1, 1])."""
-        return [(1.0, 1.0, False) if getattr(self, n) is None else getattr(self, n).bounds
+        """(low, high, log?) of every quantity of ``types.RANDOMIZED`` (left out: the file's value,
+        ``types.nominal_value``)."""
+        return [(types_lib.nominal_value(n),) * 2 + (False,) if getattr(self, n) is None else getattr(self, n).bounds
                 for n in types_lib.RANDOMIZED]
+
+    def randomized(self) -> tuple[str, ...]:
+        """The quantities a drawn model varies: those whose range is not the file's value alone
+        (a zero-width range at factor 1, delay 0 or noise 0 varies nothing)."""
+        return tuple(n for n, (lo, hi, _) in zip(types_lib.RANDOMIZED, self.bounds())
+                     if not lo == hi == types_lib.nominal_value(n))
 
 
 INITS = ("imitate", "zeros")  # start points besides a file (start.py)

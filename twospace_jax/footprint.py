@@ -39,7 +39,7 @@ def estimate(cfg: Config) -> Estimate:
     n_dofs = len(cfg.task.joints)
     weights = d.n_basis * (2 if d.forcing == "ilwr" else 1)
     rollouts = p.n_rollouts + 1  # and the noise-free mean
-    models = 1 if cfg.randomize is None else cfg.randomize.per_update  # each roll-out on K models
+    models = cfg.randomize.per_update if cfg.randomize and cfg.randomize.randomized() else 1  # each roll-out on K
     # Measured against XLA on CPU (float32): kinematic ~(M + 12..22) values per roll-out, step and
     # joint; MJX (NAO, 10 and 40 roll-outs) ~8 more per roll-out and step plus its data pytree.
     terms = {

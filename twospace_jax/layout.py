@@ -16,9 +16,10 @@ from twospace_jax import methods
 from twospace_jax import problem as problem_lib
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
-from twospace_jax.types import Spec
+from twospace_jax.types import RANDOMIZED, Spec
 
-SWEEPABLE_STATIC = "pi2.n_rollouts, dmp.forcing, dmp.n_basis, pi2.method (pi2, pibb) and pi2.covariance"
+SWEEPABLE_STATIC = ("pi2.n_rollouts, dmp.forcing, dmp.n_basis, pi2.method (pi2, pibb), pi2.covariance and "
+                    "which randomize ranges are wide")
 
 
 class Plan(NamedTuple):
@@ -63,9 +64,11 @@ def signature(cfg: Config, spec: Spec | None = None) -> Signature:
 
 
 def _program_spec(spec: Spec) -> Spec:
-    """The spec without what a batch may vary: the roll-out count and, for PI² and PI^BB, the
-    forcing, basis size, method and covariance mode (blanked)."""
-    spec = spec.with_rollouts(0)
+    """The spec without what a batch may vary: the roll-out count, the randomised quantities
+    (:func:`randomizing`) and, for PI² and PI^BB, the forcing, basis size, method and covariance
+    mode (blanked)."""
+    sim = dataclasses.replace(spec.task.sim, randomized=(), delay_max=0)
+    spec = dataclasses.replace(spec.with_rollouts(0), task=dataclasses.replace(spec.task, sim=sim))
     if not methods.get(spec.search.method).pi2_family:  # evosax and Adam: every choice stays static
         return spec
     dmp = dataclasses.replace(spec.task.dmp, forcing="", n_basis=0)
@@ -82,11 +85,22 @@ def spec_of(problems: list[problem_lib.Problem]) -> Spec:
     if any(signature(p.config, p.spec) != first for p in problems[1:]):
         raise ConfigError("a batch of runs must share every value that fixes shapes or code paths "
                           f"(only {SWEEPABLE_STATIC} may differ) and the MJX model")
-    specs = [p.spec for p in problems]
+    specs = randomizing(p.spec for p in problems)
     n_rollouts = max(s.search.n_rollouts for s in specs)
     if all(s.with_rollouts(0) == specs[0].with_rollouts(0) for s in specs[1:]):
         return specs[0].with_rollouts(n_rollouts)  # one choice: the dedicated program
     return widest(specs).with_rollouts(n_rollouts)
+
+
+def randomizing(specs) -> list[Spec]:
+    """The specs with one set of randomised quantities, the union of theirs, and the longest delay
+    line (a run whose range of a quantity has zero width then draws it at the file's value)."""
+    specs = list(specs)
+    names = {n for s in specs for n in s.task.sim.randomized}
+    sim = {"randomized": tuple(n for n in RANDOMIZED if n in names),
+           "delay_max": max(s.task.sim.delay_max for s in specs)}
+    return [dataclasses.replace(s, task=dataclasses.replace(s.task, sim=dataclasses.replace(s.task.sim, **sim)))
+            for s in specs]
 
 
 def widest(specs: list[Spec]) -> Spec:

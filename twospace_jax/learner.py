@@ -139,10 +139,13 @@ def _score_many(spec, hyper, model, basis, search, features, mean, eps, key=None
     """Cost components [R, N, 5] of the policies mean + eps[r] (eps [R, D, M]; with a
     :func:`noise_mask`, mean + mask_t ⊙ eps[r] at step t), each charged the search's control cost,
     and the :class:`Evaluation` of the first: the one place task.evaluate is batched over roll-outs.
-    With ``randomize`` (``SimSpec.per_update`` K > 0) every roll-out runs on K models of its own
-    drawn with ``key`` and is scored by ``dynamics.score`` over them (its Evaluation: its first model's)."""
+    With ``randomize`` (``SimSpec.per_update`` K > 0 and a quantity ``randomized``) every roll-out
+    runs on K models drawn with ``key``, the same K for all roll-outs (``draw = "update"``: common
+    random numbers, cost differences are the policies') or its own, and is scored by
+    ``dynamics.score`` over them (its Evaluation: its first model's)."""
     mask = noise_mask(spec, basis)
-    n_models = spec.task.sim.per_update
+    sim = spec.task.sim
+    n_models = sim.per_update if sim.randomized else 0  # nothing varies: the nominal program, whatever K
 
     def one(e, drawn):
         e = e if mask is None else mask * e
@@ -155,13 +158,18 @@ def _score_many(spec, hyper, model, basis, search, features, mean, eps, key=None
 
         if not n_models:
             return on(None)
-        if n_models == 1:  # no axis of models: the nominal program's shapes (zero width: its bits)
+        if n_models == 1:  # no axis of models: the nominal program's shapes
             return on(jax.tree.map(lambda x: x[0], drawn))
         components, evaluations = jax.vmap(on)(drawn)
         return dynamics_lib.score(components, hyper.sim.ranges), jax.tree.map(lambda x: x[0], evaluations)
 
-    drawn = None if not n_models else dynamics_lib.draws(key, hyper.sim.ranges, model, (eps.shape[0], n_models))
-    components, evaluations = jax.vmap(one)(eps, drawn)
+    if not n_models:
+        components, evaluations = jax.vmap(one, in_axes=(0, None))(eps, None)
+    else:
+        shared = sim.draw == "update"
+        shape = (n_models,) if shared else (eps.shape[0], n_models)
+        drawn = dynamics_lib.draws(key, hyper.sim.ranges, model, sim.randomized, shape)
+        components, evaluations = jax.vmap(one, in_axes=(0, None if shared else 0))(eps, drawn)
     return components, jax.tree.map(lambda x: x[0], evaluations)
 
 
@@ -279,7 +287,7 @@ def evaluate_on_models(spec: Spec, n_models: int, hyper: Hyper, model: Any, basi
     """A noise-free policy (as :func:`evaluate_mean` scores it) on ``n_models`` models drawn with
     ``key`` from ``hyper.sim.ranges``: the :class:`Evaluation` of each [n_models, ...] and the
     drawn models (``types.Dynamics`` [n_models, ...]). ``tsjax eval --randomize`` replays with it."""
-    drawn = dynamics_lib.draws(key, hyper.sim.ranges, model, (n_models,))
+    drawn = dynamics_lib.draws(key, hyper.sim.ranges, model, spec.task.sim.randomized, (n_models,))
 
     def on(dynamics):
         scored = evaluate_mean(spec, hyper._replace(sim=hyper.sim._replace(dynamics=dynamics)), model, basis, weights)

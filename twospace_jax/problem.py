@@ -44,7 +44,7 @@ def spec_from_config(cfg: Config) -> types.Spec:
         dof_index=robot.dof_index,
         site=robot.site,
         dt=d.dt if cfg.sim.backend == "point_mass" else 0.0,
-        per_update=0 if cfg.randomize is None else cfg.randomize.per_update,
+        **randomization(cfg.randomize),
     )
     dmp = types.DMPSpec(
         n_steps=d.n_steps, dt=d.dt, forcing=d.forcing, n_basis=d.n_basis, alpha_x=d.alpha_x,
@@ -113,6 +113,15 @@ def hyper_from_config(cfg: Config, dtype=None) -> types.Hyper:
         refit=types.RefitParams(tolerance=scalar(cfg.twospace.tolerance), enabled=jnp.asarray(cfg.twospace.refit)),
         sim=sim,
     )
+
+
+def randomization(randomize) -> dict:
+    """The static ``SimSpec`` fields of ``randomize`` (a ``config.RandomizeConfig``; None: none)."""
+    if randomize is None:
+        return {}
+    delay = randomize.delay.bounds[1] if randomize.delay is not None else 0
+    return {"per_update": randomize.per_update, "randomized": randomize.randomized(), "draw": randomize.draw,
+            "delay_max": int(delay)}
 
 
 def ranges(randomize, dtype) -> types.Ranges | None:

@@ -44,6 +44,10 @@ def check(problem: problem_lib.Problem, n_models, tolerance) -> None:
     if problem.config.randomize is None:
         raise ConfigError("--randomize: the run's config has no randomize section; give the ranges with "
                           "--set randomize.mass.uniform=[0.8,1.2] (docs/robustness.md)")
+    if not problem.config.randomize.randomized():
+        raise ConfigError("--randomize: every randomize range is the file's value (factor 1, no delay, no noise), "
+                          "so all models are the file's; give a range that varies, e.g. "
+                          "--set randomize.mass.uniform=[0.8,1.2]")
 
 
 def evaluate(problem: problem_lib.Problem, policy: policy_lib.Policy, n_models: int):
@@ -113,7 +117,7 @@ def statistics(errs: dict, factors: np.ndarray, labels: list[str], tolerance: fl
 
 def labels(problem: problem_lib.Problem) -> list[str]:
     """The names of the drawn factors (``dynamics.labels`` of the robot's MuJoCo model)."""
-    return dynamics_lib.labels(robot_lib.build(problem.config))
+    return dynamics_lib.labels(robot_lib.build(problem.config), problem.spec.task.sim.randomized)
 
 
 def summary(problem: problem_lib.Problem, policy: policy_lib.Policy, n_models: int, tolerance: float):
@@ -127,7 +131,8 @@ def summary(problem: problem_lib.Problem, policy: policy_lib.Policy, n_models: i
     out = {"n_models": n_models, "tolerance": tolerance, "seed": problem.config.seed,
            "per_update": problem.config.randomize.per_update,
            "ranges": {name: {"low": lo, "high": hi, "distribution": "log_uniform" if log else "uniform"}
-                      for name, (lo, hi, log) in zip(types.RANDOMIZED, bounds) if (lo, hi) != (1.0, 1.0)},
+                      for name, (lo, hi, log) in zip(types.RANDOMIZED, bounds)
+                      if name in problem.spec.task.sim.randomized},
            **(per_seed[0] if len(per_seed) == 1 else {"seeds": per_seed})}
     arrays = {"factors": factors, "labels": np.asarray(names), **errs,
               "site": scored.site.astype(np.float32), "tolerance": np.asarray(tolerance)}

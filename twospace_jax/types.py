@@ -108,18 +108,37 @@ class SimSpec:
     # randomize.per_update: every roll-out is scored on this many drawn models (0: the nominal
     # model alone, no randomisation traced at all).
     per_update: int = 0
+    # The quantities of RANDOMIZED a drawn model varies (empty: none does, the nominal program
+    # whatever K), whether an update's roll-outs share their K models ("update") or each draws
+    # its own ("rollout"), and the largest control delay a model may draw (physics steps: the
+    # length of the delay line).
+    randomized: tuple[str, ...] = ()
+    draw: str = "update"
+    delay_max: int = 0
 
 
-# The randomised quantities (config ``randomize.<name>``), each a scale factor of the file's value
-# drawn per element: a body's mass (and its inertia with it), a dof's damping, friction loss and
-# armature, a geom's friction (all three coefficients), an actuator's kp, kd and force limits.
-RANDOMIZED = ("mass", "damping", "frictionloss", "armature", "friction", "kp", "kd", "force")
+# The randomised quantities (config ``randomize.<name>``). The first eight are scale factors of
+# the file's value drawn per element: a body's mass (and its inertia with it), a dof's damping,
+# friction loss and armature, a geom's friction (all three coefficients), an actuator's kp, kd and
+# force limits. The last three are drawn per model, in their own units: the control delay (whole
+# physics steps) and the standard deviations of the noise on the position and velocity the PD law
+# sees (rad or m, rad/s or m/s).
+FACTORS = ("mass", "damping", "frictionloss", "armature", "friction", "kp", "kd", "force")
+ABSOLUTE = ("delay", "position_noise", "velocity_noise")
+RANDOMIZED = FACTORS + ABSOLUTE
+DRAWS = ("update", "rollout")  # randomize.draw, see SimSpec.draw
+
+
+def nominal_value(name: str) -> float:
+    """A quantity's value in the file's own model: factor 1, no delay, no noise."""
+    return 0.0 if name in ABSOLUTE else 1.0
 
 
 class Ranges(NamedTuple):
-    """Traced distributions of the scale factors, one entry per name of :data:`RANDOMIZED` [Q]
-    (a sweep over them never recompiles): uniform in [low, high], or log-uniform where ``log``;
-    and how a roll-out's K costs make its score (``quantile`` where ``use_quantile``, else the mean)."""
+    """Traced distributions, one entry per name of :data:`RANDOMIZED` [Q] (a sweep over them never
+    recompiles): uniform in [low, high], or log-uniform where ``log`` (the delay: whole steps,
+    uniform over low..high); and how a roll-out's K costs make its score (``quantile`` where
+    ``use_quantile``, else the mean)."""
 
     low: Float[Array, "quantities"]
     high: Float[Array, "quantities"]
@@ -129,16 +148,21 @@ class Ranges(NamedTuple):
 
 
 class Dynamics(NamedTuple):
-    """One drawn model: the scale factor of every element (1: the file's value)."""
+    """One drawn model: the scale factor of every element (1: the file's value), the delay and the
+    noise; None for a quantity ``SimSpec.randomized`` leaves at the file's value."""
 
-    mass: Float[Array, "bodies"]  # body_mass and body_inertia
-    damping: Float[Array, "dofs"]
-    frictionloss: Float[Array, "dofs"]
-    armature: Float[Array, "dofs"]
-    friction: Float[Array, "geoms"]
-    kp: Float[Array, "actuators"]
-    kd: Float[Array, "actuators"]
-    force: Float[Array, "actuators"]  # actuator_forcerange (where the actuator is force-limited)
+    mass: Float[Array, "bodies"] | None = None  # body_mass and body_inertia
+    damping: Float[Array, "dofs"] | None = None
+    frictionloss: Float[Array, "dofs"] | None = None
+    armature: Float[Array, "dofs"] | None = None
+    friction: Float[Array, "geoms"] | None = None
+    kp: Float[Array, "actuators"] | None = None
+    kd: Float[Array, "actuators"] | None = None
+    force: Float[Array, "actuators"] | None = None  # actuator_forcerange (where the actuator is force-limited)
+    delay: Float[Array, "1"] | None = None  # physics steps (a whole number) the command reaches the actuator late
+    position_noise: Float[Array, "1"] | None = None  # std of the noise on q the PD law sees
+    velocity_noise: Float[Array, "1"] | None = None  # std of the noise on qd the PD law sees
+    noise_key: jax.Array | None = None  # draws the noise of every physics step (with either noise)
 
 
 class SimParams(NamedTuple):

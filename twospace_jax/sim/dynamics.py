@@ -1,14 +1,17 @@
-"""Randomised dynamics (config ``randomize``): models drawn as traced scale factors of the file's
-values, applied to an MJX model, and a roll-out's score over the K models it was run on.
+"""Randomised dynamics (config ``randomize``): models drawn from traced ranges, applied to an MJX
+model and to the PD law's commands, and a roll-out's score over the K models it was run on.
 
-A drawn model is a :class:`~twospace_jax.types.Dynamics` record of per-element factors (one per
-body, dof, geom, actuator) drawn from the traced :class:`~twospace_jax.types.Ranges`, so a sweep
-over the ranges compiles nothing new, and a zero-width range (low = high = 1) gives factors of
-exactly 1: the nominal model, bit for bit. :func:`apply` multiplies the model's arrays by them
+A drawn model is a :class:`~twospace_jax.types.Dynamics` record: per-element scale factors (one per
+body, dof, geom, actuator) of the quantities ``SimSpec.randomized`` names, drawn from the traced
+:class:`~twospace_jax.types.Ranges` (a sweep over them compiles nothing new), a control delay and
+the noise on the state the PD law sees. A quantity left at the file's value is None, so a
+randomize section whose ranges all have zero width varies nothing and runs the nominal program
+itself, bit for bit. :func:`apply` multiplies the model's arrays by the factors
 (``mjx.Model.replace``: the model stays an argument, never a closure); ``sim.mjx.rollout`` scales
-the PD gains. The derived constants MuJoCo computes when it compiles a model (``mj_setConst``:
-``body_invweight0``, ...) stay the file's, as they do in MuJoCo C when the same fields of an
-``MjModel`` are set. A quantity the file sets to 0 (a joint without damping) stays 0.
+the PD gains and passes its commands through :func:`commands`. The derived constants MuJoCo
+computes when it compiles a model (``mj_setConst``: ``body_invweight0``, ...) stay the file's, as
+they do in MuJoCo C when the same fields of an ``MjModel`` are set. A quantity the file sets to 0
+(a joint without damping) stays 0.
 
 Pure and unjitted; one model is written for one roll-out and the learner vmaps it.
 """
@@ -18,57 +21,99 @@ import jax.numpy as jnp
 import mujoco
 from jaxtyping import Array, Float
 
-from twospace_jax.types import RANDOMIZED, Dynamics, Ranges
+from twospace_jax.types import ABSOLUTE, FACTORS, RANDOMIZED, Dynamics, Ranges
 
-# Which MJX model field each factor scales, and how many elements it has (the model's size name).
+# Which MJX model field each factor scales, and how many elements it has (the model's size name);
+# the delay and the noise are one number per model.
 SIZES = {"mass": "nbody", "damping": "nv", "frictionloss": "nv", "armature": "nv", "friction": "ngeom",
          "kp": "nu", "kd": "nu", "force": "nu"}
-assert tuple(SIZES) == RANDOMIZED
+assert tuple(SIZES) == FACTORS
+NOISES = ("position_noise", "velocity_noise")
 
 
-def nominal(model, dtype) -> Dynamics:
-    """Factors of 1: the file's model."""
-    return Dynamics(*(jnp.ones((getattr(model, SIZES[name]),), dtype) for name in RANDOMIZED))
+def _size(model, name: str) -> int:
+    return getattr(model, SIZES[name]) if name in SIZES else 1
 
 
-def draw(key: jax.Array, ranges: Ranges, model) -> Dynamics:
-    """One model's factors: quantity q's elements i.i.d. uniform in [low_q, high_q], or log-uniform
-    (``log_q``); each quantity from its own subkey, so widening one range leaves the others' draws."""
+def nominal(model, dtype, names=FACTORS) -> Dynamics:
+    """The file's model with ``names`` drawn: factors of 1, no delay, no noise."""
+    fields = {n: jnp.full((_size(model, n),), 0.0 if n in ABSOLUTE else 1.0, dtype) for n in names}
+    if any(n in NOISES for n in names):
+        fields["noise_key"] = jax.random.key(0)
+    return Dynamics(**fields)
+
+
+def draw(key: jax.Array, ranges: Ranges, model, names: tuple[str, ...]) -> Dynamics:
+    """One model: the quantities ``names`` (of :data:`RANDOMIZED`) drawn, the rest None. A factor's
+    elements are i.i.d. uniform in [low_q, high_q] or log-uniform (``log_q``); the delay is a whole
+    number of steps, uniform over low..high; each quantity has its own subkey, so widening one
+    range leaves the others' draws."""
     dtype = model.body_mass.dtype
-    keys = jax.random.split(key, len(RANDOMIZED))
+    keys = jax.random.split(key, len(RANDOMIZED) + 1)
 
-    def one(k, q, name):
+    def one(q, name):
         lo, hi = (jnp.asarray(x[q], dtype) for x in (ranges.low, ranges.high))
-        u = jax.random.uniform(k, (getattr(model, SIZES[name]),), dtype)
+        u = jax.random.uniform(keys[q], (_size(model, name),), dtype)
+        if name == "delay":
+            return jnp.minimum(jnp.floor(lo + u * (hi - lo + 1)), hi)
         # Safe logs: the branch not taken must stay finite (a uniform range may start at 0).
         log_lo, log_hi = (jnp.log(jnp.where(ranges.log[q], x, 1.0)) for x in (lo, hi))
         return jnp.where(ranges.log[q], jnp.exp(log_lo + u * (log_hi - log_lo)), lo + u * (hi - lo))
 
-    return Dynamics(*(one(keys[q], q, name) for q, name in enumerate(RANDOMIZED)))
+    fields = {name: one(q, name) for q, name in enumerate(RANDOMIZED) if name in names}
+    if any(n in NOISES for n in names):
+        fields["noise_key"] = keys[-1]
+    return Dynamics(**fields)
 
 
-def draws(key: jax.Array, ranges: Ranges, model, shape: tuple[int, ...]) -> Dynamics:
+def draws(key: jax.Array, ranges: Ranges, model, names: tuple[str, ...], shape: tuple[int, ...]) -> Dynamics:
     """Models [*shape] (leading axes on every field), each from its own key of ``key``."""
     keys = jax.random.split(key, shape)
-    one = lambda k: draw(k, ranges, model)  # noqa: E731
+    one = lambda k: draw(k, ranges, model, names)  # noqa: E731
     for _ in shape:
         one = jax.vmap(one)
     return one(keys)
 
 
 def apply(model, dynamics: Dynamics):
-    """The MJX model with the drawn factors applied (the PD gains are the roll-out's, see
-    ``sim.mjx.rollout``)."""
+    """The MJX model with the drawn factors applied (the PD gains, the delay and the noise are the
+    roll-out's, see ``sim.mjx.rollout`` and :func:`commands`)."""
     d = dynamics
-    return model.replace(
-        body_mass=model.body_mass * d.mass,
-        body_inertia=model.body_inertia * d.mass[:, None],
-        dof_damping=model.dof_damping * d.damping,
-        dof_frictionloss=model.dof_frictionloss * d.frictionloss,
-        dof_armature=model.dof_armature * d.armature,
-        geom_friction=model.geom_friction * d.friction[:, None],
-        actuator_forcerange=model.actuator_forcerange * d.force[:, None],
-    )
+    fields = {
+        "body_mass": (d.mass, lambda f: model.body_mass * f),
+        "body_inertia": (d.mass, lambda f: model.body_inertia * f[:, None]),
+        "dof_damping": (d.damping, lambda f: model.dof_damping * f),
+        "dof_frictionloss": (d.frictionloss, lambda f: model.dof_frictionloss * f),
+        "dof_armature": (d.armature, lambda f: model.dof_armature * f),
+        "geom_friction": (d.friction, lambda f: model.geom_friction * f[:, None]),
+        "actuator_forcerange": (d.force, lambda f: model.actuator_forcerange * f[:, None]),
+    }
+    return model.replace(**{field: scaled(f) for field, (f, scaled) in fields.items() if f is not None})
+
+
+def commands(
+    u: Float[Array, "steps substeps joints"], rest: Float[Array, "joints"], kp: Float[Array, "joints"],
+    kd: Float[Array, "joints"], dynamics: Dynamics, delay_max: int,
+) -> Float[Array, "steps substeps joints"]:
+    """The commands [N, S, J] the actuators receive under a drawn model's delay and noise.
+
+    The delay: physics step k gets command k - d (d <= ``delay_max``, static: the delay line's
+    length), and before the movement the command ``rest`` that held the robot at rest, as
+    MuJoCo's actuator ``delay`` of d time steps does (the feedback on the state is the actuator's
+    own and not delayed). The noise: the PD law sees q + n_q and qd + n_qd, n ~ N(0, σ²) i.i.d.
+    per physics step and joint, so the command loses kp n_q + kd n_qd (``kp``, ``kd`` [J]: the
+    drawn gains)."""
+    n_steps, n_substeps, n_joints = u.shape
+    if dynamics.delay is not None:
+        line = jnp.concatenate([jnp.broadcast_to(rest, (delay_max, n_joints)), u.reshape(-1, n_joints)])
+        start = delay_max - jnp.clip(dynamics.delay[0], 0, delay_max).astype(jnp.int32)
+        u = jax.lax.dynamic_slice_in_dim(line, start, n_steps * n_substeps).reshape(u.shape)
+    if dynamics.noise_key is not None:
+        for name, gain, key in zip(NOISES, (kp, kd), jax.random.split(dynamics.noise_key)):
+            std = getattr(dynamics, name)
+            if std is not None:
+                u = u - gain * std[0] * jax.random.normal(key, u.shape, u.dtype)
+    return u
 
 
 def score(components: Float[Array, "models steps components"], ranges: Ranges) -> Float[Array, "steps components"]:
@@ -85,13 +130,16 @@ def score(components: Float[Array, "models steps components"], ranges: Ranges) -
     return jnp.where(ranges.use_quantile, picked, mean)
 
 
-def labels(mj_model) -> list[str]:
-    """A name for every factor of a drawn model, in the order of :func:`flat` (``mass:link1``, ...);
-    ``mj_model`` a ``mujoco.MjModel`` (unnamed elements by index)."""
+def labels(mj_model, names: tuple[str, ...]) -> list[str]:
+    """A name for every number of a drawn model of ``names``, in the order of :func:`flat`
+    (``mass:link1``, ..., ``delay``); ``mj_model`` a ``mujoco.MjModel`` (unnamed elements by index)."""
     objects = {"nbody": mujoco.mjtObj.mjOBJ_BODY, "ngeom": mujoco.mjtObj.mjOBJ_GEOM,
                "nu": mujoco.mjtObj.mjOBJ_ACTUATOR}
     out = []
-    for name in RANDOMIZED:
+    for name in (n for n in RANDOMIZED if n in names):
+        if name in ABSOLUTE:
+            out.append(name)
+            continue
         size = SIZES[name]
         for i in range(getattr(mj_model, size)):
             if size == "nv":
@@ -102,6 +150,6 @@ def labels(mj_model) -> list[str]:
     return out
 
 
-def flat(dynamics: Dynamics) -> Float[Array, "... factors"]:
-    """Every factor of a drawn model (leading axes kept) in one vector, in :data:`RANDOMIZED` order."""
-    return jnp.concatenate(list(dynamics), axis=-1)
+def flat(dynamics: Dynamics) -> Float[Array, "... numbers"]:
+    """Every drawn number of a model (leading axes kept) in one vector, in :data:`RANDOMIZED` order."""
+    return jnp.concatenate([getattr(dynamics, n) for n in RANDOMIZED if getattr(dynamics, n) is not None], axis=-1)

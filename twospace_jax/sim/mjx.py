@@ -179,6 +179,7 @@ def rollout(
     dof_index: tuple[int, ...] = (),
     site: str = "ee",
     dynamics: Dynamics | None = None,
+    delay_max: int = 0,
 ) -> Motion:
     """Track (q_ref, qd_ref) from rest at q0 with PD actuators; return the simulated motion.
 
@@ -195,6 +196,8 @@ def rollout(
         i and qvel i, the shipped robots); site: the end-effector site's name (static).
       dynamics: a drawn model (``randomize``; None: the file's), see :func:`_drawn`; the damping
         b the PD law feeds forward stays the file's, the value the controller believes in.
+        Its delay and noise change the commands (``dynamics.commands``, a delay line of
+        ``delay_max`` physics steps, static).
 
     Returns:
       Motion with q, qd, qdd: [N, J] for all J joints and site: [N, 3], the world position of
@@ -214,6 +217,8 @@ def rollout(
     model, kp, kd, extra = _drawn(_with_gains(model, kp, kd), kp, kd, dynamics)
     q0 = jnp.asarray(q0, dtype)
     u = controls(q0, jnp.asarray(q_ref, dtype), qd_ref, kp, kd, n_substeps, interpolate, damping=damping)
+    if dynamics is not None:
+        u = dynamics_lib.commands(u, kp * q0, kp, kd, dynamics, delay_max)
     data = data.replace(qpos=configuration(model, q0, qpos_index), qvel=jnp.zeros_like(data.qvel))
     joints = jnp.asarray(qpos_index) if qpos_index else jnp.arange(n_joints)
     dofs = jnp.asarray(dof_index) if dof_index else jnp.arange(n_joints)
@@ -240,14 +245,15 @@ def _drawn(model: mjx.Model, kp, kd, dynamics: Dynamics | None):
     """(model, kp, kd, extra) of a drawn model (``randomize``): the factors applied to the model
     (:func:`.dynamics.apply`) and to the PD gains (the feedback and the reference term of the PD
     law: force = f_kp kp (q_ref - q) + f_kd kd (qd_ref - qd) + b qd_ref), and ``extra``, the gains'
-    change from the file's (None for the file's own model: nothing is drawn). ``extra`` acts
-    through the control, not the actuator's bias: a per-roll-out bias is another XLA program that
-    rounds differently, and factor 1 must give the nominal roll-out bit for bit (so that share of
-    kd is explicit in the integrator)."""
+    change from the file's (None where the gains are not drawn). ``extra`` acts through the
+    control, not the actuator's bias: a per-roll-out bias is another XLA program that rounds
+    differently (so that share of kd is explicit in the integrator)."""
     if dynamics is None:
         return model, kp, kd, None
-    extra = (kp * (dynamics.kp - 1), kd * (dynamics.kd - 1))
-    return dynamics_lib.apply(model, dynamics), kp * dynamics.kp, kd * dynamics.kd, extra
+    if dynamics.kp is None and dynamics.kd is None:
+        return dynamics_lib.apply(model, dynamics), kp, kd, None
+    f_kp, f_kd = (1.0 if f is None else f for f in (dynamics.kp, dynamics.kd))
+    return dynamics_lib.apply(model, dynamics), kp * f_kp, kd * f_kd, (kp * (f_kp - 1), kd * (f_kd - 1))
 
 
 def _acceleration(qd: Float[Array, "steps joints"], dt) -> Float[Array, "steps joints"]:
@@ -313,6 +319,6 @@ def track(spec: SimSpec, params: SimParams, model: mjx.Model, trajectory, start,
     q0 = full_joints(spec, start[None], params.hold)[0]
     motion = rollout(model, q0, q_ref, qd_ref, params.kp, params.kd, spec.n_substeps,
                      qpos_index=spec.qpos_index, dof_index=spec.dof_index, site=spec.site,
-                     dynamics=params.dynamics)
+                     dynamics=params.dynamics, delay_max=spec.delay_max)
     idx = jnp.asarray(spec.joint_index)
     return Motion(motion.q[:, idx], motion.qd[:, idx], motion.qdd[:, idx], motion.site)
