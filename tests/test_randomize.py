@@ -294,6 +294,21 @@ def test_score_is_the_mean_or_the_quantile_model():
     np.testing.assert_array_equal(dynamics_lib.score(one, r), one[0])
 
 
+def test_a_shared_model_every_roll_out_diverges_on_is_left_out():
+    """Common random numbers: an unstable draw that no roll-out survives says nothing about the
+    policies; one that only some roll-outs diverge on still fails those."""
+    components = jnp.arange(3 * 4 * 2 * 5, dtype=jnp.float32).reshape(3, 4, 2, 5)  # [R, K, N, 5]
+    components = components.at[:, 1].set(jnp.nan).at[0, 2].set(jnp.inf)
+    counted = dynamics_lib.informative(components)
+    np.testing.assert_array_equal(counted, [True, False, True, True])
+    r = ranges()
+    scores = jax.vmap(lambda c: dynamics_lib.score(c, r, counted))(components)
+    np.testing.assert_allclose(scores[1], components[1, jnp.asarray([0, 2, 3])].mean(axis=0))
+    assert not np.isfinite(scores[0]).all()  # roll-out 0 diverged on model 2, which the others survive
+    worst = r._replace(use_quantile=jnp.asarray(True), quantile=jnp.asarray(1.0))
+    np.testing.assert_array_equal(dynamics_lib.score(components[1], worst, counted), components[1, 3])
+
+
 @pytest.mark.parametrize("override, key", [
     ("randomize.mas.uniform=[1,2]", "randomize.mas"),
     ("randomize.mass.uniform=[2,1]", "randomize.mass.uniform"),
@@ -388,3 +403,7 @@ def test_eval_randomize_refuses_bad_input(robust_run, tmp_path, capsys):
     assert "--randomize" in capsys.readouterr().err
     assert cli.main(["eval", str(robust_run), "--set", "randomize.per_update=3", "--out", str(tmp_path / "b")]) == 2
     assert "--set randomize.per_update" in capsys.readouterr().err
+    flat = ["--set", "randomize.mass.uniform=[1,1]", "--set", "randomize.kp.log_uniform=[1,1]"]
+    assert cli.main(["eval", str(robust_run), "--randomize", "5", *flat, "--out", str(tmp_path / "c")]) == 2
+    assert "every randomize range is the file's value" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()

@@ -141,8 +141,9 @@ def _score_many(spec, hyper, model, basis, search, features, mean, eps, key=None
     and the :class:`Evaluation` of the first: the one place task.evaluate is batched over roll-outs.
     With ``randomize`` (``SimSpec.per_update`` K > 0 and a quantity ``randomized``) every roll-out
     runs on K models drawn with ``key``, the same K for all roll-outs (``draw = "update"``: common
-    random numbers, cost differences are the policies') or its own, and is scored by
-    ``dynamics.score`` over them (its Evaluation: its first model's)."""
+    random numbers, cost differences are the policies'; a model all of them diverge on is left out,
+    ``dynamics.informative``) or its own, and is scored by ``dynamics.score`` over them (its
+    Evaluation: its first model's)."""
     mask = noise_mask(spec, basis)
     sim = spec.task.sim
     n_models = sim.per_update if sim.randomized else 0  # nothing varies: the nominal program, whatever K
@@ -161,15 +162,15 @@ def _score_many(spec, hyper, model, basis, search, features, mean, eps, key=None
         if n_models == 1:  # no axis of models: the nominal program's shapes
             return on(jax.tree.map(lambda x: x[0], drawn))
         components, evaluations = jax.vmap(on)(drawn)
-        return dynamics_lib.score(components, hyper.sim.ranges), jax.tree.map(lambda x: x[0], evaluations)
+        return components, jax.tree.map(lambda x: x[0], evaluations)
 
-    if not n_models:
-        components, evaluations = jax.vmap(one, in_axes=(0, None))(eps, None)
-    else:
-        shared = sim.draw == "update"
-        shape = (n_models,) if shared else (eps.shape[0], n_models)
-        drawn = dynamics_lib.draws(key, hyper.sim.ranges, model, sim.randomized, shape)
-        components, evaluations = jax.vmap(one, in_axes=(0, None if shared else 0))(eps, drawn)
+    shared = sim.draw == "update"
+    drawn = None if not n_models else dynamics_lib.draws(
+        key, hyper.sim.ranges, model, sim.randomized, (n_models,) if shared else (eps.shape[0], n_models))
+    components, evaluations = jax.vmap(one, in_axes=(0, None if shared else 0))(eps, drawn)
+    if n_models > 1:  # [R, K, N, 5] -> each roll-out's score over its models
+        counted = dynamics_lib.informative(components) if shared else None
+        components = jax.vmap(lambda c: dynamics_lib.score(c, hyper.sim.ranges, counted))(components)
     return components, jax.tree.map(lambda x: x[0], evaluations)
 
 

@@ -431,16 +431,20 @@ ROBUSTNESS_PANELS = 8  # the most sensitive factors shown
 def robustness(run: Run) -> Figure:
     """``robustness.png`` of an eval with ``--randomize``: seed 0's via error on every drawn model
     against each of the most sensitive factors (|Spearman's rho|, in the panel's title), the
-    tolerance dashed; and the distribution of the via error."""
+    tolerance dashed; the distribution of the via error; and the end-effector paths of the models
+    (within tolerance blue, outside red; a task-space via-point marked)."""
     try:
         with np.load(run.path / ROBUSTNESS) as data:
             factors, names, via = data["factors"], [str(n) for n in data["labels"]], data["via_error"][0]
             tolerance = float(data["tolerance"])
+            site = data["site"][0]
+            targets = data["via_points"] if "via_points" in data else np.zeros((0, 3))
     except (OSError, KeyError, ValueError, IndexError) as err:
         raise ConfigError(f"{run.path / ROBUSTNESS}: not a robustness file of tsjax eval ({err})") from None
     rho = robustness_lib.rank_correlation(factors, via)
     order = [i for i in np.argsort(-np.nan_to_num(np.abs(rho), nan=-1.0)) if np.isfinite(rho[i])][:ROBUSTNESS_PANELS]
-    n = len(order) + 1
+    paths = bool(np.any(site))
+    n = len(order) + 1 + paths
     cols = min(3, n)
     rows = math.ceil(n / cols)
     fig = Figure(figsize=(4.0 * cols, 3.2 * rows), layout="constrained")
@@ -449,7 +453,7 @@ def robustness(run: Run) -> Figure:
     for ax, i in zip(axes, order):
         ax.scatter(factors[finite, i], via[finite], s=6, alpha=0.5)
         ax.axhline(tolerance, color="k", ls="--", lw=0.8)
-        ax.set_xlabel(f"{names[i]} (scale factor)")
+        ax.set_xlabel(f"{names[i]} ({_unit(names[i])})")
         ax.set_ylabel("via error")
         ax.set_title(f"rho = {rho[i]:+.2f}", fontsize=9)
     ax = axes[len(order)]
@@ -458,10 +462,38 @@ def robustness(run: Run) -> Figure:
     ax.set_xlabel("via error")
     ax.set_ylabel("models")
     ax.set_title(f"{np.mean(via <= tolerance):.0%} within {tolerance:g}", fontsize=9)
+    if paths:
+        _paths(axes[len(order) + 1], site, via <= tolerance, targets)
     for ax in axes[n:]:
         ax.set_visible(False)
     fig.suptitle(f"{_title(run, 'robustness')}: {len(via)} drawn models")
     return fig
+
+
+PATHS_SHOWN = 200  # end-effector paths drawn in the robustness figure
+
+
+def _unit(label: str) -> str:
+    name = label.partition(":")[0]
+    return {"delay": "physics steps", "position_noise": "std", "velocity_noise": "std"}.get(name, "scale factor")
+
+
+def _paths(ax, site: np.ndarray, within: np.ndarray, targets: np.ndarray) -> None:
+    """The end-effector paths [N, steps, 3] of the first models, in the plane of the two
+    coordinates that spread most, and the via-points [V, 3] (task space)."""
+    finite = np.all(np.isfinite(site), axis=(1, 2))
+    shown = np.flatnonzero(finite)[:PATHS_SHOWN]
+    a, b = np.argsort(-np.ptp(site[finite].reshape(-1, 3), axis=0) if finite.any() else -np.ones(3))[:2]
+    for i in shown:
+        ax.plot(site[i, :, a], site[i, :, b], color="tab:blue" if within[i] else "tab:red", lw=0.5, alpha=0.3)
+    if len(targets):
+        ax.plot(targets[:, a], targets[:, b], "k+", ms=12, mew=2, label="via-point")
+        ax.legend(fontsize=8)
+    axis = "xyz"
+    ax.set_xlabel(f"{axis[a]} (m)")
+    ax.set_ylabel(f"{axis[b]} (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(f"end-effector paths ({len(shown)} models; red: outside)", fontsize=9)
 
 
 def write_all(run_dir: Path) -> list[Path]:

@@ -136,4 +136,6 @@ def summary(problem: problem_lib.Problem, policy: policy_lib.Policy, n_models: i
            **(per_seed[0] if len(per_seed) == 1 else {"seeds": per_seed})}
     arrays = {"factors": factors, "labels": np.asarray(names), **errs,
               "site": scored.site.astype(np.float32), "tolerance": np.asarray(tolerance)}
+    if problem.spec.task.task_space:  # where the paths must pass
+        arrays["via_points"] = np.asarray(problem.hyper.task.targets.via_points, np.float32)
     return out, arrays

@@ -19,7 +19,7 @@ Pure and unjitted; one model is written for one roll-out and the learner vmaps i
 import jax
 import jax.numpy as jnp
 import mujoco
-from jaxtyping import Array, Float
+from jaxtyping import Array, Bool, Float
 
 from twospace_jax.types import ABSOLUTE, FACTORS, RANDOMIZED, Dynamics, Ranges
 
@@ -116,18 +116,29 @@ def commands(
     return u
 
 
-def score(components: Float[Array, "models steps components"], ranges: Ranges) -> Float[Array, "steps components"]:
+def score(components: Float[Array, "models steps components"], ranges: Ranges,
+          counted: Bool[Array, "models"] | None = None) -> Float[Array, "steps components"]:
     """A roll-out's per-step cost components from its K models': their mean, or (``use_quantile``)
     the components of the model whose total cost is the ``quantile`` of the K totals (nearest
-    rank: sorted position round(q (K - 1)); a non-finite total sorts last), so the per-step
-    decomposition PI² needs stays one model's. K = 1: that model's components, bit for bit."""
+    rank: sorted position round(q (K' - 1)); a non-finite total sorts last), so the per-step
+    decomposition PI² needs stays one model's. ``counted`` [K]: the models the score is over
+    (None: all; K' of them), the others left out. K = 1: that model's components, bit for bit."""
     n_models = components.shape[0]
-    mean = jnp.mean(components, axis=0)
+    counted = jnp.ones((n_models,), bool) if counted is None else counted
+    n_counted = jnp.sum(counted)
+    weight = counted.astype(components.dtype)[:, None, None]
+    mean = jnp.sum(jnp.where(counted[:, None, None], components, 0.0), axis=0) / jnp.sum(weight, axis=0)
     totals = jnp.sum(components, axis=(1, 2))
-    totals = jnp.where(jnp.isnan(totals), jnp.inf, totals)
-    rank = jnp.clip(jnp.round(ranges.quantile * (n_models - 1)).astype(jnp.int32), 0, n_models - 1)
+    totals = jnp.where(jnp.isnan(totals) | ~counted, jnp.inf, totals)
+    rank = jnp.clip(jnp.round(ranges.quantile * (n_counted - 1)).astype(jnp.int32), 0, n_models - 1)
     picked = components[jnp.argsort(totals)[rank]]
     return jnp.where(ranges.use_quantile, picked, mean)
+
+
+def informative(components: Float[Array, "rollouts models steps components"]) -> Bool[Array, "models"]:
+    """The shared models some roll-out stays finite on: a model every roll-out diverges on (an
+    unstable draw) says nothing about the policies and is left out of their scores."""
+    return jnp.any(jnp.isfinite(jnp.sum(components, axis=(2, 3))), axis=0)
 
 
 def labels(mj_model, names: tuple[str, ...]) -> list[str]:

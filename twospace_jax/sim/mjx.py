@@ -194,10 +194,9 @@ def rollout(
         substeps (static), see :func:`controls`.
       qpos_index, dof_index: the joints' qpos / qvel addresses (static; empty: joint i is qpos
         i and qvel i, the shipped robots); site: the end-effector site's name (static).
-      dynamics: a drawn model (``randomize``; None: the file's), see :func:`_drawn`; the damping
-        b the PD law feeds forward stays the file's, the value the controller believes in.
-        Its delay and noise change the commands (``dynamics.commands``, a delay line of
-        ``delay_max`` physics steps, static).
+      dynamics, delay_max: a drawn model (``randomize``; None: the file's), see :func:`_drawn` and
+        ``dynamics.commands`` (a delay line of ``delay_max`` physics steps, static); the PD law
+        feeds the file's damping b forward, the value the controller believes in.
 
     Returns:
       Motion with q, qd, qdd: [N, J] for all J joints and site: [N, 3], the world position of
@@ -210,15 +209,13 @@ def rollout(
     data = mjx.make_data(model)
     dtype = data.qpos.dtype  # float64 under jax_enable_x64, else float32
     n_joints = model.nu
-    kp = jnp.broadcast_to(jnp.asarray(kp, dtype), (n_joints,))
-    kd = jnp.broadcast_to(jnp.asarray(kd, dtype), (n_joints,))
+    kp, kd = (jnp.broadcast_to(jnp.asarray(gain, dtype), (n_joints,)) for gain in (kp, kd))
     damping = joint_damping(model, dof_index)  # the controller's belief: the file's damping
     nominal = model  # kinematics (the site) does not depend on what a drawn model changes
     model, kp, kd, extra = _drawn(_with_gains(model, kp, kd), kp, kd, dynamics)
     q0 = jnp.asarray(q0, dtype)
     u = controls(q0, jnp.asarray(q_ref, dtype), qd_ref, kp, kd, n_substeps, interpolate, damping=damping)
-    if dynamics is not None:
-        u = dynamics_lib.commands(u, kp * q0, kp, kd, dynamics, delay_max)
+    u = u if dynamics is None else dynamics_lib.commands(u, kp * q0, kp, kd, dynamics, delay_max)
     data = data.replace(qpos=configuration(model, q0, qpos_index), qvel=jnp.zeros_like(data.qvel))
     joints = jnp.asarray(qpos_index) if qpos_index else jnp.arange(n_joints)
     dofs = jnp.asarray(dof_index) if dof_index else jnp.arange(n_joints)
