@@ -352,7 +352,8 @@ def robust_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("robust") / "run"
     sets = SMALL[:-2] + ["twospace.n_phases=2", "pi2.n_updates=2", "twospace.n_elites=3",
                          "twospace.em_iters=3", "randomize.mass.uniform=[0.7,1.3]",
-                         "randomize.kp.log_uniform=[0.5,2]", "randomize.per_update=2", "randomize.quantile=0.9"]
+                         "randomize.kp.log_uniform=[0.5,2]", "randomize.delay.uniform=[0,1]",
+                         "randomize.velocity_noise.uniform=[0,0.01]", "randomize.per_update=2", "randomize.quantile=0.9"]
     assert cli.main(["run", str(CONFIGS / "scara.yaml"), *[a for s in sets for a in ("--set", s)],
                      "--out", str(out), "--quiet"]) == 0
     return out
@@ -382,10 +383,11 @@ def test_eval_randomize_writes_the_distribution(robust_run, tmp_path, capsys):
                      "--set", "randomize.force.uniform=[0.8,1]", "--out", str(out), "--quiet"]) == 0
     r = json.loads((out / "summary.json").read_text())["robustness"]
     assert r["n_models"] == 12 and r["tolerance"] == 0.05
-    assert set(r["ranges"]) == {"mass", "kp", "force"}
+    assert set(r["ranges"]) == {"mass", "kp", "force", "delay", "velocity_noise"}
     assert r["via_error"]["p5"] <= r["via_error"]["p50"] <= r["via_error"]["p95"] <= r["via_error"]["max"]
     assert 0.0 <= r["within_tolerance"]["via"] <= 1.0
-    assert r["most_sensitive"].split(":")[0] in ("mass", "kp", "force")
+    assert r["most_sensitive"].split(":")[0] in r["ranges"]
+    assert {"delay", "velocity_noise"} <= set(r["sensitivity"])
     data = np.load(out / "robustness.npz")
     assert data["factors"].shape == (12, len(data["labels"])) and data["via_error"].shape == (1, 12)
     np.testing.assert_allclose(np.mean(data["via_error"][0] <= 0.05), r["within_tolerance"]["via"])
@@ -403,7 +405,8 @@ def test_eval_randomize_refuses_bad_input(robust_run, tmp_path, capsys):
     assert "--randomize" in capsys.readouterr().err
     assert cli.main(["eval", str(robust_run), "--set", "randomize.per_update=3", "--out", str(tmp_path / "b")]) == 2
     assert "--set randomize.per_update" in capsys.readouterr().err
-    flat = ["--set", "randomize.mass.uniform=[1,1]", "--set", "randomize.kp.log_uniform=[1,1]"]
+    flat = [a for v in ("mass.uniform=[1,1]", "kp.log_uniform=[1,1]", "delay.uniform=[0,0]",
+                        "velocity_noise.uniform=[0,0]") for a in ("--set", f"randomize.{v}")]
     assert cli.main(["eval", str(robust_run), "--randomize", "5", *flat, "--out", str(tmp_path / "c")]) == 2
     assert "every randomize range is the file's value" in capsys.readouterr().err
     assert not (tmp_path / "c").exists()

@@ -18,8 +18,7 @@ from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
 from twospace_jax.types import RANDOMIZED, Spec
 
-SWEEPABLE_STATIC = ("pi2.n_rollouts, dmp.forcing, dmp.n_basis, pi2.method (pi2, pibb), pi2.covariance and "
-                    "which randomize ranges are wide")
+SWEEPABLE_STATIC = "pi2.n_rollouts, dmp.forcing, dmp.n_basis, pi2.method (pi2, pibb) and pi2.covariance"
 
 
 class Plan(NamedTuple):
