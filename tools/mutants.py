@@ -42,7 +42,9 @@ PROBLEM = "twospace_jax/problem.py"
 ROBOT = "twospace_jax/robot.py"
 SIM = "twospace_jax/sim/mjx.py"
 CONTACTS = "twospace_jax/contacts.py"
+DYNAMICS = "twospace_jax/sim/dynamics.py"
 TASK_CONTACTS = "tests/test_own_robot.py::test_contacts_default_to_those_the_task_can_make"
+RANDOMIZE = "tests/test_randomize.py::"
 # Tests named by several mutants.
 HAND = "tests/test_oracles.py::test_one_pi2_update_worked_by_hand"
 PI2_ORACLE = "tests/test_oracles.py::test_pi2_update_equals_the_loop_oracle"
@@ -203,6 +205,19 @@ MUTANTS = (
            "lost = near(everything, rows, 0.0) - near(simulated, rows, 0.0)",
            "lost = near(simulated, rows, 0.0) - near(simulated, rows, 0.0)",
            ("tests/test_own_robot.py::test_a_movement_into_dropped_contacts_is_found",)),
+    # --- randomised dynamics
+    Mutant("delay-one-step-short", DYNAMICS,
+           "start = delay_max - jnp.clip(dynamics.delay[0], 0, delay_max).astype(jnp.int32)",
+           "start = delay_max - jnp.clip(dynamics.delay[0] - 1, 0, delay_max).astype(jnp.int32)",
+           (RANDOMIZE + "test_a_drawn_delay_is_mujocos_actuator_delay",)),
+    Mutant("state-noise-sign-flipped", DYNAMICS,
+           "u = u - gain * std[0] * jax.random.normal(key, u.shape, u.dtype)",
+           "u = u + gain * std[0] * jax.random.normal(key, u.shape, u.dtype)",
+           (RANDOMIZE + "test_noise_on_the_state_the_pd_law_sees_is_mujoco_c_with_that_state",)),
+    Mutant("diverged-shared-models-counted", DYNAMICS,
+           "return jnp.any(jnp.isfinite(jnp.sum(components, axis=(2, 3))), axis=0)",
+           "return jnp.all(jnp.isfinite(jnp.sum(components, axis=(2, 3))), axis=0)",
+           (RANDOMIZE + "test_a_shared_model_every_roll_out_diverges_on_is_left_out",)),
 )
 
 _IGNORED = shutil.ignore_patterns(".git", ".venv", "__pycache__", ".pytest_cache", "*.egg-info", "runs", "build",
