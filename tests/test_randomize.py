@@ -23,6 +23,7 @@ from conftest import CONFIGS
 from twospace_jax import cli, layout, learner, robot, runner
 from twospace_jax import config as config_lib
 from twospace_jax import problem as problem_lib
+from twospace_jax import summary as summary_lib
 from twospace_jax.errors import ConfigError
 from twospace_jax.sim import dynamics as dynamics_lib
 from twospace_jax.sim import mjx as sim_mjx
@@ -338,6 +339,12 @@ def test_randomize_needs_mjx_and_sampled_roll_outs():
         _cfg("sim.backend=kinematic", "randomize.mass.uniform=[0.9,1.1]")
     with pytest.raises(ConfigError, match="^randomize: .*adam"):
         _cfg("pi2.method=adam", "randomize.mass.uniform=[0.9,1.1]")
+
+
+def test_a_failed_randomised_run_names_the_ranges():
+    line = summary_lib.status_line(_cfg("randomize.delay.uniform=[0,3]"), {"status": "all_failed"})
+    assert line.startswith("run failed: every roll-out") and "narrow the randomize ranges" in line
+    assert "randomize" not in summary_lib.status_line(_cfg(), {"status": "all_failed"})
 
 
 def test_the_nominal_config_reads_as_before():

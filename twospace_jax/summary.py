@@ -182,6 +182,8 @@ def status_line(cfg: Config, summary: dict) -> str | None:
     if first:  # a user's robot: its final policy played back in MuJoCo C
         fix = (f"played back in MuJoCo C, joint {first['joint']!r} diverged first, at t = {first['time']:.4g} s "
                f"(physics step {first['step']} of {summary['robot']['physics_step_s']:.3g} s); {fix}")
+    if cfg.randomize is not None and cfg.randomize.randomized():
+        fix += "; or narrow the randomize ranges (a drawn model may be unstable: a long delay, a low kd)"
     return f"run failed: every roll-out of the last update failed {of}; {fix}"
 
 
