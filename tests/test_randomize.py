@@ -20,7 +20,7 @@ import oracle
 import pytest
 from conftest import CONFIGS
 
-from twospace_jax import cli, layout, learner, robot, runner
+from twospace_jax import cli, layout, learner, plots, robot, runner
 from twospace_jax import config as config_lib
 from twospace_jax import problem as problem_lib
 from twospace_jax import summary as summary_lib
@@ -399,6 +399,7 @@ def test_eval_randomize_writes_the_distribution(robust_run, tmp_path, capsys):
     assert data["factors"].shape == (12, len(data["labels"])) and data["via_error"].shape == (1, 12)
     np.testing.assert_allclose(np.mean(data["via_error"][0] <= 0.05), r["within_tolerance"]["via"])
     assert (out / "plots" / "robustness.png").is_file()
+    assert "learned policy on drawn models" in plots.robustness(plots.load(out))._suptitle.get_text()
     assert "drawn models" in capsys.readouterr().out
     # The same seed draws the same models: a second eval agrees.
     again = tmp_path / "again"

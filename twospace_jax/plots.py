@@ -192,7 +192,8 @@ def _title(run: Run, what: str) -> str:
     """A figure's title: ``what`` of the run, or of the replay of an eval folder."""
     title = f"{run.config.get('robot', '?')} {what} ({run.config.get('sim', {}).get('backend', '?')})"
     if is_eval(run):
-        title += f"\nreplay of {Path(str(run.summary['eval_of'])).name}'s learned policy at a new task (tsjax eval)"
+        where = "on drawn models (tsjax eval --randomize)" if "robustness" in run.summary else "at a new task (tsjax eval)"
+        title += f"\nreplay of {Path(str(run.summary['eval_of'])).name}'s learned policy {where}"
     return title
 
 
