@@ -20,7 +20,7 @@ import oracle
 import pytest
 from conftest import CONFIGS
 
-from twospace_jax import cli, layout, learner, plots, robot, runner
+from twospace_jax import cli, layout, learner, plots, robot, robustness, runner
 from twospace_jax import config as config_lib
 from twospace_jax import problem as problem_lib
 from twospace_jax import summary as summary_lib
@@ -339,6 +339,15 @@ def test_randomize_needs_mjx_and_sampled_roll_outs():
         _cfg("sim.backend=kinematic", "randomize.mass.uniform=[0.9,1.1]")
     with pytest.raises(ConfigError, match="^randomize: .*adam"):
         _cfg("pi2.method=adam", "randomize.mass.uniform=[0.9,1.1]")
+
+
+def test_a_run_says_what_it_randomises():
+    line = robustness.describe(_cfg("randomize.delay.uniform=[1,2]", "randomize.kp.log_uniform=[0.5,2]",
+                                    "randomize.mass.uniform=[1,1]", "randomize.per_update=3"))
+    # SCARA in SMALL: 0.1 s DMP steps of 2 physics steps, 2 roll-outs
+    assert line == ("randomize: each update draws 3 model(s) shared by its roll-outs (9 simulations per update): "
+                    "kp ×log-uniform [0.5, 2], delay 1–2 physics steps (50–100 ms); a roll-out's score is their mean")
+    assert "nothing varies" in robustness.describe(_cfg("randomize.mass.uniform=[1,1]"))
 
 
 def test_a_failed_randomised_run_names_the_ranges():

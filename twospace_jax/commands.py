@@ -20,7 +20,7 @@ from twospace_jax import config as config_lib
 from twospace_jax import contacts as contacts_lib
 from twospace_jax import export, footprint, lock, playback
 from twospace_jax import problem as problem_lib
-from twospace_jax import progress, reach, render, replay
+from twospace_jax import progress, reach, render, replay, robustness
 from twospace_jax import robot as robot_lib
 from twospace_jax import rundir, runner, summary, sweepdir, sweeps
 from twospace_jax.errors import EXIT_FAILED, EXIT_INTERRUPTED, AfterRunError, ConfigError, os_hint, os_reason
@@ -150,6 +150,8 @@ def _describe_run(cfg, problem, out: Path, say) -> None:
         f"imitation RMSE {problem.lfd_rmse:.4g} {units}, {problem_lib.noise_note(cfg)} -> {out}")
     if note := problem_lib.demo_note(problem):  # a short demonstration was time-scaled
         say(note)
+    if cfg.randomize is not None:
+        say(robustness.describe(cfg))
     if note := reach.check(cfg):  # a task-space via-point at the edge of the workspace
         print(f"tsjax: warning: {note}", file=sys.stderr)
     if cfg.sim.backend == "mjx" and robot.user:

@@ -50,6 +50,30 @@ def check(problem: problem_lib.Problem, n_models, tolerance) -> None:
                           "--set randomize.mass.uniform=[0.8,1.2]")
 
 
+def describe(cfg) -> str:
+    """The run's ``randomize`` line: how many models an update draws and what they vary."""
+    r = cfg.randomize
+    names = r.randomized()
+    if not names:
+        return "randomize: every range is the file's value, so nothing varies: the nominal program"
+    step = cfg.dmp.dt / robot_lib.n_substeps(cfg)
+    parts = []
+    for name, (lo, hi, log) in zip(types.RANDOMIZED, r.bounds()):
+        if name not in names:
+            continue
+        if name == "delay":
+            parts.append(f"delay {lo:g}–{hi:g} physics steps ({1e3 * lo * step:.3g}–{1e3 * hi * step:.3g} ms)")
+        elif name in types.ABSOLUTE:
+            parts.append(f"{name} σ {'log-uniform ' if log else ''}in [{lo:g}, {hi:g}]")
+        else:
+            parts.append(f"{name} ×{'log-uniform ' if log else ''}[{lo:g}, {hi:g}]")
+    shared = "shared by its roll-outs" if r.draw == "update" else "for each roll-out"
+    score = "their mean" if r.quantile is None else f"their {r.quantile:g}-quantile"
+    sims = (cfg.pi2.n_rollouts + 1) * r.per_update
+    return (f"randomize: each update draws {r.per_update} model(s) {shared} ({sims} simulations per update): "
+            f"{', '.join(parts)}; a roll-out's score is {score}")
+
+
 def evaluate(problem: problem_lib.Problem, policy: policy_lib.Policy, n_models: int):
     """Every seed's learned policy on the same ``n_models`` drawn models: (its ``learner.Evaluation``
     [S, N, ...] as NumPy, the drawn factors [N, P] in ``dynamics.flat`` order)."""
