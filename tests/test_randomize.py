@@ -27,7 +27,7 @@ from twospace_jax import summary as summary_lib
 from twospace_jax.errors import ConfigError
 from twospace_jax.sim import dynamics as dynamics_lib
 from twospace_jax.sim import mjx as sim_mjx
-from twospace_jax.types import FACTORS, RANDOMIZED, Ranges, nominal_value
+from twospace_jax.types import FACTORS, RANDOMIZED, Dynamics, Ranges, nominal_value
 
 N_STEPS, DT, N_SUBSTEPS = 20, 0.05, 5
 DELAY_MAX = 4  # physics steps: the rig's delay line
@@ -153,7 +153,7 @@ def test_each_quantity_changes_the_simulation_as_mujoco_c_does(name):
     gap = np.abs(np.asarray(motion.q) - c).max()
     # MJX's own gap from C on the file's model (implicit damping and the constraint solver are
     # implemented apart): a drawn model must be no further from C than that.
-    ones = dynamics_lib.nominal(r.model, jnp.float32, (name,))
+    ones = r.draw(jax.random.key(0), ranges(), r.model, (name,))  # zero width: factors of exactly 1
     nominal_gap = np.abs(np.asarray(r.run(r.model, ones).q) - nominal).max()
     effect = np.abs(c - nominal).max()
     assert gap <= max(2e-4, 1.5 * nominal_gap), (gap, nominal_gap)
@@ -217,8 +217,8 @@ def test_noise_on_the_state_the_pd_law_sees_is_mujoco_c_with_that_state():
     assert gap <= max(2e-4, 1.5 * nominal_gap), (gap, nominal_gap)
     assert np.abs(c - nominal).max() > 4 * gap
     quiet = r.draw(jax.random.key(1), ranges(), r.model, names)  # stds of 0
-    np.testing.assert_array_equal(r.run(r.model, quiet).q, r.run(r.model, dynamics_lib.nominal(r.model, jnp.float32,
-                                                                                             names)).q)
+    no_noise = Dynamics(position_noise=jnp.zeros(1), velocity_noise=jnp.zeros(1), noise_key=d.noise_key)
+    np.testing.assert_array_equal(r.run(r.model, quiet).q, r.run(r.model, no_noise).q)
 
 
 def test_drawn_factors_of_one_are_the_nominal_roll_out_to_rounding():

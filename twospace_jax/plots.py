@@ -425,7 +425,6 @@ def _sweep_heatmap(fig: Figure, ax, table: np.ndarray) -> None:
 # Entry points -----------------------------------------------------------------------------------
 
 
-ROBUSTNESS = "robustness.npz"  # replay.ROBUSTNESS: an eval's drawn models (tsjax eval --randomize)
 ROBUSTNESS_PANELS = 8  # the most sensitive factors shown
 
 
@@ -435,13 +434,13 @@ def robustness(run: Run) -> Figure:
     tolerance dashed; the distribution of the via error; and the end-effector paths of the models
     (within tolerance blue, outside red; a task-space via-point marked)."""
     try:
-        with np.load(run.path / ROBUSTNESS) as data:
+        with np.load(run.path / robustness_lib.ARRAYS) as data:
             factors, names, via = data["factors"], [str(n) for n in data["labels"]], data["via_error"][0]
             tolerance = float(data["tolerance"])
             site = data["site"][0]
             targets = data["via_points"] if "via_points" in data else np.zeros((0, 3))
     except (OSError, KeyError, ValueError, IndexError) as err:
-        raise ConfigError(f"{run.path / ROBUSTNESS}: not a robustness file of tsjax eval ({err})") from None
+        raise ConfigError(f"{run.path / robustness_lib.ARRAYS}: not a robustness file of tsjax eval ({err})") from None
     rho = robustness_lib.rank_correlation(factors, via)
     order = [i for i in np.argsort(-np.nan_to_num(np.abs(rho), nan=-1.0)) if np.isfinite(rho[i])][:ROBUSTNESS_PANELS]
     paths = bool(np.any(site))
@@ -515,7 +514,7 @@ def write_all(run_dir: Path) -> list[Path]:
         figures["end_effector"] = end_effector
     if trained:
         figures["basis"] = basis
-    if (run.path / ROBUSTNESS).is_file():  # tsjax eval --randomize
+    if (run.path / robustness_lib.ARRAYS).is_file():  # tsjax eval --randomize
         figures["robustness"] = robustness
     built = {name: make(run) for name, make in figures.items()}  # every figure before any file
     return _save(out, built)

@@ -33,7 +33,6 @@ from twospace_jax.errors import ConfigError
 ALLOWED = ("task.", "cost.")  # what a replay may change: the learned policy fixes everything else
 FIXED = ("task.joints",)  # the policy's joints (and so its shapes)
 COPIED = ("metrics.jsonl", "basis.npz", policy_lib.POLICY)
-ROBUSTNESS = "robustness.npz"  # --randomize: the drawn factors and every model's errors
 
 
 def check_overrides(overrides, randomize: bool = False) -> None:
@@ -125,7 +124,7 @@ def main(run_dir: str, overrides, out: str | None, say, randomize: int | None = 
     if randomize is not None:
         say(f"replaying on {randomize} drawn models ...")
         result["robustness"], arrays = robustness.summary(problem, policy, randomize, tolerance)
-        rundir._atomic(target / ROBUSTNESS, lambda p: np.savez(p, **arrays))
+        rundir._atomic(target / robustness.ARRAYS, lambda p: np.savez(p, **arrays))
     text = json.dumps(rundir.jsonable(result), indent=2) + "\n"
     rundir._atomic(target / "summary.json", lambda p: p.write_text(text))
     trajectories = summary_lib.trajectories(problem, imitated, learned)

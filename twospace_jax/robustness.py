@@ -25,6 +25,7 @@ from twospace_jax.errors import ConfigError
 from twospace_jax.sim import dynamics as dynamics_lib
 
 TOLERANCE = 0.01  # m (task-space via-points) or rad: --tolerance's default
+ARRAYS = "robustness.npz"  # in the eval folder: the drawn numbers and every model's errors
 QUANTILES = (0.05, 0.5, 0.95)
 EVAL_STREAM = 0x7E57  # folded into the seed's key: the eval's models are not a run's draws
 MAX_MODELS = 1_000_000

@@ -35,14 +35,6 @@ def _size(model, name: str) -> int:
     return getattr(model, SIZES[name]) if name in SIZES else 1
 
 
-def nominal(model, dtype, names=FACTORS) -> Dynamics:
-    """The file's model with ``names`` drawn: factors of 1, no delay, no noise."""
-    fields = {n: jnp.full((_size(model, n),), 0.0 if n in ABSOLUTE else 1.0, dtype) for n in names}
-    if any(n in NOISES for n in names):
-        fields["noise_key"] = jax.random.key(0)
-    return Dynamics(**fields)
-
-
 def draw(key: jax.Array, ranges: Ranges, model, names: tuple[str, ...]) -> Dynamics:
     """One model: the quantities ``names`` (of :data:`RANDOMIZED`) drawn, the rest None. A factor's
     elements are i.i.d. uniform in [low_q, high_q] or log-uniform (``log_q``); the delay is a whole

@@ -211,7 +211,7 @@ def rollout(
     n_joints = model.nu
     kp, kd = (jnp.broadcast_to(jnp.asarray(gain, dtype), (n_joints,)) for gain in (kp, kd))
     damping = joint_damping(model, dof_index)  # the controller's belief: the file's damping
-    nominal = model  # kinematics (the site) does not depend on what a drawn model changes
+    nominal = model  # kinematics (the site) depends on neither the gains nor a drawn model
     model, kp, kd, extra = _drawn(_with_gains(model, kp, kd), kp, kd, dynamics)
     q0 = jnp.asarray(q0, dtype)
     u = controls(q0, jnp.asarray(q_ref, dtype), qd_ref, kp, kd, n_substeps, interpolate, damping=damping)
@@ -235,7 +235,7 @@ def rollout(
     qdd = _acceleration(qd, model.opt.timestep * n_substeps)
     # d.site_xpos after a step belongs to the state *before* it, so recompute at the recorded q:
     # one batched kinematics pass over N, cheap next to N * n_substeps dynamics steps.
-    return Motion(q=q, qd=qd, qdd=qdd, site=site_positions(nominal if dynamics is not None else model, qpos, site))
+    return Motion(q=q, qd=qd, qdd=qdd, site=site_positions(nominal, qpos, site))
 
 
 def _drawn(model: mjx.Model, kp, kd, dynamics: Dynamics | None):
