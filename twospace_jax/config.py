@@ -70,6 +70,7 @@ EULER_LIMIT = 4 * (math.sqrt(2) - 1)  # of alpha_x / (dmp.n_steps x dmp.n_subste
 RANGES: dict[str, Range] = {
     "seed": Range(0, types_lib.SEED_LIMIT - 1, integer=True),
     "sim.n_substeps": Range(1, 1000, integer=True),
+    "sim.threads": Range(0, 4096, integer=True),
     "sim.solver_iterations": Range(1, 1000, integer=True),
     "sim.kp": Range(0, 1e9),
     "sim.kd": Range(0, 1e9),
@@ -131,7 +132,8 @@ def _flat(value) -> list:
 
 @dataclass(frozen=True)
 class SimConfig:
-    backend: str = "kinematic"  # kinematic | mjx
+    backend: str = "kinematic"  # kinematic | mjx | mujoco | point_mass | auto (mujoco on a CPU, mjx on a GPU)
+    threads: int = 0  # MuJoCo C's threads (sim.backend mujoco); 0: every core
     n_substeps: int | None = None  # physics steps per DMP step (mjx); None: the robot's, see robot.n_substeps
     kp: tuple[float, ...] | None = None  # PD gains: one value, one per robot joint, or None (the robot's)
     kd: tuple[float, ...] | None = None
@@ -140,7 +142,7 @@ class SimConfig:
     contacts: str = "task"  # task (those the task can make) | robot (no self-collisions) | model (all) | off
 
     def validate(self) -> None:
-        _choice("sim.backend", self.backend, tuple(sim_lib.BACKENDS))
+        _choice("sim.backend", self.backend, sim_lib.choices())
         _choice("sim.limits", self.limits, robot_lib.LIMIT_MODES)
         _choice("sim.contacts", self.contacts, robot_lib.CONTACT_MODES)
         _check_ranges("sim", self)
@@ -480,12 +482,16 @@ class Config:
         self.twospace.validate(self.pi2)
         if self.randomize is not None:
             self.randomize.validate()
-            if not sim_lib.get(self.sim.backend).mjx_model:
+            if not sim_lib.physical(self.sim.backend):
                 _fail("randomize", f"no randomize section with sim.backend = {self.sim.backend} (it has no dynamics "
-                      "to randomise; use sim.backend: mjx)", "a section")
+                      "to randomise; use sim.backend: auto, mujoco or mjx)", "a section")
             if methods.get(self.pi2.method).gradient:
                 _fail("randomize", f"no randomize section with pi2.method = {self.pi2.method} (its gradient is "
                       "of the nominal model's cost)", "a section")
+        if (methods.get(self.pi2.method).gradient and self.sim.backend != sim_lib.AUTO
+                and not sim_lib.get(self.sim.backend).gradients):
+            _fail("sim.backend", f"a simulator JAX can differentiate with pi2.method = {self.pi2.method} (no gradients "
+                  "through MuJoCo C: use sim.backend: mjx or auto)", self.sim.backend)
         _validate_task(self)
         _validate_reference(self)
 

@@ -20,7 +20,7 @@ import numpy as np
 from twospace_jax import basis as basis_lib
 from twospace_jax import demonstration as demo_lib
 from twospace_jax import dmp as dmp_lib
-from twospace_jax import exploration, footprint, programs, reach
+from twospace_jax import exploration, footprint, methods, programs, reach
 from twospace_jax import robot as robot_lib
 from twospace_jax import sim as sim_lib
 from twospace_jax import start as start_lib
@@ -34,8 +34,9 @@ def spec_from_config(cfg: Config) -> types.Spec:
     robot = robot_lib.spec(cfg.robot, cfg.base_dir)
     d, p = cfg.dmp, cfg.pi2
     joint_index = robot_lib.joint_indices(robot, cfg.task.joints)
+    backend = sim_lib.resolve(cfg.sim.backend, methods.get(p.method).gradient)
     sim = types.SimSpec(
-        backend=cfg.sim.backend,
+        backend=backend,
         joint_index=joint_index,
         ranges=tuple(robot.ranges[i] for i in joint_index),
         n_joints=len(robot.joints),
@@ -43,7 +44,7 @@ def spec_from_config(cfg: Config) -> types.Spec:
         qpos_index=robot.qpos_index,
         dof_index=robot.dof_index,
         site=robot.site,
-        dt=d.dt if cfg.sim.backend == "point_mass" else 0.0,
+        dt=d.dt if sim_lib.get(backend).needs_dt else 0.0,
         **randomization(cfg.randomize),
     )
     dmp = types.DMPSpec(
@@ -252,18 +253,22 @@ def refit_spec(cfg: Config) -> types.RefitSpec | None:
 
 
 def model_key(cfg: Config, spec: types.Spec) -> tuple | None:
-    """What the MJX model depends on (None: no model). PD gains are traced, not part of it."""
+    """What the simulator's model depends on (None: no model). PD gains are traced, not part of it."""
     if not sim_lib.needs_model(spec.task.sim.backend, spec.task.task_space):
         return None
     return (cfg.robot, cfg.dmp.dt / robot_lib.n_substeps(cfg), cfg.sim.solver_iterations, cfg.sim.limits,
-            cfg.sim.contacts)
+            cfg.sim.contacts, spec.task.sim.backend, cfg.sim.threads)
 
 
 def make_model(cfg: Config, spec: types.Spec):
-    """The MJX model when the problem needs one (``sim.needs_model``)."""
+    """The simulator's model when the problem needs one (``sim.needs_model``): the backend's
+    (``sim.Backend.model``), else MJX's for a task-space via-point's kinematics."""
     if model_key(cfg, spec) is None:
         return None
-    model = robot_lib.build(cfg)
-    if spec.task.sim.backend == "mjx" and robot_lib.spec(cfg.robot, cfg.base_dir).user:
-        robot_lib.check_stable(cfg, model)  # before MJX compiles anything
-    return mjx_sim.make_model(model)
+    backend = sim_lib.get(spec.task.sim.backend)
+    model = robot_lib.build(cfg, site_sensor=backend.host)
+    if backend.physical and robot_lib.spec(cfg.robot, cfg.base_dir).user:
+        robot_lib.check_stable(cfg, model)  # before anything is compiled
+    if not backend.physical:  # the kinematics of a task-space via-point
+        return mjx_sim.make_model(model)
+    return backend.model(model, spec.task.sim.site, cfg.sim.threads)

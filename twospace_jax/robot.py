@@ -136,6 +136,7 @@ CONTACT_MODES = ("task", "robot", "model", "off")
 # Keys of a config's robot mapping besides ``model`` (see :func:`from_file`).
 OPTIONS = ("joints", "site", "kp", "kd", "ranges", "actuate")
 ADDED_SITE = "tsjax_ee"  # the site added at a body named as robot.site
+SITE_SENSOR = "tsjax_site"  # build(site_sensor=True): the site's framepos sensor
 _LEARNABLE = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
 JOINT_TYPES = {i: mujoco.mjtJoint(i).name[len("mjJNT_"):].lower() for i in range(4)}  # free, ball, slide, hinge
 
@@ -367,15 +368,17 @@ def n_substeps(cfg) -> int:
     return min(actuation.MAX_SUBSTEPS, max(1, math.ceil(cfg.dmp.dt / robot.timestep - 1e-9)))
 
 
-def build(cfg) -> mujoco.MjModel:
+def build(cfg, site_sensor: bool = False) -> mujoco.MjModel:
     """The MuJoCo model a :class:`~twospace_jax.config.Config` asks for: its robot with the PD gains
     of :func:`pd_gains` at the task's start pose, physics step ``dmp.dt /`` :func:`n_substeps`,
-    ``sim.solver_iterations``, ``sim.limits`` and ``sim.contacts``."""
+    ``sim.solver_iterations``, ``sim.limits`` and ``sim.contacts`` (``site_sensor``: see
+    :func:`mj_model`)."""
     robot = spec(cfg.robot, cfg.base_dir)
     kp, kd = pd_gains(robot, cfg.sim.kp, cfg.sim.kd, start_pose(cfg))
     return mj_model(robot, kp=kp, kd=kd, timestep=cfg.dmp.dt / n_substeps(cfg),
                     solver_iterations=cfg.sim.solver_iterations, limits=cfg.sim.limits, contacts=cfg.sim.contacts,
-                    envelope=envelope(cfg) if cfg.sim.contacts == "task" and robot.user else None)
+                    envelope=envelope(cfg) if cfg.sim.contacts == "task" and robot.user else None,
+                    site_sensor=site_sensor)
 
 
 def mj_model(
@@ -388,6 +391,7 @@ def mj_model(
     limits: str = "model",
     contacts: str = "task",
     envelope: tuple[tuple[float, ...], tuple[float, ...]] | None = None,
+    site_sensor: bool = False,
 ) -> mujoco.MjModel:
     """Compile ``spec``'s MJCF with PD gains (default: the spec's) and physics ``timestep`` [s].
 
@@ -396,13 +400,15 @@ def mj_model(
     ``model`` keeps the model's joint limits / contacts, ``off`` disables them; ``contacts:
     robot`` keeps a user's model's contacts but the robot's self-collisions, ``task`` (default)
     only those its driven joints can make within ``envelope`` (([J] lo, [J] hi), see
-    :func:`envelope`; None: their ranges), see :mod:`twospace_jax.contacts`.
+    :func:`envelope`; None: their ranges), see :mod:`twospace_jax.contacts`. ``site_sensor``: the
+    model gets a ``framepos`` sensor :data:`SITE_SENSOR` of the end-effector site (where the spec has one), which
+    MuJoCo C's roll-outs record (``sim.mjc``); it changes no dynamics.
     """
     if not (np.isfinite(timestep) and timestep > 0):
         raise ValueError(f"timestep must be a positive number of seconds, got {timestep!r}")
     if int(solver_iterations) < 1:
         raise ValueError(f"solver_iterations must be >= 1, got {solver_iterations!r}")
-    model = _user_model(spec, contacts, envelope) if spec.user else _shipped_model(spec)
+    model = _user_model(spec, contacts, envelope, site_sensor) if spec.user else _shipped_model(spec, site_sensor)
     kp_arr, kd_arr = pd_gains(spec, kp, kd)
     model.opt.timestep = float(timestep)
     model.opt.iterations = int(solver_iterations)
@@ -419,8 +425,13 @@ def mj_model(
     return model
 
 
-def _shipped_model(spec: RobotSpec) -> mujoco.MjModel:
-    model = mujoco.MjModel.from_xml_path(str(spec.path))
+def _shipped_model(spec: RobotSpec, site_sensor: bool = False) -> mujoco.MjModel:
+    if site_sensor:
+        s = mujoco.MjSpec.from_file(str(spec.path))
+        _add_site_sensor(s, spec)
+        model = s.compile()
+    else:
+        model = mujoco.MjModel.from_xml_path(str(spec.path))
     names = tuple(model.joint(i).name for i in range(model.njnt))
     actuated = tuple(model.joint(model.actuator_trnid[i, 0]).name for i in range(model.nu))
     if names != spec.joints or actuated != spec.joints:
@@ -429,7 +440,15 @@ def _shipped_model(spec: RobotSpec) -> mujoco.MjModel:
     return model
 
 
-def _user_model(spec: RobotSpec, contacts: str, envelope=None) -> mujoco.MjModel:
+def _add_site_sensor(s: mujoco.MjSpec, spec: RobotSpec) -> None:
+    """The end-effector site's world position as a sensor named :data:`SITE_SENSOR` (none without a site)."""
+    if spec.site:
+        sensor = s.add_sensor(type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE,
+                              objname=spec.site)
+        sensor.name = SITE_SENSOR
+
+
+def _user_model(spec: RobotSpec, contacts: str, envelope=None, site_sensor: bool = False) -> mujoco.MjModel:
     """The user's MJCF with its actuators replaced by one PD actuator per joint of ``spec.joints``
     (actuator i drives joint i of the spec; limited to ``spec.force_range``; a joint's own
     ``actuatorfrcrange`` stays in the model), the end-effector site added where robot.site named a
@@ -444,6 +463,8 @@ def _user_model(spec: RobotSpec, contacts: str, envelope=None) -> mujoco.MjModel
         for a, b in pairs:
             s.add_exclude(bodyname1=a, bodyname2=b)
     _add_pd_actuators(s, spec)
+    if site_sensor:
+        _add_site_sensor(s, spec)
     return _compiled(s, spec)
 
 

@@ -67,20 +67,29 @@ def draws(key: jax.Array, ranges: Ranges, model, names: tuple[str, ...], shape: 
     return one(keys)
 
 
+# The model fields a drawn factor scales: {field: (factor, scaled value)}; NumPy or JAX arrays
+# alike (MJX's model is replaced, MuJoCo C's copy written in place: ``sim.mjc``).
+SCALED = {
+    "body_mass": ("mass", lambda x, f: x * f),
+    "body_inertia": ("mass", lambda x, f: x * f[:, None]),
+    "dof_damping": ("damping", lambda x, f: x * f),
+    "dof_frictionloss": ("frictionloss", lambda x, f: x * f),
+    "dof_armature": ("armature", lambda x, f: x * f),
+    "geom_friction": ("friction", lambda x, f: x * f[:, None]),
+    "actuator_forcerange": ("force", lambda x, f: x * f[:, None]),
+}
+
+
+def scaled(model, dynamics: Dynamics) -> dict:
+    """{field: the model's value times the drawn factor} for the factors ``dynamics`` draws."""
+    return {field: scale(getattr(model, field), getattr(dynamics, name))
+            for field, (name, scale) in SCALED.items() if getattr(dynamics, name) is not None}
+
+
 def apply(model, dynamics: Dynamics):
     """The MJX model with the drawn factors applied (the PD gains, the delay and the noise are the
     roll-out's, see ``sim.mjx.rollout`` and :func:`commands`)."""
-    d = dynamics
-    fields = {
-        "body_mass": (d.mass, lambda f: model.body_mass * f),
-        "body_inertia": (d.mass, lambda f: model.body_inertia * f[:, None]),
-        "dof_damping": (d.damping, lambda f: model.dof_damping * f),
-        "dof_frictionloss": (d.frictionloss, lambda f: model.dof_frictionloss * f),
-        "dof_armature": (d.armature, lambda f: model.dof_armature * f),
-        "geom_friction": (d.friction, lambda f: model.geom_friction * f[:, None]),
-        "actuator_forcerange": (d.force, lambda f: model.actuator_forcerange * f[:, None]),
-    }
-    return model.replace(**{field: scaled(f) for field, (f, scaled) in fields.items() if f is not None})
+    return model.replace(**scaled(model, dynamics))
 
 
 def commands(

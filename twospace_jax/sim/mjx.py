@@ -231,8 +231,8 @@ def rollout(
         return d, (d.qpos, d.qvel)
 
     _, (qpos, qvel) = jax.lax.scan(ref_step, data, u)
-    q, qd = _pick(qpos, qpos_index), _pick(qvel, dof_index)
-    qdd = _acceleration(qd, model.opt.timestep * n_substeps)
+    q, qd = pick(qpos, qpos_index), pick(qvel, dof_index)
+    qdd = acceleration(qd, model.opt.timestep * n_substeps)
     # d.site_xpos after a step belongs to the state *before* it, so recompute at the recorded q:
     # one batched kinematics pass over N, cheap next to N * n_substeps dynamics steps.
     return Motion(q=q, qd=qd, qdd=qdd, site=site_positions(nominal, qpos, site))
@@ -253,7 +253,7 @@ def _drawn(model: mjx.Model, kp, kd, dynamics: Dynamics | None):
     return dynamics_lib.apply(model, dynamics), kp * f_kp, kd * f_kd, (kp * (f_kp - 1), kd * (f_kd - 1))
 
 
-def _acceleration(qd: Float[Array, "steps joints"], dt) -> Float[Array, "steps joints"]:
+def acceleration(qd: Float[Array, "steps joints"], dt) -> Float[Array, "steps joints"]:
     """qdd_n = (qd_n - qd_{n-1}) / dt with qd_{-1} = 0 (the movement starts at rest)."""
     qd_prev = jnp.concatenate([jnp.zeros_like(qd[:1]), qd[:-1]], axis=0)
     return (qd - qd_prev) / dt
@@ -275,7 +275,7 @@ def configuration(model: mjx.Model, joints: Float[Array, "... joints"], qpos_ind
     return jnp.broadcast_to(qpos0, joints.shape[:-1] + qpos0.shape).at[..., jnp.asarray(qpos_index)].set(joints)
 
 
-def _pick(values: Float[Array, "steps n"], index: tuple[int, ...]) -> Float[Array, "steps joints"]:
+def pick(values: Float[Array, "steps n"], index: tuple[int, ...]) -> Float[Array, "steps joints"]:
     """The joints' columns of recorded qpos or qvel (no addresses: all of them)."""
     return values[:, jnp.asarray(index)] if index else values
 
@@ -304,18 +304,30 @@ def full_joints(spec: SimSpec, learned: Float[Array, "... dofs"], fill=0.0) -> F
     return out.at[..., jnp.asarray(spec.joint_index)].set(learned)
 
 
-def track(spec: SimSpec, params: SimParams, model: mjx.Model, trajectory, start, sites: bool = True) -> Motion:
-    """The learned joints' motion when the robot's PD actuators track a ``dmp.Trajectory`` [N, D]
-    from rest at ``start`` [D]; the reference is clipped to the joint ranges and the other joints
-    are held at ``params.hold``; ``params.dynamics`` (a drawn model, or None) changes the model.
-    The end-effector site is always recorded (``sites`` is moot)."""
-    del sites
+def references(spec: SimSpec, params: SimParams, trajectory, start):
+    """(q0 [J], q_ref [N, J], qd_ref [N, J]) of all robot joints for a ``dmp.Trajectory`` [N, D] of
+    the learned ones from rest at ``start`` [D]: the reference clipped to the joint ranges, the
+    other joints held at ``params.hold``."""
     lo, hi = (jnp.asarray(r, trajectory.x.dtype) for r in zip(*spec.ranges))
     q_ref = full_joints(spec, jnp.clip(trajectory.x, lo, hi), params.hold)
     qd_ref = full_joints(spec, trajectory.xd, fill=0.0)
     q0 = full_joints(spec, start[None], params.hold)[0]
+    return q0, q_ref, qd_ref
+
+
+def learned(spec: SimSpec, motion: Motion) -> Motion:
+    """The learned joints' columns of a motion of all robot joints (the site as it is)."""
+    idx = jnp.asarray(spec.joint_index)
+    return Motion(motion.q[:, idx], motion.qd[:, idx], motion.qdd[:, idx], motion.site)
+
+
+def track(spec: SimSpec, params: SimParams, model: mjx.Model, trajectory, start, sites: bool = True) -> Motion:
+    """The learned joints' motion when the robot's PD actuators track a ``dmp.Trajectory`` [N, D]
+    from rest at ``start`` [D] (:func:`references`); ``params.dynamics`` (a drawn model, or None)
+    changes the model. The end-effector site is always recorded (``sites`` is moot)."""
+    del sites
+    q0, q_ref, qd_ref = references(spec, params, trajectory, start)
     motion = rollout(model, q0, q_ref, qd_ref, params.kp, params.kd, spec.n_substeps,
                      qpos_index=spec.qpos_index, dof_index=spec.dof_index, site=spec.site,
                      dynamics=params.dynamics, delay_max=spec.delay_max)
-    idx = jnp.asarray(spec.joint_index)
-    return Motion(motion.q[:, idx], motion.qd[:, idx], motion.qdd[:, idx], motion.site)
+    return learned(spec, motion)
