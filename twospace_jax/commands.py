@@ -22,7 +22,9 @@ from twospace_jax import export, footprint, lock, playback
 from twospace_jax import problem as problem_lib
 from twospace_jax import progress, reach, render, replay, robustness
 from twospace_jax import robot as robot_lib
-from twospace_jax import rundir, runner, summary, sweepdir, sweeps
+from twospace_jax import rundir, runner
+from twospace_jax import sim as sim_lib
+from twospace_jax import summary, sweepdir, sweeps
 from twospace_jax.errors import EXIT_FAILED, EXIT_INTERRUPTED, AfterRunError, ConfigError, os_hint, os_reason
 from twospace_jax.interrupt import Interrupted
 from twospace_jax.sim import mjx as mjx_sim
@@ -146,7 +148,7 @@ def _describe_run(cfg, problem, out: Path, say) -> None:
     joints' roles, physics step and the contact pairs kept."""
     robot = robot_lib.spec(cfg.robot, cfg.base_dir)
     units = "/".join(sorted({robot.units()[i] for i in robot_lib.joint_indices(robot, cfg.task.joints)}))
-    say(f"tsjax run: {summary.method_name(cfg)} on {cfg.robot} ({cfg.sim.backend}), "
+    say(f"tsjax run: {summary.method_name(cfg)} on {cfg.robot} ({problem_lib.backend_note(cfg)}), "
         f"imitation RMSE {problem.lfd_rmse:.4g} {units}, {problem_lib.noise_note(cfg)} -> {out}")
     if note := problem_lib.demo_note(problem):  # a short demonstration was time-scaled
         say(note)
@@ -154,7 +156,7 @@ def _describe_run(cfg, problem, out: Path, say) -> None:
         say(robustness.describe(cfg))
     if note := reach.check(cfg):  # a task-space via-point at the edge of the workspace
         print(f"tsjax: warning: {note}", file=sys.stderr)
-    if cfg.sim.backend == "mjx" and robot.user:
+    if sim_lib.physical(cfg.sim.backend) and robot.user:
         for line in robot_lib.describe_lines(robot_lib.describe(cfg)):
             say(line)
         pairs = mjx_sim.contact_pairs(robot_lib.build(cfg))

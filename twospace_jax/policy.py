@@ -18,6 +18,7 @@ from twospace_jax import config as config_lib
 from twospace_jax import dmp as dmp_lib
 from twospace_jax import problem as problem_lib
 from twospace_jax import programs, rundir
+from twospace_jax import sim as sim_lib
 from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
 
@@ -91,7 +92,8 @@ class Policy:
             raise ConfigError("simulate: this policy has no robot (it was read from an exported file); "
                               "load it from its run directory")
         cfg = _with_task(self.config, start, goal, spec)
-        cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, backend="mjx"))
+        if not sim_lib.physical(cfg.sim.backend):  # the DMP was the robot: track it on the fastest engine here
+            cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, backend=sim_lib.AUTO))
         problem_spec = problem_lib.spec_from_config(cfg)
         model = problem_lib.make_model(cfg, problem_spec)
         trajectory = programs.dmp_rollout()(spec, basis, jnp.asarray(weights), jnp.asarray(start), jnp.asarray(goal))

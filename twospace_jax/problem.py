@@ -232,6 +232,12 @@ def noise_note(cfg: Config) -> str:
     return f"exploration σ0 {p.noise:g} in weight units"
 
 
+def backend_note(cfg: Config) -> str:
+    """The simulator as the run's header and summary.json say it: ``mjx``, or for ``auto`` the
+    engine it picked and why (``mujoco (auto: JAX's default device is the CPU)``)."""
+    return sim_lib.why(cfg.sim.backend, methods.get(cfg.pi2.method).gradient)
+
+
 def demo_note(problem: Problem) -> str | None:
     """The line that says a demonstration was time-scaled (None if it was not)."""
     if problem.demo_time_scale == 1.0:

@@ -216,7 +216,7 @@ def activations() -> Callable:
 
 
 def compiled_program(jitted, args: tuple, static: tuple = (), options: dict | None = None, name: str = "",
-                     key: tuple = ()) -> Callable:
+                     key: tuple = (), exportable: bool = True) -> Callable:
     """``jitted(*static, *args)`` compiled for ``args``: a callable of ``args`` alone, traced once
     per key across processes (:func:`write` stores the exported program; without a store, or for a
     program it cannot key or export, ``jitted.lower(...).compile()``).
@@ -224,11 +224,13 @@ def compiled_program(jitted, args: tuple, static: tuple = (), options: dict | No
     ``jitted``: a ``jax.jit`` function whose static arguments are ``static`` (its first ones);
     ``options``: its compiler options (an exported program is compiled with them again);
     ``name``: the stored file's prefix; ``key``: whatever else made ``jitted`` (the values
-    a closure holds), each with a ``repr`` that shows its content.
+    a closure holds), each with a ``repr`` that shows its content; ``exportable``: False for a
+    program with a host callback (``sim.Backend.host``), which ``jax.export`` cannot serialise: it
+    skips the store rather than trace the program twice.
     """
     leaves, in_tree = jax.tree.flatten(args)
     try:
-        stored = path(name, static + key, in_tree, leaves, options)
+        stored = path(name, static + key, in_tree, leaves, options) if exportable else None
     except Unkeyable:
         stored = None
     loaded = None if stored is None else read(stored)

@@ -26,6 +26,7 @@ from twospace_jax import learner
 from twospace_jax import policy as policy_lib
 from twospace_jax import problem as problem_lib
 from twospace_jax import programs, robustness, rundir
+from twospace_jax import sim as sim_lib
 from twospace_jax import summary as summary_lib
 from twospace_jax import types
 from twospace_jax.errors import ConfigError
@@ -58,7 +59,8 @@ def evaluate(problem: problem_lib.Problem, policy: policy_lib.Policy):
     # Through the store of exported programs, as a run's program: a repeated eval neither traces MJX
     # (~4 s of Python on the 2-core CPU) nor compiles again.
     score = programs.compiled_program(programs.scorer(), (hyper, problem.model, basis, weights), static=(spec,),
-                                      options=programs.compiler_options(), name="scorer")
+                                      options=programs.compiler_options(), name="scorer",
+                                      exportable=not sim_lib.get(spec.task.sim.backend).host)
     scored = learner.evaluation(*score(hyper, problem.model, basis, weights))
     pick = lambda index: jax.tree.map(lambda x: np.asarray(x[index]), scored)  # noqa: E731
     return pick(0), pick(slice(1, None))

@@ -27,7 +27,9 @@ from twospace_jax import interrupt
 from twospace_jax import layout as layout_lib
 from twospace_jax import learner
 from twospace_jax import problem as problem_lib
-from twospace_jax import programs, progress, rundir, sharding, summary
+from twospace_jax import programs, progress, rundir, sharding
+from twospace_jax import sim as sim_lib
+from twospace_jax import summary
 from twospace_jax.config import Config
 from twospace_jax.interrupt import Interrupted, stop_on_signals, unless_stopped
 from twospace_jax.problem import Problem
@@ -168,7 +170,8 @@ def _compile(job: Job, state, say, stopped=None, done: int = 0) -> tuple[Any, fl
         return programs.compiled_program(programs.batched_iteration(job.spec, job.refit, job.schedule.length),
                                          (placed[0], job.model, placed[1], jnp.asarray(True)),
                                          static=(), options=programs.compiler_options(), name="iteration",
-                                         key=(job.spec, job.refit, job.schedule.length))
+                                         key=(job.spec, job.refit, job.schedule.length),
+                                         exportable=not sim_lib.get(job.spec.task.sim.backend).host)
 
     # The worker thread does not see the caller's thread-local JAX settings (jax.enable_x64(...)):
     # only the command line, a process that runs alone, abandons a compilation.

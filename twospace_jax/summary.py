@@ -20,6 +20,7 @@ import orbax.checkpoint
 from twospace_jax import batch
 from twospace_jax import cost as cost_lib
 from twospace_jax import learner, methods, playback
+from twospace_jax import problem as problem_lib
 from twospace_jax import robot as robot_lib
 from twospace_jax import rundir
 from twospace_jax import sim as sim_lib
@@ -108,12 +109,14 @@ def _result(problem, schedule, state, metrics, final, initial, timing) -> Result
         "n_phases": cfg.twospace.n_phases,
         "n_rollouts_total": int(phases.size) * methods.rollouts_per_update(problem.spec.search),
         "demo_time_scale": problem.demo_time_scale,
+        "backend": problem.spec.task.sim.backend,
+        "backend_choice": problem_lib.backend_note(cfg),
         **timing,
         "device": device_name(),
         "versions": versions(),
     }
     movements = trajectories(problem, initial, final)
-    if problem.spec.task.sim.backend == "mjx" and robot_lib.spec(cfg.robot, cfg.base_dir).user:
+    if sim_lib.get(problem.spec.task.sim.backend).physical and robot_lib.spec(cfg.robot, cfg.base_dir).user:
         common["robot"] = {**robot_lib.describe(cfg), "contact_pairs": mjx_sim.contact_pairs(robot_lib.build(cfg)),
                            "contacts": robot_lib.contact_choice(cfg)}
         movements["final_qpos"] = _add_playback(problem, state, per_seed)
