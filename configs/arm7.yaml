@@ -7,7 +7,7 @@ robot:
   model: arm7.xml             # relative to this file; any MJCF (its actuators are replaced)
   site: ee                    # end-effector site (a body name also works)
 sim:
-  backend: mjx
+  backend: auto              # MuJoCo C on a CPU, MJX on a GPU (sim.backend: mujoco | mjx forces one)
   n_substeps: 4               # physics steps (10 ms) per DMP step (40 ms)
   limits: model
   contacts: model

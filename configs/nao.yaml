@@ -5,7 +5,7 @@
 seed: 0
 robot: nao
 sim:
-  backend: mjx               # PD actuators track the DMP in MuJoCo MJX (kinematic: the DMP is the robot)
+  backend: auto              # PD actuators track the DMP in MuJoCo: C on a CPU, MJX on a GPU (kinematic: the DMP is the robot)
   n_substeps: 1               # one 50 ms physics step per DMP step (benchmarks/substeps.py chose it)
 dmp:
   forcing: ilwr

@@ -1,11 +1,11 @@
 # A 4-DOF SCARA arm (revolute, revolute, prismatic, revolute) carries its tool tip through a
 # task-space via-point: the end-effector site must be at a 3-D point (metres) at t = 2.5 s.
-# The robot is simulated in MuJoCo MJX: PD actuators track the DMP's joint references.
+# The robot is simulated in MuJoCo (C on a CPU, MJX on a GPU): PD actuators track the DMP's joint references.
 # Learning in two spaces: two phases of 50 PI² updates with a basis refit between them.
 seed: 0
 robot: scara
 sim:
-  backend: mjx
+  backend: auto              # MuJoCo C on a CPU, MJX on a GPU (sim.backend: mujoco | mjx forces one)
   n_substeps: 1               # physics steps per DMP step: one of 50 ms (benchmarks/substeps.py chose it)
 dmp:
   forcing: ilwr

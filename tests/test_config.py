@@ -144,7 +144,7 @@ def test_a_value_out_of_range_is_refused_from_a_file_value():
 # Each choice key and the module tuples (or registries) that list its values: the modules that
 # implement them (the search methods and the simulators: their registries).
 CHOICES = {
-    "sim.backend": [(sim, "BACKENDS")], "dmp.forcing": [(types, "FORCINGS")], "dmp.phase": [(dmp, "PHASES")],
+    "sim.backend": [(sim, "BACKENDS"), (sim, "ALIASES")], "dmp.forcing": [(types, "FORCINGS")], "dmp.phase": [(dmp, "PHASES")],
     "dmp.gating": [(dmp, "GATINGS")], "demo.kind": [(demonstration, "KINDS")],
     "pi2.method": [(methods, "REGISTRY")],
     "pi2.schedule": [(pi2, "SCHEDULES")], "pi2.covariance": [(pi2, "COVARIANCE_UPDATES")],

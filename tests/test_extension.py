@@ -59,7 +59,7 @@ def lagging(spec, params, model, trajectory, start, sites) -> Motion:
 @pytest.fixture(scope="module")
 def registered():
     methods.register("hill", methods.Method(make_hill_climber, "hill climber"))
-    sim.register("lagging", sim.Backend(lagging, mjx_model=False, fix="lower pi2.noise"))
+    sim.register("lagging", sim.Backend(lagging, fix="lower pi2.noise"))
     yield
     del methods.REGISTRY["hill"], sim.BACKENDS["lagging"]
 

@@ -54,6 +54,7 @@ BACKENDS: dict[str, Backend] = {
     "point_mass": Backend(point_mass.follow, fix="lower pi2.noise or sim.kp", needs_dt=True),
 }
 AUTO = "auto"  # sim.backend: the fastest physical engine for this host (resolve)
+ALIASES = (AUTO,)  # the names sim.backend takes beside BACKENDS'; each resolves to one of them
 
 
 def register(name: str, backend: Backend) -> None:
@@ -90,7 +91,7 @@ def physical(name: str) -> bool:
 
 def choices() -> tuple[str, ...]:
     """Every name ``sim.backend`` takes."""
-    return (*BACKENDS, AUTO)
+    return (*BACKENDS, *ALIASES)
 
 
 def get(name: str) -> Backend:
