@@ -132,9 +132,9 @@ def make_model(mj_model: mujoco.MjModel, site: str = "", threads: int = 0) -> Mo
                  dof_damping=jnp.asarray(mj_model.dof_damping, dtype), timestep=jnp.asarray(mj_model.opt.timestep, dtype))
 
 
-def _simulate(n_substeps: int, names: tuple[str, ...], token, qpos, u, kp, kd, *factors):
+def _simulate(n_substeps: int, names: tuple[str, ...], dtype, token, qpos, u, kp, kd, *factors):
     """The host side of one batched call: every argument has the same leading batch axes (those of
-    ``u`` [..., N, S, nu]; ``expand_dims`` gave the unbatched ones size 1)."""
+    ``u`` [..., N, S, nu]; ``expand_dims`` gave the unbatched ones size 1); the motion in ``dtype``."""
     token, qpos, u, kp, kd, *factors = (np.asarray(x) for x in (token, qpos, u, kp, kd, *factors))
     lead = u.shape[:-3]
     flat = lambda x, tail: np.broadcast_to(x, lead + x.shape[x.ndim - tail:]).reshape(-1, *x.shape[x.ndim - tail:])  # noqa: E731
@@ -142,7 +142,6 @@ def _simulate(n_substeps: int, names: tuple[str, ...], token, qpos, u, kp, kd, *
     n_steps = u.shape[-3]
     q, qd, site = eng.run(flat(qpos, 1), flat(u, 3).reshape(-1, n_steps * n_substeps, u.shape[-1]),
                           flat(kp, 1), flat(kd, 1), {n: flat(f, 1) for n, f in zip(names, factors)}, n_substeps)
-    dtype = u.dtype
     return tuple(x.reshape(lead + x.shape[1:]).astype(dtype) for x in (q, qd, site))
 
 
@@ -161,7 +160,7 @@ def rollout(model: Model, spec: SimSpec, q0, q_ref, qd_ref, kp, kd, dynamics: Dy
     n_steps = q_ref.shape[0]
     shapes = tuple(jax.ShapeDtypeStruct((n_steps, n), dtype) for n in (model.qpos0.shape[0], model.dof_damping.shape[0], 3))
     qpos, qvel, site = jax.pure_callback(
-        functools.partial(_simulate, spec.n_substeps, names), shapes, model.token,
+        functools.partial(_simulate, spec.n_substeps, names, np.dtype(dtype)), shapes, model.token,
         mjx_sim.configuration(model, q0, spec.qpos_index), u, kp, kd, *(getattr(dynamics, n) for n in names),
         vmap_method="expand_dims")
     q, qd = mjx_sim.pick(qpos, spec.qpos_index), mjx_sim.pick(qvel, spec.dof_index)
