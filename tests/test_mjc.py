@@ -139,6 +139,11 @@ def test_batched_drawn_roll_outs_are_mujoco_c_stepped_by_hand(threads):
             np.testing.assert_allclose(motion.site[b], site, atol=1e-9, rtol=0)
         # The draws differ, and so do the roll-outs: the batch's rows are not one model's.
         assert np.abs(np.asarray(motion.q[0] - motion.q[1])).max() > 1e-3
+        # The same engine after drawn models: the file's model again, nothing of the draws left.
+        nominal = jax.jit(lambda: mjc.rollout(model, r.sim, jnp.asarray(r.q0), jnp.asarray(r.q_ref),
+                                              jnp.asarray(r.qd_ref), jnp.asarray(r.kp), jnp.asarray(r.kd), None))()
+        u = oracle.pd_controls(r.q0, r.q_ref, r.qd_ref, r.kp, r.kd, N_SUBSTEPS, damping=r.mj.dof_damping)
+        np.testing.assert_allclose(nominal.q, _loop(r.mj, r.q0, u, site_id)[0], atol=1e-9, rtol=0)
 
 
 @contextlib.contextmanager
@@ -150,6 +155,26 @@ def x64():
         yield
     finally:
         jax.config.update("jax_enable_x64", False)
+
+
+def test_a_diverging_roll_out_stays_diverged_silently(tmp_path, monkeypatch, capfd):
+    """Gains far past the physics step's stability: MuJoCo C resets the state to qpos0 and goes on
+    (a finite, wrong motion), and prints and logs a warning; the backend's roll-out is non-finite
+    from the divergence on, as MJX's, and nothing is printed or written."""
+    monkeypatch.chdir(tmp_path)
+    r = Rig()
+    unlimited = copy.copy(r.mj)
+    unlimited.actuator_forcelimited[:] = 0
+    model = mjc.make_model(unlimited, r.spec.site, 1)
+    stiff = jnp.asarray(r.kp * 1e6, jnp.float32)
+    motion = jax.jit(lambda: mjc.rollout(model, r.sim, jnp.asarray(r.q0, jnp.float32), jnp.asarray(r.q_ref, jnp.float32),
+                                         jnp.asarray(r.qd_ref, jnp.float32), stiff, jnp.asarray(r.kd, jnp.float32),
+                                         None))()
+    finite = np.isfinite(np.asarray(motion.q)).all(axis=1)
+    assert not finite[-1] and not finite[finite.argmin():].any()  # once diverged, never finite again
+    assert list(tmp_path.iterdir()) == []  # no MUJOCO_LOG.TXT
+    out, err = capfd.readouterr()
+    assert "WARNING" not in out + err
 
 
 class _Sizes:

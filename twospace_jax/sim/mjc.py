@@ -26,6 +26,7 @@ start, so the site of the state after physics step k is the sensor row of step k
 roll-out runs one physics step more than it records (its states are not used).
 """
 
+import contextlib
 import copy
 import functools
 import itertools
@@ -83,9 +84,9 @@ class Engine:
         out = self.copies[:len(kp)]
         for b, m in enumerate(out):
             m.actuator_biasprm[:, 1], m.actuator_biasprm[:, 2] = -kp[b], -kd[b]
-            drawn = Dynamics(**{name: f[b] for name, f in factors.items()})
-            for field, value in dynamics_lib.scaled(self.model, drawn).items():
-                getattr(m, field)[...] = value
+            drawn = dynamics_lib.scaled(self.model, Dynamics(**{name: f[b] for name, f in factors.items()}))
+            for field in dynamics_lib.SCALED:  # every field, so that no earlier call's draw stays
+                getattr(m, field)[...] = drawn.get(field, getattr(self.model, field))
         return out
 
     def run(self, qpos, u, kp, kd, factors: dict[str, np.ndarray], n_substeps: int):
@@ -93,20 +94,44 @@ class Engine:
         actuators' commands, kp and kd [B, nu], factors {name: [B, n]}.
 
         Returns qpos [B, N, nq] and qvel [B, N, nv] after each DMP step's S physics steps, and the
-        site [B, N, 3] at those states (zeros without a site sensor), all float64."""
+        site [B, N, 3] at those states (zeros without a site sensor), all float64; NaN from where
+        the roll-out diverged on (see :func:`_diverged`)."""
         m = self.model
         n_phys = u.shape[1]
         state = np.repeat(self.state0[None], len(u), axis=0)
         state[:, 1:1 + m.nq] = qpos  # FULLPHYSICS: time, qpos, qvel, act, ...
         control = np.concatenate([u, u[:, -1:]], axis=1)  # one step more: its sensors are the last state's
         shared = not factors and (kp == kp[:1]).all() and (kd == kd[:1]).all()
-        with self.lock:
+        with self.lock, _silent():
             models = self.models(kp[:1], kd[:1], {}) * len(u) if shared else self.models(kp, kd, factors)
             states, sensors = self.pool.rollout(models, self.datas, state, control)
-        recorded = states[:, n_substeps - 1:n_phys:n_substeps]
+        bad = _diverged(states[..., 0], m.opt.timestep)
+        rows = np.arange(n_substeps - 1, n_phys, n_substeps)
+        recorded = np.where(bad[:, rows, None], np.nan, states[:, rows])
         site = (np.zeros(recorded.shape[:2] + (3,)) if self.site is None
-                else sensors[:, n_substeps::n_substeps, self.site:self.site + 3])
+                else np.where(bad[:, rows + 1, None], np.nan, sensors[:, rows + 1, self.site:self.site + 3]))
         return recorded[..., 1:1 + m.nq], recorded[..., 1 + m.nq:1 + m.nq + m.nv], site
+
+
+def _diverged(time: np.ndarray, timestep: float) -> np.ndarray:
+    """[B, T] whether each roll-out had diverged by each physics step: MuJoCo C resets a diverging
+    simulation (a non-finite or huge qpos, qvel or qacc) to its initial state, time 0, and goes on;
+    a finite motion from qpos0 would be scored as a good roll-out, so from the reset on it is NaN,
+    a failed roll-out, as MJX's non-finite one. ``time`` [B, T]: the recorded states' times."""
+    expected = timestep * np.arange(1, time.shape[1] + 1)
+    return np.cumsum(np.abs(time - expected) > 0.5 * timestep, axis=1) > 0
+
+
+@contextlib.contextmanager
+def _silent():
+    """MuJoCo C's warnings (a diverging roll-out's "Nan, Inf or huge value in QACC") neither printed
+    nor logged to MUJOCO_LOG.TXT: the run counts failed roll-outs itself. The handler is MuJoCo's one
+    global hook; MuJoCo's own is back afterwards."""
+    mujoco.set_mju_user_warning(lambda message: None)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(None)
 
 
 _ENGINES: dict[int, Engine] = {}
@@ -133,10 +158,12 @@ def make_model(mj_model: mujoco.MjModel, site: str = "", threads: int = 0) -> Mo
 
 
 def _simulate(n_substeps: int, names: tuple[str, ...], dtype, token, qpos, u, kp, kd, *factors):
-    """The host side of one batched call: every argument has the same leading batch axes (those of
-    ``u`` [..., N, S, nu]; ``expand_dims`` gave the unbatched ones size 1); the motion in ``dtype``."""
+    """The host side of one batched call: the arguments' leading batch axes broadcast together
+    (``expand_dims`` gave an argument size 1 on the axes it is not batched on: a drawn mass is
+    batched over models where the commands need not be); the motion in ``dtype``."""
     token, qpos, u, kp, kd, *factors = (np.asarray(x) for x in (token, qpos, u, kp, kd, *factors))
-    lead = u.shape[:-3]
+    lead = np.broadcast_shapes(u.shape[:-3], qpos.shape[:-1], kp.shape[:-1], kd.shape[:-1],
+                               *(f.shape[:-1] for f in factors))
     flat = lambda x, tail: np.broadcast_to(x, lead + x.shape[x.ndim - tail:]).reshape(-1, *x.shape[x.ndim - tail:])  # noqa: E731
     eng = _ENGINES[int(token.flat[0])]
     n_steps = u.shape[-3]
