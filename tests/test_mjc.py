@@ -25,10 +25,11 @@ import mujoco
 import numpy as np
 import oracle
 import pytest
+import test_cluster as cluster_test
 import yaml
 from conftest import CONFIGS
 
-from twospace_jax import cli, runner
+from twospace_jax import cli, render, runner
 from twospace_jax import problem as problem_lib
 from twospace_jax import config as config_lib
 from twospace_jax import robot as robot_lib
@@ -300,9 +301,10 @@ def test_eval_eval_randomize_and_export_of_a_c_run(c_run, tmp_path):
 
 def test_a_sweep_over_traced_keys_on_c_is_each_settings_own_run(tmp_path):
     """A 2 x 2 grid (noise, and the PD gains: each run's roll-outs carry their own kp in one call)
-    equals each setting run alone."""
+    equals each setting run alone (to float32 round-off: one program batched, the other not)."""
     base = [*SMALL[:-2], "twospace.n_phases=1", "pi2.n_updates=3", "sim.backend=mujoco"]
-    grid = ["--grid", "pi2.noise=7,19", "--grid", "sim.kp=180,420"]
+    gains = ["[900,150,1400,7]", "[1500,260,2200,11]"]  # about 0.75 and 1.25 x SCARA's own
+    grid = ["--grid", "pi2.noise=7,19", "--grid", f"sim.kp={','.join(gains)}"]
     code, _, err = _main(["sweep", str(CONFIGS / "scara.yaml"), *grid, *_sets(*base), "--out", str(tmp_path / "s"),
                           "--quiet"])
     assert code == 0, err
@@ -312,10 +314,11 @@ def test_a_sweep_over_traced_keys_on_c_is_each_settings_own_run(tmp_path):
     for folder in settings:
         cfg = yaml.safe_load((folder / "config.yaml").read_text())
         alone = tmp_path / f"alone_{folder.name}"
-        sets = _sets(*base, f"pi2.noise={cfg['pi2']['noise']}", f"sim.kp={cfg['sim']['kp'][0]}")
+        kp = "[" + ",".join(f"{k:g}" for k in cfg["sim"]["kp"]) + "]"
+        sets = _sets(*base, f"pi2.noise={cfg['pi2']['noise']}", f"sim.kp={kp}")
         assert _main(["run", str(CONFIGS / "scara.yaml"), *sets, "--out", str(alone), "--quiet"])[0] == 0
         swept, single = (json.loads((f / "summary.json").read_text())["final_cost"] for f in (folder, alone))
-        assert swept == pytest.approx(single, rel=1e-6), folder.name
+        assert swept == pytest.approx(single, rel=1e-5), folder.name  # float32: a batch rounds as it vectorises
         costs.add(round(swept, 3))
     assert len(costs) == 4  # the gains and the noise changed every setting's result
 
@@ -326,3 +329,39 @@ def test_gradients_through_c_are_refused_and_auto_takes_mjx_for_them():
         config_lib.load_config(CONFIGS / "scara.yaml", ["sim.backend=mujoco", "pi2.method=adam"])
     cfg = config_lib.load_config(CONFIGS / "scara.yaml", ["pi2.method=adam"])
     assert problem_lib.spec_from_config(cfg).task.sim.backend == "mjx"
+
+
+def test_render_of_a_c_run(c_run, tmp_path):
+    out, _ = c_run
+    try:
+        frames = render.frames(out, seed=1, fps=4, width=64, height=48)
+    except ConfigError as err:
+        if "OpenGL" not in str(err):
+            raise
+        pytest.skip(f"no offscreen OpenGL backend here (test_render.py tests the message): {err}")
+    assert len(frames) > 3 and frames[0].shape == (48, 64, 3)
+    assert np.abs(frames[0].astype(float) - frames[-1]).max() > 0  # the arm moved
+
+
+def test_a_job_of_two_processes_on_c_equals_one_process(tmp_path):
+    """The multi-process job (2 processes x 2 CPU devices, float64) with sim.backend: mujoco: each
+    process's shard of the batch reaches MuJoCo C in its own callbacks; the results are one
+    process's of 4 devices."""
+    sweep = ["sweep", str(CONFIGS / "scara.yaml"), "--grid", "pi2.noise=5,10,20",
+             *_sets(*SMALL[:-2], "twospace.n_phases=1", "pi2.n_updates=3", "sim.backend=mujoco"), "--quiet"]
+    reference = cluster_test.start(tmp_path / "ref", cluster_test.env(tmp_path / "ref", 4),
+                                   sweep + ["--out", str(tmp_path / "ref" / "out")])
+    outcome = cluster_test.job(tmp_path, [sweep + ["--out", str(tmp_path / "shared" / "out")],
+                                          sweep + ["--out", str(tmp_path / "p1" / "out")]])
+    outcome.append(cluster_test.finish(reference))
+    assert [code for code, _ in outcome] == [0, 0, 0], [err for _, err in outcome]
+    finals = []
+    for name in ("000", "001", "002"):
+        ours, theirs = (tmp_path / where / "out" / "settings" / name for where in ("shared", "ref"))
+        np.testing.assert_allclose(np.load(ours / "policy.npz")["weights"], np.load(theirs / "policy.npz")["weights"],
+                                   rtol=0, atol=1e-12)
+        assert cluster_test.metrics(ours) == cluster_test.metrics(theirs)
+        summary = json.loads((ours / "summary.json").read_text())
+        assert summary["backend"] == "mujoco" and summary["device"] == "cpu:cpu x4"
+        finals.append(summary["final_cost"])
+    assert len(set(finals)) == 3

@@ -53,12 +53,21 @@ _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
 class Model(NamedTuple):
-    """The traced handle of a registered :class:`Engine`: what the program needs of the model."""
+    """The traced handle of a registered :class:`Engine`: what the program needs of the model (the
+    fields named as ``mjx.Model``'s, so that the helpers of :mod:`.mjx` and ``dynamics.draw`` read it)."""
 
     token: Int[Array, ""]  # the engine's key in this process's registry
     qpos0: Float[Array, "nq"]  # the model's qpos0 (the joints that are not driven start there)
     dof_damping: Float[Array, "nv"]  # the dofs' viscous damping (the driven joints' is fed forward)
+    body_mass: Float[Array, "nbody"]  # its size and dtype are what a drawn model's factors take
+    geom_friction: Float[Array, "ngeom 3"]
+    actuator_forcerange: Float[Array, "nu 2"]
     timestep: Float[Array, ""]  # the physics step [s]
+
+    nbody = property(lambda self: self.body_mass.shape[0])
+    nv = property(lambda self: self.dof_damping.shape[0])
+    ngeom = property(lambda self: self.geom_friction.shape[0])
+    nu = property(lambda self: self.actuator_forcerange.shape[0])
 
 
 class Engine:
@@ -153,8 +162,9 @@ def make_model(mj_model: mujoco.MjModel, site: str = "", threads: int = 0) -> Mo
     token = next(_TOKENS)
     _ENGINES[token] = Engine(mj_model, n_threads(threads))
     dtype = jnp.zeros(()).dtype
-    return Model(token=jnp.asarray(token, jnp.int32), qpos0=jnp.asarray(mj_model.qpos0, dtype),
-                 dof_damping=jnp.asarray(mj_model.dof_damping, dtype), timestep=jnp.asarray(mj_model.opt.timestep, dtype))
+    arrays = {name: jnp.asarray(getattr(mj_model, name), dtype)
+              for name in ("qpos0", "dof_damping", "body_mass", "geom_friction", "actuator_forcerange")}
+    return Model(token=jnp.asarray(token, jnp.int32), timestep=jnp.asarray(mj_model.opt.timestep, dtype), **arrays)
 
 
 def _simulate(n_substeps: int, names: tuple[str, ...], dtype, token, qpos, u, kp, kd, *factors):
@@ -179,7 +189,7 @@ def rollout(model: Model, spec: SimSpec, q0, q_ref, qd_ref, kp, kd, dynamics: Dy
     kp, kd = (jnp.broadcast_to(jnp.asarray(g, dtype), q0.shape) for g in (kp, kd))
     if dynamics is not None:  # the drawn gains: the PD law's feedback and reference term alike
         kp, kd = (g if f is None else g * f for g, f in ((kp, dynamics.kp), (kd, dynamics.kd)))
-    damping = mjx_sim.joint_damping(model, spec.dof_index or tuple(range(q0.shape[0]))).astype(dtype)
+    damping = mjx_sim.joint_damping(model, spec.dof_index).astype(dtype)
     u = mjx_sim.controls(q0, q_ref, qd_ref, kp, kd, spec.n_substeps, damping=damping)
     if dynamics is not None:
         u = dynamics_lib.commands(u, kp * q0, kp, kd, dynamics, spec.delay_max)
