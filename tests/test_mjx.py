@@ -204,3 +204,9 @@ def test_float64_matches_mujoco_c_exactly():
     q, _, site = c_rollout(mj, q0, oracle.pd_controls(q0, q_ref, qd_ref, kp, kd, N_SUBSTEPS))
     np.testing.assert_allclose(motion.q, q, atol=1e-10, rtol=0)
     np.testing.assert_allclose(motion.site, site, atol=1e-10, rtol=0)
+
+
+def test_an_xla_option_this_xla_does_not_know_is_left_out():
+    """jax 0.11's XLA has no ``xla_cpu_use_fusion_emitters``: asking for it there fails every compile."""
+    assert sim_mjx._knows((("xla_cpu_use_fusion_emitters", False),))
+    assert not sim_mjx._knows((("xla_cpu_no_such_option_of_tsjax", True),))
