@@ -1,5 +1,6 @@
 """Checkpoints and resume: a killed run resumes to exactly the uninterrupted result; bad
-checkpoints are refused with a clear message; a damaged newest checkpoint falls back."""
+checkpoints are refused with a clear message; a damaged newest checkpoint falls back; a save into a
+new folder reads back; a failed save names its cause."""
 
 import json
 import shutil
@@ -8,13 +9,17 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import NamedTuple
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+import orbax.checkpoint as ocp
 import pytest
 import yaml
 from conftest import CONFIGS
 
-from twospace_jax import cli
+from twospace_jax import checkpoint, cli
 
 SETTINGS = ["sim.backend=kinematic", "pi2.n_updates=200", "twospace.n_phases=5", "twospace.n_elites=5",
             "twospace.em_iters=5"]
@@ -40,6 +45,7 @@ def uninterrupted(tmp_path_factory):
     return out
 
 
+@pytest.mark.smoke
 def test_killed_run_resumes_to_the_same_weights(tmp_path, uninterrupted):
     out = tmp_path / "run"
     proc = _tsjax("run", str(CONFIGS / "nao.yaml"), *SETS, "--out", str(out), "--quiet")
@@ -108,3 +114,50 @@ def test_resume_refuses_what_it_cannot_use(tmp_path, uninterrupted, capsys):
 
     assert cli.main(["run", str(CONFIGS / "nao.yaml"), "--resume", str(other)]) == 2
     assert "takes no CONFIG" in capsys.readouterr().err
+
+
+class _State(NamedTuple):
+    """The shape of a run state that :mod:`checkpoint` needs: a typed key and arrays."""
+    key: jax.Array
+    mean: jax.Array
+
+
+def _state(seed: int) -> _State:
+    return _State(key=jax.random.key(seed), mean=jax.random.normal(jax.random.key(seed + 1), (2, 3)))
+
+
+@pytest.mark.smoke
+def test_a_save_into_a_new_folder_reads_back(tmp_path):
+    """The checkpoint folder need not exist (issue 38: orbax 0.11-0.12.12 refused to make it)."""
+    folder = tmp_path / "run" / "checkpoints"
+    state, metrics = _state(5), {"cost": np.array([3.25, 1.75, 0.5])}
+    checkpoint.save(folder, 3, state, metrics, {"fingerprint": "abc", "chunks": [1]})
+    restored, history, meta = checkpoint.restore(folder, _state(9), {"cost": np.zeros(3)}, "abc")
+    np.testing.assert_array_equal(jax.random.key_data(restored.key), jax.random.key_data(state.key))
+    np.testing.assert_array_equal(restored.mean, state.mean)
+    np.testing.assert_array_equal(history["cost"], metrics["cost"])
+    assert meta["step"] == 3 and checkpoint.resume_step(folder) == 3
+
+
+@pytest.mark.smoke
+@pytest.mark.parametrize("raised, named", [
+    (NotImplementedError("Option `create=True` with `active_processes` set is not supported.\n"
+                         "Please create the root directory yourself."),
+     "NotImplementedError: Option `create=True` with `active_processes` set is not supported."),
+    (KeyError(), "KeyError"),
+])
+def test_a_failed_save_names_the_innermost_cause(tmp_path, monkeypatch, raised, named):
+    """No OS error in the chain: the innermost error's type and first line, not 'unknown error'."""
+
+    def refuse(*args, **kwargs):
+        try:
+            raise raised
+        except type(raised) as err:
+            raise RuntimeError("orbax: the save failed") from err  # orbax wraps errors in its own
+
+    monkeypatch.setattr(ocp.CheckpointManager, "save", refuse)
+    folder = tmp_path / "checkpoints"
+    with pytest.raises(checkpoint.SaveError) as caught:
+        checkpoint.save(folder, 7, _state(5), {"cost": np.array([2.5])}, {"fingerprint": "abc"})
+    assert str(caught.value) == f"{folder}: checkpoint 7 not saved ({named})"
+    assert not any(folder.iterdir())  # nothing half-written is left

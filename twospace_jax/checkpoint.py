@@ -35,12 +35,18 @@ class SaveError(OSError):
 
 @contextlib.contextmanager
 def _manager(directory: Path):
-    """An orbax manager of ``directory``, closed on leaving; orbax's own reports are dropped."""
+    """An orbax manager of ``directory`` (made here if missing), closed on leaving; orbax's own
+    reports are dropped.
+
+    The folder is made here, not by orbax's ``create=True``: orbax before 0.12.13 refuses that
+    together with ``active_processes`` (NotImplementedError), and every save would fail."""
     _drop_orbax_reports()
+    root = Path(directory).resolve()
+    root.mkdir(parents=True, exist_ok=True)
     me = jax.process_index()  # this process alone (see the module's docstring)
     alone = ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
-    options = ocp.CheckpointManagerOptions(max_to_keep=2, create=True, multiprocessing_options=alone)
-    with ocp.CheckpointManager(Path(directory).resolve(), options=options) as manager:
+    options = ocp.CheckpointManagerOptions(max_to_keep=2, create=False, multiprocessing_options=alone)
+    with ocp.CheckpointManager(root, options=options) as manager:
         yield manager
 
 
@@ -146,12 +152,18 @@ def _remove_partial(directory: Path) -> None:
 
 
 def _cause(err: BaseException) -> str:
-    """The innermost OS error's text (e.g. 'No space left on device'), else the error's first line."""
-    while err is not None and not isinstance(err, OSError):
-        err = err.__cause__ or err.__context__
-    if err is not None and err.strerror:
-        return os_reason(err)
-    return str(err).splitlines()[0] if err is not None and str(err) else "unknown error"
+    """Why ``err`` happened, in one line: the first OS error's text down its chain of causes (e.g.
+    'disk full: No space left on device'); where the chain holds none, the innermost error's type
+    and first line (e.g. 'NotImplementedError: Option create=True ... is not supported.')."""
+    chain = [err]
+    while chain[-1].__cause__ or chain[-1].__context__:
+        chain.append(chain[-1].__cause__ or chain[-1].__context__)
+    os_error = next((e for e in chain if isinstance(e, OSError)), None)
+    if os_error is not None and os_error.strerror:
+        return os_reason(os_error)
+    cause = os_error or chain[-1]
+    first_line = str(cause).strip().split("\n")[0]
+    return f"{type(cause).__name__}: {first_line}" if first_line else type(cause).__name__
 
 
 def _readable_steps(manager, directory: Path):
