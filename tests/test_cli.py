@@ -22,6 +22,7 @@ def run_cli(capsys, *argv):
     return code, captured.out, captured.err
 
 
+@pytest.mark.smoke
 def test_run_writes_the_run_directory(tmp_path, capsys):
     out = tmp_path / "run"
     code, stdout, _ = run_cli(capsys, "run", NAO, *FAST, "--out", str(out), "--json")

@@ -64,6 +64,7 @@ def dmp_numpy(doc: dict) -> tuple[np.ndarray, ...]:
     return np.arange(n + 1) * dt, np.array(q), np.array(qd), np.array(qdd)
 
 
+@pytest.mark.smoke
 def test_export_json_reproduced_by_numpy(base, capsys):
     out = base / "at100.json"
     code, stdout, _ = call(capsys, ["export", base / "run", "--rate", "100", "--out", out])
@@ -112,6 +113,7 @@ def test_export_csv_table_and_policy_file(base, capsys):
                                atol=1e-4 * np.abs(qdd).max())
 
 
+@pytest.mark.smoke
 def test_eval_replays_at_a_new_start_and_goal(base, capsys):
     before = snapshot(base / "run")
     out = base / "replayed"

@@ -22,6 +22,7 @@ def result():
     return runner.run(cfg)
 
 
+@pytest.mark.smoke
 def test_a_few_mjx_updates_lower_the_cost(result):
     s, cost = result.summary, result.metrics["cost"][0]
     assert s["status"] == "ok" and np.all(result.metrics["n_failed"] == 0)

@@ -80,6 +80,7 @@ def _rows(folder):
     return json.loads((folder / "sweep.json").read_text())["rows"]
 
 
+@pytest.mark.smoke
 def test_every_setting_is_a_run_directory(swept):
     folder, _ = swept
     rows = _rows(folder)
@@ -127,6 +128,7 @@ def test_an_interrupted_sweep_is_unfinished(interrupted):
     assert checkpoint.read_meta(pristine / "checkpoints")["step"] == 1
 
 
+@pytest.mark.smoke
 def test_resumed_sweep_equals_the_uninterrupted_one(swept, resumed):
     """Re-run from the sweep's own config.yaml (no --grid) and resumed: the same sweep, bit for bit."""
     full, (folder, out) = swept[0], resumed
