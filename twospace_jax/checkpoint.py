@@ -38,7 +38,7 @@ def _manager(directory: Path):
     """An orbax manager of ``directory`` (made here if missing), closed on leaving; orbax's own
     reports are dropped.
 
-    The folder is made here, not by orbax's ``create=True``: orbax before 0.12.13 refuses that
+    The folder is made here, not by orbax's ``create=True``: orbax 0.11 to 0.12.12 refuse that
     together with ``active_processes`` (NotImplementedError), and every save would fail."""
     _drop_orbax_reports()
     root = Path(directory).resolve()
@@ -156,8 +156,8 @@ def _cause(err: BaseException) -> str:
     'disk full: No space left on device'); where the chain holds none, the innermost error's type
     and first line (e.g. 'NotImplementedError: Option create=True ... is not supported.')."""
     chain = [err]
-    while chain[-1].__cause__ or chain[-1].__context__:
-        chain.append(chain[-1].__cause__ or chain[-1].__context__)
+    while (inner := chain[-1].__cause__ or chain[-1].__context__) is not None and inner not in chain:
+        chain.append(inner)
     os_error = next((e for e in chain if isinstance(e, OSError)), None)
     if os_error is not None and os_error.strerror:
         return os_reason(os_error)
