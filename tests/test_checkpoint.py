@@ -145,7 +145,7 @@ def test_a_save_into_a_new_folder_reads_back(tmp_path):
                          "Please create the root directory yourself."),
      "NotImplementedError: Option `create=True` with `active_processes` set is not supported."),
     (KeyError(), "KeyError"),
-])
+], ids=["NotImplementedError", "KeyError without a message"])
 def test_a_failed_save_names_the_innermost_cause(tmp_path, monkeypatch, raised, named):
     """No OS error in the chain: the innermost error's type and first line, not 'unknown error'."""
 
