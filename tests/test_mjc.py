@@ -109,6 +109,7 @@ def _by_hand(r: Rig, d: Dynamics) -> mujoco.MjModel:
     return mj
 
 
+@pytest.mark.smoke
 @pytest.mark.parametrize("threads", [1, 2])
 def test_batched_drawn_roll_outs_are_mujoco_c_stepped_by_hand(threads):
     """Three roll-outs, each on its own drawn model (every quantity: factors, gains, a delay, the
@@ -256,6 +257,7 @@ def c_run(tmp_path_factory):
     return out, stdout + stderr
 
 
+@pytest.mark.smoke
 def test_auto_is_mujoco_c_on_a_cpu_host_and_says_so(c_run):
     out, printed = c_run
     assert config_lib.load_config(CONFIGS / "scara.yaml").sim.backend == "auto"

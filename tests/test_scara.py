@@ -13,10 +13,10 @@ from twospace_jax import runner
 
 @pytest.fixture(scope="module")
 def result():
-    """The shipped SCARA task, MJX, 4 updates of 4 roll-outs (the physics step stays 10 ms), as plain
+    """The shipped SCARA task on MJX (it ships with sim.backend: auto), 4 updates of 4 roll-outs (the physics step stays 10 ms), as plain
     PI² (one phase: 4 updates leave the shipped two phases too few roll-outs for their elites; the
     refit has tests of its own)."""
-    cfg = config_lib.load_config(CONFIGS / "scara.yaml", ["pi2.n_updates=4", "pi2.n_rollouts=4",
+    cfg = config_lib.load_config(CONFIGS / "scara.yaml", ["sim.backend=mjx", "pi2.n_updates=4", "pi2.n_rollouts=4",
                                                           "twospace.n_phases=1"])
     assert cfg.sim.backend == "mjx" and cfg.task.via.space == "task"
     return runner.run(cfg)
