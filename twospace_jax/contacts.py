@@ -6,8 +6,8 @@ slow to step and, with mesh pairs, to compile (gymnasium-robotics' Franka kitche
 all of them, its compile grew past 12 GB). The default, ``task``, keeps the contacts the task can
 make and drops the rest:
 
-* the robot's self-collisions go (pairs of two bodies moved by its PD joints, and each first link
-  with the base it turns in), as with ``robot``;
+* the robot's self-collisions go (pairs of two of its bodies: those its PD joints move and its
+  fixed base, :func:`robot_bodies`), as with ``robot``;
 * a robot body whose colliding geoms include primitives (sphere, capsule, box, ...) stops
   colliding with its meshes: the primitives are its collision model, the meshes its picture;
 * a geom of the robot and one of the environment are kept as a pair only where some sampled
@@ -53,17 +53,34 @@ def name_bodies(s: mujoco.MjSpec) -> None:
 
 
 def robot_bodies(s: mujoco.MjSpec, joints) -> list:
-    """The bodies moved by one of the PD ``joints`` (names): the robot, as opposed to its environment."""
+    """The robot, as opposed to its environment: its kinematic tree, the bodies moved by one of the
+    PD ``joints`` (names) and its fixed base. The base is the world's child on the path to those
+    joints when it has no joint of its own, with the jointless bodies below it on that path (a
+    mount, a pedestal, the arm's link 0) and every jointless body hanging from them: the parts
+    welded to it. A body of the scene off that path (a table the arm stands beside, the floor, a
+    drawer) stays the environment's, and so does a body with a joint of its own that no PD joint
+    moves."""
     world, driven = s.worldbody.name, set(joints)
 
-    def moved(body) -> bool:
+    def path(body) -> list:  # the body, its parent, ... up to the world's child
+        out = []
         while body.name != world:
-            if any(j.name in driven for j in body.joints):
-                return True
+            out.append(body)
             body = body.parent
-        return False
+        return out
 
-    return [b for b in s.bodies if b.name != world and moved(b)]
+    bodies = [b for b in s.bodies if b.name != world]
+    paths = {b.name: path(b) for b in bodies}
+    moved = {b.name for b in bodies if any(j.name in driven for p in paths[b.name] for j in p.joints)}
+    base = set()
+    for name in moved:
+        for p in reversed(paths[name]):  # from the world's child down to the first joint
+            if len(p.joints):
+                break
+            base.add(p.name)
+    welded = {b.name for b in bodies if not any(len(p.joints) for p in paths[b.name])
+              and any(p.name in base for p in paths[b.name])}
+    return [b for b in bodies if b.name in moved | welded]
 
 
 def _colliding(geom) -> bool:
@@ -71,10 +88,11 @@ def _colliding(geom) -> bool:
 
 
 def without_self_collisions(s: mujoco.MjSpec, joints) -> None:
-    """Exclude every pair of bodies that are both part of the robot (moved by one of the PD
-    ``joints``), and each of its first links with the body it is mounted on (MuJoCo drops parent–
-    child pairs but those of a parent fixed to the world: the base link a robot turns in): the
-    robot's self-collisions go; explicit ``<pair>``s stay."""
+    """Exclude every pair of bodies that are both part of the robot (:func:`robot_bodies`: moved by
+    one of the PD ``joints``, or its fixed base), and each of its first links with the body it is
+    mounted on where that is not the robot's (a free-floating carriage; MuJoCo drops parent–child
+    pairs but those of a parent fixed to the world): the robot's self-collisions go; explicit
+    ``<pair>``s stay."""
     robot = robot_bodies(s, joints)
     links = [b.name for b in robot if any(_colliding(g) for g in b.geoms)]
     for a, b in itertools.combinations(links, 2):
@@ -154,9 +172,10 @@ def task_choice(model: mujoco.MjModel, robot: set[int], lo: np.ndarray, hi: np.n
     touchable = {int(body[g]) for p in reached for g in p if int(body[g]) in movable}
     rest = {p for p in near(model, model.qpos0[None], MARGIN) if not (ours(p[0]) or ours(p[1]))}
     kept = reached | rest
-    for b in touchable:  # a body the robot may push: every contact of it may come
+    fixed = lambda h: int(body[h]) not in robot or model.body_weldid[body[h]] == 0  # noqa: E731  (the base too)
+    for b in touchable:  # a body the robot may push: every contact of it may come, the robot's base's too
         geoms = [g for g in range(model.ngeom) if body[g] == b]
-        kept |= {(min(g, h), max(g, h)) for g in geoms for h in range(model.ngeom) if body[h] not in robot}
+        kept |= {(min(g, h), max(g, h)) for g in geoms for h in range(model.ngeom) if fixed(h)}
     pair_of = lambda a, b: (min(body[a], body[b]), max(body[a], body[b]))  # noqa: E731
     movable_geom = lambda a, b: b if model.body_weldid[body[b]] != 0 else a  # noqa: E731
     lost = {movable_geom(a, b): (a, b) for a, b in sorted(kept) if not (ours(a) or ours(b))
