@@ -1,100 +1,154 @@
-"""What MJX's contact pairs cost: compile time, peak memory and time per update against the number
-of geom pairs, the measurement behind ``sim.mjx.MAX_CONTACT_PAIRS``.
+"""What MJX's contact pairs cost, by the kind of pair: the table behind ``sim.mjx.PAIR_US``,
+``MESH_PAIR_US`` and ``STEP_US`` (the price of a run's pairs, its header and its refusal).
 
-    python benchmarks/contact_pairs.py --out benchmarks/results [--pairs 16 64 256 1024] [--updates 5]
+    python benchmarks/contact_pairs.py --out benchmarks/results [--steps 50] [--repeats 2]
 
-Each row is one ``tsjax run`` in its own process (a fresh compile, the persistent cache off, a
-12 GB address-space limit as in ``user_robot.py``) of a one-joint arm whose forearm carries K
-capsules and whose world holds B boxes, K x B = the pairs (``sim.contacts: model``: MJX checks
-them all, the boxes are in reach), 10 roll-outs x 100 DMP steps x 5 physics steps, ``--updates``
-PI² updates, with the bound lifted in the measured process. Recorded: the pairs MJX checks, compile s, ms per update, the process's peak
-resident memory (GB) and the exit status (3: killed by the memory limit or failed).
+MJX has no broad phase: every geom pair is collided at every physics step of every roll-out, and
+its cost depends on the pair's geom types (a mesh's on its convex hull's vertices: MJX's
+mesh-mesh test checks every edge of one hull against every edge of the other). Each row is one
+jitted program of ``jax.vmap`` over 10 roll-outs of ``--steps`` ``mjx.step``s (the PD roll-out's
+batch; float32, the CPU options of ``sim.mjx.compiler_options``) of a one-hinge link carrying two
+geoms of one type beside two world geoms of another (4 pairs, 5 mm apart), the model's own
+physics in MJX's JAX implementation. Recorded: compile s, and µs per pair, physics step and
+roll-out: (the program's time - the same program with contacts disabled) / (4 x steps x 10), the
+fastest of ``--repeats`` calls (a mesh-mesh row of more than 16 vertices runs fewer steps, at
+least 5, in proportion). Meshes are convex point clouds (a Fibonacci sphere of radius
+5 cm) of 8 ... 128 hull vertices. The pair-free rows time a chain of n hinges (capsule links,
+contacts disabled): the step a run's pairs are weighed against (``STEP_US``, by degrees of freedom).
 """
 
 import argparse
-import json
 import math
-import os
-import subprocess
 import sys
-import tempfile
-import threading
 import time
 from pathlib import Path
 
-import yaml
+import jax
+import mujoco
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from report import write_report  # noqa: E402
-from user_robot import limit_memory  # noqa: E402  (the same 12 GB address-space limit)
 
-ROOT = Path(__file__).resolve().parents[1]
+from twospace_jax.sim import mjx as mjx_sim  # noqa: E402
+
+N_ROLLOUTS = 10
+PRIMITIVE_PAIRS = [  # (on the link, in the world): every primitive pair MJX can collide
+    ("sphere", "plane"), ("capsule", "plane"), ("box", "plane"), ("ellipsoid", "plane"), ("cylinder", "plane"),
+    ("sphere", "sphere"), ("sphere", "capsule"), ("sphere", "cylinder"), ("sphere", "ellipsoid"), ("sphere", "box"),
+    ("capsule", "capsule"), ("capsule", "box"), ("capsule", "ellipsoid"), ("capsule", "cylinder"),
+    ("ellipsoid", "ellipsoid"), ("ellipsoid", "cylinder"), ("cylinder", "cylinder"), ("box", "box"),
+]
+PRIMITIVE_MESH = ["plane", "sphere", "capsule", "box"]  # against a mesh, at each hull size
+HULLS = [8, 16, 32, 64, 128]  # hull vertices of the meshes, mesh-mesh
+PRIMITIVE_HULLS = [16, 128]  # and against a primitive (linear in the hull)
+CHAINS = [1, 6, 12]  # hinges of the pair-free rows
+SIZES = {"sphere": "0.03", "capsule": "0.02 0.03", "box": "0.03 0.03 0.03", "ellipsoid": "0.03 0.025 0.02",
+         "cylinder": "0.03 0.03", "plane": "1 1 0.1"}
 
 
-def model(pairs: int) -> str:
-    """An MJCF arm with about ``pairs`` capsule-box pairs: K capsules on the link, B boxes around it."""
-    k = max(1, int(math.sqrt(pairs)))
-    b = max(1, round(pairs / k))
-    capsules = "".join(f'<geom type="capsule" fromto="{0.05 * i:.2f} 0 0 {0.05 * i + 0.04:.2f} 0 0" size="0.01"/>'
-                       for i in range(k))
-    boxes = "".join(f'<geom type="box" size="0.02 0.02 0.02" pos="{0.6 * math.cos(2 * math.pi * j / b):.3f} '
-                    f'{0.6 * math.sin(2 * math.pi * j / b):.3f} 0"/>' for j in range(b))
-    return (f'<mujoco model="pairs{pairs}"><option timestep="0.01"/><worldbody>{boxes}'
-            f'<body name="link"><joint name="j" axis="0 0 1"/><geom type="capsule" fromto="0 0 0 0.3 0 0" '
-            f'size="0.02" contype="0" conaffinity="0"/>{capsules}</body></worldbody>'
-            '<actuator><motor joint="j" ctrlrange="-10 10"/></actuator></mujoco>')
+def hull(n: int) -> str:
+    """``n`` points on a sphere of radius 5 cm (a Fibonacci lattice): a convex mesh of n hull vertices."""
+    i = np.arange(n) + 0.5
+    z, phi = 1 - 2 * i / n, math.pi * (1 + 5 ** 0.5) * i
+    r = np.sqrt(1 - z ** 2)
+    return " ".join(f"{x:.5f}" for x in (0.05 * np.stack([r * np.cos(phi), r * np.sin(phi), z], 1)).ravel())
 
 
-def measure(pairs: int, updates: int, folder: Path, timeout: float) -> dict:
-    """One run at about ``pairs`` geom pairs: the row."""
-    xml = folder / f"pairs{pairs}.xml"
-    xml.write_text(model(pairs))
-    config = {"robot": {"model": str(xml)}, "sim": {"backend": "mjx", "contacts": "model"},
-              "demo": {"kind": "minimum_jerk"},
-              "task": {"joints": ["j"], "start": [0.0], "goal": [1.0], "via": {"point": [0.5]}},
-              "pi2": {"n_updates": updates}}
-    path = folder / f"pairs{pairs}.yaml"
-    path.write_text(yaml.safe_dump(config))
-    out = folder / f"run{pairs}"
-    env = {**os.environ, "JAX_ENABLE_COMPILATION_CACHE": "false", "PYTHONPATH": str(ROOT)}
-    code = ("import sys; from twospace_jax.sim import mjx; mjx.MAX_CONTACT_PAIRS = 10**9\n"  # the bound lifted
-            "from twospace_jax import cli; sys.exit(cli.main(sys.argv[1:]))")
+def _geom(kind: str, pos: str, mesh: str = "") -> str:
+    if kind == "mesh":
+        return f'<geom type="mesh" mesh="{mesh}" pos="{pos}"/>'
+    return f'<geom type="{kind}" size="{SIZES[kind]}" pos="{pos}"/>'
+
+
+def pair_model(link: str, world: str, vertices: int = 0) -> str:
+    """The link's two geoms of type ``link`` beside the world's two of type ``world`` (a plane below
+    them), 4 pairs, each 5 mm from its partner; meshes of ``vertices`` hull vertices."""
+    asset = f'<asset><mesh name="hull" vertex="{hull(vertices)}"/></asset>' if vertices else ""
+    if world == "plane":
+        fixed = _geom("plane", "0 0 -0.06") + _geom("plane", "0 0 -0.07")
+    else:
+        fixed = "".join(_geom(world, f"0.3 {0.3 * j} 0.105", "hull") for j in range(2))
+    moving = "".join(_geom(link, f"0.3 {0.3 * i} 0", "hull") for i in range(2))
+    return (f'<mujoco><option timestep="0.002"/>{asset}<worldbody>{fixed}<body name="link"><joint axis="0 0 1"/>'
+            f'{moving}</body></worldbody><actuator><motor joint="joint" ctrlrange="-1 1"/></actuator></mujoco>'
+            ).replace('<joint axis', '<joint name="joint" axis')
+
+
+def chain_model(n: int) -> str:
+    """A chain of ``n`` hinges with capsule links (contacts disabled by the caller)."""
+    body = ""
+    for i in reversed(range(n)):
+        axis = "0 0 1" if i % 2 == 0 else "0 1 0"
+        body = (f'<body pos="{0.1 if i else 0} 0 0"><joint name="j{i}" axis="{axis}"/>'
+                f'<geom type="capsule" fromto="0 0 0 0.1 0 0" size="0.02"/>{body}</body>')
+    motors = "".join(f'<motor joint="j{i}" ctrlrange="-1 1"/>' for i in range(n))
+    return f'<mujoco><option timestep="0.002"/><worldbody>{body}</worldbody><actuator>{motors}</actuator></mujoco>'
+
+
+def timed(xml: str, steps: int, repeats: int, contacts: bool = True) -> tuple[float, float, int]:
+    """(compile s, µs per physics step and roll-out, pairs MJX checks) of ``xml``'s batched program
+    of ``steps`` physics steps."""
+    model = mujoco.MjModel.from_xml_string(xml)
+    if not contacts:
+        model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    pairs = mjx_sim.contact_pairs(model)["total"] if contacts else 0
+    mx = mjx_sim.mjx.put_model(model, impl="jax")
+    ctrl = 0.1 * np.ones((N_ROLLOUTS, steps, model.nu), np.float32)
+
+    def rollout(u):
+        def step(d, u_k):
+            return mjx_sim.mjx.step(mx, d.replace(ctrl=u_k)), None
+        d, _ = jax.lax.scan(step, mjx_sim.mjx.make_data(mx), u)
+        return d.qpos
+
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-c", code, "run", str(path), "--out", str(out), "--json"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env,
-                            preexec_fn=limit_memory)
-    timer = threading.Timer(timeout, proc.kill)
-    timer.start()
-    stderr = proc.stderr.read()
-    _, status, usage = os.wait4(proc.pid, 0)  # the child's own peak resident memory
-    timer.cancel()
-    exit_code = os.waitstatus_to_exitcode(status)
-    row = {"pairs_asked": pairs, "exit": exit_code, "wall_s": round(time.perf_counter() - t0, 1),
-           "peak_rss_gb": round(usage.ru_maxrss / 2**20, 2)}
-    if exit_code == -9:
-        return {**row, "message": f"killed after {timeout:g} s"}
-    if not (out / "summary.json").is_file():
-        return {**row, "message": (stderr.strip().splitlines() or ["?"])[-1]}
-    s = json.loads((out / "summary.json").read_text())
-    return {**row, "pairs": s["robot"]["contact_pairs"]["total"], "compile_s": round(s["compile_time_s"], 1),
-            "ms_per_update": round(1e3 * s["run_time_s"] / updates, 1)}
+    run = jax.jit(jax.vmap(rollout), compiler_options=mjx_sim.compiler_options()).lower(ctrl).compile()
+    compile_s = time.perf_counter() - t0
+    run(ctrl).block_until_ready()
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        run(ctrl).block_until_ready()
+        best = min(best, time.perf_counter() - t0)
+    return compile_s, 1e6 * best / (steps * N_ROLLOUTS), pairs
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="bench_out")
-    parser.add_argument("--pairs", type=int, nargs="+", default=[16, 64, 256, 1024])
-    parser.add_argument("--updates", type=int, default=5)
-    parser.add_argument("--timeout", type=float, default=900, help="seconds per run")
+    parser.add_argument("--steps", type=int, default=50)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--hulls", type=int, nargs="+", default=HULLS, help="mesh-mesh hull vertices")
+    parser.add_argument("--primitive-hulls", type=int, nargs="+", default=PRIMITIVE_HULLS)
     args = parser.parse_args(argv)
     rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for pairs in args.pairs:
-            rows.append(measure(pairs, args.updates, Path(tmp), args.timeout))
-            print(rows[-1], flush=True)
-    meta = {"task": f"one-joint arm, K capsules x B boxes (sim.contacts: model), 10 roll-outs x 100 DMP steps x 5 "
-                    f"physics steps, {args.updates} PI² updates; one process per row, compiled cold, 12 GB limit",
-            "peak_rss_gb": "the run's peak resident memory"}
+
+    def add(row: dict) -> None:
+        rows.append(row)
+        print(row, flush=True)
+
+    free = timed(pair_model("sphere", "sphere"), args.steps, args.repeats, contacts=False)[1]
+    for n in CHAINS:
+        compile_s, us, _ = timed(chain_model(n), args.steps, args.repeats, contacts=False)
+        add({"kind": "pair-free", "dofs": n, "hull": None, "pairs": 0, "steps": args.steps, "compile_s": round(compile_s, 1), "step_us": round(us, 2)})
+    cases = [(a, b, 0) for a, b in PRIMITIVE_PAIRS]
+    cases += [("mesh", b, v) for b in PRIMITIVE_MESH for v in args.primitive_hulls]
+    cases += [("mesh", "mesh", v) for v in args.hulls]
+    for link, world, vertices in cases:
+        # mesh-mesh grows faster than the hull's square: fewer steps keep a row within seconds
+        steps = max(5, args.steps * 16 // vertices) if world == "mesh" and vertices > 16 else args.steps
+        compile_s, us, pairs = timed(pair_model(link, world, vertices), steps, args.repeats)
+        kind = "-".join(sorted((link, world)))
+        add({"kind": kind, "dofs": 1, "hull": vertices or None, "pairs": pairs, "steps": steps,
+             "compile_s": round(compile_s, 1),
+             "step_us": round(us, 2), "pair_us": round((us - free) / pairs, 2)})
+    meta = {"task": f"a one-hinge link's 2 geoms beside 2 world geoms (4 pairs), {N_ROLLOUTS} roll-outs x "
+                    f"{args.steps} mjx.step, jitted once; the fastest of {args.repeats} calls",
+            "pair_us": "µs per pair, physics step and roll-out: (step_us - the pair-free step "
+                       f"{free:.2f} µs) / pairs", "hull": "hull vertices of each mesh",
+            "pair-free": "a chain of `dofs` hinges, contacts disabled: step_us per physics step and roll-out",
+            "device": jax.devices()[0].device_kind}
     for path in write_report(args.out, "contact_pairs", rows, meta):
         print(f"wrote {path}")
     return 0

@@ -17,7 +17,9 @@ inverted_double_pendulum (cart learned, poles passive) and swimmer, as the insta
 ships them, and the 7-DoF Franka arm with mesh collision geometry of gymnasium-robotics' kitchen
 (``kitchen_env_model.xml``, a bench-only dependency: ``pip install gymnasium-robotics``), on
 defaults (``sim.contacts: task``), with ``sim.contacts: robot`` (every pair but the arm's
-self-collisions: refused) and with ``sim.contacts: off``.
+self-collisions: refused) and with ``sim.contacts: off``; and three all-mesh arms on a mesh base,
+on defaults and with ``sim.contacts: off``: robosuite's UR5e (6-DoF) and xArm7 (7-DoF), and
+dm_control's Kinova Jaco (6-DoF, no actuators: ``robot.actuate``; bench-only dependencies too).
 """
 
 import argparse
@@ -39,6 +41,7 @@ from report import write_report  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 MEMORY = 12 * 2**30  # bytes of address space per run
 FRANKA = [f"robot:panda0_joint{i}" for i in range(1, 8)]
+JACO = [f"joint_{i}" for i in range(1, 7)]  # dm_control's Jaco has no actuators: robot.actuate
 
 
 def _asset(package: str, *parts: str) -> Path | None:
@@ -56,6 +59,17 @@ def models() -> dict[str, tuple[Path | None, dict, tuple[str, ...]]]:
     franka_task = {"joints": FRANKA, "start": [0.0, -1.2, 0.0, -2.6, 0.0, 1.4, 0.0],
                    "goal": [0.6, -1.1, 0.2, -2.5, 0.4, 1.5, 0.6],
                    "via": {"point": [0.3, -0.9, -0.2, -2.2, 0.2, 1.6, 0.4]}}
+    robots = lambda name: _asset("robosuite", "models", "assets", "robots", name, "robot.xml")  # noqa: E731
+    ur5e, xarm7 = robots("ur5e"), robots("xarm7")
+    jaco = _asset("dm_control", "third_party", "kinova", "jaco_arm.xml")
+    ur5e_task = {"joints": ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",
+                            "wrist_3_joint"], "start": [0.0, -1.57, 1.57, -1.57, -1.57, 0.0],
+                 "goal": [0.8, -1.2, 1.2, -1.2, -1.2, 0.5], "via": {"point": [0.4, -1.9, 1.9, -1.0, -1.9, 0.3]}}
+    xarm7_task = {"joints": [f"joint{i}" for i in range(1, 8)], "start": [0.0, 0.0, 0.0, 0.766, 0.0, 0.0, 0.0],
+                  "goal": [0.6, 0.415, 0.6, 1.085, 0.6, 0.469, 0.6],
+                  "via": {"point": [-0.3, -0.208, -0.3, 0.606, -0.3, -0.235, -0.3]}}
+    jaco_task = {"joints": JACO, "start": [0.0, 3.14, 3.14, 0.0, 0.0, 0.0], "goal": [0.8, 2.6, 3.6, 0.5, 0.5, 0.5],
+                 "via": {"point": [0.4, 2.2, 4.0, -0.5, 1.0, 0.3]}}
     return {
         "reacher": (gym("reacher"), {"joints": ["joint0", "joint1"], "start": [0.0, 0.5], "goal": [1.5, 1.5],
                                      "via": {"point": [0.0, 0.12, 0.01], "space": "task"}}, ()),
@@ -73,6 +87,14 @@ def models() -> dict[str, tuple[Path | None, dict, tuple[str, ...]]]:
         "franka_kitchen": (kitchen, franka_task, ()),
         "franka_kitchen (contacts robot)": (kitchen, franka_task, ("sim.contacts=robot",)),
         "franka_kitchen (contacts off)": (kitchen, franka_task, ("sim.contacts=off",)),
+        # All-mesh arms on a mesh base, as their packages ship them (issue 37; bench-only dependencies:
+        # pip install dm_control; robosuite with --no-deps, only its model files are read).
+        "ur5e": (ur5e, ur5e_task, ()),
+        "ur5e (contacts off)": (ur5e, ur5e_task, ("sim.contacts=off",)),
+        "xarm7": (xarm7, xarm7_task, ()),
+        "xarm7 (contacts off)": (xarm7, xarm7_task, ("sim.contacts=off",)),
+        "jaco": (jaco, jaco_task, (f"robot.actuate={JACO}",)),
+        "jaco (contacts off)": (jaco, jaco_task, (f"robot.actuate={JACO}", "sim.contacts=off")),
     }
 
 

@@ -274,8 +274,9 @@ def test_a_movement_into_dropped_contacts_is_found(tmp_path):
     assert contacts_lib.touched(everything, simulated, simulated.qpos0[None]) == []
     assert contacts_lib.touched(everything, simulated, np.stack([simulated.qpos0, behind])) == ["world–fore"]
     lines = playback.warnings({"seeds": [{"contacts_touched": []}, {"contacts_touched": ["world–fore"]}]})
-    assert lines == ["the final movement touches 1 body pair(s) that sim.contacts: task did not simulate "
-                     "(world–fore); set sim.contacts: robot to simulate them"]
+    assert lines == ["the final movement touches 1 body pair(s) that MJX did not simulate touching (world–fore: "
+                     "dropped by sim.contacts: task, or beyond the hulls sim.mesh_hull capped); set sim.contacts: "
+                     "robot (and sim.mesh_hull: 0) to simulate them"]
 
 
 def test_too_many_contact_pairs_are_refused_in_one_line(tmp_path, capsys, monkeypatch):

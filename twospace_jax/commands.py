@@ -157,10 +157,18 @@ def _describe_run(cfg, problem, out: Path, say) -> None:
     if cfg.sim.backend == "mjx" and robot.user:
         for line in robot_lib.describe_lines(robot_lib.describe(cfg)):
             say(line)
-        pairs = mjx_sim.contact_pairs(robot_lib.build(cfg))
+        model = robot_lib.build(cfg)
+        pairs, price = mjx_sim.contact_pairs(model), mjx_sim.pair_price(model)
         kinds = ", ".join(f"{k} {n}" for k, n in pairs.items() if k != "total")
         choice = robot_lib.contact_choice(cfg)
-        say(f"contacts: {pairs['total']} geom pairs checked" + (f" ({kinds})" if kinds else "") + _dropped(choice))
+        cost = (f", priced {mjx_sim.format_us(price['pairs_us'])} a physics step and roll-out, "
+                f"{price['ratio']:.2g}x the pair-free step (2-core CPU)" if pairs["total"] else "")
+        say(f"contacts: {pairs['total']} geom pairs checked" + (f" ({kinds})" if kinds else "") + cost
+            + _dropped(choice))
+        if line := robot_lib.hull_line(model, cfg.sim.mesh_hull):
+            say(line)
+        if note := mjx_sim.cost_note(model):
+            print(f"tsjax: warning: {note}", file=sys.stderr)
         for body in choice.get("not_collidable_in_mjx", ()):
             print(f"tsjax: warning: the environment's body {body} collides with nothing (sim.contacts: task): MJX "
                   "has no collision function for that pair, and the robot cannot reach the body", file=sys.stderr)

@@ -71,6 +71,7 @@ RANGES: dict[str, Range] = {
     "seed": Range(0, types_lib.SEED_LIMIT - 1, integer=True),
     "sim.n_substeps": Range(1, 1000, integer=True),
     "sim.solver_iterations": Range(1, 1000, integer=True),
+    "sim.mesh_hull": Range(0, 1_000_000, integer=True),  # 0: the file's hulls; else at least 4 (MuJoCo's maxhullvert)
     "sim.kp": Range(0, 1e9),
     "sim.kd": Range(0, 1e9),
     "robot.kp": Range(0, 1e9),
@@ -138,12 +139,15 @@ class SimConfig:
     solver_iterations: int = 1
     limits: str = "model"  # model (keep the model's joint limits) | off
     contacts: str = "task"  # task (those the task can make) | robot (no self-collisions) | model (all) | off
+    mesh_hull: int = robot_lib.MESH_HULL  # most vertices of a mesh's convex hull in MJX; 0: the file's own
 
     def validate(self) -> None:
         _choice("sim.backend", self.backend, tuple(sim_lib.BACKENDS))
         _choice("sim.limits", self.limits, robot_lib.LIMIT_MODES)
         _choice("sim.contacts", self.contacts, robot_lib.CONTACT_MODES)
         _check_ranges("sim", self)
+        if 0 < self.mesh_hull < 4:
+            _fail("sim.mesh_hull", "0 (the file's own hulls) or at least 4 vertices", self.mesh_hull)
 
 
 @dataclass(frozen=True)

@@ -105,21 +105,24 @@ def actuators(robot: robot_lib.RobotSpec, force: np.ndarray) -> dict:
 
 
 def dropped_touched(problem, qpos: np.ndarray) -> list[str]:
-    """The body pairs ``sim.contacts: task`` did not simulate that the played-back configurations
-    ``qpos`` [N + 1, nq] (:attr:`Playback.qpos`) penetrate, as ``"a–b"``: the task's envelope was
-    too narrow for the learned movement (:func:`twospace_jax.contacts.touched`)."""
-    if problem.config.sim.contacts != "task":
+    """The body pairs that the played-back configurations ``qpos`` [N + 1, nq]
+    (:attr:`Playback.qpos`) penetrate with the file's full meshes and that MJX did not simulate
+    touching, as ``"a–b"``: dropped by ``sim.contacts: task`` (the task's envelope was too narrow
+    for the learned movement), or touching beyond a hull that ``sim.mesh_hull`` capped
+    (:func:`twospace_jax.contacts.touched`)."""
+    if problem.config.sim.contacts == "off":
         return []
     return contacts_lib.touched(*_with_and_without_dropped(problem.config), qpos)
 
 
 @functools.lru_cache(maxsize=4)
 def _with_and_without_dropped(cfg) -> tuple[mujoco.MjModel, mujoco.MjModel]:
-    """(the model without dropped contacts, ``sim.contacts: robot``; the simulated one), built
-    once per config, not once per seed."""
+    """(the model with the file's full meshes and, for ``sim.contacts: task``, without dropped
+    contacts (``robot``); the simulated one), built once per config, not once per seed."""
     robot = robot_lib.spec(cfg.robot, cfg.base_dir)
     model = robot_lib.build(cfg)
-    return robot_lib.mj_model(robot, timestep=model.opt.timestep, contacts="robot"), model
+    everything = "robot" if cfg.sim.contacts == "task" else cfg.sim.contacts
+    return robot_lib.mj_model(robot, timestep=model.opt.timestep, contacts=everything), model
 
 
 def warnings(summary: dict) -> list[str]:
@@ -128,9 +131,10 @@ def warnings(summary: dict) -> list[str]:
     lines = []
     pairs = sorted({p for s in summary.get("seeds", [summary]) for p in s.get("contacts_touched", ())})
     if pairs:
-        lines.append(f"the final movement touches {len(pairs)} body pair(s) that sim.contacts: task did not "
-                     f"simulate ({', '.join(pairs[:3])}{', ...' if len(pairs) > 3 else ''}); set "
-                     "sim.contacts: robot to simulate them")
+        lines.append(f"the final movement touches {len(pairs)} body pair(s) that MJX did not simulate touching "
+                     f"({', '.join(pairs[:3])}{', ...' if len(pairs) > 3 else ''}: dropped by sim.contacts: task, "
+                     "or beyond the hulls sim.mesh_hull capped); set sim.contacts: robot (and sim.mesh_hull: 0) "
+                     "to simulate them")
     for name, a in summary.get("actuators", {}).items():
         if a["saturated_fraction"] > 0:
             lines.append(f"joint {name!r} is at its force limit {a['limit']:.4g} {a['unit']} in "

@@ -133,6 +133,10 @@ LIMIT_MODES = ("model", "off")  # sim.limits: as the model has them, or turned o
 # but the robot's self-collisions (bodies its PD joints move), all of them, or none. The shipped
 # models have no contacts: every mode is the same for them.
 CONTACT_MODES = ("task", "robot", "model", "off")
+# sim.mesh_hull: the most vertices of a mesh's convex hull that MJX collides (MuJoCo's maxhullvert;
+# 0: the file's own hulls). MJX's mesh-mesh test costs about the square of the hull (every edge
+# against every edge; benchmarks/contact_pairs.py): see docs/own-robot.md for the measurement.
+MESH_HULL = 16
 # Keys of a config's robot mapping besides ``model`` (see :func:`from_file`).
 OPTIONS = ("joints", "site", "kp", "kd", "ranges", "actuate")
 ADDED_SITE = "tsjax_ee"  # the site added at a body named as robot.site
@@ -375,7 +379,8 @@ def build(cfg) -> mujoco.MjModel:
     kp, kd = pd_gains(robot, cfg.sim.kp, cfg.sim.kd, start_pose(cfg))
     return mj_model(robot, kp=kp, kd=kd, timestep=cfg.dmp.dt / n_substeps(cfg),
                     solver_iterations=cfg.sim.solver_iterations, limits=cfg.sim.limits, contacts=cfg.sim.contacts,
-                    envelope=envelope(cfg) if cfg.sim.contacts == "task" and robot.user else None)
+                    envelope=envelope(cfg) if cfg.sim.contacts == "task" and robot.user else None,
+                    mesh_hull=cfg.sim.mesh_hull)
 
 
 def mj_model(
@@ -388,6 +393,7 @@ def mj_model(
     limits: str = "model",
     contacts: str = "task",
     envelope: tuple[tuple[float, ...], tuple[float, ...]] | None = None,
+    mesh_hull: int = 0,
 ) -> mujoco.MjModel:
     """Compile ``spec``'s MJCF with PD gains (default: the spec's) and physics ``timestep`` [s].
 
@@ -396,13 +402,15 @@ def mj_model(
     ``model`` keeps the model's joint limits / contacts, ``off`` disables them; ``contacts:
     robot`` keeps a user's model's contacts but the robot's self-collisions, ``task`` (default)
     only those its driven joints can make within ``envelope`` (([J] lo, [J] hi), see
-    :func:`envelope`; None: their ranges), see :mod:`twospace_jax.contacts`.
+    :func:`envelope`; None: their ranges), see :mod:`twospace_jax.contacts`. ``mesh_hull`` > 0:
+    a user's meshes collide as convex hulls of at most that many vertices (MuJoCo's
+    ``maxhullvert``, see :func:`capped_hulls`; 0: the file's own hulls).
     """
     if not (np.isfinite(timestep) and timestep > 0):
         raise ValueError(f"timestep must be a positive number of seconds, got {timestep!r}")
     if int(solver_iterations) < 1:
         raise ValueError(f"solver_iterations must be >= 1, got {solver_iterations!r}")
-    model = _user_model(spec, contacts, envelope) if spec.user else _shipped_model(spec)
+    model = _user_model(spec, contacts, envelope, mesh_hull) if spec.user else _shipped_model(spec)
     kp_arr, kd_arr = pd_gains(spec, kp, kd)
     model.opt.timestep = float(timestep)
     model.opt.iterations = int(solver_iterations)
@@ -429,13 +437,15 @@ def _shipped_model(spec: RobotSpec) -> mujoco.MjModel:
     return model
 
 
-def _user_model(spec: RobotSpec, contacts: str, envelope=None) -> mujoco.MjModel:
+def _user_model(spec: RobotSpec, contacts: str, envelope=None, mesh_hull: int = 0) -> mujoco.MjModel:
     """The user's MJCF with its actuators replaced by one PD actuator per joint of ``spec.joints``
     (actuator i drives joint i of the spec; limited to ``spec.force_range``; a joint's own
     ``actuatorfrcrange`` stays in the model), the end-effector site added where robot.site named a
-    body, and the contacts of ``contacts`` (:mod:`twospace_jax.contacts`; ``task`` within
-    ``envelope``, see :func:`contact_choice`)."""
+    body, the contacts of ``contacts`` (:mod:`twospace_jax.contacts`; ``task`` within
+    ``envelope``, see :func:`contact_choice`: chosen on the file's full meshes) and its mesh hulls
+    capped at ``mesh_hull`` vertices (:func:`capped_hulls`)."""
     s = _edited(spec, contacts)
+    capped_hulls(s, mesh_hull)
     if contacts == "task":
         contacts_lib.prefer_primitives(s, spec.joints)
         geoms, pairs, _, _, _ = _task_contacts(spec, envelope)
@@ -445,6 +455,37 @@ def _user_model(spec: RobotSpec, contacts: str, envelope=None) -> mujoco.MjModel
             s.add_exclude(bodyname1=a, bodyname2=b)
     _add_pd_actuators(s, spec)
     return _compiled(s, spec)
+
+
+def capped_hulls(s: mujoco.MjSpec, vertices: int) -> int:
+    """Cap the convex hull of every mesh that a colliding geom uses at ``vertices`` (> 3; 0 changes
+    nothing) through MuJoCo's ``maxhullvert``, where the file's own is larger or unset: MuJoCo and
+    MJX collide meshes as their hulls, and MJX's mesh-mesh cost grows faster than the square of the
+    hull. The capped hull is spanned by a subset of the mesh's vertices, so it lies inside the
+    file's. Only meshes with faces whose inertia is not the hull's (``inertia="convex"``) are
+    capped: MuJoCo computes their mass, inertia and frame from the faces, so the dynamics stay the
+    file's (a point cloud's faces are its hull). Returns how many meshes were capped."""
+    if not vertices:
+        return 0
+    used = {g.meshname for g in s.geoms if g.type == mujoco.mjtGeom.mjGEOM_MESH and (g.contype or g.conaffinity)}
+    capped = [m for m in s.meshes if m.name in used and not 0 < m.maxhullvert <= vertices
+              and (m.file or len(m.userface)) and m.inertia != mujoco.mjtMeshInertia.mjMESH_INERTIA_CONVEX]
+    for mesh in capped:
+        mesh.maxhullvert = vertices
+    return len(capped)
+
+
+def hull_line(model: mujoco.MjModel, mesh_hull: int) -> str | None:
+    """What a run says of its meshes (None where no mesh collides): the hulls MJX collides, capped
+    at ``mesh_hull`` vertices or the file's own, and that the play-back checks the full meshes."""
+    meshes = {int(model.geom_dataid[g]) for g in range(model.ngeom) if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH
+              and (model.geom_contype[g] or model.geom_conaffinity[g])}
+    if not meshes:
+        return None
+    how = (f"at most {mesh_hull} vertices each (sim.mesh_hull; 0 for the file's own)" if mesh_hull
+           else "the file's own hulls (sim.mesh_hull: 0)")
+    return (f"meshes: {len(meshes)} collide in MJX as convex hulls of {how}; the MuJoCo C play-back after "
+            "learning checks the file's full meshes")
 
 
 def _add_pd_actuators(s: mujoco.MjSpec, spec: RobotSpec) -> None:

@@ -134,7 +134,7 @@ def _add_playback(problem: Problem, state, per_seed: list[dict]) -> np.ndarray:
         s["actuators"] = playback.actuators(robot, played.force)
         if played.diverged:
             s["diverged"] = played.diverged._asdict()
-        if problem.config.sim.contacts == "task":
+        if problem.config.sim.contacts != "off":
             s["contacts_touched"] = playback.dropped_touched(problem, played.qpos)
         configurations.append(played.qpos)
     return np.stack(configurations)

@@ -19,10 +19,12 @@ rad), see :func:`controls`. PD gains are applied through the actuator bias, see 
 
 import contextlib
 import io
+import math
 
 import jax
 import jax.numpy as jnp
 import mujoco
+import numpy as np
 from jaxtyping import Array, Float
 
 # MJX prints "Failed to import warp" to stdout when the optional MuJoCo-Warp backend is missing;
@@ -39,14 +41,37 @@ from twospace_jax.types import Dynamics, Motion, SimParams, SimSpec
 
 # More geom pairs than this are refused before compiling: MJX's JAX collision code runs every
 # pair at every physics step of every roll-out (no broad phase), vmapped per group of equal geom
-# types. Measured (benchmarks/contact_pairs.py, capsule-box pairs, 2-core CPU): compile time and
-# memory hardly grow (8 s / 0.62 GB at 16 pairs, 16 s / 0.68 GB at 1,024), the time per update
-# grows linearly, PAIR_STEP_S per pair, physics step and roll-out (0.47 s an update of 10 roll-outs
-# x 500 physics steps at 16 pairs, 8.4 s at 256, 32 s at 1,024). 256 keeps an update within
-# seconds; gymnasium-robotics' Franka kitchen has 3,736 candidate pairs (sim.contacts: task keeps
-# the ones its task can make).
-PAIR_STEP_S = 6.3e-6
+# types. Compile time and memory hardly grow with capsule-box pairs (8 s / 0.62 GB at 16 pairs,
+# 16 s / 0.68 GB at 1,024; gymnasium-robotics' Franka kitchen, 3,736 candidate pairs with meshes,
+# grew past 12 GB); the time per update grows with each pair's price (PAIR_US, MESH_PAIR_US).
 MAX_CONTACT_PAIRS = 256
+
+# What MJX's collision costs, by the kind of pair: µs per geom pair, physics step and roll-out on
+# the 2-core CPU (10 roll-outs batched, float32), measured by benchmarks/contact_pairs.py
+# (benchmarks/results/contact_pairs.md): that row's step less the pair-free one, over its pairs.
+PAIR_US = {
+    "plane-sphere": 1.3, "capsule-plane": 0.99, "box-plane": 3.78, "ellipsoid-plane": 1.8, "cylinder-plane": 4.25,
+    "sphere-sphere": 5.74, "capsule-sphere": 15.78, "cylinder-sphere": 24.29, "ellipsoid-sphere": 16.7,
+    "box-sphere": 3.77, "capsule-capsule": 1.0, "box-capsule": 7.26, "capsule-ellipsoid": 17.31,
+    "capsule-cylinder": 26.5, "ellipsoid-ellipsoid": 24.74, "cylinder-ellipsoid": 14.06, "cylinder-cylinder": 27.81,
+    "box-box": 13.82,
+}
+# A mesh's price grows with its convex hull (MJX collides hulls: mesh-mesh tests every edge of one
+# against every edge of the other, about V^2.4 here): µs by hull vertices, of the mesh or, mesh-mesh,
+# of each hull.
+MESH_PAIR_US = {
+    "mesh-plane": {16: 7.77, 128: 10.38},
+    "mesh-sphere": {16: 2.31, 128: 8.38},
+    "capsule-mesh": {16: 8.64, 128: 48.03},
+    "box-mesh": {16: 54.93, 128: 393.59},
+    "mesh-mesh": {8: 41.8, 16: 187.27, 32: 1123.78, 64: 6890.68, 128: 32349.48},
+}
+# The pair-free step a run's pairs are weighed against: µs per physics step and roll-out of a
+# chain of n hinges, contacts disabled (same benchmark), by degrees of freedom.
+STEP_US = {1: 3.36, 6: 15.65, 12: 46.77}
+# Kept pairs that cost more than this many pair-free steps are said before compiling, with the
+# dearest pairs and the ways out: an update then takes about that many times as long as without.
+COST_BOUND = 10.0
 
 
 def compiler_options() -> dict[str, bool]:
@@ -80,16 +105,18 @@ def make_model(mj_model: mujoco.MjModel) -> mjx.Model:
 
 def check_collisions(mj_model: mujoco.MjModel) -> None:
     """ConfigError when MJX would check more than :data:`MAX_CONTACT_PAIRS` geom pairs (with the
-    count by geom types), or naming the first pair of geoms that may touch and that MJX has no
-    collision function for (``mjx.put_model`` would only name their types)."""
+    count by geom types and their price, :func:`pair_price`), or naming the first pair of geoms
+    that may touch and that MJX has no collision function for (``mjx.put_model`` would only name
+    their types)."""
     pairs = contact_pairs(mj_model)
     if pairs["total"] > MAX_CONTACT_PAIRS:
         kinds = ", ".join(f"{k} {n}" for k, n in list(pairs.items())[1:])
+        price = pair_price(mj_model)
         raise ConfigError(f"sim.contacts: MJX would check {pairs['total']} geom pairs at every physics step ({kinds}), "
-                          f"more than the {MAX_CONTACT_PAIRS} allowed: each pair costs every roll-out "
-                          f"{PAIR_STEP_S * 1e6:.2g} µs a physics step (2-core CPU), "
-                          f"{pairs['total'] * PAIR_STEP_S * 1e3:.2g} ms for these; exclude pairs "
-                          "(contype/conaffinity, <exclude body1 body2>) or set sim.contacts: task or off")
+                          f"more than the {MAX_CONTACT_PAIRS} allowed: they cost every roll-out about "
+                          f"{format_us(price['pairs_us'])} a physics step (2-core CPU, {price['ratio']:.3g}x the pair-free "
+                          f"step of {format_us(price['step_us'])}); exclude pairs (contype/conaffinity, <exclude body1 "
+                          "body2>) or set sim.contacts: task or off")
     for g1, g2, _ in collision_driver.geom_pairs(mj_model):
         types = mj_model.geom_type[[g1, g2]]
         if not collision_driver.has_collision_fn(*types):
@@ -99,14 +126,85 @@ def check_collisions(mj_model: mujoco.MjModel) -> None:
                               "(contype/conaffinity, <exclude>) or set sim.contacts: off")
 
 
+def _kind(mj_model: mujoco.MjModel, g1: int, g2: int) -> str:
+    return "-".join(sorted(mujoco.mjtGeom(t).name[len("mjGEOM_"):].lower() for t in mj_model.geom_type[[g1, g2]]))
+
+
 def contact_pairs(mj_model: mujoco.MjModel) -> dict:
     """The geom pairs MJX checks at every physics step, counted by geom types: ``{"total": n,
     "capsule-plane": k, ...}`` (mesh pairs are what makes MJX slow to compile and to step)."""
     counts: dict[str, int] = {}
     for g1, g2, _ in collision_driver.geom_pairs(mj_model):
-        kinds = sorted(mujoco.mjtGeom(t).name[len("mjGEOM_"):].lower() for t in mj_model.geom_type[[g1, g2]])
-        counts["-".join(kinds)] = counts.get("-".join(kinds), 0) + 1
+        kind = _kind(mj_model, g1, g2)
+        counts[kind] = counts.get(kind, 0) + 1
     return {"total": sum(counts.values()), **dict(sorted(counts.items(), key=lambda kv: -kv[1]))}
+
+
+def hull_vertices(mj_model: mujoco.MjModel, geom: int) -> int:
+    """The vertices of a mesh geom's convex hull, the shape MuJoCo and MJX collide (the mesh's own
+    vertices where MuJoCo kept no hull)."""
+    mesh = int(mj_model.geom_dataid[geom])
+    adr = int(mj_model.mesh_graphadr[mesh])
+    return int(mj_model.mesh_graph[adr]) if adr >= 0 else int(mj_model.mesh_vertnum[mesh])
+
+
+def _interpolated(table: dict[int, float], x: float) -> float:
+    """``table`` (x -> µs) at ``x``, piecewise linear in log-log, extrapolated along its end segments."""
+    xs, ys = np.log(list(table)), np.log(np.maximum(list(table.values()), 1e-3))
+    i = int(np.clip(np.searchsorted(xs, np.log(x)), 1, len(xs) - 1))
+    slope = (ys[i] - ys[i - 1]) / (xs[i] - xs[i - 1])
+    return float(np.exp(ys[i - 1] + slope * (np.log(x) - xs[i - 1])))
+
+
+def pair_us(mj_model: mujoco.MjModel, g1: int, g2: int) -> float:
+    """One geom pair's price, µs per physics step and roll-out (:data:`PAIR_US`; a mesh's by its hull,
+    :data:`MESH_PAIR_US`, mesh-mesh at the geometric mean of the two hulls; a kind not measured, a
+    height field's, at the dearest primitive pair's)."""
+    kind = _kind(mj_model, g1, g2)
+    if kind in MESH_PAIR_US:
+        meshes = [hull_vertices(mj_model, g) for g in (g1, g2)
+                  if mj_model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH]
+        return _interpolated(MESH_PAIR_US[kind], math.prod(meshes) ** (1 / len(meshes)))
+    return PAIR_US.get(kind, max(PAIR_US.values()))
+
+
+def step_us(mj_model: mujoco.MjModel) -> float:
+    """The pair-free physics step's price, µs per roll-out: :data:`STEP_US` at the model's dofs."""
+    return _interpolated(STEP_US, max(1, mj_model.nv))
+
+
+def pair_price(mj_model: mujoco.MjModel) -> dict:
+    """What the geom pairs MJX checks cost, priced by their kinds (2-core CPU): ``{"pairs_us": total
+    µs per physics step and roll-out, "step_us": the pair-free step's (:func:`step_us`), "ratio":
+    pairs_us / step_us, "dearest": ["'geom'-'geom' (kind, hulls a x b) µs", ...] the five dearest}``."""
+    priced = []
+    for g1, g2, _ in collision_driver.geom_pairs(mj_model):
+        hulls = [str(hull_vertices(mj_model, g)) for g in (g1, g2) if mj_model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH]
+        what = _kind(mj_model, g1, g2) + (f", hull{'s' * (len(hulls) > 1)} {' x '.join(hulls)}" if hulls else "")
+        priced.append((pair_us(mj_model, g1, g2), f"{_name(mj_model, g1)!r}-{_name(mj_model, g2)!r} ({what})"))
+    priced.sort(key=lambda p: -p[0])
+    total, step = sum(us for us, _ in priced), step_us(mj_model)
+    return {"pairs_us": total, "step_us": step, "ratio": total / step,
+            "dearest": [f"{name} {format_us(us)}" for us, name in priced[:5]]}
+
+
+def cost_note(mj_model: mujoco.MjModel) -> str | None:
+    """None, or, where the pairs MJX checks cost more than :data:`COST_BOUND` pair-free steps, what
+    they cost, the dearest pairs and the ways out (said before compiling)."""
+    price = pair_price(mj_model)
+    if price["ratio"] <= COST_BOUND:
+        return None
+    n = len(list(collision_driver.geom_pairs(mj_model)))
+    return (f"sim.contacts: the {n} geom pair(s) MJX checks cost about {format_us(price['pairs_us'])} a physics step and "
+            f"roll-out (2-core CPU), {price['ratio']:.3g}x the pair-free step of {format_us(price['step_us'])} (more than "
+            f"{COST_BOUND:g}x): an update takes about {price['ratio'] + 1:.3g}x as long as with sim.contacts: off; "
+            f"dearest: {'; '.join(price['dearest'])}. Cap the meshes' hulls (sim.mesh_hull), exclude pairs "
+            "(contype/conaffinity, <exclude body1 body2>) or set sim.contacts: task or off")
+
+
+def format_us(us: float) -> str:
+    """µs as ``'12.3 µs'`` or, from 1,000, ``'4.56 ms'``."""
+    return f"{us / 1e3:.3g} ms" if us >= 1e3 else f"{us:.3g} µs"
 
 
 def _name(mj_model: mujoco.MjModel, geom: int) -> str:
