@@ -162,7 +162,7 @@ def _describe_run(cfg, problem, out: Path, say) -> None:
         kinds = ", ".join(f"{k} {n}" for k, n in pairs.items() if k != "total")
         choice = robot_lib.contact_choice(cfg)
         cost = (f", priced {mjx_sim.format_us(price['pairs_us'])} a physics step and roll-out, "
-                f"{price['ratio']:.2g}x the pair-free step (2-core CPU)" if pairs["total"] else "")
+                f"{mjx_sim.times(price['ratio'])} the pair-free step (2-core CPU)" if pairs["total"] else "")
         say(f"contacts: {pairs['total']} geom pairs checked" + (f" ({kinds})" if kinds else "") + cost
             + _dropped(choice))
         if line := robot_lib.hull_line(model, cfg.sim.mesh_hull):

@@ -1,7 +1,8 @@
 """Which contacts of a user's model are simulated (``sim.contacts``). Host code (MuJoCo C, MjSpec).
 
 MJX has no broad phase: it runs every candidate geom pair at every physics step of every roll-out
-(6.3 µs each on a 2-core CPU, ``benchmarks/contact_pairs.py``), so a robot in a furnished scene is
+(1 µs for a capsule against a plane to a second for two meshes of hundreds of hull vertices, on a
+2-core CPU: ``sim.mjx.PAIR_US``, ``benchmarks/contact_pairs.py``), so a robot in a furnished scene is
 slow to step and, with mesh pairs, to compile (gymnasium-robotics' Franka kitchen: 3,736 pairs; with
 all of them, its compile grew past 12 GB). The default, ``task``, keeps the contacts the task can
 make and drops the rest:

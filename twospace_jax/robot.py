@@ -130,12 +130,14 @@ ROBOTS: dict[str, RobotSpec] = {
 
 LIMIT_MODES = ("model", "off")  # sim.limits: as the model has them, or turned off
 # sim.contacts: those the task can make (default, see twospace_jax.contacts), all of the model's pairs
-# but the robot's self-collisions (bodies its PD joints move), all of them, or none. The shipped
+# but the robot's self-collisions (its kinematic tree, base included), all of them, or none. The shipped
 # models have no contacts: every mode is the same for them.
 CONTACT_MODES = ("task", "robot", "model", "off")
 # sim.mesh_hull: the most vertices of a mesh's convex hull that MJX collides (MuJoCo's maxhullvert;
-# 0: the file's own hulls). MJX's mesh-mesh test costs about the square of the hull (every edge
-# against every edge; benchmarks/contact_pairs.py): see docs/own-robot.md for the measurement.
+# 0: the file's own hulls). MJX's mesh-mesh cost grows about as the hull's vertices to the power 2.4
+# (every edge against every edge; benchmarks/contact_pairs.py): 187 µs a pair, physics step and
+# roll-out at 16 vertices, 1.1 ms at 32; a 16-vertex hull keeps about 80 % of a link's hull volume
+# (docs/own-robot.md, "What a pair costs").
 MESH_HULL = 16
 # Keys of a config's robot mapping besides ``model`` (see :func:`from_file`).
 OPTIONS = ("joints", "site", "kp", "kd", "ranges", "actuate")

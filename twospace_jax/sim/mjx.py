@@ -114,7 +114,7 @@ def check_collisions(mj_model: mujoco.MjModel) -> None:
         price = pair_price(mj_model)
         raise ConfigError(f"sim.contacts: MJX would check {pairs['total']} geom pairs at every physics step ({kinds}), "
                           f"more than the {MAX_CONTACT_PAIRS} allowed: they cost every roll-out about "
-                          f"{format_us(price['pairs_us'])} a physics step (2-core CPU, {price['ratio']:.3g}x the pair-free "
+                          f"{format_us(price['pairs_us'])} a physics step (2-core CPU, {times(price['ratio'])} the pair-free "
                           f"step of {format_us(price['step_us'])}); exclude pairs (contype/conaffinity, <exclude body1 "
                           "body2>) or set sim.contacts: task or off")
     for g1, g2, _ in collision_driver.geom_pairs(mj_model):
@@ -196,15 +196,20 @@ def cost_note(mj_model: mujoco.MjModel) -> str | None:
         return None
     n = len(list(collision_driver.geom_pairs(mj_model)))
     return (f"sim.contacts: the {n} geom pair(s) MJX checks cost about {format_us(price['pairs_us'])} a physics step and "
-            f"roll-out (2-core CPU), {price['ratio']:.3g}x the pair-free step of {format_us(price['step_us'])} (more than "
-            f"{COST_BOUND:g}x): an update takes about {price['ratio'] + 1:.3g}x as long as with sim.contacts: off; "
+            f"roll-out (2-core CPU), {times(price['ratio'])} the pair-free step of {format_us(price['step_us'])} (more "
+            f"than {COST_BOUND:g}x): an update takes about {times(price['ratio'] + 1)} as long as with sim.contacts: off; "
             f"dearest: {'; '.join(price['dearest'])}. Cap the meshes' hulls (sim.mesh_hull), exclude pairs "
             "(contype/conaffinity, <exclude body1 body2>) or set sim.contacts: task or off")
 
 
 def format_us(us: float) -> str:
-    """µs as ``'12.3 µs'`` or, from 1,000, ``'4.56 ms'``."""
-    return f"{us / 1e3:.3g} ms" if us >= 1e3 else f"{us:.3g} µs"
+    """µs as ``'12.3 µs'``, from 1,000 ``'4.56 ms'``, from 10^6 ``'1.2 s'``."""
+    return f"{us / 1e6:,.3g} s" if us >= 1e6 else f"{us / 1e3:.3g} ms" if us >= 1e3 else f"{us:.3g} µs"
+
+
+def times(ratio: float) -> str:
+    """A ratio as ``'7.3x'`` or, from 100, ``'1,234x'``."""
+    return f"{ratio:,.0f}x" if ratio >= 100 else f"{ratio:.2g}x"
 
 
 def _name(mj_model: mujoco.MjModel, geom: int) -> str:
