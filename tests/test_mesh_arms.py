@@ -142,6 +142,16 @@ def test_a_pair_is_priced_by_its_kind_and_a_mesh_by_its_hull():
     assert "'base'-'fore' (mesh-mesh, hulls 8 x 8)" in " ".join(total["dearest"])
 
 
+def test_a_mesh_pair_is_priced_at_the_geometric_mean_of_its_hulls(tmp_path):
+    small, large = (" ".join(f"{x:.5f}" for x in _sphere(n).ravel()) for n in (8, 32))
+    model = mujoco.MjModel.from_xml_string(
+        f'<mujoco><asset><mesh name="small" vertex="{small}"/><mesh name="large" vertex="{large}"/></asset>'
+        '<worldbody><geom type="mesh" mesh="small"/><body><freejoint/><geom type="mesh" mesh="large"/></body>'
+        '</worldbody></mujoco>')
+    assert [sim_mjx.hull_vertices(model, g) for g in (0, 1)] == [8, 32]
+    assert sim_mjx.pair_us(model, 0, 1) == pytest.approx(sim_mjx.MESH_PAIR_US["mesh-mesh"][16])  # sqrt(8 x 32)
+
+
 def test_a_mesh_pair_grows_with_its_hulls():
     table = sim_mjx.MESH_PAIR_US["mesh-mesh"]
     sizes = sorted(table)

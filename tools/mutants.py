@@ -205,6 +205,17 @@ MUTANTS = (
            "lost = near(everything, rows, 0.0) - near(simulated, rows, 0.0)",
            "lost = near(simulated, rows, 0.0) - near(simulated, rows, 0.0)",
            ("tests/test_own_robot.py::test_a_movement_into_dropped_contacts_is_found",)),
+    # --- mesh arms: the robot's base, a pair's price, capped hulls (issue 37)
+    Mutant("contacts-base-is-environment", CONTACTS,
+           "base.add(p.name)",
+           "pass", ("tests/test_mesh_arms.py::test_the_fixed_base_is_the_robots_and_a_table_beside_it_the_environments",)),
+    Mutant("mesh-pair-priced-by-its-smaller-hull", SIM,
+           "return _interpolated(MESH_PAIR_US[kind], math.prod(meshes) ** (1 / len(meshes)))",
+           "return _interpolated(MESH_PAIR_US[kind], min(meshes))",
+           ("tests/test_mesh_arms.py::test_a_mesh_pair_is_priced_at_the_geometric_mean_of_its_hulls",)),
+    Mutant("hulls-capped-for-point-clouds-too", ROBOT,
+           "and (m.file or len(m.userface)) and m.inertia != mujoco.mjtMeshInertia.mjMESH_INERTIA_CONVEX]",
+           "]", ("tests/test_mesh_arms.py::test_a_penetration_beyond_the_capped_hull_is_found_on_the_full_mesh",)),
     # --- randomised dynamics
     Mutant("delay-one-step-short", DYNAMICS,
            "start = delay_max - jnp.clip(dynamics.delay[0], 0, delay_max).astype(jnp.int32)",
