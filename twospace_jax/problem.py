@@ -272,7 +272,8 @@ def make_model(cfg: Config, spec: types.Spec):
     if model_key(cfg, spec) is None:
         return None
     backend = sim_lib.get(spec.task.sim.backend)
-    model = robot_lib.build(cfg, site_sensor=backend.host)
+    # MuJoCo C collides a user's meshes as the file has them: sim.mesh_hull caps them for MJX's sake.
+    model = robot_lib.build(cfg, site_sensor=backend.host, mesh_hull=0 if backend.host else None)
     if backend.physical and robot_lib.spec(cfg.robot, cfg.base_dir).user:
         robot_lib.check_stable(cfg, model)  # before anything is compiled
     if not backend.physical:  # the kinematics of a task-space via-point
