@@ -144,8 +144,8 @@ def _learn(args, cfg, seeds, max_batch, problem, out: Path, folder: Path, writer
 
 def _describe_run(cfg, problem, out: Path, say) -> None:
     """The run's first lines: method, robot, imitation error in the task joints' units, a time-scaled
-    demonstration, a via-point at the edge of the workspace, and for a user's robot in MJX its
-    joints' roles, physics step and the contact pairs kept."""
+    demonstration, a via-point at the edge of the workspace, and for a user's robot in MuJoCo (C or
+    MJX) its joints' roles, physics step and the contact pairs kept."""
     robot = robot_lib.spec(cfg.robot, cfg.base_dir)
     units = "/".join(sorted({robot.units()[i] for i in robot_lib.joint_indices(robot, cfg.task.joints)}))
     say(f"tsjax run: {summary.method_name(cfg)} on {cfg.robot} ({problem_lib.backend_note(cfg)}), "
@@ -159,21 +159,29 @@ def _describe_run(cfg, problem, out: Path, say) -> None:
     if sim_lib.physical(cfg.sim.backend) and robot.user:
         for line in robot_lib.describe_lines(robot_lib.describe(cfg)):
             say(line)
-        model = robot_lib.build(cfg)
-        pairs, price = mjx_sim.contact_pairs(model), mjx_sim.pair_price(model)
+        host = sim_lib.get(problem.spec.task.sim.backend).host  # MuJoCo C: no MJX prices, the file's hulls
+        model = robot_lib.build(cfg, mesh_hull=0 if host else None)
+        pairs = mjx_sim.contact_pairs(model)
         kinds = ", ".join(f"{k} {n}" for k, n in pairs.items() if k != "total")
         choice = robot_lib.contact_choice(cfg)
+        price = None if host or not pairs["total"] else mjx_sim.pair_price(model)
         cost = (f", priced {mjx_sim.format_us(price['pairs_us'])} a physics step and roll-out, "
-                f"{mjx_sim.times(price['ratio'])} the pair-free step (2-core CPU)" if pairs["total"] else "")
+                f"{mjx_sim.times(price['ratio'])} the pair-free step (2-core CPU)" if price else "")
         say(f"contacts: {pairs['total']} geom pairs checked" + (f" ({kinds})" if kinds else "") + cost
             + _dropped(choice))
-        if line := robot_lib.hull_line(model, cfg.sim.mesh_hull):
-            say(line)
-        if note := mjx_sim.cost_note(model):
-            print(f"tsjax: warning: {note}", file=sys.stderr)
-        for body in choice.get("not_collidable_in_mjx", ()):
-            print(f"tsjax: warning: the environment's body {body} collides with nothing (sim.contacts: task): MJX "
-                  "has no collision function for that pair, and the robot cannot reach the body", file=sys.stderr)
+        if not host:
+            _describe_mjx(cfg, model, choice, say)
+
+
+def _describe_mjx(cfg, model, choice: dict, say) -> None:
+    """What only MJX's collisions have: capped mesh hulls, a dear pair, a pair MJX cannot collide."""
+    if line := robot_lib.hull_line(model, cfg.sim.mesh_hull):
+        say(line)
+    if note := mjx_sim.cost_note(model):
+        print(f"tsjax: warning: {note}", file=sys.stderr)
+    for body in choice.get("not_collidable_in_mjx", ()):
+        print(f"tsjax: warning: the environment's body {body} collides with nothing (sim.contacts: task): MJX "
+              "has no collision function for that pair, and the robot cannot reach the body", file=sys.stderr)
 
 
 def _dropped(choice: dict) -> str:
