@@ -4,6 +4,7 @@ that cannot fit in memory. Also what is accepted: YAML 1.2 numbers, time-scaled 
 
 import dataclasses
 import json
+import re
 
 import jax
 import jax.numpy as jnp
@@ -393,3 +394,82 @@ def test_status_line_names_what_failed_and_the_key_to_change(shipped):
     kinematic = summary_lib.status_line(shipped.config, {"status": "all_failed"})
     assert "every roll-out of the last update failed in 1/1" in kinematic and "pi2.noise" in kinematic
     assert summary_lib.status_line(shipped.config, {"status": "ok"}) is None
+
+
+# --------------------------------------------------------------------------------------------
+# Null means null, in a file and in a --set; a huge or mistyped YAML is refused before it is read.
+
+
+def test_null_covariance_max_is_unbounded_in_a_file_and_in_a_set(tmp_path):
+    text = NAO.read_text()
+    assert "pi2:\n" in text
+    path = tmp_path / "c.yaml"
+    path.write_text(text.replace("pi2:\n", "pi2:\n  covariance_max: null\n", 1))
+    in_file = config_lib.load_config(path).pi2.covariance_max
+    by_set = config_lib.load_config(NAO, ["pi2.covariance_max=null"]).pi2.covariance_max
+    empty = config_lib.load_config(NAO, ["pi2.covariance_max="]).pi2.covariance_max
+    assert in_file is None and by_set is None and empty is None
+    assert config_lib.load_config(NAO).pi2.covariance_max == 2.0  # the default is not null
+
+
+@pytest.mark.parametrize("where", ["set", "file"])
+def test_null_section_is_refused_not_reset(tmp_path, capsys, where):
+    if where == "set":
+        argv = _run(tmp_path, "--set", "pi2=null")
+    else:
+        path = tmp_path / "c.yaml"
+        path.write_text(NAO.read_text() + "twospace:\n")  # an empty section is YAML's null
+        argv = ["run", path, *KIN, "--out", tmp_path / "run"]
+    key = "pi2" if where == "set" else "twospace"
+    refused(capsys, argv, f"{key}: expected a mapping of keys (null is no section", root=tmp_path)
+
+
+def test_null_for_a_key_that_takes_none_is_refused_naming_it(tmp_path, capsys):
+    refused(capsys, _run(tmp_path, "--set", "pi2.n_rollouts=null"), "pi2.n_rollouts: expected an integer, got None",
+            root=tmp_path)
+
+
+def test_config_file_over_the_size_limit_is_refused_unread(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "big.yaml"
+    with path.open("w") as f:  # a valid config, then a long list under an unknown key
+        f.write(NAO.read_text() + "junk:\n")
+        while f.tell() <= config_lib.MAX_CONFIG_BYTES:
+            f.write("".join(f"  - {i}\n" for i in range(10_000)))
+    monkeypatch.setattr(config_lib.yaml, "parse", _never)
+    monkeypatch.setattr(config_lib.yaml, "load", _never)
+    line = refused(capsys, ["run", path, "--out", tmp_path / "run"], f"{path}: ", root=tmp_path)
+    assert "MB is not a config file; expected at most 1024 kB" in line
+
+
+def test_unknown_key_is_refused_before_its_value_is_read(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "c.yaml"
+    listed = "".join(f"  - {i}\n" for i in range(20_000))  # ~200 kB: within the limit
+    path.write_text(NAO.read_text() + "junk:\n" + listed)
+    line_of = NAO.read_text().count("\n") + 1
+    monkeypatch.setattr(config_lib.Loader, "construct_document", _never)  # no value is built
+    line = refused(capsys, ["run", path, "--out", tmp_path / "run"], "junk: unknown key; expected one of [",
+                   root=tmp_path)
+    assert line.endswith(f"({path}, line {line_of})")
+
+
+@pytest.mark.parametrize(("extra", "message"), [
+    ("pi2:\n  nosie: [1, 2]\n", "pi2.nosie: unknown key"),
+    ("task:\n  extra_vias:\n    - {point: [1], time: 1}\n    - {point: [1], time: 1, spcae: 2}\n",
+     "task.extra_vias[1].spcae: unknown key; expected one of ['point', 'time']"),
+    ("randomize: {mass: {uniform: [1, 2], lo: 1}}\n", "randomize.mass.lo: unknown key"),
+], ids=["section", "list-of-records", "nested"])
+def test_unknown_nested_key_is_refused_with_its_line(tmp_path, extra, message):
+    path = tmp_path / "c.yaml"
+    path.write_text(extra)
+    with pytest.raises(config_lib.ConfigError, match=re.escape(message)) as err:
+        config_lib.read_yaml(path)
+    assert f"({path}, line " in str(err.value)
+
+
+def test_every_shipped_config_passes_the_key_check():
+    for path in sorted(CONFIGS.rglob("*.yaml")):
+        assert isinstance(config_lib.read_yaml(path), dict), path
+
+
+def _never(*_args, **_kwargs):
+    raise AssertionError("the file was parsed")

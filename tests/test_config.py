@@ -61,7 +61,7 @@ def test_overrides_parse_yaml_values_and_leave_the_mapping_alone():
                "twospace.n_updates=")
     assert raw["pi2"] == {"noise": 1000.0, "projection": False} and raw["seed"] == 7
     assert raw["sim"]["kd"] == [1, 2.5] and raw["demo"]["file"] == "a b.csv"
-    assert "n_updates" not in raw["twospace"]  # an empty value is YAML's null: the key's default
+    assert raw["twospace"] == {"n_updates": None}  # an empty value is YAML's null, as in a file
     assert "pi2" not in MINIMAL and MINIMAL["task"]["via"] == {"point": [0.8]}  # a copy was changed
     later = config_lib.apply_overrides(raw, ["pi2.noise=2"])
     assert later["pi2"]["noise"] == 2 and raw["pi2"]["noise"] == 1000.0  # the last one wins

@@ -3,6 +3,11 @@
 Unknown keys, wrong types and impossible values raise :class:`ConfigError` with the dotted key
 and what was expected. ``--set a.b=value`` overrides are parsed as YAML scalars and applied to
 the raw mapping before validation, so an override is checked exactly like a file value.
+
+Null is one value, in a file and in a ``--set`` alike: the key's value is null. A key that takes
+null (its type says ``| None``) reads it as its documented meaning (``pi2.covariance_max``:
+unbounded; ``sim.n_substeps``: the robot's; ``randomize``: no randomisation); any other key,
+a section included, refuses it, naming the key (``--set pi2=null`` does not reset a section).
 """
 
 import dataclasses
@@ -289,7 +294,7 @@ class PI2Config:
     covariance: str = "fixed"  # fixed (schedule) | decay (Stulp & Sigaud: exponential schedule) | adapt (PI2-CMA)
     covariance_min: float = 0.0  # PI2-CMA's lower bound on its std, x noise (sigma_min floors it too)
     # its upper bound, x noise: 2 (Σ <= 4 σ0², chosen on the 1-D via task, docs/reference-runs.md);
-    # None or .inf (a --set's null restores the default): unbounded (published; it runs away from σ0 = 200 there)
+    # None (null, in a file or a --set) or .inf: unbounded (published; it runs away from σ0 = 200 there)
     covariance_max: float | None = 2.0
     covariance_weights: str = "averaged"  # PI2-CMA's roll-out weights: averaged (published) | start
     step_size: float = 1.0
@@ -638,7 +643,8 @@ def _keys(cls, shared: tuple[str, ...] = ()) -> dict[str, dataclasses.Field]:
 def _build(cls, raw, prefix: str, shared: tuple[str, ...] = ()) -> dict:
     """Keyword arguments of ``cls`` from the mapping ``raw`` (its keys under ``prefix``), type-checked."""
     if not isinstance(raw, dict):
-        _fail(prefix.rstrip(".") or "config", "a mapping of keys", raw)
+        _fail(prefix.rstrip(".") or "config", "a mapping of keys" + (
+            " (null is no section: leave the section out for its defaults)" if raw is None and prefix else ""), raw)
     fields = _keys(cls, shared)
     unknown = sorted(set(raw) - set(fields))
     if unknown:
@@ -655,8 +661,8 @@ def _coerce(tp, value, key: str, shared: tuple[str, ...] = ()):
     """``value`` checked against the type ``tp`` (records built, numbers widened); ``shared``: see SHARED."""
     if tp is RobotConfig and isinstance(value, str):
         value = {"model": value}  # robot: nao, or robot: arm.xml
-    if dataclasses.is_dataclass(tp):
-        return tp(**_build(tp, value if value is not None else {}, f"{key}.", shared))
+    if dataclasses.is_dataclass(tp):  # a section: a mapping (null is none: see the module's docstring)
+        return tp(**_build(tp, value, f"{key}.", shared))
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
     if origin in (typing.Union, types.UnionType):
@@ -788,10 +794,7 @@ def apply_overrides(raw: dict, overrides: Sequence[str]) -> dict:
             if not isinstance(child, dict):
                 raise ConfigError(f"--set {'.'.join(path)}: {'.'.join(path[: i + 1])} is not a section")
             node = child
-        if value is None:  # key=null (or key=): the key's default
-            node.pop(path[-1], None)
-        else:
-            node[path[-1]] = value
+        node[path[-1]] = value  # null too: as in a file (the module's docstring)
     return raw
 
 
@@ -803,13 +806,28 @@ def _deep_copy(raw):
     return raw
 
 
+# The largest config file read: the shipped ones are 1-2 kB, a run's resolved config.yaml ~3 kB.
+# PyYAML reads ~0.3 MB/s at ~100 bytes of memory per byte (a 52 MB file: minutes and 6 GB), so a
+# file larger than this is refused before it is parsed: it is not a config (data belong in a
+# demo.file or an init file, which are read as arrays).
+MAX_CONFIG_BYTES = 1 << 20
+
+
 def read_yaml(path: str | Path) -> dict:
-    """Parse a YAML config file into a mapping; errors name the file."""
+    """Parse a YAML config file into a mapping; errors name the file. A file over
+    :data:`MAX_CONFIG_BYTES` is refused unread, and an unknown key before its value is read
+    (:func:`_check_keys`)."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: config file not found")
+    size = path.stat().st_size
+    if size > MAX_CONFIG_BYTES:
+        raise ConfigError(f"{path}: {size / 1e6:.3g} MB is not a config file; expected at most "
+                          f"{MAX_CONFIG_BYTES // 1024} kB (a config is a few kB; arrays belong in a demo.file or init file)")
     try:
-        raw = yaml.load(path.read_text(), Loader=Loader)
+        text = path.read_text()
+        _check_keys(text, path)
+        raw = yaml.load(text, Loader=Loader)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" (line {mark.line + 1})" if mark else ""
@@ -821,6 +839,50 @@ def read_yaml(path: str | Path) -> dict:
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: expected a mapping of config sections at the top level")
     return raw
+
+
+def _record(tp):
+    """The config record a value of type ``tp`` is, or holds a list of (None: a plain value)."""
+    for t in (tp, *typing.get_args(tp)):
+        if dataclasses.is_dataclass(t):
+            return t
+    return None
+
+
+def _check_keys(text: str, path: Path) -> None:
+    """ConfigError at the first unknown key of a config file, from PyYAML's event stream: before
+    its value (or anything after it) is read, so a long list under a typo costs nothing. Only the
+    records' keys are checked here (``_build`` checks the rest); a top-level ``sweep`` section is
+    a sweep's (sweepdir checks it)."""
+    stack = []  # per open mapping: [its record (None: not checked), prefix, shared, key next?, the value's spec]
+    for event in yaml.parse(text, Loader=Loader):  # per open list: [the spec of its items, items so far]
+        if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
+            spec = (Config, "", ()) if not stack else stack[-1][-1] if len(stack[-1]) > 2 else stack[-1][0]
+            if stack and len(stack[-1]) > 2:
+                stack[-1][3] = True  # the parent mapping expects its next key after this value
+            elif stack and spec:  # an item of a list of records: task.extra_vias[0].
+                spec = (spec[0], f"{spec[1][:-1]}[{stack[-1][1]}].", spec[2])
+                stack[-1][1] += 1
+            if isinstance(event, yaml.SequenceStartEvent):
+                stack.append([spec, 0])
+            else:
+                stack.append([*(spec or (None, "", ())), True, None])
+        elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
+            stack.pop()
+        elif stack and len(stack[-1]) > 2 and isinstance(event, yaml.ScalarEvent):
+            record, prefix, shared, key_next, _ = stack[-1]
+            stack[-1][3], stack[-1][4] = not key_next, None
+            if not key_next or record is None:
+                continue
+            fields = {**_keys(record, shared), **({"sweep": None} if record is Config else {})}
+            if event.value not in fields:
+                raise ConfigError(f"{prefix}{event.value}: unknown key; expected one of {sorted(_keys(record, shared))} "
+                                  f"({path}, line {event.start_mark.line + 1})")
+            if fields[event.value] is not None:
+                inner = _record(typing.get_type_hints(record)[event.value])
+                stack[-1][4] = inner and (inner, f"{prefix}{event.value}.", fields[event.value].metadata.get(SHARED, ()))
+        elif stack and len(stack[-1]) > 2 and isinstance(event, yaml.AliasEvent):
+            stack[-1][3] = True
 
 
 class SweepFile(ConfigError):
