@@ -267,3 +267,20 @@ def test_a_full_disk_prints_one_line_and_no_orbax_traceback(full_disk):
     assert done.returncode == 3, done.stderr
     assert done.stderr == (f"tsjax: error: {disk / 'run' / 'checkpoints'}: checkpoint 1 not saved "
                            "(disk full: No space left on device)\n")
+
+
+def test_a_disk_full_before_the_lock_names_the_lock_file_and_leaves_none(full_disk, capsys, monkeypatch):
+    """The disk is full before the run starts: the lock file can be made (an empty file takes no
+    block) but not written. The one line names it, and it is gone."""
+    disk, fill, mounted = full_disk
+    if mounted:
+        fill()
+    else:  # the kernel's ENOSPC on a write names no file
+        def no_space(*_args):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        monkeypatch.setattr(os, "pwrite", no_space)
+    out = disk / "run"
+    lock_file = disk / ".run.lock"
+    code, _, err = call(capsys, ["run", NAO, *TINY, "--out", out])
+    assert code == 3 and err == f"tsjax: error: {lock_file}: not written (disk full: No space left on device)\n", err
+    assert not lock_file.exists() and not out.exists()

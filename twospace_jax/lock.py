@@ -26,9 +26,17 @@ def _acquire(path: Path, folder: Path) -> int:
     """An open descriptor of ``path`` holding its exclusive lock; ConfigError if another process has it.
 
     The lock file is removed when released, so a process that opened it just before may lock a
-    file no longer there: it checks that the locked file is still the one at ``path``, else retries."""
+    file no longer there: it checks that the locked file is still the one at ``path``, else retries.
+    Writing the pid can fail (a full disk: the file is made, its bytes are not): the OSError then
+    names ``path``, and a lock file this call made is removed."""
     while True:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fd, made = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o644), True
+        except FileExistsError:
+            try:
+                fd, made = os.open(path, os.O_RDWR), False
+            except FileNotFoundError:  # released and removed in between: take it anew
+                continue
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -41,8 +49,14 @@ def _acquire(path: Path, folder: Path) -> int:
         except FileNotFoundError:
             same = False
         if same:
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            try:
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            except OSError as err:
+                if made:
+                    path.unlink(missing_ok=True)
+                os.close(fd)
+                raise OSError(err.errno, err.strerror, str(path)) from None
             return fd
         os.close(fd)
 
