@@ -6,6 +6,8 @@ import json
 
 import numpy as np
 import pytest
+import yaml
+from badinput import refused
 from conftest import CONFIGS
 
 from twospace_jax import cli
@@ -93,6 +95,47 @@ def test_a_bad_weights_file_is_refused_naming_it(tmp_path, arrays, message):
     with pytest.raises(ConfigError, match="bad.npz") as err:
         problem_lib.prepare(_config("init=bad.npz", base_dir=str(tmp_path)))
     assert message in str(err.value)
+
+
+BASIS = {"centres": np.tile([0.1, 0.2, 0.6, 0.9], (2, 1)), "widths": np.full((2, 4), 0.3),
+         "log_priors": np.zeros((2, 4))}
+
+
+def _with(arrays: dict, name: str, at: tuple, value: float) -> dict:
+    arrays = {k: np.array(v, float) for k, v in arrays.items()}
+    arrays[name][at] = value
+    return arrays
+
+
+@pytest.mark.parametrize("arrays, message", [
+    (_with({"weights": np.ones((2, 8))}, "weights", (1, 3), np.nan),
+     "array 'weights' holds nan at [1, 3] (1 such); expected finite numbers"),
+    (_with({"weights": np.ones((2, 8)), **BASIS}, "centres", (0, 2), np.inf),
+     "array 'centres' holds inf at [0, 2] (1 such); expected finite numbers"),
+    (_with({"weights": np.ones((2, 8)), **BASIS}, "widths", (1, 0), 0.0),
+     "array 'widths' holds 0.0 at [1, 0] (1 such); expected finite numbers above 0"),
+    ({"weights": np.ones((3, 8))}, "array 'weights' has shape (3, 8), expected (2, 8)"),
+    ({"weights": np.ones((2, 8)), **{k: np.ones((2, 5)) for k in BASIS}}, "array 'centres' has shape (2, 5), "
+     "expected (2, 4)"),
+], ids=["nan-weight", "inf-centre", "zero-width", "joints", "basis-size"])
+def test_a_start_file_that_cannot_work_is_one_line_naming_it(tmp_path, capsys, arrays, message):
+    """The issue's NaN weight printed 'imitation RMSE nan' and failed every roll-out; now it is
+    refused before anything is written (exit 2)."""
+    np.savez(tmp_path / "start.npz", **arrays)
+    config = tmp_path / "c.yaml"
+    config.write_text(yaml.safe_dump(NO_DEMO | {"init": "start.npz"}))
+    line = refused(capsys, ["run", config, "--quiet", "--out", tmp_path / "run"], message, root=tmp_path)
+    assert str(tmp_path / "start.npz") in line
+
+
+def test_an_export_of_other_joints_is_refused_naming_them(tmp_path, capsys):
+    doc = {"weights": np.ones((2, 8)).tolist(), "basis": {k: v.tolist() for k, v in BASIS.items()},
+           "joints": ["RElbowRoll", "RShoulderRoll"]}
+    (tmp_path / "other.json").write_text(json.dumps(doc))
+    with pytest.raises(ConfigError) as err:
+        problem_lib.prepare(_config("init=other.json", base_dir=str(tmp_path)))
+    assert str(err.value) == (f"init: {tmp_path / 'other.json'}: learned for the joints ['RElbowRoll', 'RShoulderRoll'], "
+                              "expected task.joints ['RShoulderRoll', 'RElbowRoll']")
 
 
 def test_a_run_folder_and_its_export_start_where_that_run_ended(tmp_path):

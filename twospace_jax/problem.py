@@ -217,7 +217,7 @@ def _start_point(cfg: Config, spec: types.Spec, basis: basis_lib.Basis) -> tuple
     dmp_spec = spec.task.dmp
     if cfg.init_path is None:
         return basis, jnp.zeros((spec.task.n_dofs, dmp_spec.n_weights), dtype)
-    weights, read_basis = start_lib.read(cfg.init_path, spec.task.n_dofs, dmp_spec.n_weights, dmp_spec.n_basis)
+    weights, read_basis = start_lib.read(cfg.init_path, cfg.task.joints, dmp_spec.n_weights, dmp_spec.n_basis)
     if read_basis is not None:
         basis = basis_lib.Basis(*(jnp.asarray(x, dtype) for x in read_basis))
     return basis, jnp.asarray(weights, dtype)
