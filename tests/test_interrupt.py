@@ -117,11 +117,16 @@ def test_sigint_during_compilation_leaves_nothing_to_resume(tmp_path, capsys):
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 130, "".join(seen) + err
     assert "Traceback" not in err and "[" not in err, err  # no call ran
+    again = f"tsjax run {out / 'config.yaml'} --out {out} --overwrite"
     assert err.strip().splitlines()[-1] == (f"tsjax: interrupted before its first compiled call completed: "
-                                            f"nothing to resume in {out}; start again with --overwrite")
+                                            f"nothing to resume in {out}; start again with: {again}")
     assert _steps(out) == [] and (out / "config.yaml").is_file()
-    refused(capsys, ["run", "--resume", out], f"--resume {out}: no checkpoint yet: start again with --overwrite",
-            root=tmp_path)
+    for resume in (["run", "--resume", out], ["resume", out]):  # the command a user tries: it names the one that works
+        refused(capsys, resume, f"--resume {out}: holds no complete checkpoint, nothing to resume; start again "
+                f"with: {again}", root=tmp_path)
+    code, _, err = call(capsys, shlex.split(again)[1:] + TINY[-1:])
+    assert code == 0, err
+    assert json.loads((out / "summary.json").read_text())["n_updates"] == 4 and _steps(out)
 
 
 def test_a_second_sigint_while_compiling_stops_at_once_and_says_nothing_was_saved(tmp_path):
@@ -284,3 +289,59 @@ def test_a_disk_full_before_the_lock_names_the_lock_file_and_leaves_none(full_di
     code, _, err = call(capsys, ["run", NAO, *TINY, "--out", out])
     assert code == 3 and err == f"tsjax: error: {lock_file}: not written (disk full: No space left on device)\n", err
     assert not lock_file.exists() and not out.exists()
+
+
+# tsjax eval stopped by a signal: one line, exit 130, no eval folder (as a run stops).
+
+_SIGNAL_IN_EVAL = """
+import os, sys
+from twospace_jax import cli, rundir
+from twospace_jax import summary as summary_lib
+sig, when = int(sys.argv[1]), sys.argv[2]
+if when == "writing":  # once the eval folder holds its first file
+    atomic = rundir._atomic
+    rundir._atomic = lambda path, write: (atomic(path, write), path.name == "metrics.jsonl" and os.kill(os.getpid(), sig))
+else:  # while it computes, before it has a folder
+    trajectories = summary_lib.trajectories
+    summary_lib.trajectories = lambda *a: (trajectories(*a), os.kill(os.getpid(), sig))[0]
+sys.exit(cli.main(sys.argv[3:]))
+"""
+EVAL_STOPPED = "tsjax: interrupted: the eval wrote nothing (no folder is left); run it again\n"
+
+
+@pytest.fixture(scope="module")
+def evaluated_run(tmp_path_factory):
+    """A finished tiny run, alone in its folder's parent."""
+    out = tmp_path_factory.mktemp("eval") / "run"
+    assert cli.main(["run", NAO, *TINY, "--out", str(out)]) == 0
+    return out
+
+
+@pytest.mark.parametrize(("sig", "when"), [(signal.SIGTERM, "computing"), (signal.SIGTERM, "writing"),
+                                           (signal.SIGINT, "writing")], ids=["term-computing", "term-writing",
+                                                                             "int-writing"])
+def test_a_signal_during_eval_is_one_line_and_leaves_no_folder(evaluated_run, sig, when):
+    before = sorted(evaluated_run.parent.iterdir())
+    run_files = {p: p.read_bytes() for p in evaluated_run.rglob("*") if p.is_file()}
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    done = subprocess.run([sys.executable, "-c", _SIGNAL_IN_EVAL, str(int(sig)), when, "eval", str(evaluated_run),
+                           "--set", "task.goal=[-0.1,0.7,1.4]", "--quiet"],
+                          env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 130 and done.stderr == EVAL_STOPPED, (done.returncode, done.stderr)
+    assert sorted(evaluated_run.parent.iterdir()) == before  # no eval folder, no lock file
+    assert {p: p.read_bytes() for p in evaluated_run.rglob("*") if p.is_file()} == run_files
+
+
+def test_sigterm_while_eval_compiles_stops_at_once(evaluated_run, tmp_path):
+    """Slow: an empty compilation cache, so that the signal comes while XLA compiles the replay:
+    the main thread cannot answer there, the watcher does (one line, exit 130)."""
+    out = tmp_path / "ev"
+    proc = _tsjax("eval", evaluated_run, "--set", "task.goal=[-0.1,0.7,1.4]", "--out", out,
+                  env={"TSJAX_CACHE_DIR": str(tmp_path / "cache")})
+    while not proc.stderr.readline().startswith("tsjax eval: ") and proc.poll() is None:
+        pass
+    proc.send_signal(signal.SIGTERM)
+    sent = time.perf_counter()
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 130 and err == EVAL_STOPPED, (proc.returncode, err)
+    assert time.perf_counter() - sent < 5 and not out.exists()

@@ -4,13 +4,17 @@ bare ``tsjax``; and one line, never a traceback, for a corrupt run file, a full 
 plots or a GIF, and an invalid MUJOCO_GL (a real ``import mujoco`` in a subprocess)."""
 
 import errno
+import fcntl
 import io
 import json
 import os
 import re
 import shutil
+import signal
+import struct
 import subprocess
 import sys
+import termios
 from importlib import metadata
 from pathlib import Path
 
@@ -21,7 +25,9 @@ from badinput import call, refused, snapshot
 from matplotlib.figure import Figure
 
 import twospace_jax
-from twospace_jax import cli, layout, progress, render
+from twospace_jax import cli
+from twospace_jax import config as config_lib
+from twospace_jax import layout, progress, render, runner
 from twospace_jax import summary as summary_lib
 from twospace_jax.errors import EXIT_FAILED
 
@@ -87,21 +93,24 @@ def test_terminal_redraw_clears_a_longer_line(monkeypatch):
     assert screen(tty.getvalue()) == ["σ 0.005  update 4/4  phase 2/2  [####################]", "scoring ..."]
 
 
-@pytest.mark.parametrize("width", [30, 60, 80])
+@pytest.mark.parametrize("width", [30, 60, 80, 90])
 def test_terminal_bar_keeps_the_figures_at_any_width(monkeypatch, width):
     """Whole parts that fit, most important first, one column short of the width (no wrap); from
-    60 columns on, cost, best and σ are always there (issue 25: an 80-column terminal lost them)."""
+    60 columns on, cost, best and σ are always there (issue 25: an 80-column terminal lost them),
+    labelled for several runs with their widest σ."""
     monkeypatch.setenv("COLUMNS", str(width))
     tty = FakeTTY()
-    bar = progress.Bar(["mean cost 1.624e+09", "min best 1.023e+09", "mean σ 19.6", "update 100/100",
+    bar = progress.Bar(["mean policy 1.624e+09", "min best 1.023e+09", "mean σ 0.00631", "update 100/100",
                         "phase 3/3", "refit kept 10/10", "1:02:05 elapsed, ~1:02:05 left", "[" + "#" * 20 + "]"])
     progress.printer(False, tty)(bar)
     (shown,) = screen(tty.getvalue())
     assert len(shown) < width and bar.startswith(shown)
     if width >= 60:
-        assert shown.startswith("mean cost 1.624e+09  min best 1.023e+09  mean σ 19.6")
+        assert shown.startswith("mean policy 1.624e+09  min best 1.023e+09  mean σ 0.00631")
     if width >= 80:
-        assert shown.startswith("mean cost 1.624e+09  min best 1.023e+09  mean σ 19.6  update 100/100  phase 3/3")
+        assert shown.startswith("mean policy 1.624e+09  min best 1.023e+09  mean σ 0.00631  update 100/100")
+    if width >= 90:
+        assert shown.startswith("mean policy 1.624e+09  min best 1.023e+09  mean σ 0.00631  update 100/100  phase 3/3")
 
 
 def test_log_gets_plain_lines():
@@ -125,11 +134,11 @@ def test_run_on_a_terminal(tty_run):
     after 100 % announces itself before the plots are listed."""
     _, text = tty_run
     shown = screen(text)
-    bars = [line for line in shown if line.startswith("cost ")]
+    bars = [line for line in shown if line.startswith("policy ")]
     assert len(bars) == 1, shown  # one line, redrawn
     assert "phase 2/2" in bars[0] and "update 4/4" in bars[0] and "refit kept" not in bars[0]
-    assert re.search(r"^cost \S+  best \S+  σ \S+  update 4/4  phase 2/2  \d+:\d\d elapsed  \[#{20}\]$", bars[0]), bars[0]
-    drawn = re.findall(r"\r\x1b\[K(cost [^\r\n]*)", text)
+    assert re.search(r"^policy \S+  best \S+  σ \S+  update 4/4  phase 2/2  \d+:\d\d elapsed  \[#{20}\]$", bars[0]), bars[0]
+    drawn = re.findall(r"\r\x1b\[K(policy [^\r\n]*)", text)
     assert len(drawn) == 2 and re.search(r"refit kept 1/1  \d+:\d\d elapsed, ~\d+:\d\d left", drawn[0])  # phase 1 of 2
     assert any(line.startswith("compiling the learning program (2 of the 4 updates a call, then the basis refit; "
                                    "4 roll-outs x 1 run(s); kinematic on ") for line in shown), shown
@@ -388,3 +397,114 @@ def test_render_with_an_invalid_mujoco_gl_in_process(tty_run, tmp_path, capsys, 
     monkeypatch.setenv("MUJOCO_GL", "vulkan")
     refused(capsys, ["render", tty_run[0], "--out", tmp_path / "arm.gif"], "MUJOCO_GL=vulkan: expected one of",
             root=tmp_path)
+
+
+# An 80-column terminal (a pseudo-terminal of that size, COLUMNS=80): lines broken at words, the
+# bar ended before the stop line, progress from inside a two-space phase, the end figures labelled.
+
+PHASES = ["--set", "sim.backend=kinematic", "--set", "pi2.n_updates=40", "--set", "pi2.n_rollouts=4",
+          "--set", "twospace.n_phases=2", "--set", "twospace.em_iters=2", "--set", "twospace.n_elites=5"]
+
+
+def pty_tsjax(cwd: Path, *argv, columns: int = 80, stop_when=None) -> tuple[int, str]:
+    """``tsjax *argv`` on a pseudo-terminal ``columns`` wide (stdout and stderr, as a terminal
+    shows them): (exit code, what it got); SIGINT once ``stop_when(text so far)``."""
+    master, slave = os.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, columns, 0, 0))
+    env = {**os.environ, "COLUMNS": str(columns), "PYTHONPATH": os.pathsep.join(sys.path)}
+    proc = subprocess.Popen([sys.executable, "-m", "twospace_jax.cli", *map(str, argv)], cwd=cwd, env=env,
+                            stdin=slave, stdout=slave, stderr=slave)
+    os.close(slave)
+    got, sent = b"", False
+    while True:
+        try:
+            chunk = os.read(master, 1 << 16)
+        except OSError:  # EIO: the process closed its end
+            break
+        if not chunk:
+            break
+        got += chunk
+        if stop_when is not None and not sent and stop_when(got.decode(errors="replace")):
+            proc.send_signal(signal.SIGINT)
+            sent = True
+    os.close(master)
+    return proc.wait(timeout=600), got.decode()
+
+
+def _message(shown: list[str], first: str) -> str:
+    """The message whose first screen line starts with ``first``, its continued lines joined."""
+    (at,) = [i for i, line in enumerate(shown) if line.startswith(first)]
+    lines = [shown[at]]
+    for line in shown[at + 1:]:
+        if not line.startswith("  "):
+            break
+        lines.append(line[2:])
+    return " ".join(lines)
+
+
+@pytest.fixture(scope="module")
+def at_80_columns(tmp_path_factory):
+    """A two-space run (2 phases of 20 updates) on an 80-column terminal: (run dir, what it got)."""
+    cwd = tmp_path_factory.mktemp("columns")
+    code, text = pty_tsjax(cwd, "run", NAO, *PHASES, "--out", "run")
+    assert code == 0, text
+    return cwd / "run", text
+
+
+def test_an_80_column_terminal_gets_lines_broken_at_words(at_80_columns):
+    _, text = at_80_columns
+    shown = screen(text.replace("\r\n", "\n"))
+    assert all(len(line) < 80 for line in shown), [line for line in shown if len(line) >= 80]
+    header = _message(shown, "tsjax run: ")
+    assert header.startswith("tsjax run: iLWR-PI² + 1 refits on nao (kinematic), imitation RMSE ")
+    assert header.endswith(" rad, exploration σ0 20 in weight units -> run")
+    assert _message(shown, "compiling the learning program").startswith(
+        "compiling the learning program (20 of the 40 updates a call, then the basis refit; 4 roll-outs x 1 run(s); "
+        "kinematic on ")
+    assert _message(shown, "progress: ") == ("progress: policy = the mean policy's cost before each update, best = "
+                                             "the lowest cost of any roll-out so far")
+
+
+def test_the_last_line_says_which_figure_summary_json_holds(at_80_columns):
+    """Three figures: the last progress line's policy cost (before the last update) and best
+    (any roll-out), and the final cost: the final mean policy's, summary.json's final_cost."""
+    out, text = at_80_columns
+    summary = json.loads((out / "summary.json").read_text())
+    last = _message(screen(text.replace("\r\n", "\n")), "iLWR-PI² + 1 refits: final cost")
+    assert last.startswith(f"iLWR-PI² + 1 refits: final cost {summary['final_cost']:.4g} (the final mean policy's: "
+                           f"summary.json's final_cost; imitated {summary['initial_cost']:.4g}), compile ")
+    assert last.endswith(" -> run")
+
+
+def test_a_two_space_phase_shows_progress_from_inside_its_call(at_80_columns):
+    """Each phase is one compiled call; the bar is redrawn every 2 updates from inside it (host
+    callbacks), in order, then once after it with the figures."""
+    _, text = at_80_columns
+    drawn = re.findall(r"\r\x1b\[K([^\r\n]*)", text)
+    inside = [int(m.group(1)) for line in drawn if (m := re.match(r"update (\d+)/40  phase 1/2  ", line))]
+    assert inside == list(range(2, 20, 2)), drawn
+    assert re.match(r"policy \S+  best \S+  σ \S+  update 20/40  phase 1/2", drawn[len(inside)]), drawn
+
+
+def test_in_call_progress_changes_no_number(tmp_path):
+    """The program that reports from inside its calls computes what the one without does, bit for bit."""
+    cfg = config_lib.load_config(NAO, [a for a in PHASES if "=" in a] + ["pi2.n_updates=8"])
+    lines = []
+    quiet = runner.run(cfg)
+    live = runner.run(cfg, progress=lines.append, live=True)
+    assert [line for line in lines if line.startswith("update 2/8  phase 1/2")], lines
+    for name, values in quiet.metrics.items():
+        if name != "wall_time":  # the clock's
+            np.testing.assert_array_equal(live.metrics[name], values, err_msg=name)
+    for name, values in quiet.policy.items():
+        np.testing.assert_array_equal(live.policy[name], values, err_msg=name)
+
+
+def test_ctrl_c_on_a_terminal_ends_the_bar_before_its_line(tmp_path):
+    code, text = pty_tsjax(tmp_path, "run", NAO, "--set", "sim.backend=kinematic", "--set", "pi2.n_updates=20000",
+                           "--set", "pi2.n_rollouts=4", "--out", "run", stop_when=lambda t: "update 1000/20000" in t)
+    shown = screen(text.replace("\r\n", "\n"))
+    assert code == 130, text
+    assert re.match(r"tsjax: interrupted after call \d+/20; resume with: tsjax run --resume run$", shown[-1]), shown
+    assert shown[-2].startswith("policy "), shown  # the bar, ended: the stop line is a line of its own
+    assert _message(shown, "stopping after the call in flight").endswith("(Ctrl-C again stops at once)")

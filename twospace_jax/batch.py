@@ -116,12 +116,12 @@ def stacked(problems: list, seeds: int, spec: Spec | None = None,
     return hyper, state
 
 
-def iteration(spec: Spec, refit: RefitSpec | None, n_updates: int) -> Callable:
+def iteration(spec: Spec, refit: RefitSpec | None, n_updates: int, report: Callable | None = None) -> Callable:
     """vmap(two-space iteration) over a leading batch axis of (hyper, state); the model and the
-    call's ``last`` switch (the runs' last call: no refit, the final policies scored) are shared.
-    Unjitted: the host loop (``programs.batched_iteration``) jits it."""
+    call's ``last`` switch (the runs' last call: no refit, the final policies scored) are shared;
+    ``report``: see ``twospace.iteration``. Unjitted: the host loop (``programs.batched_iteration``) jits it."""
 
     def one(hyper, model, state, last):
-        return twospace.iteration(spec, refit, n_updates, hyper, model, state, last)
+        return twospace.iteration(spec, refit, n_updates, hyper, model, state, last, report)
 
     return jax.vmap(one, in_axes=(0, None, 0, None))

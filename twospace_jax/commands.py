@@ -18,7 +18,7 @@ import jax
 from twospace_jax import checkpoint, cluster
 from twospace_jax import config as config_lib
 from twospace_jax import contacts as contacts_lib
-from twospace_jax import export, footprint, lock, playback
+from twospace_jax import export, footprint, interrupt, lock, playback
 from twospace_jax import problem as problem_lib
 from twospace_jax import progress, reach, render, replay, robustness
 from twospace_jax import robot as robot_lib
@@ -110,9 +110,10 @@ def _learn(args, cfg, seeds, max_batch, problem, out: Path, folder: Path, writer
     try:
         result = runner.run(cfg, seeds=seeds, problem=problem, progress=say, checkpoint_dir=folder / rundir.CHECKPOINTS,
                             resume=bool(args.resume), max_batch=max_batch, finish=write, after_save=moved,
-                            abandon_compile=True)
+                            abandon_compile=True, live=not quiet and sys.stderr.isatty())
     except Interrupted as stop:
-        print(_stopped_line(stop, out, replacing=where["folder"] != out), file=sys.stderr)
+        progress.say_line(_stopped_line(stop, out, replacing=where["folder"] != out,
+                                        again=_start_again(out, seeds, max_batch)))
         return EXIT_INTERRUPTED
     except checkpoint.SaveError as err:
         print(f"tsjax: error: {err}", file=sys.stderr)
@@ -128,9 +129,10 @@ def _learn(args, cfg, seeds, max_batch, problem, out: Path, folder: Path, writer
         print(json.dumps(rundir.jsonable(s)))
     elif not quiet:
         if gains := summary.refit_line(s):
-            print(gains)
-        print(f"{s['method']}: final cost {s['final_cost']:.4g} (imitated {s['initial_cost']:.4g}), "
-              f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {out}")
+            progress.say_line(gains, sys.stdout)
+        progress.say_line(f"{s['method']}: final cost {s['final_cost']:.4g} ({_final_of(s)}; imitated "
+                          f"{s['initial_cost']:.4g}), compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s "
+                          f"-> {out}", sys.stdout)
     for warning in playback.warnings(s):
         print(f"tsjax: warning: {warning}", file=sys.stderr)
     failure = summary.status_line(cfg, s)  # results are written; the exit code says they failed
@@ -138,6 +140,14 @@ def _learn(args, cfg, seeds, max_batch, problem, out: Path, folder: Path, writer
         print(f"tsjax: {failure}", file=sys.stderr)
         return EXIT_FAILED
     return 0
+
+
+def _final_of(s: dict) -> str:
+    """What the last line's final cost is: not the progress line's last figures (the mean policy
+    before the last update, the best roll-out), but the policy after it, as summary.json has it."""
+    if "seeds" in s:
+        return f"the final mean policies' mean over {s['n_seeds']} seeds: summary.json's final_cost"
+    return "the final mean policy's: summary.json's final_cost"
 
 
 def _describe_run(cfg, problem, out: Path, say) -> None:
@@ -202,9 +212,12 @@ def _resumed(args):
     cfg = _run_config(out / rundir.CONFIG, ())
     try:
         meta = checkpoint.read_meta(out / rundir.CHECKPOINTS)
-    except ConfigError:
+    except ConfigError as err:
         if finished:  # its checkpoints are gone: nothing to check --seeds against, and nothing to do
             return _finished(out)
+        if checkpoint.NO_CHECKPOINT in str(err):  # stopped before its first checkpoint: the command that works
+            raise ConfigError(f"--resume {out}: holds no complete checkpoint, nothing to resume; "
+                              f"{_start_again(out, args.seeds, args.max_batch)}") from None
         raise
     seeds = _as_started("--seeds", args.seeds, meta.get("seeds", 1), out)
     max_batch = _as_started("--max-batch", args.max_batch, meta.get("max_batch"), out)
@@ -229,17 +242,26 @@ def _as_started(flag: str, given, started, out: Path):
     return started
 
 
-def _stopped_line(stop, out: Path, command: str = "run", replacing: bool = False) -> str:
+def _stopped_line(stop, out: Path, command: str = "run", replacing: bool = False,
+                  again: str = "start again with --overwrite") -> str:
     """The one line of a run (or sweep) stopped by a signal: how far it got and the exact command
-    to go on. ``replacing``: an --overwrite stopped before its first checkpoint, which keeps the old run."""
+    to go on (``again``: where nothing can be resumed). ``replacing``: an --overwrite stopped
+    before its first checkpoint, which keeps the old run."""
     if stop.resumable:
         return f"tsjax: {stop}; resume with: tsjax {command} --resume {shlex.quote(str(out))}"
     if replacing:
         return f"tsjax: interrupted before its first checkpoint: nothing saved; {out} is unchanged (the old one is kept)"
     if stop.at_once:
-        return f"tsjax: {stop} in {out}; start again with --overwrite"
-    return f"tsjax: interrupted before its first compiled call completed: nothing to resume in {out}; " \
-           "start again with --overwrite"
+        return f"tsjax: {stop} in {out}; {again}"
+    return f"tsjax: interrupted before its first compiled call completed: nothing to resume in {out}; {again}"
+
+
+def _start_again(out: Path, seeds=None, max_batch=None) -> str:
+    """The exact command that starts a run stopped before its first checkpoint again, in its own
+    folder, from the config saved there (``tsjax resume`` has nothing to go on)."""
+    flags = (f" --seeds {seeds}" if seeds not in (None, 1) else "") + (f" --max-batch {max_batch}" if max_batch else "")
+    return (f"start again with: tsjax run {shlex.quote(str(out / rundir.CONFIG))} --out {shlex.quote(str(out))} "
+            f"--overwrite{flags}")
 
 
 def _plots(out: Path, say) -> None:
@@ -313,10 +335,18 @@ def cmd_render(args) -> int:
     return 0
 
 
+EVAL_STOPPED = "interrupted: the eval wrote nothing (no folder is left); run it again"
+
+
 def cmd_eval(args) -> int:
-    setup_jax()  # the compilation cache and the program store: a repeated eval compiles nothing (issue 25)
     say = progress.printer(args.quiet)
-    out, summary = replay.main(args.run_dir, args.overrides, args.out, say, args.randomize, args.tolerance)
+    with interrupt.stop_at_once(EVAL_STOPPED):  # as a run stops: one line, exit 130, nothing half-written
+        try:
+            setup_jax()  # the compilation cache and the program store: a repeated eval compiles nothing (issue 25)
+            out, summary = replay.main(args.run_dir, args.overrides, args.out, say, args.randomize, args.tolerance)
+        except KeyboardInterrupt:  # replay.main removed the folder it was writing
+            progress.say_line(f"tsjax: {EVAL_STOPPED}")
+            return EXIT_INTERRUPTED
     _plots(out, say)
     print(f"final cost {summary['final_cost']:.4g} (imitated {summary['initial_cost']:.4g}) -> {out}")
     if "robustness" in summary:

@@ -2,7 +2,8 @@
 
 Host code: :func:`stop_on_signals` turns a first signal into a flag the loop reads after the call
 in flight, and says at once what will happen; :class:`Interrupted` is what the loop raises then
-(or a second signal, at once).
+(or a second signal, at once). :func:`stop_at_once` is the stop of a command with no loop to
+save (``tsjax eval``): at once, one line.
 """
 
 import contextlib
@@ -113,6 +114,61 @@ def _watch(caught: list, answered: list, notice, abort):
         os.close(write)  # the watcher reads end-of-file and ends
         thread.join(timeout=1.0)
         os.close(read)
+
+
+@contextlib.contextmanager
+def stop_at_once(line: str):
+    """Inside, a SIGINT or SIGTERM stops at once, for a command whose work is cheap to redo and
+    written only at its end (``tsjax eval``): KeyboardInterrupt in the main thread, which the
+    command answers with ``line`` and exit 130, having removed what it was writing. Where the main
+    thread cannot answer within :data:`_GRACE_S` (inside XLA's compiler or a compiled call, before
+    anything is written), a watcher thread prints ``line`` and ends the process, exit 130. The
+    previous handlers are restored on leaving; outside the main thread nothing changes."""
+    taken, claim = [], threading.Lock()
+
+    def first(who: str) -> bool:  # one answer per process: the main thread's or the watcher's
+        with claim:
+            taken.append(who)
+            return len(taken) == 1
+
+    def handler(_signum, _frame):
+        if first("main"):
+            raise KeyboardInterrupt
+
+    previous = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                previous[sig] = signal.signal(sig, handler)
+            except ValueError:  # not the main thread
+                break
+        read, write = os.pipe()
+        os.set_blocking(write, False)
+        before = signal.set_wakeup_fd(write, warn_on_full_buffer=False) if previous else None
+
+        def watch():
+            while byte := os.read(read, 1):
+                if byte[0] in (signal.SIGINT, signal.SIGTERM):
+                    time.sleep(_GRACE_S)
+                    if first("watcher"):
+                        print(f"tsjax: {line}", file=sys.stderr, flush=True)
+                        os._exit(EXIT_INTERRUPTED)
+
+        thread = threading.Thread(target=watch, name="tsjax-signals", daemon=True)
+        if previous:
+            thread.start()
+        try:
+            yield
+        finally:
+            if previous:
+                signal.set_wakeup_fd(before)
+            os.close(write)
+            if previous:
+                thread.join(timeout=1.0)
+            os.close(read)
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, signal.SIG_DFL if old is None else old)
 
 
 def unless_stopped(build: Callable, stopped: Callable[[], bool], done: int, total: int):

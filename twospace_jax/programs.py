@@ -46,7 +46,7 @@ import numpy as np
 from twospace_jax import basis as basis_lib
 from twospace_jax import batch
 from twospace_jax import dmp as dmp_lib
-from twospace_jax import imitation, learner
+from twospace_jax import imitation, learner, progress
 from twospace_jax import sim as sim_lib
 from twospace_jax.sim import mjx as mjx_sim
 from twospace_jax.types import RefitSpec, Spec
@@ -164,10 +164,30 @@ def compiler_options() -> dict:
     return mjx_sim.compiler_options()
 
 
-def batched_iteration(spec: Spec, refit: RefitSpec | None, n_updates: int) -> Callable:
+def batched_iteration(spec: Spec, refit: RefitSpec | None, n_updates: int, report_every: int = 0) -> Callable:
     """The batch's program: jit of :func:`batch.iteration` (a vmapped two-space iteration), with
-    the compiler options our programs need (``programs.compiler_options``)."""
-    return jax.jit(batch.iteration(spec, refit, n_updates), compiler_options=compiler_options())
+    the compiler options our programs need (``programs.compiler_options``); with ``report_every``,
+    the same program telling the host its progress from inside the call (:func:`reporting`)."""
+    report = reporting(report_every) if report_every else None
+    return jax.jit(batch.iteration(spec, refit, n_updates, report), compiler_options=compiler_options())
+
+
+def reporting(every: int) -> Callable:
+    """The in-call progress of a call's ``lax.scan``: after every ``every``-th update, the count of
+    updates done goes to the host (``progress.tick``, host code) through a ``jax.debug.callback``
+    of that count alone. The count is the scan's, not batched, so under ``vmap`` it is one call
+    per report, and unordered (JAX refuses an ordered effect on several devices): ``progress.tick``
+    drops a count that comes after a larger one. It waits for the round's state (an optimization
+    barrier), so a report is never ahead of the work; no number changes (tests/test_terminal.py).
+    A program with a host callback is neither exported nor kept in JAX's persistent cache, so
+    only a run whose progress shows on a terminal asks for it (``runner.live_every``)."""
+
+    def report(i, state) -> None:
+        i, _ = jax.lax.optimization_barrier((i, state))
+        due = ((i + 1) % every == 0)
+        jax.lax.cond(due, lambda: jax.debug.callback(progress.tick, i + 1), lambda: None)
+
+    return report
 
 
 @functools.cache

@@ -2,17 +2,26 @@
 
 :func:`progress_line` is one status line after a compiled call (a :class:`Bar`: figures first,
 and on a terminal only the parts that fit its width, at any width from 60 on); :func:`printer`
-prints messages on stderr, redrawing a :class:`Bar` in place on a terminal; :func:`end_bar` ends an
-open bar line before anything else is printed. Host code.
+prints messages on stderr, redrawing a :class:`Bar` in place on a terminal and breaking any other
+message at words to the terminal's width; :func:`say_line` prints one line (a stop, an error, the
+last line) the same way on any stream; :func:`end_bar` ends an open bar line before anything else
+is printed. Host code.
 """
 
 import os
 import shutil
 import sys
+import textwrap
 
 import numpy as np
 
 _BAR = {}  # "stream": the stream whose last line is a progress bar not yet ended by a newline
+_LIVE = {}  # "report": where the compiled call in flight sends its in-call counts (see tick)
+
+# What the progress line's figures are, said once before the first of them (the final cost, after
+# the last update, is a third figure: the last line's, summary.json's final_cost).
+LEGEND = ("progress: policy = the mean policy's cost before each update, best = the lowest cost of any "
+          "roll-out so far")
 
 
 class Bar(str):
@@ -50,13 +59,32 @@ def _columns(stream) -> int:
     return columns if columns > 0 else 80  # some pseudo-terminals report 0
 
 
+def wrapped(msg: str, stream) -> str:
+    """``msg`` broken at words to the width of the terminal ``stream`` shows on (continued lines
+    indented two spaces; a word longer than the width, a path, stays whole), as is elsewhere."""
+    if not stream.isatty():
+        return msg
+    width = _columns(stream) - 1  # a line that fills the last column makes some terminals wrap it empty
+    return "\n".join(textwrap.fill(line, width, subsequent_indent="  ", break_long_words=False,
+                                    break_on_hyphens=False) or line for line in msg.split("\n"))
+
+
+def say_line(msg: str, stream=None) -> None:
+    """Print ``msg`` on ``stream`` (default: stderr) as a line of its own: an open bar is ended
+    first, and on a terminal it is broken at words (:func:`wrapped`)."""
+    stream = sys.stderr if stream is None else stream
+    end_bar()
+    print(wrapped(msg, stream), file=stream, flush=True)
+
+
 def printer(quiet: bool, stream=None):
     """Progress messages on ``stream`` (default: stderr), one per line.
 
     On a terminal a :class:`Bar` is redrawn in place: back to the line's start and cleared to its
     end each time, so a shorter line leaves nothing of a longer one, and fitted to the terminal's
-    width (:meth:`Bar.fit`), as a wrapped line could not be redrawn. Elsewhere (a log file) every
-    message is a plain line, with no control characters.
+    width (:meth:`Bar.fit`), as a wrapped line could not be redrawn; any other message is broken at
+    words to that width (:func:`say_line`). Elsewhere (a log file) every message is a plain line,
+    with no control characters.
     """
     if quiet:
         return lambda msg: None
@@ -68,10 +96,29 @@ def printer(quiet: bool, stream=None):
             print("\r\x1b[K" + msg.fit(_columns(stream) - 1), end="", file=stream, flush=True)
             _BAR["stream"] = stream
             return
-        end_bar()
-        print(msg, file=stream, flush=True)
+        say_line(msg, stream)
 
     return say
+
+
+def tick(done) -> None:
+    """Host code called from inside a compiled call (``programs.reporting``): ``done`` updates of
+    the call in flight are done. Goes to the reporter :func:`live` set, if any; a display that
+    fails does not fail the run (an exception here would end the compiled call)."""
+    report = _LIVE.get("report")
+    if report is not None:
+        try:
+            report(int(done))
+        except Exception:  # noqa: BLE001 - progress is a display; the run goes on without it
+            _LIVE.pop("report", None)
+
+
+def live(report) -> None:
+    """Send the next compiled call's in-call counts to ``report(done)`` (None: nowhere)."""
+    if report is None:
+        _LIVE.pop("report", None)
+    else:
+        _LIVE["report"] = report
 
 
 def _clock(seconds: float) -> str:
@@ -92,18 +139,28 @@ def _timing(schedule, call, metrics, runs, first_call) -> str:
     return f"{_clock(elapsed)} elapsed" + (f", ~{_clock(elapsed * left / done)} left" if left > 0 else "")
 
 
+def _figures(metrics, runs, row: int) -> list[str]:
+    """The mean policy's cost, the best cost and σ of update ``row`` (means and the minimum over
+    the chunk's runs, labelled so, when it has several); see :data:`LEGEND`."""
+    at = lambda name: metrics[name][runs, row]  # noqa: E731
+    mean, least = ("mean ", "min ") if runs.size > 1 else ("", "")
+    return [f"{mean}policy {np.nanmean(at('cost')):.4g}", f"{least}best {np.nanmin(at('best_cost')):.4g}",
+            f"{mean}σ {np.nanmean(at('sigma')):.3g}"]
+
+
+def _bar(done: int, total: int) -> str:
+    cells = round(20 * done / total)
+    return f"[{'#' * cells}{'.' * (20 - cells)}]"
+
+
 def progress_line(cfg, schedule, call, metrics, runs, rows, info, first_call=0) -> Bar:
-    """One status line for the runs of the current chunk after a compiled call: cost, best cost
-    and σ first (means and the minimum over the chunk's runs, labelled so, when it has several),
-    then the update and phase, the refit's outcome and failed roll-outs, the time so far and left
-    (see :func:`_timing`), and last the bar."""
+    """One status line for the runs of the current chunk after a compiled call: the policy's cost,
+    the best cost and σ first (:func:`_figures`), then the update and phase, the refit's outcome and failed
+    roll-outs, the time so far and left (see :func:`_timing`), and last the bar."""
     last = rows.stop - 1
     total = schedule.n_calls * schedule.length
-    done = round(20 * rows.stop / total)
     at = lambda name: metrics[name][runs, last]  # noqa: E731
-    mean, least = ("mean ", "min ") if runs.size > 1 else ("", "")
-    parts = [f"{mean}cost {np.nanmean(at('cost')):.4g}", f"{least}best {np.nanmin(at('best_cost')):.4g}",
-             f"{mean}σ {np.nanmean(at('sigma')):.3g}", f"update {rows.stop}/{total}"]
+    parts = [*_figures(metrics, runs, last), f"update {rows.stop}/{total}"]
     if cfg.twospace.n_phases > 1:
         parts.append(f"phase {schedule.phase_of_call[call] + 1}/{cfg.twospace.n_phases}")
     if info is not None and schedule.refit_after[call]:
@@ -111,5 +168,19 @@ def progress_line(cfg, schedule, call, metrics, runs, rows, info, first_call=0) 
     failed = int(metrics["n_failed"][runs, rows].sum())
     if failed:
         parts.append(f"failed roll-outs {failed}")
-    parts += [_timing(schedule, call, metrics, runs, first_call), f"[{'#' * done}{'.' * (20 - done)}]"]
+    parts += [_timing(schedule, call, metrics, runs, first_call), _bar(rows.stop, total)]
     return Bar(parts)
+
+
+def in_call_line(cfg, schedule, call, done, elapsed: float, share: float) -> Bar:
+    """The status line of a compiled call in flight, ``done`` of its updates done (``tick``): the
+    update and phase, the time so far (``elapsed`` s since the first call began) and left, where
+    ``share`` of this process's updates are done, and the bar. No figures: those of the call in
+    flight come after it (a finished call's would be read as the current update's)."""
+    total = schedule.n_calls * schedule.length
+    update = call * schedule.length + done
+    parts = [f"update {update}/{total}"]
+    if cfg.twospace.n_phases > 1:
+        parts.append(f"phase {schedule.phase_of_call[call] + 1}/{cfg.twospace.n_phases}")
+    left = f", ~{_clock(elapsed * (1 - share) / share)} left" if 0 < share < 1 else ""
+    return Bar([*parts, f"{_clock(elapsed)} elapsed{left}", _bar(update, total)])

@@ -118,15 +118,20 @@ def main(run_dir: str, overrides, out: str | None, say, randomize: int | None = 
     imitated, learned = evaluate(problem, policy)
     method = rundir.read_json(source / "summary.json").get("method", "?")
     result = summary(problem, imitated, learned, source, method)
-    target = rundir.create(target, cfg, unique=out is None)
-    for name in COPIED:
-        rundir._atomic(target / name, lambda p, n=name: shutil.copyfile(source / n, p))
-    if randomize is not None:
+    if randomize is not None:  # computed before the folder is made: a signal while it runs leaves nothing
         say(f"replaying on {randomize} drawn models ...")
         result["robustness"], arrays = robustness.summary(problem, policy, randomize, tolerance)
-        rundir._atomic(target / robustness.ARRAYS, lambda p: np.savez(p, **arrays))
-    text = json.dumps(rundir.jsonable(result), indent=2) + "\n"
-    rundir._atomic(target / "summary.json", lambda p: p.write_text(text))
     trajectories = summary_lib.trajectories(problem, imitated, learned)
-    rundir._atomic(target / "trajectories.npz", lambda p: np.savez(p, **trajectories))
+    target = rundir.create(target, cfg, unique=out is None)
+    try:
+        for name in COPIED:
+            rundir._atomic(target / name, lambda p, n=name: shutil.copyfile(source / n, p))
+        if randomize is not None:
+            rundir._atomic(target / robustness.ARRAYS, lambda p: np.savez(p, **arrays))
+        text = json.dumps(rundir.jsonable(result), indent=2) + "\n"
+        rundir._atomic(target / "summary.json", lambda p: p.write_text(text))
+        rundir._atomic(target / "trajectories.npz", lambda p: np.savez(p, **trajectories))
+    except BaseException:  # a signal (KeyboardInterrupt) or a full disk: no half-written eval folder
+        shutil.rmtree(target, ignore_errors=True)
+        raise
     return target, result

@@ -107,6 +107,7 @@ def run_many(
     finish: Callable[[list[Result]], None] | None = None,
     after_save: Callable[[], Path] | None = None,
     abandon_compile: bool = False,
+    live: bool = False,
 ) -> list[Result]:
     """Run several problems x ``seeds`` seeds as ONE batched program; one Result per problem.
 
@@ -120,6 +121,8 @@ def run_many(
     SIGINT or SIGTERM stops the run after the compiled call in flight, saved: ``interrupt.Interrupted``;
     with ``abandon_compile`` (the command line's, whose process then exits) one during the
     compilation stops it within a tenth of a second, the compilation left to a daemon thread.
+    ``live`` (progress shown on a terminal): where a call holds many updates (a two-space phase),
+    ``progress`` also gets lines from inside the call (:func:`live_every`).
     """
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
@@ -135,12 +138,13 @@ def run_many(
             state, metrics, done = checkpoint_lib.resume(checkpoint_dir, state, metrics, job.meta)
             say(f"resumed after call {done}/{job.total}")
         now["abandon"] = abandon_compile and jax.process_count() == 1
-        compiled, compile_time = _compile(job, state, say, stopped if now["abandon"] else None, done)
+        every = live_every(job.schedule) if live and progress is not None else 0
+        compiled, compile_time = _compile(job, state, say, stopped if now["abandon"] else None, done, every)
         now["compiling"] = False
         if cluster.anywhere(stopped()):  # during compilation: no call completed in this process
             raise Interrupted(done, job.total, resumable=done > 0)
         t0 = time.perf_counter()
-        state = _loop(job, compiled, state, metrics, done, saves, stopped, say, t0)
+        state = _loop(job, compiled, state, metrics, done, saves, stopped, say, t0, every)
         run_time = time.perf_counter() - t0 - saves.seconds
 
         timing = {"compile_time_s": compile_time, "run_time_s": run_time, "checkpoint_time_s": saves.seconds}
@@ -152,9 +156,19 @@ def run_many(
     return results
 
 
-def _compile(job: Job, state, say, stopped=None, done: int = 0) -> tuple[Any, float]:
-    """The batch's program compiled for one chunk (every chunk's shape), and the seconds it took.
-    Given ``stopped``, the wait for it ends when a signal comes: Interrupted (``interrupt.unless_stopped``)."""
+def live_every(schedule: layout_lib.Plan) -> int:
+    """Updates between two in-call progress lines: about 20 lines a run, where a call holds more
+    updates than that (a two-space phase is one call); 0 where the line after each call is enough
+    (plain PI²'s ~20 chunks). Only for progress on a terminal: a program that reports from inside
+    a call (``programs.reporting``) is compiled in every process, never stored or cached."""
+    every = max(1, schedule.n_calls * schedule.length // 20)
+    return every if every < schedule.length else 0
+
+
+def _compile(job: Job, state, say, stopped=None, done: int = 0, every: int = 0) -> tuple[Any, float]:
+    """The batch's program compiled for one chunk (every chunk's shape), and the seconds it took;
+    ``every``: its in-call progress (:func:`live_every`). Given ``stopped``, the wait for it ends
+    when a signal comes: Interrupted (``interrupt.unless_stopped``)."""
     plan, search = job.schedule, job.spec.search
     calls = f"{plan.length} of the {plan.n_calls * plan.length} updates a call" if plan.n_calls > 1 else \
         f"all {plan.length} updates in one call"
@@ -165,31 +179,37 @@ def _compile(job: Job, state, say, stopped=None, done: int = 0) -> tuple[Any, fl
     placed = sharding.place(job.mesh, *(sharding.take(x, job.chunks[0], job.chunk) for x in (job.hyper, state)))
 
     def build():
-        return programs.compiled_program(programs.batched_iteration(job.spec, job.refit, job.schedule.length),
-                                         (placed[0], job.model, placed[1], jnp.asarray(True)),
-                                         static=(), options=programs.compiler_options(), name="iteration",
-                                         key=(job.spec, job.refit, job.schedule.length))
+        jitted = programs.batched_iteration(job.spec, job.refit, job.schedule.length, every)
+        args = (placed[0], job.model, placed[1], jnp.asarray(True))
+        if every:  # a host callback: JAX can neither export nor cache it
+            return jitted.lower(*args).compile()
+        return programs.compiled_program(jitted, args, static=(), options=programs.compiler_options(),
+                                         name="iteration", key=(job.spec, job.refit, job.schedule.length))
 
     # The worker thread does not see the caller's thread-local JAX settings (jax.enable_x64(...)):
     # only the command line, a process that runs alone, abandons a compilation.
     compiled = build() if stopped is None else unless_stopped(build, stopped, done, job.total)
     seconds = time.perf_counter() - t0
     say(f"compiled in {seconds:.1f} s")
+    say(progress.LEGEND)
     return compiled, seconds
 
 
-def _loop(job: Job, compiled, state, metrics, done: int, saves, stopped, say, t0: float):
+def _loop(job: Job, compiled, state, metrics, done: int, saves, stopped, say, t0: float, every: int = 0):
     """The host loop: every compiled call of every chunk after the first ``done`` (a resumed
-    run's), recorded into ``metrics``, a progress line after each, checkpoints when due and a
-    stop between two calls when a signal came. Returns the whole batch's final state."""
+    run's), recorded into ``metrics``, a progress line after each (and, with ``every``, from
+    inside it: :func:`_reporter`), checkpoints when due and a stop between two calls when a
+    signal came. Returns the whole batch's final state."""
     schedule = job.schedule
+    first = done
     for index, rows_b in enumerate(job.chunks):
         start = done - index * schedule.n_calls  # calls of this chunk already done (resume)
         if start >= schedule.n_calls:
             continue
         runs = np.asarray(rows_b)
         placed = sharding.place(job.mesh, *(sharding.take(x, rows_b, job.chunk) for x in (job.hyper, state)))
-        for call, rows, chunk_state, info in _calls(compiled, job, *placed, runs, metrics, start, t0):
+        report = (lambda call: _reporter(job, say, index, call, first, t0)) if every else None  # noqa: E731
+        for call, rows, chunk_state, info in _calls(compiled, job, *placed, runs, metrics, start, t0, report):
             done += 1
             say(progress.progress_line(job.config, schedule, call, metrics, runs, rows, info, start))
             chunk_end = call + 1 == schedule.n_calls
@@ -204,10 +224,27 @@ def _loop(job: Job, compiled, state, metrics, done: int, saves, stopped, say, t0
     return state
 
 
-def _calls(compiled, job: Job, hyper, state, runs: np.ndarray, metrics, start: int, t0: float):
+def _reporter(job: Job, say, index: int, call: int, first: int, t0: float):
+    """Where call ``call`` of chunk ``index`` sends its in-call counts (``progress.tick``): a
+    line for each new count (one that comes after a larger one is dropped) but the last, which
+    the line after the call says. ``first``: calls done before this process began (a resume)."""
+    schedule, seen = job.schedule, [0]
+    todo = (job.total - first) * schedule.length  # update rows of this process
+
+    def report(done: int) -> None:
+        if seen[0] < done < schedule.length:
+            seen[0] = done
+            share = ((index * schedule.n_calls + call - first) * schedule.length + done) / todo
+            say(progress.in_call_line(job.config, schedule, call, done, time.perf_counter() - t0, share))
+
+    return report
+
+
+def _calls(compiled, job: Job, hyper, state, runs: np.ndarray, metrics, start: int, t0: float, report=None):
     """The compiled calls ``start``.. of one chunk of runs, recorded into ``metrics`` (with the
     imitated policies' roll-outs from the first call, the final ones' from the last); yields
-    (call, its metric rows, the chunk's state, refit info) after each."""
+    (call, its metric rows, the chunk's state, refit info) after each. ``report(call)``: where
+    that call's in-call progress goes (:func:`_reporter`)."""
     schedule = job.schedule
     gathered = lambda tree: jax.tree.map(lambda x: sharding.gather(x)[: runs.size], tree)  # noqa: E731
     for call in range(start, schedule.n_calls):
@@ -217,10 +254,12 @@ def _calls(compiled, job: Job, hyper, state, runs: np.ndarray, metrics, start: i
                 metrics[f"phase_{name}"][runs, phase] = gathered(getattr(state.basis, name))
         state = sharding.reshard(job.mesh, state)  # several devices: see reshard
         last = call + 1 == schedule.n_calls
+        progress.live(report and report(call))
         state, (m, info, ends) = compiled(hyper, job.model, state, jnp.asarray(last))
         rows = slice(call * schedule.length, (call + 1) * schedule.length)
         for name in learner.UpdateLog._fields:
             metrics[name][runs, rows] = gathered(getattr(m, name))
+        progress.live(None)  # the call is done: its metrics are gathered
         if call == 0:
             summary.record_evaluation(metrics, "imitated", runs, gathered(ends.start))
         if last:

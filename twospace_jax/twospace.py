@@ -12,7 +12,7 @@ round in a run's last phase scores the final policy instead: pure, unjitted, and
 the entry point for every phase of a run (plain PI²: for every chunk of updates).
 """
 
-from typing import Any, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -190,6 +190,7 @@ def iteration(
     model: Any,
     state: learner.RunState,
     last: Bool[Array, ""] = False,
+    report: Callable[[Int[Array, ""], Any], None] | None = None,
 ) -> tuple[learner.RunState, tuple[learner.UpdateLog, RefitInfo | None, Ends]]:
     """One phase: ``n_updates`` updates, then (unless ``refit_spec`` is None) one basis refit,
     kept only if ``hyper.refit.enabled``; a run's ``last`` phase (traced) fits no refit but scores
@@ -199,6 +200,8 @@ def iteration(
     same batched roll-out (the program holds one simulation), the last one the refit's candidate
     or, in a ``last`` phase, the final policy (plain PI²: nothing, except in a ``last`` call).
     Returns the state and the logs [n_updates], the refit's info (None without a refit) and the ends.
+    ``report(i, state)``, if given, is called in round ``i`` after its state (the host's progress
+    from inside the call, ``programs.reporting``); it changes no number.
     """
     zeros = learner.no_evaluation(spec, state.pi2.mean.dtype)
 
@@ -207,6 +210,8 @@ def iteration(
         s, (log, info, evaluated) = _round(spec, refit_spec, n_updates, hyper, model, s, last, i)
         pick = lambda at, new, old: jax.tree.map(lambda a, b: jnp.where(at, a, b), new, old)  # noqa: E731
         ends = Ends(pick(i == 0, evaluated, ends.start), pick(i == n_updates, evaluated, ends.end))
+        if report is not None:
+            report(i, s)
         return (s, ends), (log, info)
 
     (state, ends), (logs, infos) = jax.lax.scan(one, (state, Ends(zeros, zeros)), jnp.arange(n_updates + 1))
