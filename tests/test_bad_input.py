@@ -50,7 +50,8 @@ INT_CASES = [("seed", "-1"), ("seed", str(2**31)), ("seed", str(2**40)), ("seed"
              ("dmp.n_steps", "10000000"), ("dmp.n_substeps", "0"), ("pi2.n_rollouts", "1"),
              ("pi2.n_rollouts", "10000000"), ("pi2.n_updates", "0"), ("pi2.n_reuse", "-1"),
              ("twospace.n_phases", "0"), ("twospace.n_updates", "0"), ("twospace.n_elites", "0"),
-             ("twospace.em_iters", "0")]
+             ("twospace.em_iters", "0"), ("randomize.per_update", "0"),
+             ("randomize.per_update", "10000")]  # K = 10000: ~6 GB for NAO, past 6 GB after 104 s (footprint.py)
 
 
 @pytest.mark.parametrize("key", FLOAT_KEYS)
@@ -299,6 +300,9 @@ MEMORY = {
                        "twospace.n_elites x dmp.n_steps"),
     "host_metrics_of_seeds": (["pi2.n_updates=10000000"], ["--seeds", "1000000"], "of host memory"),
     "million_seeds": (["pi2.n_updates=100000"], ["--seeds", "1000000"], "--seeds: 1000000 runs"),
+    "randomized_models": (["sim.backend=mjx", "randomize.delay.uniform=[0,2]", "randomize.per_update=1000",
+                           "pi2.n_rollouts=100000"], [], "pi2.n_rollouts x dmp.n_steps x randomize.per_update: "
+                                                         "one run needs about "),
 }
 
 
@@ -358,6 +362,23 @@ def measured(shipped):
 def test_estimate_is_within_a_factor_two_of_xla(measured, shape):
     cfg, xla = measured[shape]
     assert 0.5 < footprint.estimate(cfg).device / xla < 2.0, (footprint.estimate(cfg).device, xla)
+
+
+def test_randomized_estimate_is_within_a_factor_two_of_xla():
+    """Slow (an MJX compile): K = 64 models per update, where the roll-outs' per-model steps are
+    most of the program (the estimate was 0.47x XLA's before MJX_STEP_VALUES; the peak RSS of
+    K = 1024 and 2048 is 0.91-0.99x of it, footprint.py)."""
+    p = problem_lib.prepare(config_lib.load_config(NAO, [
+        "sim.backend=mjx", "randomize.delay.uniform=[0,2]", "randomize.per_update=64", "pi2.n_updates=2",
+        "dmp.n_steps=20", "dmp.dt=0.25", "sim.n_substeps=5"]))
+    state = programs.initial_state(p, batch.seed_keys(0, 1))
+    compiled = programs.batched_iteration(p.spec, p.refit, layout.plan(p.config).length).lower(
+        batch.stack(p.hyper, 1), p.model, state, jnp.asarray(True)).compile()
+    m = compiled.memory_analysis()
+    xla = m.temp_size_in_bytes + m.argument_size_in_bytes + m.output_size_in_bytes
+    estimate = footprint.estimate(p.config)
+    assert estimate.keys == "pi2.n_rollouts x dmp.n_steps x randomize.per_update"
+    assert 0.5 < estimate.device / xla < 2.0, (estimate.device, xla)
 
 
 # --------------------------------------------------------------------------------------------

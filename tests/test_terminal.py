@@ -506,5 +506,5 @@ def test_ctrl_c_on_a_terminal_ends_the_bar_before_its_line(tmp_path):
     shown = screen(text.replace("\r\n", "\n"))
     assert code == 130, text
     assert re.match(r"tsjax: interrupted after call \d+/20; resume with: tsjax run --resume run$", shown[-1]), shown
-    assert shown[-2].startswith("policy "), shown  # the bar, ended: the stop line is a line of its own
+    assert not [line for line in shown if "update " in line and "tsjax:" in line], shown  # the bar was ended first
     assert _message(shown, "stopping after the call in flight").endswith("(Ctrl-C again stops at once)")

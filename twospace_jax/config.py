@@ -113,7 +113,7 @@ RANGES: dict[str, Range] = {
     "twospace.em_iters": Range(1, 10_000, integer=True),
     "twospace.width_min": Range(0, 1, open="low"),
     "twospace.tolerance": Range(0, 100),
-    "randomize.per_update": Range(1, 10_000, integer=True),
+    "randomize.per_update": Range(1, 1_000, integer=True),  # K = 1000: ~0.6 GB for NAO (footprint.py)
     "randomize.quantile": Range(0, 1),
 }
 
@@ -823,7 +823,8 @@ def read_yaml(path: str | Path) -> dict:
     size = path.stat().st_size
     if size > MAX_CONFIG_BYTES:
         raise ConfigError(f"{path}: {size / 1e6:.3g} MB is not a config file; expected at most "
-                          f"{MAX_CONFIG_BYTES // 1024} kB (a config is a few kB; arrays belong in a demo.file or init file)")
+                          f"{MAX_CONFIG_BYTES // 1024} kB (a config is a few kB; arrays belong in a demo.file or "
+                          "init file)")
     try:
         text = path.read_text()
         _check_keys(text, path)
@@ -876,11 +877,12 @@ def _check_keys(text: str, path: Path) -> None:
                 continue
             fields = {**_keys(record, shared), **({"sweep": None} if record is Config else {})}
             if event.value not in fields:
-                raise ConfigError(f"{prefix}{event.value}: unknown key; expected one of {sorted(_keys(record, shared))} "
-                                  f"({path}, line {event.start_mark.line + 1})")
+                raise ConfigError(f"{prefix}{event.value}: unknown key; expected one of "
+                                  f"{sorted(_keys(record, shared))} ({path}, line {event.start_mark.line + 1})")
             if fields[event.value] is not None:
                 inner = _record(typing.get_type_hints(record)[event.value])
-                stack[-1][4] = inner and (inner, f"{prefix}{event.value}.", fields[event.value].metadata.get(SHARED, ()))
+                shared_inner = fields[event.value].metadata.get(SHARED, ())
+                stack[-1][4] = inner and (inner, f"{prefix}{event.value}.", shared_inner)
         elif stack and len(stack[-1]) > 2 and isinstance(event, yaml.AliasEvent):
             stack[-1][3] = True
 

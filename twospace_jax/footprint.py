@@ -7,6 +7,14 @@ is checked against what is available — a GPU's ``bytes_limit``, else the host'
 so a shape that cannot fit is refused (exit 2) with the estimate instead of failing mid-run with
 RESOURCE_EXHAUSTED after a half-made run folder. ``tests/test_bad_input.py`` compares it with XLA's
 own ``compiled.memory_analysis()``.
+
+With ``randomize`` (K models per update, every roll-out on each), a roll-out keeps
+:data:`MJX_STEP_VALUES` numbers per model and step. Measured as the peak resident memory
+(``ru_maxrss``) of ``tsjax run configs/nao.yaml`` (MJX, delay randomised, 10 roll-outs, one update)
+above that of K = 1, on the 2-core CPU: K = 1024, 100 steps: 0.565 GB, estimated 0.623 GB (measured
+/ estimate 0.91); K = 2048: 1.186 GB, estimated 1.246 GB (0.95); K = 1024, 50 steps: 0.331 GB,
+estimated 0.334 GB (0.99). XLA's own analysis of that program (20 steps, K = 64) is 0.7x the estimate.
+The issue's K = 10000 (100 steps) is ~6.1 GB; the range of ``randomize.per_update`` ends at 1000.
 """
 
 import math
@@ -21,6 +29,7 @@ from twospace_jax.config import Config
 from twospace_jax.errors import ConfigError
 
 MJX_DATA_VALUES = 1024  # numbers of one MJX data pytree of the shipped robots live per roll-out
+MJX_STEP_VALUES = 128  # with K > 1 models: numbers a roll-out keeps per model and step (module docstring)
 HOST_BYTES_PER_ROW = 1024  # one (run, update) metrics row on the host: arrays + its metrics.jsonl line
 HEADROOM = 0.8  # use at most this share of the memory available
 
@@ -48,7 +57,7 @@ def estimate(cfg: Config) -> Estimate:
     }
     if sim.needs_model(cfg.sim.backend, cfg.task.via.space == "task"):
         key = "pi2.n_rollouts x dmp.n_steps" + (" x randomize.per_update" if models > 1 else "")
-        terms[key] = rollouts * models * (d.n_steps * 8 + MJX_DATA_VALUES)
+        terms[key] = rollouts * models * (d.n_steps * (MJX_STEP_VALUES if models > 1 else 8) + MJX_DATA_VALUES)
     if cfg.twospace.n_phases > 1:  # the elites' points s_t, y_t and their responsibilities
         terms["twospace.n_elites x dmp.n_steps"] = cfg.twospace.n_elites * (d.n_steps * n_dofs * (d.n_basis + 8)
                                                                               + n_dofs * weights)

@@ -14,6 +14,7 @@ import threading
 import time
 from typing import Callable
 
+from twospace_jax import progress
 from twospace_jax.errors import EXIT_INTERRUPTED
 
 
@@ -51,10 +52,10 @@ def stop_on_signals(notice=None, abort=None):
             answered.append(signum)
             raise KeyboardInterrupt if abort is None else abort()
         if notice is not None and not answered:
-            answered.append(signum)
             try:
                 notice()
-            except RuntimeError:  # the signal came while this thread was writing stderr: no notice, no crash
+                answered.append(signum)
+            except RuntimeError:  # the signal came while this thread was writing stderr: the watcher says it
                 pass
 
     previous = {}
@@ -96,13 +97,14 @@ def _watch(caught: list, answered: list, notice, abort):
                 continue
             seen += 1
             time.sleep(_GRACE_S)
-            if len(caught) >= seen or len(answered) >= min(seen, 2):
-                continue
+            if len(answered) >= min(seen, 2) or (seen > 1 and len(caught) >= seen):
+                continue  # the main thread said it (a first signal's notice) or stops (a second's)
             answered.append(seen)
             if seen == 1:
-                notice()
+                with contextlib.suppress(RuntimeError):  # a line held by a hung writer: no notice
+                    notice()
             else:
-                print(f"tsjax: {abort()}", file=sys.stderr, flush=True)
+                _last_line(f"tsjax: {abort()}")
                 os._exit(EXIT_INTERRUPTED)
 
     thread = threading.Thread(target=watch, name="tsjax-signals", daemon=True)
@@ -151,7 +153,7 @@ def stop_at_once(line: str):
                 if byte[0] in (signal.SIGINT, signal.SIGTERM):
                     time.sleep(_GRACE_S)
                     if first("watcher"):
-                        print(f"tsjax: {line}", file=sys.stderr, flush=True)
+                        _last_line(f"tsjax: {line}")
                         os._exit(EXIT_INTERRUPTED)
 
         thread = threading.Thread(target=watch, name="tsjax-signals", daemon=True)
@@ -169,6 +171,14 @@ def stop_at_once(line: str):
     finally:
         for sig, old in previous.items():
             signal.signal(sig, signal.SIG_DFL if old is None else old)
+
+
+def _last_line(line: str) -> None:
+    """The line a watcher prints before it ends the process: after the bar, unless a writer holds it."""
+    try:
+        progress.say_line(line)
+    except RuntimeError:
+        print(line, file=sys.stderr, flush=True)
 
 
 def unless_stopped(build: Callable, stopped: Callable[[], bool], done: int, total: int):

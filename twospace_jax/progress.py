@@ -8,15 +8,22 @@ last line) the same way on any stream; :func:`end_bar` ends an open bar line bef
 is printed. Host code.
 """
 
+import contextlib
 import os
 import shutil
 import sys
 import textwrap
+import threading
+import time
 
 import numpy as np
 
 _BAR = {}  # "stream": the stream whose last line is a progress bar not yet ended by a newline
 _LIVE = {}  # "report": where the compiled call in flight sends its in-call counts (see tick)
+# Held while a line is written and _BAR follows it: the main thread, a signal's notice (the watcher
+# thread, or a handler that interrupted the main thread while it held it) and in-call reports write.
+_WRITING = threading.Lock()
+_WAIT_S = 0.2  # how long a writer waits for it (below interrupt._GRACE_S: a notice then falls to the watcher)
 
 # What the progress line's figures are, said once before the first of them (the final cost, after
 # the last update, is a third figure: the last line's, summary.json's final_cost).
@@ -43,8 +50,25 @@ class Bar(str):
         return shown
 
 
+@contextlib.contextmanager
+def _writing():
+    """Hold :data:`_WRITING`; RuntimeError where it stays taken (the thread that holds it is the
+    one a signal handler interrupted, or it hangs): the caller's line is not written."""
+    if not _WRITING.acquire(timeout=_WAIT_S):
+        raise RuntimeError("another line is being written")
+    try:
+        yield
+    finally:
+        _WRITING.release()
+
+
 def end_bar() -> None:
     """End an open progress-bar line, so that what is printed next starts a line of its own."""
+    with _writing():
+        _end_bar()
+
+
+def _end_bar() -> None:
     stream = _BAR.pop("stream", None)
     if stream is not None:
         print(file=stream, flush=True)
@@ -73,8 +97,9 @@ def say_line(msg: str, stream=None) -> None:
     """Print ``msg`` on ``stream`` (default: stderr) as a line of its own: an open bar is ended
     first, and on a terminal it is broken at words (:func:`wrapped`)."""
     stream = sys.stderr if stream is None else stream
-    end_bar()
-    print(wrapped(msg, stream), file=stream, flush=True)
+    with _writing():
+        _end_bar()
+        print(wrapped(msg, stream), file=stream, flush=True)
 
 
 def printer(quiet: bool, stream=None):
@@ -93,8 +118,9 @@ def printer(quiet: bool, stream=None):
 
     def say(msg: str) -> None:
         if redraw and isinstance(msg, Bar):
-            print("\r\x1b[K" + msg.fit(_columns(stream) - 1), end="", file=stream, flush=True)
-            _BAR["stream"] = stream
+            with _writing():
+                print("\r\x1b[K" + msg.fit(_columns(stream) - 1), end="", file=stream, flush=True)
+                _BAR["stream"] = stream
             return
         say_line(msg, stream)
 
@@ -113,12 +139,45 @@ def tick(done) -> None:
             _LIVE.pop("report", None)
 
 
-def live(report) -> None:
-    """Send the next compiled call's in-call counts to ``report(done)`` (None: nowhere)."""
-    if report is None:
-        _LIVE.pop("report", None)
-    else:
+@contextlib.contextmanager
+def live(report):
+    """Inside, the compiled call's in-call counts go to ``report(done)`` (None: nowhere)."""
+    if report is not None:
         _LIVE["report"] = report
+    try:
+        yield
+    finally:
+        _LIVE.pop("report", None)
+
+
+def in_call_every(schedule, live: bool) -> int:
+    """Updates between two progress lines from inside a call (0: none): where the progress shows
+    on a terminal (``live``), about 20 lines a run where a call holds more updates than that (a
+    two-space phase is one call); plain PI²'s ~20 chunks need none. A program that reports from
+    inside a call (``programs.reporting``) is compiled in every process, never stored or cached."""
+    every = max(1, schedule.n_calls * schedule.length // 20)
+    return every if live and every < schedule.length else 0
+
+
+def in_call_reporter(say, cfg, schedule, first: int, total: int, t0: float):
+    """``reporter(chunk, call)``: where call ``call`` of chunk ``chunk`` sends its in-call counts
+    (:func:`tick`): ``say`` gets a line (:func:`in_call_line`) for each new count (one after a
+    larger one is dropped) but the call's last, which the line after the call says. ``first``
+    of the ``total`` calls were done before this process began (a resume); ``t0``: the first
+    call's start."""
+
+    def reporter(chunk: int, call: int):
+        seen, before = [0], (chunk * schedule.n_calls + call - first) * schedule.length
+
+        def report(done: int) -> None:
+            if seen[0] < done < schedule.length:
+                seen[0] = done
+                share = (before + done) / ((total - first) * schedule.length)
+                say(in_call_line(cfg, schedule, call, done, time.perf_counter() - t0, share))
+
+        return report
+
+    return reporter
 
 
 def _clock(seconds: float) -> str:

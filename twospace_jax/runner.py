@@ -30,6 +30,7 @@ from twospace_jax import problem as problem_lib
 from twospace_jax import programs, progress, rundir, sharding, summary
 from twospace_jax.config import Config
 from twospace_jax.interrupt import Interrupted, stop_on_signals, unless_stopped
+from twospace_jax.progress import in_call_every, in_call_reporter
 from twospace_jax.problem import Problem
 from twospace_jax.summary import Result
 from twospace_jax.types import Hyper, RefitSpec, Spec
@@ -121,8 +122,7 @@ def run_many(
     SIGINT or SIGTERM stops the run after the compiled call in flight, saved: ``interrupt.Interrupted``;
     with ``abandon_compile`` (the command line's, whose process then exits) one during the
     compilation stops it within a tenth of a second, the compilation left to a daemon thread.
-    ``live`` (progress shown on a terminal): where a call holds many updates (a two-space phase),
-    ``progress`` also gets lines from inside the call (:func:`live_every`).
+    ``live``: progress on a terminal, from inside a call of many updates too (``progress.in_call_every``).
     """
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
@@ -138,13 +138,14 @@ def run_many(
             state, metrics, done = checkpoint_lib.resume(checkpoint_dir, state, metrics, job.meta)
             say(f"resumed after call {done}/{job.total}")
         now["abandon"] = abandon_compile and jax.process_count() == 1
-        every = live_every(job.schedule) if live and progress is not None else 0
+        every = in_call_every(job.schedule, live and progress is not None and jax.process_count() == 1)
         compiled, compile_time = _compile(job, state, say, stopped if now["abandon"] else None, done, every)
         now["compiling"] = False
         if cluster.anywhere(stopped()):  # during compilation: no call completed in this process
             raise Interrupted(done, job.total, resumable=done > 0)
         t0 = time.perf_counter()
-        state = _loop(job, compiled, state, metrics, done, saves, stopped, say, t0, every)
+        reporter = every and in_call_reporter(say, job.config, job.schedule, done, job.total, t0)
+        state = _loop(job, compiled, state, metrics, done, saves, stopped, say, t0, reporter)
         run_time = time.perf_counter() - t0 - saves.seconds
 
         timing = {"compile_time_s": compile_time, "run_time_s": run_time, "checkpoint_time_s": saves.seconds}
@@ -156,19 +157,9 @@ def run_many(
     return results
 
 
-def live_every(schedule: layout_lib.Plan) -> int:
-    """Updates between two in-call progress lines: about 20 lines a run, where a call holds more
-    updates than that (a two-space phase is one call); 0 where the line after each call is enough
-    (plain PI²'s ~20 chunks). Only for progress on a terminal: a program that reports from inside
-    a call (``programs.reporting``) is compiled in every process, never stored or cached."""
-    every = max(1, schedule.n_calls * schedule.length // 20)
-    return every if every < schedule.length else 0
-
-
 def _compile(job: Job, state, say, stopped=None, done: int = 0, every: int = 0) -> tuple[Any, float]:
-    """The batch's program compiled for one chunk (every chunk's shape), and the seconds it took;
-    ``every``: its in-call progress (:func:`live_every`). Given ``stopped``, the wait for it ends
-    when a signal comes: Interrupted (``interrupt.unless_stopped``)."""
+    """The batch's program compiled for one chunk (every chunk's shape; ``every``: ``progress.in_call_every``)
+    and its seconds. Given ``stopped``, a signal ends the wait: Interrupted (``interrupt.unless_stopped``)."""
     plan, search = job.schedule, job.spec.search
     calls = f"{plan.length} of the {plan.n_calls * plan.length} updates a call" if plan.n_calls > 1 else \
         f"all {plan.length} updates in one call"
@@ -178,37 +169,32 @@ def _compile(job: Job, state, say, stopped=None, done: int = 0, every: int = 0) 
     t0 = time.perf_counter()
     placed = sharding.place(job.mesh, *(sharding.take(x, job.chunks[0], job.chunk) for x in (job.hyper, state)))
 
-    def build():
+    def build():  # with a host callback (every), JAX can neither export nor cache it
         jitted = programs.batched_iteration(job.spec, job.refit, job.schedule.length, every)
         args = (placed[0], job.model, placed[1], jnp.asarray(True))
-        if every:  # a host callback: JAX can neither export nor cache it
-            return jitted.lower(*args).compile()
-        return programs.compiled_program(jitted, args, static=(), options=programs.compiler_options(),
-                                         name="iteration", key=(job.spec, job.refit, job.schedule.length))
+        return jitted.lower(*args).compile() if every else programs.compiled_program(
+            jitted, args, options=programs.compiler_options(), name="iteration", key=(job.spec, job.refit, plan.length))
 
     # The worker thread does not see the caller's thread-local JAX settings (jax.enable_x64(...)):
     # only the command line, a process that runs alone, abandons a compilation.
     compiled = build() if stopped is None else unless_stopped(build, stopped, done, job.total)
     seconds = time.perf_counter() - t0
-    say(f"compiled in {seconds:.1f} s")
-    say(progress.LEGEND)
+    say(f"compiled in {seconds:.1f} s\n{progress.LEGEND}")
     return compiled, seconds
 
 
-def _loop(job: Job, compiled, state, metrics, done: int, saves, stopped, say, t0: float, every: int = 0):
-    """The host loop: every compiled call of every chunk after the first ``done`` (a resumed
-    run's), recorded into ``metrics``, a progress line after each (and, with ``every``, from
-    inside it: :func:`_reporter`), checkpoints when due and a stop between two calls when a
-    signal came. Returns the whole batch's final state."""
+def _loop(job: Job, compiled, state, metrics, done: int, saves, stopped, say, t0: float, reporter=None):
+    """The host loop: every compiled call of every chunk after the first ``done`` (a resumed run's), recorded into
+    ``metrics``, a progress line after each (and inside it: ``progress.in_call_reporter``), checkpoints when due
+    and a stop between two calls when a signal came. Returns the whole batch's final state."""
     schedule = job.schedule
-    first = done
     for index, rows_b in enumerate(job.chunks):
         start = done - index * schedule.n_calls  # calls of this chunk already done (resume)
         if start >= schedule.n_calls:
             continue
         runs = np.asarray(rows_b)
         placed = sharding.place(job.mesh, *(sharding.take(x, rows_b, job.chunk) for x in (job.hyper, state)))
-        report = (lambda call: _reporter(job, say, index, call, first, t0)) if every else None  # noqa: E731
+        report = reporter and (lambda call, i=index: reporter(i, call))  # noqa: E731
         for call, rows, chunk_state, info in _calls(compiled, job, *placed, runs, metrics, start, t0, report):
             done += 1
             say(progress.progress_line(job.config, schedule, call, metrics, runs, rows, info, start))
@@ -224,27 +210,10 @@ def _loop(job: Job, compiled, state, metrics, done: int, saves, stopped, say, t0
     return state
 
 
-def _reporter(job: Job, say, index: int, call: int, first: int, t0: float):
-    """Where call ``call`` of chunk ``index`` sends its in-call counts (``progress.tick``): a
-    line for each new count (one that comes after a larger one is dropped) but the last, which
-    the line after the call says. ``first``: calls done before this process began (a resume)."""
-    schedule, seen = job.schedule, [0]
-    todo = (job.total - first) * schedule.length  # update rows of this process
-
-    def report(done: int) -> None:
-        if seen[0] < done < schedule.length:
-            seen[0] = done
-            share = ((index * schedule.n_calls + call - first) * schedule.length + done) / todo
-            say(progress.in_call_line(job.config, schedule, call, done, time.perf_counter() - t0, share))
-
-    return report
-
-
 def _calls(compiled, job: Job, hyper, state, runs: np.ndarray, metrics, start: int, t0: float, report=None):
     """The compiled calls ``start``.. of one chunk of runs, recorded into ``metrics`` (with the
     imitated policies' roll-outs from the first call, the final ones' from the last); yields
-    (call, its metric rows, the chunk's state, refit info) after each. ``report(call)``: where
-    that call's in-call progress goes (:func:`_reporter`)."""
+    (call, its metric rows, the chunk's state, refit info) after each (``report``: see ``progress.live``)."""
     schedule = job.schedule
     gathered = lambda tree: jax.tree.map(lambda x: sharding.gather(x)[: runs.size], tree)  # noqa: E731
     for call in range(start, schedule.n_calls):
@@ -254,12 +223,11 @@ def _calls(compiled, job: Job, hyper, state, runs: np.ndarray, metrics, start: i
                 metrics[f"phase_{name}"][runs, phase] = gathered(getattr(state.basis, name))
         state = sharding.reshard(job.mesh, state)  # several devices: see reshard
         last = call + 1 == schedule.n_calls
-        progress.live(report and report(call))
-        state, (m, info, ends) = compiled(hyper, job.model, state, jnp.asarray(last))
-        rows = slice(call * schedule.length, (call + 1) * schedule.length)
-        for name in learner.UpdateLog._fields:
-            metrics[name][runs, rows] = gathered(getattr(m, name))
-        progress.live(None)  # the call is done: its metrics are gathered
+        with progress.live(report and report(call)):  # until its metrics are gathered
+            state, (m, info, ends) = compiled(hyper, job.model, state, jnp.asarray(last))
+            rows = slice(call * schedule.length, (call + 1) * schedule.length)
+            for name in learner.UpdateLog._fields:
+                metrics[name][runs, rows] = gathered(getattr(m, name))
         if call == 0:
             summary.record_evaluation(metrics, "imitated", runs, gathered(ends.start))
         if last:

@@ -24,7 +24,8 @@ from twospace_jax import rundir
 from twospace_jax.errors import ConfigError
 
 
-def read(path: Path, joints: tuple[str, ...], n_weights: int, n_basis: int) -> tuple[np.ndarray, basis_lib.Basis | None]:
+def read(path: Path, joints: tuple[str, ...], n_weights: int, n_basis: int
+         ) -> tuple[np.ndarray, basis_lib.Basis | None]:
     """The weights [D, M] and basis (None: the file has none) of a start-point file for the task's
     ``joints`` (D of them); ConfigError naming the file if it is not one of the three kinds, its
     shapes do not fit, it was learned for other joints (a run folder's ``task.joints``, an
@@ -71,7 +72,8 @@ def _export_arrays(path: Path) -> tuple[dict[str, np.ndarray], list]:
     """The weights and basis of a ``tsjax export`` JSON file (``export.document``'s keys), and its joints."""
     try:
         doc = json.loads(path.read_text())
-        return {"weights": np.asarray(doc["weights"], float),
-                **{name: np.asarray(doc["basis"][name], float) for name in basis_lib.Basis._fields}}, list(doc["joints"])
+        arrays = {"weights": np.asarray(doc["weights"], float),
+                  **{name: np.asarray(doc["basis"][name], float) for name in basis_lib.Basis._fields}}
+        return arrays, list(doc["joints"])
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise ConfigError(f"init: {path}: not an exported policy ({err})") from None
