@@ -63,8 +63,9 @@ def _writing():
 
 
 def end_bar() -> None:
-    """End an open progress-bar line, so that what is printed next starts a line of its own."""
-    with _writing():
+    """End an open progress-bar line, so that what is printed next starts a line of its own
+    (nothing where another thread is writing one: it ends the bar)."""
+    with contextlib.suppress(RuntimeError), _writing():
         _end_bar()
 
 
