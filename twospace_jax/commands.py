@@ -299,7 +299,7 @@ def cmd_sweep(args) -> int:
                                           progress.printer(args.quiet or not cluster.is_writer()),
                                           resume_dir=args.resume)
     except Interrupted as stop:
-        print(_stopped_line(stop, stop.folder, "sweep", replacing=getattr(stop, "replacing", False)), file=sys.stderr)
+        progress.say_line(_stopped_line(stop, stop.folder, "sweep", replacing=getattr(stop, "replacing", False)))
         return EXIT_INTERRUPTED
     failed = sweeps.failed_settings(result)
     if not cluster.is_writer():  # process 0 of a job reports
