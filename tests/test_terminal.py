@@ -406,13 +406,16 @@ PHASES = ["--set", "sim.backend=kinematic", "--set", "pi2.n_updates=40", "--set"
           "--set", "twospace.n_phases=2", "--set", "twospace.em_iters=2", "--set", "twospace.n_elites=5"]
 
 
-def pty_tsjax(cwd: Path, *argv, columns: int = 80, stop_when=None) -> tuple[int, str]:
+def pty_tsjax(cwd: Path, *argv, columns: int = 80, stop_when=None, in_call_min_steps=None) -> tuple[int, str]:
     """``tsjax *argv`` on a pseudo-terminal ``columns`` wide (stdout and stderr, as a terminal
-    shows them): (exit code, what it got); SIGINT once ``stop_when(text so far)``."""
+    shows them): (exit code, what it got); SIGINT once ``stop_when(text so far)``. Given
+    ``in_call_min_steps``, the process's ``progress.IN_CALL_MIN_STEPS``."""
     master, slave = os.openpty()
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, columns, 0, 0))
     env = {**os.environ, "COLUMNS": str(columns), "PYTHONPATH": os.pathsep.join(sys.path)}
-    proc = subprocess.Popen([sys.executable, "-m", "twospace_jax.cli", *map(str, argv)], cwd=cwd, env=env,
+    steps = "" if in_call_min_steps is None else f"progress.IN_CALL_MIN_STEPS = {in_call_min_steps}; "
+    command = f"from twospace_jax import cli, progress; {steps}cli.entry()"
+    proc = subprocess.Popen([sys.executable, "-c", command, *map(str, argv)], cwd=cwd, env=env,
                             stdin=slave, stdout=slave, stderr=slave)
     os.close(slave)
     got, sent = b"", False
@@ -444,9 +447,10 @@ def _message(shown: list[str], first: str) -> str:
 
 @pytest.fixture(scope="module")
 def at_80_columns(tmp_path_factory):
-    """A two-space run (2 phases of 20 updates) on an 80-column terminal: (run dir, what it got)."""
+    """A two-space run (2 phases of 20 updates) on an 80-column terminal: (run dir, what it got);
+    its phases count as long ones (``progress.IN_CALL_MIN_STEPS``: the run stays tiny)."""
     cwd = tmp_path_factory.mktemp("columns")
-    code, text = pty_tsjax(cwd, "run", NAO, *PHASES, "--out", "run")
+    code, text = pty_tsjax(cwd, "run", NAO, *PHASES, "--out", "run", in_call_min_steps=0)
     assert code == 0, text
     return cwd / "run", text
 
@@ -486,8 +490,20 @@ def test_a_two_space_phase_shows_progress_from_inside_its_call(at_80_columns):
     assert re.match(r"policy \S+  best \S+  σ \S+  update 20/40  phase 1/2", drawn[len(inside)]), drawn
 
 
-def test_in_call_progress_changes_no_number(tmp_path):
+@pytest.mark.parametrize(("config", "sets", "every"), [
+    ("scara.yaml", [], 0),  # the Quick-start: 2 phases of 50 updates, 55k simulated steps each (~0.5 s)
+    ("nao.yaml", ["pi2.n_updates=2000", "twospace.n_phases=2"], 100),  # the issue's 1000-update phases, ~8 s each
+    ("nao.yaml", ["pi2.n_updates=2000"], 0),  # plain PI²: 20 calls of 100 updates, a line after each
+], ids=["scara", "long-phases", "plain"])
+def test_only_long_calls_report_from_inside(config, sets, every):
+    cfg = config_lib.load_config(NAO.parent / config, sets)
+    assert progress.in_call_every(cfg, layout.plan(cfg), live=True) == every
+    assert progress.in_call_every(cfg, layout.plan(cfg), live=False) == 0
+
+
+def test_in_call_progress_changes_no_number(monkeypatch):
     """The program that reports from inside its calls computes what the one without does, bit for bit."""
+    monkeypatch.setattr(progress, "IN_CALL_MIN_STEPS", 0)  # a tiny run's calls count as long ones
     cfg = config_lib.load_config(NAO, [a for a in PHASES if "=" in a] + ["pi2.n_updates=8"])
     lines = []
     quiet = runner.run(cfg)

@@ -151,13 +151,22 @@ def live(report):
         _LIVE.pop("report", None)
 
 
-def in_call_every(schedule, live: bool) -> int:
+# The simulated steps (roll-outs x models x steps x substeps x updates) a compiled call must hold
+# for progress from inside it: ~8 s on the 2-core CPU (the issue's 1000-update phase). A program
+# that reports from inside its calls is neither stored nor cached (``programs.reporting``): a
+# terminal run compiles it every time (SCARA's two-space config: 29-37 s, against 1.3 s warm; its
+# 50-update phases of 55k steps run in 0.5 s each and report after each call only).
+IN_CALL_MIN_STEPS = 1_000_000
+
+
+def in_call_every(cfg, schedule, live: bool) -> int:
     """Updates between two progress lines from inside a call (0: none): where the progress shows
-    on a terminal (``live``), about 20 lines a run where a call holds more updates than that (a
-    two-space phase is one call); plain PI²'s ~20 chunks need none. A program that reports from
-    inside a call (``programs.reporting``) is compiled in every process, never stored or cached."""
+    on a terminal (``live``) and a call holds more updates than ~20 lines a run need (a two-space
+    phase is one call; plain PI²'s ~20 chunks need none) and at least :data:`IN_CALL_MIN_STEPS`."""
     every = max(1, schedule.n_calls * schedule.length // 20)
-    return every if live and every < schedule.length else 0
+    models = cfg.randomize.per_update if cfg.randomize is not None else 1
+    steps = schedule.length * (cfg.pi2.n_rollouts + 1) * models * cfg.dmp.n_steps * (cfg.sim.n_substeps or 1)
+    return every if live and every < schedule.length and steps >= IN_CALL_MIN_STEPS else 0
 
 
 def in_call_reporter(say, cfg, schedule, first: int, total: int, t0: float):

@@ -138,7 +138,7 @@ def run_many(
             state, metrics, done = checkpoint_lib.resume(checkpoint_dir, state, metrics, job.meta)
             say(f"resumed after call {done}/{job.total}")
         now["abandon"] = abandon_compile and jax.process_count() == 1
-        every = in_call_every(job.schedule, live and progress is not None and jax.process_count() == 1)
+        every = in_call_every(job.config, job.schedule, live and progress is not None and jax.process_count() == 1)
         compiled, compile_time = _compile(job, state, say, stopped if now["abandon"] else None, done, every)
         now["compiling"] = False
         if cluster.anywhere(stopped()):  # during compilation: no call completed in this process
