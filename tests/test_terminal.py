@@ -504,11 +504,11 @@ def test_only_long_calls_report_from_inside(config, sets, every):
 def test_in_call_progress_changes_no_number(monkeypatch):
     """The program that reports from inside its calls computes what the one without does, bit for bit."""
     monkeypatch.setattr(progress, "IN_CALL_MIN_STEPS", 0)  # a tiny run's calls count as long ones
-    cfg = config_lib.load_config(NAO, [a for a in PHASES if "=" in a] + ["pi2.n_updates=8"])
+    cfg = config_lib.load_config(NAO, [a for a in TINY if "=" in a])  # the tty_run's: 2 phases of 2 updates
     lines = []
     quiet = runner.run(cfg)
     live = runner.run(cfg, progress=lines.append, live=True)
-    assert [line for line in lines if line.startswith("update 2/8  phase 1/2")], lines
+    assert [line for line in lines if line.startswith("update 1/4  phase 1/2")], lines
     for name, values in quiet.metrics.items():
         if name != "wall_time":  # the clock's
             np.testing.assert_array_equal(live.metrics[name], values, err_msg=name)
