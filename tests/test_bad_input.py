@@ -4,6 +4,7 @@ that cannot fit in memory. Also what is accepted: YAML 1.2 numbers, time-scaled 
 
 import dataclasses
 import json
+import re
 
 import jax
 import jax.numpy as jnp
@@ -49,7 +50,8 @@ INT_CASES = [("seed", "-1"), ("seed", str(2**31)), ("seed", str(2**40)), ("seed"
              ("dmp.n_steps", "10000000"), ("dmp.n_substeps", "0"), ("pi2.n_rollouts", "1"),
              ("pi2.n_rollouts", "10000000"), ("pi2.n_updates", "0"), ("pi2.n_reuse", "-1"),
              ("twospace.n_phases", "0"), ("twospace.n_updates", "0"), ("twospace.n_elites", "0"),
-             ("twospace.em_iters", "0")]
+             ("twospace.em_iters", "0"), ("randomize.per_update", "0"),
+             ("randomize.per_update", "10000")]  # K = 10000: ~6 GB for NAO, past 6 GB after 104 s (footprint.py)
 
 
 @pytest.mark.parametrize("key", FLOAT_KEYS)
@@ -298,6 +300,9 @@ MEMORY = {
                        "twospace.n_elites x dmp.n_steps"),
     "host_metrics_of_seeds": (["pi2.n_updates=10000000"], ["--seeds", "1000000"], "of host memory"),
     "million_seeds": (["pi2.n_updates=100000"], ["--seeds", "1000000"], "--seeds: 1000000 runs"),
+    "randomized_models": (["sim.backend=mjx", "randomize.delay.uniform=[0,2]", "randomize.per_update=1000",
+                           "pi2.n_rollouts=100000"], [], "pi2.n_rollouts x dmp.n_steps x randomize.per_update: "
+                                                         "one run needs about "),
 }
 
 
@@ -359,6 +364,23 @@ def test_estimate_is_within_a_factor_two_of_xla(measured, shape):
     assert 0.5 < footprint.estimate(cfg).device / xla < 2.0, (footprint.estimate(cfg).device, xla)
 
 
+def test_randomized_estimate_is_within_a_factor_two_of_xla():
+    """Slow (an MJX compile): K = 64 models per update, where the roll-outs' per-model steps are
+    most of the program (the estimate was 0.47x XLA's before MJX_STEP_VALUES; the peak RSS of
+    K = 1024 and 2048 is 0.91-0.99x of it, footprint.py)."""
+    p = problem_lib.prepare(config_lib.load_config(NAO, [
+        "sim.backend=mjx", "randomize.delay.uniform=[0,2]", "randomize.per_update=64", "pi2.n_updates=2",
+        "dmp.n_steps=20", "dmp.dt=0.25", "sim.n_substeps=5"]))
+    state = programs.initial_state(p, batch.seed_keys(0, 1))
+    compiled = programs.batched_iteration(p.spec, p.refit, layout.plan(p.config).length).lower(
+        batch.stack(p.hyper, 1), p.model, state, jnp.asarray(True)).compile()
+    m = compiled.memory_analysis()
+    xla = m.temp_size_in_bytes + m.argument_size_in_bytes + m.output_size_in_bytes
+    estimate = footprint.estimate(p.config)
+    assert estimate.keys == "pi2.n_rollouts x dmp.n_steps x randomize.per_update"
+    assert 0.5 < estimate.device / xla < 2.0, (estimate.device, xla)
+
+
 # --------------------------------------------------------------------------------------------
 # The range table of docs/configuration.md is the code's.
 
@@ -393,3 +415,82 @@ def test_status_line_names_what_failed_and_the_key_to_change(shipped):
     kinematic = summary_lib.status_line(shipped.config, {"status": "all_failed"})
     assert "every roll-out of the last update failed in 1/1" in kinematic and "pi2.noise" in kinematic
     assert summary_lib.status_line(shipped.config, {"status": "ok"}) is None
+
+
+# --------------------------------------------------------------------------------------------
+# Null means null, in a file and in a --set; a huge or mistyped YAML is refused before it is read.
+
+
+def test_null_covariance_max_is_unbounded_in_a_file_and_in_a_set(tmp_path):
+    text = NAO.read_text()
+    assert "pi2:\n" in text
+    path = tmp_path / "c.yaml"
+    path.write_text(text.replace("pi2:\n", "pi2:\n  covariance_max: null\n", 1))
+    in_file = config_lib.load_config(path).pi2.covariance_max
+    by_set = config_lib.load_config(NAO, ["pi2.covariance_max=null"]).pi2.covariance_max
+    empty = config_lib.load_config(NAO, ["pi2.covariance_max="]).pi2.covariance_max
+    assert in_file is None and by_set is None and empty is None
+    assert config_lib.load_config(NAO).pi2.covariance_max == 2.0  # the default is not null
+
+
+@pytest.mark.parametrize("where", ["set", "file"])
+def test_null_section_is_refused_not_reset(tmp_path, capsys, where):
+    if where == "set":
+        argv = _run(tmp_path, "--set", "pi2=null")
+    else:
+        path = tmp_path / "c.yaml"
+        path.write_text(NAO.read_text() + "twospace:\n")  # an empty section is YAML's null
+        argv = ["run", path, *KIN, "--out", tmp_path / "run"]
+    key = "pi2" if where == "set" else "twospace"
+    refused(capsys, argv, f"{key}: expected a mapping of keys (null is no section", root=tmp_path)
+
+
+def test_null_for_a_key_that_takes_none_is_refused_naming_it(tmp_path, capsys):
+    refused(capsys, _run(tmp_path, "--set", "pi2.n_rollouts=null"), "pi2.n_rollouts: expected an integer, got None",
+            root=tmp_path)
+
+
+def test_config_file_over_the_size_limit_is_refused_unread(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "big.yaml"
+    with path.open("w") as f:  # a valid config, then a long list under an unknown key
+        f.write(NAO.read_text() + "junk:\n")
+        while f.tell() <= config_lib.MAX_CONFIG_BYTES:
+            f.write("".join(f"  - {i}\n" for i in range(10_000)))
+    monkeypatch.setattr(config_lib.yaml, "parse", _never)
+    monkeypatch.setattr(config_lib.yaml, "load", _never)
+    line = refused(capsys, ["run", path, "--out", tmp_path / "run"], f"{path}: ", root=tmp_path)
+    assert "MB is not a config file; expected at most 1024 kB" in line
+
+
+def test_unknown_key_is_refused_before_its_value_is_read(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "c.yaml"
+    listed = "".join(f"  - {i}\n" for i in range(20_000))  # ~200 kB: within the limit
+    path.write_text(NAO.read_text() + "junk:\n" + listed)
+    line_of = NAO.read_text().count("\n") + 1
+    monkeypatch.setattr(config_lib.Loader, "construct_document", _never)  # no value is built
+    line = refused(capsys, ["run", path, "--out", tmp_path / "run"], "junk: unknown key; expected one of [",
+                   root=tmp_path)
+    assert line.endswith(f"({path}, line {line_of})")
+
+
+@pytest.mark.parametrize(("extra", "message"), [
+    ("pi2:\n  nosie: [1, 2]\n", "pi2.nosie: unknown key"),
+    ("task:\n  extra_vias:\n    - {point: [1], time: 1}\n    - {point: [1], time: 1, spcae: 2}\n",
+     "task.extra_vias[1].spcae: unknown key; expected one of ['point', 'time']"),
+    ("randomize: {mass: {uniform: [1, 2], lo: 1}}\n", "randomize.mass.lo: unknown key"),
+], ids=["section", "list-of-records", "nested"])
+def test_unknown_nested_key_is_refused_with_its_line(tmp_path, extra, message):
+    path = tmp_path / "c.yaml"
+    path.write_text(extra)
+    with pytest.raises(config_lib.ConfigError, match=re.escape(message)) as err:
+        config_lib.read_yaml(path)
+    assert f"({path}, line " in str(err.value)
+
+
+def test_every_shipped_config_passes_the_key_check():
+    for path in sorted(CONFIGS.rglob("*.yaml")):
+        assert isinstance(config_lib.read_yaml(path), dict), path
+
+
+def _never(*_args, **_kwargs):
+    raise AssertionError("the file was parsed")

@@ -2,7 +2,8 @@
 
 Host code: :func:`stop_on_signals` turns a first signal into a flag the loop reads after the call
 in flight, and says at once what will happen; :class:`Interrupted` is what the loop raises then
-(or a second signal, at once).
+(or a second signal, at once). :func:`stop_at_once` is the stop of a command with no loop to
+save (``tsjax eval``): at once, one line.
 """
 
 import contextlib
@@ -13,6 +14,7 @@ import threading
 import time
 from typing import Callable
 
+from twospace_jax import progress
 from twospace_jax.errors import EXIT_INTERRUPTED
 
 
@@ -50,10 +52,10 @@ def stop_on_signals(notice=None, abort=None):
             answered.append(signum)
             raise KeyboardInterrupt if abort is None else abort()
         if notice is not None and not answered:
-            answered.append(signum)
             try:
                 notice()
-            except RuntimeError:  # the signal came while this thread was writing stderr: no notice, no crash
+                answered.append(signum)
+            except RuntimeError:  # the signal came while this thread was writing stderr: the watcher says it
                 pass
 
     previous = {}
@@ -95,13 +97,14 @@ def _watch(caught: list, answered: list, notice, abort):
                 continue
             seen += 1
             time.sleep(_GRACE_S)
-            if len(caught) >= seen or len(answered) >= min(seen, 2):
-                continue
+            if len(answered) >= min(seen, 2) or (seen > 1 and len(caught) >= seen):
+                continue  # the main thread said it (a first signal's notice) or stops (a second's)
             answered.append(seen)
             if seen == 1:
-                notice()
+                with contextlib.suppress(RuntimeError):  # a line held by a hung writer: no notice
+                    notice()
             else:
-                print(f"tsjax: {abort()}", file=sys.stderr, flush=True)
+                _last_line(f"tsjax: {abort()}")
                 os._exit(EXIT_INTERRUPTED)
 
     thread = threading.Thread(target=watch, name="tsjax-signals", daemon=True)
@@ -113,6 +116,69 @@ def _watch(caught: list, answered: list, notice, abort):
         os.close(write)  # the watcher reads end-of-file and ends
         thread.join(timeout=1.0)
         os.close(read)
+
+
+@contextlib.contextmanager
+def stop_at_once(line: str):
+    """Inside, a SIGINT or SIGTERM stops at once, for a command whose work is cheap to redo and
+    written only at its end (``tsjax eval``): KeyboardInterrupt in the main thread, which the
+    command answers with ``line`` and exit 130, having removed what it was writing. Where the main
+    thread cannot answer within :data:`_GRACE_S` (inside XLA's compiler or a compiled call, before
+    anything is written), a watcher thread prints ``line`` and ends the process, exit 130. The
+    previous handlers are restored on leaving; outside the main thread nothing changes."""
+    taken, claim = [], threading.Lock()
+
+    def first(who: str) -> bool:  # one answer per process: the main thread's or the watcher's
+        with claim:
+            taken.append(who)
+            return len(taken) == 1
+
+    def handler(_signum, _frame):
+        if first("main"):
+            raise KeyboardInterrupt
+
+    previous = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                previous[sig] = signal.signal(sig, handler)
+            except ValueError:  # not the main thread
+                break
+        read, write = os.pipe()
+        os.set_blocking(write, False)
+        before = signal.set_wakeup_fd(write, warn_on_full_buffer=False) if previous else None
+
+        def watch():
+            while byte := os.read(read, 1):
+                if byte[0] in (signal.SIGINT, signal.SIGTERM):
+                    time.sleep(_GRACE_S)
+                    if first("watcher"):
+                        _last_line(f"tsjax: {line}")
+                        os._exit(EXIT_INTERRUPTED)
+
+        thread = threading.Thread(target=watch, name="tsjax-signals", daemon=True)
+        if previous:
+            thread.start()
+        try:
+            yield
+        finally:
+            if previous:
+                signal.set_wakeup_fd(before)
+            os.close(write)
+            if previous:
+                thread.join(timeout=1.0)
+            os.close(read)
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, signal.SIG_DFL if old is None else old)
+
+
+def _last_line(line: str) -> None:
+    """The line a watcher prints before it ends the process: after the bar, unless a writer holds it."""
+    try:
+        progress.say_line(line)
+    except RuntimeError:
+        print(line, file=sys.stderr, flush=True)
 
 
 def unless_stopped(build: Callable, stopped: Callable[[], bool], done: int, total: int):

@@ -26,7 +26,6 @@ from twospace_jax import learner
 from twospace_jax import policy as policy_lib
 from twospace_jax import problem as problem_lib
 from twospace_jax import programs, robustness, rundir
-from twospace_jax import sim as sim_lib
 from twospace_jax import summary as summary_lib
 from twospace_jax import types
 from twospace_jax.errors import ConfigError
@@ -60,7 +59,7 @@ def evaluate(problem: problem_lib.Problem, policy: policy_lib.Policy):
     # (~4 s of Python on the 2-core CPU) nor compiles again.
     score = programs.compiled_program(programs.scorer(), (hyper, problem.model, basis, weights), static=(spec,),
                                       options=programs.compiler_options(), name="scorer",
-                                      exportable=not sim_lib.get(spec.task.sim.backend).host)
+                                      exportable=programs.exportable(spec))
     scored = learner.evaluation(*score(hyper, problem.model, basis, weights))
     pick = lambda index: jax.tree.map(lambda x: np.asarray(x[index]), scored)  # noqa: E731
     return pick(0), pick(slice(1, None))
@@ -120,15 +119,20 @@ def main(run_dir: str, overrides, out: str | None, say, randomize: int | None = 
     imitated, learned = evaluate(problem, policy)
     method = rundir.read_json(source / "summary.json").get("method", "?")
     result = summary(problem, imitated, learned, source, method)
-    target = rundir.create(target, cfg, unique=out is None)
-    for name in COPIED:
-        rundir._atomic(target / name, lambda p, n=name: shutil.copyfile(source / n, p))
-    if randomize is not None:
+    if randomize is not None:  # computed before the folder is made: a signal while it runs leaves nothing
         say(f"replaying on {randomize} drawn models ...")
         result["robustness"], arrays = robustness.summary(problem, policy, randomize, tolerance)
-        rundir._atomic(target / robustness.ARRAYS, lambda p: np.savez(p, **arrays))
-    text = json.dumps(rundir.jsonable(result), indent=2) + "\n"
-    rundir._atomic(target / "summary.json", lambda p: p.write_text(text))
     trajectories = summary_lib.trajectories(problem, imitated, learned)
-    rundir._atomic(target / "trajectories.npz", lambda p: np.savez(p, **trajectories))
+    target = rundir.create(target, cfg, unique=out is None)
+    try:
+        for name in COPIED:
+            rundir._atomic(target / name, lambda p, n=name: shutil.copyfile(source / n, p))
+        if randomize is not None:
+            rundir._atomic(target / robustness.ARRAYS, lambda p: np.savez(p, **arrays))
+        text = json.dumps(rundir.jsonable(result), indent=2) + "\n"
+        rundir._atomic(target / "summary.json", lambda p: p.write_text(text))
+        rundir._atomic(target / "trajectories.npz", lambda p: np.savez(p, **trajectories))
+    except BaseException:  # a signal (KeyboardInterrupt) or a full disk: no half-written eval folder
+        shutil.rmtree(target, ignore_errors=True)
+        raise
     return target, result
