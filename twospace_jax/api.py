@@ -59,7 +59,7 @@ class Result:
         """Write the run directory ``out`` (as ``tsjax run --out`` does, the same safe-folder rules:
         a new or empty folder, or with ``overwrite`` one tsjax made), with its plots unless
         ``plot`` is False; returns it. ConfigError before anything is written for a folder it may not use."""
-        folder = rundir.create(Path(out), self.config, overwrite=overwrite)  # beside an old run it replaces
+        folder, _ = rundir.create(Path(out), self.config, overwrite=overwrite)  # beside an old run it replaces
         out = rundir.replace(rundir.finish(folder, self.raw), Path(out))
         if plot:
             plots.write_all(out)

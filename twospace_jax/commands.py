@@ -76,11 +76,10 @@ def cmd_run(args) -> int:
             held.enter_context(lock.hold(out))  # one writer per folder, for the run's life
         folder = out  # where the run is written now: beside ``out`` until an --overwrite replaces it
         if not args.resume and writer:
-            folder = rundir.create(out, cfg, overwrite=args.overwrite, unique=unique)
+            folder, local = rundir.create(out, cfg, overwrite=args.overwrite, unique=unique)
             out = folder if unique else out
-            saved = config_lib.load_config(folder / rundir.CONFIG)
-            if cfg.robot.model != saved.robot.model and jax.process_count() == 1:  # every process alike
-                cfg = saved  # a user's model copied into the run folder: the run (and a resume) use the copy
+            if jax.process_count() == 1:  # every process alike
+                cfg = local  # the files it names copied into the run folder: the run (and a resume) use the copies
                 problem = problem._replace(config=cfg)
             if unique:
                 held.enter_context(lock.hold(out))
@@ -199,7 +198,10 @@ def _resumed(args):
     if not rundir.is_run(out):
         raise ConfigError(f"--resume {out}: not a run directory (no {rundir.CONFIG})")
     finished = all((out / name).is_file() for name in (*rundir.REQUIRED, *rundir.RESULTS, rundir.POLICY))
-    cfg = _run_config(out / rundir.CONFIG, ())
+    try:
+        cfg = rundir.run_config(out)  # as the run held it: its files relative to the folder, which may have moved
+    except config_lib.SweepFile as err:
+        raise ConfigError(sweepdir.run_hint(err)) from None
     try:
         meta = checkpoint.read_meta(out / rundir.CHECKPOINTS)
     except ConfigError:

@@ -850,6 +850,8 @@ def load_config(path: str | Path, overrides: Sequence[str] = (), raw: dict | Non
         cfg = dataclasses.replace(cfg, demo=dataclasses.replace(cfg.demo, file=str(base_dir / demo_file)))
     if robot_file not in robot_lib.ROBOTS and not Path(robot_file).is_absolute():
         cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, model=str(base_dir / robot_file)))
+    if cfg.init_path is not None and not Path(cfg.init).expanduser().is_absolute():
+        cfg = dataclasses.replace(cfg, init=str(cfg.init_path))
     return cfg
 
 

@@ -118,7 +118,7 @@ def main(run_dir: str, overrides, out: str | None, say, randomize: int | None = 
     imitated, learned = evaluate(problem, policy)
     method = rundir.read_json(source / "summary.json").get("method", "?")
     result = summary(problem, imitated, learned, source, method)
-    target = rundir.create(target, cfg, unique=out is None)
+    target, _ = rundir.create(target, cfg, unique=out is None)
     for name in COPIED:
         rundir._atomic(target / name, lambda p, n=name: shutil.copyfile(source / n, p))
     if randomize is not None:

@@ -10,6 +10,7 @@ result file is written to a temporary name and renamed, so a file is either comp
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -29,6 +30,7 @@ from twospace_jax import basis as basis_lib
 from twospace_jax import bundle
 from twospace_jax import config as config_lib
 from twospace_jax import cost as cost_lib
+from twospace_jax import demonstration
 from twospace_jax import robot as robot_lib
 from twospace_jax.errors import ConfigError
 
@@ -179,17 +181,77 @@ def _claim(folder: Path) -> bool:
     return True
 
 
-def create(out: Path, cfg, overwrite: bool = False, unique: bool = False) -> Path:
+def create(out: Path, cfg, overwrite: bool = False, unique: bool = False):
     """Make the run directory (:func:`make`) with its resolved config (after validation, before
-    the run); a user's MJCF model is copied in with its assets (:mod:`bundle`) and named relative
-    to the folder, so that the folder can be moved. Returns the folder made."""
-    out = make(out, overwrite, unique)
-    raw = config_lib.to_dict(cfg)
-    if cfg.robot.model not in robot_lib.ROBOTS and (copied := bundle.copy(cfg.robot.model, out)):
-        robot = raw["robot"]  # the copy, relative to the folder: it moves with it
-        raw["robot"] = {**robot, "model": copied} if isinstance(robot, dict) else copied
-    _atomic(out / CONFIG, lambda p: p.write_text(yaml.safe_dump(raw, sort_keys=False)))
-    return out
+    the run): every file the config names is copied in (:func:`bundled`) and named relative to
+    the folder, so that the folder can be moved. Returns (the folder made, the config as the run
+    holds it in memory: the one :func:`run_config` reads back). An OSError (a full disk) leaves
+    nothing made behind."""
+    existed = Path(out).is_dir()  # an empty folder given as --out (make claims only an empty one): it stays
+    folder = make(out, overwrite, unique)
+    try:
+        local = bundled(cfg, folder)
+        _atomic(folder / CONFIG, lambda p: p.write_text(yaml.safe_dump(config_lib.to_dict(local), sort_keys=False)))
+    except BaseException:
+        _unmake(folder, keep=existed and folder == Path(out))
+        raise
+    return folder, local
+
+
+def _unmake(folder: Path, keep: bool) -> None:
+    """Remove what :func:`create` made in ``folder`` (``keep``: the folder itself was there before)."""
+    if not keep:
+        shutil.rmtree(folder, ignore_errors=True)
+        return
+    for child in folder.iterdir():
+        if child.is_dir() and not child.is_symlink():
+            shutil.rmtree(child, ignore_errors=True)
+        else:
+            child.unlink(missing_ok=True)
+
+
+DEMO = "demo"  # a user's demonstration file, copied in
+START = "start"  # init's file (a run folder: its policy.npz), copied in
+
+
+def bundled(cfg, folder: Path):
+    """``cfg`` with every file it names copied into ``folder`` and named relative to it, and
+    ``base_dir`` the folder: a user's MJCF model with its assets (:mod:`bundle`; where it cannot
+    be copied faithfully, its absolute path), the demonstration (not one shipped in the package)
+    and ``init``'s file (a run folder's ``policy.npz`` as ``start/NAME.npz``)."""
+    folder = Path(folder)
+    changes = {}
+    model = cfg.robot.model
+    if model not in robot_lib.ROBOTS:
+        path = Path(model) if Path(model).is_absolute() else Path(cfg.base_dir) / model
+        copied = bundle.copy(str(path), folder)
+        changes["robot"] = dataclasses.replace(cfg.robot, model=copied or str(path.resolve()))
+    if cfg.demo.kind == "file" and cfg.demo.file:
+        path = demonstration.resolve(cfg.demo.file, cfg.base_dir)
+        if path.is_file() and demonstration.PACKAGE_DATA not in path.resolve().parents:
+            changes["demo"] = dataclasses.replace(cfg.demo, file=_copy_in(path, folder / DEMO / path.name, folder))
+    if (path := cfg.init_path) is not None:
+        source = path / POLICY if path.is_dir() else path
+        changes["init"] = _copy_in(source, folder / START / (f"{path.name}.npz" if path.is_dir() else path.name), folder)
+    return dataclasses.replace(cfg, **changes, base_dir=str(folder.resolve()))
+
+
+def _copy_in(source: Path, target: Path, folder: Path) -> str:
+    """Copy ``source`` to ``target`` (in ``folder``); its name relative to the folder."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(source, target)
+    return target.relative_to(folder).as_posix()
+
+
+def run_config(folder: Path, overrides=()):
+    """The config of the run directory ``folder``, as the run held it: the files it names
+    relative to the folder (wherever the folder now lies), so that a checkpoint's fingerprint
+    matches a moved folder's. A sweep's config.yaml is refused (``config.SweepFile``)."""
+    path = Path(folder) / CONFIG
+    raw = config_lib.read_yaml(path)
+    if "sweep" in raw:
+        raise config_lib.SweepFile(path)
+    return config_lib.from_dict(config_lib.apply_overrides(raw, overrides), base_dir=str(Path(folder).resolve()))
 
 
 def is_run(path: Path) -> bool:

@@ -92,9 +92,10 @@ def setting_config(folder: Path, index: int, n_settings: int) -> Path:
 
 
 def create_settings(folder: Path, cfgs: Sequence[config_lib.Config]) -> None:
-    """One run directory with its resolved config per setting (before the sweep runs)."""
+    """One run directory with its resolved config (and copies of the files it names) per setting,
+    before the sweep runs."""
     for i, cfg in enumerate(cfgs):
-        rundir.create(setting_dir(folder, i, len(cfgs)), cfg)
+        rundir.create(setting_dir(folder, i, len(cfgs)), cfg)  # the sweep runs the configs it validated
 
 
 def finish_settings(folder: Path, results: Sequence) -> None:
