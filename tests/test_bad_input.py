@@ -4,6 +4,8 @@ that cannot fit in memory. Also what is accepted: YAML 1.2 numbers, time-scaled 
 
 import dataclasses
 import json
+import shutil
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -393,3 +395,80 @@ def test_status_line_names_what_failed_and_the_key_to_change(shipped):
     kinematic = summary_lib.status_line(shipped.config, {"status": "all_failed"})
     assert "every roll-out of the last update failed in 1/1" in kinematic and "pi2.noise" in kinematic
     assert summary_lib.status_line(shipped.config, {"status": "ok"}) is None
+
+
+# --------------------------------------------------------------------------------------------
+# Validation before writing, at every stage of run, sweep, eval and resume (issue 33): a refused
+# config leaves no new folder and no new file. The two inputs: init's file and the robot's file.
+
+PEERS = CONFIGS / "peers"
+NOT_XML = "<mujoco><worldbody><body name='a'>\n"  # a file that exists, but not an MJCF model
+NOT_NPZ = b"PK\x03\x04 not a zip archive"
+
+
+@pytest.fixture(scope="module")
+def peers_run(tmp_path_factory):
+    """A finished tiny run of via.yaml (init: reference_start.npz, its own robot file)."""
+    out = tmp_path_factory.mktemp("peers") / "run"
+    code, _, err = call(_NoCapture(), ["run", PEERS / "via.yaml", "--set", "pi2.n_updates=3", "--quiet", "--out", out])
+    assert code == 0, err
+    return out
+
+
+class _NoCapture:
+    """capsys for a module-scoped fixture: ``call`` reads nothing back."""
+
+    @staticmethod
+    def readouterr():
+        return type("Captured", (), {"out": "", "err": ""})()
+
+
+def _peers(tmp_path, broken: str):
+    """via.yaml and its files copied into ``tmp_path/src``, with ``broken`` (init or robot) made invalid."""
+    src = tmp_path / "src"
+    shutil.copytree(PEERS, src)
+    if broken == "init":
+        (src / "reference_start.npz").write_bytes(NOT_NPZ)
+    else:
+        (src / "point_mass.xml").write_text(NOT_XML)
+    return src / "via.yaml"
+
+
+BROKEN = {"init": "reference_start.npz", "robot": "point_mass.xml"}
+
+
+@pytest.mark.parametrize("broken", BROKEN)
+@pytest.mark.parametrize("command", ["run", "sweep"])
+def test_a_new_run_or_sweep_with_a_bad_file_writes_nothing(tmp_path, capsys, monkeypatch, command, broken):
+    config = _peers(tmp_path, broken)
+    monkeypatch.chdir(tmp_path)  # a default folder too (runs/...) would be made here
+    grid = ["--grid", "pi2.noise=5,10"] if command == "sweep" else []
+    for out in (["--out", tmp_path / "out" / "run"], []):
+        refused(capsys, [command, config, *grid, "--set", "pi2.n_updates=3", *out], BROKEN[broken], root=tmp_path)
+
+
+def _in_run(run: Path, broken: str) -> None:
+    if broken == "init":
+        (run / "start" / "reference_start.npz").write_bytes(NOT_NPZ)
+    else:
+        (run / "robot" / "point_mass.xml").write_text(NOT_XML)
+
+
+@pytest.mark.parametrize("broken", BROKEN)
+def test_eval_of_a_run_whose_file_is_bad_writes_nothing(peers_run, tmp_path, capsys, broken):
+    run = tmp_path / "run"
+    shutil.copytree(peers_run, run)
+    _in_run(run, broken)
+    for out in (["--out", tmp_path / "eval"], []):  # the default folder is made beside the run
+        refused(capsys, ["eval", run, "--set", "task.goal=[0.9,1.1]", *out], BROKEN[broken], root=tmp_path)
+
+
+@pytest.mark.parametrize("broken", BROKEN)
+def test_resume_of_a_run_whose_file_is_bad_writes_nothing(peers_run, tmp_path, capsys, broken):
+    run = tmp_path / "run"
+    shutil.copytree(peers_run, run)
+    for name in ("policy.npz", "summary.json"):  # unfinished: a resume would run
+        (run / name).unlink()
+    _in_run(run, broken)
+    for argv in (["resume", run], ["run", "--resume", run]):
+        refused(capsys, argv, BROKEN[broken], root=tmp_path)

@@ -377,10 +377,10 @@ def sweep(
     base, settings, cfgs = configs(config, parsed, overrides)
     target = Path(out) if out else _default_out(config)
     rundir.check_writable(target, overwrite, unique=out is None)
-    say(f"tsjax sweep: {len(settings)} setting(s) x {seeds} seed(s) of {summary.method_name(base)} "
-        f"on {base.robot} ({base.sim.backend}) -> {target}")
-    problems = prepare(cfgs, say)  # demo and robot errors surface here, before any file exists
+    problems = prepare(cfgs, say)  # demo, start-file and robot errors surface here, before any file exists
     footprint.check_batch(cfgs, seeds, max_batch)  # and a batch that cannot fit
+    say(f"tsjax sweep: {len(settings)} setting(s) x {seeds} seed(s) of {summary.method_name(base)} "
+        f"on {base.robot} ({base.sim.backend}) -> {target}")  # once validated: a refusal is one line alone
     cluster.agree_configs(cfgs, seeds, max_batch)  # every process of a job runs the same sweep
 
     if not cluster.is_writer():  # only process 0 of a job writes
