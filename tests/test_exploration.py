@@ -1,6 +1,9 @@
 """Exploration in the movement's units (issue 28): the scale of (E2) against an independent
 derivation, a sampled check that joints of very different spans explore alike in the movement,
-continuity at g = x0, the config's units and defaults, and no recompile when σ or the units change."""
+continuity at g = x0, the config's units and defaults, no recompile when σ or the units change, and
+the warnings for a σ wider than a joint's range or units switched alone (issue 33)."""
+
+import argparse
 
 import jax
 import jax.numpy as jnp
@@ -10,10 +13,11 @@ import reference
 from conftest import CONFIGS, make_search, nao_config, search_params
 
 from twospace_jax import basis as basis_lib
-from twospace_jax import batch, exploration, programs, strategies
+from twospace_jax import batch, commands, exploration, programs, strategies
 from twospace_jax import config as config_lib
 from twospace_jax import dmp as dmp_lib
 from twospace_jax import problem as problem_lib
+from twospace_jax import robot as robot_lib
 from twospace_jax.errors import ConfigError
 from twospace_jax.types import DMPSpec
 
@@ -146,3 +150,72 @@ def test_evosax_strategies_sample_in_sigma_units():
     mean = jnp.ones((2, 4))
     eps = search.sample(jax.random.key(1), search.init(mean, params), params)
     np.testing.assert_allclose(np.std(np.asarray(eps), axis=(0, 2)), 0.5 * np.asarray(scale), rtol=0.05)
+
+
+# --------------------------------------------------------------------------------------------
+# Nonsense exploration is not silent (issue 33): a σ whose movement std is wider than a learned
+# joint's range is warned about before compiling, and so is a --set of the units alone.
+
+
+def test_movement_std_in_weight_units_is_the_sampled_one():
+    """σ in weight units: the peak sampled std of the positions' change, |A_j| σ max_k ‖L_j[k]‖ (E2),
+    for spans 0.5, -0.01 and 0 (2000 samples: within 7 %)."""
+    basis = basis_lib.init(3, SPEC.n_basis)
+    start, goal = jnp.asarray(START), jnp.asarray(GOAL)
+    search = make_search(n_rollouts=2000, n_steps=SPEC.n_steps)
+    params = search_params(noise=3.0)
+    mean = jnp.zeros((3, SPEC.n_weights))
+    eps = search.sample(jax.random.key(2), search.init(mean, params), params)
+    x = jax.vmap(lambda e: dmp_lib.rollout(SPEC, basis, mean + e, start, goal).x)(eps)
+    sampled = np.max(np.std(np.asarray(x - dmp_lib.rollout(SPEC, basis, mean, start, goal).x), axis=0), axis=0)
+    np.testing.assert_allclose(exploration.movement_std(SPEC, basis, start, goal, 3.0, "weights"), sampled, rtol=0.07)
+    np.testing.assert_allclose(exploration.movement_std(SPEC, basis, start, goal, 0.2, "trajectory"), 0.2, rtol=1e-6)
+
+
+def _nao_threshold(units: str):
+    """(too_wide's arguments but σ, the largest σ within every learned joint's range, the joint that sets it)
+    on NAO's task and joint ranges."""
+    cfg = nao_config()
+    dmp = problem_lib.spec_from_config(cfg).task.dmp
+    basis = basis_lib.init(len(cfg.task.joints), dmp.n_basis, dmp.width_scale)
+    per_unit = np.asarray(exploration.movement_std(dmp, basis, jnp.asarray(cfg.task.start), jnp.asarray(cfg.task.goal),
+                                                   1.0, units))
+    robot = robot_lib.spec(cfg.robot)
+    ranges = [robot.ranges[robot.joints.index(j)] for j in cfg.task.joints]
+    allowed = [(hi - lo) / s for s, (lo, hi) in zip(per_unit, ranges)]
+    j = int(np.argmin(allowed))
+    return per_unit, ranges, allowed[j], cfg.task.joints[j]
+
+
+@pytest.mark.parametrize("units", exploration.UNITS)
+def test_a_sigma_just_outside_a_joints_range_is_warned_and_just_inside_is_not(units):
+    per_unit, ranges, limit, joint = _nao_threshold(units)
+    joints = nao_config().task.joints
+
+    def line(sigma):
+        return exploration.too_wide(sigma, units, sigma * per_unit, joints, ranges, ["rad"] * len(joints))
+
+    assert line(0.99 * limit) is None
+    warned = line(1.01 * limit)
+    lo, hi = ranges[joints.index(joint)]
+    assert warned.startswith("pi2.noise: ") and f"joint {joint!r}" in warned and f"[{lo:g}, {hi:g}]" in warned
+    assert f"at most {limit:.3g} keeps" in warned
+    if units == "weights":
+        assert 20.0 < 0.99 * limit  # the shipped NAO config's σ0 20 is well inside
+    else:
+        assert joint == "RElbowRoll" and limit == pytest.approx(hi - lo)  # the narrowest learned joint
+
+
+def _args(config, *sets):
+    return argparse.Namespace(config=str(config), overrides=list(sets))
+
+
+def test_setting_the_units_alone_says_what_the_files_noise_now_means():
+    cases = {("pi2.noise_units=trajectory",): "pi2.noise: 20, written for weight units, mean 20 rad (m)",
+             ("pi2.noise_units=trajectory", "pi2.noise=0.07"): None,  # σ given for the new units
+             ("pi2.noise_units=weights",): None}  # the file's own units
+    for sets, expected in cases.items():
+        cfg = config_lib.load_config(CONFIGS / "nao.yaml", sets)
+        line = commands._unit_switch(_args(CONFIGS / "nao.yaml", *sets), cfg)
+        default = f"--set pi2.noise={config_lib.default_noise(cfg, 'trajectory'):g})"  # 5 % of RElbowRoll's range
+        assert line is None if expected is None else expected in line and line.endswith(default), line

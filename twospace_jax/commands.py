@@ -14,11 +14,13 @@ import sys
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 
 from twospace_jax import checkpoint, cluster
 from twospace_jax import config as config_lib
 from twospace_jax import contacts as contacts_lib
-from twospace_jax import export, footprint, lock, playback
+from twospace_jax import exploration, export, footprint, lock, methods, playback
 from twospace_jax import problem as problem_lib
 from twospace_jax import progress, reach, render, replay, robustness
 from twospace_jax import robot as robot_lib
@@ -96,6 +98,8 @@ def _learn(args, cfg, seeds, max_batch, problem, out: Path, folder: Path, writer
     quiet = args.quiet or not writer
     say = progress.printer(quiet)
     _describe_run(cfg, problem, out, say)
+    for warning in filter(None, (_unit_switch(args, cfg), _too_wide(cfg, problem))):  # before compiling
+        print(f"tsjax: warning: {warning}", file=sys.stderr)
     where = {"folder": folder}
 
     def moved() -> Path:  # after every save: the first puts an --overwrite's new run in the old one's place
@@ -163,6 +167,39 @@ def _describe_run(cfg, problem, out: Path, say) -> None:
         for body in choice.get("not_collidable_in_mjx", ()):
             print(f"tsjax: warning: the environment's body {body} collides with nothing (sim.contacts: task): MJX "
                   "has no collision function for that pair, and the robot cannot reach the body", file=sys.stderr)
+
+
+def _too_wide(cfg, problem) -> str | None:
+    """The warning for an exploration σ whose movement std (E2) is wider than a learned joint's range."""
+    if methods.get(cfg.pi2.method).gradient:  # no exploration
+        return None
+    robot = robot_lib.spec(cfg.robot, cfg.base_dir)
+    index = robot_lib.joint_indices(robot, cfg.task.joints)
+    dtype = problem.weights.dtype
+    std = exploration.movement_std(problem.spec.task.dmp, problem.basis, jnp.asarray(cfg.task.start, dtype),
+                                   jnp.asarray(cfg.task.goal, dtype), cfg.pi2.noise, cfg.pi2.noise_units)
+    return exploration.too_wide(cfg.pi2.noise, cfg.pi2.noise_units, np.asarray(std), cfg.task.joints,
+                                [robot.ranges[i] for i in index], [robot.units()[i] for i in index])
+
+
+def _unit_switch(args, cfg) -> str | None:
+    """The warning for ``--set pi2.noise_units`` that gives the config file's ``pi2.noise``, written
+    for the other unit, another meaning (None where ``pi2.noise`` is given too, or the unit is the file's)."""
+    keys = {".".join(config_lib.parse_override(text)[0]) for text in args.overrides or ()}
+    if not args.config or "pi2.noise_units" not in keys or "pi2.noise" in keys:
+        return None
+    written = config_lib.read_yaml(args.config).get("pi2")
+    if not isinstance(written, dict) or written.get("noise") is None:
+        return None
+    units = cfg.pi2.noise_units
+    was = written.get("noise_units") or ("weights" if cfg.robot.model in robot_lib.ROBOTS else "trajectory")
+    if was == units:
+        return None
+    unit = {"weights": "weight", "trajectory": "trajectory"}
+    meaning = "rad (m) of movement std at its peak" if units == "trajectory" else "a std in weight units"
+    return (f"pi2.noise_units: {units} (--set) makes {args.config}'s pi2.noise: {written['noise']:g}, written for "
+            f"{unit[was]} units, mean {written['noise']:g} {meaning}; give pi2.noise in {unit[units]} units too "
+            f"(its default there: --set pi2.noise={config_lib.default_noise(cfg, units):g})")
 
 
 def _dropped(choice: dict) -> str:

@@ -59,3 +59,26 @@ def scale(spec: DMPSpec, basis: basis_lib.Basis, start: Float[Array, "dofs"], go
     if units == "weights":
         return jnp.ones_like(start)
     return 1.0 / (jnp.abs(dmp_lib.amplitude(start, goal, spec.amplitude_floor)) * peak_gain(spec, basis))
+
+
+def movement_std(spec: DMPSpec, basis: basis_lib.Basis, start: Float[Array, "dofs"], goal: Float[Array, "dofs"],
+                 sigma: float, units: str) -> Float[Array, "dofs"]:
+    """[D] the peak std of the exploration's effect on each joint's movement (rad, m) for σ = ``sigma``
+    in ``units``, by (E2): σ itself in trajectory units, σ / c_j in weight units (|A_j| σ max_k ‖L_j[k]‖₂)."""
+    return sigma * scale(spec, basis, start, goal, units) / scale(spec, basis, start, goal, "trajectory")
+
+
+def too_wide(sigma: float, units: str, std, joints, ranges, joint_units) -> str | None:
+    """The line saying σ = ``sigma`` moves some learned joint by a peak std ``std`` [D] wider than its
+    range (``ranges``: (lo, hi) per joint of ``joints``, ``joint_units``: rad or m), for the joint
+    where it is widest against its range, with the largest σ that stays within every range; None
+    when every finite range holds it."""
+    ratios = [(s / (hi - lo), name, lo, hi, s, u) for s, name, (lo, hi), u in zip(std, joints, ranges, joint_units)
+              if hi - lo > 0 and abs(hi - lo) < float("inf")]
+    if not ratios or max(ratios)[0] <= 1.0:
+        return None
+    ratio, name, lo, hi, s, u = max(ratios)
+    given = f"{sigma:g} {u} of movement (trajectory units)" if units == "trajectory" else f"{sigma:g} in weight units"
+    return (f"pi2.noise: σ0 {given} explores joint {name!r} with a movement std of {float(s):.3g} {u} at its "
+            f"peak, wider than its range [{lo:g}, {hi:g}] ({hi - lo:.3g} {u}); the roll-outs will mostly sit "
+            f"at the limits: lower pi2.noise (at most {sigma / ratio:.3g} keeps every learned joint within its range)")
