@@ -109,10 +109,11 @@ def sweep(cfg: Config, grid: Mapping, seeds: int = 1, *, max_batch: int | None =
                      prepared=(base, settings, cfgs, sweeps.prepare(cfgs, progress)))
 
 
-def load_policy(path) -> policy_lib.Policy:
+def load_policy(path, policy: str = "final") -> policy_lib.Policy:
     """The learned DMP of a finished run directory (every seed), or of a file ``tsjax export``
-    wrote (one seed, no robot): ``policy.rollout(start, goal, seed=0)`` replays it. ConfigError
-    for a folder that is not a finished run's, a run that failed, or a file that is not an export."""
+    wrote (one seed, no robot): ``policy.rollout(start, goal, seed=0)`` replays it. ``policy``:
+    a run's ``final`` mean policy or its ``best`` one (best_policy.npz). ConfigError for a folder
+    that is not a finished run's, a run that failed, or a file that is not an export."""
     if Path(path).is_file():
         return export.read(path)
-    return policy_lib.load(path)
+    return policy_lib.load(path, policy)

@@ -64,8 +64,10 @@ def narrow_state(state: learner.RunState, own: Spec, spec: Spec) -> learner.RunS
     pi2 = state.pi2._replace(mean=take(state.pi2.mean), cov=take(state.pi2.cov[..., index, :]),
                              reuse_params=take(state.pi2.reuse_params), weight_mask=None)
     basis = basis_lib.Basis(*(x[..., :n_basis] for x in state.basis[:3]))
+    best = state.best_mean
+    best = best._replace(weights=take(best.weights), basis=basis_lib.Basis(*(x[..., :n_basis] for x in best.basis[:3])))
     return state._replace(pi2=pi2, basis=basis, best_weights=take(state.best_weights),
-                          elites=state.elites._replace(params=take(state.elites.params)))
+                          elites=state.elites._replace(params=take(state.elites.params)), best_mean=best)
 
 
 def narrow_metrics(metrics: dict, own: Spec, spec: Spec) -> dict:

@@ -88,6 +88,8 @@ def _parser() -> argparse.ArgumentParser:
                                "(or --set randomize.*): robustness in summary.json (docs/robustness.md)")
     evaluate.add_argument("--tolerance", type=float, default=0.01, metavar="TOL",
                           help="with --randomize: the via/goal error (m or rad) counted as within tolerance")
+    evaluate.add_argument("--policy", choices=("final", "best"), default="final",
+                          help="the final mean policy (default) or the best one the run had (best_policy.npz)")
     evaluate.add_argument("--quiet", action="store_true", help="no progress output")
 
     export = sub.add_parser("export", help="write a run's policy and joint trajectory for a controller")
@@ -95,6 +97,8 @@ def _parser() -> argparse.ArgumentParser:
     export.add_argument("--rate", type=float, metavar="HZ", help="samples per second (default: 1 / dmp.dt)")
     export.add_argument("--format", default="json", help="json (one file) or csv (table + .policy.json)")
     export.add_argument("--out", help="file to write (default: RUN_DIR/export.json or export.csv)")
+    export.add_argument("--policy", choices=("final", "best"), default="final",
+                        help="the final mean policy (default) or the best one the run had (best_policy.npz)")
 
     sub.add_parser("info", help="devices, versions and the compilation cache")
     return parser

@@ -133,7 +133,7 @@ def _learn(args, cfg, seeds, max_batch, problem, out: Path, folder: Path, writer
         if gains := summary.refit_line(s):
             print(gains)
         print(f"{s['method']}: final cost {s['final_cost']:.4g} (imitated {s['initial_cost']:.4g}), "
-              f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {out}")
+              f"compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s -> {out}{summary.worse_note(s, out)}")
     for warning in playback.warnings(s):
         print(f"tsjax: warning: {warning}", file=sys.stderr)
     failure = summary.status_line(cfg, s)  # results are written; the exit code says they failed
@@ -355,7 +355,8 @@ def cmd_render(args) -> int:
 def cmd_eval(args) -> int:
     setup_jax()  # the compilation cache and the program store: a repeated eval compiles nothing (issue 25)
     say = progress.printer(args.quiet)
-    out, summary = replay.main(args.run_dir, args.overrides, args.out, say, args.randomize, args.tolerance)
+    out, summary = replay.main(args.run_dir, args.overrides, args.out, say, args.randomize, args.tolerance,
+                               args.policy)
     _plots(out, say)
     print(f"final cost {summary['final_cost']:.4g} (imitated {summary['initial_cost']:.4g}) -> {out}")
     if "robustness" in summary:
@@ -372,7 +373,7 @@ def cmd_eval(args) -> int:
 
 def cmd_export(args) -> int:
     setup_jax()
-    for path in export.main(args.run_dir, args.out, args.format, args.rate):
+    for path in export.main(args.run_dir, args.out, args.format, args.rate, args.policy):
         print(path)
     return 0
 

@@ -119,10 +119,12 @@ def read(path: Path) -> policy_lib.Policy:
     return policy
 
 
-def main(run_dir: str, out: str | None, fmt: str, rate: float | None) -> list[Path]:
-    """``tsjax export RUN_DIR``: check everything, then write; returns the files written."""
+def main(run_dir: str, out: str | None, fmt: str, rate: float | None, which: str = "final") -> list[Path]:
+    """``tsjax export RUN_DIR [--policy best]``: check everything, then write; returns the files written."""
     if rate is not None and not (math.isfinite(rate) and rate > 0):
         raise ConfigError(f"--rate: expected a positive finite number of samples per second, got {rate!r}")
-    policy = policy_lib.load(run_dir)
+    policy = policy_lib.load(run_dir, which)
     paths = targets(Path(run_dir), out, fmt)
-    return write(paths, document(policy, rate, source=str(run_dir)))
+    doc = document(policy, rate, source=str(run_dir))
+    doc["source"]["policy"] = which
+    return write(paths, doc)

@@ -31,6 +31,15 @@ class Elites(NamedTuple):
     costs: Float[Array, "elites"]
 
 
+class BestMean(NamedTuple):
+    """The noise-free mean policy of lowest cost at an update (the learning curve's minimum; the
+    first where several tie): its cost, weights and the basis they are in."""
+
+    cost: Float[Array, ""]
+    weights: Float[Array, "dofs weights"]
+    basis: Any  # basis_lib.Basis (MaskedBasis in a widened batch)
+
+
 class RunState(NamedTuple):
     pi2: Any  # the search method's state (pi2.PI2State, strategies.StrategyState, ...): has .mean
     basis: basis_lib.Basis
@@ -38,6 +47,7 @@ class RunState(NamedTuple):
     best_cost: Float[Array, ""]  # lowest total cost of any policy evaluated in the current basis
     best_weights: Float[Array, "dofs weights"]
     elites: Elites
+    best_mean: BestMean  # what a run that ends worse than its best keeps (best_policy.npz)
 
 
 class Evaluation(NamedTuple):
@@ -88,7 +98,7 @@ def init(
     state = search_method(spec).init(weights, hyper.search)
     inf = jnp.asarray(jnp.inf, weights.dtype)
     elites = Elites(jnp.zeros((spec.n_elites,) + weights.shape, weights.dtype), jnp.full((spec.n_elites,), inf))
-    return RunState(state, basis, key, inf, weights, elites)
+    return RunState(state, basis, key, inf, weights, elites, BestMean(inf, weights, basis))
 
 
 def empty_elites(elites: Elites) -> Elites:
@@ -245,6 +255,9 @@ def learn(
     policies = mean + with_mean
     best_cost, best_weights = track_best(state.best_cost, state.best_weights, policies, totals)
     elites = keep_elites(state.elites, policies, totals)
+    lower = totals[0] < state.best_mean.cost  # the noise-free mean's cost, as the learning curve logs it
+    best_mean = jax.tree.map(lambda new, old: jnp.where(lower, new, old), BestMean(totals[0], mean, state.basis),
+                             state.best_mean)
     log = UpdateLog(
         cost=totals[0],
         components=cost_lib.totals(components[0]),
@@ -252,7 +265,7 @@ def learn(
         sigma=search.std(state.pi2),
         n_failed=info.n_failed,
     )
-    return RunState(pi2_state, state.basis, state.key, best_cost, best_weights, elites), log
+    return RunState(pi2_state, state.basis, state.key, best_cost, best_weights, elites, best_mean), log
 
 
 def cost_gradient(spec: Spec, hyper: Hyper, model: Any, basis, weights):

@@ -1,6 +1,7 @@
 """A learned policy: the DMP of a finished run, usable without the run's config.
 
-:func:`load` reads a run directory's ``policy.npz`` (the final basis and weights of every seed) and
+:func:`load` reads a run directory's ``policy.npz`` (the final basis and weights of every seed; or
+``best_policy.npz``, the best mean policy of each) and
 the DMP's settings, start and goal from its ``config.yaml``; :meth:`Policy.rollout` replays the
 learned movement from any start to any goal (the DMP's generalisation, ``dmp.rollout``), on the
 learned time grid or at another rate. Host code around one jitted roll-out.
@@ -140,18 +141,36 @@ def from_config(cfg: Config, arrays: dict[str, np.ndarray]) -> Policy:
                   cfg)
 
 
-def load(run_dir) -> Policy:
-    """The policy of a finished, successful run directory. ConfigError naming the folder or file for
-    a missing folder, one that is not a run's, a corrupt policy.npz, or a run that failed."""
+POLICIES = {"final": POLICY, "best": rundir.BEST_POLICY}  # --policy: the final mean (default) or the best one
+
+
+def load(run_dir, policy: str = "final") -> Policy:
+    """The ``policy`` of a finished run directory: ``final``, the final mean policy of a successful
+    run (policy.npz, what the paper reports), or ``best``, the noise-free mean of lowest cost at any
+    update (best_policy.npz; summary.json's ``best_policy`` says which update), also of a run that
+    ended worse or diverged. ConfigError naming the folder or file for a missing folder, one that
+    is not a run's, a corrupt file, a failed run's final policy or a best one that is not finite."""
+    if policy not in POLICIES:
+        raise ConfigError(f"--policy: expected one of {', '.join(POLICIES)}, got {policy!r}")
+    name = POLICIES[policy]
     path = rundir.require_run_dir(run_dir, (POLICY,))
-    status = rundir.read_json(path / "summary.json").get("status")
-    if status != "ok":
-        raise ConfigError(f"{run_dir}: the run failed (status {status!r} in summary.json); it has no usable policy")
+    summary = rundir.read_json(path / rundir.SUMMARY)
+    if policy == "final" and summary.get("status") != "ok":
+        raise ConfigError(f"{run_dir}: the run failed (status {summary.get('status')!r} in summary.json); its final "
+                          f"policy is not usable (--policy best takes the best one it had)")
+    if policy == "best":
+        if not (path / name).is_file():
+            raise ConfigError(f"{run_dir}: no {name} (an eval's folder, or a run made before tsjax kept its best policy); "
+                              "--policy final reads policy.npz")
+        costs = [s.get("best_policy", {}).get("cost") for s in summary.get("seeds", [summary])]
+        if not all(isinstance(c, (int, float)) and math.isfinite(c) for c in costs):
+            raise ConfigError(f"{run_dir}: its best policy's cost is not finite in every seed (summary.json: "
+                              "best_policy); it has no usable policy")
     cfg = config_lib.load_config(path / rundir.CONFIG)
     spec = problem_lib.spec_from_config(cfg).task
-    arrays = rundir.read_npz(path / POLICY)
+    arrays = rundir.read_npz(path / name)
     shapes = {"weights": ("S", "D", "M"), **{f: ("S", "D", "K") for f in basis_lib.Basis._fields}}
-    rundir.check_shapes(path / POLICY, arrays, shapes, {"D": spec.n_dofs, "M": spec.dmp.n_weights,
-                                                        "K": spec.dmp.n_basis})
+    rundir.check_shapes(path / name, arrays, shapes, {"D": spec.n_dofs, "M": spec.dmp.n_weights,
+                                                      "K": spec.dmp.n_basis})
     return from_config(cfg, arrays)
 

@@ -99,12 +99,13 @@ def _check_out(run_dir: Path, out: Path) -> None:
 
 
 def main(run_dir: str, overrides, out: str | None, say, randomize: int | None = None,
-         tolerance: float = robustness.TOLERANCE) -> tuple[Path, dict]:
+         tolerance: float = robustness.TOLERANCE, which: str = "final") -> tuple[Path, dict]:
     """``tsjax eval RUN_DIR --set task.goal=...``: validate everything, then write the new folder
     (its plots are the caller's); returns (folder, summary). ConfigError, before anything is
     written, on bad input. ``randomize``: also replay on that many drawn models (the config's
-    ``randomize`` ranges), summarised under ``robustness`` (:mod:`.robustness`)."""
-    policy = policy_lib.load(run_dir)
+    ``randomize`` ranges), summarised under ``robustness`` (:mod:`.robustness`). ``which``: the
+    run's ``final`` policy or its ``best`` one, which becomes the new folder's policy.npz."""
+    policy = policy_lib.load(run_dir, which)
     source = Path(run_dir)
     check_overrides(overrides, randomize is not None)
     cfg = config_lib.load_config(source / rundir.CONFIG, overrides)
@@ -117,10 +118,11 @@ def main(run_dir: str, overrides, out: str | None, say, randomize: int | None = 
     say(f"tsjax eval: {source} at start {list(cfg.task.start)}, goal {list(cfg.task.goal)} -> {target}")
     imitated, learned = evaluate(problem, policy)
     method = rundir.read_json(source / "summary.json").get("method", "?")
-    result = summary(problem, imitated, learned, source, method)
+    result = {**summary(problem, imitated, learned, source, method), "policy": which}
     target, _ = rundir.create(target, cfg, unique=out is None)
-    for name in COPIED:
-        rundir._atomic(target / name, lambda p, n=name: shutil.copyfile(source / n, p))
+    copied = {name: name for name in COPIED} | {policy_lib.POLICY: policy_lib.POLICIES[which]}
+    for name, source_name in copied.items():
+        rundir._atomic(target / name, lambda p, n=source_name: shutil.copyfile(source / n, p))
     if randomize is not None:
         say(f"replaying on {randomize} drawn models ...")
         result["robustness"], arrays = robustness.summary(problem, policy, randomize, tolerance)

@@ -40,6 +40,7 @@ SUMMARY = "summary.json"
 TRAJECTORIES = "trajectories.npz"
 BASIS = "basis.npz"
 POLICY = "policy.npz"
+BEST_POLICY = "best_policy.npz"  # the lowest-cost noise-free mean (summary.json: best_policy)
 PLOTS = "plots"
 CHECKPOINTS = "checkpoints"
 REQUIRED = (CONFIG, SUMMARY, METRICS)  # what makes a folder a run directory
@@ -228,7 +229,7 @@ def bundled(cfg, folder: Path):
         changes["robot"] = dataclasses.replace(cfg.robot, model=copied or str(path.resolve()))
     if cfg.demo.kind == "file" and cfg.demo.file:
         path = demonstration.resolve(cfg.demo.file, cfg.base_dir)
-        if path.is_file() and demonstration.PACKAGE_DATA not in path.resolve().parents:
+        if path.is_file() and demonstration.PACKAGE_DATA.resolve() not in path.resolve().parents:
             changes["demo"] = dataclasses.replace(cfg.demo, file=_copy_in(path, folder / DEMO / path.name, folder))
     if (path := cfg.init_path) is not None:
         source = path / POLICY if path.is_dir() else path
@@ -332,7 +333,8 @@ def finish(out: Path, result) -> Path:
     lines = metrics_lines(result.metrics, result.config.seed)
     _atomic(out / METRICS, lambda p: p.write_text("\n".join(lines) + "\n"))
     _atomic(out / SUMMARY, lambda p: p.write_text(json.dumps(jsonable(result.summary), indent=2) + "\n"))
-    for name, arrays in ((TRAJECTORIES, result.trajectories), (BASIS, result.bases), (POLICY, result.policy)):
+    for name, arrays in ((TRAJECTORIES, result.trajectories), (BASIS, result.bases), (BEST_POLICY, result.best_policy),
+                         (POLICY, result.policy)):
         _atomic(out / name, lambda p, a=arrays: np.savez(p, **a))
     return out
 

@@ -39,6 +39,7 @@ class Result:
     bases: dict[str, np.ndarray]
     policy: dict[str, np.ndarray]  # final weights and basis of every seed
     state: learner.RunState  # batched over seeds
+    best_policy: dict[str, np.ndarray]  # the lowest-cost noise-free mean of every seed (best_policy.npz)
 
 
 # The noise-free policies whose roll-outs (learner.Evaluation) a batch's record keeps, as
@@ -97,12 +98,16 @@ def _result(problem, schedule, state, metrics, final, initial, timing) -> Result
     weights = np.asarray(state.pi2.mean)
     per_seed = [_seed_summary(problem, jax.tree.map(lambda x: x[i], final), weights[i], metrics, i)
                 for i in range(seeds)]
+    initial_cost = float(np.sum(initial.components))
+    for i, s in enumerate(per_seed):
+        s["improved"] = bool(s["final_cost"] < initial_cost)
+        s["best_policy"] = best_of(metrics["cost"][i], s["final_cost"])
     for i, s in enumerate(per_seed):
         s["seed"] = cfg.seed + i
     phases = np.repeat(np.asarray(schedule.phase_of_call), schedule.length)
     common = {
         "lfd_rmse": problem.lfd_rmse,
-        "initial_cost": float(np.sum(initial.components)),
+        "initial_cost": initial_cost,
         "method": method_name(cfg),
         "n_updates": int(phases.size),
         "n_phases": cfg.twospace.n_phases,
@@ -119,7 +124,9 @@ def _result(problem, schedule, state, metrics, final, initial, timing) -> Result
         movements["final_qpos"] = _add_playback(problem, state, per_seed)
     summary = {**per_seed[0], **common} if seeds == 1 else _seeds_summary(cfg, per_seed, common)
     metrics = {**metrics, "phase": phases}
-    return Result(cfg, metrics, summary, movements, _bases(problem, state, metrics), _policy(problem, state), state)
+    finals = np.array([s["best_policy"]["update"] == metrics["cost"].shape[1] for s in per_seed])
+    return Result(cfg, metrics, summary, movements, _bases(problem, state, metrics), _policy(problem, state), state,
+                  _best_policy(state, finals))
 
 
 def _add_playback(problem: Problem, state, per_seed: list[dict]) -> np.ndarray:
@@ -140,11 +147,45 @@ def _add_playback(problem: Problem, state, per_seed: list[dict]) -> np.ndarray:
     return np.stack(configurations)
 
 
+def best_of(costs: np.ndarray, final_cost: float) -> dict:
+    """The best noise-free mean policy of a seed: ``update`` N, the policy after N updates (0: the
+    start point, U = len(``costs``): the final one), and its ``cost``. ``costs`` [U]: the mean's cost
+    before each update (metrics.jsonl's ``cost``, NaN where not finite); the final policy wins a tie."""
+    finite = np.where(np.isfinite(costs), costs, np.inf)
+    u = int(np.argmin(finite))
+    if not finite[u] < final_cost:  # a non-finite final cost loses to any finite one
+        return {"update": len(costs), "cost": float(final_cost)}
+    return {"update": u, "cost": float(finite[u])}
+
+
+def _best_policy(state, finals: np.ndarray) -> dict[str, np.ndarray]:
+    """best_policy.npz's arrays: per seed the final policy where ``finals`` [S], else the best mean
+    the learner kept (``learner.BestMean``), in policy.npz's names and shapes."""
+    best = state.best_mean
+    pick = lambda final, kept: np.where(finals.reshape((-1,) + (1,) * (np.ndim(final) - 1)), final, kept)  # noqa: E731
+    return {"weights": pick(np.asarray(state.pi2.mean), np.asarray(best.weights)),
+            **{k: pick(np.asarray(v), np.asarray(getattr(best.basis, k))) for k, v in state.basis._asdict().items()}}
+
+
+def worse_note(summary: dict, out) -> str:
+    """What the last line of a run adds when its final policy costs more than the start point's:
+    the best policy's update and cost, and how to take it (``''`` for a run that improved)."""
+    seeds = summary.get("seeds", [summary])
+    worse = [s for s in seeds if not s["improved"]]
+    if not worse:
+        return ""
+    best = worse[0]["best_policy"]
+    which = "the start itself" if best["update"] == 0 else f"the one after {best['update']} updates"
+    of = f" in {len(worse)}/{len(seeds)} seeds (seed {worse[0]['seed']}: " if len(seeds) > 1 else " ("
+    return (f"; worse than where it started{of}the best policy is {which}, cost {best['cost']:.4g}: "
+            f"tsjax eval {out} --policy best)")
+
+
 def _seeds_summary(cfg: Config, per_seed: list[dict], common: dict) -> dict:
     """The top level of a several-seed summary: every per-seed key as a list over seeds (costs as
     their mean, with ``*_stats`` mean/min/max), the worst status, and the per-seed entries."""
     summary = {**common, "seed": cfg.seed, "n_seeds": len(per_seed), "seeds": per_seed,
-               "status": overall_status(per_seed)}
+               "status": overall_status(per_seed), "improved": all(s["improved"] for s in per_seed)}
     for key in ("final_cost", "best_cost"):
         values = np.array([s[key] for s in per_seed])
         summary[key] = float(values.mean())
