@@ -3,7 +3,9 @@ file): numbers out of their ranges, YAML duplicates, seeds beyond int32, bad dem
 that cannot fit in memory. Also what is accepted: YAML 1.2 numbers, time-scaled short demos."""
 
 import dataclasses
+import errno
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -472,3 +474,20 @@ def test_resume_of_a_run_whose_file_is_bad_writes_nothing(peers_run, tmp_path, c
     _in_run(run, broken)
     for argv in (["resume", run], ["run", "--resume", run]):
         refused(capsys, argv, BROKEN[broken], root=tmp_path)
+
+
+def test_a_full_disk_while_copying_the_start_file_leaves_nothing(tmp_path, capsys, monkeypatch):
+    """The run folder is made, then copying init's file into it fails: the folder goes again (and an
+    empty --out folder that was there stays, empty)."""
+    real = shutil.copyfile
+
+    def full(source, target, *args, **kwargs):
+        if Path(target).parent.name == "start":
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(target))
+        return real(source, target, *args, **kwargs)
+
+    monkeypatch.setattr(shutil, "copyfile", full)
+    (tmp_path / "empty").mkdir()
+    for out in ("new", "empty"):
+        refused(capsys, ["run", PEERS / "via.yaml", "--set", "pi2.n_updates=3", "--out", tmp_path / out],
+                "reference_start.npz: not written (disk full", root=tmp_path, code=3)

@@ -1,5 +1,6 @@
 """The run directory (DESIGN §4): config.yaml, metrics.jsonl, summary.json, trajectories.npz,
-basis.npz, policy.npz, plots/ and checkpoints/, and the ``.tsjax`` marker of a folder tsjax made.
+basis.npz, policy.npz, best_policy.npz, plots/ and checkpoints/, the copies of the files its config
+names (robot/, demo/, start/: :func:`bundled`), and the ``.tsjax`` marker of a folder tsjax made.
 The one owner of its file names, of the metrics' schema, and of writing and reading a run.
 
 Host code. :func:`make` (run and sweep folders) and :func:`create` run only after every input was
@@ -244,7 +245,7 @@ def _copy_in(source: Path, target: Path, folder: Path) -> str:
     return target.relative_to(folder).as_posix()
 
 
-def run_config(folder: Path, overrides=()):
+def run_config(folder: Path):
     """The config of the run directory ``folder``, as the run held it: the files it names
     relative to the folder (wherever the folder now lies), so that a checkpoint's fingerprint
     matches a moved folder's. A sweep's config.yaml is refused (``config.SweepFile``)."""
@@ -252,7 +253,7 @@ def run_config(folder: Path, overrides=()):
     raw = config_lib.read_yaml(path)
     if "sweep" in raw:
         raise config_lib.SweepFile(path)
-    return config_lib.from_dict(config_lib.apply_overrides(raw, overrides), base_dir=str(Path(folder).resolve()))
+    return config_lib.from_dict(raw, base_dir=str(Path(folder).resolve()))
 
 
 def is_run(path: Path) -> bool:
