@@ -27,7 +27,7 @@ FAST = ["sim.backend=kinematic", "pi2.n_updates=4", "twospace.n_phases=2", "twos
 SETS = [x for s in FAST for x in ("--set", s)]
 NOISES = (10, 30)
 SEEDS = 2
-RUN_FILES = {"config.yaml", "summary.json", "policy.npz", "metrics.jsonl", "trajectories.npz", "basis.npz", ".tsjax"}
+RUN_FILES = {"config.yaml", "summary.json", "policy.npz", "best_policy.npz", "metrics.jsonl", "trajectories.npz", "basis.npz", ".tsjax"}
 
 
 def _tsjax(*argv) -> tuple[int, str]:

@@ -160,8 +160,8 @@ def load(run_dir, policy: str = "final") -> Policy:
                           f"policy is not usable (--policy best takes the best one it had)")
     if policy == "best":
         if not (path / name).is_file():
-            raise ConfigError(f"{run_dir}: no {name} (an eval's folder, or a run made before tsjax kept its best policy); "
-                              "--policy final reads policy.npz")
+            raise ConfigError(f"{run_dir}: no {name} (an eval's folder, or a run made before tsjax kept its best "
+                              "policy); --policy final reads policy.npz")
         costs = [s.get("best_policy", {}).get("cost") for s in summary.get("seeds", [summary])]
         if not all(isinstance(c, (int, float)) and math.isfinite(c) for c in costs):
             raise ConfigError(f"{run_dir}: its best policy's cost is not finite in every seed (summary.json: "
