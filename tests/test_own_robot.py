@@ -438,3 +438,21 @@ def test_a_diverging_playback_names_the_joint_in_the_failure_line(tmp_path, monk
     line = summary.status_line(problem.config, {"status": "all_failed", "diverged": played.diverged._asdict(),
                                                 "robot": {"physics_step_s": 0.1}})
     assert f"played back in MuJoCo C, joint 'pole' diverged first, at t = {played.diverged.time:.4g} s" in line
+
+
+def test_an_overwrite_from_the_folders_own_config_plays_back_after_the_folder_is_replaced(pendulum_run, tmp_path,
+                                                                                       capsys):
+    """``tsjax run RUN/config.yaml --out RUN --overwrite``: the config and the robot it names are in the
+    folder being replaced; the new run is staged beside it, replaces it at its first checkpoint, and
+    plays its final policy back in MuJoCo C after that, from the new folder's copy of the robot."""
+    import json
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(pendulum_run, run)
+    code, _, err = call(capsys, ["run", run / "config.yaml", "--out", run, "--overwrite", "--quiet"])
+    assert code == 0, err
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["robot"]["joints"] == {"slider": "learned", "hinge": "passive", "hinge2": "passive"}
+    assert "actuators" in summary and (run / "robot" / "inverted_double_pendulum.xml").is_file()
+    assert not [p.name for p in tmp_path.iterdir() if p.name != "run"]  # no staged folder left beside it

@@ -82,7 +82,8 @@ def cmd_run(args) -> int:
             out = folder if unique else out
             if jax.process_count() == 1:  # every process alike
                 cfg = local  # the files it names copied into the run folder: the run (and a resume) use the copies
-                problem = problem._replace(config=cfg)
+                # an --overwrite's staged folder becomes ``out`` at the first checkpoint, before the run reads them again
+                problem = problem._replace(config=cfg if folder == out else rundir.rehomed(cfg, out))
             if unique:
                 held.enter_context(lock.hold(out))
         try:

@@ -11,6 +11,7 @@ result file is written to a temporary name and renamed, so a file is either comp
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import math
@@ -236,6 +237,16 @@ def bundled(cfg, folder: Path):
         source = path / POLICY if path.is_dir() else path
         changes["init"] = _copy_in(source, folder / START / (f"{path.name}.npz" if path.is_dir() else path.name), folder)
     return dataclasses.replace(cfg, **changes, base_dir=str(folder.resolve()))
+
+
+def rehomed(cfg, folder: Path):
+    """``cfg`` (from :func:`bundled`) with its files resolving in ``folder`` instead: the run's
+    config once an ``--overwrite``'s staged folder has replaced the old run there (:func:`replace`),
+    for what reads them after the run (its play-back, its summary). Not validated again, as until
+    then ``folder`` holds the old run; ``base_dir`` is no part of a config's equality or fingerprint."""
+    moved = copy.copy(cfg)
+    object.__setattr__(moved, "base_dir", str(Path(folder).resolve()))  # frozen: as Config.__post_init__ does
+    return moved
 
 
 def _copy_in(source: Path, target: Path, folder: Path) -> str:
