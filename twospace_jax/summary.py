@@ -100,10 +100,9 @@ def _result(problem, schedule, state, metrics, final, initial, timing) -> Result
                 for i in range(seeds)]
     initial_cost = float(np.sum(initial.components))
     for i, s in enumerate(per_seed):
-        s["improved"] = bool(s["final_cost"] < initial_cost)
-        s["best_policy"] = best_of(metrics["cost"][i], s["final_cost"])
-    for i, s in enumerate(per_seed):
         s["seed"] = cfg.seed + i
+        s["improved"] = bool(s["final_cost"] < initial_cost)  # NaN: not improved
+        s["best_policy"] = best_of(metrics["cost"][i], s["final_cost"])
     phases = np.repeat(np.asarray(schedule.phase_of_call), schedule.length)
     common = {
         "lfd_rmse": problem.lfd_rmse,
@@ -153,7 +152,7 @@ def best_of(costs: np.ndarray, final_cost: float) -> dict:
     before each update (metrics.jsonl's ``cost``, NaN where not finite); the final policy wins a tie."""
     finite = np.where(np.isfinite(costs), costs, np.inf)
     u = int(np.argmin(finite))
-    if not finite[u] < final_cost:  # a non-finite final cost loses to any finite one
+    if not finite[u] < (final_cost if np.isfinite(final_cost) else np.inf):  # a NaN final cost loses too
         return {"update": len(costs), "cost": float(final_cost)}
     return {"update": u, "cost": float(finite[u])}
 
