@@ -14,6 +14,7 @@ from conftest import CONFIGS
 
 import twospace_jax as tsj
 from twospace_jax import cli, rundir
+from twospace_jax import summary as summary_lib
 
 TINY = ["--set", "sim.backend=kinematic", "--set", "pi2.n_updates=3", "--set", "pi2.n_rollouts=6"]
 CASES = {"worse": ["--set", "pi2.noise_units=trajectory"],  # noise: 20 now means 20 rad on 1.5-4 rad joints
@@ -93,3 +94,20 @@ def test_the_nonsense_sigma_is_warned_about_before_compiling(runs):
     assert "pi2.noise_units: trajectory (--set)" in warnings[0] and "written for weight units" in warnings[0]
     assert "pi2.noise: σ0 20 rad of movement" in warnings[1] and "'RElbowRoll'" in warnings[1]
     assert all(stderr.index(w) < stderr.index("compiling the learning program") for w in warnings)  # before it
+
+
+def test_the_best_is_the_lowest_finite_cost_and_the_final_one_on_a_tie():
+    costs = np.array([5.0, 3.0, np.nan, 4.0])  # the mean's cost before each of 4 updates; one diverged
+    assert summary_lib.best_of(costs, np.nan) == {"update": 1, "cost": 3.0}  # a diverged end keeps update 1's
+    assert summary_lib.best_of(costs, 2.5) == {"update": 4, "cost": 2.5}
+    assert summary_lib.best_of(costs, 3.0) == {"update": 4, "cost": 3.0}
+    assert summary_lib.best_of(np.full(3, np.inf), np.inf)["update"] == 3
+
+
+def test_several_seeds_say_how_many_ended_worse():
+    seeds = [{"seed": 7, "improved": True, "best_policy": {"update": 3, "cost": 1.0}},
+             {"seed": 8, "improved": False, "best_policy": {"update": 1, "cost": 2.5}}]
+    note = summary_lib.worse_note({"seeds": seeds}, "runs/x")
+    assert note == ("; worse than where it started in 1/2 seeds (seed 8: the best policy is the one after 1 update, "
+                    "cost 2.5: tsjax eval runs/x --policy best)")
+    assert summary_lib.worse_note({"seeds": seeds[:1]}, "runs/x") == ""

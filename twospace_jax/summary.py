@@ -174,7 +174,8 @@ def worse_note(summary: dict, out) -> str:
     if not worse:
         return ""
     best = worse[0]["best_policy"]
-    which = "the start itself" if best["update"] == 0 else f"the one after {best['update']} updates"
+    n = best["update"]
+    which = "the start itself" if n == 0 else f"the one after {n} update{'s' if n > 1 else ''}"
     of = f" in {len(worse)}/{len(seeds)} seeds (seed {worse[0]['seed']}: " if len(seeds) > 1 else " ("
     return (f"; worse than where it started{of}the best policy is {which}, cost {best['cost']:.4g}: "
             f"tsjax eval {out} --policy best)")
