@@ -1,7 +1,7 @@
 """A run folder holds every file its config names (issue 33): the robot, the demonstration and
 ``init``'s file are copied in and named relative to it, the run holds that config in memory (it
 never reads back the config.yaml it wrote), and the folder, moved elsewhere with its sources
-gone, still resumes, evals and exports."""
+gone, still resumes, evals and exports; so do a sweep's, and its settings re-run alone."""
 
 import json
 import shutil
@@ -85,3 +85,24 @@ def test_a_users_demonstration_is_copied_in(tmp_path):
     (tmp_path / "mine.csv").unlink()
     shutil.move(tmp_path / "a", tmp_path / "moved")
     assert cli.main(["eval", str(tmp_path / "moved"), "--out", str(tmp_path / "eval"), "--quiet"]) == 0
+
+
+def test_a_sweep_of_a_config_with_an_init_file_resumes_and_its_settings_rerun(tmp_path, capsys):
+    """The sweep's config.yaml names init's file by its absolute path (a resume reads it there); each
+    setting's folder holds its own copy, so its config.yaml re-runs from anywhere."""
+    sweep = tmp_path / "sweep"
+    assert cli.main(["sweep", str(PEERS / "via.yaml"), "--grid", "pi2.noise=5,10", *TINY, "--out", str(sweep)]) == 0
+    setting = yaml.safe_load((sweep / "settings" / "001" / rundir.CONFIG).read_text())
+    assert setting["init"] == "start/reference_start.npz"
+    assert yaml.safe_load((sweep / rundir.CONFIG).read_text())["init"] == str(PEERS / "reference_start.npz")
+    copy = tmp_path / "copy"
+    shutil.copytree(sweep, copy)
+    for step in _steps(copy)[1:]:
+        shutil.rmtree(copy / rundir.CHECKPOINTS / str(step))
+    (copy / "sweep.json").unlink()
+    capsys.readouterr()
+    assert cli.main(["sweep", "--resume", str(copy)]) == 0
+    said = capsys.readouterr()
+    assert "resumed after call 1/" in said.out + said.err
+    shutil.move(sweep / "settings" / "001", tmp_path / "alone")
+    assert cli.main(["run", str(tmp_path / "alone" / rundir.CONFIG), *TINY, "--out", str(tmp_path / "rerun")]) == 0
