@@ -59,7 +59,7 @@ class Result:
         """Write the run directory ``out`` (as ``tsjax run --out`` does, the same safe-folder rules:
         a new or empty folder, or with ``overwrite`` one tsjax made), with its plots unless
         ``plot`` is False; returns it. ConfigError before anything is written for a folder it may not use."""
-        folder = rundir.create(Path(out), self.config, overwrite=overwrite)  # beside an old run it replaces
+        folder, _ = rundir.create(Path(out), self.config, overwrite=overwrite)  # beside an old run it replaces
         out = rundir.replace(rundir.finish(folder, self.raw), Path(out))
         if plot:
             plots.write_all(out)
@@ -109,10 +109,11 @@ def sweep(cfg: Config, grid: Mapping, seeds: int = 1, *, max_batch: int | None =
                      prepared=(base, settings, cfgs, sweeps.prepare(cfgs, progress)))
 
 
-def load_policy(path) -> policy_lib.Policy:
+def load_policy(path, policy: str = "final") -> policy_lib.Policy:
     """The learned DMP of a finished run directory (every seed), or of a file ``tsjax export``
-    wrote (one seed, no robot): ``policy.rollout(start, goal, seed=0)`` replays it. ConfigError
-    for a folder that is not a finished run's, a run that failed, or a file that is not an export."""
+    wrote (one seed, no robot): ``policy.rollout(start, goal, seed=0)`` replays it. ``policy``:
+    a run's ``final`` mean policy or its ``best`` one (best_policy.npz). ConfigError for a folder
+    that is not a finished run's, a run that failed, or a file that is not an export."""
     if Path(path).is_file():
         return export.read(path)
-    return policy_lib.load(path)
+    return policy_lib.load(path, policy)

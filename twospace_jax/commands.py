@@ -14,11 +14,13 @@ import sys
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 
 from twospace_jax import checkpoint, cluster
 from twospace_jax import config as config_lib
 from twospace_jax import contacts as contacts_lib
-from twospace_jax import export, footprint, interrupt, lock, playback
+from twospace_jax import exploration, export, footprint, interrupt, lock, methods, playback
 from twospace_jax import problem as problem_lib
 from twospace_jax import progress, reach, render, replay, robustness
 from twospace_jax import robot as robot_lib
@@ -78,12 +80,12 @@ def cmd_run(args) -> int:
             held.enter_context(lock.hold(out))  # one writer per folder, for the run's life
         folder = out  # where the run is written now: beside ``out`` until an --overwrite replaces it
         if not args.resume and writer:
-            folder = rundir.create(out, cfg, overwrite=args.overwrite, unique=unique)
+            folder, local = rundir.create(out, cfg, overwrite=args.overwrite, unique=unique)
             out = folder if unique else out
-            saved = config_lib.load_config(folder / rundir.CONFIG)
-            if cfg.robot.model != saved.robot.model and jax.process_count() == 1:  # every process alike
-                cfg = saved  # a user's model copied into the run folder: the run (and a resume) use the copy
-                problem = problem._replace(config=cfg)
+            if jax.process_count() == 1:  # every process alike
+                cfg = local  # the files it names copied into the run folder: the run (and a resume) use the copies
+                # an --overwrite's staged folder becomes ``out`` at the first checkpoint, before the run reads them again
+                problem = problem._replace(config=cfg if folder == out else rundir.rehomed(cfg, out))
             if unique:
                 held.enter_context(lock.hold(out))
         try:
@@ -99,6 +101,8 @@ def _learn(args, cfg, seeds, max_batch, problem, out: Path, folder: Path, writer
     quiet = args.quiet or not writer
     say = progress.printer(quiet)
     _describe_run(cfg, problem, out, say)
+    for warning in filter(None, (_unit_switch(args, cfg), _too_wide(cfg, problem))):  # before compiling
+        print(f"tsjax: warning: {warning}", file=sys.stderr)
     where = {"folder": folder}
 
     def moved() -> Path:  # after every save: the first puts an --overwrite's new run in the old one's place
@@ -134,7 +138,7 @@ def _learn(args, cfg, seeds, max_batch, problem, out: Path, folder: Path, writer
             progress.say_line(gains, sys.stdout)
         progress.say_line(f"{s['method']}: final cost {s['final_cost']:.4g} ({_final_of(s)}; imitated "
                           f"{s['initial_cost']:.4g}), compile {s['compile_time_s']:.1f} s, run {s['run_time_s']:.2f} s "
-                          f"-> {out}", sys.stdout)
+                          f"-> {out}{summary.worse_note(s, out)}", sys.stdout)
     for warning in playback.warnings(s):
         print(f"tsjax: warning: {warning}", file=sys.stderr)
     failure = summary.status_line(cfg, s)  # results are written; the exit code says they failed
@@ -194,6 +198,39 @@ def _describe_mjx(cfg, model, choice: dict, say) -> None:
               "has no collision function for that pair, and the robot cannot reach the body", file=sys.stderr)
 
 
+def _too_wide(cfg, problem) -> str | None:
+    """The warning for an exploration σ whose movement std (E2) is wider than a learned joint's range."""
+    if methods.get(cfg.pi2.method).gradient:  # no exploration
+        return None
+    robot = robot_lib.spec(cfg.robot, cfg.base_dir)
+    index = robot_lib.joint_indices(robot, cfg.task.joints)
+    dtype = problem.weights.dtype
+    std = exploration.movement_std(problem.spec.task.dmp, problem.basis, jnp.asarray(cfg.task.start, dtype),
+                                   jnp.asarray(cfg.task.goal, dtype), cfg.pi2.noise, cfg.pi2.noise_units)
+    return exploration.too_wide(cfg.pi2.noise, cfg.pi2.noise_units, np.asarray(std), cfg.task.joints,
+                                [robot.ranges[i] for i in index], [robot.units()[i] for i in index])
+
+
+def _unit_switch(args, cfg) -> str | None:
+    """The warning for ``--set pi2.noise_units`` that gives the config file's ``pi2.noise``, written
+    for the other unit, another meaning (None where ``pi2.noise`` is given too, or the unit is the file's)."""
+    keys = {".".join(config_lib.parse_override(text)[0]) for text in args.overrides or ()}
+    if not args.config or "pi2.noise_units" not in keys or "pi2.noise" in keys:
+        return None
+    written = config_lib.read_yaml(args.config).get("pi2")
+    if not isinstance(written, dict) or written.get("noise") is None:
+        return None
+    units = cfg.pi2.noise_units
+    was = written.get("noise_units") or ("weights" if cfg.robot.model in robot_lib.ROBOTS else "trajectory")
+    if was == units:
+        return None
+    unit = {"weights": "weight", "trajectory": "trajectory"}
+    meaning = "rad (m) of movement std at its peak" if units == "trajectory" else "a std in weight units"
+    return (f"pi2.noise_units: {units} (--set) makes {args.config}'s pi2.noise: {written['noise']:g}, written for "
+            f"{unit[was]} units, mean {written['noise']:g} {meaning}; give pi2.noise in {unit[units]} units too "
+            f"(its default there: --set pi2.noise={config_lib.default_noise(cfg, units):g})")
+
+
 def _dropped(choice: dict) -> str:
     """What ``sim.contacts: task`` dropped, for the run's contacts line."""
     if choice["mode"] != "task" or "dropped_body_pairs" not in choice:
@@ -227,7 +264,10 @@ def _resumed(args):
     if not rundir.is_run(out):
         raise ConfigError(f"--resume {out}: not a run directory (no {rundir.CONFIG})")
     finished = all((out / name).is_file() for name in (*rundir.REQUIRED, *rundir.RESULTS, rundir.POLICY))
-    cfg = _run_config(out / rundir.CONFIG, ())
+    try:
+        cfg = rundir.run_config(out)  # as the run held it: its files relative to the folder, which may have moved
+    except config_lib.SweepFile as err:
+        raise ConfigError(sweepdir.run_hint(err)) from None
     try:
         meta = checkpoint.read_meta(out / rundir.CHECKPOINTS)
     except ConfigError as err:
@@ -361,7 +401,8 @@ def cmd_eval(args) -> int:
     with interrupt.stop_at_once(EVAL_STOPPED):  # as a run stops: one line, exit 130, nothing half-written
         try:
             setup_jax()  # the compilation cache and the program store: a repeated eval compiles nothing (issue 25)
-            out, summary = replay.main(args.run_dir, args.overrides, args.out, say, args.randomize, args.tolerance)
+            out, summary = replay.main(args.run_dir, args.overrides, args.out, say, args.randomize, args.tolerance,
+                                       args.policy)
         except KeyboardInterrupt:  # replay.main removed the folder it was writing
             progress.say_line(f"tsjax: {EVAL_STOPPED}")
             return EXIT_INTERRUPTED
@@ -381,7 +422,7 @@ def cmd_eval(args) -> int:
 
 def cmd_export(args) -> int:
     setup_jax()
-    for path in export.main(args.run_dir, args.out, args.format, args.rate):
+    for path in export.main(args.run_dir, args.out, args.format, args.rate, args.policy):
         print(path)
     return 0
 
