@@ -8,7 +8,8 @@ Rows per model (one PI² update = R noisy roll-outs + the noise-free mean, N x S
   with open-loop PD commands, on 1 thread and on every core: the floor;
 * ``tsjax mujoco``: the learning program with ``sim.backend: mujoco`` (``sim.threads`` 1 and 0 = every
   core), its ms per update timed on the compiled program (best of ``--repeats`` calls of
-  ``--updates`` updates), its compile time with the persistent cache off;
+  ``--updates`` updates), its compile time with the persistent cache off; and the same program
+  compiled at XLA's default optimisation level, as before ``programs.HOST_OPTIONS``;
 * ``tsjax mjx``: the same with ``sim.backend: mjx``.
 ``ratio`` is ms per update over bare ``mujoco.rollout`` at the same thread count (goal: <= 1.5 for
 tsjax mujoco). Then whole processes: the README's quick start (``tsjax run configs/scara.yaml``)
@@ -101,14 +102,17 @@ def bare(cfg, threads: int, repeats: int) -> float:
     return 1e3 * best
 
 
-def program(cfg, updates: int, repeats: int) -> tuple[float, float]:
-    """(compile s, ms per update) of the learning program of ``cfg`` (plain PI², ``updates`` a call)."""
+def program(cfg, updates: int, repeats: int, options: dict | None = None) -> tuple[float, float]:
+    """(compile s, ms per update) of the learning program of ``cfg`` (plain PI², ``updates`` a call),
+    compiled as a run compiles it, or with the XLA ``options`` given."""
     problem = problem_lib.prepare(cfg)
     hyper = batch.stack(problem.hyper, 1)
     state = programs.initial_state(problem, batch.seed_keys(0, 1))
     args = (hyper, problem.model, state, jnp.asarray(False))
+    jitted = (programs.batched_iteration(problem.spec, None, updates) if options is None else
+              jax.jit(batch.iteration(problem.spec, None, updates), compiler_options=options))
     t0 = time.perf_counter()
-    compiled = programs.batched_iteration(problem.spec, None, updates).lower(*args).compile()
+    compiled = jitted.lower(*args).compile()
     compile_s = time.perf_counter() - t0
     return compile_s, 1e3 * best_time(lambda: compiled(*args), repeats) / updates
 
@@ -159,6 +163,11 @@ def measure(name: str, path: Path, updates: int, repeats: int, mjx: bool) -> lis
         compile_s, ms = program(cfg, updates, repeats)
         rows.append({"model": name, "engine": "tsjax mujoco", "threads": threads, "physics_steps": steps,
                      "compile_s": compile_s, "ms_per_update": ms, "ratio": ms / floor[threads]})
+        # Before: the host program compiled at XLA's default level as the others are (programs.HOST_OPTIONS).
+        compile_s, ms = program(cfg, updates, repeats, programs.compiler_options())
+        rows.append({"model": name, "engine": "tsjax mujoco, XLA default -O (before)", "threads": threads,
+                     "physics_steps": steps, "compile_s": compile_s, "ms_per_update": ms,
+                     "ratio": ms / floor[threads]})
     if mjx:
         cfg = config_lib.load_config(path, ["twospace.n_phases=1", f"pi2.n_updates={updates}", "sim.backend=mjx"])
         compile_s, ms = program(cfg, updates, max(1, repeats // 2))

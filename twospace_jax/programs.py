@@ -159,17 +159,26 @@ def _source_digest() -> str:
 # The programs.
 
 
-def compiler_options() -> dict:
-    """XLA options of our programs (see ``sim.mjx.compiler_options``: MJX on CPU needs one)."""
-    return mjx_sim.compiler_options()
+# A program whose physics runs on the host (MuJoCo C, ``sim.Backend.host``) is compiled in every
+# process (JAX's persistent cache keeps no program with a host callback), and what XLA compiles of
+# it is the DMP, the cost and the search, not the physics: at -O0 its compile takes a third of the
+# time for about 1 ms more per update on SCARA (benchmarks/engines.py, docs/benchmarks.md).
+HOST_OPTIONS = {"xla_backend_optimization_level": 0}
+
+
+def compiler_options(spec: Spec | None = None) -> dict:
+    """XLA options of our programs (see ``sim.mjx.compiler_options``: MJX on CPU needs one), and
+    :data:`HOST_OPTIONS` for a CPU program of ``spec`` whose physics runs on the host."""
+    host = spec is not None and sim_lib.get(spec.task.sim.backend).host and jax.default_backend() == "cpu"
+    return {**mjx_sim.compiler_options(), **(HOST_OPTIONS if host else {})}
 
 
 def batched_iteration(spec: Spec, refit: RefitSpec | None, n_updates: int, report_every: int = 0) -> Callable:
     """The batch's program: jit of :func:`batch.iteration` (a vmapped two-space iteration), with
-    the compiler options our programs need (``programs.compiler_options``); with ``report_every``,
+    the compiler options of its spec's programs (:func:`compiler_options`); with ``report_every``,
     the same program telling the host its progress from inside the call (:func:`reporting`)."""
     report = reporting(report_every) if report_every else None
-    return jax.jit(batch.iteration(spec, refit, n_updates, report), compiler_options=compiler_options())
+    return jax.jit(batch.iteration(spec, refit, n_updates, report), compiler_options=compiler_options(spec))
 
 
 def reporting(every: int) -> Callable:

@@ -172,7 +172,7 @@ def _compile(job: Job, state, say, stopped=None, done: int = 0, every: int = 0) 
     def build():  # with a host callback (every, MuJoCo C's), JAX can neither export nor cache it
         jitted = programs.batched_iteration(job.spec, job.refit, job.schedule.length, every)
         args = (placed[0], job.model, placed[1], jnp.asarray(True))
-        return programs.compiled_program(jitted, args, options=programs.compiler_options(), name="iteration",
+        return programs.compiled_program(jitted, args, options=programs.compiler_options(job.spec), name="iteration",
                                          key=(job.spec, job.refit, plan.length),
                                          exportable=programs.exportable(job.spec, every))
 
