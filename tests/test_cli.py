@@ -211,3 +211,4 @@ def test_info_lists_devices_and_versions(capsys):
     code, stdout, _ = run_cli(capsys, "info")
     assert code == 0
     assert "devices:" in stdout and "jax:" in stdout and "compilation cache:" in stdout
+    assert "sim.backend auto: mujoco (auto: JAX's default device is the CPU); MuJoCo C threads: " in stdout

@@ -29,6 +29,7 @@ from twospace_jax import sim as sim_lib
 from twospace_jax import summary, sweepdir, sweeps
 from twospace_jax.errors import EXIT_FAILED, EXIT_INTERRUPTED, AfterRunError, ConfigError, os_hint, os_reason
 from twospace_jax.interrupt import Interrupted
+from twospace_jax.sim import mjc
 from twospace_jax.sim import mjx as mjx_sim
 
 
@@ -430,6 +431,7 @@ def cmd_export(args) -> int:
 def cmd_info(args) -> int:
     print(f"devices: {', '.join(str(d) for d in jax.devices())}")
     print(f"default backend: {jax.default_backend()}")
+    print(f"sim.backend auto: {sim_lib.why(sim_lib.AUTO)}; MuJoCo C threads: {mjc.n_threads()}")
     for name, version in summary.versions().items():
         print(f"{name}: {version}")
     print(f"compilation cache: {_cache_dir()}")
