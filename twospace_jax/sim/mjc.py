@@ -8,17 +8,22 @@ actuators' bias ``(0, -kp, -kd)`` and the open-loop command ``u = kp q_ref + (kd
 the factors set on a copy of the model, the delay and the PD law's sensor noise applied to the
 open-loop commands by ``dynamics.commands``, exactly as in MJX). Only the engine differs: MuJoCo C
 in float64 on the host's cores through ``mujoco.rollout`` (its persistent thread pool, one
-``MjData`` per thread) instead of MJX's XLA program. On a CPU that is 3-17x faster per update and
-compiles nothing of the physics (benchmarks/engines.py).
+``MjData`` per thread) instead of MJX's XLA program: on a CPU the faster engine, and nothing of
+the physics is compiled (benchmarks/engines.py measures both).
 
 One roll-out is written for one reference, like :func:`.mjx.track`; the ``jax.pure_callback``
 inside it is ``vmap``-ped with ``vmap_method="expand_dims"``, so the runs x roll-outs (x drawn
 models) of one update reach MuJoCo C as ONE batch of one call, and the one-program rule (DESIGN
 §8), sweeps, seeds and masks are unchanged. The program carries a :class:`Model` handle, traced
 like the MJX model (a new model of the same sizes compiles nothing new); its ``token`` names the
-host's :class:`Engine` in a registry of this process. A program with a host callback cannot be
-serialised by ``jax.export`` nor kept in JAX's persistent cache: this backend's programs are
-traced and compiled in every process (no MJX in them: ~1-3 s on a 2-core CPU).
+host's :class:`Engine` in a registry of this process, one engine per distinct model and thread
+count. A program with a host callback cannot be serialised by ``jax.export`` nor kept in JAX's
+persistent cache: this backend's programs are traced and compiled in every process (they hold no
+MJX, and ``programs.HOST_OPTIONS`` compiles them at -O0).
+
+A diverging roll-out: MuJoCo C resets it to its initial state and goes on; from the reset on its
+motion is NaN (:func:`_diverged`), a failed roll-out, as MJX's non-finite one, and MuJoCo's
+warnings are neither printed nor logged (:func:`_silent`).
 
 The end-effector site: ``robot.build(cfg, site_sensor=True)`` adds a ``framepos`` sensor of it;
 ``mujoco.rollout`` records after each physics step the sensors MuJoCo computed at that step's
@@ -29,7 +34,7 @@ roll-out runs one physics step more than it records (its states are not used).
 import contextlib
 import copy
 import functools
-import itertools
+import hashlib
 import os
 import threading
 from typing import NamedTuple
@@ -75,6 +80,7 @@ class Engine:
     of the model that carry each roll-out's gains and drawn factors (made once, written in place)."""
 
     def __init__(self, model: mujoco.MjModel, n_threads: int):
+        model = copy.copy(model)  # its own: the caller's may change after its digest was taken
         self.model, self.n_threads = model, n_threads
         sensor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, robot_lib.SITE_SENSOR)
         self.site = int(model.sensor_adr[sensor]) if sensor >= 0 else None  # its address in sensordata
@@ -144,7 +150,7 @@ def _silent():
 
 
 _ENGINES: dict[int, Engine] = {}
-_TOKENS = itertools.count(1)
+_TOKENS: dict[tuple[str, int], int] = {}  # (the model's digest, threads) -> its engine's token
 
 
 def n_threads(value: int = 0) -> int:
@@ -159,12 +165,22 @@ def make_model(mj_model: mujoco.MjModel, site: str = "", threads: int = 0) -> Mo
     site_sensor=True)``, the model records the end-effector site (``site``: its name, for MJX's
     signature; the sensor is what counts) on ``threads`` threads (0: every core, see :func:`n_threads`)."""
     del site
-    token = next(_TOKENS)
-    _ENGINES[token] = Engine(mj_model, n_threads(threads))
+    key = (_digest(mj_model), n_threads(threads))
+    if key not in _TOKENS:  # an equal model (a sweep's, a replay's, a test's) shares its engine
+        _TOKENS[key] = len(_TOKENS) + 1
+        _ENGINES[_TOKENS[key]] = Engine(mj_model, key[1])
+    token = _TOKENS[key]
     dtype = jnp.zeros(()).dtype
     arrays = {name: jnp.asarray(getattr(mj_model, name), dtype)
               for name in ("qpos0", "dof_damping", "body_mass", "geom_friction", "actuator_forcerange")}
     return Model(token=jnp.asarray(token, jnp.int32), timestep=jnp.asarray(mj_model.opt.timestep, dtype), **arrays)
+
+
+def _digest(mj_model: mujoco.MjModel) -> str:
+    """The model's content, as MuJoCo saves it (every field, the gains and the physics step too)."""
+    buffer = np.empty(mujoco.mj_sizeModel(mj_model), np.uint8)
+    mujoco.mj_saveModel(mj_model, None, buffer)
+    return hashlib.sha256(buffer.tobytes()).hexdigest()
 
 
 def _simulate(n_substeps: int, names: tuple[str, ...], dtype, token, qpos, u, kp, kd, *factors):
