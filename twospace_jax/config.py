@@ -497,8 +497,7 @@ class Config:
             if methods.get(self.pi2.method).gradient:
                 _fail("randomize", f"no randomize section with pi2.method = {self.pi2.method} (its gradient is "
                       "of the nominal model's cost)", "a section")
-        if (methods.get(self.pi2.method).gradient and self.sim.backend != sim_lib.AUTO
-                and not sim_lib.get(self.sim.backend).gradients):
+        if methods.get(self.pi2.method).gradient and not sim_lib.differentiable(self.sim.backend):
             _fail("sim.backend", f"a simulator JAX can differentiate with pi2.method = {self.pi2.method} (no gradients "
                   "through MuJoCo C: use sim.backend: mjx or auto)", self.sim.backend)
         _validate_task(self)

@@ -89,6 +89,12 @@ def physical(name: str) -> bool:
     return name == AUTO or get(name).physical
 
 
+def differentiable(name: str) -> bool:
+    """Whether JAX can differentiate through the backend ``name`` (``auto`` picks one it can for a
+    gradient method, see :func:`resolve`), asked without starting JAX's backends."""
+    return name == AUTO or get(name).gradients
+
+
 def choices() -> tuple[str, ...]:
     """Every name ``sim.backend`` takes."""
     return (*BACKENDS, *ALIASES)
