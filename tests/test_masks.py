@@ -48,13 +48,14 @@ def x64():
         yield
 
 
-def quick_jit(spec, refit, n_updates):
-    """batch.iteration jitted as programs.batched_iteration does, but at LLVM -O0 on CPU: half the
-    compile time, and the masked and the dedicated programs are compiled alike."""
+def quick_jit(spec, refit, n_updates, report_every=0):
+    """batch.iteration jitted as programs.batched_iteration does (its in-call progress too), but at
+    LLVM -O0 on CPU: half the compile time, and the masked and the dedicated programs are compiled alike."""
     options = programs.compiler_options()
     if jax.default_backend() == "cpu":
         options = {**options, "xla_backend_optimization_level": 0}
-    return jax.jit(batch.iteration(spec, refit, n_updates), compiler_options=options)
+    report = programs.reporting(report_every) if report_every else None
+    return jax.jit(batch.iteration(spec, refit, n_updates, report), compiler_options=options)
 
 
 @functools.cache

@@ -21,7 +21,7 @@ import numpy as np
 import oracle
 import pytest
 
-from twospace_jax import robot
+from twospace_jax import programs, robot
 from twospace_jax.sim import mjx as sim_mjx
 
 N_STEPS = 50  # DMP steps of 0.05 s: a 2.5 s movement
@@ -208,5 +208,6 @@ def test_float64_matches_mujoco_c_exactly():
 
 def test_an_xla_option_this_xla_does_not_know_is_left_out():
     """jax 0.11's XLA has no ``xla_cpu_use_fusion_emitters``: asking for it there fails every compile."""
-    assert sim_mjx._knows((("xla_cpu_use_fusion_emitters", False),))
-    assert not sim_mjx._knows((("xla_cpu_no_such_option_of_tsjax", True),))
+    assert programs._knows("xla_cpu_use_fusion_emitters", False)
+    assert not programs._knows("xla_cpu_no_such_option_of_tsjax", True)
+    assert programs.compiler_options() == sim_mjx.compiler_options()  # this XLA knows it

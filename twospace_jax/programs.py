@@ -168,9 +168,22 @@ HOST_OPTIONS = {"xla_backend_optimization_level": 0}
 
 def compiler_options(spec: Spec | None = None) -> dict:
     """XLA options of our programs (see ``sim.mjx.compiler_options``: MJX on CPU needs one), and
-    :data:`HOST_OPTIONS` for a CPU program of ``spec`` whose physics runs on the host."""
+    :data:`HOST_OPTIONS` for a CPU program of ``spec`` whose physics runs on the host; only those
+    this XLA knows."""
     host = spec is not None and sim_lib.get(spec.task.sim.backend).host and jax.default_backend() == "cpu"
-    return {**mjx_sim.compiler_options(), **(HOST_OPTIONS if host else {})}
+    wanted = {**mjx_sim.compiler_options(), **(HOST_OPTIONS if host else {})}
+    return {name: value for name, value in wanted.items() if _knows(name, value)}
+
+
+@functools.cache
+def _knows(name: str, value) -> bool:
+    """Whether this XLA compiles with the option (a tiny program, once per process): jax 0.11's XLA
+    has no ``xla_cpu_use_fusion_emitters`` ("No such compile option"), and asking for it fails."""
+    try:
+        jax.jit(lambda x: x + 1).lower(0.0).compile({name: value})
+    except Exception:  # noqa: BLE001 - XLA's error for an option it does not know is a plain one
+        return False
+    return True
 
 
 def batched_iteration(spec: Spec, refit: RefitSpec | None, n_updates: int, report_every: int = 0) -> Callable:

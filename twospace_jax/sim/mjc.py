@@ -190,7 +190,11 @@ def _simulate(n_substeps: int, names: tuple[str, ...], dtype, token, qpos, u, kp
     token, qpos, u, kp, kd, *factors = (np.asarray(x) for x in (token, qpos, u, kp, kd, *factors))
     lead = np.broadcast_shapes(u.shape[:-3], qpos.shape[:-1], kp.shape[:-1], kd.shape[:-1],
                                *(f.shape[:-1] for f in factors))
-    flat = lambda x, tail: np.broadcast_to(x, lead + x.shape[x.ndim - tail:]).reshape(-1, *x.shape[x.ndim - tail:])  # noqa: E731
+
+    def flat(x, tail: int):  # [*lead, *tail dims] -> [B, *tail dims]
+        dims = x.shape[x.ndim - tail:]
+        return np.broadcast_to(x, lead + dims).reshape(-1, *dims)
+
     eng = _ENGINES[int(token.flat[0])]
     n_steps = u.shape[-3]
     q, qd, site = eng.run(flat(qpos, 1), flat(u, 3).reshape(-1, n_steps * n_substeps, u.shape[-1]),
@@ -211,7 +215,7 @@ def rollout(model: Model, spec: SimSpec, q0, q_ref, qd_ref, kp, kd, dynamics: Dy
         u = dynamics_lib.commands(u, kp * q0, kp, kd, dynamics, spec.delay_max)
     names = tuple(n for n in FACTORS if dynamics is not None and getattr(dynamics, n) is not None)
     n_steps = q_ref.shape[0]
-    shapes = tuple(jax.ShapeDtypeStruct((n_steps, n), dtype) for n in (model.qpos0.shape[0], model.dof_damping.shape[0], 3))
+    shapes = tuple(jax.ShapeDtypeStruct((n_steps, n), dtype) for n in (model.qpos0.shape[0], model.nv, 3))
     qpos, qvel, site = jax.pure_callback(
         functools.partial(_simulate, spec.n_substeps, names, np.dtype(dtype)), shapes, model.token,
         mjx_sim.configuration(model, q0, spec.qpos_index), u, kp, kd, *(getattr(dynamics, n) for n in names),

@@ -20,7 +20,6 @@ rad), see :func:`controls`. PD gains are applied through the actuator bias, see 
 from __future__ import annotations  # annotations name mjx.Model without loading MJX
 
 import contextlib
-import functools
 import io
 import math
 
@@ -110,25 +109,12 @@ def compiler_options() -> dict[str, bool]:
     fused kernels: measured here (jax 0.10.2, 2 cores), batched ``mjx.kinematics`` ran 120x and a
     whole batched roll-out 35x slower than with the classic emitters, and compiled slower too.
     ``jit(f, compiler_options=compiler_options())`` (or the environment variable
-    ``XLA_FLAGS=--xla_cpu_use_fusion_emitters=false``) turns them off. Other backends, and an XLA
-    that no longer knows the option (jax 0.11's: "No such compile option"), get no options.
+    ``XLA_FLAGS=--xla_cpu_use_fusion_emitters=false``) turns them off. Other backends: no options
+    (and ``programs.compiler_options`` leaves out what this XLA does not know).
     """
-    if jax.default_backend() == "cpu" and _knows(_CLASSIC_EMITTERS):
-        return dict(_CLASSIC_EMITTERS)
+    if jax.default_backend() == "cpu":
+        return {"xla_cpu_use_fusion_emitters": False}
     return {}
-
-
-_CLASSIC_EMITTERS = (("xla_cpu_use_fusion_emitters", False),)
-
-
-@functools.cache
-def _knows(options: tuple) -> bool:
-    """Whether this XLA compiles with ``options`` (a tiny program, once per process)."""
-    try:
-        jax.jit(lambda x: x + 1).lower(0.0).compile(dict(options))
-    except Exception:  # noqa: BLE001 - XLA's error for an option it does not know is a plain one
-        return False
-    return True
 
 
 def make_model(mj_model: mujoco.MjModel) -> mjx.Model:
