@@ -1,6 +1,6 @@
 """Exploration that means the same on every joint (issue 28): weight units against trajectory units.
 
-    python benchmarks/exploration.py --out benchmarks/results [--seeds 3] [--only nao|arm7]
+    python benchmarks/exploration.py --out benchmarks/results [--seeds 3] [--only nao|arm7|refit] [--updates 100]
 
 Two tables, each row one whole run (``runner.run``, every seed batched in one program):
 
@@ -37,17 +37,18 @@ from twospace_jax import problem as problem_lib  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 NAO, ARM7 = ROOT / "configs" / "nao.yaml", ROOT / "configs" / "arm7.yaml"
 SPANS = (0.2205, 0.1, 0.01, 0.001, 0.0)
-NAO_TASK = ("sim.backend=kinematic", "demo.kind=minimum_jerk", "pi2.n_updates=100")
+NAO_TASK = ("sim.backend=kinematic", "demo.kind=minimum_jerk")  # and pi2.n_updates: --updates
 ARM_JOINT, ARM_SPAN, ARM_VIA = 6, 0.05, 0.4  # j7: goal start + 0.05, via-point start + 0.4
 
 
-def nao_row(units: str, span: float, seeds: int) -> dict:
+def nao_row(units: str, span: float, seeds: int, updates: int) -> dict:
     """One NAO run: the first joint's goal at start - span, ``units``, σ0 the unit's default."""
-    base = config_lib.load_config(NAO, NAO_TASK)
+    task = (*NAO_TASK, f"pi2.n_updates={updates}")
+    base = config_lib.load_config(NAO, task)
     goal = list(base.task.goal)
     goal[0] = base.task.start[0] - span
     noise = config_lib.default_noise(base, units)
-    cfg = config_lib.load_config(NAO, NAO_TASK + (f"task.goal={goal}", f"pi2.noise_units={units}",
+    cfg = config_lib.load_config(NAO, task + (f"task.goal={goal}", f"pi2.noise_units={units}",
                                                   f"pi2.noise={noise}"))
     per_seed = summary.per_seed(runner.run(cfg, seeds=seeds))
     costs = [s["final_cost"] for s in per_seed]
@@ -57,10 +58,11 @@ def nao_row(units: str, span: float, seeds: int) -> dict:
             "via_error_joint1_max": float(np.max(via))}
 
 
-def arm7_raw(defaults: bool) -> dict:
+def arm7_raw(defaults: bool, updates: int) -> dict:
     """arm7.yaml's mapping with j7's goal and via-point moved; ``defaults``: the exploration keys
     left out (a user's robot: trajectory units, σ0 from the task)."""
     raw = config_lib.read_yaml(ARM7)
+    raw["pi2"]["n_updates"] = updates
     task = raw["task"]
     start = task["start"][ARM_JOINT]
     task["goal"][ARM_JOINT] = start + ARM_SPAN
@@ -71,8 +73,8 @@ def arm7_raw(defaults: bool) -> dict:
     return raw
 
 
-def arm7_row(defaults: bool) -> dict:
-    cfg = config_lib.load_config(ARM7, raw=arm7_raw(defaults))
+def arm7_row(defaults: bool, updates: int) -> dict:
+    cfg = config_lib.load_config(ARM7, raw=arm7_raw(defaults, updates))
     s = runner.run(cfg).summary
     via = [float(v) for v in s["via_error"]]
     return {"exploration": "defaults (trajectory)" if defaults else "as in the file (weights)",
@@ -80,10 +82,11 @@ def arm7_row(defaults: bool) -> dict:
             **{f"via_error_j{j + 1}": v for j, v in enumerate(via)}, "via_error_max": max(via)}
 
 
-def refit_rows(seeds: int) -> list[dict]:
+def refit_rows(seeds: int, updates: int) -> list[dict]:
     """Per phase and seed: the peak gain of (E1) of the basis in use relative to the initial one's."""
-    base = config_lib.load_config(NAO, NAO_TASK)
-    cfg = config_lib.load_config(NAO, NAO_TASK + ("pi2.noise_units=trajectory", "twospace.n_phases=4",
+    task = (*NAO_TASK, f"pi2.n_updates={updates}")
+    base = config_lib.load_config(NAO, task)
+    cfg = config_lib.load_config(NAO, task + ("pi2.noise_units=trajectory", "twospace.n_phases=4",
                                                   f"pi2.noise={config_lib.default_noise(base, 'trajectory')}"))
     dmp = problem_lib.spec_from_config(cfg).task.dmp
     initial = exploration.peak_gain(dmp, basis_lib.init(len(cfg.task.joints), dmp.n_basis, dmp.width_scale))
@@ -102,9 +105,10 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default="bench_out")
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--only", choices=("nao", "arm7", "refit"))
+    parser.add_argument("--updates", type=int, default=100, help="PI² updates of every run (the refit run: of its 4 phases)")
     args = parser.parse_args(argv)
     if args.only in (None, "refit"):
-        rows = refit_rows(args.seeds)
+        rows = refit_rows(args.seeds, args.updates)
         print(rows, flush=True)
         meta = {"task": "configs/nao.yaml as the NAO table (span 0.2205), trajectory units, twospace.n_phases 4",
                 "what": "max_k ||L_j[k]|| (E1) of each phase's basis / the initial basis's: the factor by which "
@@ -115,9 +119,9 @@ def main(argv=None) -> int:
         rows = []
         for units in ("weights", "trajectory"):
             for span in SPANS:
-                rows.append(nao_row(units, span, args.seeds))
+                rows.append(nao_row(units, span, args.seeds, args.updates))
                 print(rows[-1], flush=True)
-        meta = {"task": "configs/nao.yaml, kinematic, demo.kind minimum_jerk, 100 updates x 10 roll-outs; "
+        meta = {"task": f"configs/nao.yaml, kinematic, demo.kind minimum_jerk, {args.updates} updates x 10 roll-outs; "
                         "the first joint's goal = start - span",
                 "seeds": args.seeds,
                 "acceptance": "trajectory units: final costs of spans 0.2205, 0.01 and 0 within 2x"}
@@ -126,9 +130,10 @@ def main(argv=None) -> int:
     if args.only in (None, "arm7"):
         rows = []
         for defaults in (False, True):
-            rows.append(arm7_row(defaults))
+            rows.append(arm7_row(defaults, args.updates))
             print(rows[-1], flush=True)
-        meta = {"task": f"configs/arm7.yaml (MJX, 50 DMP steps x 4 physics steps, 100 updates x 10 roll-outs); "
+        meta = {"task": f"configs/arm7.yaml (MJX, 50 DMP steps x 4 physics steps, {args.updates} updates x 10 "
+                        f"roll-outs); "
                         f"j7's goal = start + {ARM_SPAN} rad, its via-point start + {ARM_VIA} rad",
                 "acceptance": "defaults reach the via-point within 0.05 rad on every joint"}
         for path in write_report(args.out, "exploration_arm7", rows, meta):

@@ -46,7 +46,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from report import _jsonable, environment, markdown_table, write_report  # noqa: E402
 
-from twospace_jax import cli, runner, summary  # noqa: E402
+from twospace_jax import commands, runner, summary  # noqa: E402
 from twospace_jax import config as config_lib  # noqa: E402
 from twospace_jax import problem as problem_lib  # noqa: E402
 
@@ -278,7 +278,7 @@ def plot_via_point(data: dict, noise: float, path: pathlib.Path, joints) -> None
 def main(argv=None) -> int:
     args = parse_args(argv)
     if not args.no_cache:
-        cli.setup_jax()  # the persistent cache, as `tsjax` has it (TSJAX_CACHE_DIR: its folder)
+        commands.setup_jax()  # the persistent cache, as `tsjax` has it (TSJAX_CACHE_DIR: its folder)
     out = pathlib.Path(args.out)
     say = lambda msg: print(msg, flush=True)  # noqa: E731
     base = config_lib.load_config(CONFIG, [f"sim.backend={args.backend}", *args.overrides])

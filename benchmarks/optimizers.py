@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from report import write_report  # noqa: E402
 
 from twospace_jax import config as config_lib  # noqa: E402
-from twospace_jax import learner, runner, summary  # noqa: E402
+from twospace_jax import methods, runner, summary  # noqa: E402
 from twospace_jax import problem as problem_lib  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -79,7 +79,7 @@ def run_method(task: str, method: str, args) -> dict:
     best = int(np.argmin(np.where(np.isfinite(tune), tune, np.inf).mean(axis=1)))
     key, values = METHODS[method][1]
     chosen = results[best]
-    per_update = learner.rollouts_per_update(problems[best].spec)
+    per_update = methods.rollouts_per_update(problems[best].spec.search)
     curve = np.asarray(chosen.metrics["cost"])[args.tune_seeds:]  # [seeds, updates], the mean policy's
     return {
         "task": task, "method": method, "setting": f"{key}={values[best]}",

@@ -1,6 +1,6 @@
 """The field's reference runs (issue 24): the 2010 PI² protocols and PI²-CMA's insensitivity to σ0.
 
-    python benchmarks/peers.py --seeds 10 --out benchmarks/results [--updates 100]
+    python benchmarks/peers.py --seeds 10 --out benchmarks/results [--updates 100] [--sigma0 2 20 200] [--only TEXT]
 
 Tasks (``configs/peers/``): the 2010 reference's ``via`` and ``acc2`` protocols on the 2-DOF point
 mass in the reference's formulation, and the 1-D via-point task with fixed-σ PI² and PI²-CMA
@@ -32,22 +32,29 @@ PEERS = Path(__file__).resolve().parents[1] / "configs" / "peers"
 CHECKPOINTS = (0, 10, 20, 50)  # and the final cost, after the last update
 # The reference's MATLAB code re-run in Octave (issue 24): the via protocol, std 10, two runs.
 REFERENCE = {"via": {"start": 3.39e9, "final": (1.15e9, 1.11e9)}}
-SETTINGS = {
-    "via (2010 protocol)": ("via.yaml", []),
-    "acc2 (2010 protocol)": ("acc2.yaml", []),
-    **{f"1-D via, {name}, σ0 = {s}": ("via1d.yaml", [f"pi2.covariance={cov}", f"pi2.noise={s}"])
-       for name, cov in (("fixed-σ PI²", "fixed"), ("PI²-CMA", "adapt")) for s in (2, 20, 200)},
-    # Variants: the published unbounded rule, other bounds, PI²-CMA's per-step P taken at t = 0 (this
-    # project's first rule, unbounded here), and the episodic PI^BB with fixed σ and adapted (PI^BB-CMA).
-    **{f"1-D via, {name}, σ0 = {s}": ("via1d.yaml", [*extra, f"pi2.noise={s}"])
-       for name, extra in (("PI²-CMA unbounded (published)", ["pi2.covariance=adapt", "pi2.covariance_max=.inf"]),
-                           ("PI²-CMA, std ≤ σ0", ["pi2.covariance=adapt", "pi2.covariance_max=1"]),
-                           ("PI²-CMA, std ≤ 3σ0", ["pi2.covariance=adapt", "pi2.covariance_max=3"]),
-                           ("PI²-CMA (P at t = 0)", ["pi2.covariance=adapt", "pi2.covariance_weights=start",
-                                                     "pi2.covariance_max=.inf"]),
-                           ("fixed-σ PI^BB", ["pi2.method=pibb"]),
-                           ("PI^BB-CMA", ["pi2.method=pibb", "pi2.covariance=adapt"])) for s in (2, 20, 200)},
-}
+SIGMA0 = (2, 20, 200)
+
+
+def settings(sigma0s=SIGMA0) -> dict[str, tuple[str, list[str]]]:
+    """Every setting: its name -> (config of configs/peers, overrides); the 1-D task from each σ0."""
+    return {
+        "via (2010 protocol)": ("via.yaml", []),
+        "acc2 (2010 protocol)": ("acc2.yaml", []),
+        **{f"1-D via, {name}, σ0 = {s}": ("via1d.yaml", [f"pi2.covariance={cov}", f"pi2.noise={s}"])
+           for name, cov in (("fixed-σ PI²", "fixed"), ("PI²-CMA", "adapt")) for s in sigma0s},
+        # Variants: the published unbounded rule, other bounds, PI²-CMA's per-step P taken at t = 0 (this
+        # project's first rule, unbounded here), and the episodic PI^BB with fixed σ and adapted (PI^BB-CMA).
+        **{f"1-D via, {name}, σ0 = {s}": ("via1d.yaml", [*extra, f"pi2.noise={s}"])
+           for name, extra in (("PI²-CMA unbounded (published)", ["pi2.covariance=adapt", "pi2.covariance_max=.inf"]),
+                               ("PI²-CMA, std ≤ σ0", ["pi2.covariance=adapt", "pi2.covariance_max=1"]),
+                               ("PI²-CMA, std ≤ 3σ0", ["pi2.covariance=adapt", "pi2.covariance_max=3"]),
+                               ("PI²-CMA (P at t = 0)", ["pi2.covariance=adapt", "pi2.covariance_weights=start",
+                                                         "pi2.covariance_max=.inf"]),
+                               ("fixed-σ PI^BB", ["pi2.method=pibb"]),
+                               ("PI^BB-CMA", ["pi2.method=pibb", "pi2.covariance=adapt"])) for s in sigma0s},
+    }
+
+
 COMPARED = ("fixed-σ PI²", "PI²-CMA", "PI²-CMA unbounded (published)", "PI²-CMA, std ≤ σ0", "PI²-CMA, std ≤ 3σ0",
             "PI²-CMA (P at t = 0)", "fixed-σ PI^BB", "PI^BB-CMA")
 
@@ -60,14 +67,21 @@ def curve(result, n_updates: int) -> np.ndarray:
     return np.column_stack([costs[:, [u for u in CHECKPOINTS if u < n_updates]], final])
 
 
-def main() -> None:
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--updates", type=int, default=100)
+    parser.add_argument("--sigma0", type=float, nargs="+", default=list(SIGMA0), help="the 1-D task's start σ0s")
+    parser.add_argument("--only", action="append", default=[], metavar="TEXT",
+                        help="only the settings whose name contains TEXT (repeatable; default: all)")
     parser.add_argument("--out", default="benchmarks/results")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     rows, curves = [], {}
-    for name, (file, overrides) in SETTINGS.items():
+    chosen = {name: setting for name, setting in settings([f"{s:g}" for s in args.sigma0]).items()
+              if not args.only or any(text in name for text in args.only)}
+    if not chosen:
+        parser.error(f"--only {args.only}: no setting's name contains it")
+    for name, (file, overrides) in chosen.items():
         cfg = config_lib.load_config(PEERS / file, [*overrides, f"pi2.n_updates={args.updates}"])
         start = time.perf_counter()
         values = curve(runner.run(cfg, seeds=args.seeds), args.updates)
@@ -86,6 +100,8 @@ def main() -> None:
         print(row, flush=True)
     for cov in COMPARED:
         finals = [np.median(v[:, -1]) for k, v in curves.items() if k.startswith(f"1-D via, {cov}, σ0")]
+        if not finals:  # left out by --only
+            continue
         rows.append({"setting": f"1-D via, {cov}: max/min of the final medians over σ0",
                      "spread": float(max(finals) / min(finals))})
     meta = {"seeds": args.seeds, "updates": args.updates, "statistic": "median over seeds (final: min, max)"}

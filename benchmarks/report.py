@@ -13,6 +13,7 @@ no host name, user or path.
 
 from __future__ import annotations
 
+import argparse
 import datetime
 import json
 import math
@@ -148,6 +149,14 @@ def write_report(
     return json_path, md_path
 
 
+def main(argv=None) -> int:
+    """The module's self-check: a demo report (two rows, one infinite cell) into ``OUT``."""
+    parser = argparse.ArgumentParser(description="Write a demo report (JSON and Markdown) into OUT: a self-check.")
+    parser.add_argument("out", nargs="?", default="report-demo", help="folder of the demo report")
+    args = parser.parse_args(argv)
+    print(*write_report(args.out, "demo", [{"a": 1, "b": 2.5}, {"a": 3, "c": float("inf")}], {"k": 1}))
+    return 0
+
+
 if __name__ == "__main__":  # tiny self-check: python benchmarks/report.py /tmp/report-demo
-    target = sys.argv[1] if len(sys.argv) > 1 else "report-demo"
-    print(*write_report(target, "demo", [{"a": 1, "b": 2.5}, {"a": 3, "c": float("inf")}], {"k": 1}))
+    sys.exit(main())

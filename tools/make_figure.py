@@ -1,6 +1,6 @@
 """Make the README's picture of the two spaces (docs/two_spaces.png) from a real run.
 
-    python tools/make_figure.py [--out docs/two_spaces.png]
+    python tools/make_figure.py [--out docs/two_spaces.png] [--updates 300]
 
 Runs the NAO task kinematically for three phases of 100 PI² updates (two basis refits) and puts the
 run's learning curve (weight space) beside its basis functions before and after each refit (basis
@@ -25,11 +25,13 @@ ROOT = Path(__file__).resolve().parents[1]
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=str(ROOT / "docs" / "two_spaces.png"))
+    parser.add_argument("--updates", type=int, default=300, help="PI² updates of the run (3 phases; the figure's 300)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         run = Path(tmp) / "run"
         code = cli.main(["run", str(ROOT / "configs" / "nao.yaml"), "--set", "sim.backend=kinematic",
-                         "--set", "pi2.n_updates=300", "--set", "twospace.n_phases=3", "--set", "pi2.decay=0.99",
+                         "--set", f"pi2.n_updates={args.updates}", "--set", "twospace.n_phases=3",
+                         "--set", "pi2.decay=0.99",
                          "--out", str(run), "--quiet"])
         assert code == 0
         fig, axes = plt.subplots(1, 2, figsize=(16, 5.5), gridspec_kw={"width_ratios": [1, 1.2]})

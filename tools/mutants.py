@@ -312,13 +312,15 @@ def main(argv=None) -> int:
         print(f"error: unknown mutant {unknown[0]!r}; --list shows them", file=sys.stderr)
         return 2
     mutants = [m for m in MUTANTS if not args.only or m.name in args.only]
-    if args.list:
+    if args.list:  # exit 1 if a mutant's original line is gone or ambiguous: it no longer checks anything
+        stale = 0
         for m in mutants:
             path = ROOT / m.path
             found = len(_hits(m, path.read_text().splitlines())) if path.is_file() else 0
             note = "" if found == 1 else f"  ERROR: the original line occurs {found} times"
+            stale += found != 1
             print(f"{m.name} ({m.path}){note}\n    - {m.original}\n    + {m.mutated}\n    tests: {', '.join(m.tests)}")
-        return 0
+        return 1 if stale else 0
     if not args.no_baseline and not baseline(mutants):
         print("error: the named tests fail without a mutation", file=sys.stderr)
         return 1
