@@ -113,7 +113,7 @@ def figure(path: Path, errors: dict, tolerances: dict) -> None:
     fig.savefig(path, dpi=110)
 
 
-def main(argv=None) -> None:
+def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", nargs="+", default=list(ROBOTS), choices=list(ROBOTS))
     parser.add_argument("--models", type=int, default=1000, help="drawn models of the evaluation")
@@ -150,11 +150,15 @@ def main(argv=None) -> None:
             "ranges": RANGES, "per_robot": {robot: ROBOTS[robot] for robot in args.robots}}
     for path in write_report(args.out, "robustness", rows, meta):
         print(path)
+    if not errors:  # every learning run failed: the report says so, there is nothing to draw
+        print("robustness: every run failed (see the report's rows)", file=sys.stderr)
+        return 1
     figure(Path(args.out) / "robustness.png", errors, TOLERANCES)
     np.savez(Path(args.out) / "robustness_via_errors.npz", **{f"{robot}: {label}": via
                                                              for (robot, label), via in errors.items()})
     print(Path(args.out) / "robustness.png")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

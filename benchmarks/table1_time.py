@@ -1,6 +1,7 @@
 """Wall time of the Table-1 MJX study as a process (issue 13's goal): cold, warm, and the old way.
 
     python benchmarks/table1_time.py --out benchmarks/results [--seeds 10] [--updates 99] [--no-baseline]
+                                     [--backend mjx]
 
 Each row runs ``python benchmarks/lwr_vs_ilwr.py --backend mjx --methods lwr,ilwr,twospace --noises 20``
 (3 methods x ``--seeds`` seeds, ``--updates`` updates of the config's roll-outs) as a real subprocess,
@@ -31,7 +32,7 @@ from report import write_report  # noqa: E402
 from startup import fresh_env, timed  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-STUDY = ["--backend", "mjx", "--methods", "lwr,ilwr,twospace", "--noises", "20"]
+STUDY = ["--methods", "lwr,ilwr,twospace", "--noises", "20"]  # and --backend (mjx: the table's)
 ROWS = (  # (row, its folder under --out/table1_time, extra flags); the baseline last
     ("cold", "cold", []),
     ("warm", "warm", []),
@@ -41,8 +42,8 @@ ROWS = (  # (row, its folder under --out/table1_time, extra flags); the baseline
 
 def timed_study(args, out: Path, extra: list[str], env: dict[str, str]) -> dict:
     """One ``lwr_vs_ilwr.py`` process: its wall time, and its report's timing and final costs."""
-    command = [sys.executable, str(ROOT / "benchmarks" / "lwr_vs_ilwr.py"), *STUDY, "--seeds", str(args.seeds),
-               "--updates", str(args.updates), "--out", str(out), *extra]
+    command = [sys.executable, str(ROOT / "benchmarks" / "lwr_vs_ilwr.py"), "--backend", args.backend, *STUDY,
+               "--seeds", str(args.seeds), "--updates", str(args.updates), "--out", str(out), *extra]
     wall, _ = timed(command, env)
     report = json.loads((out / "lwr_vs_ilwr.json").read_text())
     timing = report["timing"]
@@ -61,11 +62,13 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--updates", type=int, default=99, help="a multiple of 3 (the two-space method's phases)")
     parser.add_argument("--no-baseline", action="store_true", help="only the cold and warm rows")
+    parser.add_argument("--backend", choices=("mjx", "kinematic"), default="mjx", help="the study's (the table's: mjx)")
     args = parser.parse_args(argv)
     if args.updates % 3:
         parser.error(f"--updates: expected a multiple of 3 (the two-space method has 3 phases), got {args.updates}")
     out = Path(args.out)
-    meta = {"study": f"lwr_vs_ilwr.py {' '.join(STUDY)} --seeds {args.seeds} --updates {args.updates}",
+    meta = {"study": f"lwr_vs_ilwr.py --backend {args.backend} {' '.join(STUDY)} --seeds {args.seeds} "
+                     f"--updates {args.updates}",
             "wall_s": "the process, start to exit, in a fresh HOME"}
     rows = []
     with tempfile.TemporaryDirectory() as home:
