@@ -66,7 +66,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.updates % 3:
         parser.error(f"--updates: expected a multiple of 3 (the two-space method has 3 phases), got {args.updates}")
-    out = Path(args.out)
+    out = Path(args.out).resolve()  # the studies run from the project root (startup.timed)
     meta = {"study": f"lwr_vs_ilwr.py --backend {args.backend} {' '.join(STUDY)} --seeds {args.seeds} "
                      f"--updates {args.updates}",
             "wall_s": "the process, start to exit, in a fresh HOME"}
