@@ -10,6 +10,7 @@ the slow test says why it is slow.
 """
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -17,6 +18,8 @@ from typing import NamedTuple
 
 import pytest
 from conftest import ROOT
+
+from twospace_jax import commands
 
 
 class Quick(NamedTuple):
@@ -50,9 +53,9 @@ QUICK = {
          "--only", "PI²-CMA, σ0", "--out", "out"), ("out/peers.json", "out/peers.png", "out/peers_sigma0.png")),
     "benchmarks/report.py": Quick(("out",), ("out/demo.json", "out/demo.md")),
     "benchmarks/robustness.py": Quick(
-        ("--robots", "scara", "--models", "4", "--updates", "2", "--rollouts", "2", "--k", "2", "--no-ablation",
+        ("--robots", "nao", "--models", "4", "--updates", "2", "--rollouts", "3", "--k", "2", "--no-ablation",
          "--out", "out"), ("out/robustness.json", "out/robustness.png", "out/robustness_via_errors.npz"),
-        "two MJX runs (nominal, randomised) and two robust evals of SCARA"),
+        "two MJX runs of NAO (nominal, randomised) and two robust evals"),
     "benchmarks/speed.py": Quick(("--updates", "2", "--repeats", "1", "--out", "out"), ("out/speed.json",),
                                  "six programs compiled with the persistent cache off by design"),
     "benchmarks/startup.py": Quick(
@@ -61,11 +64,12 @@ QUICK = {
     "benchmarks/study_scaling.py": Quick(("--quick", "--backend", "kinematic", "--out", "out"),
                                          ("out/study_scaling.json",)),
     "benchmarks/substeps.py": Quick(
-        ("--robots", "nao", "--substeps", "1", "--updates", "2", "--timed-updates", "2", "--repeats", "1",
-         "--out", "out"), ("out/substeps.json",), "NAO in MJX"),
+        ("--robots", "peers/via1d", "--substeps", "1", "--updates", "2", "--timed-updates", "2", "--repeats", "1",
+         "--out", "out"), ("out/substeps.json",),
+        "three MJX programs (the 1-D point mass: the smallest), the persistent cache off by design"),
     "benchmarks/table1_time.py": Quick(
-        ("--seeds", "1", "--updates", "3", "--no-baseline", "--out", "out"), ("out/table1_time.json",),
-        "two lwr_vs_ilwr.py processes in a fresh HOME by design, three methods of NAO in MJX"),
+        ("--seeds", "1", "--updates", "6", "--no-baseline", "--backend", "kinematic", "--out", "out"),
+        ("out/table1_time.json",), "two lwr_vs_ilwr.py processes in a fresh HOME by design"),
     "benchmarks/throughput.py": Quick(
         ("--batches", "10", "--steps", "5", "--substeps", "1", "--repeats", "1", "--out", "out"),
         ("out/throughput_nao.json",), "two MJX programs of NAO"),
@@ -77,7 +81,7 @@ QUICK = {
                              prints="nao_ilwr: identical"),
     "tools/make_demos.py": Quick(("--out", "out"), ("out/nao_demo.csv", "out/scara_demo.csv")),
     "tools/make_figure.py": Quick(("--updates", "6", "--out", "out/two_spaces.png"), ("out/two_spaces.png",)),
-    "tools/mutants.py": Quick(("--list",), (), prints="delay-one-step-short"),  # exit 1: a mutant's line is gone
+    "tools/mutants.py": Quick(("--only", "pi2-temperature-sign", "--no-baseline"), (), prints="1 caught"),
     "tools/reference_start.py": Quick(("out/start.npz",), ("out/start.npz",)),
 }
 SCRIPTS = sorted(str(p.relative_to(ROOT)) for folder in ("benchmarks", "tools") for p in (ROOT / folder).glob("*.py"))
@@ -120,13 +124,25 @@ def test_every_script_refuses_an_unknown_flag_and_answers_help(tmp_path):
     assert not any(tmp_path.iterdir()), sorted(p.name for p in tmp_path.iterdir())
 
 
+def test_every_mutant_still_finds_its_line():
+    """``tools/mutants.py --list`` exits 1 where a mutant's original line is gone or ambiguous."""
+    done = subprocess.run([sys.executable, str(ROOT / "tools" / "mutants.py"), "--list"], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0 and "ERROR" not in done.stdout, done.stdout[-3000:]
+
+
 def _run_quick(script: str, folder: Path) -> None:
+    """The script's quick path in ``folder``, with tsjax's persistent compilation cache (a script that
+    measures compilation turns it off itself): a repeated suite reads back what it compiled."""
     quick = QUICK[script]
+    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(commands._cache_dir()),
+           "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0"}
     done = subprocess.run([sys.executable, str(ROOT / script), *quick.args], cwd=folder, capture_output=True,
-                          text=True, timeout=600)
+                          text=True, timeout=600, env=env)
     assert done.returncode == 0, f"{script} {' '.join(quick.args)} exited {done.returncode}:\n{done.stderr[-3000:]}"
     for name in quick.writes:
         assert (folder / name).is_file() and (folder / name).stat().st_size > 0, f"{script} did not write {name}"
+    assert not (ROOT / "out").exists(), f"{script} wrote its relative --out into the project root"
     assert quick.prints in done.stdout + done.stderr, f"{script}: {quick.prints!r} not in its output"
     for name in quick.writes:
         if name.endswith(".json"):  # a report of benchmarks/report.py: its rows and where they were measured

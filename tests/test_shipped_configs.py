@@ -1,6 +1,7 @@
 """Every shipped config runs as a user runs it (issue 33): the installed ``tsjax`` console script, from
 a folder that is not the project root, and its run folder, moved away from the config's folder
-(which is then gone), still resumes, evals and exports.
+(which is then gone), still resumes, evals and exports (``cli.main`` in this process, from that
+folder: the console script's code without a JAX start-up per command).
 
 The configs are found by a glob over ``configs/**/*.yaml``: a config added later is run too.
 
@@ -20,6 +21,7 @@ import numpy as np
 import pytest
 from conftest import CONFIGS, ROOT
 
+from twospace_jax import cli
 from twospace_jax import config as config_lib
 
 SHIPPED = sorted(CONFIGS.rglob("*.yaml"))
@@ -40,6 +42,13 @@ def run_tsjax(cwd: Path, *argv) -> subprocess.CompletedProcess:
     return done
 
 
+def in_folder(folder: Path, *argv) -> None:
+    """``tsjax ARGV`` typed in ``folder``, run by this process."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.chdir(folder)
+        assert cli.main(list(map(str, argv))) == 0, argv
+
+
 def tiny(path: Path) -> list[str]:
     """The substitution of the module docstring: two updates a phase."""
     phases = config_lib.load_config(path).twospace.n_phases
@@ -55,8 +64,8 @@ def test_the_glob_finds_every_shipped_config():
 
 @pytest.mark.parametrize("shipped", SHIPPED, ids=lambda p: str(p.relative_to(CONFIGS)))
 def test_a_shipped_config_runs_resumes_evals_and_exports_from_anywhere(shipped, tmp_path):
-    """Slow: a run, a resume and an eval of each shipped config as separate processes, each
-    starting JAX; the MJX configs (nao, scara, arm7) compile their MJX programs, cold in a fresh HOME.
+    """Slow: a tsjax process per config, then its resume and eval; the MJX configs (nao, scara,
+    arm7) compile their MJX programs, cold in a fresh HOME.
 
     The config's folder is copied away and deleted once the run is written, so the run folder alone
     must hold every file the config names (robot, demonstration, ``init``). The moved run is cut
@@ -84,17 +93,17 @@ def test_a_shipped_config_runs_resumes_evals_and_exports_from_anywhere(shipped, 
         shutil.rmtree(moved / "checkpoints" / str(step))
     for name in ("summary.json", "policy.npz"):
         (moved / name).unlink()
-    run_tsjax(work, "resume", moved, "--quiet")
+    in_folder(work, "resume", moved, "--quiet")
     resumed = np.load(moved / "policy.npz")
     for key in finished:
         np.testing.assert_array_equal(resumed[key], finished[key], err_msg=key)
     assert json.loads((moved / "summary.json").read_text())["final_cost"] == final_cost
 
-    run_tsjax(work, "eval", moved, "--out", "eval")
+    in_folder(work, "eval", moved, "--out", "eval", "--quiet")
     replayed = json.loads((work / "eval" / "summary.json").read_text())["final_cost"]
     assert replayed == pytest.approx(final_cost, rel=1e-5)  # float32 rounding of the same roll-out
 
-    run_tsjax(work, "export", moved, "--rate", "100", "--format", "csv", "--out", work / "policy.csv")
+    in_folder(work, "export", moved, "--rate", "100", "--format", "csv", "--out", "policy.csv")
     header, *rows = (work / "policy.csv").read_text().splitlines()
     task = config_lib.load_config(shipped).task
     assert header.split(",") == ["time", *(f"{x}:{j}" for x in ("q", "qd", "qdd") for j in task.joints)]
