@@ -9,7 +9,7 @@ project root, so that a command reads the folders the commands before it wrote (
 then eval).
 
 How they are reduced (docs/development.md#tests-and-tools says the same): a command runs as the doc
-writes it, with only these substitutions, each of which must find its text in the command:
+writes it, with only these substitutions (a block's own edit must find its text in the block):
 
 * ``tsjax run`` and ``tsjax sweep``: ``--set pi2.n_updates=U`` appended, two updates a phase of the
   config (U = 2 x ``twospace.n_phases``);
@@ -19,11 +19,11 @@ writes it, with only these substitutions, each of which must find its text in th
   says how it was made); ``AFTER``: what a block must have written where its own exit code says
   nothing (background jobs).
 
-A transcript (``$ command`` followed by what it prints) is run and its output compared line by line,
-where the doc writes ``...`` its words in their order, with others between them. A block that cannot run here is marked in the doc by an
-HTML comment on the line before it, ``<!-- not run: REASON -->``; ``<!-- partly run: REASON -->``
-marks a block some lines of which run (``EDITS`` removes the others). ``MARKED`` lists every mark:
-a mark added or removed without it fails, so no block is left out unseen.
+A transcript (``$ command`` followed by what it prints) is run and its output compared line by line
+(where the doc writes ``...``: its words in their order, others between them). A block that cannot
+run here is marked in the doc by an HTML comment on the line before it, ``<!-- not run: REASON -->``;
+``<!-- partly run: REASON -->`` marks a block some lines of which run (``EDITS`` removes the others).
+``MARKED`` lists every mark: a mark added or removed without it fails, so no block is left out unseen.
 """
 
 import os
@@ -76,15 +76,19 @@ def shell_blocks() -> list[Block]:
     return blocks
 
 
-# Every mark in the docs: (doc, the block's first line) -> its kind.
-MARKED = {
-    ("README.md", 'python3 -m venv .venv && . .venv/bin/activate && pip install -e . && tsjax run configs/scara.yaml'):
-        "partly run",  # the second line is this suite itself (.ci/run runs it); the install is this environment
-    ("docs/robustness.md", "for r in scara nao arm7; do PYTHONPATH=. python benchmarks/robustness.py --robots $r "
-                           "--out benchmarks/results/gpu-$r; done"): "not run",  # the GPU study: ~10 min a robot
-    ("docs/sweeps-and-clusters.md", "srun --nodes=2 --ntasks-per-node=1 bash -c 'JAX_COORDINATOR_ADDRESS=$(scontrol "
-                                    "show hostnames \\"): "not run",  # needs SLURM
-}
+# The blocks named below, by their first line.
+QUICK_START = ("README.md", "python3 -m venv .venv && . .venv/bin/activate && pip install -e . && "
+                            "tsjax run configs/scara.yaml")
+GPU_STUDY = ("docs/robustness.md", "for r in scara nao arm7; do PYTHONPATH=. python benchmarks/robustness.py "
+                                   "--robots $r --out benchmarks/results/gpu-$r; done")
+BY_HAND = ("docs/sweeps-and-clusters.md", "export XLA_FLAGS=--xla_force_host_platform_device_count=2   # CPU only: "
+                                          "2 devices per process")
+SLURM = ("docs/sweeps-and-clusters.md", "srun --nodes=2 --ntasks-per-node=1 bash -c "
+                                        "'JAX_COORDINATOR_ADDRESS=$(scontrol show hostnames \\")
+SCARA_EVALS = ("docs/robustness.md", "tsjax eval runs/scara-robust --randomize 1000 --tolerance 0.01")
+
+# Every mark in the docs: the block -> its kind (the reason is the doc's).
+MARKED = {QUICK_START: "partly run", GPU_STUDY: "not run", SLURM: "not run"}
 
 
 def _free_port() -> int:
@@ -95,23 +99,18 @@ def _free_port() -> int:
 
 # A block's own edits: (text in the doc's block, what runs instead).
 EDITS = {
-    ("README.md", 'python3 -m venv .venv && . .venv/bin/activate && pip install -e . && tsjax run configs/scara.yaml'): (
+    QUICK_START: (
         ("python3 -m venv .venv && . .venv/bin/activate && pip install -e . && ", ""),  # installed: this venv
-        ('python3 -m venv .venv && . .venv/bin/activate && pip install -e ".[test]" && python -m pytest -q', ""),
+        ('python3 -m venv .venv && . .venv/bin/activate && pip install -e ".[test]" && python -m pytest -q',
+         ""),  # the suite itself
     ),
-    ("docs/sweeps-and-clusters.md", "export XLA_FLAGS=--xla_force_host_platform_device_count=2   # CPU only: 2 "
-                                    "devices per process"): (
-        ("127.0.0.1:12345", "127.0.0.1:{port}"),  # a free port: other tests start jobs too
-    ),
+    BY_HAND: (("127.0.0.1:12345", "127.0.0.1:{port}"),),  # a free port: other tests start jobs too
 }
 # What a block must have written, where its exit code says nothing (``wait`` on background jobs).
-AFTER = {
-    ("docs/sweeps-and-clusters.md", "export XLA_FLAGS=--xla_force_host_platform_device_count=2   # CPU only: 2 "
-                                    "devices per process"): ("runs/noise/sweep.json",),
-}
+AFTER = {BY_HAND: ("runs/noise/sweep.json",)}
 # Folders a block reads that no doc command writes: made first, as its prose says they were.
 BEFORE = {
-    ("docs/robustness.md", "tsjax eval runs/scara-robust --randomize 1000 --tolerance 0.01"): (
+    SCARA_EVALS: (
         "tsjax run configs/scara.yaml --set randomize.mass.uniform=[0.8,1.2] --set randomize.per_update=2 "
         "--out runs/scara-robust --quiet",
         "tsjax run configs/scara.yaml --out runs/scara-nominal --quiet",  # the quick start's program

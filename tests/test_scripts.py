@@ -50,7 +50,8 @@ QUICK = {
          "--out", "out"), ("out/optimizers.json", "out/optimizers_curves.png", "out/optimizers_curves.npz")),
     "benchmarks/peers.py": Quick(
         ("--seeds", "1", "--updates", "2", "--sigma0", "20", "--only", "(2010 protocol)", "--only", "fixed-σ PI², ",
-         "--only", "PI²-CMA, σ0", "--out", "out"), ("out/peers.json", "out/peers.png", "out/peers_sigma0.png")),
+         "--only", "PI²-CMA, σ0", "--out", "out"), ("out/peers.json", "out/peers.png", "out/peers_sigma0.png"),
+        "four programs: the two 2010 protocols, fixed-σ PI² and PI²-CMA on the 1-D task"),
     "benchmarks/report.py": Quick(("out",), ("out/demo.json", "out/demo.md")),
     "benchmarks/robustness.py": Quick(
         ("--robots", "nao", "--models", "4", "--updates", "2", "--rollouts", "3", "--k", "2", "--no-ablation",
@@ -74,7 +75,8 @@ QUICK = {
         ("--batches", "10", "--steps", "5", "--substeps", "1", "--repeats", "1", "--out", "out"),
         ("out/throughput_nao.json",), "two MJX programs of NAO"),
     "benchmarks/two_space.py": Quick(("--seeds", "1", "--updates", "6", "--phases", "3", "--tasks", "a",
-                                      "--out", "out"), ("out/two_space.json",)),
+                                      "--out", "out"), ("out/two_space.json", "out/two_space_bases.png"),
+                                     "five programs of NAO, one a method (two-space variants)"),
     "benchmarks/user_robot.py": Quick(("--only", "reacher", "--updates", "2", "--out", "out"),
                                       ("out/user_robot.json",), "gymnasium's reacher in MJX, in a fresh process"),
     "tools/golden.py": Quick(("check", str(ROOT / "benchmarks" / "golden"), "--only", "nao_ilwr"), (),
@@ -82,7 +84,7 @@ QUICK = {
     "tools/make_demos.py": Quick(("--out", "out"), ("out/nao_demo.csv", "out/scara_demo.csv")),
     "tools/make_figure.py": Quick(("--updates", "6", "--out", "out/two_spaces.png"), ("out/two_spaces.png",)),
     "tools/mutants.py": Quick(("--only", "pi2-temperature-sign", "--no-baseline"), (), prints="1 caught"),
-    "tools/reference_start.py": Quick(("out/start.npz",), ("out/start.npz",)),
+    "tools/reference_start.py": Quick(("start.npz",), ("start.npz",)),
 }
 SCRIPTS = sorted(str(p.relative_to(ROOT)) for folder in ("benchmarks", "tools") for p in (ROOT / folder).glob("*.py"))
 
