@@ -1,10 +1,12 @@
 """Shared fixtures: configs of the shipped tasks, kept tiny so the suite stays fast on 2 CPU cores."""
 
 import dataclasses
+import os
 from pathlib import Path
 
 import jax.numpy as jnp
 import pytest
+from hypothesis import HealthCheck, settings
 
 from twospace_jax import config as config_lib
 from twospace_jax import pi2
@@ -12,6 +14,16 @@ from twospace_jax import search, types
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
+
+# Property tests (issue 34): drawn σ0, scales, τ, dt, temperatures, off-grid times, seeds and counts.
+# ``ci`` (the default) keeps the suite's budget with a few examples a test on top of its @example
+# cases; ``HYPOTHESIS_PROFILE=thorough`` draws many more. No deadline: an example may compile.
+# Derandomised, so a CI run is reproducible; ``thorough`` explores afresh.
+settings.register_profile("ci", max_examples=6, deadline=None, derandomize=True, print_blob=True,
+                          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+settings.register_profile("thorough", max_examples=200, deadline=None, print_blob=True,
+                          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
 def nao_config(*overrides: str) -> config_lib.Config:

@@ -208,3 +208,130 @@ def reference_cost(q, qd, qdd, bases, theta, weights, goal, duration, dt, via=No
         m = int(round(via[0] / dt)) - 1
         cost[m] += 1e10 * sum((q[m, j] - via[1][j]) ** 2 for j in range(n_dofs))
     return cost
+
+
+# --------------------------------------------------------------------------------------------
+# The basis refit (issue 34): the elite points, weighted EM with its covariance floor, greedy
+# K-means++ seeding and the function-mode projection, as textbook loops (DESIGN §2 basis refit,
+# Bishop PRML §9.2.2, Arthur & Vassilvitskii 2007).
+
+
+def elite_points(phases, feats, params, costs, h, weighted):
+    """Per joint the points (s_t, y = B̄_d(s_t)ᵀ θ_e,d), elite by elite and step by step, and their
+    EM weights: the elite's P at temperature ``h`` over the finite costs (0 for an empty slot, inf
+    cost), or 1 per finite elite without ``weighted``. phases [N], feats [N, D, M], params
+    [E, D, M], costs [E] -> points [D, E N, 2], weights [D, E N]."""
+    n_steps, n_dofs, _ = feats.shape
+    finite = [i for i, c in enumerate(costs) if np.isfinite(c)]
+    p = np.zeros(len(costs))
+    if weighted:
+        p[finite] = probabilities([costs[i] for i in finite], h)
+    else:
+        p[finite] = 1.0
+    points, weights = [], []
+    for d in range(n_dofs):
+        rows, ws = [], []
+        for e in range(len(costs)):
+            for t in range(n_steps):
+                rows.append((phases[t], sum(feats[t, d, m] * params[e, d, m] for m in range(feats.shape[2]))))
+                ws.append(p[e])
+        points.append(rows)
+        weights.append(ws)
+    return np.array(points), np.array(weights)
+
+
+def gaussian_density(x, mean, cov):
+    """N(x; mean, cov) by the explicit inverse and determinant."""
+    diff = np.asarray(x) - mean
+    dim = len(mean)
+    return np.exp(-0.5 * diff @ np.linalg.inv(cov) @ diff) / np.sqrt((2 * np.pi) ** dim * np.linalg.det(cov))
+
+
+def e_step(proportions, means, covs, x):
+    """Responsibilities r_ik = π_k N(x_i; μ_k, Σ_k) / Σ_j π_j N(x_i; μ_j, Σ_j) [P, C] and the
+    log-densities log p(x_i) [P]."""
+    joint = np.array([[proportions[k] * gaussian_density(xi, means[k], covs[k]) for k in range(len(means))]
+                      for xi in x])
+    total = joint.sum(axis=1)
+    return joint / total[:, None], np.log(total)
+
+
+def m_step(resp, x, w, cov_floor):
+    """Weighted M-step with w normalised to sum 1: N_k = Σ_i w_i r_ik, π_k = N_k,
+    μ_k = Σ_i w_i r_ik x_i / N_k, Σ_k = Σ_i w_i r_ik (x_i - μ_k)(x_i - μ_k)ᵀ / N_k + floor I."""
+    w = np.asarray(w, float) / np.sum(w)
+    n_points, dim = x.shape
+    proportions, means, covs = [], [], []
+    for k in range(resp.shape[1]):
+        nk = sum(w[i] * resp[i, k] for i in range(n_points))
+        mu = sum(w[i] * resp[i, k] * x[i] for i in range(n_points)) / nk
+        cov = sum(w[i] * resp[i, k] * np.outer(x[i] - mu, x[i] - mu) for i in range(n_points)) / nk
+        proportions.append(nk)
+        means.append(mu)
+        covs.append(cov + cov_floor * np.eye(dim))
+    return np.array(proportions), np.array(means), np.array(covs)
+
+
+def seeding_probabilities(x, w, centres):
+    """K-means++'s draw of the next centre: P_i ∝ w_i D_i², D_i the distance from x_i to its
+    nearest centre so far; ∝ w_i before the first centre."""
+    if len(centres) == 0:
+        p = np.asarray(w, float)
+    else:
+        p = np.array([w[i] * min(np.sum((x[i] - c) ** 2) for c in centres) for i in range(len(x))])
+    return p / p.sum()
+
+
+def inverse_cdf(p, u):
+    """The index i drawn ∝ p by a uniform u in [0, 1): the first i with Σ_{j <= i} p_j > u."""
+    total = 0.0
+    for i, pi in enumerate(p):
+        total += pi
+        if total > u:
+            return i
+    return max(i for i, pi in enumerate(p) if pi > 0)
+
+
+def kmeans_plus_plus(x, w, uniforms):
+    """Greedy K-means++ (scikit-learn's): for centre i, trial t is drawn by ``uniforms[i, t]`` from
+    :func:`seeding_probabilities`; the trial that leaves the least weighted potential
+    Σ_j w_j min(D_j², |x_j - x_trial|²) is kept (ties: the first). Returns the centres [C, dim]."""
+    centres = []
+    for row in uniforms:
+        p = seeding_probabilities(x, w, centres)
+        best, best_potential = None, np.inf
+        for u in row:
+            trial = x[inverse_cdf(p, u)]
+            potential = sum(w[j] * min(np.sum((x[j] - c) ** 2) for c in centres + [trial]) for j in range(len(x)))
+            if potential < best_potential:
+                best, best_potential = trial, potential
+        centres.append(best)
+    return np.array(centres)
+
+
+def fit_mixture(x, w, uniforms, n_iter, cov_floor):
+    """K-means++ seeds (:func:`kmeans_plus_plus`), each point given to its nearest seed, one M-step,
+    then ``n_iter`` rounds of E-step and M-step (no component may empty: well separated data).
+    Returns (π [C], μ [C, dim], Σ [C, dim, dim])."""
+    centres = kmeans_plus_plus(x, w, uniforms)
+    nearest = [int(np.argmin([np.sum((xi - c) ** 2) for c in centres])) for xi in x]
+    resp = np.eye(len(centres))[nearest]
+    mixture = m_step(resp, x, w, cov_floor)
+    for _ in range(n_iter):
+        resp, _ = e_step(*mixture, x)
+        mixture = m_step(resp, x, w, cov_floor)
+    return mixture
+
+
+def ridge_projection(old_feats, weights, new_feats, ridge):
+    """``function`` refit: per joint the w' minimising Σ_t (B̄'_d(s_t)ᵀ w' - B̄_d(s_t)ᵀ w_d)² +
+    λ |w'|², λ = ridge × the mean diagonal of B̄'ᵀB̄'; by the normal equations. [D, M']."""
+    n_steps, n_dofs, n_new = new_feats.shape
+    out = np.zeros((n_dofs, n_new))
+    for d in range(n_dofs):
+        phi = new_feats[:, d, :]
+        target = old_feats[:, d, :] @ weights[d]
+        gram = phi.T @ phi
+        lam = ridge * np.mean(np.diag(gram))
+        out[d] = np.linalg.solve(gram + lam * np.eye(n_new), phi.T @ target)
+    return out
