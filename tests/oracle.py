@@ -335,3 +335,44 @@ def ridge_projection(old_feats, weights, new_feats, ridge):
         lam = ridge * np.mean(np.diag(gram))
         out[d] = np.linalg.solve(gram + lam * np.eye(n_new), phi.T @ target)
     return out
+
+
+def target_forcing(grid, goal, dt, tau, alpha_x):
+    """a_f*(t_n) = τ² ẍ - α_x (β_x (g - x) - τ ẋ), β_x = α_x/4, n = 0..N-1, from a trajectory on the
+    grid [N + 1, D] with central differences (one-sided at the ends, ẍ from ẋ likewise)."""
+    def derivative(v):
+        n = len(v)
+        out = np.zeros_like(v)
+        for i in range(n):
+            if i == 0:
+                out[i] = (v[1] - v[0]) / dt
+            elif i == n - 1:
+                out[i] = (v[-1] - v[-2]) / dt
+            else:
+                out[i] = (v[i + 1] - v[i - 1]) / (2 * dt)
+        return out
+
+    xd = derivative(np.asarray(grid, float))
+    xdd = derivative(xd)
+    beta_x = alpha_x / 4.0
+    a_f = tau**2 * xdd - alpha_x * (beta_x * (goal - grid) - tau * xd)
+    return a_f[:-1]
+
+
+def ilwr_fit(gamma, s, gate, forcing, amplitude, ridge, min_gate=1e-3):
+    """iLWR per joint d and basis function i: y_t = a_f(t) / (h_t A_d) over the steps whose gate
+    h_t > min_gate max h; (A_i, B_i) = argmin Σ_t γ_ti (y_t - A s_t - B)² + ridge (A² + B²).
+    gamma [N, D, K], s and gate [N], forcing [N, D], amplitude [D] -> [D, 2K] (slopes, offsets)."""
+    n_steps, n_dofs, n_basis = gamma.shape
+    usable = [t for t in range(n_steps) if gate[t] > min_gate * max(gate)]
+    out = np.zeros((n_dofs, 2 * n_basis))
+    for d in range(n_dofs):
+        for i in range(n_basis):
+            lhs, rhs = ridge * np.eye(2), np.zeros(2)
+            for t in usable:
+                y = forcing[t, d] / (gate[t] * amplitude[d])
+                row = np.array([s[t], 1.0])
+                lhs += gamma[t, d, i] * np.outer(row, row)
+                rhs += gamma[t, d, i] * row * y
+            out[d, i], out[d, n_basis + i] = np.linalg.solve(lhs, rhs)
+    return out

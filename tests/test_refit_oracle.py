@@ -7,6 +7,8 @@ projection. Values are drawn by hypothesis, shapes are fixed, so each program co
 everything runs in float64, where the loops and the vectorised code agree to rounding.
 """
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -17,6 +19,7 @@ from hypothesis import example, given
 from hypothesis import strategies as st
 from scipy import stats
 
+from twospace_jax import basis as basis_lib
 from twospace_jax import dmp as dmp_lib
 from twospace_jax import gmm, learner, twospace
 from twospace_jax import problem as problem_lib
@@ -74,10 +77,10 @@ def test_m_step_with_its_floor_equals_the_oracle(dim, seed, cov_floor):
         np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12)
 
 
-def _points(rng, n):
-    """Three separated clusters in 2-D with unequal positive weights, one point of weight 0."""
-    centres = np.array([[-4.0, 0.5], [3.0, -1.0], [0.5, 4.5]])
-    x = centres[np.arange(n) % 3] + rng.normal(0.0, 0.6, (n, 2))
+def _points(rng, n, dim=2):
+    """Three separated clusters with unequal positive weights, one point of weight 0."""
+    centres = np.array([[-4.0, 0.5, 1.0], [3.0, -1.0, -0.5], [0.5, 4.5, 2.0]])[:, :dim]
+    x = centres[np.arange(n) % 3] + rng.normal(0.0, 0.6, (n, dim))
     w = rng.uniform(0.3, 2.5, n)
     w[rng.integers(n)] = 0.0
     return x, w
@@ -132,12 +135,13 @@ def test_kmeans_plus_plus_draws_pass_a_chi_square_test_of_w_d_squared():
 FIT = jax.jit(gmm.fit_with_info, static_argnums=(2, 3))
 
 
+@pytest.mark.parametrize("dim", [2, 3])
 @given(seed=SEEDS, cov_floor=FLOORS)
 @example(seed=5, cov_floor=0.02)
-def test_a_whole_fit_equals_the_oracle_em(seed, cov_floor):
+def test_a_whole_fit_equals_the_oracle_em(dim, seed, cov_floor):
     """Seeds, nearest-seed initialisation, one M-step, then 4 EM rounds, all of them the oracle's."""
     rng = np.random.default_rng(seed)
-    x, w = _points(rng, 30)
+    x, w = _points(rng, 30, dim)
     key = jax.random.key(seed)
     uniforms = np.asarray(jax.random.uniform(key, (C, 2 + int(np.log(C))), jnp.float64))
     got, info = FIT(key, jnp.asarray(x), C, 4, jnp.asarray(w), cov_floor=cov_floor)
@@ -149,7 +153,7 @@ def test_a_whole_fit_equals_the_oracle_em(seed, cov_floor):
 @pytest.fixture(scope="module")
 def nao():
     with jax.enable_x64(True):
-        return problem_lib.prepare(nao_config("twospace.n_elites=4", "dmp.dt=0.04", "dmp.n_steps=21", "task.via.time=0.5",
+        return problem_lib.prepare(nao_config("twospace.n_phases=2", "twospace.n_elites=4", "dmp.dt=0.04", "dmp.n_steps=21", "task.via.time=0.5",
                                               "dmp.n_basis=4"))
 
 
@@ -188,3 +192,60 @@ def test_function_refit_is_the_ridge_projection_of_the_profile(seed, ridge):
     weights = rng.normal(0.0, 4.0, (2, 5))
     got = PROJECT(jnp.asarray(old), jnp.asarray(weights), jnp.asarray(new), ridge)
     np.testing.assert_allclose(got, oracle.ridge_projection(old, weights, new, ridge), rtol=1e-7, atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def propose(nao):
+    """``twospace.propose`` of the NAO problem, compiled once per refit mode."""
+    return jax.jit(lambda key, refit_spec, hyper, state: twospace.propose(key, nao.spec, refit_spec, hyper, None, state),
+                   static_argnums=(1,))
+
+
+@pytest.mark.parametrize("mode", ["function", "trajectory"])
+@given(seed=SEEDS, temperature=st.floats(2.5, 40.0))
+@example(seed=4, temperature=7.5)
+def test_a_proposed_refit_is_the_oracles_pipeline(nao, propose, mode, seed, temperature):
+    """``propose`` at a drawn temperature: each joint's mixture is the fit of the oracle's elite
+    points and weights (its own key), the new basis that mixture's (sorted centres, floored widths),
+    and the new weights the oracle's ridge projection of the best profile (``function``) or the
+    oracle's iLWR fit to the best DMP trajectory's target forcing (``trajectory``)."""
+    rng = np.random.default_rng(seed)
+    d = nao.spec.task.dmp
+    refit_spec = dataclasses.replace(nao.refit, mode=mode, n_iter=3, width_min=0.02, ridge=1e-4)
+    hyper = nao.hyper._replace(search=nao.hyper.search._replace(temperature=jnp.asarray(temperature)))
+    state = learner.init(jax.random.key(0), nao.spec, hyper, nao.basis, nao.weights)
+    n_dofs, n_weights = nao.weights.shape
+    params = np.asarray(nao.weights) + rng.normal(0.0, 20.0, (4, n_dofs, n_weights))
+    costs = np.sort(rng.uniform(1.0, 9.0, 4))
+    best = params[0]
+    state = state._replace(elites=learner.Elites(jnp.asarray(params), jnp.asarray(costs)),
+                           best_weights=jnp.asarray(best))
+    key = jax.random.key(seed)
+    basis, weights, _ = propose(key, refit_spec, hyper, state)
+
+    s = np.asarray(dmp_lib.phase(d, dmp_lib.times(d)))
+    old_feats = np.asarray(dmp_lib.features(d, nao.basis))
+    points, point_weights = oracle.elite_points(s, old_feats, params, costs, temperature, True)
+    keys = jax.random.split(key, n_dofs)
+    for j in range(n_dofs):
+        mixture = FIT(keys[j], jnp.asarray(points[j]), d.n_basis, 3, jnp.asarray(point_weights[j]),
+                      cov_floor=refit_spec.cov_floor)[0]
+        order = np.argsort(mixture.means[:, 0])
+        np.testing.assert_allclose(basis.centres[j], mixture.means[order, 0], rtol=1e-9)
+        np.testing.assert_allclose(basis.widths[j], np.maximum(0.02, np.sqrt(mixture.covariances[order, 0, 0])),
+                                   rtol=1e-9)
+    new_feats = np.asarray(dmp_lib.features(d, basis))
+    if mode == "function":
+        want = oracle.ridge_projection(old_feats, best, new_feats, 1e-4)
+    else:
+        start, goal = np.asarray(hyper.task.start), np.asarray(hyper.task.targets.goal)
+        trajectory = np.asarray(dmp_lib.rollout(d, nao.basis, jnp.asarray(best), hyper.task.start,
+                                                hyper.task.targets.goal).x)
+        grid = np.vstack([start, trajectory])
+        forcing = oracle.target_forcing(grid, goal, d.dt, d.duration, d.alpha_x)
+        t = np.asarray(dmp_lib.times(d))
+        gate, amplitude = np.asarray(dmp_lib.gating(d, t)), np.asarray(dmp_lib.amplitude(start, goal, d.amplitude_floor))
+        gamma = np.asarray(basis_lib.activations(basis, jnp.asarray(s)))
+        want = oracle.ilwr_fit(gamma, s, gate, forcing, amplitude, 1e-4)
+    np.testing.assert_allclose(weights, want, rtol=1e-6, atol=1e-8 * np.max(np.abs(want)))
+
