@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 import reference
 from conftest import nao_config
+from hypothesis import example, given
+from hypothesis import strategies as st
 
 from twospace_jax import cost, pi2
 from twospace_jax import problem as problem_lib
@@ -32,11 +34,14 @@ def _targets(point, via_step):
                         via_steps=jnp.asarray(np.eye(N_STEPS)[[via_step]]))
 
 
-def test_joint_space_step_costs_equal_numpy_reference():
+@given(seed=st.integers(0, 2**31 - 1), via_step=st.integers(1, N_STEPS - 2))
+@example(seed=0, via_step=5)
+def test_joint_space_step_costs_equal_numpy_reference(seed, via_step):
+    """Drawn motions, weights (0.5 to 2, never 1), via step and control."""
     with jax.enable_x64(True):
-        rng = np.random.default_rng(0)
+        rng = np.random.default_rng(seed)
         motion, forcing, w = _motion(rng), rng.normal(size=(N_STEPS, N_DOFS)), _weights(rng)
-        point, via_step = rng.normal(size=N_DOFS), 5
+        point = rng.normal(size=N_DOFS)
         control = rng.uniform(size=N_STEPS)
         components = cost.step_costs(motion, jnp.asarray(forcing), _targets(point, via_step), w, False,
                                      jnp.asarray(control))
@@ -65,13 +70,20 @@ def test_task_space_via_point_is_measured_at_the_site():
         np.testing.assert_array_equal(np.asarray(again), np.asarray(task))
 
 
-@pytest.mark.parametrize("via_time", [0.05, 1.3, 2.5, 5.0])
-def test_a_via_time_charges_the_state_at_that_time(via_time):
+@given(dt=st.floats(0.011, 0.07), step=st.integers(1, 99),
+       fraction=st.floats(0.05, 0.95).filter(lambda f: abs(f - 0.5) > 0.05))
+@example(dt=0.05, step=26, fraction=0.0).via("a time on the grid, 1.3 s")
+@example(dt=0.05, step=99, fraction=0.0).via("T itself")
+@example(dt=0.03, step=40, fraction=0.7).via("off the grid: round, not truncate")
+def test_a_via_time_charges_the_state_at_that_time(dt, step, fraction):
     """State n of a roll-out is the one after step n, at t_{n+1} = (n + 1) dt: a via-point at time t
-    is charged at n = round(t / dt) - 1 (dt = 0.05 s, 100 steps), and nowhere else."""
-    targets = problem_lib.hyper_from_config(nao_config(f"task.via.time={via_time}")).task.targets
+    is charged at n = round(t / dt) - 1 (100 steps of a drawn dt), and nowhere else; drawn times
+    off the grid, at (step + fraction) dt, where truncating and rounding differ."""
+    via_time = min((step + fraction) * dt, 100 * dt)
+    config = nao_config(f"dmp.dt={dt!r}", f"task.via.time={via_time!r}")
+    targets = problem_lib.hyper_from_config(config).task.targets
     expected = np.zeros((1, 100))
-    expected[0, round(via_time / 0.05) - 1] = 1.0
+    expected[0, int(np.clip(round(via_time / dt) - 1, 0, 99))] = 1.0
     np.testing.assert_array_equal(np.asarray(targets.via_steps), expected)
 
 

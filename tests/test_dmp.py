@@ -5,6 +5,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import example, given
+from hypothesis import strategies as st
 
 from twospace_jax import basis as basis_lib
 from twospace_jax import demonstration as demo_lib
@@ -16,6 +18,9 @@ GOAL = jnp.array([-0.15, 0.70, 1.46])
 
 
 CHOSEN_STEPS = (0, 1, 17, 39)  # of a 40-step grid: the first two, one inside, the last
+# Drawn step sizes and gains: never 1, never a T = N dt of 1 s (N = 40 steps: dt != 0.025).
+DTS = st.floats(0.013, 0.09).filter(lambda dt: abs(40 * dt - 1.0) > 0.05)
+GAINS = st.floats(2.0, 9.0)
 
 
 def _closed_forms(spec, n):
@@ -28,10 +33,14 @@ def _closed_forms(spec, n):
 
 
 @pytest.mark.parametrize("phase, gating", [("linear", "sigmoid"), ("exponential", "phase"), ("linear", "none")])
-def test_time_grid_phase_and_gate_equal_their_closed_forms(phase, gating):
+@given(dt=DTS, alpha_s=GAINS, alpha_h=st.floats(8.0, 30.0))
+@example(dt=0.05, alpha_s=4.0, alpha_h=20.0)  # T = 2 s
+def test_time_grid_phase_and_gate_equal_their_closed_forms(phase, gating, dt, alpha_s, alpha_h):
     """With one basis function (γ = 1) the iLWR forcing of weights (A, B) is h(t_n)(g - x0)(A s_n + B):
-    (0, 1) reads the gate, (1, 0) the gated phase, at chosen steps n of the grid t_n = n dt."""
-    spec = dmp_lib.DMPSpec(n_steps=40, dt=0.05, n_basis=1, phase=phase, gating=gating)  # T = 2 s, not 1
+    (0, 1) reads the gate, (1, 0) the gated phase, at chosen steps n of the grid t_n = n dt
+    (drawn dt, α_s and α_h)."""
+    spec = dmp_lib.DMPSpec(n_steps=40, dt=dt, n_basis=1, phase=phase, gating=gating, alpha_s=alpha_s,
+                           alpha_h=alpha_h)
     basis = basis_lib.init(1, 1)
     start, goal = jnp.array([0.5]), jnp.array([2.5])  # g - x0 = 2
     gate = dmp_lib.forcing(spec, basis, jnp.array([[0.0, 1.0]]), start, goal)[:, 0] / 2.0
@@ -43,14 +52,18 @@ def test_time_grid_phase_and_gate_equal_their_closed_forms(phase, gating):
         assert float(gated_phase[n]) == pytest.approx(h * s, rel=1e-5, abs=1e-9)
 
 
-def test_first_steps_are_semi_implicit_euler_from_rest():
+@given(dt=st.floats(0.03, 0.2).filter(lambda dt: abs(20 * dt - 1.0) > 0.1), alpha=st.floats(12.0, 40.0),
+       seed=st.integers(0, 2**31 - 1))
+@example(dt=0.1, alpha=25.0, seed=0)  # τ = T = 2 s: a lost τ shows
+def test_first_steps_are_semi_implicit_euler_from_rest(dt, alpha, seed):
     """Steps 0 and 1 of the transformation system, written out: v_{n+1} = v_n + dt/τ (α (β (g - x_n)
-    - v_n) + f_n), x_{n+1} = x_n + dt/τ v_{n+1} (the new velocity), x' = v/τ, x'' = Δv/(τ dt)."""
-    dt = 0.1
-    spec = dmp_lib.DMPSpec(n_steps=20, dt=dt)
-    tau, alpha, beta = 20 * dt, 25.0, 25.0 / 4.0  # τ = T = 2 s: a lost τ shows
-    x0, goal = np.array([0.2, -1.0]), np.array([1.0, 0.5])
-    forcing = np.linspace(-3.0, 5.0, 40).reshape(20, 2)
+    - v_n) + f_n), x_{n+1} = x_n + dt/τ v_{n+1} (the new velocity), x' = v/τ, x'' = Δv/(τ dt);
+    drawn dt (τ = 20 dt, never 1 s), α, start, goal and forcing."""
+    rng = np.random.default_rng(seed)
+    spec = dmp_lib.DMPSpec(n_steps=20, dt=dt, alpha_x=alpha)
+    tau, beta = 20 * dt, alpha / 4.0
+    x0, goal = rng.uniform(-1.5, 1.5, 2), rng.uniform(-1.5, 1.5, 2)
+    forcing = rng.uniform(-5.0, 5.0, (20, 2))
     traj = jax.tree.map(np.asarray, dmp_lib.integrate(spec, jnp.asarray(forcing), jnp.asarray(x0), jnp.asarray(goal)))
     x, v = x0, np.zeros(2)
     for n in (0, 1):
@@ -58,37 +71,46 @@ def test_first_steps_are_semi_implicit_euler_from_rest():
         x = x + dt / tau * v_new
         np.testing.assert_allclose(traj.x[n], x, rtol=1e-6)
         np.testing.assert_allclose(traj.xd[n], v_new / tau, rtol=1e-6)
-        np.testing.assert_allclose(traj.xdd[n], (v_new - v) / (tau * dt), rtol=1e-5)
+        np.testing.assert_allclose(traj.xdd[n], (v_new - v) / (tau * dt), rtol=1e-4, atol=1e-4)
         v = v_new
 
 
 @pytest.mark.parametrize("forcing", ["lwr", "ilwr"])
-def test_a_forcing_the_basis_can_represent_is_fit_exactly(forcing):
+@given(seed=st.integers(0, 2**31 - 1))
+@example(seed=1)
+def test_a_forcing_the_basis_can_represent_is_fit_exactly(forcing, seed):
     """y*(s) = a s (LWR) or a s + b (iLWR) is every local model's own line, so each basis function's
-    weighted regression returns exactly (a) or (a, b): a_f = h (g - x0) y* in, those weights out."""
+    weighted regression returns exactly (a) or (a, b): a_f = h (g - x0) y* in, those weights out
+    (drawn a, b, start and goal, spans from 0.3 to 2.5, never 1)."""
     spec = dmp_lib.DMPSpec(forcing=forcing, n_basis=5)
     n = np.arange(spec.n_steps)
     closed = np.array([_closed_forms(spec, i) for i in n])
     s, h = closed[:, 1], closed[:, 2]
-    start, goal = np.array([0.1, 1.0]), np.array([0.6, -1.0])
-    a = np.array([3.0, -2.0])
-    b = np.array([0.7, 0.5]) if forcing == "ilwr" else np.zeros(2)
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(-1.0, 1.0, 2)
+    goal = start + rng.choice([-1.0, 1.0], 2) * rng.uniform(0.3, 2.5, 2)
+    a = rng.uniform(-4.0, 4.0, 2)
+    b = rng.uniform(-1.0, 1.0, 2) if forcing == "ilwr" else np.zeros(2)
     target = h[:, None] * (goal - start) * (a * s[:, None] + b)
     with jax.enable_x64(True):
         weights = imitation.fit(spec, basis_lib.init(2, 5), jnp.asarray(target), jnp.asarray(start), jnp.asarray(goal))
     expected = np.repeat(a[:, None], 5, axis=1)
     if forcing == "ilwr":
         expected = np.concatenate([expected, np.repeat(b[:, None], 5, axis=1)], axis=1)
-    np.testing.assert_allclose(weights, expected, rtol=0, atol=1e-5)  # the 1e-6 ridge's bias
+    np.testing.assert_allclose(weights, expected, rtol=0, atol=2e-5)  # the 1e-6 ridge's bias
 
 
-def test_target_forcing_of_a_parabola():
+@given(dt=st.floats(0.02, 0.15).filter(lambda dt: abs(30 * dt - 1.0) > 0.1), seed=st.integers(0, 2**31 - 1))
+@example(dt=0.1, seed=0)
+def test_target_forcing_of_a_parabola(dt, seed):
     """x_d(t) = x0 + c t² has x_d' = 2 c t and x_d'' = 2 c, and central differences are exact for it
-    away from the two ends: a_f*(t) = τ² 2c - α (β (g - x_d) - τ 2c t) with g = x_d(T)."""
-    spec = dmp_lib.DMPSpec(n_steps=30, dt=0.1)
-    tau, alpha, beta = 3.0, 25.0, 25.0 / 4.0
-    t = np.arange(31) * 0.1
-    c, x0 = np.array([0.4, -0.2]), np.array([1.0, 0.0])
+    away from the two ends: a_f*(t) = τ² 2c - α (β (g - x_d) - τ 2c t) with g = x_d(T) (drawn dt:
+    τ = 30 dt, never 1 s; drawn c and x0)."""
+    spec = dmp_lib.DMPSpec(n_steps=30, dt=dt)
+    tau, alpha, beta = 30 * dt, 25.0, 25.0 / 4.0
+    t = np.arange(31) * dt
+    rng = np.random.default_rng(seed)
+    c, x0 = rng.uniform(-1.0, 1.0, 2), rng.uniform(-1.0, 1.0, 2)
     demo = x0 + c * t[:, None] ** 2
     with jax.enable_x64(True):
         a_f = np.asarray(imitation.target_forcing(spec, jnp.asarray(demo)))

@@ -58,6 +58,24 @@ EULER = "tests/test_dmp.py::test_first_steps_are_semi_implicit_euler_from_rest"
 LINEAR_FIT = "tests/test_dmp.py::test_a_forcing_the_basis_can_represent_is_fit_exactly"
 COST_REFERENCE = "tests/test_cost.py::test_joint_space_step_costs_equal_numpy_reference"
 MJX_C = "tests/test_mjx.py::test_mjx_matches_mujoco_c"
+TWOSPACE = "twospace_jax/twospace.py"
+# Issue 34's oracles and distribution tests (drawn inputs: hypothesis).
+REFIT = "tests/test_refit_oracle.py::"
+E_STEP = REFIT + "test_e_step_equals_the_oracle"
+M_STEP = REFIT + "test_m_step_with_its_floor_equals_the_oracle"
+WHOLE_FIT = REFIT + "test_a_whole_fit_equals_the_oracle_em"
+SEEDING = REFIT + "test_kmeans_plus_plus_equals_the_greedy_oracle"
+SEEDING_CHI2 = REFIT + "test_kmeans_plus_plus_draws_pass_a_chi_square_test_of_w_d_squared"
+ELITES = REFIT + "test_elite_points_and_weights_equal_the_oracle"
+PROPOSE = REFIT + "test_a_proposed_refit_is_the_oracles_pipeline"
+PROJECTION = REFIT + "test_function_refit_is_the_ridge_projection_of_the_profile"
+DRAWN = "tests/test_distributions.py::"
+QUANTILES = DRAWN + "test_each_factor_is_its_quantile_function_of_its_own_uniform"
+KS = DRAWN + "test_a_log_uniform_factor_is_log_uniform_and_a_uniform_one_uniform"
+DELAYS = DRAWN + "test_a_delay_is_uniform_over_its_whole_steps_both_ends_included"
+ADAPTED_NOISE = DRAWN + "test_adapted_exploration_noise_has_the_adapted_covariance"
+SCALED_NOISE = DRAWN + "test_trajectory_units_noise_has_variance_sigma_squared_scale_squared"
+SIGMA_NOISE = DRAWN + "test_a_search_samples_its_sigma_not_its_variance"
 
 
 class Mutant(NamedTuple):
@@ -218,6 +236,81 @@ MUTANTS = (
            "return jnp.any(jnp.isfinite(jnp.sum(components, axis=(2, 3))), axis=0)",
            "return jnp.all(jnp.isfinite(jnp.sum(components, axis=(2, 3))), axis=0)",
            (RANDOMIZE + "test_a_shared_model_every_roll_out_diverges_on_is_left_out",)),
+    # --- issue 34: the refit piece by piece, the draws' distributions (drawn, non-unit inputs)
+    Mutant("gmm-m-step-without-floor", GMM,
+           "cov = 0.5 * (cov + jnp.swapaxes(cov, -1, -2)) + cov_floor * eye",
+           "cov = 0.5 * (cov + jnp.swapaxes(cov, -1, -2))", (M_STEP, WHOLE_FIT)),
+    Mutant("gmm-m-step-floor-twice", GMM,
+           "cov = 0.5 * (cov + jnp.swapaxes(cov, -1, -2)) + cov_floor * eye",
+           "cov = 0.5 * (cov + jnp.swapaxes(cov, -1, -2)) + 2 * cov_floor * eye", (M_STEP, WHOLE_FIT)),
+    Mutant("gmm-m-step-ignores-point-weights", GMM,
+           "r = resp * w[:, None]  # [P, C]",
+           "r = resp / resp.shape[0]", (M_STEP, WHOLE_FIT)),
+    Mutant("gmm-2d-covariance-not-normalised", GMM,
+           "rt = r_norm.T",
+           "rt = r.T", (M_STEP, WHOLE_FIT)),
+    Mutant("gmm-e-step-without-proportions", GMM,
+           "log_joint = _component_log_prob(gmm, x) + _log_proportions(gmm.weights)",
+           "log_joint = _component_log_prob(gmm, x)", (E_STEP, WHOLE_FIT)),
+    Mutant("gmm-2d-density-cross-term-sign", GMM,
+           "maha = (c * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / det",
+           "maha = (c * dx * dx + 2.0 * b * dx * dy + a * dy * dy) / det", (E_STEP, WHOLE_FIT)),
+    Mutant("gmm-log-det-not-doubled", GMM,
+           "log_det = 2.0 * jnp.sum(jnp.log(jnp.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)  # [C]",
+           "log_det = jnp.sum(jnp.log(jnp.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)", (E_STEP, WHOLE_FIT)),
+    Mutant("kmeans-draws-by-distance-not-squared", GMM,
+           "p = w * (d2 / jnp.maximum(d2_max, jnp.finfo(x.dtype).tiny))",
+           "p = w * jnp.sqrt(d2 / jnp.maximum(d2_max, jnp.finfo(x.dtype).tiny))", (SEEDING, SEEDING_CHI2)),
+    Mutant("kmeans-draws-ignore-point-weights", GMM,
+           "p = w * (d2 / jnp.maximum(d2_max, jnp.finfo(x.dtype).tiny))",
+           "p = jnp.where(w > 0, d2 / jnp.maximum(d2_max, jnp.finfo(x.dtype).tiny), 0.0)", (SEEDING, SEEDING_CHI2)),
+    Mutant("kmeans-keeps-the-worst-trial", GMM,
+           "best = jnp.argmin(potential)",
+           "best = jnp.argmax(potential)", (SEEDING, WHOLE_FIT)),
+    Mutant("kmeans-potential-unweighted", GMM,
+           "potential = jnp.matmul(d2_trials, w, precision=_EXACT)",
+           "potential = jnp.sum(d2_trials, axis=-1)", (SEEDING, WHOLE_FIT)),
+    Mutant("gmm-init-at-the-farthest-seed", GMM,
+           "resp = jax.nn.one_hot(jnp.argmin(d2, axis=-1), n_components, dtype=x.dtype)",
+           "resp = jax.nn.one_hot(jnp.argmax(d2, axis=-1), n_components, dtype=x.dtype)",
+           (WHOLE_FIT, PROPOSE)),
+    Mutant("elite-weights-at-temperature-one", TWOSPACE,
+           "p, _ = pi2_lib.probabilities(elites.costs, temperature, jnp.isfinite(elites.costs))",
+           "p, _ = pi2_lib.probabilities(elites.costs, 1.0, jnp.isfinite(elites.costs))", (ELITES, PROPOSE)),
+    Mutant("refit-ridge-not-relative", TWOSPACE,
+           "scale = jnp.sqrt(ridge * mean_diagonal)[:, None, None]",
+           "scale = jnp.sqrt(ridge)", (PROJECTION, PROPOSE)),
+    Mutant("delay-never-its-top", DYNAMICS,
+           "return jnp.minimum(jnp.floor(lo + u * (hi - lo + 1)), hi)",
+           "return jnp.floor(lo + u * (hi - lo))", (DELAYS, QUANTILES)),
+    Mutant("delay-rounded", DYNAMICS,
+           "return jnp.minimum(jnp.floor(lo + u * (hi - lo + 1)), hi)",
+           "return jnp.round(lo + u * (hi - lo))", (DELAYS, QUANTILES)),
+    Mutant("log-uniform-drawn-uniform", DYNAMICS,
+           "return jnp.where(ranges.log[q], jnp.exp(log_lo + u * (log_hi - log_lo)), lo + u * (hi - lo))",
+           "return lo + u * (hi - lo)", (KS, QUANTILES)),
+    Mutant("log-uniform-skewed", DYNAMICS,
+           "return jnp.where(ranges.log[q], jnp.exp(log_lo + u * (log_hi - log_lo)), lo + u * (hi - lo))",
+           "return jnp.where(ranges.log[q], jnp.exp(log_lo + u * u * (log_hi - log_lo)), lo + u * (hi - lo))",
+           (KS, QUANTILES)),
+    Mutant("uniform-factor-from-zero", DYNAMICS,
+           "return jnp.where(ranges.log[q], jnp.exp(log_lo + u * (log_hi - log_lo)), lo + u * (hi - lo))",
+           "return jnp.where(ranges.log[q], jnp.exp(log_lo + u * (log_hi - log_lo)), lo + u * hi)", (KS, QUANTILES)),
+    Mutant("noise-root-is-the-covariance", PI2,
+           'root = jnp.einsum("dmk,dk,dnk->dmn", vectors, jnp.sqrt(jnp.clip(values, 0.0)), vectors)',
+           'root = jnp.einsum("dmk,dk,dnk->dmn", vectors, jnp.clip(values, 0.0), vectors)',
+           (ADAPTED_NOISE, SCALED_NOISE)),
+    Mutant("noise-root-not-symmetric", PI2,
+           'root = jnp.einsum("dmk,dk,dnk->dmn", vectors, jnp.sqrt(jnp.clip(values, 0.0)), vectors)',
+           'root = jnp.einsum("dmk,dk,dkn->dmn", vectors, jnp.sqrt(jnp.clip(values, 0.0)), vectors)',
+           (ADAPTED_NOISE, CMA)),
+    Mutant("isotropic-noise-is-the-variance", PI2,
+           "return jnp.sqrt(jnp.diagonal(state.cov, axis1=-2, axis2=-1)) * z",
+           "return jnp.diagonal(state.cov, axis1=-2, axis2=-1) * z", (SCALED_NOISE, SIGMA_NOISE)),
+    Mutant("noise-shared-by-the-rollouts", PI2,
+           "draw = lambda r: jax.random.normal(jax.random.fold_in(key, r), (n_dofs, n_weights), state.mean.dtype)  # noqa: E731",
+           "draw = lambda r: jax.random.normal(key, (n_dofs, n_weights), state.mean.dtype)  # noqa: E731",
+           (SCALED_NOISE, SIGMA_NOISE)),
 )
 
 _IGNORED = shutil.ignore_patterns(".git", ".venv", "__pycache__", ".pytest_cache", "*.egg-info", "runs", "build",
