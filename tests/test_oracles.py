@@ -8,10 +8,16 @@ import numpy as np
 import oracle
 import pytest
 from conftest import make_search, search_params
+from hypothesis import assume, example, given
+from hypothesis import strategies as st
 
 from twospace_jax import strategies
 
 N_STEPS, N_DOFS, N_WEIGHTS = 6, 2, 3
+# Drawn inputs (issue 34): seeds, temperatures, σ0 and σ_min never 1 or another unit value.
+SEEDS = st.integers(0, 2**31 - 1)
+TEMPERATURES = st.floats(2.0, 30.0)
+SIGMAS = st.floats(0.3, 3.0).filter(lambda s: abs(s - 1.0) > 0.05)
 
 
 @pytest.fixture(autouse=True)
@@ -62,22 +68,26 @@ def test_one_pi2_update_worked_by_hand():
 
 
 @pytest.mark.parametrize("projection", [True, False], ids=["projected", "unprojected"])
-def test_pi2_update_equals_the_loop_oracle(projection):
-    """Per-step PI², with M_t and with the plain ε_r (``projection: false``)."""
-    mean, eps, feats, costs = _problem(np.random.default_rng(0), 5)
+@given(seed=SEEDS, h=TEMPERATURES)
+@example(seed=0, h=10.0)
+def test_pi2_update_equals_the_loop_oracle(projection, seed, h):
+    """Per-step PI², with M_t and with the plain ε_r (``projection: false``), at a drawn h."""
+    mean, eps, feats, costs = _problem(np.random.default_rng(seed), 5)
     search = make_search(n_rollouts=5, n_steps=N_STEPS, projection=projection)
-    state, info = _update(search, search_params(), mean, eps, costs, feats)
-    dw, p = oracle.pi2_step(eps, costs, feats, h=10.0, projection=projection)
+    state, info = _update(search, search_params(temperature=h), mean, eps, costs, feats)
+    dw, p = oracle.pi2_step(eps, costs, feats, h=h, projection=projection)
     np.testing.assert_allclose(info.probabilities, p, rtol=1e-10, atol=1e-14)
     np.testing.assert_allclose(state.mean, mean + dw, rtol=0, atol=1e-10)
 
 
-def test_pibb_update_equals_the_loop_oracle():
+@given(seed=SEEDS, h=TEMPERATURES)
+@example(seed=1, h=10.0)
+def test_pibb_update_equals_the_loop_oracle(seed, h):
     """PI^BB: one probability per roll-out from its whole cost, the terminal step included."""
-    mean, eps, feats, costs = _problem(np.random.default_rng(1), 5)
+    mean, eps, feats, costs = _problem(np.random.default_rng(seed), 5)
     search = make_search(n_rollouts=5, n_steps=N_STEPS, method="pibb")
-    state, info = _update(search, search_params(), mean, eps, costs, feats)
-    dw, p = oracle.pibb_step(eps, costs, h=10.0)
+    state, info = _update(search, search_params(temperature=h), mean, eps, costs, feats)
+    dw, p = oracle.pibb_step(eps, costs, h=h)
     np.testing.assert_allclose(info.probabilities, np.broadcast_to(p[:, None], costs.shape), rtol=1e-10)
     np.testing.assert_allclose(state.mean, mean + dw, rtol=0, atol=1e-10)
 
@@ -94,58 +104,67 @@ def test_pibb_ranks_by_the_terminal_step_too():
     np.testing.assert_allclose(state.mean, -2.0, rtol=1e-12)  # (1/4) 4 + (3/4)(-4)
 
 
-def test_rollout_reuse_equals_the_loop_oracle():
+@given(seed=SEEDS, h=TEMPERATURES)
+@example(seed=2, h=10.0)
+def test_rollout_reuse_equals_the_loop_oracle(seed, h):
     """Three updates re-using the 2 best roll-outs: the kept roll-outs enter relative to the new mean
     with their old costs, and the buffer holds the 2 lowest totals of fresh and kept ones."""
-    rng = np.random.default_rng(2)
+    rng = np.random.default_rng(seed)
     mean, _, feats, _ = _problem(rng, 3)
     n_updates, n_rollouts, n_reuse = 3, 3, 2
     eps = rng.normal(size=(n_updates, n_rollouts, N_DOFS, N_WEIGHTS))
     costs = rng.exponential(size=(n_updates, n_rollouts, N_STEPS))
     costs[1] *= 3.0  # the second update's roll-outs are worse: the first's stay in the buffer
-    search, params = make_search(n_rollouts=n_rollouts, n_steps=N_STEPS, n_reuse=n_reuse), search_params()
+    params = search_params(temperature=h)
+    search = make_search(n_rollouts=n_rollouts, n_steps=N_STEPS, n_reuse=n_reuse)
     state = search.init(jnp.asarray(mean), params)
     for u in range(n_updates):
         state, _ = search.update(state, jnp.asarray(eps[u]), jnp.asarray(costs[u]), jnp.asarray(feats), params)
-    expected_mean, kept = oracle.pi2_with_reuse(mean, eps, costs, feats, 10.0, n_reuse)
+    expected_mean, kept = oracle.pi2_with_reuse(mean, eps, costs, feats, h, n_reuse)
     np.testing.assert_allclose(state.mean, expected_mean, rtol=0, atol=1e-10)
     np.testing.assert_allclose(state.reuse_params, np.stack([theta for theta, _ in kept]), rtol=0, atol=1e-10)
     np.testing.assert_allclose(state.reuse_costs, np.stack([c for _, c in kept]), rtol=1e-12)
 
 
-def test_bounded_pi2_cma_covariance_equals_the_loop_oracle():
-    """This project's first rule, ``covariance_min: 0.1``, ``covariance_max: 1`` and ``covariance_weights: start``:
+@given(seed=SEEDS, sigma0=SIGMAS, floor=st.floats(0.1, 0.4), lower=st.floats(0.05, 0.3),
+       upper=st.floats(0.6, 1.5).filter(lambda u: abs(u - 1.0) > 0.05), h=TEMPERATURES)
+@example(seed=3, sigma0=1.0, floor=0.2, lower=0.1, upper=1.0, h=10.0)  # the first rule itself
+def test_bounded_pi2_cma_covariance_equals_the_loop_oracle(seed, sigma0, floor, lower, upper, h):
+    """This project's first rule, ``covariance_min``/``_max`` (drawn l, u) and ``covariance_weights: start``:
     Σ = Σ_r P_r ε_r ε_rᵀ per joint (P from the total cost), its eigenvalues clipped to
-    [max(σ_min, σ0/10)², σ0²]; 3 roll-outs in 3 weights at σ0 = 1, σ_min = 0.2, with ε large enough
-    that eigenvalues fall on both sides of the bounds [0.04, 1]."""
-    mean, eps, feats, costs = _problem(np.random.default_rng(3), 3, scale=2.0)
+    [max(σ_min, l σ0)², (u σ0)²]; 3 roll-outs in 3 weights at a drawn σ0 and σ_min = floor σ0, with ε
+    large enough that eigenvalues fall on both sides of the bounds (cases that do not are redrawn)."""
+    mean, eps, feats, costs = _problem(np.random.default_rng(seed), 3, scale=2.0 * sigma0)
     search = make_search(n_rollouts=3, n_steps=N_STEPS, covariance="adapt", covariance_weights="start")
-    sigma0, sigma_min = 1.0, 0.2
-    params = search_params(noise=sigma0, noise_min=sigma_min, cov_bounds=(0.1, 1.0))
-    state, _ = _update(search, params, mean, eps, costs, feats)
-    p = oracle.probabilities(costs.sum(axis=1), 10.0)
+    sigma_min = floor * sigma0
+    params = search_params(noise=sigma0, noise_min=sigma_min, cov_bounds=(lower, upper), temperature=h)
+    p = oracle.probabilities(costs.sum(axis=1), h)
     unclipped = np.linalg.eigvalsh(oracle.cma_covariance(p, eps, None))
-    low, high = oracle.cma_bounds(sigma0, sigma_min)
-    assert unclipped.min() < low and unclipped.max() > high  # the case exercises both bounds
+    low, high = oracle.cma_bounds(sigma0, sigma_min, lower, upper)
+    assume(unclipped.min() < low and unclipped.max() > high)  # the case exercises both bounds
+    state, _ = _update(search, params, mean, eps, costs, feats)
     np.testing.assert_allclose(state.cov, oracle.cma_covariance(p, eps, (low, high)), rtol=0, atol=1e-10)
 
 
 @pytest.mark.parametrize("method", ["pi2", "pibb"])
-def test_published_pi2_cma_covariance_equals_the_loop_oracle(method):
+@given(seed=SEEDS, sigma0=SIGMAS, h=TEMPERATURES)
+@example(seed=4, sigma0=1.0, h=10.0)
+def test_published_pi2_cma_covariance_equals_the_loop_oracle(method, seed, sigma0, h):
     """The default (Stulp and Sigaud 2012): Σ = Σ_r P_r ε_r ε_rᵀ with per-step PI²'s P averaged
     over time with weights N - i (PI^BB: P of the total cost), bounded below by σ_min² only: with
-    large ε it grows beyond σ0² (the case checks that)."""
-    mean, eps, feats, costs = _problem(np.random.default_rng(4), 3, scale=2.0)
+    large ε it grows beyond σ0² (the case checks that); drawn σ0 (σ_min = σ0/5) and h."""
+    mean, eps, feats, costs = _problem(np.random.default_rng(seed), 3, scale=2.0 * sigma0)
     search = make_search(n_rollouts=3, n_steps=N_STEPS, covariance="adapt", method=method)
-    sigma0, sigma_min = 1.0, 0.2
-    state, _ = _update(search, search_params(noise=sigma0, noise_min=sigma_min), mean, eps, costs, feats)
+    sigma_min = 0.2 * sigma0
+    params = search_params(noise=sigma0, noise_min=sigma_min, temperature=h)
+    state, _ = _update(search, params, mean, eps, costs, feats)
     if method == "pi2":
-        _, p_steps = oracle.pi2_step(eps, costs, feats, 10.0)
+        _, p_steps = oracle.pi2_step(eps, costs, feats, h)
         p = oracle.cma_weights(p_steps)
     else:
-        p = oracle.probabilities(costs.sum(axis=1), 10.0)
+        p = oracle.probabilities(costs.sum(axis=1), h)
     expected = oracle.cma_covariance(p, eps, oracle.cma_bounds(sigma0, sigma_min, lower=0.0, upper=float("inf")))
-    assert np.linalg.eigvalsh(expected).max() > sigma0**2  # it grew
+    assume(np.linalg.eigvalsh(expected).max() > sigma0**2)  # it grew
     np.testing.assert_allclose(state.cov, expected, rtol=0, atol=1e-10)
 
 
