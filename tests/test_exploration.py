@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 import reference
 from conftest import CONFIGS, make_search, nao_config, search_params
+from hypothesis import example, given
+from hypothesis import strategies as st
 
 from twospace_jax import basis as basis_lib
 from twospace_jax import batch, exploration, programs, strategies
@@ -28,23 +30,31 @@ def _features(spec=SPEC, n_dofs=3):
     return basis, reference.features(*(np.asarray(a) for a in basis), s, spec.forcing)
 
 
-def test_scale_equals_an_independent_derivation():
+@given(seed=st.integers(0, 2**31 - 1))
+@example(seed=0)  # the module's START, GOAL: spans 0.5, -0.01 and 0
+def test_scale_equals_an_independent_derivation(seed):
     """c_j = 1 / (|A_j| max_k ‖δx_j[k] / δw‖): the NumPy reference DMP rolled out with each weight
-    nudged by one, the positions' change per unit weight (the system is linear) stacked over weights."""
+    nudged by one, the positions' change per unit weight (the system is linear) stacked over weights;
+    drawn starts and spans (one large, one small, one 0: A = 1)."""
+    start, goal = START, GOAL
+    if seed:
+        rng = np.random.default_rng(seed)
+        start = rng.uniform(-1.0, 1.0, 3)
+        goal = start + rng.choice([-1.0, 1.0], 3) * np.array([rng.uniform(0.2, 2.0), rng.uniform(1e-3, 0.05), 0.0])
     with jax.enable_x64(True):
         basis, feats = _features()
         mean = np.zeros((3, SPEC.n_weights))
-        base = reference.rollout(feats, mean, START, GOAL, dt=SPEC.dt)["x"]
+        base = reference.rollout(feats, mean, start, goal, dt=SPEC.dt)["x"]
         columns = []
         for m in range(SPEC.n_weights):
             nudged = mean.copy()
             nudged[:, m] = 1.0
-            columns.append(reference.rollout(feats, nudged, START, GOAL, dt=SPEC.dt)["x"] - base)  # [N, D]
+            columns.append(reference.rollout(feats, nudged, start, goal, dt=SPEC.dt)["x"] - base)  # [N, D]
         effect = np.stack(columns, axis=-1)  # [N, D, M] = A_j L_j
         expected = 1.0 / np.max(np.linalg.norm(effect, axis=-1), axis=0)
-        got = exploration.scale(SPEC, basis, jnp.asarray(START), jnp.asarray(GOAL), "trajectory")
+        got = exploration.scale(SPEC, basis, jnp.asarray(start), jnp.asarray(goal), "trajectory")
         np.testing.assert_allclose(np.asarray(got), expected, rtol=1e-9)
-        ones = exploration.scale(SPEC, basis, jnp.asarray(START), jnp.asarray(GOAL), "weights")
+        ones = exploration.scale(SPEC, basis, jnp.asarray(start), jnp.asarray(goal), "weights")
         np.testing.assert_array_equal(np.asarray(ones), np.ones(3))
 
 
@@ -146,3 +156,37 @@ def test_evosax_strategies_sample_in_sigma_units():
     mean = jnp.ones((2, 4))
     eps = search.sample(jax.random.key(1), search.init(mean, params), params)
     np.testing.assert_allclose(np.std(np.asarray(eps), axis=(0, 2)), 0.5 * np.asarray(scale), rtol=0.05)
+
+
+def _amplitude_oracle(span, floor):
+    """A_j = ±max(|g - x0|, floor_j), + at g = x0, and 1 where that is 0 (a zero floor at g = x0)."""
+    magnitude = max(abs(span), floor)
+    if magnitude == 0.0:
+        return 1.0
+    return -magnitude if span < 0 else magnitude
+
+
+SPANS = st.one_of(st.just(0.0), st.floats(-2.0, 2.0), st.floats(-1e-6, 1e-6))
+
+
+@given(spans=st.lists(SPANS, min_size=4, max_size=4),
+       floors=st.lists(st.one_of(st.just(0.0), st.floats(1e-3, 0.7)), min_size=4, max_size=4))
+@example(spans=[0.0, 0.0, 0.05, -0.05], floors=[0.0, 0.3, 0.3, 0.0])  # 0 with 0 and with a floor; below it
+def test_floored_amplitude_equals_its_formula_for_every_floor(spans, floors):
+    """Per joint, drawn spans (0, tiny, either side of the floor) and floors (0 among them): the
+    amplitude is ±max(|span|, floor), + at 0, 1 where both are 0."""
+    start = np.linspace(-0.4, 0.9, 4)
+    goal = start + np.asarray(spans)
+    with jax.enable_x64(True):
+        got = np.asarray(dmp_lib.amplitude(jnp.asarray(start), jnp.asarray(goal), tuple(floors)))
+    np.testing.assert_allclose(got, [_amplitude_oracle(g - x, f) for x, g, f in zip(start, goal, floors)], rtol=1e-12)
+
+
+def test_an_unbounded_joint_gets_a_zero_floor_and_a_bounded_one_a_tenth_of_its_range():
+    """``floored`` on a bounded joint (range 2.4) and an unbounded one: floors 0.24 and 0, so at
+    g = x0 the first's amplitude is 0.24 and the second's 1 (as ``span``); ``span`` has no floor."""
+    floor = problem_lib.amplitude_floor("floored", ((-1.1, 1.3), (-np.inf, np.inf)))
+    np.testing.assert_allclose(floor, (0.24, 0.0))
+    assert problem_lib.amplitude_floor("span", ((-1.1, 1.3), (-np.inf, np.inf))) == ()
+    at_rest = np.asarray(dmp_lib.amplitude(jnp.array([0.3, 0.3]), jnp.array([0.3, 0.3]), floor))
+    np.testing.assert_allclose(at_rest, [0.24, 1.0], rtol=1e-6)
