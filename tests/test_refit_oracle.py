@@ -77,10 +77,11 @@ def test_m_step_with_its_floor_equals_the_oracle(dim, seed, cov_floor):
         np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12)
 
 
-def _points(rng, n, dim=2):
-    """Three separated clusters with unequal positive weights, one point of weight 0."""
+def _points(rng, n, dim=2, spread=0.6):
+    """Three clusters with unequal positive weights, one point of weight 0; apart at the default
+    ``spread``, overlapping (responsibilities far from 0 and 1) at 1.5."""
     centres = np.array([[-4.0, 0.5, 1.0], [3.0, -1.0, -0.5], [0.5, 4.5, 2.0]])[:, :dim]
-    x = centres[np.arange(n) % 3] + rng.normal(0.0, 0.6, (n, dim))
+    x = centres[np.arange(n) % 3] + rng.normal(0.0, spread, (n, dim))
     w = rng.uniform(0.3, 2.5, n)
     w[rng.integers(n)] = 0.0
     return x, w
@@ -139,9 +140,10 @@ FIT = jax.jit(gmm.fit_with_info, static_argnums=(2, 3))
 @given(seed=SEEDS, cov_floor=FLOORS)
 @example(seed=5, cov_floor=0.02)
 def test_a_whole_fit_equals_the_oracle_em(dim, seed, cov_floor):
-    """Seeds, nearest-seed initialisation, one M-step, then 4 EM rounds, all of them the oracle's."""
+    """Seeds, nearest-seed initialisation, one M-step, then 4 EM rounds, all of them the oracle's,
+    on overlapping clusters (so every density term moves the responsibilities)."""
     rng = np.random.default_rng(seed)
-    x, w = _points(rng, 30, dim)
+    x, w = _points(rng, 30, dim, spread=1.5)
     key = jax.random.key(seed)
     uniforms = np.asarray(jax.random.uniform(key, (C, 2 + int(np.log(C))), jnp.float64))
     got, info = FIT(key, jnp.asarray(x), C, 4, jnp.asarray(w), cov_floor=cov_floor)
