@@ -146,6 +146,28 @@ def test_bounded_pi2_cma_covariance_equals_the_loop_oracle(seed, sigma0, floor, 
     np.testing.assert_allclose(state.cov, oracle.cma_covariance(p, eps, (low, high)), rtol=0, atol=1e-10)
 
 
+@given(seed=SEEDS, sigma0=SIGMAS, scales=st.tuples(st.floats(0.05, 0.6), st.floats(1.6, 8.0)), h=TEMPERATURES)
+@example(seed=3, sigma0=1.0, scales=(0.3, 2.5), h=10.0)
+def test_cma_bounds_in_trajectory_units_scale_with_each_joint(seed, sigma0, scales, h):
+    """Options in combination: PI²-CMA's bounds with ``noise_units: trajectory``'s per-joint scales
+    c_j (drawn, one below 1 and one above): joint j's Σ starts at σ0² c_j² I and its eigenvalues
+    are clipped to c_j² [max(σ_min, l σ0)², (u σ0)²], each joint to its own bounds."""
+    c = np.asarray(scales)
+    mean, eps, feats, costs = _problem(np.random.default_rng(seed), 3, scale=2.0 * sigma0)
+    eps = eps * c[None, :, None]
+    search = make_search(n_rollouts=3, n_steps=N_STEPS, covariance="adapt", covariance_weights="start")
+    params = search_params(noise=sigma0, noise_min=0.2 * sigma0, cov_bounds=(0.1, 1.0), temperature=h)._replace(
+        scale=jnp.asarray(c))
+    state = search.init(jnp.asarray(mean), params)
+    np.testing.assert_allclose(state.cov, sigma0**2 * c[:, None, None] ** 2 * np.eye(N_WEIGHTS), rtol=1e-12)
+    state, _ = search.update(state, jnp.asarray(eps), jnp.asarray(costs), jnp.asarray(feats), params)
+    p = oracle.probabilities(costs.sum(axis=1), h)
+    low, high = oracle.cma_bounds(sigma0, 0.2 * sigma0)
+    for j in range(N_DOFS):
+        want = oracle.cma_covariance(p, eps[:, j:j + 1], (low * c[j] ** 2, high * c[j] ** 2))[0]
+        np.testing.assert_allclose(state.cov[j], want, rtol=0, atol=1e-10 * c[j] ** 2)
+
+
 @pytest.mark.parametrize("method", ["pi2", "pibb"])
 @given(seed=SEEDS, sigma0=SIGMAS, h=TEMPERATURES)
 @example(seed=4, sigma0=1.0, h=10.0)
