@@ -13,6 +13,8 @@ import jax.numpy as jnp
 import numpy as np
 import oracle
 import pytest
+from hypothesis import example, given
+from hypothesis import strategies as st
 
 from twospace_jax import basis as basis_lib
 from twospace_jax import config as config_lib
@@ -72,20 +74,27 @@ def test_reference_start_equals_numpy_yardstick():
         assert abs(float(np.sum(components)) / 3.39e9 - 1) < 0.01
 
 
-def test_point_mass_by_hand():
-    """q'' = y''_n + kp (y_{n+1} - q) + kd (y'_n - q'), semi-implicit, from rest (kp 1, kd 2)."""
+@given(kp=st.floats(0.3, 40.0).filter(lambda k: abs(k - 1) > 0.05), kd=st.floats(0.3, 12.0).filter(lambda k: abs(k - 1) > 0.05),
+       seed=st.integers(0, 2**31 - 1))
+@example(kp=1.0, kd=2.0, seed=0)  # the reference's own gains
+def test_point_mass_by_hand(kp, kd, seed):
+    """q'' = y''_n + kp (y_{n+1} - q) + kd (y'_n - q'), semi-implicit, from rest; drawn gains (the
+    reference's are kp 1, kd 2) and a drawn reference trajectory."""
+    rng = np.random.default_rng(seed)
+    x, xd, xdd = (rng.uniform(-3.0, 3.0, 2) if seed else v for v in ((0.1, 0.3), (2.0, 1.0), (5.0, -1.0)))
     with jax.enable_x64(True):
         cfg = _via()
         sim_spec = problem_lib.spec_from_config(cfg).task.sim
         params = problem_lib.hyper_from_config(cfg).sim
-        traj = dmp_lib.Trajectory(x=jnp.asarray([[0.1, 0.0], [0.3, 0.0]]), xd=jnp.asarray([[2.0, 0.0], [1.0, 0.0]]),
-                                  xdd=jnp.asarray([[5.0, 0.0], [-1.0, 0.0]]), forcing=jnp.zeros((2, 2)))
+        params = params._replace(kp=jnp.full_like(params.kp, kp), kd=jnp.full_like(params.kd, kd))
+        column = lambda v: jnp.asarray(np.stack([np.asarray(v, float), np.zeros(2)], axis=1))  # noqa: E731
+        traj = dmp_lib.Trajectory(x=column(x), xd=column(xd), xdd=column(xdd), forcing=jnp.zeros((2, 2)))
         motion = sim.simulate(sim_spec, params, None, traj, jnp.zeros(2), False)
-        qdd0 = 5.0 + 1 * (0.1 - 0) + 2 * (0.0 - 0)
+        qdd0 = xdd[0] + kp * (x[0] - 0) + kd * (0.0 - 0)
         qd1, q1 = 0.01 * qdd0, 0.01 * 0.01 * qdd0
-        qdd1 = -1.0 + (0.3 - q1) + 2 * (2.0 - qd1)
-        np.testing.assert_allclose(motion.qdd[:, 0], [qdd0, qdd1], rtol=1e-14)
-        np.testing.assert_allclose(motion.q[:, 0], [q1, q1 + 0.01 * (qd1 + 0.01 * qdd1)], rtol=1e-14)
+        qdd1 = xdd[1] + kp * (x[1] - q1) + kd * (xd[0] - qd1)
+        np.testing.assert_allclose(motion.qdd[:, 0], [qdd0, qdd1], rtol=1e-12)
+        np.testing.assert_allclose(motion.q[:, 0], [q1, q1 + 0.01 * (qd1 + 0.01 * qdd1)], rtol=1e-12)
 
 
 def test_basis_noise_mask_follows_the_reference_loop():
