@@ -48,12 +48,13 @@ def test_a_geom_just_inside_the_margin_is_kept_and_one_just_outside_dropped(mode
     is dropped."""
     dropped, pairs, unsupported = _choice(model)
     assert "inside" not in dropped and "low" not in dropped and "floor" not in dropped
-    assert "outside" in dropped and "high" in dropped
+    assert "outside" in dropped and "high" in dropped and "beyond" in dropped
     assert ("world", "high_ball") in pairs and ("world", "low_ball") not in pairs
     assert unsupported == []
 
 
 def test_a_geom_the_envelope_brings_within_the_margin_is_kept(model):
-    """Swung by up to 0.8 rad the hand passes within the margin of 'outside' too: both are kept."""
+    """Swung by up to 0.8 rad the hand passes within the margin of 'outside' too, and 0.04 m from
+    'beyond' (at 0.5 rad), which it never touches: all are kept."""
     dropped, _, _ = _choice(model, -0.8, 0.8)
-    assert "outside" not in dropped and "inside" not in dropped
+    assert "outside" not in dropped and "inside" not in dropped and "beyond" not in dropped

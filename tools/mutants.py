@@ -45,6 +45,7 @@ CONTACTS = "twospace_jax/contacts.py"
 DYNAMICS = "twospace_jax/sim/dynamics.py"
 TASK_CONTACTS = "tests/test_own_robot.py::test_contacts_default_to_those_the_task_can_make"
 MARGIN_KEPT = "tests/test_contact_margin.py::test_a_geom_just_inside_the_margin_is_kept_and_one_just_outside_dropped"
+MARGIN_SWUNG = "tests/test_contact_margin.py::test_a_geom_the_envelope_brings_within_the_margin_is_kept"
 RANDOMIZE = "tests/test_randomize.py::"
 # Tests named by several mutants.
 HAND = "tests/test_oracles.py::test_one_pi2_update_worked_by_hand"
@@ -294,7 +295,7 @@ MUTANTS = (
     Mutant("contacts-reach-without-margin", CONTACTS,
            "reached = {p for p in near(model, samples, MARGIN) if ours(p[0]) != ours(p[1])}",
            "reached = {p for p in near(model, samples, 0.0) if ours(p[0]) != ours(p[1])}",
-           (MARGIN_KEPT, TASK_CONTACTS)),
+           (MARGIN_KEPT, MARGIN_SWUNG, TASK_CONTACTS)),
     Mutant("contacts-rest-without-margin", CONTACTS,
            "rest = {p for p in near(model, model.qpos0[None], MARGIN) if not (ours(p[0]) or ours(p[1]))}",
            "rest = {p for p in near(model, model.qpos0[None], 0.0) if not (ours(p[0]) or ours(p[1]))}",
@@ -302,7 +303,7 @@ MUTANTS = (
     Mutant("contacts-margin-not-raised", CONTACTS,
            "model.geom_margin[:] = np.maximum(model.geom_margin, margin)",
            "model.geom_margin[:] = model.geom_margin",
-           (MARGIN_KEPT, TASK_CONTACTS)),
+           (MARGIN_KEPT, MARGIN_SWUNG, TASK_CONTACTS)),
     Mutant("delay-never-its-top", DYNAMICS,
            "return jnp.minimum(jnp.floor(lo + u * (hi - lo + 1)), hi)",
            "return jnp.floor(lo + u * (hi - lo))", (DELAYS, QUANTILES)),
