@@ -14,7 +14,7 @@ is *caught* when a test fails, *missed* when they all pass; a collection or usag
 mutant or node id) is an *error*. First the union of the named tests runs once on an unmutated
 copy (skip with ``--no-baseline``): a test that fails there would catch every mutant falsely.
 
-Not part of the default test run (it takes ~15 min on 2 CPU cores). Run it before resolving an
+Not part of the default test run (it takes ~25 min on 2 CPU cores). Run it before resolving an
 issue that touches the core; when a file moves, change its path in MUTANTS (data, at the top).
 """
 
