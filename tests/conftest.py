@@ -18,11 +18,12 @@ CONFIGS = ROOT / "configs"
 # Property tests (issue 34): drawn σ0, scales, τ, dt, temperatures, off-grid times, seeds and counts.
 # ``ci`` (the default) keeps the suite's budget with a few examples a test on top of its @example
 # cases; ``HYPOTHESIS_PROFILE=thorough`` draws many more. No deadline: an example may compile.
-# Derandomised, so a CI run is reproducible; ``thorough`` explores afresh.
-settings.register_profile("ci", max_examples=6, deadline=None, derandomize=True, print_blob=True,
-                          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
-settings.register_profile("thorough", max_examples=200, deadline=None, print_blob=True,
-                          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+# Derandomised, so a CI run is reproducible; ``thorough`` explores afresh. Neither writes an example
+# database into the checkout: a failure prints the @reproduce_failure blob instead.
+_QUIET = dict(deadline=None, database=None, print_blob=True,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+settings.register_profile("ci", max_examples=6, derandomize=True, **_QUIET)
+settings.register_profile("thorough", max_examples=200, **_QUIET)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 

@@ -74,8 +74,10 @@ def test_reference_start_equals_numpy_yardstick():
         assert abs(float(np.sum(components)) / 3.39e9 - 1) < 0.01
 
 
-@given(kp=st.floats(0.3, 40.0).filter(lambda k: abs(k - 1) > 0.05), kd=st.floats(0.3, 12.0).filter(lambda k: abs(k - 1) > 0.05),
-       seed=st.integers(0, 2**31 - 1))
+NOT_ONE = lambda k: abs(k - 1) > 0.05  # noqa: E731
+
+
+@given(kp=st.floats(0.3, 40.0).filter(NOT_ONE), kd=st.floats(0.3, 12.0).filter(NOT_ONE), seed=st.integers(0, 2**31 - 1))
 @example(kp=1.0, kd=2.0, seed=0)  # the reference's own gains
 def test_point_mass_by_hand(kp, kd, seed):
     """q'' = y''_n + kp (y_{n+1} - q) + kd (y'_n - q'), semi-implicit, from rest; drawn gains (the

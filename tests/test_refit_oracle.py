@@ -155,7 +155,8 @@ def test_a_whole_fit_equals_the_oracle_em(dim, seed, cov_floor):
 @pytest.fixture(scope="module")
 def nao():
     with jax.enable_x64(True):
-        return problem_lib.prepare(nao_config("twospace.n_phases=2", "twospace.n_elites=4", "dmp.dt=0.04", "dmp.n_steps=21", "task.via.time=0.5",
+        return problem_lib.prepare(nao_config("twospace.n_phases=2", "twospace.n_elites=4", "dmp.dt=0.04",
+                                              "dmp.n_steps=21", "task.via.time=0.5",
                                               "dmp.n_basis=4"))
 
 
@@ -199,8 +200,8 @@ def test_function_refit_is_the_ridge_projection_of_the_profile(seed, ridge):
 @pytest.fixture(scope="module")
 def propose(nao):
     """``twospace.propose`` of the NAO problem, compiled once per refit mode."""
-    return jax.jit(lambda key, refit_spec, hyper, state: twospace.propose(key, nao.spec, refit_spec, hyper, None, state),
-                   static_argnums=(1,))
+    return jax.jit(lambda key, refit_spec, hyper, state: twospace.propose(key, nao.spec, refit_spec, hyper, None,
+                                                                          state), static_argnums=(1,))
 
 
 @pytest.mark.parametrize("mode", ["function", "trajectory"])
@@ -246,7 +247,8 @@ def test_a_proposed_refit_is_the_oracles_pipeline(nao, propose, mode, seed, temp
         grid = np.vstack([start, trajectory])
         forcing = oracle.target_forcing(grid, goal, d.dt, d.duration, d.alpha_x)
         t = np.asarray(dmp_lib.times(d))
-        gate, amplitude = np.asarray(dmp_lib.gating(d, t)), np.asarray(dmp_lib.amplitude(start, goal, d.amplitude_floor))
+        gate = np.asarray(dmp_lib.gating(d, t))
+        amplitude = np.asarray(dmp_lib.amplitude(start, goal, d.amplitude_floor))
         gamma = np.asarray(basis_lib.activations(basis, jnp.asarray(s)))
         want = oracle.ilwr_fit(gamma, s, gate, forcing, amplitude, 1e-4)
     np.testing.assert_allclose(weights, want, rtol=1e-6, atol=1e-8 * np.max(np.abs(want)))
