@@ -206,11 +206,20 @@ def _pusher(folder: Path) -> Path:
     return path
 
 
+# arm7 keeps its joint limits and table contacts, and the shipped configs solve constraints with one
+# iteration (sim.solver_iterations: 1). One iteration of MJX's solver and of MuJoCo C's are different
+# approximations: the imitated movement agrees all the same (to 2e-7 rad), but 20 updates of learning,
+# whose explorations reach the limits, end 1 % apart. At 30 iterations both solvers converge and the
+# learning agrees to 2e-5 (measured): what differs is the truncation, not the robot.
+SOLVED = {"arm7": ["sim.solver_iterations=30"]}
+
+
 @pytest.fixture(scope="module", params=["scara", "nao", "arm7", "pusher"])
 def both(request, tmp_path_factory):
     """One 20-update run of the model on each engine, from the same seed: {backend: Result}."""
     path = _pusher(tmp_path_factory.mktemp("pusher")) if request.param == "pusher" else CONFIGS / f"{request.param}.yaml"
-    return {b: runner.run(config_lib.load_config(path, [f"sim.backend={b}", *LEARN])) for b in ("mujoco", "mjx")}
+    sets = [*LEARN, *SOLVED.get(request.param, [])]
+    return {b: runner.run(config_lib.load_config(path, [f"sim.backend={b}", *sets])) for b in ("mujoco", "mjx")}
 
 
 def test_the_imitated_movement_and_its_cost_are_mjxs(both):

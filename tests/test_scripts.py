@@ -39,6 +39,8 @@ QUICK = {
     "benchmarks/contact_pairs.py": Quick(
         ("--pairs", "1", "--updates", "1", "--out", "out"), ("out/contact_pairs.json",),
         "a fresh tsjax process compiling an MJX program cold by design"),
+    "benchmarks/engines.py": Quick(("--quick", "--out", "out"), ("out/engines.json", "out/engines.md"),
+                                   prints="tsjax mujoco"),
     "benchmarks/exploration.py": Quick(
         ("--seeds", "1", "--updates", "8", "--out", "out"),
         ("out/exploration_refit.json", "out/exploration_nao.json", "out/exploration_arm7.json"),
