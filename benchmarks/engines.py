@@ -8,11 +8,12 @@ Rows per model (one PI² update = R noisy roll-outs + the noise-free mean, N x S
   with open-loop PD commands, on 1 thread and on every core: the floor;
 * ``tsjax mujoco``: the learning program with ``sim.backend: mujoco`` (``sim.threads`` 1 and 0 = every
   core), its ms per update timed on the compiled program (best of ``--repeats`` calls of
-  ``--updates`` updates), its compile time with the persistent cache off; and the same program
-  compiled at XLA's default optimisation level, as before ``programs.HOST_OPTIONS``;
+  ``--updates`` updates), its compile time with the persistent cache off: at -O0, as a run of at
+  most ``programs.HOST_O0_UPDATES`` run-updates compiles it, and at XLA's default level, as a longer
+  run (and every run before that choice) does;
 * ``tsjax mjx``: the same with ``sim.backend: mjx``.
 ``ratio`` is ms per update over bare ``mujoco.rollout`` at the same thread count (goal: <= 1.5 for
-tsjax mujoco). Then whole processes: the README's quick start (``tsjax run configs/scara.yaml``)
+tsjax mujoco at the default level). Then whole processes: the README's quick start (``tsjax run configs/scara.yaml``)
 cold (an empty compilation cache and HOME) and warm, and a 50-update run of gymnasium's pusher
 from an empty cache (goals: <= 5 s and <= 8 s on a 2-core CPU). The host's load average is in the
 report: compare rows of one report only.
@@ -161,11 +162,11 @@ def measure(name: str, path: Path, updates: int, repeats: int, mjx: bool) -> lis
         cfg = config_lib.load_config(path, ["twospace.n_phases=1", f"pi2.n_updates={updates}", "sim.backend=mujoco",
                                             f"sim.threads={threads}"])
         compile_s, ms = program(cfg, updates, repeats)
-        rows.append({"model": name, "engine": "tsjax mujoco", "threads": threads, "physics_steps": steps,
-                     "compile_s": compile_s, "ms_per_update": ms, "ratio": ms / floor[threads]})
-        # Before: the host program compiled at XLA's default level as the others are (programs.HOST_OPTIONS).
+        rows.append({"model": name, "engine": "tsjax mujoco, -O0 (runs of few updates)", "threads": threads,
+                     "physics_steps": steps, "compile_s": compile_s, "ms_per_update": ms, "ratio": ms / floor[threads]})
+        # XLA's default level: a run of more than programs.HOST_O0_UPDATES run-updates (and every run before).
         compile_s, ms = program(cfg, updates, repeats, programs.compiler_options())
-        rows.append({"model": name, "engine": "tsjax mujoco, XLA default -O (before)", "threads": threads,
+        rows.append({"model": name, "engine": "tsjax mujoco, default -O (long runs)", "threads": threads,
                      "physics_steps": steps, "compile_s": compile_s, "ms_per_update": ms,
                      "ratio": ms / floor[threads]})
     if mjx:

@@ -29,7 +29,7 @@ import test_cluster as cluster_test
 import yaml
 from conftest import CONFIGS
 
-from twospace_jax import cli, render, runner
+from twospace_jax import cli, programs, render, runner
 from twospace_jax import problem as problem_lib
 from twospace_jax import config as config_lib
 from twospace_jax import robot as robot_lib
@@ -376,3 +376,18 @@ def test_a_job_of_two_processes_on_c_equals_one_process(tmp_path):
         assert summary["backend"] == "mujoco" and summary["device"] == "cpu:cpu x4"
         finals.append(summary["final_cost"])
     assert len(set(finals)) == 3
+
+
+@pytest.mark.parametrize(("updates", "runs", "quick"), [(1000, 1, True), (500, 2, True), (501, 2, False),
+                                                         (1001, 1, False)])
+def test_a_c_program_of_few_run_updates_compiles_at_o0_and_a_longer_one_at_the_default(updates, runs, quick):
+    """At most programs.HOST_O0_UPDATES run-updates (runs x updates): -O0 (a quarter of the compile);
+    more: XLA's default level (the faster run). MJX programs never take it."""
+    cfg = config_lib.load_config(CONFIGS / "scara.yaml", [f"pi2.n_updates={updates}"])
+    spec = problem_lib.spec_from_config(cfg)
+    assert spec.task.sim.backend == "mujoco"
+    options = programs.compiler_options(spec, runs)
+    assert (options.get("xla_backend_optimization_level") == 0) is quick
+    assert options.items() >= programs.compiler_options().items()  # the others' options stay
+    mjx_spec = problem_lib.spec_from_config(config_lib.load_config(CONFIGS / "scara.yaml", ["sim.backend=mjx"]))
+    assert "xla_backend_optimization_level" not in programs.compiler_options(mjx_spec, 1)

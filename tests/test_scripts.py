@@ -40,7 +40,7 @@ QUICK = {
         ("--pairs", "1", "--updates", "1", "--out", "out"), ("out/contact_pairs.json",),
         "a fresh tsjax process compiling an MJX program cold by design"),
     "benchmarks/engines.py": Quick(("--quick", "--out", "out"), ("out/engines.json", "out/engines.md"),
-                                   prints="tsjax mujoco"),
+                                   prints="tsjax mujoco, -O0"),
     "benchmarks/exploration.py": Quick(
         ("--seeds", "1", "--updates", "8", "--out", "out"),
         ("out/exploration_refit.json", "out/exploration_nao.json", "out/exploration_arm7.json"),

@@ -22,7 +22,7 @@ from twospace_jax import config as config_lib
 from twospace_jax import contacts as contacts_lib
 from twospace_jax import exploration, export, footprint, interrupt, lock, methods, playback
 from twospace_jax import problem as problem_lib
-from twospace_jax import progress, reach, render, replay, robustness
+from twospace_jax import programs, progress, reach, render, replay, robustness
 from twospace_jax import robot as robot_lib
 from twospace_jax import rundir, runner
 from twospace_jax import sim as sim_lib
@@ -206,8 +206,8 @@ def _too_wide(cfg, problem) -> str | None:
     robot = robot_lib.spec(cfg.robot, cfg.base_dir)
     index = robot_lib.joint_indices(robot, cfg.task.joints)
     dtype = problem.weights.dtype
-    std = exploration.movement_std(problem.spec.task.dmp, problem.basis, jnp.asarray(cfg.task.start, dtype),
-                                   jnp.asarray(cfg.task.goal, dtype), cfg.pi2.noise, cfg.pi2.noise_units)
+    std = programs.movement_std()(problem.spec.task.dmp, problem.basis, jnp.asarray(cfg.task.start, dtype),
+                                  jnp.asarray(cfg.task.goal, dtype), cfg.pi2.noise, cfg.pi2.noise_units)
     return exploration.too_wide(cfg.pi2.noise, cfg.pi2.noise_units, np.asarray(std), cfg.task.joints,
                                 [robot.ranges[i] for i in index], [robot.units()[i] for i in index])
 

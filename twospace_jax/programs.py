@@ -46,7 +46,7 @@ import numpy as np
 from twospace_jax import basis as basis_lib
 from twospace_jax import batch
 from twospace_jax import dmp as dmp_lib
-from twospace_jax import imitation, learner, progress
+from twospace_jax import exploration, imitation, learner, progress
 from twospace_jax import sim as sim_lib
 from twospace_jax.sim import mjx as mjx_sim
 from twospace_jax.types import RefitSpec, Spec
@@ -161,17 +161,21 @@ def _source_digest() -> str:
 
 # A program whose physics runs on the host (MuJoCo C, ``sim.Backend.host``) is compiled in every
 # process (JAX's persistent cache keeps no program with a host callback), and what XLA compiles of
-# it is the DMP, the cost and the search, not the physics: at -O0 its compile takes a third of the
-# time for about 1 ms more per update on SCARA (benchmarks/engines.py, docs/benchmarks.md).
+# it is the DMP, the cost and the search, not the physics. At -O0 that compiles in a quarter of the
+# time (the quick start's two-phase program: 0.5 s against 2.1 s on 2 cores) and runs 0.6-0.8 ms
+# slower per run and update (benchmarks/engines.py): the faster choice up to about HOST_O0_UPDATES
+# run-updates (a study of many runs or a long run takes the default level).
 HOST_OPTIONS = {"xla_backend_optimization_level": 0}
+HOST_O0_UPDATES = 1000
 
 
-def compiler_options(spec: Spec | None = None) -> dict:
+def compiler_options(spec: Spec | None = None, runs: int = 1) -> dict:
     """XLA options of our programs (see ``sim.mjx.compiler_options``: MJX on CPU needs one), and
-    :data:`HOST_OPTIONS` for a CPU program of ``spec`` whose physics runs on the host; only those
-    this XLA knows."""
+    :data:`HOST_OPTIONS` for a CPU program of ``spec`` whose physics runs on the host, for ``runs``
+    runs of at most :data:`HOST_O0_UPDATES` updates in all; only those this XLA knows."""
     host = spec is not None and sim_lib.get(spec.task.sim.backend).host and jax.default_backend() == "cpu"
-    wanted = {**mjx_sim.compiler_options(), **(HOST_OPTIONS if host else {})}
+    quick = host and runs * spec.search.n_updates <= HOST_O0_UPDATES
+    wanted = {**mjx_sim.compiler_options(), **(HOST_OPTIONS if quick else {})}
     return {name: value for name, value in wanted.items() if _knows(name, value)}
 
 
@@ -186,12 +190,13 @@ def _knows(name: str, value) -> bool:
     return True
 
 
-def batched_iteration(spec: Spec, refit: RefitSpec | None, n_updates: int, report_every: int = 0) -> Callable:
+def batched_iteration(spec: Spec, refit: RefitSpec | None, n_updates: int, report_every: int = 0,
+                      runs: int = 1) -> Callable:
     """The batch's program: jit of :func:`batch.iteration` (a vmapped two-space iteration), with
-    the compiler options of its spec's programs (:func:`compiler_options`); with ``report_every``,
+    the compiler options of its spec's programs for ``runs`` runs (:func:`compiler_options`); with ``report_every``,
     the same program telling the host its progress from inside the call (:func:`reporting`)."""
     report = reporting(report_every) if report_every else None
-    return jax.jit(batch.iteration(spec, refit, n_updates, report), compiler_options=compiler_options(spec))
+    return jax.jit(batch.iteration(spec, refit, n_updates, report), compiler_options=compiler_options(spec, runs))
 
 
 def reporting(every: int) -> Callable:
@@ -249,6 +254,13 @@ def imitator() -> Callable:
     as ONE program, not ~60 device operations that a cold run would each compile (~30 ms apiece
     on the 2-core CPU). ``problem.prepare`` imitates with it."""
     return jax.jit(imitation.imitate, static_argnums=0)
+
+
+@functools.cache
+def movement_std() -> Callable:
+    """:func:`exploration.movement_std` jitted (its DMP spec and units static): the run's check of a
+    too wide σ as one program, not ~100 eager operations (~1 s of a cold SCARA run on 2 cores)."""
+    return jax.jit(exploration.movement_std, static_argnums=(0, 5))
 
 
 @functools.cache

@@ -170,10 +170,10 @@ def _compile(job: Job, state, say, stopped=None, done: int = 0, every: int = 0) 
     placed = sharding.place(job.mesh, *(sharding.take(x, job.chunks[0], job.chunk) for x in (job.hyper, state)))
 
     def build():  # with a host callback (every, MuJoCo C's), JAX can neither export nor cache it
-        jitted, spec = programs.batched_iteration(job.spec, job.refit, plan.length, every), job.spec
+        jitted, spec = programs.batched_iteration(job.spec, job.refit, plan.length, every, job.n_runs), job.spec
         return programs.compiled_program(jitted, (placed[0], job.model, placed[1], jnp.asarray(True)), name="iteration",
-                                         options=programs.compiler_options(spec), key=(spec, job.refit, plan.length),
-                                         exportable=programs.exportable(spec, every))
+                                         options=programs.compiler_options(spec, job.n_runs),
+                                         key=(spec, job.refit, plan.length), exportable=programs.exportable(spec, every))
 
     # The worker thread does not see the caller's thread-local JAX settings (jax.enable_x64(...)):
     # only the command line, a process that runs alone, abandons a compilation.
