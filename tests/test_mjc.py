@@ -30,8 +30,8 @@ import yaml
 from conftest import CONFIGS
 
 from twospace_jax import cli, programs, render, runner
-from twospace_jax import problem as problem_lib
 from twospace_jax import config as config_lib
+from twospace_jax import problem as problem_lib
 from twospace_jax import robot as robot_lib
 from twospace_jax import sim as sim_lib
 from twospace_jax.errors import ConfigError
