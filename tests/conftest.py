@@ -2,6 +2,7 @@
 
 import dataclasses
 import os
+import shutil
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -25,6 +26,19 @@ _QUIET = dict(deadline=None, database=None, print_blob=True,
 settings.register_profile("ci", max_examples=6, derandomize=True, **_QUIET)
 settings.register_profile("thorough", max_examples=200, **_QUIET)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+def cut_to_first_checkpoint(run: Path, out: Path) -> Path:
+    """A copy ``out`` of the finished run folder ``run`` as a kill after its first checkpoint leaves
+    it: the later checkpoints and the results gone (``tsjax run --resume out`` then finishes it)."""
+    shutil.copytree(run, out)
+    steps = sorted(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
+    assert len(steps) >= 2, steps
+    for step in steps[1:]:
+        shutil.rmtree(out / "checkpoints" / str(step))
+    for name in ("summary.json", "policy.npz", "trajectories.npz", "metrics.jsonl", "basis.npz"):
+        (out / name).unlink(missing_ok=True)
+    return out
 
 
 def nao_config(*overrides: str) -> config_lib.Config:

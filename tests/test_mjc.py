@@ -16,7 +16,6 @@ import copy
 import importlib.util
 import io
 import json
-import shutil
 from pathlib import Path
 
 import jax
@@ -27,7 +26,7 @@ import oracle
 import pytest
 import test_cluster as cluster_test
 import yaml
-from conftest import CONFIGS
+from conftest import CONFIGS, cut_to_first_checkpoint
 
 from twospace_jax import cli, programs, render, runner
 from twospace_jax import config as config_lib
@@ -281,14 +280,7 @@ def test_a_c_run_resumes_bit_for_bit(c_run, tmp_path):
     """Resumed from its first phase's checkpoint (as after a kill there): the uninterrupted run's
     weights and costs, bit for bit."""
     full, _ = c_run
-    out = tmp_path / "run"
-    shutil.copytree(full, out)
-    steps = sorted(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
-    assert len(steps) >= 2, steps
-    for step in steps[1:]:
-        shutil.rmtree(out / "checkpoints" / str(step))
-    for name in ("summary.json", "policy.npz", "trajectories.npz", "metrics.jsonl", "basis.npz"):
-        (out / name).unlink(missing_ok=True)
+    out = cut_to_first_checkpoint(full, tmp_path / "run")
     assert _main(["run", "--resume", str(out), "--quiet"])[0] == 0
     np.testing.assert_array_equal(np.load(out / "policy.npz")["weights"], np.load(full / "policy.npz")["weights"])
     a, b = (json.loads((run / "summary.json").read_text()) for run in (out, full))

@@ -10,7 +10,6 @@ drawn model is an argument), runs are SCARA at 25 DMP steps of 0.1 s and 2-3 rol
 import copy
 import functools
 import json
-import shutil
 
 import jax
 import jax.numpy as jnp
@@ -18,7 +17,7 @@ import mujoco
 import numpy as np
 import oracle
 import pytest
-from conftest import CONFIGS
+from conftest import CONFIGS, cut_to_first_checkpoint
 
 from twospace_jax import cli, layout, learner, plots, robot, robustness, runner
 from twospace_jax import config as config_lib
@@ -378,14 +377,7 @@ def robust_run(tmp_path_factory):
 def test_a_randomised_run_resumes_to_the_uninterrupted_one(robust_run, tmp_path):
     """Slow: a two-phase randomised run, resumed from its first phase's checkpoint (as after a kill
     there), gives the uninterrupted run's weights and costs bit for bit."""
-    out = tmp_path / "run"
-    shutil.copytree(robust_run, out)
-    steps = sorted(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
-    assert len(steps) >= 2, steps
-    for step in steps[1:]:
-        shutil.rmtree(out / "checkpoints" / str(step))
-    for name in ("summary.json", "policy.npz", "trajectories.npz", "metrics.jsonl", "basis.npz"):
-        (out / name).unlink(missing_ok=True)
+    out = cut_to_first_checkpoint(robust_run, tmp_path / "run")
     assert cli.main(["run", "--resume", str(out), "--quiet"]) == 0
     np.testing.assert_array_equal(np.load(out / "policy.npz")["weights"], np.load(robust_run / "policy.npz")["weights"])
     summaries = [json.loads((run / "summary.json").read_text()) for run in (out, robust_run)]

@@ -58,6 +58,15 @@ def stop_on_signals(notice=None, abort=None):
             except RuntimeError:  # the signal came while this thread was writing stderr: the watcher says it
                 pass
 
+    with _handlers(handler) as previous:
+        with _watch(caught, answered, notice, abort) if previous and notice is not None else contextlib.nullcontext():
+            yield lambda: bool(caught)
+
+
+@contextlib.contextmanager
+def _handlers(handler):
+    """``handler`` for SIGINT and SIGTERM inside, the previous ones restored on leaving; yields the
+    previous handlers ({}: not the main thread, where Python allows none and nothing changes)."""
     previous = {}
     try:
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -65,8 +74,7 @@ def stop_on_signals(notice=None, abort=None):
                 previous[sig] = signal.signal(sig, handler)
             except ValueError:  # not the main thread
                 break
-        with _watch(caught, answered, notice, abort) if previous and notice is not None else contextlib.nullcontext():
-            yield lambda: bool(caught)
+        yield previous
     finally:
         for sig, old in previous.items():
             signal.signal(sig, signal.SIG_DFL if old is None else old)
@@ -137,13 +145,7 @@ def stop_at_once(line: str):
         if first("main"):
             raise KeyboardInterrupt
 
-    previous = {}
-    try:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
-                previous[sig] = signal.signal(sig, handler)
-            except ValueError:  # not the main thread
-                break
+    with _handlers(handler) as previous:
         read, write = os.pipe()
         os.set_blocking(write, False)
         before = signal.set_wakeup_fd(write, warn_on_full_buffer=False) if previous else None
@@ -168,9 +170,6 @@ def stop_at_once(line: str):
             if previous:
                 thread.join(timeout=1.0)
             os.close(read)
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, signal.SIG_DFL if old is None else old)
 
 
 def _last_line(line: str) -> None:
