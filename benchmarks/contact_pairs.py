@@ -121,7 +121,13 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--hulls", type=int, nargs="+", default=HULLS, help="mesh-mesh hull vertices")
     parser.add_argument("--primitive-hulls", type=int, nargs="+", default=PRIMITIVE_HULLS)
+    parser.add_argument("--quick", action="store_true",
+                        help="the suite's size: one chain, one primitive, one primitive-mesh and one mesh-mesh kind, 2 steps")
     args = parser.parse_args(argv)
+    chains, primitive_pairs, primitive_mesh = CHAINS, PRIMITIVE_PAIRS, PRIMITIVE_MESH
+    if args.quick:
+        chains, primitive_pairs, primitive_mesh = CHAINS[:1], PRIMITIVE_PAIRS[:1], PRIMITIVE_MESH[:1]
+        args.steps, args.repeats, args.hulls, args.primitive_hulls = 2, 1, [8], [8]
     rows = []
 
     def add(row: dict) -> None:
@@ -129,11 +135,11 @@ def main(argv=None) -> int:
         print(row, flush=True)
 
     free = timed(pair_model("sphere", "sphere"), args.steps, args.repeats, contacts=False)[1]
-    for n in CHAINS:
+    for n in chains:
         compile_s, us, _ = timed(chain_model(n), args.steps, args.repeats, contacts=False)
         add({"kind": "pair-free", "dofs": n, "hull": None, "pairs": 0, "steps": args.steps, "compile_s": round(compile_s, 1), "step_us": round(us, 2)})
-    cases = [(a, b, 0) for a, b in PRIMITIVE_PAIRS]
-    cases += [("mesh", b, v) for b in PRIMITIVE_MESH for v in args.primitive_hulls]
+    cases = [(a, b, 0) for a, b in primitive_pairs]
+    cases += [("mesh", b, v) for b in primitive_mesh for v in args.primitive_hulls]
     cases += [("mesh", "mesh", v) for v in args.hulls]
     for link, world, vertices in cases:
         # mesh-mesh grows faster than the hull's square: fewer steps keep a row within seconds

@@ -85,10 +85,12 @@ BY_HAND = ("docs/sweeps-and-clusters.md", "export XLA_FLAGS=--xla_force_host_pla
                                           "2 devices per process")
 SLURM = ("docs/sweeps-and-clusters.md", "srun --nodes=2 --ntasks-per-node=1 bash -c "
                                         "'JAX_COORDINATOR_ADDRESS=$(scontrol show hostnames \\")
+PYTHON_312 = ("docs/development.md", "python3.12 -m venv /tmp/tsjax-312 && . /tmp/tsjax-312/bin/activate && "
+                                    "pip install -e \".[test]\" && python -m pytest -q -m smoke")
 SCARA_EVALS = ("docs/robustness.md", "tsjax eval runs/scara-robust --randomize 1000 --tolerance 0.01")
 
 # Every mark in the docs: the block -> its kind (the reason is the doc's).
-MARKED = {QUICK_START: "partly run", GPU_STUDY: "not run", SLURM: "not run"}
+MARKED = {QUICK_START: "partly run", GPU_STUDY: "not run", SLURM: "not run", PYTHON_312: "not run"}
 
 
 def _free_port() -> int:

@@ -138,10 +138,11 @@ def test_a_second_sigint_while_compiling_stops_at_once_and_says_nothing_was_save
                   "--out", out, env={"TSJAX_CACHE_DIR": str(tmp_path / "cache")})
     while not proc.stderr.readline().startswith("compiling ") and proc.poll() is None:
         pass
+    # Both while it compiles (on each other's heels): the handlers are surely still installed, so the
+    # test does not race the process's own exit (a signal after the stop line is printed is another matter).
+    proc.send_signal(signal.SIGINT)
     proc.send_signal(signal.SIGINT)
     assert proc.stderr.readline().startswith("stopping now: ")
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 130, err
     assert "Traceback" not in err and ("nothing was saved" in err or "nothing to resume" in err), err

@@ -48,10 +48,10 @@ def x64():
         yield
 
 
-def quick_jit(spec, refit, n_updates, report_every=0):
+def quick_jit(spec, refit, n_updates, report_every=0, runs=1):
     """batch.iteration jitted as programs.batched_iteration does (its in-call progress too), but at
     LLVM -O0 on CPU: half the compile time, and the masked and the dedicated programs are compiled alike."""
-    options = programs.compiler_options()
+    options = programs.compiler_options(spec, runs)
     if jax.default_backend() == "cpu":
         options = {**options, "xla_backend_optimization_level": 0}
     report = programs.reporting(report_every) if report_every else None

@@ -375,7 +375,7 @@ def test_a_job_of_two_processes_on_c_equals_one_process(tmp_path):
 def test_a_c_program_of_few_run_updates_compiles_at_o0_and_a_longer_one_at_the_default(updates, runs, quick):
     """At most programs.HOST_O0_UPDATES run-updates (runs x updates): -O0 (a quarter of the compile);
     more: XLA's default level (the faster run). MJX programs never take it."""
-    cfg = config_lib.load_config(CONFIGS / "scara.yaml", [f"pi2.n_updates={updates}"])
+    cfg = config_lib.load_config(CONFIGS / "scara.yaml", [f"pi2.n_updates={updates}", "twospace.n_phases=1"])
     spec = problem_lib.spec_from_config(cfg)
     assert spec.task.sim.backend == "mujoco"
     options = programs.compiler_options(spec, runs)

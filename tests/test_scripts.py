@@ -37,8 +37,8 @@ QUICK = {
         ("--robot", "peers/via1d", "--out", "out"), ("out/compile_time.json", "out/compile_time.md"),
         "two fresh processes, the persistent cache off by design (the 1-D point mass in MJX: the smallest)"),
     "benchmarks/contact_pairs.py": Quick(
-        ("--pairs", "1", "--updates", "1", "--out", "out"), ("out/contact_pairs.json",),
-        "a fresh tsjax process compiling an MJX program cold by design"),
+        ("--quick", "--out", "out"), ("out/contact_pairs.json",),
+        "five MJX programs (a chain, a primitive, a primitive-mesh and a mesh-mesh pair), compiled cold by design"),
     "benchmarks/engines.py": Quick(("--quick", "--out", "out"), ("out/engines.json", "out/engines.md"),
                                    prints="tsjax mujoco, -O0"),
     "benchmarks/exploration.py": Quick(
