@@ -35,7 +35,13 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     # Not required here: a bare `tsjax` gets the whole usage with the list of commands (see main).
     sub = parser.add_subparsers(dest="command", title="commands", metavar="COMMAND", parser_class=_Parser)
+    _learning_commands(sub)
+    _run_dir_commands(sub)
+    return parser
 
+
+def _learning_commands(sub) -> None:
+    """``run``, ``resume`` and ``sweep``: the commands that learn."""
     run = sub.add_parser("run", help="learn a movement from a config")
     run.add_argument("config", nargs="?", help="YAML config (e.g. configs/scara.yaml)")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -69,6 +75,9 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument("--max-batch", type=int, help="largest batch of runs per compiled call")
     sweep.add_argument("--quiet", action="store_true")
 
+
+def _run_dir_commands(sub) -> None:
+    """``plot``, ``render``, ``eval``, ``export`` (of a run directory) and ``info``."""
     plot = sub.add_parser("plot", help="draw a run's plots into RUN_DIR/plots")
     plot.add_argument("run_dir")
 
@@ -88,8 +97,7 @@ def _parser() -> argparse.ArgumentParser:
                                "(or --set randomize.*): robustness in summary.json (docs/robustness.md)")
     evaluate.add_argument("--tolerance", type=float, default=0.01, metavar="TOL",
                           help="with --randomize: the via/goal error (m or rad) counted as within tolerance")
-    evaluate.add_argument("--policy", choices=("final", "best"), default="final",
-                          help="the final mean policy (default) or the best one the run had (best_policy.npz)")
+    _policy_option(evaluate)
     evaluate.add_argument("--quiet", action="store_true", help="no progress output")
 
     export = sub.add_parser("export", help="write a run's policy and joint trajectory for a controller")
@@ -97,11 +105,13 @@ def _parser() -> argparse.ArgumentParser:
     export.add_argument("--rate", type=float, metavar="HZ", help="samples per second (default: 1 / dmp.dt)")
     export.add_argument("--format", default="json", help="json (one file) or csv (table + .policy.json)")
     export.add_argument("--out", help="file to write (default: RUN_DIR/export.json or export.csv)")
-    export.add_argument("--policy", choices=("final", "best"), default="final",
-                        help="the final mean policy (default) or the best one the run had (best_policy.npz)")
-
+    _policy_option(export)
     sub.add_parser("info", help="devices, versions and the compilation cache")
-    return parser
+
+
+def _policy_option(command) -> None:
+    command.add_argument("--policy", choices=("final", "best"), default="final",
+                         help="the final mean policy (default) or the best one the run had (best_policy.npz)")
 
 
 def _check_gl(command: str) -> None:
