@@ -21,9 +21,6 @@ LAZY = {
     ("render", "imageio.v2"): "an optional writer of MP4s",
     ("render", "imageio_ffmpeg"): "an optional writer of MP4s",
     ("render", "PIL"): "the GIF writer's",
-    ("contacts", "mujoco.mjx._src"): "MJX (and JAX) load only where a user's contacts are chosen",
-    ("sim.mjx", "mujoco"): "MJX (~2 s of imports) loads only where a program simulates in it or names its pairs",
-    ("sim.mjx", "mujoco.mjx._src"): "MJX's collision driver, as mujoco.mjx",
 }
 RECORDS = ("types", "search", "errors")  # leaves: they import nothing of the package but each other
 JIT_MODULES = {"programs"}  # where jax.jit is called (the command line and host loop call programs)

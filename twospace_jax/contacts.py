@@ -38,6 +38,8 @@ import itertools
 import mujoco
 import numpy as np
 
+from twospace_jax.mjx_modules import collision_driver
+
 MARGIN = 0.05  # m: geom pairs that come this close in the task's envelope (or at rest) are kept
 N_SAMPLES = 2048  # configurations sampled from the envelope
 PRIMITIVES = tuple(int(t) for t in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE,
@@ -162,8 +164,6 @@ def task_choice(model: mujoco.MjModel, robot: set[int], lo: np.ndarray, hi: np.n
     has no collision function for a pair of theirs that is kept, as ``"'body' (its type-type pair
     'geom'-'geom')"``). ``robot``: the robot's body ids;
     ``lo``/``hi`` [nq]: the envelope's qpos bounds (equal where a coordinate stays put)."""
-    from mujoco.mjx._src import collision_driver  # lazy: MJX loads only where a user's contacts are chosen
-
     samples = rng.uniform(lo, hi, (N_SAMPLES, model.nq))
     samples[0], samples[1] = lo, hi  # the ends are sampled too
     body = model.geom_bodyid

@@ -19,8 +19,6 @@ rad), see :func:`controls`. PD gains are applied through the actuator bias, see 
 
 from __future__ import annotations  # annotations name mjx.Model without loading MJX
 
-import contextlib
-import io
 import math
 
 import jax
@@ -29,37 +27,7 @@ import mujoco
 import numpy as np
 from jaxtyping import Array, Float
 
-
-
-class _Lazy:
-    """A module that is imported on its first attribute access (``load`` imports it)."""
-
-    def __init__(self, load):
-        self._load, self._module = load, None
-
-    def __getattr__(self, name: str):
-        if self._module is None:
-            self._module = self._load()
-        return getattr(self._module, name)
-
-
-def _mjx():
-    # MJX prints "Failed to import warp" to stdout when the optional MuJoCo-Warp backend is missing;
-    # we use the JAX implementation, and stdout must stay clean for `tsjax run --json`.
-    with contextlib.redirect_stdout(io.StringIO()):
-        from mujoco import mjx  # noqa: PLC0415 - lazy: MJX's ~2 s of imports only where MJX simulates
-    return mjx
-
-
-def _collision_driver():
-    with contextlib.redirect_stdout(io.StringIO()):
-        from mujoco.mjx._src import collision_driver  # noqa: PLC0415 - lazy: as _mjx (which pairs MJX collides)
-    return collision_driver
-
-
-# MuJoCo MJX, loaded on first use: a run on MuJoCo C or the kinematic backend never loads it.
-mjx = _Lazy(_mjx)
-collision_driver = _Lazy(_collision_driver)
+from twospace_jax.mjx_modules import collision_driver, mjx
 
 from twospace_jax import robot as robot_lib
 from twospace_jax.errors import ConfigError
